@@ -1,0 +1,28 @@
+cmake_minimum_required(VERSION 3.18...3.31)
+project(octofuse LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+# OctoMap's insertion code is header templates compiled into our module: build it at -O3.
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+
+find_package(octomap REQUIRED)  # Debian 1.9.7: targets octomap / octomath, no namespace
+find_package(Threads REQUIRED)
+find_package(Python REQUIRED COMPONENTS Interpreter Development.Module)
+find_package(pybind11 CONFIG REQUIRED)
+
+add_library(octofuse_core STATIC
+  cpp/octofuse/occupancy_map.cpp
+  cpp/octofuse/tree_io.cpp)
+target_include_directories(octofuse_core PUBLIC cpp ${OCTOMAP_INCLUDE_DIRS})
+target_link_libraries(octofuse_core PUBLIC ${OCTOMAP_LIBRARIES} Threads::Threads)
+set_target_properties(octofuse_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+# Back-projection must give the same floats as the same formula in numpy: no fused multiply-add.
+target_compile_options(octofuse_core PRIVATE -ffp-contract=off -Wall -Wextra)
+
+pybind11_add_module(_core MODULE cpp/bindings.cpp)
+target_link_libraries(_core PRIVATE octofuse_core)
+install(TARGETS _core LIBRARY DESTINATION octofuse)

@@ -1,0 +1,334 @@
+// octofuse._core: the raw binding of the C++ core. Private: users meet octofuse.OccupancyMap,
+// which validates shapes and dtypes first; the checks here only keep bad arrays from
+// reaching C++.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <array>
+#include <cmath>
+#include <cstring>
+#include <cstdint>
+#include <optional>
+
+#include "octofuse/occupancy_map.hpp"
+
+namespace py = pybind11;
+using octofuse::InsertStats;
+using octofuse::OccupancyMap;
+
+namespace {
+
+template <typename T>
+using CArray = py::array_t<T, py::array::c_style | py::array::forcecast>;
+
+py::dict toDict(const InsertStats& s) {
+  py::dict d;
+  d["hits"] = s.hits;
+  d["free_rays"] = s.free_rays;
+  d["no_information"] = s.no_information;
+  d["dropped"] = s.dropped;
+  d["free_voxels"] = s.free_voxels;
+  d["occupied_voxels"] = s.occupied_voxels;
+  return d;
+}
+
+CArray<double> points3(const py::handle& obj, const char* name) {
+  auto a = CArray<double>::ensure(obj);
+  if (!a || a.ndim() != 2 || a.shape(1) != 3)
+    throw py::value_error(std::string(name) + " must be an (N, 3) array");
+  return a;
+}
+
+octofuse::Pose toPose(const py::handle& obj) {
+  auto a = CArray<double>::ensure(obj);
+  if (!a || a.ndim() != 2 || a.shape(0) != 4 || a.shape(1) != 4)
+    throw py::value_error("pose must be a 4x4 array");
+  auto m = a.unchecked<2>();
+  octofuse::Pose pose;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) pose.rotation[3 * i + j] = m(i, j);
+    pose.translation[i] = m(i, 3);
+  }
+  if (m(3, 0) != 0 || m(3, 1) != 0 || m(3, 2) != 0 || m(3, 3) != 1)
+    throw py::value_error("pose is not rigid: its last row is not [0, 0, 0, 1]");
+  return pose;
+}
+
+octofuse::UpdateModel toUpdate(std::optional<double> hit, std::optional<double> miss) {
+  return {hit.value_or(std::nan("")), miss.value_or(std::nan(""))};
+}
+
+template <typename T>
+py::dict insertCloud(OccupancyMap& self, const py::array& points, const double origin[3],
+                     double max_range, bool discretize, octofuse::UpdateModel update) {
+  auto a = CArray<T>::ensure(points);
+  if (!a || a.ndim() != 2 || a.shape(1) != 3)
+    throw py::value_error("points must be an (N, 3) array");
+  const T* data = a.data();
+  const std::size_t n = static_cast<std::size_t>(a.shape(0));
+  InsertStats stats;
+  {
+    py::gil_scoped_release release;
+    stats = self.insertPointCloud(data, n, origin, max_range, discretize, update);
+  }
+  return toDict(stats);
+}
+
+template <typename T>
+py::dict insertDepth(OccupancyMap& self, const py::array& depth, double scale, double fx,
+                     double fy, double cx, double cy, const octofuse::Pose& pose, double min_range,
+                     double max_range, std::size_t stride, bool discretize,
+                     octofuse::UpdateModel update) {
+  auto a = CArray<T>::ensure(depth);
+  if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
+  const T* data = a.data();
+  const auto h = static_cast<std::size_t>(a.shape(0));
+  const auto w = static_cast<std::size_t>(a.shape(1));
+  InsertStats stats;
+  {
+    py::gil_scoped_release release;
+    stats = self.insertDepthImage(data, h, w, scale, fx, fy, cx, cy, pose, min_range, max_range,
+                                  stride, discretize, update);
+  }
+  return toDict(stats);
+}
+
+template <typename T>
+py::dict insertScan(OccupancyMap& self, const py::array& ranges, const CArray<double>& angles,
+                    const octofuse::Pose& pose, double min_range, double max_range,
+                    octofuse::UpdateModel update) {
+  auto a = CArray<T>::ensure(ranges);
+  if (!a || a.ndim() != 1) throw py::value_error("ranges must be a 1-D array");
+  if (angles.ndim() != 1 || angles.shape(0) != a.shape(0))
+    throw py::value_error("angles must be a 1-D array as long as ranges");
+  const T* r = a.data();
+  const double* ang = angles.data();
+  const auto n = static_cast<std::size_t>(a.shape(0));
+  InsertStats stats;
+  {
+    py::gil_scoped_release release;
+    stats = self.insertScan(r, ang, n, pose, min_range, max_range, update);
+  }
+  return toDict(stats);
+}
+
+template <typename T>
+py::array_t<T> vectorToArray(const std::vector<T>& v, std::size_t columns) {
+  std::vector<py::ssize_t> shape{static_cast<py::ssize_t>(v.size() / columns)};
+  if (columns > 1) shape.push_back(static_cast<py::ssize_t>(columns));
+  py::array_t<T> out(shape);
+  if (!v.empty()) std::memcpy(out.mutable_data(), v.data(), v.size() * sizeof(T));
+  return out;
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "octofuse's C++ core (private; use octofuse.OccupancyMap).";
+  py::register_exception<octofuse::InvalidArgument>(m, "InvalidArgument", PyExc_ValueError);
+  py::register_exception<octofuse::InvalidTreeData>(m, "InvalidTreeData", PyExc_ValueError);
+
+  py::class_<OccupancyMap>(m, "_OccupancyMap")
+      .def(py::init([](double resolution, double hit, double miss, double cmin, double cmax,
+                       double thres, int threads) {
+             return new OccupancyMap(resolution, {hit, miss, cmin, cmax, thres}, threads);
+           }),
+           py::arg("resolution"), py::arg("prob_hit"), py::arg("prob_miss"), py::arg("clamp_min"),
+           py::arg("clamp_max"), py::arg("occupancy_threshold"), py::arg("threads"))
+      .def_property_readonly("resolution", &OccupancyMap::resolution)
+      .def_property("threads", &OccupancyMap::threads, &OccupancyMap::setThreads)
+      .def(
+          "insert_point_cloud",
+          [](OccupancyMap& self, const py::array& points, const std::array<double, 3>& origin,
+             double max_range, bool discretize, std::optional<double> hit,
+             std::optional<double> miss) {
+            auto update = toUpdate(hit, miss);
+            if (points.dtype().is(py::dtype::of<float>()))
+              return insertCloud<float>(self, points, origin.data(), max_range, discretize, update);
+            return insertCloud<double>(self, points, origin.data(), max_range, discretize, update);
+          },
+          py::arg("points"), py::arg("origin"), py::arg("max_range"), py::arg("discretize"),
+          py::arg("prob_hit"), py::arg("prob_miss"))
+      .def(
+          "insert_depth_image",
+          [](OccupancyMap& self, const py::array& depth, double scale, double fx, double fy,
+             double cx, double cy, const py::array& pose, double min_range, double max_range,
+             std::size_t stride, bool discretize, std::optional<double> hit,
+             std::optional<double> miss) {
+            auto p = toPose(pose);
+            auto update = toUpdate(hit, miss);
+            if (depth.dtype().is(py::dtype::of<std::uint16_t>()))
+              return insertDepth<std::uint16_t>(self, depth, scale, fx, fy, cx, cy, p, min_range,
+                                                max_range, stride, discretize, update);
+            if (depth.dtype().is(py::dtype::of<float>()))
+              return insertDepth<float>(self, depth, scale, fx, fy, cx, cy, p, min_range,
+                                        max_range, stride, discretize, update);
+            return insertDepth<double>(self, depth, scale, fx, fy, cx, cy, p, min_range, max_range,
+                                       stride, discretize, update);
+          },
+          py::arg("depth"), py::arg("depth_scale"), py::arg("fx"), py::arg("fy"), py::arg("cx"),
+          py::arg("cy"), py::arg("pose"), py::arg("min_range"), py::arg("max_range"),
+          py::arg("stride"), py::arg("discretize"), py::arg("prob_hit"), py::arg("prob_miss"))
+      .def(
+          "insert_scan",
+          [](OccupancyMap& self, const py::array& ranges, const CArray<double>& angles,
+             const py::array& pose, double min_range, double max_range, std::optional<double> hit,
+             std::optional<double> miss) {
+            auto p = toPose(pose);
+            auto update = toUpdate(hit, miss);
+            if (ranges.dtype().is(py::dtype::of<float>()))
+              return insertScan<float>(self, ranges, angles, p, min_range, max_range, update);
+            return insertScan<double>(self, ranges, angles, p, min_range, max_range, update);
+          },
+          py::arg("ranges"), py::arg("angles"), py::arg("pose"), py::arg("min_range"),
+          py::arg("max_range"), py::arg("prob_hit"), py::arg("prob_miss"))
+      .def(
+          "update_voxels",
+          [](OccupancyMap& self, const py::handle& points, const CArray<float>& log_odds,
+             bool set) {
+            auto a = points3(points, "points");
+            if (log_odds.ndim() != 1 || log_odds.shape(0) != a.shape(0))
+              throw py::value_error("log_odds must be a 1-D array as long as points");
+            const double* p = a.data();
+            const float* lo = log_odds.data();
+            const auto n = static_cast<std::size_t>(a.shape(0));
+            py::gil_scoped_release release;
+            return self.updateVoxels(p, n, lo, set);
+          },
+          py::arg("points"), py::arg("log_odds"), py::arg("set"))
+      .def(
+          "occupancy",
+          [](const OccupancyMap& self, const py::handle& points) {
+            auto a = points3(points, "points");
+            py::array_t<double> out(a.shape(0));
+            const double* p = a.data();
+            double* o = out.mutable_data();
+            const auto n = static_cast<std::size_t>(a.shape(0));
+            {
+              py::gil_scoped_release release;
+              self.occupancy(p, n, o);
+            }
+            return out;
+          },
+          py::arg("points"))
+      .def(
+          "log_odds",
+          [](const OccupancyMap& self, const py::handle& points) {
+            auto a = points3(points, "points");
+            py::array_t<float> out(a.shape(0));
+            const double* p = a.data();
+            float* o = out.mutable_data();
+            const auto n = static_cast<std::size_t>(a.shape(0));
+            {
+              py::gil_scoped_release release;
+              self.logOdds(p, n, o);
+            }
+            return out;
+          },
+          py::arg("points"))
+      .def(
+          "classify",
+          [](const OccupancyMap& self, const py::handle& points) {
+            auto a = points3(points, "points");
+            py::array_t<std::int8_t> out(a.shape(0));
+            const double* p = a.data();
+            std::int8_t* o = out.mutable_data();
+            const auto n = static_cast<std::size_t>(a.shape(0));
+            {
+              py::gil_scoped_release release;
+              self.classify(p, n, o);
+            }
+            return out;
+          },
+          py::arg("points"))
+      .def(
+          "cast_rays",
+          [](const OccupancyMap& self, const py::handle& origins, const py::handle& directions,
+             double max_range, bool ignore_unknown) {
+            auto o = points3(origins, "origins");
+            auto d = points3(directions, "directions");
+            if (o.shape(0) != d.shape(0))
+              throw py::value_error("origins and directions must have the same length");
+            const auto n = static_cast<std::size_t>(o.shape(0));
+            py::array_t<bool> hit(o.shape(0));
+            py::array_t<double> end({o.shape(0), py::ssize_t(3)});
+            const double* po = o.data();
+            const double* pd = d.data();
+            auto* ph = reinterpret_cast<std::uint8_t*>(hit.mutable_data());
+            double* pe = end.mutable_data();
+            {
+              py::gil_scoped_release release;
+              self.castRays(po, pd, n, max_range, ignore_unknown, ph, pe);
+            }
+            return py::make_tuple(hit, end);
+          },
+          py::arg("origins"), py::arg("directions"), py::arg("max_range"),
+          py::arg("ignore_unknown"))
+      .def(
+          "leaves",
+          [](const OccupancyMap& self, int filter, bool expand) {
+            if (filter < 0 || filter > 2) throw py::value_error("filter must be 0, 1 or 2");
+            octofuse::Leaves leaves;
+            {
+              py::gil_scoped_release release;
+              leaves = self.leaves(static_cast<octofuse::LeafFilter>(filter), expand);
+            }
+            return py::make_tuple(vectorToArray(leaves.centers, 3), vectorToArray(leaves.sizes, 1),
+                                  vectorToArray(leaves.log_odds, 1));
+          },
+          py::arg("filter"), py::arg("expand"))
+      .def("bounds",
+           [](const OccupancyMap& self) -> py::object {
+             std::array<double, 3> lo{}, hi{};
+             if (!self.bounds(lo.data(), hi.data())) return py::none();
+             return py::make_tuple(lo, hi);
+           })
+      .def("stats",
+           [](const OccupancyMap& self) {
+             octofuse::TreeStats s;
+             {
+               py::gil_scoped_release release;
+               s = self.stats();
+             }
+             py::dict d;
+             d["nodes"] = s.nodes;
+             d["leaves"] = s.leaves;
+             d["occupied_leaves"] = s.occupied_leaves;
+             d["free_leaves"] = s.free_leaves;
+             d["memory_bytes"] = s.memory_bytes;
+             d["occupied_volume"] = s.occupied_volume;
+             d["free_volume"] = s.free_volume;
+             d["resolution"] = self.resolution();
+             return d;
+           })
+      .def("clear", &OccupancyMap::clear, py::call_guard<py::gil_scoped_release>())
+      .def("binary_bytes",
+           [](const OccupancyMap& self) {
+             std::string s;
+             {
+               py::gil_scoped_release release;
+               s = self.binaryBytes();
+             }
+             return py::bytes(s);
+           })
+      .def("full_bytes",
+           [](const OccupancyMap& self) {
+             std::string s;
+             {
+               py::gil_scoped_release release;
+               s = self.fullBytes();
+             }
+             return py::bytes(s);
+           })
+      .def_static(
+          "from_bytes",
+          [](const py::bytes& data, double hit, double miss, double cmin, double cmax,
+             double thres, int threads) {
+            std::string s = data;
+            py::gil_scoped_release release;
+            return OccupancyMap::fromBytes(s, {hit, miss, cmin, cmax, thres}, threads);
+          },
+          py::arg("data"), py::arg("prob_hit"), py::arg("prob_miss"), py::arg("clamp_min"),
+          py::arg("clamp_max"), py::arg("occupancy_threshold"), py::arg("threads"));
+}

@@ -1,0 +1,540 @@
+#include "octofuse/occupancy_map.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <mutex>
+#include <sstream>
+#include <thread>
+#include <unordered_set>
+
+namespace octofuse {
+
+namespace {
+
+using octomap::KeyRay;
+using octomap::KeySet;
+using octomap::OcTreeKey;
+using octomap::point3d;
+
+// OctoMap's KeyRay holds at most 100000 keys and writes past its end without a check
+// in release builds; a ray visits at most |dkx| + |dky| + |dkz| + 1 keys.
+constexpr long kMaxRayKeys = 100000 - 2;
+// Rays are handed to threads in blocks: small enough to balance uneven ray lengths,
+// large enough that neighbouring rays (sharing voxels) land in the same key set.
+constexpr std::size_t kRayBlock = 2048;
+
+float toLogOdds(double p) { return static_cast<float>(std::log(p / (1.0 - p))); }
+
+bool isProbability(double p) { return std::isfinite(p) && p > 0.0 && p < 1.0; }
+
+std::string number(double v) {
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+
+void validateRanges(double min_range, double max_range) {
+  if (!std::isfinite(min_range) || min_range < 0.0)
+    throw InvalidArgument("min_range must be finite and >= 0, got " + number(min_range));
+  if (!std::isfinite(max_range) || max_range <= 0.0)
+    throw InvalidArgument("max_range must be finite and > 0, got " + number(max_range));
+  if (min_range >= max_range)
+    throw InvalidArgument("min_range (" + number(min_range) + ") must be smaller than max_range (" +
+                          number(max_range) + ")");
+}
+
+void validatePose(const Pose& pose) {
+  for (double v : pose.rotation)
+    if (!std::isfinite(v)) throw InvalidArgument("pose has non-finite entries");
+  for (double v : pose.translation)
+    if (!std::isfinite(v)) throw InvalidArgument("pose has non-finite entries");
+  const double* r = pose.rotation;
+  // R R^T = I and det R = +1, to a tolerance that float32-derived poses meet.
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      double dot = r[3 * i] * r[3 * j] + r[3 * i + 1] * r[3 * j + 1] + r[3 * i + 2] * r[3 * j + 2];
+      if (std::abs(dot - (i == j ? 1.0 : 0.0)) > 1e-5)
+        throw InvalidArgument("pose is not rigid: its rotation block is not orthonormal");
+    }
+  double det = r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6]) +
+               r[2] * (r[3] * r[7] - r[4] * r[6]);
+  if (det < 0) throw InvalidArgument("pose is not rigid: its rotation block is a reflection");
+}
+
+point3d transform(const Pose& pose, double x, double y, double z) {
+  const double* r = pose.rotation;
+  const double* t = pose.translation;
+  return point3d(static_cast<float>(r[0] * x + r[1] * y + r[2] * z + t[0]),
+                 static_cast<float>(r[3] * x + r[4] * y + r[5] * z + t[1]),
+                 static_cast<float>(r[6] * x + r[7] * y + r[8] * z + t[2]));
+}
+
+bool finite(const point3d& p) {
+  return std::isfinite(p.x()) && std::isfinite(p.y()) && std::isfinite(p.z());
+}
+
+}  // namespace
+
+void validateModel(const SensorModel& m) {
+  if (!isProbability(m.prob_hit))
+    throw InvalidArgument("prob_hit must lie in (0, 1), got " + number(m.prob_hit));
+  if (!isProbability(m.prob_miss))
+    throw InvalidArgument("prob_miss must lie in (0, 1), got " + number(m.prob_miss));
+  if (!isProbability(m.clamp_min))
+    throw InvalidArgument("clamp_min must lie in (0, 1), got " + number(m.clamp_min));
+  if (!isProbability(m.clamp_max))
+    throw InvalidArgument("clamp_max must lie in (0, 1), got " + number(m.clamp_max));
+  if (!isProbability(m.occupancy_threshold))
+    throw InvalidArgument("occupancy_threshold must lie in (0, 1), got " +
+                          number(m.occupancy_threshold));
+  if (m.clamp_min >= m.clamp_max)
+    throw InvalidArgument("clamp_min (" + number(m.clamp_min) + ") must be smaller than clamp_max (" +
+                          number(m.clamp_max) + ")");
+}
+
+static int resolveThreads(int threads) {
+  if (threads < 0) throw InvalidArgument("threads must be >= 1 (or 0 for all cores), got " +
+                                         std::to_string(threads));
+  if (threads == 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  return threads;
+}
+
+OccupancyMap::OccupancyMap(double resolution, const SensorModel& model, int threads)
+    : model_(model), threads_(resolveThreads(threads)) {
+  if (!std::isfinite(resolution) || resolution <= 0.0)
+    throw InvalidArgument("resolution must be finite and > 0, got " + number(resolution));
+  validateModel(model);
+  tree_ = std::make_unique<octomap::OcTree>(resolution);
+  applyModel();
+}
+
+OccupancyMap::OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const SensorModel& model,
+                           int threads)
+    : tree_(std::move(tree)), model_(model), threads_(resolveThreads(threads)) {}
+
+void OccupancyMap::setThreads(int threads) {
+  std::unique_lock lock(mutex_);
+  threads_ = resolveThreads(threads);
+}
+
+void OccupancyMap::applyModel() {
+  tree_->setProbHit(model_.prob_hit);
+  tree_->setProbMiss(model_.prob_miss);
+  tree_->setClampingThresMin(model_.clamp_min);
+  tree_->setClampingThresMax(model_.clamp_max);
+  tree_->setOccupancyThres(model_.occupancy_threshold);
+}
+
+bool OccupancyMap::inKeyRange(const point3d& p) const {
+  OcTreeKey key;
+  return tree_->coordToKeyChecked(p, key);
+}
+
+bool OccupancyMap::rayFits(const point3d& origin, const point3d& end) const {
+  OcTreeKey a, b;
+  if (!tree_->coordToKeyChecked(origin, a) || !tree_->coordToKeyChecked(end, b)) return false;
+  long steps = 0;
+  for (int i = 0; i < 3; ++i) steps += std::labs(static_cast<long>(a[i]) - static_cast<long>(b[i]));
+  return steps < kMaxRayKeys;
+}
+
+// OctoMap's computeDiscreteUpdate: one ray per end voxel (first seen), ending at its centre.
+void OccupancyMap::discretizeRays(std::vector<Ray>& rays) const {
+  KeySet seen_hit, seen_free;
+  std::size_t kept = 0;
+  for (const Ray& ray : rays) {
+    OcTreeKey key = tree_->coordToKey(ray.end);
+    if ((ray.hit ? seen_hit : seen_free).insert(key).second)
+      rays[kept++] = Ray{tree_->keyToCoord(key), ray.hit};
+  }
+  rays.resize(kept);
+}
+
+// OctoMap's computeUpdate + update loop, with the key sets built on several threads.
+// The resulting tree does not depend on the order of the per-key updates (each key is
+// updated once, pruning and inner values depend only on the final leaves), so it is
+// byte-identical to OctoMap's single-threaded insertPointCloud.
+OccupancyMap::KeyStats OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays,
+                                               UpdateModel update) {
+  const float hit_log = std::isnan(update.prob_hit) ? tree_->getProbHitLog()
+                                                    : toLogOdds(update.prob_hit);
+  const float miss_log = std::isnan(update.prob_miss) ? tree_->getProbMissLog()
+                                                      : toLogOdds(update.prob_miss);
+  const std::size_t blocks = (rays.size() + kRayBlock - 1) / kRayBlock;
+  const std::size_t n_threads = std::max<std::size_t>(1, std::min<std::size_t>(threads_, blocks));
+
+  std::vector<KeySet> free_sets(n_threads), occupied_sets(n_threads);
+  std::atomic<std::size_t> next_block{0};
+  auto work = [&](std::size_t t) {
+    KeyRay key_ray;
+    KeySet& free_cells = free_sets[t];
+    KeySet& occupied_cells = occupied_sets[t];
+    for (std::size_t b = next_block++; b < blocks; b = next_block++) {
+      const std::size_t end = std::min(rays.size(), (b + 1) * kRayBlock);
+      for (std::size_t i = b * kRayBlock; i < end; ++i) {
+        const Ray& ray = rays[i];
+        if (tree_->computeRayKeys(origin, ray.end, key_ray))
+          free_cells.insert(key_ray.begin(), key_ray.end());
+        if (ray.hit) {
+          OcTreeKey key;
+          if (tree_->coordToKeyChecked(ray.end, key)) occupied_cells.insert(key);
+        }
+      }
+    }
+  };
+  if (n_threads == 1) {
+    work(0);
+  } else {
+    std::vector<std::thread> pool;
+    for (std::size_t t = 1; t < n_threads; ++t) pool.emplace_back(work, t);
+    work(0);
+    for (auto& th : pool) th.join();
+  }
+
+  KeySet& occupied = occupied_sets[0];
+  for (std::size_t t = 1; t < n_threads; ++t) occupied.insert(occupied_sets[t].begin(),
+                                                             occupied_sets[t].end());
+  KeyStats stats{0, occupied.size()};
+  for (std::size_t t = 0; t < n_threads; ++t) {
+    for (const OcTreeKey& key : free_sets[t]) {
+      if (occupied.count(key)) continue;
+      bool seen_before = false;
+      for (std::size_t s = 0; s < t && !seen_before; ++s) seen_before = free_sets[s].count(key) > 0;
+      if (seen_before) continue;
+      tree_->updateNode(key, miss_log, false);
+      ++stats.free_voxels;
+    }
+  }
+  for (const OcTreeKey& key : occupied) tree_->updateNode(key, hit_log, false);
+  return stats;
+}
+
+template <typename T>
+InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const double origin_in[3],
+                                           double max_range, bool discretize, UpdateModel update) {
+  if (std::isnan(max_range)) throw InvalidArgument("max_range must not be NaN");
+  const point3d origin(static_cast<float>(origin_in[0]), static_cast<float>(origin_in[1]),
+                       static_cast<float>(origin_in[2]));
+  std::unique_lock lock(mutex_);
+  if (!finite(origin) || !inKeyRange(origin))
+    throw InvalidArgument("origin must be finite and inside the map's key range");
+
+  InsertStats stats;
+  std::vector<Ray> rays;
+  rays.reserve(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const point3d p(static_cast<float>(xyz[3 * i]), static_cast<float>(xyz[3 * i + 1]),
+                    static_cast<float>(xyz[3 * i + 2]));
+    if (!finite(p) || !inKeyRange(p)) {
+      ++stats.dropped;
+      continue;
+    }
+    rays.push_back(Ray{p, true});
+  }
+  if (discretize) discretizeRays(rays);
+
+  std::size_t kept = 0;
+  for (Ray ray : rays) {
+    if (max_range > 0.0 && (ray.end - origin).norm() > max_range) {
+      ray.end = origin + (ray.end - origin).normalized() * static_cast<float>(max_range);
+      ray.hit = false;
+    }
+    if (!rayFits(origin, ray.end)) {
+      ++stats.dropped;
+      continue;
+    }
+    ++(ray.hit ? stats.hits : stats.free_rays);
+    rays[kept++] = ray;
+  }
+  rays.resize(kept);
+
+  KeyStats keys = integrate(origin, rays, update);
+  stats.free_voxels = keys.free_voxels;
+  stats.occupied_voxels = keys.occupied_voxels;
+  return stats;
+}
+
+template <typename T>
+InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, std::size_t width,
+                                           double depth_scale, double fx, double fy, double cx,
+                                           double cy, const Pose& pose, double min_range,
+                                           double max_range, std::size_t stride, bool discretize,
+                                           UpdateModel update) {
+  if (!std::isfinite(depth_scale) || depth_scale <= 0.0)
+    throw InvalidArgument("depth_scale must be finite and > 0, got " + number(depth_scale));
+  if (!std::isfinite(fx) || fx <= 0.0 || !std::isfinite(fy) || fy <= 0.0)
+    throw InvalidArgument("fx and fy must be finite and > 0");
+  if (!std::isfinite(cx) || !std::isfinite(cy)) throw InvalidArgument("cx and cy must be finite");
+  if (stride < 1) throw InvalidArgument("stride must be >= 1");
+  validateRanges(min_range, max_range);
+  validatePose(pose);
+  const point3d origin = transform(pose, 0, 0, 0);
+  std::unique_lock lock(mutex_);
+  if (!inKeyRange(origin)) throw InvalidArgument("pose puts the camera outside the map's key range");
+
+  InsertStats stats;
+  std::vector<Ray> rays;
+  rays.reserve(((height + stride - 1) / stride) * ((width + stride - 1) / stride));
+  for (std::size_t v = 0; v < height; v += stride) {
+    const T* row = depth + v * width;
+    for (std::size_t u = 0; u < width; u += stride) {
+      double z = static_cast<double>(row[u]) / depth_scale;
+      if (!(z > 0.0) || z < min_range) {  // 0, NaN, negative, too close: no information
+        ++stats.no_information;
+        continue;
+      }
+      const bool hit = z <= max_range;
+      if (!hit) z = max_range;
+      const double x = (static_cast<double>(u) - cx) * z / fx;
+      const double y = (static_cast<double>(v) - cy) * z / fy;
+      rays.push_back(Ray{transform(pose, x, y, z), hit});
+    }
+  }
+  if (discretize) discretizeRays(rays);
+  std::size_t kept = 0;
+  for (const Ray& ray : rays) {
+    if (!rayFits(origin, ray.end)) {
+      ++stats.dropped;
+      continue;
+    }
+    ++(ray.hit ? stats.hits : stats.free_rays);
+    rays[kept++] = ray;
+  }
+  rays.resize(kept);
+  KeyStats keys = integrate(origin, rays, update);
+  stats.free_voxels = keys.free_voxels;
+  stats.occupied_voxels = keys.occupied_voxels;
+  return stats;
+}
+
+template <typename T>
+InsertStats OccupancyMap::insertScan(const T* ranges, const double* angles, std::size_t n,
+                                     const Pose& pose, double min_range, double max_range,
+                                     UpdateModel update) {
+  validateRanges(min_range, max_range);
+  validatePose(pose);
+  for (std::size_t i = 0; i < n; ++i)
+    if (!std::isfinite(angles[i])) throw InvalidArgument("beam angles must be finite");
+  const point3d origin = transform(pose, 0, 0, 0);
+  std::unique_lock lock(mutex_);
+  if (!inKeyRange(origin)) throw InvalidArgument("pose puts the laser outside the map's key range");
+
+  InsertStats stats;
+  std::vector<Ray> rays;
+  rays.reserve(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    double r = static_cast<double>(ranges[i]);
+    if (!(r > 0.0) || r < min_range) {  // NaN, 0, negative (-inf), too close
+      ++stats.no_information;
+      continue;
+    }
+    const bool hit = r < max_range;  // +inf and >= max_range: no return
+    if (!hit) r = max_range;
+    const point3d end = transform(pose, r * std::cos(angles[i]), r * std::sin(angles[i]), 0.0);
+    if (!rayFits(origin, end)) {
+      ++stats.dropped;
+      continue;
+    }
+    ++(hit ? stats.hits : stats.free_rays);
+    rays.push_back(Ray{end, hit});
+  }
+  KeyStats keys = integrate(origin, rays, update);
+  stats.free_voxels = keys.free_voxels;
+  stats.occupied_voxels = keys.occupied_voxels;
+  return stats;
+}
+
+std::size_t OccupancyMap::updateVoxels(const double* xyz, std::size_t n, const float* log_odds,
+                                       bool set) {
+  std::unique_lock lock(mutex_);
+  std::size_t updated = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    OcTreeKey key;
+    if (!std::isfinite(log_odds[i]) ||
+        !tree_->coordToKeyChecked(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
+      continue;
+    if (set)
+      tree_->setNodeValue(key, log_odds[i], false);
+    else
+      tree_->updateNode(key, log_odds[i], false);
+    ++updated;
+  }
+  return updated;
+}
+
+void OccupancyMap::occupancy(const double* xyz, std::size_t n, double* out) const {
+  std::shared_lock lock(mutex_);
+  for (std::size_t i = 0; i < n; ++i) {
+    OcTreeKey key;
+    const octomap::OcTreeNode* node = nullptr;
+    if (tree_->coordToKeyChecked(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
+      node = tree_->search(key);
+    out[i] = node ? node->getOccupancy() : std::nan("");
+  }
+}
+
+void OccupancyMap::logOdds(const double* xyz, std::size_t n, float* out) const {
+  std::shared_lock lock(mutex_);
+  for (std::size_t i = 0; i < n; ++i) {
+    OcTreeKey key;
+    const octomap::OcTreeNode* node = nullptr;
+    if (tree_->coordToKeyChecked(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
+      node = tree_->search(key);
+    out[i] = node ? node->getLogOdds() : std::nanf("");
+  }
+}
+
+void OccupancyMap::classify(const double* xyz, std::size_t n, std::int8_t* out) const {
+  std::shared_lock lock(mutex_);
+  for (std::size_t i = 0; i < n; ++i) {
+    OcTreeKey key;
+    const octomap::OcTreeNode* node = nullptr;
+    if (tree_->coordToKeyChecked(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
+      node = tree_->search(key);
+    out[i] = node ? (tree_->isNodeOccupied(node) ? 1 : 0) : -1;
+  }
+}
+
+void OccupancyMap::castRays(const double* origins, const double* directions, std::size_t n,
+                            double max_range, bool ignore_unknown, std::uint8_t* out_hit,
+                            double* out_end) const {
+  std::shared_lock lock(mutex_);
+  for (std::size_t i = 0; i < n; ++i) {
+    const point3d o(static_cast<float>(origins[3 * i]), static_cast<float>(origins[3 * i + 1]),
+                    static_cast<float>(origins[3 * i + 2]));
+    const point3d d(static_cast<float>(directions[3 * i]), static_cast<float>(directions[3 * i + 1]),
+                    static_cast<float>(directions[3 * i + 2]));
+    point3d end(0, 0, 0);
+    bool hit = false;
+    if (finite(o) && finite(d) && d.norm() > 0.0 && inKeyRange(o))
+      hit = tree_->castRay(o, d, end, ignore_unknown, max_range);
+    out_hit[i] = hit ? 1 : 0;
+    out_end[3 * i] = end.x();
+    out_end[3 * i + 1] = end.y();
+    out_end[3 * i + 2] = end.z();
+  }
+}
+
+Leaves OccupancyMap::leaves(LeafFilter filter, bool expand) const {
+  std::shared_lock lock(mutex_);
+  Leaves out;
+  const double res = tree_->getResolution();
+  for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it) {
+    const bool occupied = tree_->isNodeOccupied(*it);
+    if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
+      continue;
+    const point3d c = it.getCoordinate();
+    const double size = it.getSize();
+    const float lo = it->getLogOdds();
+    if (!expand || it.getDepth() == tree_->getTreeDepth()) {
+      out.centers.insert(out.centers.end(), {c.x(), c.y(), c.z()});
+      out.sizes.push_back(size);
+      out.log_odds.push_back(lo);
+      continue;
+    }
+    const int cells = 1 << (tree_->getTreeDepth() - it.getDepth());
+    const double lo_corner[3] = {c.x() - size / 2, c.y() - size / 2, c.z() - size / 2};
+    for (int i = 0; i < cells; ++i)
+      for (int j = 0; j < cells; ++j)
+        for (int k = 0; k < cells; ++k) {
+          out.centers.insert(out.centers.end(), {lo_corner[0] + (i + 0.5) * res,
+                                                 lo_corner[1] + (j + 0.5) * res,
+                                                 lo_corner[2] + (k + 0.5) * res});
+          out.sizes.push_back(res);
+          out.log_odds.push_back(lo);
+        }
+  }
+  return out;
+}
+
+bool OccupancyMap::bounds(double out_min[3], double out_max[3]) const {
+  std::shared_lock lock(mutex_);
+  if (tree_->size() == 0) return false;
+  tree_->getMetricMin(out_min[0], out_min[1], out_min[2]);
+  tree_->getMetricMax(out_max[0], out_max[1], out_max[2]);
+  return true;
+}
+
+TreeStats OccupancyMap::stats() const {
+  std::shared_lock lock(mutex_);
+  TreeStats s;
+  s.nodes = tree_->size();
+  s.memory_bytes = tree_->memoryUsage();
+  for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it) {
+    const double size = it.getSize();
+    ++s.leaves;
+    if (tree_->isNodeOccupied(*it)) {
+      ++s.occupied_leaves;
+      s.occupied_volume += size * size * size;
+    } else {
+      ++s.free_leaves;
+      s.free_volume += size * size * size;
+    }
+  }
+  return s;
+}
+
+void OccupancyMap::clear() {
+  std::unique_lock lock(mutex_);
+  tree_->clear();
+}
+
+std::string OccupancyMap::binaryBytes() const {
+  std::shared_lock lock(mutex_);
+  // writeBinary thresholds and prunes the tree it is called on: do that to a copy. The
+  // header is written here because the library's writeBinaryConst prints to stderr; the
+  // tests compare these bytes with the library's own writeBinary.
+  octomap::OcTree copy(*tree_);
+  lock.unlock();
+  copy.toMaxLikelihood();
+  copy.prune();
+  std::ostringstream out;
+  out << "# Octomap OcTree binary file\n"
+      << "# (feel free to add / change comments, but leave the first line as it is!)\n#\n"
+      << "id " << copy.getTreeType() << "\n"
+      << "size " << copy.size() << "\n"
+      << "res " << copy.getResolution() << "\n"
+      << "data\n";
+  copy.writeBinaryData(out);
+  return out.str();
+}
+
+std::string OccupancyMap::fullBytes() const {
+  std::shared_lock lock(mutex_);
+  std::ostringstream out;
+  tree_->write(out);
+  return out.str();
+}
+
+std::unique_ptr<OccupancyMap> OccupancyMap::fromBytes(const std::string& data,
+                                                      const SensorModel& model, int threads) {
+  validateModel(model);
+  std::unique_ptr<octomap::OcTree> tree = readTree(data, model);
+  return std::unique_ptr<OccupancyMap>(new OccupancyMap(std::move(tree), model, threads));
+}
+
+#define OCTOFUSE_INSTANTIATE(T)                                                               \
+  template InsertStats OccupancyMap::insertPointCloud<T>(const T*, std::size_t, const double*, \
+                                                         double, bool, UpdateModel);         \
+  template InsertStats OccupancyMap::insertScan<T>(const T*, const double*, std::size_t,      \
+                                                   const Pose&, double, double, UpdateModel);
+OCTOFUSE_INSTANTIATE(float)
+OCTOFUSE_INSTANTIATE(double)
+#undef OCTOFUSE_INSTANTIATE
+
+template InsertStats OccupancyMap::insertDepthImage<float>(const float*, std::size_t, std::size_t,
+                                                           double, double, double, double, double,
+                                                           const Pose&, double, double,
+                                                           std::size_t, bool, UpdateModel);
+template InsertStats OccupancyMap::insertDepthImage<double>(const double*, std::size_t,
+                                                            std::size_t, double, double, double,
+                                                            double, double, const Pose&, double,
+                                                            double, std::size_t, bool,
+                                                            UpdateModel);
+template InsertStats OccupancyMap::insertDepthImage<std::uint16_t>(
+    const std::uint16_t*, std::size_t, std::size_t, double, double, double, double, double,
+    const Pose&, double, double, std::size_t, bool, UpdateModel);
+
+}  // namespace octofuse

@@ -1,0 +1,169 @@
+// The octofuse core: one OctoMap occupancy octree and the ways sensors update it.
+// Knows nothing of Python; the binding file (cpp/bindings.cpp) exposes it.
+#pragma once
+
+#include <octomap/OcTree.h>
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <shared_mutex>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace octofuse {
+
+/// An input the core refuses; the message names the argument and the problem.
+class InvalidArgument : public std::invalid_argument {
+ public:
+  using std::invalid_argument::invalid_argument;
+};
+
+/// A tree file or byte string that is not a valid OctoMap tree.
+class InvalidTreeData : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// Parameters of the binary Bayes filter (probabilities, OctoMap's defaults).
+struct SensorModel {
+  double prob_hit = 0.7;
+  double prob_miss = 0.4;
+  double clamp_min = 0.1192;
+  double clamp_max = 0.971;
+  double occupancy_threshold = 0.5;
+};
+
+/// A rigid sensor-to-world transform: world = rotation (row-major) * p + translation.
+struct Pose {
+  double rotation[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  double translation[3] = {0, 0, 0};
+};
+
+/// What one insertion did. Every input element is counted in exactly one of
+/// hits, free_rays, no_information, dropped.
+struct InsertStats {
+  std::size_t hits = 0;            ///< rays ending in an occupied voxel
+  std::size_t free_rays = 0;       ///< rays beyond max range / without return: clear only
+  std::size_t no_information = 0;  ///< pixels/beams ignored by the range rules (0, NaN, < min)
+  std::size_t dropped = 0;         ///< non-finite, outside the key range, or a ray too long
+  std::size_t free_voxels = 0;     ///< distinct voxels updated as free
+  std::size_t occupied_voxels = 0; ///< distinct voxels updated as occupied
+};
+
+/// Per-call log-odds update of one sensor; NaN means "use the map's model".
+struct UpdateModel {
+  double prob_hit;
+  double prob_miss;
+};
+
+/// Leaf nodes of the tree as flat arrays.
+struct Leaves {
+  std::vector<double> centers;  ///< 3 per leaf
+  std::vector<double> sizes;    ///< edge length, metres
+  std::vector<float> log_odds;
+};
+
+enum class LeafFilter { kAll = 0, kOccupied = 1, kFree = 2 };
+
+struct TreeStats {
+  std::size_t nodes = 0;
+  std::size_t leaves = 0;
+  std::size_t occupied_leaves = 0;
+  std::size_t free_leaves = 0;
+  std::size_t memory_bytes = 0;
+  double occupied_volume = 0.0;  ///< m^3
+  double free_volume = 0.0;      ///< m^3
+};
+
+/// One OctoMap OcTree with thread-safe, validated insertion and vectorised queries.
+/// Insertions take an exclusive lock, queries a shared one; none touches Python.
+class OccupancyMap {
+ public:
+  OccupancyMap(double resolution, const SensorModel& model, int threads);
+
+  double resolution() const { return tree_->getResolution(); }
+  const SensorModel& model() const { return model_; }
+  int threads() const { return threads_; }
+  void setThreads(int threads);
+
+  /// World-frame points (n x 3, row-major) seen from `origin`, OctoMap's insertPointCloud
+  /// semantics: free keys along each ray (end excluded), the end key occupied, a key in
+  /// both occupied, each key updated once; rays longer than max_range (if > 0) are cut
+  /// there and only clear. Non-finite points and points outside the key range are dropped.
+  template <typename T>
+  InsertStats insertPointCloud(const T* xyz, std::size_t n, const double origin[3],
+                               double max_range, bool discretize, UpdateModel update);
+
+  /// A depth image (h x w, row-major) in the optical frame (z forward, x right, y down);
+  /// depth = value / depth_scale metres. 0, NaN and depth < min_range give no
+  /// information; depth > max_range clears the pixel's ray up to depth max_range.
+  template <typename T>
+  InsertStats insertDepthImage(const T* depth, std::size_t height, std::size_t width,
+                               double depth_scale, double fx, double fy, double cx, double cy,
+                               const Pose& pose, double min_range, double max_range,
+                               std::size_t stride, bool discretize, UpdateModel update);
+
+  /// A 2D laser scan in the laser frame (x forward, y left, beams in the x-y plane).
+  /// NaN, 0, negative and < min_range give no information; >= max_range (and +inf) is
+  /// a beam without return that clears up to max_range.
+  template <typename T>
+  InsertStats insertScan(const T* ranges, const double* angles, std::size_t n, const Pose& pose,
+                         double min_range, double max_range, UpdateModel update);
+
+  /// Adds `log_odds` to (or with `set`, sets) the finest voxel at each point, clamped.
+  std::size_t updateVoxels(const double* xyz, std::size_t n, const float* log_odds, bool set);
+
+  // -- queries (n points, row-major n x 3)
+  void occupancy(const double* xyz, std::size_t n, double* out_probability) const;
+  void logOdds(const double* xyz, std::size_t n, float* out_log_odds) const;
+  void classify(const double* xyz, std::size_t n, std::int8_t* out_state) const;
+  void castRays(const double* origins, const double* directions, std::size_t n, double max_range,
+                bool ignore_unknown, std::uint8_t* out_hit, double* out_end) const;
+  Leaves leaves(LeafFilter filter, bool expand) const;
+  bool bounds(double out_min[3], double out_max[3]) const;
+  TreeStats stats() const;
+  void clear();
+
+  // -- files: the exact bytes OctoMap writes, without changing this map
+  std::string binaryBytes() const;  ///< .bt: writeBinary on a copy (max-likelihood, pruned)
+  std::string fullBytes() const;    ///< .ot: write() with log-odds
+  /// Reads .bt or .ot bytes (recognised by their first line) after validating them.
+  static std::unique_ptr<OccupancyMap> fromBytes(const std::string& data, const SensorModel& model,
+                                                 int threads);
+
+  const octomap::OcTree& tree() const { return *tree_; }
+
+ private:
+  struct Ray {
+    octomap::point3d end;
+    bool hit;
+  };
+  struct KeyStats {
+    std::size_t free_voxels, occupied_voxels;
+  };
+
+  explicit OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const SensorModel& model,
+                        int threads);
+  void applyModel();
+  bool inKeyRange(const octomap::point3d& p) const;
+  bool rayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
+  void discretizeRays(std::vector<Ray>& rays) const;
+  KeyStats integrate(const octomap::point3d& origin, const std::vector<Ray>& rays,
+                     UpdateModel update);
+
+  std::unique_ptr<octomap::OcTree> tree_;
+  SensorModel model_;
+  int threads_;
+  mutable std::shared_mutex mutex_;
+};
+
+/// Checks a sensor model; throws InvalidArgument naming the bad parameter.
+void validateModel(const SensorModel& model);
+
+/// Parses and validates .bt or .ot bytes into a tree carrying `model`'s parameters (the
+/// clamping bounds give .bt leaves their values); throws InvalidTreeData on any defect.
+std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const SensorModel& model);
+
+}  // namespace octofuse

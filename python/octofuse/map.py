@@ -1,0 +1,408 @@
+"""The occupancy map: one OctoMap octree fed by point clouds, depth images and laser scans."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from octofuse import _core
+from octofuse._files import write_bytes_atomic
+from octofuse._validate import as_points, as_pose, as_vector3, check_positive, check_probability
+from octofuse.sensors import DepthCamera, LaserScanner
+
+FORMATS = ("bt", "ot")
+
+
+class MapFileError(ValueError):
+    """A tree file that cannot be read: missing, truncated, corrupt or not an octree."""
+
+
+@dataclass(frozen=True)
+class InsertResult:
+    """What one insertion did; each input point, pixel or beam is counted in exactly one of
+    ``hits``, ``free_rays``, ``no_information`` and ``dropped``."""
+
+    hits: int  #: rays that marked their end voxel occupied
+    free_rays: int  #: rays beyond max range (or without return) that only cleared space
+    no_information: int  #: pixels/beams ignored by the range rules (0, NaN, below min range)
+    dropped: int  #: non-finite points, points outside the key range, rays too long to trace
+    free_voxels: int  #: distinct voxels updated as free
+    occupied_voxels: int  #: distinct voxels updated as occupied
+
+
+@dataclass(frozen=True)
+class MapStats:
+    resolution: float
+    nodes: int
+    leaves: int
+    occupied_leaves: int
+    free_leaves: int
+    memory_bytes: int
+    occupied_volume: float  #: m^3
+    free_volume: float  #: m^3
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _format_of(path: Path, format: Optional[str]) -> str:
+    fmt = (format or path.suffix.lstrip(".")).lower()
+    if fmt not in FORMATS:
+        raise ValueError(f"{path}: unknown map format {fmt!r}; use .bt or .ot")
+    return fmt
+
+
+class OccupancyMap:
+    """A probabilistic 3D occupancy map (an OctoMap ``OcTree``) with binary Bayes log-odds
+    updates ``L(n|z1:t) = L(n|z1:t-1) + L(n|zt)``, clamped to ``[clamp_min, clamp_max]``.
+
+    Args:
+        resolution: edge of the finest voxel, metres.
+        prob_hit, prob_miss: the default inverse sensor model (probabilities); each insert
+            may override them with its sensor's own.
+        clamp_min, clamp_max: clamping bounds (probabilities).
+        occupancy_threshold: a voxel with a probability at or above it is occupied.
+        threads: threads used to trace rays (0: all cores). The tree does not depend on it.
+
+    Every method is safe to call from several Python threads; long calls release the GIL.
+    """
+
+    def __init__(self, resolution: float, *, prob_hit: float = 0.7, prob_miss: float = 0.4,
+                 clamp_min: float = 0.1192, clamp_max: float = 0.971,
+                 occupancy_threshold: float = 0.5, threads: int = 0) -> None:
+        check_positive("resolution", resolution)
+        for name, value in (("prob_hit", prob_hit), ("prob_miss", prob_miss),
+                            ("clamp_min", clamp_min), ("clamp_max", clamp_max),
+                            ("occupancy_threshold", occupancy_threshold)):
+            check_probability(name, value)
+        self._model = dict(prob_hit=float(prob_hit), prob_miss=float(prob_miss),
+                           clamp_min=float(clamp_min), clamp_max=float(clamp_max),
+                           occupancy_threshold=float(occupancy_threshold))
+        self._map = _core._OccupancyMap(float(resolution), threads=_check_threads(threads),
+                                        **self._model)
+
+    # -- model -------------------------------------------------------------------------
+    @property
+    def resolution(self) -> float:
+        return self._map.resolution
+
+    @property
+    def prob_hit(self) -> float:
+        return self._model["prob_hit"]
+
+    @property
+    def prob_miss(self) -> float:
+        return self._model["prob_miss"]
+
+    @property
+    def clamp_min(self) -> float:
+        return self._model["clamp_min"]
+
+    @property
+    def clamp_max(self) -> float:
+        return self._model["clamp_max"]
+
+    @property
+    def occupancy_threshold(self) -> float:
+        return self._model["occupancy_threshold"]
+
+    @property
+    def model(self) -> dict:
+        """The map's sensor model and thresholds, as keyword arguments of the constructor."""
+        return dict(self._model)
+
+    @property
+    def threads(self) -> int:
+        return self._map.threads
+
+    @threads.setter
+    def threads(self, value: int) -> None:
+        self._map.threads = _check_threads(value)
+
+    def __repr__(self) -> str:
+        m = self._model
+        return (f"OccupancyMap(resolution={self.resolution}, prob_hit={m['prob_hit']}, "
+                f"prob_miss={m['prob_miss']}, clamp_min={m['clamp_min']}, "
+                f"clamp_max={m['clamp_max']}, occupancy_threshold={m['occupancy_threshold']}, "
+                f"nodes={self._map.stats()['nodes']})")
+
+    # -- insertion -----------------------------------------------------------------------
+    def insert_point_cloud(self, points, origin, *, max_range: Optional[float] = None,
+                           discretize: bool = False, prob_hit: Optional[float] = None,
+                           prob_miss: Optional[float] = None) -> InsertResult:
+        """Inserts world-frame points (N, 3) seen from ``origin`` as one scan, exactly like
+        OctoMap's ``insertPointCloud(cloud, origin, max_range, false, discretize)``.
+
+        Free space is cleared along each ray (end voxel excluded), end voxels become
+        occupied, a voxel in both is occupied, every voxel is updated once. Rays longer
+        than ``max_range`` (metres, Euclidean; None: unlimited) are cut there and only
+        clear. Non-finite points and points outside the key range (±2^15·resolution) are
+        dropped and counted in ``InsertResult.dropped``, never passed to OctoMap.
+        """
+        pts = as_points(points, "points", keep_float32=True)
+        o = as_vector3(origin, "origin")
+        max_range = _optional_range("max_range", max_range)
+        hit, miss = _optional_model(prob_hit, prob_miss)
+        return InsertResult(**self._map.insert_point_cloud(pts, o, max_range, bool(discretize),
+                                                           hit, miss))
+
+    def insert_depth_image(self, depth, fx: Optional[float] = None, fy: Optional[float] = None,
+                           cx: Optional[float] = None, cy: Optional[float] = None, *, pose,
+                           camera: Optional[DepthCamera] = None,
+                           min_range: Optional[float] = None, max_range: Optional[float] = None,
+                           depth_scale: Optional[float] = None, stride: int = 1,
+                           discretize: bool = False, prob_hit: Optional[float] = None,
+                           prob_miss: Optional[float] = None) -> InsertResult:
+        """Inserts one depth image (H, W) as one update.
+
+        ``depth`` is float metres, or integers with ``depth_scale`` units per metre (uint16
+        images: TUM 5000, most others 1000). ``pose`` is the 4x4 world-from-camera transform
+        of the optical frame (z forward, x right, y down). Intrinsics, ranges, depth scale and
+        the hit/miss model come from ``camera`` unless given explicitly. 0, NaN and depths
+        below ``min_range`` give no information; depths beyond ``max_range`` clear the
+        pixel's ray up to depth ``max_range`` and mark nothing. ``stride`` takes every
+        stride-th pixel in both directions.
+        """
+        d = np.asarray(depth)
+        if d.ndim != 2:
+            raise ValueError(f"depth image has shape {d.shape}, expected (H, W)")
+        if d.dtype.kind not in "fiu":
+            raise ValueError(f"depth image has dtype {d.dtype}, expected float or integer")
+        if camera is not None:
+            fx = camera.fx if fx is None else fx
+            fy = camera.fy if fy is None else fy
+            cx = camera.cx if cx is None else cx
+            cy = camera.cy if cy is None else cy
+            min_range = camera.min_range if min_range is None else min_range
+            max_range = camera.max_range if max_range is None else max_range
+            prob_hit = camera.prob_hit if prob_hit is None else prob_hit
+            prob_miss = camera.prob_miss if prob_miss is None else prob_miss
+            if depth_scale is None and d.dtype.kind in "iu":
+                depth_scale = camera.depth_scale
+            if (d.shape[1], d.shape[0]) != (camera.width, camera.height) and stride == 1:
+                raise ValueError(f"depth image has shape {d.shape}, but camera {camera.name!r} "
+                                 f"is {camera.height}x{camera.width}")
+        for name, value in (("fx", fx), ("fy", fy), ("cx", cx), ("cy", cy),
+                            ("min_range", min_range), ("max_range", max_range)):
+            if value is None:
+                raise ValueError(f"{name} is required (or pass camera=)")
+        if d.dtype.kind in "iu":
+            if depth_scale is None:
+                raise ValueError(f"depth_scale is required for {d.dtype} depth images "
+                                 "(units per metre: TUM 5000, most others 1000)")
+            if d.dtype != np.uint16:
+                d = d.astype(np.float64)
+        elif depth_scale is None:
+            depth_scale = 1.0
+        check_positive("depth_scale", depth_scale)
+        if int(stride) != stride or stride < 1:
+            raise ValueError(f"stride must be an integer >= 1, got {stride}")
+        hit, miss = _optional_model(prob_hit, prob_miss)
+        return InsertResult(**self._map.insert_depth_image(
+            d, float(depth_scale), float(fx), float(fy), float(cx), float(cy), as_pose(pose),
+            float(min_range), float(max_range), int(stride), bool(discretize), hit, miss))
+
+    def insert_scan(self, ranges, angle_min: Optional[float] = None,
+                    angle_increment: Optional[float] = None, *, pose,
+                    scanner: Optional[LaserScanner] = None, angles=None,
+                    min_range: Optional[float] = None, max_range: Optional[float] = None,
+                    prob_hit: Optional[float] = None,
+                    prob_miss: Optional[float] = None) -> InsertResult:
+        """Inserts one 2D laser scan (ranges in metres) as one update.
+
+        Beam ``i`` points at ``angles[i]`` or ``angle_min + i * angle_increment`` radians,
+        counter-clockwise from +x in the laser frame (x forward, y left, z up); ``pose`` is
+        the 4x4 world-from-laser transform. Geometry, ranges and the hit/miss model come
+        from ``scanner`` unless given explicitly. NaN, 0, negative values and ranges below
+        ``min_range`` give no information; +inf and ranges >= ``max_range`` are beams
+        without return, which clear up to ``max_range`` and mark nothing.
+        """
+        r = np.asarray(ranges)
+        if r.ndim != 1:
+            raise ValueError(f"ranges has shape {r.shape}, expected (N,)")
+        if r.dtype.kind != "f":
+            raise ValueError(f"ranges has dtype {r.dtype}, expected float metres "
+                             "(convert integer millimetres first)")
+        if scanner is not None:
+            if angles is None and angle_min is None:
+                angle_min, angle_increment = scanner.angle_min, scanner.angle_increment
+            min_range = scanner.min_range if min_range is None else min_range
+            max_range = scanner.max_range if max_range is None else max_range
+            prob_hit = scanner.prob_hit if prob_hit is None else prob_hit
+            prob_miss = scanner.prob_miss if prob_miss is None else prob_miss
+        if angles is None:
+            if angle_min is None or angle_increment is None:
+                raise ValueError("give angle_min and angle_increment, angles, or scanner=")
+            angles = float(angle_min) + np.arange(r.shape[0]) * float(angle_increment)
+        a = np.asarray(angles, dtype=np.float64)
+        if a.shape != r.shape:
+            raise ValueError(f"angles has shape {a.shape}, but ranges has {r.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("angles must be finite")
+        for name, value in (("min_range", min_range), ("max_range", max_range)):
+            if value is None:
+                raise ValueError(f"{name} is required (or pass scanner=)")
+        hit, miss = _optional_model(prob_hit, prob_miss)
+        return InsertResult(**self._map.insert_scan(
+            np.ascontiguousarray(r, dtype=np.float32 if r.dtype == np.float32 else np.float64),
+            a, as_pose(pose), float(min_range), float(max_range), hit, miss))
+
+    def update_voxels(self, points, log_odds) -> int:
+        """Adds log-odds to the finest voxel holding each point (clamped), like OctoMap's
+        ``updateNode``; returns how many points were inside the key range."""
+        pts = as_points(points)
+        lo = np.broadcast_to(np.asarray(log_odds, dtype=np.float32), (pts.shape[0],))
+        return self._map.update_voxels(pts, np.ascontiguousarray(lo), False)
+
+    def set_voxels(self, points, log_odds) -> int:
+        """Sets the log-odds of the finest voxel holding each point (clamped), like
+        OctoMap's ``setNodeValue``; returns how many points were inside the key range."""
+        pts = as_points(points)
+        lo = np.broadcast_to(np.asarray(log_odds, dtype=np.float32), (pts.shape[0],))
+        return self._map.update_voxels(pts, np.ascontiguousarray(lo), True)
+
+    def clear(self) -> None:
+        """Removes every node."""
+        self._map.clear()
+
+    # -- queries -------------------------------------------------------------------------
+    def occupancy(self, points) -> np.ndarray:
+        """Occupancy probability at each point (N,), NaN where unknown."""
+        return self._map.occupancy(as_points(points))
+
+    def log_odds(self, points) -> np.ndarray:
+        """Log-odds at each point (N,) float32, NaN where unknown."""
+        return self._map.log_odds(as_points(points))
+
+    def classify(self, points) -> np.ndarray:
+        """State at each point (N,) int8: -1 unknown, 0 free, 1 occupied."""
+        return self._map.classify(as_points(points))
+
+    def cast_ray(self, origins, directions, max_range: Optional[float] = None,
+                 ignore_unknown: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Casts rays (OctoMap's ``castRay``) in batch; origins may be one (3,) point.
+
+        Returns ``(hit, end)``: ``hit[i]`` is True where ray i reached an occupied voxel,
+        whose centre is ``end[i]``; elsewhere ``end[i]`` is where the ray stopped (an unknown
+        voxel, unless ``ignore_unknown``, or ``max_range``). Rays with a zero or non-finite
+        direction or origin miss.
+        """
+        d = as_points(directions, "directions")
+        o = np.asarray(origins)
+        if o.ndim == 1:
+            o = np.broadcast_to(as_vector3(o, "origins"), d.shape)
+        o = as_points(o, "origins")
+        if o.shape != d.shape:
+            raise ValueError(f"origins has shape {o.shape}, directions {d.shape}")
+        mr = -1.0 if max_range is None else check_positive("max_range", max_range)
+        return self._map.cast_rays(o, d, mr, bool(ignore_unknown))
+
+    def leaves(self, which: str = "all", expand: bool = False):
+        """Leaf voxels: ``(centers (N,3), sizes (N,), log_odds (N,))``.
+
+        ``which`` is "all", "occupied" or "free"; ``expand`` splits pruned leaves into
+        voxels of the finest resolution.
+        """
+        filters = {"all": 0, "occupied": 1, "free": 2}
+        if which not in filters:
+            raise ValueError(f"which must be one of {list(filters)}, got {which!r}")
+        return self._map.leaves(filters[which], bool(expand))
+
+    def occupied_voxels(self, expand: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (N,3) and sizes (N,) of occupied leaves."""
+        centers, sizes, _ = self.leaves("occupied", expand)
+        return centers, sizes
+
+    def free_voxels(self, expand: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (N,3) and sizes (N,) of free leaves."""
+        centers, sizes, _ = self.leaves("free", expand)
+        return centers, sizes
+
+    @property
+    def bounds(self) -> Optional[tuple[np.ndarray, np.ndarray]]:
+        """Metric (min, max) corners of the known space, or None for an empty map."""
+        b = self._map.bounds()
+        return None if b is None else (np.array(b[0]), np.array(b[1]))
+
+    @property
+    def stats(self) -> MapStats:
+        """Node and leaf counts, memory (OctoMap's ``memoryUsage``) and known volumes."""
+        return MapStats(**self._map.stats())
+
+    def __len__(self) -> int:
+        """Number of nodes of the tree."""
+        return self._map.stats()["nodes"]
+
+    # -- files ---------------------------------------------------------------------------
+    def to_bytes(self, format: str = "bt") -> bytes:
+        """The bytes of a ``.bt`` (what OctoMap's ``writeBinary`` writes: max-likelihood,
+        pruned) or ``.ot`` file (OctoMap's ``write``: log-odds). The map is not changed."""
+        fmt = format.lower().lstrip(".")
+        if fmt == "bt":
+            return self._map.binary_bytes()
+        if fmt == "ot":
+            return self._map.full_bytes()
+        raise ValueError(f"unknown map format {format!r}; use 'bt' or 'ot'")
+
+    def save(self, path: str | os.PathLike, format: Optional[str] = None) -> Path:
+        """Writes the map atomically to ``path`` (.bt or .ot, from the suffix unless
+        ``format`` says). A failed save leaves an existing file intact."""
+        p = Path(path)
+        return write_bytes_atomic(p, self.to_bytes(_format_of(p, format)))
+
+    @classmethod
+    def from_bytes(cls, data: bytes, *, threads: int = 0, **model) -> "OccupancyMap":
+        """A map from ``.bt`` or ``.ot`` bytes (recognised by their first line). The file
+        holds the resolution; the sensor model is OctoMap's default unless given."""
+        params = dict(prob_hit=0.7, prob_miss=0.4, clamp_min=0.1192, clamp_max=0.971,
+                      occupancy_threshold=0.5)
+        unknown = set(model) - set(params)
+        if unknown:
+            raise TypeError(f"unknown model parameters: {sorted(unknown)}")
+        params.update({k: check_probability(k, v) for k, v in model.items()})
+        self = cls.__new__(cls)
+        self._model = params
+        self._map = _core._OccupancyMap.from_bytes(bytes(data), threads=_check_threads(threads),
+                                                   **params)
+        return self
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, *, threads: int = 0, **model) -> "OccupancyMap":
+        """Reads a ``.bt`` or ``.ot`` file; raises MapFileError naming the file if it is
+        truncated, corrupt or not an OctoMap tree."""
+        p = Path(path)
+        if not p.exists():
+            raise FileNotFoundError(f"{p}: no such map file")
+        if p.is_dir():
+            raise MapFileError(f"{p}: is a folder, not a map file")
+        data = p.read_bytes()
+        try:
+            return cls.from_bytes(data, threads=threads, **model)
+        except _core.InvalidTreeData as e:
+            raise MapFileError(f"{p}: {e}") from None
+
+    def copy(self) -> "OccupancyMap":
+        """An independent copy with the same log-odds and model."""
+        return OccupancyMap.from_bytes(self.to_bytes("ot"), threads=self.threads, **self._model)
+
+
+def _check_threads(threads: int) -> int:
+    if int(threads) != threads or threads < 0:
+        raise ValueError(f"threads must be an integer >= 0 (0: all cores), got {threads}")
+    return int(threads)
+
+
+def _optional_range(name: str, value: Optional[float]) -> float:
+    if value is None:
+        return -1.0
+    return check_positive(name, value)
+
+
+def _optional_model(prob_hit: Optional[float], prob_miss: Optional[float]):
+    hit = None if prob_hit is None else check_probability("prob_hit", prob_hit)
+    miss = None if prob_miss is None else check_probability("prob_miss", prob_miss)
+    return hit, miss

@@ -1,0 +1,240 @@
+"""Sensor models: depth cameras, 2D laser scanners, and rigs that carry them.
+
+Figures are those of ``DESIGN.md`` §4; every field can be overridden with
+:meth:`DepthCamera.replace` / :meth:`LaserScanner.replace`. Units: metres, radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Union
+
+import numpy as np
+
+from octofuse._validate import as_pose, check_probability
+
+
+@dataclass(frozen=True)
+class DepthCamera:
+    """A pinhole depth camera in the optical frame (z forward, x right, y down).
+
+    ``min_range``/``max_range`` bound the measured depth (z), as the sensor reports it.
+    Depth noise is ``sigma_z = noise_k * z**2`` (metres); ``depth_scale`` is the number of
+    uint16 units per metre in the sensor's images (1000 for most, 5000 for TUM).
+    """
+
+    name: str
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    min_range: float
+    max_range: float
+    depth_scale: float = 1000.0
+    noise_k: float = 1.6e-3
+    prob_hit: float = 0.7
+    prob_miss: float = 0.4
+
+    def __post_init__(self) -> None:
+        if self.width < 1 or self.height < 1:
+            raise ValueError(f"{self.name}: width and height must be >= 1")
+        for attr in ("fx", "fy", "depth_scale"):
+            value = getattr(self, attr)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{self.name}: {attr} must be finite and > 0, got {value}")
+        if not (0 <= self.min_range < self.max_range and math.isfinite(self.max_range)):
+            raise ValueError(
+                f"{self.name}: need 0 <= min_range < max_range, got {self.min_range}, {self.max_range}"
+            )
+        if not (math.isfinite(self.noise_k) and self.noise_k >= 0):
+            raise ValueError(f"{self.name}: noise_k must be finite and >= 0")
+        check_probability("prob_hit", self.prob_hit)
+        check_probability("prob_miss", self.prob_miss)
+
+    @property
+    def horizontal_fov_deg(self) -> float:
+        """Horizontal field of view across the whole image, degrees."""
+        return math.degrees(
+            math.atan((self.cx + 0.5) / self.fx) + math.atan((self.width - 0.5 - self.cx) / self.fx)
+        )
+
+    @property
+    def vertical_fov_deg(self) -> float:
+        """Vertical field of view across the whole image, degrees."""
+        return math.degrees(
+            math.atan((self.cy + 0.5) / self.fy) + math.atan((self.height - 0.5 - self.cy) / self.fy)
+        )
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        """The 3x3 camera matrix K."""
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], dtype=float)
+
+    def depth_sigma(self, depth: np.ndarray | float) -> np.ndarray | float:
+        """Standard deviation of a depth measurement at ``depth`` metres."""
+        return self.noise_k * np.square(depth)
+
+    def replace(self, **changes) -> "DepthCamera":
+        """A copy with the given fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class LaserScanner:
+    """A 2D laser range finder in the laser frame (x forward, y left, z up).
+
+    Beam ``i`` points at ``angle_min + i * angle_increment``, counter-clockwise from +x.
+    Range noise: ``sigma = max(noise_floor, noise_fraction * r)``.
+    """
+
+    name: str
+    beams: int
+    angle_min: float
+    angle_increment: float
+    min_range: float
+    max_range: float
+    noise_fraction: float = 0.0
+    noise_floor: float = 0.0
+    prob_hit: float = 0.7
+    prob_miss: float = 0.4
+
+    def __post_init__(self) -> None:
+        if self.beams < 1:
+            raise ValueError(f"{self.name}: beams must be >= 1")
+        if not (math.isfinite(self.angle_increment) and self.angle_increment > 0):
+            raise ValueError(f"{self.name}: angle_increment must be finite and > 0")
+        if not (0 <= self.min_range < self.max_range and math.isfinite(self.max_range)):
+            raise ValueError(
+                f"{self.name}: need 0 <= min_range < max_range, got {self.min_range}, {self.max_range}"
+            )
+        check_probability("prob_hit", self.prob_hit)
+        check_probability("prob_miss", self.prob_miss)
+
+    @property
+    def angles(self) -> np.ndarray:
+        """Beam angles, radians."""
+        return self.angle_min + np.arange(self.beams) * self.angle_increment
+
+    @property
+    def fov_deg(self) -> float:
+        """Angle between the first and the last beam, degrees."""
+        return math.degrees((self.beams - 1) * self.angle_increment)
+
+    def range_sigma(self, ranges: np.ndarray | float) -> np.ndarray | float:
+        """Standard deviation of a range reading, metres."""
+        return np.maximum(self.noise_floor, self.noise_fraction * np.asarray(ranges))
+
+    def replace(self, **changes) -> "LaserScanner":
+        """A copy with the given fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+Sensor = Union[DepthCamera, LaserScanner]
+
+
+def _camera_for_fov(name: str, hfov_deg: float, vfov_deg: float, **kw) -> DepthCamera:
+    fx = 320.0 / math.tan(math.radians(hfov_deg) / 2)
+    fy = 240.0 / math.tan(math.radians(vfov_deg) / 2)
+    return DepthCamera(name, 640, 480, fx, fy, 319.5, 239.5, **kw)
+
+
+# The Kinect's depth (IR) camera: 57.8 x 45 degrees, so fx = fy ~ 580 px. (525 px is the
+# calibration of the colour camera that depth is often registered to; the TUM presets
+# below carry their own registered calibrations.)
+KINECT_V1 = _camera_for_fov("kinect_v1", 57.8, 45.0, min_range=0.6, max_range=4.0)
+XTION_PRO_LIVE = _camera_for_fov("xtion_pro_live", 58.0, 45.0, min_range=0.8, max_range=3.5)
+# The Xtion paper's inverse sensor model.
+XTION_PAPER_MODEL = {"prob_hit": 0.95, "prob_miss": 0.40}
+
+# TUM RGB-D benchmark calibrations (depth registered to colour), depth scale 5000.
+# Valid depth in the fr1 captures starts at about 0.57 m, hence min_range 0.5.
+TUM_FREIBURG1 = DepthCamera("tum_freiburg1", 640, 480, 517.3, 516.5, 318.6, 255.3,
+                            min_range=0.5, max_range=4.0, depth_scale=5000.0)
+TUM_FREIBURG2 = DepthCamera("tum_freiburg2", 640, 480, 520.9, 521.0, 325.1, 249.7,
+                            min_range=0.5, max_range=4.0, depth_scale=5000.0)
+TUM_FREIBURG3 = DepthCamera("tum_freiburg3", 640, 480, 535.4, 539.2, 320.1, 247.6,
+                            min_range=0.5, max_range=4.0, depth_scale=5000.0)
+
+# URG-04LX: 1024 steps per turn (0.352 deg), 682 beams centred on +x (240 deg).
+_URG_STEP = 2 * math.pi / 1024
+URG_04LX = LaserScanner("urg_04lx", 682, -340.5 * _URG_STEP, _URG_STEP, min_range=0.06,
+                        max_range=4.0, noise_fraction=0.03, noise_floor=0.03)
+UTM_30LX = LaserScanner("utm_30lx", 1081, math.radians(-135.0), math.radians(0.25),
+                        min_range=0.1, max_range=30.0, noise_fraction=0.0, noise_floor=0.03)
+
+PRESETS: dict[str, Sensor] = {
+    s.name: s
+    for s in (KINECT_V1, XTION_PRO_LIVE, TUM_FREIBURG1, TUM_FREIBURG2, TUM_FREIBURG3, URG_04LX,
+              UTM_30LX)
+}
+
+
+def preset(name: str) -> Sensor:
+    """The preset sensor called ``name`` (see ``PRESETS``)."""
+    key = name.lower().replace("-", "_")
+    aliases = {"kinect": "kinect_v1", "xtion": "xtion_pro_live", "urg04lx": "urg_04lx",
+               "utm30lx": "utm_30lx", "tum_fr1": "tum_freiburg1", "tum_fr2": "tum_freiburg2",
+               "tum_fr3": "tum_freiburg3"}
+    key = aliases.get(key, key)
+    if key not in PRESETS:
+        raise ValueError(f"unknown sensor {name!r}; known: {', '.join(sorted(PRESETS))}")
+    return PRESETS[key]
+
+
+# Rotation taking optical-frame vectors (z forward, x right, y down) to a body frame
+# (x forward, y left, z up).
+BODY_FROM_OPTICAL = np.array(
+    [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)
+
+
+def mount(x: float = 0.0, y: float = 0.0, z: float = 0.0, yaw: float = 0.0,
+          optical: bool = False) -> np.ndarray:
+    """A body-from-sensor transform: a translation and a yaw (radians) about body z.
+
+    With ``optical=True`` the sensor's frame is an optical camera frame looking along the
+    mount's +x.
+    """
+    c, s = math.cos(yaw), math.sin(yaw)
+    t = np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, z], [0, 0, 0, 1]], dtype=float)
+    return t @ BODY_FROM_OPTICAL if optical else t
+
+
+@dataclass
+class Rig:
+    """Sensors fixed on one body. ``mounts[name]`` is the body-from-sensor transform."""
+
+    sensors: dict[str, Sensor]
+    mounts: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in self.sensors:
+            if name not in self.mounts:
+                raise ValueError(f"rig sensor {name!r} has no mount")
+            self.mounts[name] = as_pose(self.mounts[name], f"mount of {name!r}")
+
+    def pose_of(self, name: str, body_pose: np.ndarray) -> np.ndarray:
+        """World-from-sensor pose of sensor ``name`` for a world-from-body pose."""
+        if name not in self.sensors:
+            raise KeyError(f"rig has no sensor {name!r}; it has {', '.join(self.sensors)}")
+        return as_pose(body_pose, "body_pose") @ self.mounts[name]
+
+    def poses(self, body_pose: np.ndarray) -> Mapping[str, np.ndarray]:
+        """World-from-sensor poses of every sensor."""
+        return {name: self.pose_of(name, body_pose) for name in self.sensors}
+
+
+def kinect_laser_rig(camera: DepthCamera = KINECT_V1, laser: LaserScanner = URG_04LX,
+                     camera_height: float = 0.30, laser_above_camera: float = 0.06) -> Rig:
+    """The Kinect paper's rig: a laser scanner on top of the camera, both facing +x."""
+    return Rig(
+        sensors={"camera": camera, "laser": laser},
+        mounts={
+            "camera": mount(z=camera_height, optical=True),
+            "laser": mount(z=camera_height + laser_above_camera),
+        },
+    )

@@ -1,0 +1,47 @@
+"""octofuse's trees are byte-identical to native OctoMap's insertPointCloud."""
+
+import numpy as np
+import pytest
+
+from conftest import room_cloud
+from octofuse import OccupancyMap
+
+
+@pytest.mark.parametrize("resolution", [0.05, 0.1, 0.2])
+@pytest.mark.parametrize("discretize", [False, True])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_one_cloud_matches_native_bytes(native_reference, resolution, discretize, threads):
+    points = room_cloud(20000, seed=1)
+    origin = (0.013, -0.021, 1.007)
+    bt, ot = native_reference([(points, origin)], resolution, discretize=discretize)
+    m = OccupancyMap(resolution, threads=threads)
+    m.insert_point_cloud(points, origin, discretize=discretize)
+    assert m.to_bytes("ot") == ot
+    assert m.to_bytes("bt") == bt
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_mapping_run_with_max_range_matches_native(native_reference, threads):
+    rng = np.random.default_rng(7)
+    frames = []
+    for i in range(4):
+        origin = np.array([0.3 * i - 0.4, 0.2 * i - 0.3, 1.0]) + rng.normal(scale=0.01, size=3)
+        frames.append((room_cloud(8000, seed=10 + i, origin=origin), origin))
+    bt, ot = native_reference(frames, 0.1, max_range=2.5)
+    m = OccupancyMap(0.1, threads=threads)
+    for points, origin in frames:
+        m.insert_point_cloud(points.astype(np.float32), origin, max_range=2.5)
+    assert m.to_bytes("ot") == ot
+    assert m.to_bytes("bt") == bt
+
+
+def test_per_call_sensor_model_matches_native(native_reference):
+    points = room_cloud(5000, seed=3)
+    frames = [(points, (0, 0, 1)), (points[::-1], (0.1, 0, 1))]
+    bt, ot = native_reference(frames, 0.1, prob_hit=0.95, prob_miss=0.4)
+    m = OccupancyMap(0.1)
+    for p, o in frames:
+        m.insert_point_cloud(p, o, prob_hit=0.95, prob_miss=0.4)
+    assert m.to_bytes("ot") == ot
+    # the override lasts one call only: the map's own model is unchanged
+    assert m.prob_hit == 0.7
