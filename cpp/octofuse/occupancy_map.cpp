@@ -133,11 +133,11 @@ bool OccupancyMap::inKeyRange(const point3d& p) const {
 }
 
 bool OccupancyMap::rayFits(const point3d& origin, const point3d& end) const {
-  OcTreeKey a, b;
-  if (!tree_->coordToKeyChecked(origin, a) || !tree_->coordToKeyChecked(end, b)) return false;
-  long steps = 0;
-  for (int i = 0; i < 3; ++i) steps += std::labs(static_cast<long>(a[i]) - static_cast<long>(b[i]));
-  return steps < kMaxRayKeys;
+  // A ray visits at most |dx| + |dy| + |dz| (in voxels) + 1 keys; keep a margin of 4.
+  const point3d d = end - origin;
+  const double steps =
+      (std::abs(d.x()) + std::abs(d.y()) + std::abs(d.z())) / tree_->getResolution() + 4.0;
+  return steps < static_cast<double>(kMaxRayKeys);
 }
 
 // OctoMap's computeDiscreteUpdate: one ray per end voxel (first seen), ending at its centre.
@@ -224,16 +224,20 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
   InsertStats stats;
   std::vector<Ray> rays;
   rays.reserve(n);
+  KeySet end_keys;  // discretize: one ray per end voxel, to its centre (computeDiscreteUpdate)
   for (std::size_t i = 0; i < n; ++i) {
     const point3d p(static_cast<float>(xyz[3 * i]), static_cast<float>(xyz[3 * i + 1]),
                     static_cast<float>(xyz[3 * i + 2]));
-    if (!finite(p) || !inKeyRange(p)) {
+    OcTreeKey key;
+    if (!finite(p) || !tree_->coordToKeyChecked(p, key)) {
       ++stats.dropped;
       continue;
     }
-    rays.push_back(Ray{p, true});
+    if (!discretize)
+      rays.push_back(Ray{p, true});
+    else if (end_keys.insert(key).second)
+      rays.push_back(Ray{tree_->keyToCoord(key), true});
   }
-  if (discretize) discretizeRays(rays);
 
   std::size_t kept = 0;
   for (Ray ray : rays) {
@@ -289,7 +293,12 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
       if (!hit) z = max_range;
       const double x = (static_cast<double>(u) - cx) * z / fx;
       const double y = (static_cast<double>(v) - cy) * z / fy;
-      rays.push_back(Ray{transform(pose, x, y, z), hit});
+      const point3d end = transform(pose, x, y, z);
+      if (!finite(end) || !inKeyRange(end)) {
+        ++stats.dropped;
+        continue;
+      }
+      rays.push_back(Ray{end, hit});
     }
   }
   if (discretize) discretizeRays(rays);
@@ -333,7 +342,7 @@ InsertStats OccupancyMap::insertScan(const T* ranges, const double* angles, std:
     const bool hit = r < max_range;  // +inf and >= max_range: no return
     if (!hit) r = max_range;
     const point3d end = transform(pose, r * std::cos(angles[i]), r * std::sin(angles[i]), 0.0);
-    if (!rayFits(origin, end)) {
+    if (!inKeyRange(end) || !rayFits(origin, end)) {
       ++stats.dropped;
       continue;
     }

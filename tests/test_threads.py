@@ -1,0 +1,45 @@
+"""Two Python threads sharing one map: inserts and queries are serialised, never corrupt."""
+
+import threading
+
+import numpy as np
+
+from conftest import room_cloud
+from octofuse import OccupancyMap
+
+
+def test_concurrent_inserts_equal_sequential_ones():
+    # disjoint rooms far apart, so the result cannot depend on the order of the scans
+    clouds = [(room_cloud(4000, seed=i) + [20.0 * i, 0, 0], (20.0 * i, 0, 1)) for i in range(4)]
+    shared = OccupancyMap(0.1)
+    errors = []
+
+    def work(items):
+        try:
+            for points, origin in items:
+                shared.insert_point_cloud(points, origin)
+                shared.occupancy(points[:100])
+                shared.to_bytes("bt")
+        except Exception as e:  # pragma: no cover - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=work, args=(clouds[i::2],)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    sequential = OccupancyMap(0.1)
+    for points, origin in clouds:
+        sequential.insert_point_cloud(points, origin)
+    assert shared.to_bytes("ot") == sequential.to_bytes("ot")
+
+
+def test_thread_count_does_not_change_the_tree():
+    points = room_cloud(10000, seed=4)
+    trees = []
+    for threads in (1, 2, 3):
+        m = OccupancyMap(0.1, threads=threads)
+        m.insert_point_cloud(points, (0, 0, 1), discretize=False)
+        trees.append(m.to_bytes("ot"))
+    assert trees[0] == trees[1] == trees[2]
