@@ -17,7 +17,9 @@ def write_atomic(path: str | os.PathLike, write: Callable[[Path], None]) -> Path
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise FileNotFoundError(f"{target}: folder {folder} does not exist")
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+    # keep the suffix: some writers choose the format by it
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}",
+                                    dir=folder)
     os.close(fd)
     tmp = Path(tmp_name)
     try:

@@ -1,0 +1,301 @@
+"""The ``octofuse`` command line: thin wrappers over the API.
+
+User errors (missing or corrupt files, bad option values) print one line
+``octofuse: error: ...`` and exit with code 2; outputs are written atomically at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from octofuse import __version__
+from octofuse.captures import CaptureError, DepthFrame, LaserScan, PointCloud
+from octofuse.map import MapFileError, OccupancyMap
+from octofuse.sensors import XTION_PAPER_MODEL
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """A user error: reported in one line, exit code 2."""
+
+
+def _probability(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"must lie in (0, 1), got {value}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
+    return value
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def sensor_model(text: str) -> tuple[float, float]:
+    """``HIT,MISS`` probabilities, or the name of a preset model (``xtion_paper``)."""
+    presets = {"xtion_paper": XTION_PAPER_MODEL, "octomap": {"prob_hit": 0.7, "prob_miss": 0.4}}
+    if text in presets:
+        return presets[text]["prob_hit"], presets[text]["prob_miss"]
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(
+            f"expected HIT,MISS or one of {', '.join(presets)}, got {text!r}")
+    return _probability(parts[0]), _probability(parts[1])
+
+
+def _add_model_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("sensor model (probabilities)")
+    g.add_argument("--hit", type=_probability, help="hit probability for every sensor")
+    g.add_argument("--miss", type=_probability, help="miss probability for every sensor")
+    g.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS",
+                   help="depth cameras' model (or 'xtion_paper': 0.95,0.40)")
+    g.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS",
+                   help="laser scanners' model")
+    g.add_argument("--clamp-min", type=_probability, default=0.1192)
+    g.add_argument("--clamp-max", type=_probability, default=0.971)
+    g.add_argument("--threshold", type=_probability, default=0.5, help="occupancy threshold")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="octofuse",
+        description="Fuse depth cameras and 2D lasers into one OctoMap occupancy octree.")
+    parser.add_argument("--version", action="version", version=f"octofuse {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    c = sub.add_parser("convert", help="captures and datasets -> one .bt/.ot tree",
+                       description="Insert every input (.npz captures, .ply clouds, TUM RGB-D "
+                                   "folders, Hokuyo .dat and CARMEN .log files) into one tree.")
+    c.add_argument("inputs", nargs="+", metavar="INPUT")
+    c.add_argument("-o", "--output", required=True, help="the tree to write (.bt or .ot)")
+    c.add_argument("-r", "--resolution", type=_positive, default=0.05, help="metres (0.05)")
+    c.add_argument("--max-range", type=_positive,
+                   help="cap every sensor's max range (metres); clouds: OctoMap's maxrange")
+    c.add_argument("--discretize", action="store_true", help="one ray per end voxel")
+    c.add_argument("--pixel-stride", type=_count, default=1, help="take every Nth pixel")
+    c.add_argument("--every", type=_count, default=1, help="take every Nth frame")
+    c.add_argument("--limit", type=_count, help="stop after N frames in all")
+    c.add_argument("--origin", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="sensor origin of .ply inputs without an .origin.txt sidecar")
+    c.add_argument("--threads", type=int, default=0, help="ray-tracing threads (0: all cores)")
+    c.add_argument("--progress", action="store_true", help="show progress even when piped")
+    c.add_argument("--json", action="store_true", help="print the summary as JSON")
+    _add_model_options(c)
+
+    i = sub.add_parser("info", help="statistics of a .bt/.ot tree")
+    i.add_argument("map")
+    i.add_argument("--json", action="store_true")
+
+    e = sub.add_parser("export", help="occupied (or free) voxel centres -> .ply")
+    e.add_argument("map")
+    e.add_argument("-o", "--output", required=True, help="the .ply to write")
+    e.add_argument("--free", action="store_true", help="export free voxels instead")
+    e.add_argument("--expand", action="store_true", help="split leaves into finest voxels")
+    return parser
+
+
+def _check_output(output: str, suffixes: Sequence[str], inputs: Sequence[str] = ()) -> Path:
+    out = Path(output)
+    if out.suffix.lower() not in suffixes:
+        raise UsageError(f"{out}: unknown output format {out.suffix or '(none)'!r}; "
+                         f"use {' or '.join(suffixes)}")
+    for name in inputs:
+        if Path(name).exists() and Path(name).resolve() == out.resolve():
+            raise UsageError(f"{out}: refusing to overwrite an input")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"{out}: cannot create its folder ({e.strerror})") from None
+    return out
+
+
+class Progress:
+    """A one-line progress report on stderr: frames done, total and frames per second."""
+
+    def __init__(self, total: Optional[int], enabled: bool) -> None:
+        self.total, self.enabled, self.start, self.done = total, enabled, time.perf_counter(), 0
+
+    def step(self, label: str) -> None:
+        self.done += 1
+        if not self.enabled:
+            return
+        fps = self.done / max(time.perf_counter() - self.start, 1e-9)
+        total = f"/{self.total}" if self.total else ""
+        sys.stderr.write(f"\r{label}: frame {self.done}{total}  {fps:6.1f} frames/s")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.done:
+            sys.stderr.write("\n")
+
+
+def map_summary(m: OccupancyMap) -> dict:
+    st = m.stats
+    bounds = m.bounds
+    return {
+        "resolution": st.resolution, "nodes": st.nodes, "leaves": st.leaves,
+        "occupied_leaves": st.occupied_leaves, "free_leaves": st.free_leaves,
+        "occupied_volume_m3": round(st.occupied_volume, 6),
+        "free_volume_m3": round(st.free_volume, 6), "memory_bytes": st.memory_bytes,
+        "bounds_min": None if bounds is None else [round(v, 6) for v in bounds[0].tolist()],
+        "bounds_max": None if bounds is None else [round(v, 6) for v in bounds[1].tolist()],
+    }
+
+
+def insert_capture(m: OccupancyMap, capture, args) -> "object":
+    """Inserts one capture with the convert options (ranges, models, strides)."""
+    hit_miss = {}
+    if isinstance(capture, DepthFrame) and args.camera_model:
+        hit_miss = dict(zip(("prob_hit", "prob_miss"), args.camera_model))
+    if isinstance(capture, LaserScan) and args.laser_model:
+        hit_miss = dict(zip(("prob_hit", "prob_miss"), args.laser_model))
+    if args.hit is not None:
+        hit_miss["prob_hit"] = args.hit
+    if args.miss is not None:
+        hit_miss["prob_miss"] = args.miss
+    if isinstance(capture, DepthFrame):
+        max_range = capture.camera.max_range
+        if args.max_range is not None:
+            max_range = min(max_range, args.max_range)
+        if max_range <= capture.camera.min_range:
+            raise UsageError(f"--max-range {args.max_range} is below the camera's min range")
+        return capture.insert_into(m, max_range=max_range, stride=args.pixel_stride,
+                                   discretize=args.discretize, **hit_miss)
+    if isinstance(capture, LaserScan):
+        max_range = capture.scanner.max_range
+        if args.max_range is not None:
+            max_range = min(max_range, args.max_range)
+        if max_range <= capture.scanner.min_range:
+            raise UsageError(f"--max-range {args.max_range} is below the laser's min range")
+        return capture.insert_into(m, max_range=max_range, **hit_miss)
+    assert isinstance(capture, PointCloud)
+    return capture.insert_into(m, max_range=args.max_range, discretize=args.discretize,
+                               **hit_miss)
+
+
+def cmd_convert(args) -> int:
+    from octofuse.inputs import count, open_input
+
+    out = _check_output(args.output, (".bt", ".ot"), args.inputs)
+    origin = np.array(args.origin) if args.origin else None
+    sources = [(name, open_input(name, origin)) for name in args.inputs]
+    total = sum(count(s) or 0 for _, s in sources) if all(count(s) for _, s in sources) else None
+    if total is not None:
+        total = -(-total // args.every) if args.every > 1 else total
+        total = min(total, args.limit) if args.limit else total
+    try:
+        m = OccupancyMap(args.resolution, clamp_min=args.clamp_min, clamp_max=args.clamp_max,
+                         occupancy_threshold=args.threshold, threads=args.threads)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    progress = Progress(total, args.progress or sys.stderr.isatty())
+    totals = {"frames": 0, "hits": 0, "free_rays": 0, "no_information": 0, "dropped": 0}
+    start = time.perf_counter()
+    frame_index = 0
+    for name, captures in sources:
+        for capture in captures:
+            frame_index += 1
+            if (frame_index - 1) % args.every:
+                continue
+            if args.limit and totals["frames"] >= args.limit:
+                break
+            try:
+                r = insert_capture(m, capture, args)
+            except ValueError as e:
+                raise UsageError(f"{name}: frame {frame_index}: {e}") from None
+            totals["frames"] += 1
+            for key in ("hits", "free_rays", "no_information", "dropped"):
+                totals[key] += getattr(r, key)
+            progress.step(Path(name).name)
+    progress.close()
+    seconds = time.perf_counter() - start
+    m.save(out)
+    summary = {"output": str(out), "file_bytes": out.stat().st_size, **totals, "seconds": round(seconds, 3),
+               "frames_per_second": round(totals["frames"] / seconds, 2) if seconds > 0 else None,
+               **map_summary(m)}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"wrote {out}: {totals['frames']} frames, {totals['hits']} hits, "
+              f"{totals['free_rays']} free rays, {totals['no_information']} without information, "
+              f"{totals['dropped']} dropped, in {seconds:.2f} s")
+        _print_table(map_summary(m))
+    return 0
+
+
+def _print_table(d: dict) -> None:
+    width = max(len(k) for k in d)
+    for k, v in d.items():
+        print(f"  {k:<{width}}  {v}")
+
+
+def cmd_info(args) -> int:
+    m = OccupancyMap.load(args.map)
+    summary = {"map": args.map, **map_summary(m)}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        _print_table(summary)
+    return 0
+
+
+def cmd_export(args) -> int:
+    from octofuse.ply import write_ply
+
+    out = _check_output(args.output, (".ply",), [args.map])
+    m = OccupancyMap.load(args.map)
+    centers, _, log_odds = m.leaves("free" if args.free else "occupied", args.expand)
+    write_ply(out, centers, 1.0 / (1.0 + np.exp(-log_odds.astype(np.float64))), "occupancy")
+    print(f"wrote {out}: {len(centers)} {'free' if args.free else 'occupied'} voxel centres")
+    return 0
+
+
+COMMANDS = {"convert": cmd_convert, "info": cmd_info, "export": cmd_export}
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = COMMANDS[args.command]
+    try:
+        return handler(args)
+    except (UsageError, CaptureError, MapFileError, FileNotFoundError, IsADirectoryError,
+            PermissionError) as e:
+        print(f"octofuse: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError:  # e.g. piped into head
+        sys.stderr.close()
+        return 0
+    except KeyboardInterrupt:
+        print("octofuse: interrupted; nothing written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,100 @@
+"""Hokuyo URG-04LX logs in the BreezySLAM format (``exp2.dat``).
+
+One scan per line, whitespace separated: field 0 the timestamp in microseconds, fields 2
+and 3 the left and right wheel encoder ticks, fields 24..705 the 682 ranges in millimetres
+(0: the sensor reported no distance). Poses come from wheel odometry (differential drive:
+2000 ticks per revolution, wheel radius 77 mm, half axle 165 mm) or are the identity.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from octofuse.captures import CaptureError, LaserScan
+from octofuse.sensors import URG_04LX, LaserScanner
+
+FIRST_RANGE_FIELD = 24
+
+
+class HokuyoLog:
+    """Scans of a BreezySLAM-format log.
+
+    Args:
+        path: the log file.
+        scanner: the laser (its beam count must match the log's).
+        odometry: poses from the wheel ticks; otherwise every scan at the identity pose.
+        laser_height: height of the scan plane above the floor, metres.
+        zero_as_no_return: read 0 mm as "no return" (clears up to max range) instead of
+            "no information". URG-04LX reports error codes below 20 mm, which include
+            reflections too weak to measure, so the default keeps 0 as no information.
+        ticks_per_revolution, wheel_radius, half_axle: the robot's odometry (metres).
+    """
+
+    def __init__(self, path: str | os.PathLike, scanner: LaserScanner = URG_04LX,
+                 odometry: bool = True, laser_height: float = 0.0,
+                 zero_as_no_return: bool = False, ticks_per_revolution: int = 2000,
+                 wheel_radius: float = 0.077, half_axle: float = 0.165) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"{self.path}: no such laser log")
+        self.scanner = scanner
+        self.zero_as_no_return = zero_as_no_return
+        stamps, ticks, ranges = [], [], []
+        n = scanner.beams
+        with open(self.path) as f:
+            for line_no, line in enumerate(f, 1):
+                fields = line.split()
+                if not fields:
+                    continue
+                if len(fields) < FIRST_RANGE_FIELD + n:
+                    raise CaptureError(f"{self.path}:{line_no}: expected at least "
+                                       f"{FIRST_RANGE_FIELD + n} fields, got {len(fields)}")
+                try:
+                    stamps.append(float(fields[0]) * 1e-6)
+                    ticks.append((float(fields[2]), float(fields[3])))
+                    ranges.append([float(v) for v in fields[FIRST_RANGE_FIELD:FIRST_RANGE_FIELD + n]])
+                except ValueError as e:
+                    raise CaptureError(f"{self.path}:{line_no}: {e}") from None
+        if not stamps:
+            raise CaptureError(f"{self.path}: no scans")
+        self.timestamps = np.array(stamps)
+        self.ranges_mm = np.array(ranges)
+        ticks = np.array(ticks)
+        if odometry:
+            self.poses = odometry_poses(ticks, ticks_per_revolution, wheel_radius, half_axle,
+                                        laser_height)
+        else:
+            self.poses = np.repeat(np.eye(4)[None], len(stamps), axis=0)
+            self.poses[:, 2, 3] = laser_height
+
+    def __len__(self) -> int:
+        return len(self.timestamps)
+
+    def __iter__(self) -> Iterator[LaserScan]:
+        for stamp, mm, pose in zip(self.timestamps, self.ranges_mm, self.poses):
+            r = mm / 1000.0
+            r[mm <= 0] = np.inf if self.zero_as_no_return else np.nan
+            yield LaserScan(r, self.scanner, pose, float(stamp))
+
+
+def odometry_poses(ticks: np.ndarray, ticks_per_revolution: int, wheel_radius: float,
+                   half_axle: float, height: float = 0.0) -> np.ndarray:
+    """World-from-body poses (F, 4, 4) integrated from cumulative (left, right) ticks."""
+    metres = (ticks - ticks[0]) * (2 * math.pi * wheel_radius / ticks_per_revolution)
+    steps = np.diff(metres, axis=0, prepend=metres[:1])
+    x = y = theta = 0.0
+    poses = np.repeat(np.eye(4)[None], len(ticks), axis=0)
+    for i, (dl, dr) in enumerate(steps):
+        ds, dtheta = (dl + dr) / 2, (dr - dl) / (2 * half_axle)
+        x += ds * math.cos(theta + dtheta / 2)
+        y += ds * math.sin(theta + dtheta / 2)
+        theta += dtheta
+        c, s = math.cos(theta), math.sin(theta)
+        poses[i, :3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+        poses[i, :3, 3] = [x, y, height]
+    return poses

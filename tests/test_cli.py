@@ -1,0 +1,127 @@
+"""The octofuse command line, run as the installed entry point in a subprocess."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, TUM_DIR, URG_LOG, needs_tum, needs_urg
+from octofuse import OccupancyMap
+
+EXAMPLES = ROOT / "data" / "examples"
+
+
+def run(*args, check_exit=0):
+    exe = shutil.which("octofuse")
+    cmd = [exe] if exe else [sys.executable, "-m", "octofuse.cli"]
+    p = subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=300)
+    assert p.returncode == check_exit, (p.returncode, p.stdout, p.stderr)
+    return p
+
+
+def test_version_and_help():
+    assert run("--version").stdout.startswith("octofuse ")
+    for cmd in ("convert", "info", "export"):
+        assert "usage" in run(cmd, "--help").stdout
+
+
+def test_convert_every_example_into_one_tree(tmp_path):
+    out = tmp_path / "all.bt"
+    inputs = sorted(EXAMPLES.glob("*.npz")) + [EXAMPLES / "room_cloud.ply",
+                                               EXAMPLES / "corridor_scans.log"]
+    p = run("convert", *inputs, "-o", out, "-r", "0.1", "--json")
+    summary = json.loads(p.stdout)
+    assert summary["frames"] == 1 + 3 + 1 + 3 + 1 + 1 + 5
+    assert summary["file_bytes"] == out.stat().st_size and summary["occupied_leaves"] > 0
+    m = OccupancyMap.load(out)  # the .bt is the max-likelihood, pruned tree
+    info = json.loads(run("info", out, "--json").stdout)
+    assert info["nodes"] == m.stats.nodes <= summary["nodes"]
+
+
+def test_convert_equals_the_api(tmp_path):
+    out = tmp_path / "seq.ot"
+    run("convert", EXAMPLES / "urg_sequence.npz", "-o", out, "-r", "0.05",
+        "--laser-model", "xtion_paper")
+    from octofuse.inputs import open_input
+    m = OccupancyMap(0.05)
+    for scan in open_input(EXAMPLES / "urg_sequence.npz"):
+        scan.insert_into(m, prob_hit=0.95, prob_miss=0.40)
+    assert out.read_bytes() == m.to_bytes("ot")
+
+
+def test_frame_stride_and_limit(tmp_path):
+    p = run("convert", EXAMPLES / "urg_sequence.npz", "-o", tmp_path / "a.bt", "--every", "2",
+            "--json")
+    assert json.loads(p.stdout)["frames"] == 2
+    p = run("convert", EXAMPLES / "urg_sequence.npz", "-o", tmp_path / "a.bt", "--limit", "1",
+            "--json")
+    assert json.loads(p.stdout)["frames"] == 1
+
+
+def test_export_ply_opens_in_open3d(tmp_path):
+    run("convert", EXAMPLES / "kinect_frame.npz", "-o", tmp_path / "k.bt", "-r", "0.1")
+    run("export", tmp_path / "k.bt", "-o", tmp_path / "k.ply")
+    from octofuse.ply import read_points
+    pts = read_points(tmp_path / "k.ply")
+    m = OccupancyMap.load(tmp_path / "k.bt")
+    assert len(pts) == m.stats.occupied_leaves
+    assert np.all(m.classify(pts) == 1)
+
+
+@needs_tum
+def test_convert_tum_frames_and_octomap_tools_open_the_result(tmp_path):
+    out = tmp_path / "tum.bt"
+    p = run("convert", TUM_DIR, "-o", out, "-r", "0.05", "--limit", "3", "--json")
+    s = json.loads(p.stdout)
+    assert s["frames"] == 3 and s["occupied_leaves"] > 1000
+    if shutil.which("convert_octree"):
+        subprocess.run(["convert_octree", str(out), str(tmp_path / "tum.ot")], check=True,
+                       capture_output=True)
+        theirs = OccupancyMap.load(tmp_path / "tum.ot")
+        assert theirs.to_bytes("bt") == out.read_bytes()
+
+
+@needs_urg
+def test_convert_hokuyo_log(tmp_path):
+    p = run("convert", URG_LOG, "-o", tmp_path / "urg.bt", "-r", "0.05", "--json")
+    s = json.loads(p.stdout)
+    assert s["frames"] == 641 and s["occupied_leaves"] > 1000
+
+
+def error(tmp_path, *args):
+    p = run(*args, check_exit=2)
+    assert "Traceback" not in p.stderr
+    return p.stderr.strip()
+
+
+def test_user_errors_exit_2_with_one_line_and_no_output(tmp_path):
+    out = tmp_path / "o.bt"
+    assert "missing.npz" in error(tmp_path, "convert", tmp_path / "missing.npz", "-o", out)
+    (tmp_path / "x.xyz").write_text("1 2 3\n")
+    assert "unknown input format" in error(tmp_path, "convert", tmp_path / "x.xyz", "-o", out)
+    cut = tmp_path / "cut.npz"
+    data = (EXAMPLES / "kinect_frame.npz").read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    assert "cut.npz" in error(tmp_path, "convert", cut, "-o", out)
+    assert "unknown output format" in error(tmp_path, "convert", EXAMPLES / "urg_scan.npz",
+                                            "-o", tmp_path / "o.png")
+    assert "-r" in error(tmp_path, "convert", EXAMPLES / "urg_scan.npz", "-o", out, "-r", "-1")
+    assert "hit" in error(tmp_path, "convert", EXAMPLES / "urg_scan.npz", "-o", out,
+                          "--hit", "1.5")
+    (tmp_path / "bad.bt").write_bytes(b"# Octomap OcTree binary file\nres 0.1\nsize 9\ndata\n\x01")
+    assert "bad.bt" in error(tmp_path, "info", tmp_path / "bad.bt")
+    assert "bad.bt" in error(tmp_path, "export", tmp_path / "bad.bt", "-o", tmp_path / "e.ply")
+    assert not out.exists() and not (tmp_path / "e.ply").exists()
+    assert [f.name for f in tmp_path.iterdir() if f.name.startswith(".")] == []
+
+
+def test_never_overwrites_an_input(tmp_path):
+    src = tmp_path / "in.bt"
+    run("convert", EXAMPLES / "urg_scan.npz", "-o", src)
+    before = src.read_bytes()
+    assert "overwrite an input" in error(tmp_path, "convert", EXAMPLES / "urg_scan.npz", src,
+                                         "-o", src)
+    assert src.read_bytes() == before
