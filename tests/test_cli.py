@@ -125,3 +125,29 @@ def test_never_overwrites_an_input(tmp_path):
     assert "overwrite an input" in error(tmp_path, "convert", EXAMPLES / "urg_scan.npz", src,
                                          "-o", src)
     assert src.read_bytes() == before
+
+
+def test_simulate_is_deterministic_and_converts(tmp_path):
+    from octofuse.captures import load_npz
+    (tmp_path / "poses.txt").write_text("# x y yaw\n1.413 2.517 0.0\n1.413 2.517 0.3\n")
+    for out in ("a", "b"):
+        run("simulate", "kinect_laser_room", "--poses", tmp_path / "poses.txt", "-o",
+            tmp_path / out, "--seed", "5")
+    for name in ("camera", "laser"):
+        a, b = load_npz(tmp_path / "a" / f"{name}.npz"), load_npz(tmp_path / "b" / f"{name}.npz")
+        assert len(a) == 2
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(getattr(x, "depth", getattr(x, "ranges", None)),
+                                          getattr(y, "depth", getattr(y, "ranges", None)))
+    p = run("convert", tmp_path / "a" / "camera.npz", tmp_path / "a" / "laser.npz", "-o",
+            tmp_path / "fused.bt", "--json")
+    assert json.loads(p.stdout)["frames"] == 4
+
+
+def test_simulate_errors(tmp_path):
+    assert "no such scene" in error(tmp_path, "simulate", "atlantis", "-o", tmp_path / "s")
+    (tmp_path / "p.txt").write_text("1 2\n")
+    assert "p.txt" in error(tmp_path, "simulate", "corridor", "--poses", tmp_path / "p.txt",
+                            "-o", tmp_path / "s")
+    assert "no trajectory" in error(tmp_path, "simulate", "corridor", "--trajectory", "x",
+                                    "-o", tmp_path / "s")

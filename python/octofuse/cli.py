@@ -117,6 +117,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", required=True, help="the .ply to write")
     e.add_argument("--free", action="store_true", help="export free voxels instead")
     e.add_argument("--expand", action="store_true", help="split leaves into finest voxels")
+    s = sub.add_parser("simulate", help="render a rig's captures along poses in a scene",
+                       description="Render depth frames and laser scans of a scene with "
+                                   "Open3D; writes one .npz sequence per sensor into DIR.")
+    s.add_argument("scene", help="a bundled scene name or a scene .json")
+    s.add_argument("--rig", default=None, help="kinect+urg04lx, xtion+urg04lx, kinect, urg04lx "
+                                               "(default: the scene's)")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--trajectory", help="a trajectory of the scene (default: its first)")
+    g.add_argument("--poses", help="body poses: .npy (F,4,4), or text with 'x y yaw' or 16 "
+                                   "numbers per line")
+    s.add_argument("-o", "--output", required=True, help="folder for the .npz sequences")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--dropout", type=float, default=0.01, help="share of pixels lost (0.01)")
+    s.add_argument("--no-noise", action="store_true")
     return parser
 
 
@@ -276,7 +290,68 @@ def cmd_export(args) -> int:
     return 0
 
 
-COMMANDS = {"convert": cmd_convert, "info": cmd_info, "export": cmd_export}
+def read_poses(path: str) -> np.ndarray:
+    """Body poses (F, 4, 4) from .npy, or text rows of 'x y yaw' or 16 numbers."""
+    from octofuse._validate import as_pose
+    from octofuse.scenes import body_pose
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no such poses file")
+    try:
+        if p.suffix == ".npy":
+            a = np.load(p, allow_pickle=False)
+        else:
+            a = np.loadtxt(p, ndmin=2, comments="#")
+            if a.shape[1] == 3:
+                a = np.stack([body_pose(x, y, yaw) for x, y, yaw in a])
+            elif a.shape[1] == 16:
+                a = a.reshape(-1, 4, 4)
+            else:
+                raise ValueError(f"rows have {a.shape[1]} numbers, expected 3 or 16")
+        a = np.asarray(a, float).reshape(-1, 4, 4)
+        return np.stack([as_pose(q, f"pose {i + 1}") for i, q in enumerate(a)])
+    except ValueError as e:
+        raise UsageError(f"{p}: {e}") from None
+
+
+def cmd_simulate(args) -> int:
+    from octofuse.captures import save_npz
+    from octofuse.scenes import Scene
+    from octofuse.simulator import Simulator, rig_by_name
+
+    try:
+        scene = Scene.load(args.scene)
+        rig = rig_by_name(args.rig or scene.rig)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    if args.poses:
+        poses = read_poses(args.poses)
+    else:
+        name = args.trajectory or next(iter(scene.trajectories), None)
+        if name not in scene.trajectories:
+            raise UsageError(f"scene {scene.name!r} has no trajectory {name!r}; it has "
+                             f"{', '.join(scene.trajectories) or 'none'}")
+        poses = scene.trajectories[name]
+    if not 0 <= args.dropout < 1:
+        raise UsageError(f"--dropout must lie in [0, 1), got {args.dropout}")
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    sim = Simulator(scene, seed=args.seed, dropout=args.dropout, noise=not args.no_noise)
+    start = time.perf_counter()
+    captures = sim.trajectory(rig, poses)
+    seconds = time.perf_counter() - start
+    for name, items in captures.items():
+        save_npz(out / f"{name}.npz", items)
+    print(f"simulated {len(poses)} poses of {scene.name} with {args.rig or scene.rig} in "
+          f"{seconds:.2f} s: {', '.join(str(out / f'{n}.npz') for n in captures)}")
+    return 0
+
+
+COMMANDS = {"convert": cmd_convert, "info": cmd_info, "export": cmd_export,
+            "simulate": cmd_simulate}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -161,10 +161,11 @@ TUM_FREIBURG3 = DepthCamera("tum_freiburg3", 640, 480, 535.4, 539.2, 320.1, 247.
 
 # URG-04LX: 1024 steps per turn (0.352 deg), 682 beams centred on +x (240 deg).
 _URG_STEP = 2 * math.pi / 1024
+# Accuracy figures of the data sheets (URG: +-30 mm below 1 m, +-3% above) are read as 3 sigma.
 URG_04LX = LaserScanner("urg_04lx", 682, -340.5 * _URG_STEP, _URG_STEP, min_range=0.06,
-                        max_range=4.0, noise_fraction=0.03, noise_floor=0.03)
+                        max_range=4.0, noise_fraction=0.01, noise_floor=0.01)
 UTM_30LX = LaserScanner("utm_30lx", 1081, math.radians(-135.0), math.radians(0.25),
-                        min_range=0.1, max_range=30.0, noise_fraction=0.0, noise_floor=0.03)
+                        min_range=0.1, max_range=30.0, noise_fraction=0.0, noise_floor=0.01)
 
 PRESETS: dict[str, Sensor] = {
     s.name: s

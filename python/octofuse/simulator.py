@@ -1,0 +1,126 @@
+"""Renders realistic depth images and laser scans of a scene (Open3D ``RaycastingScene``).
+
+Depth images: exact pinhole intrinsics, pixels nearer than ``min_range`` or beyond
+``max_range`` read 0 (as a Kinect's do), Gaussian depth noise ``sigma = k·z²``, seeded
+random dropout and holes at grazing incidence. Laser scans: the scanner's beam angles,
+range noise ``max(floor, fraction·r)``, readings below ``min_range`` NaN (no information),
+beams without a hit within ``max_range`` +inf (no return). Same seed, same calls → the same
+captures.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+
+from octofuse._validate import as_pose
+from octofuse.captures import DepthFrame, LaserScan
+from octofuse.scenes import Scene
+from octofuse.sensors import (KINECT_V1, URG_04LX, XTION_PRO_LIVE, DepthCamera, LaserScanner,
+                              Rig, kinect_laser_rig)
+
+
+class Simulator:
+    """Ray casts against a scene's mesh.
+
+    Args:
+        scene: the scene to render.
+        seed: seeds every random draw (noise, dropout).
+        dropout: share of valid pixels randomly reading 0.
+        grazing_deg: pixels whose ray meets the surface at more than this angle from its
+            normal read 0 (None: no grazing holes).
+        noise: add sensor noise.
+    """
+
+    def __init__(self, scene: Scene, seed: int = 0, dropout: float = 0.01,
+                 grazing_deg: Optional[float] = 85.0, noise: bool = True) -> None:
+        import open3d as o3d  # heavy: imported only when simulating
+
+        self.scene = scene
+        self.rng = np.random.default_rng(seed)
+        if not 0.0 <= dropout < 1.0:
+            raise ValueError(f"dropout must lie in [0, 1), got {dropout}")
+        self.dropout, self.grazing_deg, self.noise = dropout, grazing_deg, noise
+        v, t, self.triangle_object = scene.mesh()
+        self._o3d = o3d
+        self._scene = o3d.t.geometry.RaycastingScene()
+        mesh = o3d.t.geometry.TriangleMesh()
+        mesh.vertex.positions = o3d.core.Tensor(v.astype(np.float32))
+        mesh.triangle.indices = o3d.core.Tensor(t.astype(np.int32))
+        self._scene.add_triangles(mesh)
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray):
+        """(t_hit in units of the direction's length, normals, object index or -1)."""
+        rays = np.concatenate([np.broadcast_to(origins, directions.shape), directions], -1)
+        out = self._scene.cast_rays(self._o3d.core.Tensor(rays.astype(np.float32)))
+        t = out["t_hit"].numpy().astype(np.float64)
+        ids = out["primitive_ids"].numpy().astype(np.int64)
+        hit = np.isfinite(t)
+        obj = np.full(t.shape, -1)
+        obj[hit] = self.triangle_object[ids[hit]]
+        return t, out["primitive_normals"].numpy().astype(np.float64), obj
+
+    def depth_image(self, camera: DepthCamera, pose: np.ndarray) -> np.ndarray:
+        """A float32 depth image (H, W) in metres, 0 where nothing was measured."""
+        pose = as_pose(pose)
+        v, u = np.mgrid[0:camera.height, 0:camera.width]
+        rays_cam = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy,
+                             np.ones(u.shape)], -1)
+        d = rays_cam @ pose[:3, :3].T  # z of each camera ray is 1, so t_hit is the depth
+        t, normals, _ = self.cast(pose[:3, 3], d)
+        depth = np.where(np.isfinite(t), t, 0.0)
+        valid = depth > 0
+        if self.grazing_deg is not None:
+            cos = np.abs(np.sum(normals * d, -1)) / np.linalg.norm(d, axis=-1)
+            valid &= cos >= np.cos(np.radians(self.grazing_deg))
+        if self.noise:
+            depth = depth + self.rng.normal(size=depth.shape) * camera.depth_sigma(depth)
+        if self.dropout > 0:
+            valid &= self.rng.random(depth.shape) >= self.dropout
+        valid &= (depth >= camera.min_range) & (depth <= camera.max_range)
+        return np.where(valid, depth, 0.0).astype(np.float32)
+
+    def scan(self, scanner: LaserScanner, pose: np.ndarray) -> np.ndarray:
+        """Ranges (beams,) in metres: NaN below min range, +inf without a return."""
+        pose = as_pose(pose)
+        a = scanner.angles
+        d = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], -1) @ pose[:3, :3].T
+        r, _, _ = self.cast(pose[:3, 3], d)
+        if self.noise:
+            r = r + self.rng.normal(size=r.shape) * scanner.range_sigma(np.where(np.isfinite(r), r, 0))
+        r = np.where(r > scanner.max_range, np.inf, r)
+        return np.where(r < scanner.min_range, np.nan, r)
+
+    def capture(self, rig: Rig, body_pose: np.ndarray, timestamp: Optional[float] = None) -> dict:
+        """One synchronised capture of every sensor of the rig: name -> capture."""
+        out = {}
+        for name, sensor in rig.sensors.items():
+            pose = rig.pose_of(name, body_pose)
+            if isinstance(sensor, DepthCamera):
+                out[name] = DepthFrame(self.depth_image(sensor, pose), sensor, pose, timestamp)
+            else:
+                out[name] = LaserScan(self.scan(sensor, pose), sensor, pose, timestamp)
+        return out
+
+    def trajectory(self, rig: Rig, body_poses: Sequence[np.ndarray], rate_hz: float = 10.0) -> dict:
+        """Captures along body poses: name -> list of captures (timestamps at rate_hz)."""
+        out: dict = {name: [] for name in rig.sensors}
+        for i, body in enumerate(body_poses):
+            for name, c in self.capture(rig, body, i / rate_hz).items():
+                out[name].append(c)
+        return out
+
+
+RIGS = {
+    "kinect+urg04lx": lambda: kinect_laser_rig(KINECT_V1, URG_04LX),
+    "xtion+urg04lx": lambda: kinect_laser_rig(XTION_PRO_LIVE, URG_04LX),
+    "kinect": lambda: Rig({"camera": KINECT_V1}, {"camera": kinect_laser_rig().mounts["camera"]}),
+    "urg04lx": lambda: Rig({"laser": URG_04LX}, {"laser": kinect_laser_rig().mounts["laser"]}),
+}
+
+
+def rig_by_name(name: str) -> Rig:
+    if name not in RIGS:
+        raise ValueError(f"unknown rig {name!r}; known: {', '.join(RIGS)}")
+    return RIGS[name]()
