@@ -151,3 +151,29 @@ def test_simulate_errors(tmp_path):
                             "-o", tmp_path / "s")
     assert "no trajectory" in error(tmp_path, "simulate", "corridor", "--trajectory", "x",
                                     "-o", tmp_path / "s")
+
+
+def test_demo_writes_trees_report_and_plots(tmp_path):
+    p = run("demo", "-o", tmp_path / "demo", "-r", "0.1", "--json")
+    report = json.loads(p.stdout)
+    assert [m["name"] for m in report["maps"]][:3] == ["camera", "laser", "fused"]
+    for name in ("camera", "laser", "fused"):
+        assert OccupancyMap.load(tmp_path / "demo" / f"{name}.bt").resolution == 0.1
+    for fig in ("slice", "azimuth_coverage", "recall_vs_distance", "occupied_3d"):
+        assert (tmp_path / "demo" / f"{fig}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert json.loads((tmp_path / "demo" / "report.json").read_text()) == report
+
+
+def test_evaluate_scores_saved_maps(tmp_path):
+    run("demo", "-o", tmp_path / "d", "-r", "0.1", "--no-plots")
+    maps = [tmp_path / "d" / f"{n}.bt" for n in ("camera", "laser", "fused")]
+    p = run("evaluate", *maps, "--scene", "kinect_laser_room", "--json", "--reference", "fused",
+            "--plots", tmp_path / "figs")
+    rows = {m["name"]: m for m in json.loads(p.stdout)["maps"]}
+    demo = {m["name"]: m for m in json.loads((tmp_path / "d" / "report.json").read_text())["maps"]}
+    for n in rows:
+        assert rows[n]["scores"] == demo[n]["scores"]
+    assert (tmp_path / "figs" / "slice.png").is_file()
+    other = tmp_path / "coarse.bt"
+    OccupancyMap(0.2).save(other)
+    assert "resolutions" in error(tmp_path, "evaluate", maps[0], other, "--scene", "corridor")

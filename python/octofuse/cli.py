@@ -131,6 +131,32 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--dropout", type=float, default=0.01, help="share of pixels lost (0.01)")
     s.add_argument("--no-noise", action="store_true")
+    ev = sub.add_parser("evaluate", help="score maps against a scene's ground truth",
+                        description="Score each map on the scene's ground truth (same cells "
+                                    "for every map) and print one comparison table.")
+    ev.add_argument("maps", nargs="+", metavar="MAP")
+    ev.add_argument("--scene", required=True, help="a bundled scene name or a scene .json")
+    ev.add_argument("--pose", type=float, nargs=4, metavar=("X", "Y", "Z", "YAW"),
+                    help="viewpoint for field-of-view and range coverage (default: the rig's "
+                         "camera at the first pose of the scene's first trajectory)")
+    ev.add_argument("--reference", help="map (file stem) for the Mahalanobis distances")
+    ev.add_argument("--json", action="store_true")
+    ev.add_argument("--plots", metavar="DIR", help="write figures into DIR")
+
+    d = sub.add_parser("demo", help="the Kinect + laser fusion experiment, end to end",
+                       description="Simulate the Kinect paper's rig in kinect_laser_room, build "
+                                   "camera-only, laser-only and fused trees, write them, print "
+                                   "the comparison and write the plots.")
+    d.add_argument("-o", "--output", default="out/demo", help="folder (out/demo)")
+    d.add_argument("--scene", default="kinect_laser_room")
+    d.add_argument("--trajectory", help="the scene's trajectory (default: its first)")
+    d.add_argument("-r", "--resolution", type=_positive, default=0.05)
+    d.add_argument("--frames-per-pose", type=_count, default=1)
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS")
+    d.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS")
+    d.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    d.add_argument("--no-plots", action="store_true")
     return parser
 
 
@@ -350,8 +376,79 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_evaluate(args) -> int:
+    from octofuse.experiments import view_pose
+    from octofuse.metrics import compare, grid_of
+    from octofuse.scenes import Scene, body_pose, voxelize
+    from octofuse.simulator import rig_by_name
+
+    try:
+        scene = Scene.load(args.scene)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    maps = {}
+    for path in args.maps:
+        name = Path(path).stem
+        if name in maps:
+            raise UsageError(f"{path}: two maps are called {name!r}")
+        maps[name] = OccupancyMap.load(path)
+    resolutions = {m.resolution for m in maps.values()}
+    if len(resolutions) != 1:
+        raise UsageError(f"maps have different resolutions {sorted(resolutions)}: score them "
+                         "separately")
+    if args.reference and args.reference not in maps:
+        raise UsageError(f"--reference {args.reference!r} is none of the maps ({', '.join(maps)})")
+    if args.pose:
+        x, y, z, yaw = args.pose
+        view = body_pose(x, y, yaw, z)
+    else:
+        if not scene.trajectories:
+            raise UsageError(f"scene {scene.name!r} has no trajectory: pass --pose")
+        view = view_pose(rig_by_name(scene.rig), next(iter(scene.trajectories.values()))[0])
+    gt = voxelize(scene, resolutions.pop())
+    grids = [grid_of(m, gt, name) for name, m in maps.items()]
+    report = compare(grids, gt, scene.name, view, reference=args.reference)
+    print(report.to_json(indent=2) if args.json else report.table())
+    if args.plots:
+        from octofuse import plots
+
+        folder = Path(args.plots)
+        folder.mkdir(parents=True, exist_ok=True)
+        plots.plot_slice(grids, gt, float(view[2, 3]), folder / "slice.png")
+        plots.plot_azimuth_coverage(report, folder / "azimuth_coverage.png")
+        plots.plot_recall_vs_distance(report, folder / "recall_vs_distance.png")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from octofuse.experiments import run_fusion_experiment, write_plots
+
+    start = time.perf_counter()
+    try:
+        exp = run_fusion_experiment(args.scene, args.resolution, args.trajectory,
+                                    args.frames_per_pose, args.seed,
+                                    camera_model=args.camera_model, laser_model=args.laser_model)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    out = Path(args.output)
+    written = exp.save_maps(out)
+    report_path = out / "report.json"
+    from octofuse._files import write_atomic
+
+    text = exp.report.to_json(indent=2)
+    write_atomic(report_path, lambda tmp: tmp.write_text(text))
+    figures = [] if args.no_plots else write_plots(exp, out)
+    if args.json:
+        print(text)
+    else:
+        print(exp.report.table())
+        print(f"wrote {', '.join(str(p) for p in written + [report_path] + figures)} "
+              f"in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
 COMMANDS = {"convert": cmd_convert, "info": cmd_info, "export": cmd_export,
-            "simulate": cmd_simulate}
+            "simulate": cmd_simulate, "evaluate": cmd_evaluate, "demo": cmd_demo}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

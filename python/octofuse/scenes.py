@@ -382,6 +382,8 @@ def _shift(objects, trajectories, eval_box, d=GRID_OFFSET):
     return objects, moved, eval_box.shifted(d)
 
 
+# Evaluation boxes reach to the middle of walls and floor: a box face on a wall's surface
+# would take or leave its surface voxels depending on which side of the voxel centre it is.
 def _room(lx, ly, h, t, door_walls) -> list:
     """Floor, ceiling-less walls of a room [0, lx] x [0, ly] with door openings per wall."""
     objs = [SceneObject("floor", "floor", [box((-t, -t, -0.1), (lx + t, ly + t, 0.0))])]
@@ -411,7 +413,7 @@ def kinect_laser_room() -> Scene:
     start = body_pose(1.4, 2.5, 0.0)
     sweep = np.stack([body_pose(1.4, 2.5, yaw) for yaw in np.radians(np.arange(-30, 31, 10))])
     objects, trajs, eval_box = _shift(
-        objs, {"start": start[None], "sweep": sweep}, box((0, 0, 0), (lx, ly, h)))
+        objs, {"start": start[None], "sweep": sweep}, box((-t / 2, -t / 2, -t / 2), (lx + t / 2, ly + t / 2, h)))
     return Scene("kinect_laser_room", objects, eval_box, trajs, "kinect+urg04lx",
                  kinect_laser_room.__doc__.split("\n")[0])
 
@@ -437,7 +439,7 @@ def xtion_lab() -> Scene:
     corridor += [body_pose(2.5, 5.6, math.pi / 2 - k * math.pi / 16) for k in range(1, 5)]
     objects, trajs, eval_box = _shift(objs, {"corridor": np.stack(corridor),
                                               "door_view": corridor[-1][None]},
-                                      box((0, 0, 0), (lx, ly, h)))
+                                      box((-t / 2, -t / 2, -t / 2), (lx + t / 2, ly + t / 2, h)))
     return Scene("xtion_lab", objects, eval_box, trajs, "xtion+urg04lx",
                  xtion_lab.__doc__.split("\n")[0])
 
@@ -449,7 +451,8 @@ def corridor() -> Scene:
             SceneObject("wall_right", "wall", [box((0, -t, 0), (length, 0, h))]),
             SceneObject("wall_left", "wall", [box((0, width, 0), (length, width + t, h))])]
     drive = np.stack([body_pose(x, width / 2, 0.0) for x in np.arange(0.5, 6.6, 0.5)])
-    objects, trajs, eval_box = _shift(objs, {"drive": drive}, box((0, 0, 0), (length, width, h)))
+    objects, trajs, eval_box = _shift(objs, {"drive": drive},
+                                      box((0, -t / 2, -t / 2), (length, width + t / 2, h)))
     return Scene("corridor", objects, eval_box, trajs, "kinect+urg04lx",
                  corridor.__doc__.split("\n")[0])
 

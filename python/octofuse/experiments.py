@@ -1,0 +1,118 @@
+"""The fusion experiment of the source papers, end to end: simulate a rig in a scene, build
+camera-only, laser-only and fused trees (one tree, each sensor with its own model), fuse
+the single-sensor maps with the papers' baselines, and score everything on one ground truth.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from octofuse.fusion import fuse
+from octofuse.map import OccupancyMap
+from octofuse.metrics import ComparisonReport, GridMap, compare, grid_of
+from octofuse.scenes import GroundTruth, Scene, voxelize
+from octofuse.sensors import DepthCamera, Rig
+from octofuse.simulator import Simulator, rig_by_name
+
+
+@dataclass
+class FusionExperiment:
+    scene: Scene
+    rig: Rig
+    ground_truth: GroundTruth
+    maps: dict  # name -> OccupancyMap (camera, laser, fused)
+    grids: list  # GridMaps scored, trees first, then the baselines
+    report: ComparisonReport
+    view_pose: np.ndarray  # heading of the rig, at the camera's position
+    body_pose: np.ndarray  # the first body pose of the trajectory
+    timings: dict = field(default_factory=dict)
+
+    def save_maps(self, folder) -> list:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        return [m.save(folder / f"{name}.bt") for name, m in self.maps.items()]
+
+
+def view_pose(rig: Rig, body_pose: np.ndarray) -> np.ndarray:
+    """The body's heading placed at the first camera's position (else the first sensor's):
+    the viewpoint azimuths, elevations and distances are measured from."""
+    name = next((n for n, s in rig.sensors.items() if isinstance(s, DepthCamera)),
+                next(iter(rig.sensors)))
+    view = np.array(body_pose, float)
+    view[:3, 3] = rig.pose_of(name, body_pose)[:3, 3]
+    return view
+
+
+def run_fusion_experiment(scene: str | Scene = "kinect_laser_room", resolution: float = 0.05,
+                          trajectory: Optional[str] = None, frames_per_pose: int = 1,
+                          seed: int = 0, rig: Optional[str] = None,
+                          camera_model: Optional[tuple] = None,
+                          laser_model: Optional[tuple] = None,
+                          two_grid_threshold: float = 0.55, threads: int = 0,
+                          noise: bool = True) -> FusionExperiment:
+    """Runs the experiment; ``camera_model``/``laser_model`` are (hit, miss) probabilities
+    (default: each sensor's own)."""
+    timings = {}
+    t0 = time.perf_counter()
+    scene = Scene.load(scene) if isinstance(scene, str) else scene
+    rig_obj = rig_by_name(rig or scene.rig)
+    name = trajectory or next(iter(scene.trajectories))
+    if name not in scene.trajectories:
+        raise ValueError(f"scene {scene.name!r} has no trajectory {name!r}")
+    bodies = scene.trajectories[name]
+    sim = Simulator(scene, seed=seed, noise=noise)
+    captures = sim.trajectory(rig_obj, [b for b in bodies for _ in range(frames_per_pose)])
+    timings["simulate_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    models = {}
+    for sensor_name, sensor in rig_obj.sensors.items():
+        model = camera_model if isinstance(sensor, DepthCamera) else laser_model
+        models[sensor_name] = {} if model is None else {"prob_hit": model[0], "prob_miss": model[1]}
+    maps = {n: OccupancyMap(resolution, threads=threads) for n in (*rig_obj.sensors, "fused")}
+    frames = 0
+    for sensor_name, items in captures.items():
+        for c in items:
+            c.insert_into(maps[sensor_name], **models[sensor_name])
+            c.insert_into(maps["fused"], **models[sensor_name])
+            frames += 1
+    timings["insert_s"] = time.perf_counter() - t0
+    timings["frames"] = frames
+
+    t0 = time.perf_counter()
+    gt = voxelize(scene, resolution)
+    grids: list[GridMap] = [grid_of(m, gt, n) for n, m in maps.items()]
+    singles = [g for g in grids if g.name != "fused"]
+    if len(singles) == 2:
+        grids.append(fuse(singles[0], singles[1], "two_grid", two_grid_threshold, name="two_grid"))
+        grids.append(fuse(singles[0], singles[1], "opinion_pool", name="opinion_pool"))
+    view = view_pose(rig_obj, bodies[0])
+    report = compare(grids, gt, scene.name, view, reference="fused")
+    timings["evaluate_s"] = time.perf_counter() - t0
+    return FusionExperiment(scene, rig_obj, gt, maps, grids, report, view, bodies[0], timings)
+
+
+def write_plots(exp: FusionExperiment, folder, fmt: str = "png") -> list:
+    """The experiment's figures: slice at the laser's height, azimuth coverage, recall
+    against distance, occupied voxels in 3D."""
+    from octofuse import plots
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    laser = next((n for n, s in exp.rig.sensors.items() if not isinstance(s, DepthCamera)), None)
+    z = exp.rig.pose_of(laser, exp.body_pose)[2, 3] if laser else exp.view_pose[2, 3]
+    trees = [g for g in exp.grids if g.name in exp.maps]
+    return [
+        plots.plot_slice(exp.grids, exp.ground_truth, z, folder / f"slice.{fmt}",
+                         f"{exp.scene.name}: slice at the laser's height, z = {z:.2f} m"),
+        plots.plot_azimuth_coverage(exp.report, folder / f"azimuth_coverage.{fmt}",
+                                    [g.name for g in trees]),
+        plots.plot_recall_vs_distance(exp.report, folder / f"recall_vs_distance.{fmt}",
+                                      [g.name for g in trees]),
+        plots.plot_occupied_3d(exp.maps, folder / f"occupied_3d.{fmt}"),
+    ]
