@@ -66,8 +66,9 @@ def test_bundled_scene_layouts():
     laser_z = (room.trajectories["start"][0] @ rig_by_name("kinect+urg04lx").mounts["laser"])[2, 3]
     assert lo[2] < laser_z < hi[2]
     lab = scenes.bundled("xtion_lab")
-    lo, hi = lab.eval_box.bounds()
-    np.testing.assert_allclose(hi - lo, [5.0, 7.06, 2.7])
+    inner_x = lab.object("wall_east").solids[0].bounds()[0][0] - lab.object("wall_west").solids[0].bounds()[1][0]
+    inner_y = lab.object("wall_north").solids[0].bounds()[0][1] - lab.object("wall_south").solids[0].bounds()[1][1]
+    assert (inner_x, inner_y) == (pytest.approx(5.0), pytest.approx(7.06))
     yaw = np.degrees(np.arctan2(lab.trajectories["door_view"][0][1, 0], lab.trajectories["door_view"][0][0, 0]))
     assert yaw == pytest.approx(45.0)
 
