@@ -78,7 +78,7 @@ py::dict insertCloud(OccupancyMap& self, const py::array& points, const double o
 template <typename T>
 py::dict insertDepth(OccupancyMap& self, const py::array& depth, double scale, double fx,
                      double fy, double cx, double cy, const octofuse::Pose& pose, double min_range,
-                     double max_range, std::size_t stride, bool discretize,
+                     double max_range, std::size_t stride, bool discretize, bool projective,
                      octofuse::UpdateModel update) {
   auto a = CArray<T>::ensure(depth);
   if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
@@ -88,8 +88,10 @@ py::dict insertDepth(OccupancyMap& self, const py::array& depth, double scale, d
   InsertStats stats;
   {
     py::gil_scoped_release release;
-    stats = self.insertDepthImage(data, h, w, scale, fx, fy, cx, cy, pose, min_range, max_range,
-                                  stride, discretize, update);
+    stats = projective ? self.insertDepthImageProjective(data, h, w, scale, fx, fy, cx, cy, pose,
+                                                         min_range, max_range, stride, update)
+                       : self.insertDepthImage(data, h, w, scale, fx, fy, cx, cy, pose, min_range,
+                                               max_range, stride, discretize, update);
   }
   return toDict(stats);
 }
@@ -154,22 +156,24 @@ PYBIND11_MODULE(_core, m) {
           "insert_depth_image",
           [](OccupancyMap& self, const py::array& depth, double scale, double fx, double fy,
              double cx, double cy, const py::array& pose, double min_range, double max_range,
-             std::size_t stride, bool discretize, std::optional<double> hit,
+             std::size_t stride, bool discretize, bool projective, std::optional<double> hit,
              std::optional<double> miss) {
             auto p = toPose(pose);
             auto update = toUpdate(hit, miss);
             if (depth.dtype().is(py::dtype::of<std::uint16_t>()))
               return insertDepth<std::uint16_t>(self, depth, scale, fx, fy, cx, cy, p, min_range,
-                                                max_range, stride, discretize, update);
+                                                max_range, stride, discretize, projective,
+                                                update);
             if (depth.dtype().is(py::dtype::of<float>()))
               return insertDepth<float>(self, depth, scale, fx, fy, cx, cy, p, min_range,
-                                        max_range, stride, discretize, update);
+                                        max_range, stride, discretize, projective, update);
             return insertDepth<double>(self, depth, scale, fx, fy, cx, cy, p, min_range, max_range,
-                                       stride, discretize, update);
+                                       stride, discretize, projective, update);
           },
           py::arg("depth"), py::arg("depth_scale"), py::arg("fx"), py::arg("fy"), py::arg("cx"),
           py::arg("cy"), py::arg("pose"), py::arg("min_range"), py::arg("max_range"),
-          py::arg("stride"), py::arg("discretize"), py::arg("prob_hit"), py::arg("prob_miss"))
+          py::arg("stride"), py::arg("discretize"), py::arg("projective"), py::arg("prob_hit"),
+          py::arg("prob_miss"))
       .def(
           "insert_scan",
           [](OccupancyMap& self, const py::array& ranges, const CArray<double>& angles,

@@ -35,6 +35,20 @@ std::string number(double v) {
   return s.str();
 }
 
+point3d transform(const Pose& pose, double x, double y, double z) {
+  const double* r = pose.rotation;
+  const double* t = pose.translation;
+  return point3d(static_cast<float>(r[0] * x + r[1] * y + r[2] * z + t[0]),
+                 static_cast<float>(r[3] * x + r[4] * y + r[5] * z + t[1]),
+                 static_cast<float>(r[6] * x + r[7] * y + r[8] * z + t[2]));
+}
+
+bool finite(const point3d& p) {
+  return std::isfinite(p.x()) && std::isfinite(p.y()) && std::isfinite(p.z());
+}
+
+}  // namespace
+
 void validateRanges(double min_range, double max_range) {
   if (!std::isfinite(min_range) || min_range < 0.0)
     throw InvalidArgument("min_range must be finite and >= 0, got " + number(min_range));
@@ -63,19 +77,15 @@ void validatePose(const Pose& pose) {
   if (det < 0) throw InvalidArgument("pose is not rigid: its rotation block is a reflection");
 }
 
-point3d transform(const Pose& pose, double x, double y, double z) {
-  const double* r = pose.rotation;
-  const double* t = pose.translation;
-  return point3d(static_cast<float>(r[0] * x + r[1] * y + r[2] * z + t[0]),
-                 static_cast<float>(r[3] * x + r[4] * y + r[5] * z + t[1]),
-                 static_cast<float>(r[6] * x + r[7] * y + r[8] * z + t[2]));
+void validateCamera(double depth_scale, double fx, double fy, double cx, double cy,
+                    std::size_t stride) {
+  if (!std::isfinite(depth_scale) || depth_scale <= 0.0)
+    throw InvalidArgument("depth_scale must be finite and > 0, got " + number(depth_scale));
+  if (!std::isfinite(fx) || fx <= 0.0 || !std::isfinite(fy) || fy <= 0.0)
+    throw InvalidArgument("fx and fy must be finite and > 0");
+  if (!std::isfinite(cx) || !std::isfinite(cy)) throw InvalidArgument("cx and cy must be finite");
+  if (stride < 1) throw InvalidArgument("stride must be >= 1");
 }
-
-bool finite(const point3d& p) {
-  return std::isfinite(p.x()) && std::isfinite(p.y()) && std::isfinite(p.z());
-}
-
-}  // namespace
 
 void validateModel(const SensorModel& m) {
   if (!isProbability(m.prob_hit))
@@ -266,12 +276,7 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
                                            double cy, const Pose& pose, double min_range,
                                            double max_range, std::size_t stride, bool discretize,
                                            UpdateModel update) {
-  if (!std::isfinite(depth_scale) || depth_scale <= 0.0)
-    throw InvalidArgument("depth_scale must be finite and > 0, got " + number(depth_scale));
-  if (!std::isfinite(fx) || fx <= 0.0 || !std::isfinite(fy) || fy <= 0.0)
-    throw InvalidArgument("fx and fy must be finite and > 0");
-  if (!std::isfinite(cx) || !std::isfinite(cy)) throw InvalidArgument("cx and cy must be finite");
-  if (stride < 1) throw InvalidArgument("stride must be >= 1");
+  validateCamera(depth_scale, fx, fy, cx, cy, stride);
   validateRanges(min_range, max_range);
   validatePose(pose);
   const point3d origin = transform(pose, 0, 0, 0);

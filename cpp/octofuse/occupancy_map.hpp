@@ -105,6 +105,18 @@ class OccupancyMap {
                                const Pose& pose, double min_range, double max_range,
                                std::size_t stride, bool discretize, UpdateModel update);
 
+  /// The fast depth-image path: free space by projecting every voxel of the camera's
+  /// frustum into the image (free when its centre lies in front of the measured depth, or of
+  /// max_range where the depth is beyond it) instead of tracing every pixel's ray; occupied
+  /// voxels are the end points' keys as in insertDepthImage. The same log-odds rule, each
+  /// voxel updated once, occupied wins. Range rules as insertDepthImage.
+  template <typename T>
+  InsertStats insertDepthImageProjective(const T* depth, std::size_t height, std::size_t width,
+                                         double depth_scale, double fx, double fy, double cx,
+                                         double cy, const Pose& pose, double min_range,
+                                         double max_range, std::size_t stride,
+                                         UpdateModel update);
+
   /// A 2D laser scan in the laser frame (x forward, y left, beams in the x-y plane).
   /// NaN, 0, negative and < min_range give no information; >= max_range (and +inf) is
   /// a beam without return that clears up to max_range.
@@ -161,6 +173,13 @@ class OccupancyMap {
 
 /// Checks a sensor model; throws InvalidArgument naming the bad parameter.
 void validateModel(const SensorModel& model);
+/// Checks 0 <= min_range < max_range, both finite.
+void validateRanges(double min_range, double max_range);
+/// Checks that a pose is finite and rigid (orthonormal rotation, no reflection).
+void validatePose(const Pose& pose);
+/// Checks a depth image's scale, intrinsics and pixel stride.
+void validateCamera(double depth_scale, double fx, double fy, double cx, double cy,
+                    std::size_t stride);
 
 /// Parses and validates .bt or .ot bytes into a tree carrying `model`'s parameters (the
 /// clamping bounds give .bt leaves their values); throws InvalidTreeData on any defect.

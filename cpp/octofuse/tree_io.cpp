@@ -114,13 +114,12 @@ class Walker {
   // 11 inner node (read in OctoMap's bit order: bit 2i set, bit 2i+1 clear = free).
   void walkBinaryNode(unsigned depth, std::size_t& nodes) {
     const unsigned char* bytes = take(2);
-    int inner_children[8];
     int n_inner = 0;
     for (unsigned c = 0; c < 8; ++c) {
       const unsigned bits = (bytes[c / 4] >> (2 * (c % 4))) & 3u;
       if (bits == 0) continue;
       ++nodes;
-      if (bits == 3) inner_children[n_inner++] = static_cast<int>(c);
+      if (bits == 3) ++n_inner;
     }
     if (n_inner > 0 && depth + 1 >= kTreeDepth)
       throw InvalidTreeData("corrupt tree data: a node at depth " + std::to_string(depth + 1) +

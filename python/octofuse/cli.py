@@ -98,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--max-range", type=_positive,
                    help="cap every sensor's max range (metres); clouds: OctoMap's maxrange")
     c.add_argument("--discretize", action="store_true", help="one ray per end voxel")
+    c.add_argument("--depth-method", choices=("exact", "projective"), default="exact",
+                   help="depth images: trace every ray (exact) or the fast projective path")
     c.add_argument("--pixel-stride", type=_count, default=1, help="take every Nth pixel")
     c.add_argument("--every", type=_count, default=1, help="take every Nth frame")
     c.add_argument("--limit", type=_count, help="stop after N frames in all")
@@ -226,7 +228,8 @@ def insert_capture(m: OccupancyMap, capture, args) -> "object":
         if max_range <= capture.camera.min_range:
             raise UsageError(f"--max-range {args.max_range} is below the camera's min range")
         return capture.insert_into(m, max_range=max_range, stride=args.pixel_stride,
-                                   discretize=args.discretize, **hit_miss)
+                                   discretize=args.discretize, method=args.depth_method,
+                                   **hit_miss)
     if isinstance(capture, LaserScan):
         max_range = capture.scanner.max_range
         if args.max_range is not None:

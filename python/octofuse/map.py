@@ -15,6 +15,7 @@ from octofuse._validate import as_points, as_pose, as_vector3, check_positive, c
 from octofuse.sensors import DepthCamera, LaserScanner
 
 FORMATS = ("bt", "ot")
+DEPTH_METHODS = ("exact", "projective")
 
 
 class MapFileError(ValueError):
@@ -155,7 +156,8 @@ class OccupancyMap:
                            camera: Optional[DepthCamera] = None,
                            min_range: Optional[float] = None, max_range: Optional[float] = None,
                            depth_scale: Optional[float] = None, stride: int = 1,
-                           discretize: bool = False, prob_hit: Optional[float] = None,
+                           discretize: bool = False, method: str = "exact",
+                           prob_hit: Optional[float] = None,
                            prob_miss: Optional[float] = None) -> InsertResult:
         """Inserts one depth image (H, W) as one update.
 
@@ -166,6 +168,12 @@ class OccupancyMap:
         below ``min_range`` give no information; depths beyond ``max_range`` clear the
         pixel's ray up to depth ``max_range`` and mark nothing. ``stride`` takes every
         stride-th pixel in both directions.
+
+        ``method="exact"`` traces every pixel's ray (OctoMap's insertPointCloud of the
+        back-projected cloud). ``method="projective"`` is the fast path: every voxel of the
+        camera's frustum is projected into the image and is free when its centre lies in
+        front of the measured depth (``discretize`` does not apply); occupied voxels are the
+        same end-point voxels. Same log-odds rule, clamping and one update per voxel.
         """
         d = np.asarray(depth)
         if d.ndim != 2:
@@ -201,10 +209,13 @@ class OccupancyMap:
         check_positive("depth_scale", depth_scale)
         if int(stride) != stride or stride < 1:
             raise ValueError(f"stride must be an integer >= 1, got {stride}")
+        if method not in DEPTH_METHODS:
+            raise ValueError(f"method must be one of {DEPTH_METHODS}, got {method!r}")
         hit, miss = _optional_model(prob_hit, prob_miss)
         return InsertResult(**self._map.insert_depth_image(
             d, float(depth_scale), float(fx), float(fy), float(cx), float(cy), as_pose(pose),
-            float(min_range), float(max_range), int(stride), bool(discretize), hit, miss))
+            float(min_range), float(max_range), int(stride), bool(discretize),
+            method == "projective", hit, miss))
 
     def insert_scan(self, ranges, angle_min: Optional[float] = None,
                     angle_increment: Optional[float] = None, *, pose,

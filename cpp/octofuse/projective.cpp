@@ -1,0 +1,210 @@
+// The projective free-space update for depth images (the fast path of insert_depth_image).
+//
+// Exact insertion traces every pixel's ray: ~40 voxel steps and a hash-set insert per step
+// for a Kinect pixel at 0.05 m, ~96% of a frame's time. Here every voxel of the camera's
+// frustum is visited once instead: its centre is projected into the (strided) depth image
+// and the voxel is free when it lies in front of the depth measured at that pixel. No free
+// key is ever produced twice, so no hash set is needed for free space; voxels come out in
+// key order, which keeps the tree updates local. Occupied voxels are the end points' keys,
+// exactly as in the exact path, and win over free.
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "octofuse/occupancy_map.hpp"
+
+namespace octofuse {
+
+namespace {
+using octomap::KeySet;
+using octomap::OcTreeKey;
+using octomap::point3d;
+
+constexpr float kNoInformation = -1.0f;
+
+float logOddsOf(double p) { return static_cast<float>(std::log(p / (1.0 - p))); }
+}  // namespace
+
+template <typename T>
+InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t height,
+                                                     std::size_t width, double depth_scale,
+                                                     double fx, double fy, double cx, double cy,
+                                                     const Pose& pose, double min_range,
+                                                     double max_range, std::size_t stride,
+                                                     UpdateModel update) {
+  validateCamera(depth_scale, fx, fy, cx, cy, stride);
+  validateRanges(min_range, max_range);
+  validatePose(pose);
+  const double* R = pose.rotation;
+  const double* t = pose.translation;
+  const point3d origin(static_cast<float>(t[0]), static_cast<float>(t[1]), static_cast<float>(t[2]));
+
+  std::unique_lock lock(mutex_);
+  if (!inKeyRange(origin)) throw InvalidArgument("pose puts the camera outside the map's key range");
+  const float hit_log = std::isnan(update.prob_hit) ? tree_->getProbHitLog() : logOddsOf(update.prob_hit);
+  const float miss_log =
+      std::isnan(update.prob_miss) ? tree_->getProbMissLog() : logOddsOf(update.prob_miss);
+
+  // The strided image, in metres: measured depth, max_range where beyond it, or -1.
+  const std::size_t h = (height + stride - 1) / stride, w = (width + stride - 1) / stride;
+  const double sfx = fx / stride, sfy = fy / stride, scx = cx / stride, scy = cy / stride;
+  std::vector<float> image(h * w, kNoInformation);
+  InsertStats stats;
+  KeySet occupied;
+  for (std::size_t v = 0; v < h; ++v) {
+    for (std::size_t u = 0; u < w; ++u) {
+      double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
+      if (!(z > 0.0) || z < min_range) {
+        ++stats.no_information;
+        continue;
+      }
+      if (z > max_range) {
+        image[v * w + u] = static_cast<float>(max_range);
+        ++stats.free_rays;
+        continue;
+      }
+      image[v * w + u] = static_cast<float>(z);
+      const double x = (static_cast<double>(u * stride) - cx) * z / fx;
+      const double y = (static_cast<double>(v * stride) - cy) * z / fy;
+      const point3d end(static_cast<float>(R[0] * x + R[1] * y + R[2] * z + t[0]),
+                        static_cast<float>(R[3] * x + R[4] * y + R[5] * z + t[1]),
+                        static_cast<float>(R[6] * x + R[7] * y + R[8] * z + t[2]));
+      OcTreeKey key;
+      if (!tree_->coordToKeyChecked(end, key)) {
+        ++stats.dropped;
+        continue;
+      }
+      occupied.insert(key);
+      ++stats.hits;
+    }
+  }
+
+  // The frustum's bounding box in keys: the origin and the image corners at max_range.
+  double lo[3] = {t[0], t[1], t[2]}, hi[3] = {t[0], t[1], t[2]};
+  for (double cu : {-0.5, static_cast<double>(w) - 0.5})
+    for (double cv : {-0.5, static_cast<double>(h) - 0.5}) {
+      const double x = (cu - scx) * max_range / sfx, y = (cv - scy) * max_range / sfy, z = max_range;
+      for (int i = 0; i < 3; ++i) {
+        const double c = R[3 * i] * x + R[3 * i + 1] * y + R[3 * i + 2] * z + t[i];
+        lo[i] = std::min(lo[i], c);
+        hi[i] = std::max(hi[i], c);
+      }
+    }
+  const double res = tree_->getResolution();
+  const int key_max = 2 * 32768 - 1;
+  int k0[3], k1[3];
+  for (int i = 0; i < 3; ++i) {
+    k0[i] = std::max(0, static_cast<int>(std::floor(lo[i] / res)) + 32768);
+    k1[i] = std::min(key_max, static_cast<int>(std::floor(hi[i] / res)) + 32768);
+  }
+
+  // A square sparse table of the image (table[k] holds the max over 2^k x 2^k blocks): a
+  // voxel is free when a pixel inside its footprint around the projected centre measured
+  // beyond it, which is when exact ray tracing would pass a ray through it. Holes (-1) never
+  // free anything. Any window's max takes a few overlapping block lookups.
+  // The footprint's half-width (0.55 voxel edge, projected) and the border margin (0.75)
+  // were fitted to the exact path (bench/bench_mapping.py): a larger footprint frees voxels
+  // behind depth edges that no ray crosses, a smaller one misses voxels crossed by the rays
+  // of pixels next to holes.
+  std::vector<std::vector<float>> table{image};
+  for (std::size_t k = 1; (std::size_t{1} << k) <= std::min(w, h); ++k) {
+    const std::size_t half = std::size_t{1} << (k - 1), size = std::size_t{1} << k;
+    const std::vector<float>& prev = table.back();
+    std::vector<float> next(w * h, kNoInformation);
+    for (std::size_t v = 0; v + size <= h; ++v)
+      for (std::size_t u = 0; u + size <= w; ++u)
+        next[v * w + u] = std::max(std::max(prev[v * w + u], prev[v * w + u + half]),
+                                   std::max(prev[(v + half) * w + u], prev[(v + half) * w + u + half]));
+    table.push_back(std::move(next));
+  }
+  // Voxels whose centre projects just outside the image are still crossed by the border
+  // pixels' rays: a centre within `r_outside` of the image is moved onto it first.
+  auto max_depth = [&](double u, double v, double r, double r_outside) -> float {
+    const double uc = std::clamp(u, 0.0, static_cast<double>(w) - 1.0);
+    const double vc = std::clamp(v, 0.0, static_cast<double>(h) - 1.0);
+    if (std::abs(uc - u) > r_outside || std::abs(vc - v) > r_outside) return kNoInformation;
+    const long u0 = std::max(0L, std::lround(uc - r)),
+               u1 = std::min(static_cast<long>(w) - 1, std::lround(uc + r));
+    const long v0 = std::max(0L, std::lround(vc - r)),
+               v1 = std::min(static_cast<long>(h) - 1, std::lround(vc + r));
+    const long sx = u1 - u0 + 1, sy = v1 - v0 + 1;
+    int k = 0;
+    while ((2L << k) <= std::min(sx, sy) && k + 1 < static_cast<int>(table.size())) ++k;
+    const long size = 1L << k;
+    const std::vector<float>& t = table[k];
+    float best = kNoInformation;
+    for (long bv = v0;; bv += size) {
+      const long row = std::min(bv, v1 - size + 1);
+      for (long bu = u0;; bu += size) {
+        const long col = std::min(bu, u1 - size + 1);
+        best = std::max(best, t[row * static_cast<long>(w) + col]);
+        if (col + size > u1) break;
+      }
+      if (row + size > v1) break;
+    }
+    return best;
+  };
+  const double focal = std::max(sfx, sfy);
+  const double footprint = 0.55 * tree_->getResolution() * focal;
+  const double border = 0.75 * tree_->getResolution() * focal;
+
+  // Classify frustum voxels, x slabs shared among threads; each thread keeps its keys in
+  // order, and slabs are applied in x order.
+  const int slabs = std::max(0, k1[0] - k0[0] + 1);
+  std::vector<std::vector<OcTreeKey>> free_keys(slabs);
+  std::atomic<int> next{0};
+  auto work = [&]() {
+    for (int s = next++; s < slabs; s = next++) {
+      std::vector<OcTreeKey>& out = free_keys[s];
+      const int kx = k0[0] + s;
+      const double wx = (kx - 32768 + 0.5) * res - t[0];
+      for (int ky = k0[1]; ky <= k1[1]; ++ky) {
+        const double wy = (ky - 32768 + 0.5) * res - t[1];
+        for (int kz = k0[2]; kz <= k1[2]; ++kz) {
+          const double wz = (kz - 32768 + 0.5) * res - t[2];
+          // camera coordinates: R^T (c - t)
+          const double z = R[2] * wx + R[5] * wy + R[8] * wz;
+          if (z <= 0.0 || z >= max_range) continue;
+          const double x = R[0] * wx + R[3] * wy + R[6] * wz;
+          const double y = R[1] * wx + R[4] * wy + R[7] * wz;
+          const float d = max_depth(sfx * x / z + scx, sfy * y / z + scy, footprint / z,
+                                    border / z);
+          if (d == kNoInformation || z >= d) continue;
+          out.push_back(OcTreeKey(static_cast<octomap::key_type>(kx),
+                                  static_cast<octomap::key_type>(ky),
+                                  static_cast<octomap::key_type>(kz)));
+        }
+      }
+    }
+  };
+  const int n_threads = std::max(1, std::min(threads_, slabs));
+  std::vector<std::thread> pool;
+  for (int i = 1; i < n_threads; ++i) pool.emplace_back(work);
+  work();
+  for (auto& th : pool) th.join();
+
+  for (const auto& slab : free_keys)
+    for (const OcTreeKey& key : slab) {
+      if (occupied.count(key)) continue;
+      tree_->updateNode(key, miss_log, false);
+      ++stats.free_voxels;
+    }
+  for (const OcTreeKey& key : occupied) tree_->updateNode(key, hit_log, false);
+  stats.occupied_voxels = occupied.size();
+  return stats;
+}
+
+template InsertStats OccupancyMap::insertDepthImageProjective<float>(
+    const float*, std::size_t, std::size_t, double, double, double, double, double, const Pose&,
+    double, double, std::size_t, UpdateModel);
+template InsertStats OccupancyMap::insertDepthImageProjective<double>(
+    const double*, std::size_t, std::size_t, double, double, double, double, double, const Pose&,
+    double, double, std::size_t, UpdateModel);
+template InsertStats OccupancyMap::insertDepthImageProjective<std::uint16_t>(
+    const std::uint16_t*, std::size_t, std::size_t, double, double, double, double, double,
+    const Pose&, double, double, std::size_t, UpdateModel);
+
+}  // namespace octofuse
