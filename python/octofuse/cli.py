@@ -106,6 +106,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--origin", type=float, nargs=3, metavar=("X", "Y", "Z"),
                    help="sensor origin of .ply inputs without an .origin.txt sidecar")
     c.add_argument("--threads", type=int, default=0, help="ray-tracing threads (0: all cores)")
+    b = c.add_argument_group("ROS bags (.bag, ROS 2 folders, .mcap, .db3)")
+    b.add_argument("--depth-topic", help="sensor_msgs/Image depth topic ('' to skip)")
+    b.add_argument("--camera-info-topic", help="its sensor_msgs/CameraInfo topic")
+    b.add_argument("--scan-topic", help="sensor_msgs/LaserScan topic ('' to skip)")
+    b.add_argument("--cloud-topic", help="sensor_msgs/PointCloud2 topic ('' to skip)")
+    b.add_argument("--pose-topic", help="nav_msgs/Odometry or geometry_msgs/PoseStamped poses")
+    b.add_argument("--fixed-frame", help="world frame (default map, else odom)")
     c.add_argument("--progress", action="store_true", help="show progress even when piped")
     c.add_argument("--json", action="store_true", help="print the summary as JSON")
     _add_model_options(c)
@@ -133,6 +140,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--dropout", type=float, default=0.01, help="share of pixels lost (0.01)")
     s.add_argument("--no-noise", action="store_true")
+    pr = sub.add_parser("project", help="a tree over a height band -> a 2D map_server map",
+                        description="Project a tree onto a 2D occupancy grid over a height band "
+                                    "and write it as map_server YAML + PGM (and PNG, NPY).")
+    pr.add_argument("map")
+    pr.add_argument("-o", "--output", required=True, help="the .yaml to write")
+    pr.add_argument("--z-min", type=float, required=True, help="band bottom (m)")
+    pr.add_argument("--z-max", type=float, required=True, help="band top (m)")
+    pr.add_argument("--resolution", type=_positive, help="cell size, a multiple of the tree's")
+    pr.add_argument("--min-free-fraction", type=float, default=0.0,
+                    help="share of a column's band voxels that must be free (0: any)")
+
     ev = sub.add_parser("evaluate", help="score maps against a scene's ground truth",
                         description="Score each map on the scene's ground truth (same cells "
                                     "for every map) and print one comparison table.")
@@ -247,7 +265,10 @@ def cmd_convert(args) -> int:
 
     out = _check_output(args.output, (".bt", ".ot"), args.inputs)
     origin = np.array(args.origin) if args.origin else None
-    sources = [(name, open_input(name, origin)) for name in args.inputs]
+    bag_options = {k: getattr(args, k) for k in ("depth_topic", "camera_info_topic", "scan_topic",
+                                                "cloud_topic", "pose_topic", "fixed_frame")
+                   if getattr(args, k) is not None}
+    sources = [(name, open_input(name, origin, **bag_options)) for name in args.inputs]
     total = sum(count(s) or 0 for _, s in sources) if all(count(s) for _, s in sources) else None
     if total is not None:
         total = -(-total // args.every) if args.every > 1 else total
@@ -379,6 +400,24 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_project(args) -> int:
+    from octofuse.grid2d import project
+
+    out = _check_output(args.output, (".yaml", ".yml"), [args.map])
+    m = OccupancyMap.load(args.map)
+    try:
+        grid = project(m, args.z_min, args.z_max, args.resolution,
+                       min_free_fraction=args.min_free_fraction)
+    except ValueError as e:
+        raise UsageError(f"{args.map}: {e}") from None
+    written = grid.save(out)
+    counts = {n: int((grid.state == v).sum()) for n, v in (("occupied", 1), ("free", 0), ("unknown", -1))}
+    print(f"wrote {', '.join(map(str, written))}: {grid.state.shape[0]}x{grid.state.shape[1]} cells "
+          f"of {grid.resolution} m, {counts['occupied']} occupied, {counts['free']} free, "
+          f"{counts['unknown']} unknown")
+    return 0
+
+
 def cmd_evaluate(args) -> int:
     from octofuse.experiments import view_pose
     from octofuse.metrics import compare, grid_of
@@ -451,7 +490,8 @@ def cmd_demo(args) -> int:
 
 
 COMMANDS = {"convert": cmd_convert, "info": cmd_info, "export": cmd_export,
-            "simulate": cmd_simulate, "evaluate": cmd_evaluate, "demo": cmd_demo}
+            "simulate": cmd_simulate, "evaluate": cmd_evaluate, "demo": cmd_demo,
+            "project": cmd_project}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

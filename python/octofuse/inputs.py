@@ -18,19 +18,28 @@ KINDS = {
     ".dat": "Hokuyo log (BreezySLAM format)",
     ".log": "CARMEN laser log",
     ".clf": "CARMEN laser log",
-    "/": "TUM RGB-D folder",
+    ".bag": "ROS 1 bag",
+    ".mcap": "ROS 2 bag (mcap)",
+    "/": "TUM RGB-D folder or ROS 2 bag folder",
 }
 
 
-def open_input(path: str | os.PathLike, origin: Optional[np.ndarray] = None) -> Iterable[Capture]:
-    """The captures of ``path``: a folder is a TUM RGB-D dataset; files go by suffix
-    (``.npz``, ``.ply``, ``.dat`` Hokuyo, ``.log``/``.clf`` CARMEN)."""
+def open_input(path: str | os.PathLike, origin: Optional[np.ndarray] = None,
+               **bag_options) -> Iterable[Capture]:
+    """The captures of ``path``: a folder is a TUM RGB-D dataset or a ROS 2 bag; files go by
+    suffix (``.npz``, ``.ply``, ``.dat`` Hokuyo, ``.log``/``.clf`` CARMEN, ``.bag`` ROS 1,
+    ``.mcap``/``.db3`` ROS 2). ``bag_options`` go to :class:`~octofuse.datasets.RosBag`."""
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file or folder")
+    if p.is_dir() and (p / "metadata.yaml").is_file() or p.suffix.lower() in (".bag", ".mcap", ".db3"):
+        from octofuse.datasets.rosbag import RosBag
+
+        return RosBag(p, **bag_options)
     if p.is_dir():
         if not (p / "depth.txt").is_file():
-            raise CaptureError(f"{p}: a folder input must be a TUM RGB-D dataset (no depth.txt)")
+            raise CaptureError(f"{p}: a folder input must be a TUM RGB-D dataset (depth.txt) "
+                               "or a ROS 2 bag (metadata.yaml)")
         return TumRgbd(p)
     suffix = p.suffix.lower()
     if suffix == ".npz":

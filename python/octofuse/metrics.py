@@ -108,10 +108,14 @@ def kl_divergence(a: GridMap, b: GridMap, gt: Optional[GroundTruth] = None) -> d
 
 
 def _obstacles(gt: GroundTruth, origin, z_band):
+    """Occupied ground-truth cells (in the height band, for 3D grids) and their offsets from
+    ``origin``; 2D grids (projected over a band already) use x and y only."""
     idx = np.argwhere(gt.state == OCCUPIED)
     c = (idx + gt.index_lo + 0.5) * gt.resolution
-    keep = (c[:, 2] >= z_band[0]) & (c[:, 2] <= z_band[1])
-    return idx[keep], c[keep] - np.asarray(origin, float)[:3]
+    if c.shape[1] == 3:
+        keep = (c[:, 2] >= z_band[0]) & (c[:, 2] <= z_band[1])
+        idx, c = idx[keep], c[keep]
+    return idx, c - np.asarray(origin, float)[: c.shape[1]]
 
 
 def _wrap_deg(a):
@@ -159,8 +163,10 @@ def fov_coverage(grid: GridMap, gt: GroundTruth, pose: np.ndarray, bin_deg: floa
     detected = grid.state[tuple(idx.T)] == OCCUPIED
     heading = math.degrees(math.atan2(pose[1, 0], pose[0, 0]))
     az = _wrap_deg(np.degrees(np.arctan2(rel[:, 1], rel[:, 0])) - heading)
-    el = np.degrees(np.arctan2(rel[:, 2], np.hypot(rel[:, 0], rel[:, 1])))
     horizontal = _angular_coverage(az, detected, bin_deg, -180.0, 180.0)
+    if rel.shape[1] < 3:  # a 2D grid has no elevation
+        return {"horizontal": horizontal, "vertical": None}
+    el = np.degrees(np.arctan2(rel[:, 2], np.hypot(rel[:, 0], rel[:, 1])))
     vertical = _angular_coverage(el, detected, bin_deg, -90.0, 90.0)
     return {"horizontal": horizontal, "vertical": vertical}
 

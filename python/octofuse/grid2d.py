@@ -1,0 +1,181 @@
+"""2D occupancy grids: a tree projected over a height band, written as ROS ``map_server`` maps.
+
+Projection rule: the tree is sampled at the centres of its finest voxels whose centres lie
+in ``[z_min, z_max]``; a column (cell) is **occupied** if any of them is occupied, **free** if
+none is and at least ``min_free_fraction`` of them (and at least one) are free, **unknown**
+otherwise. A coarser ``resolution`` (a whole multiple of the tree's) merges k x k columns by
+the same rule over all their voxels. Cell probabilities are the maximum over the known
+voxels (NaN when none is known).
+
+``map_server`` format: an 8-bit PGM (0 occupied, 254 free, 205 unknown; the first row is the
+largest y) and a YAML with ``image``, ``resolution``, ``origin [x, y, yaw]`` (the lower-left
+corner of the lower-left cell), ``negate: 0``, ``occupied_thresh: 0.65``,
+``free_thresh: 0.196``, ``mode: trinary``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from octofuse._files import write_atomic
+from octofuse.map import OccupancyMap
+from octofuse.metrics import FREE, OCCUPIED, UNKNOWN, GridMap
+from octofuse.scenes import GroundTruth
+
+PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
+
+
+@dataclass
+class Grid2D:
+    """Cells indexed [ix, iy]; cell (ix, iy) spans [x0 + ix·r, x0 + (ix+1)·r) in x (and y)."""
+
+    state: np.ndarray  # int8: -1 unknown, 0 free, 1 occupied
+    probability: np.ndarray  # float, NaN unknown
+    resolution: float
+    origin: tuple  # (x0, y0): lower-left corner
+
+    def as_grid_map(self, name: str) -> GridMap:
+        return GridMap(name, self.probability, self.state)
+
+    def image(self) -> np.ndarray:
+        """The map_server image (rows from the largest y down), uint8."""
+        img = np.full(self.state.shape, PGM_UNKNOWN, np.uint8)
+        img[self.state == OCCUPIED] = PGM_OCCUPIED
+        img[self.state == FREE] = PGM_FREE
+        return np.ascontiguousarray(img.T[::-1])
+
+    def save(self, yaml_path: str | os.PathLike, png: bool = True, npy: bool = True) -> list:
+        """Writes NAME.yaml + NAME.pgm (and NAME.png, NAME.npy with the states) atomically."""
+        y = Path(yaml_path)
+        if y.suffix not in (".yaml", ".yml"):
+            raise ValueError(f"{y}: a map_server map is written as a .yaml file")
+        pgm = y.with_suffix(".pgm")
+        img = self.image()
+        header = f"P5\n# octofuse projected map\n{img.shape[1]} {img.shape[0]}\n255\n".encode()
+        write_atomic(pgm, lambda t: t.write_bytes(header + img.tobytes()))
+        text = (f"image: {pgm.name}\nresolution: {self.resolution!r}\n"
+                f"origin: [{self.origin[0]!r}, {self.origin[1]!r}, 0.0]\nnegate: 0\n"
+                f"occupied_thresh: 0.65\nfree_thresh: 0.196\nmode: trinary\n")
+        written = [y, pgm]
+        if png:
+            from PIL import Image
+
+            write_atomic(y.with_suffix(".png"), lambda t: Image.fromarray(img).save(t, format="PNG"))
+            written.append(y.with_suffix(".png"))
+        if npy:
+            write_atomic(y.with_suffix(".npy"), lambda t: np.save(t, self.state))
+            written.append(y.with_suffix(".npy"))
+        write_atomic(y, lambda t: t.write_text(text))
+        return written
+
+    @classmethod
+    def load(cls, yaml_path: str | os.PathLike) -> "Grid2D":
+        """Reads a map_server map (trinary PGM thresholds as map_server applies them)."""
+        import yaml
+        from PIL import Image
+
+        y = Path(yaml_path)
+        meta = yaml.safe_load(y.read_text())
+        with Image.open(y.parent / meta["image"]) as im:
+            img = np.asarray(im.convert("L"), dtype=np.float64)
+        p = img / 255.0 if meta.get("negate", 0) else (255.0 - img) / 255.0
+        state = np.full(img.shape, UNKNOWN, np.int8)
+        state[p > meta["occupied_thresh"]] = OCCUPIED
+        state[p < meta["free_thresh"]] = FREE
+        state = state[::-1].T
+        prob = np.where(state == UNKNOWN, np.nan, state.astype(float))
+        return cls(np.ascontiguousarray(state), prob, float(meta["resolution"]),
+                   (float(meta["origin"][0]), float(meta["origin"][1])))
+
+
+def _merge(state3: np.ndarray, prob3: np.ndarray, min_free_fraction: float):
+    """Columns (..., layers) -> cells by the projection rule."""
+    occupied = (state3 == OCCUPIED).any(axis=-1)
+    free_n = (state3 == FREE).sum(axis=-1)
+    layers = state3.shape[-1]
+    free = ~occupied & (free_n > 0) & (free_n >= min_free_fraction * layers)
+    state = np.where(occupied, OCCUPIED, np.where(free, FREE, UNKNOWN)).astype(np.int8)
+    with np.errstate(all="ignore"):
+        known = ~np.isnan(prob3)
+        prob = np.where(known.any(axis=-1), np.nanmax(np.where(known, prob3, -np.inf), axis=-1), np.nan)
+    return state, prob
+
+
+def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[float] = None,
+            bounds: Optional[tuple] = None, min_free_fraction: float = 0.0) -> Grid2D:
+    """Projects a tree over the band [z_min, z_max] (see the module docstring).
+
+    ``bounds`` = (x_min, y_min, x_max, y_max) in metres (default: the tree's bounds).
+    """
+    if not z_max > z_min:
+        raise ValueError(f"z_max ({z_max}) must be greater than z_min ({z_min})")
+    if not 0.0 <= min_free_fraction <= 1.0:
+        raise ValueError(f"min_free_fraction must lie in [0, 1], got {min_free_fraction}")
+    r = m.resolution
+    k = 1 if resolution is None else resolution / r
+    if resolution is not None and (k < 1 - 1e-9 or abs(k - round(k)) > 1e-6):
+        raise ValueError(f"resolution {resolution} must be a whole multiple of the tree's {r}")
+    k = int(round(k))
+    if bounds is None:
+        b = m.bounds
+        if b is None:
+            raise ValueError("the tree is empty: nothing to project")
+        bounds = (b[0][0], b[0][1], b[1][0], b[1][1])
+    cell = r * k
+    ix0, iy0 = math.floor(bounds[0] / cell), math.floor(bounds[1] / cell)
+    ix1, iy1 = math.ceil(bounds[2] / cell), math.ceil(bounds[3] / cell)
+    nx, ny = max(ix1 - ix0, 0), max(iy1 - iy0, 0)
+    kz0, kz1 = math.ceil(z_min / r - 0.5), math.floor(z_max / r - 0.5)
+    if kz1 < kz0:
+        raise ValueError(f"no voxel centre lies between z_min {z_min} and z_max {z_max}")
+    zs = (np.arange(kz0, kz1 + 1) + 0.5) * r
+    state = np.full((nx, ny), UNKNOWN, np.int8)
+    prob = np.full((nx, ny), np.nan)
+    fx = (np.arange(ix0 * k, ix1 * k) + 0.5) * r
+    fy = (np.arange(iy0 * k, iy1 * k) + 0.5) * r
+    rows = max(1, 2_000_000 // max(1, len(fy) * len(zs) * k))
+    for start in range(0, nx, rows):
+        xs = fx[start * k:(start + rows) * k]
+        X, Y, Z = np.meshgrid(xs, fy, zs, indexing="ij")
+        pts = np.stack([X.ravel(), Y.ravel(), Z.ravel()], -1)
+        s3 = m.classify(pts).reshape(len(xs) // k, k, len(fy) // k, k, len(zs))
+        p3 = m.occupancy(pts).reshape(s3.shape)
+        s3 = s3.transpose(0, 2, 1, 3, 4).reshape(len(xs) // k, len(fy) // k, -1)
+        p3 = p3.transpose(0, 2, 1, 3, 4).reshape(s3.shape)
+        st, pr = _merge(s3, p3, min_free_fraction)
+        state[start:start + len(st)] = st
+        prob[start:start + len(pr)] = pr
+    return Grid2D(state, prob, cell, (ix0 * cell, iy0 * cell))
+
+
+def project_on(m: OccupancyMap, gt2d: GroundTruth, z_min: float, z_max: float,
+               name: str = "map", min_free_fraction: float = 0.0) -> GridMap:
+    """A tree projected onto the cells of a 2D ground truth (same resolution)."""
+    r = gt2d.resolution
+    lo = gt2d.index_lo * r
+    hi = (gt2d.index_lo + np.array(gt2d.state.shape)) * r
+    g = project(m, z_min, z_max, r if not math.isclose(r, m.resolution) else None,
+                (lo[0] + 1e-9, lo[1] + 1e-9, hi[0] - 1e-9, hi[1] - 1e-9), min_free_fraction)
+    return GridMap(name, g.probability, g.state)
+
+
+def project_ground_truth(gt: GroundTruth, z_min: float, z_max: float) -> GroundTruth:
+    """The 2D ground truth of a band: occupied where any cell of the column in the band is,
+    free where all its scored cells are free, not scored otherwise."""
+    r = gt.resolution
+    kz = np.arange(gt.state.shape[2]) + gt.index_lo[2]
+    zc = (kz + 0.5) * r
+    band = (zc >= z_min) & (zc <= z_max)
+    s = gt.state[:, :, band]
+    occupied = (s == OCCUPIED).any(axis=-1)
+    free = ~occupied & (s == FREE).any(axis=-1) & ((s == FREE) | (s == UNKNOWN)).all(axis=-1)
+    state = np.where(occupied, OCCUPIED, np.where(free, FREE, UNKNOWN)).astype(np.int8)
+    lab = np.where(s == OCCUPIED, gt.label[:, :, band], -1)
+    label = np.where(occupied, lab.max(axis=-1), -1).astype(np.int16)
+    return GroundTruth(r, gt.index_lo[:2].copy(), state, label, list(gt.object_names))

@@ -1,0 +1,110 @@
+"""Projecting trees to 2D grids, map_server files, and the Xtion paper's 2D comparison."""
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+
+from octofuse import OccupancyMap, scenes
+from octofuse.fusion import fuse
+from octofuse.grid2d import Grid2D, project, project_ground_truth, project_on
+from octofuse.metrics import compare, occupancy_scores
+
+R = 0.1
+
+
+def box_room():
+    """Floor free at z 0.05, walls (a 1 m x 0.8 m ring) occupied from z 0.05 to 0.45, the
+    interior free up to 0.45; one interior column left unknown."""
+    m = OccupancyMap(R)
+    occ, free = [], []
+    for ix in range(10):
+        for iy in range(8):
+            wall = ix in (0, 9) or iy in (0, 7)
+            if (ix, iy) == (4, 4):
+                continue
+            for iz in range(0, 5):
+                (occ if wall else free).append(((ix + 0.5) * R, (iy + 0.5) * R, (iz + 0.5) * R))
+    m.set_voxels(np.array(occ), 2.0)
+    m.set_voxels(np.array(free), -2.0)
+    return m
+
+
+def expected():
+    e = np.zeros((10, 8), np.int8)
+    e[[0, 9], :] = 1
+    e[:, [0, 7]] = 1
+    e[4, 4] = -1
+    return e
+
+
+def test_box_room_projects_to_the_exact_grid():
+    g = project(box_room(), 0.1, 0.4)
+    assert g.resolution == R and g.origin == (0.0, 0.0)
+    np.testing.assert_array_equal(g.state, expected())
+    # above the band nothing is known
+    assert (project(box_room(), 0.6, 1.0, bounds=(0, 0, 1.0, 0.8)).state == -1).all()
+
+
+def test_coarser_resolution_and_free_fraction():
+    g = project(box_room(), 0.1, 0.4, resolution=0.2)
+    assert g.state.shape == (5, 4)
+    assert g.state[0, 0] == 1 and g.state[2, 2] == 0  # (4,4) unknown is merged with free cells
+    with pytest.raises(ValueError, match="multiple"):
+        project(box_room(), 0.1, 0.4, resolution=0.15)
+    half = project(box_room(), 0.05, 0.95, min_free_fraction=0.6, bounds=(0, 0, 1.0, 0.8))
+    assert (half.state[1:9, 1:7][np.array(expected()[1:9, 1:7]) == 0] == -1).all()
+
+
+def test_map_server_files_round_trip(tmp_path):
+    g = project(box_room(), 0.1, 0.4)
+    g.origin = (-1.25, 2.5)
+    written = g.save(tmp_path / "room.yaml")
+    assert [p.suffix for p in written] == [".yaml", ".pgm", ".png", ".npy"]
+    meta = yaml.safe_load((tmp_path / "room.yaml").read_text())
+    assert meta == {"image": "room.pgm", "resolution": 0.1, "origin": [-1.25, 2.5, 0.0],
+                    "negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196,
+                    "mode": "trinary"}
+    pgm = np.asarray(Image.open(tmp_path / "room.pgm"))
+    np.testing.assert_array_equal(pgm, g.image())
+    np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / "room.png")), pgm)
+    # the first image row is the largest y: the top-left pixel is cell (0, ny - 1)
+    assert pgm[0, 0] == 0 and pgm[4 - 4 + 3, 4] == 205
+    back = Grid2D.load(tmp_path / "room.yaml")
+    np.testing.assert_array_equal(back.state, g.state)
+    assert (back.resolution, back.origin) == (0.1, (-1.25, 2.5))
+    np.testing.assert_array_equal(np.load(tmp_path / "room.npy"), g.state)
+
+
+def test_cli_project(tmp_path):
+    import shutil
+    import subprocess
+    box_room().save(tmp_path / "room.bt")
+    p = subprocess.run([shutil.which("octofuse"), "project", str(tmp_path / "room.bt"), "-o",
+                        str(tmp_path / "m.yaml"), "--z-min", "0.1", "--z-max", "0.4"],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    np.testing.assert_array_equal(Grid2D.load(tmp_path / "m.yaml").state, expected())
+    p = subprocess.run([shutil.which("octofuse"), "project", str(tmp_path / "room.bt"), "-o",
+                        str(tmp_path / "m.yaml"), "--z-min", "1", "--z-max", "0.4"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "z_max" in p.stderr
+
+
+def test_two_grid_fusion_and_metrics_on_2d_grids():
+    from octofuse.experiments import run_fusion_experiment
+    exp = run_fusion_experiment("kinect_laser_room", resolution=0.05, seed=0)
+    band = (0.05, 1.0)
+    gt2 = project_ground_truth(exp.ground_truth, *band)
+    grids = [project_on(exp.maps[n], gt2, *band, name=n) for n in ("camera", "laser", "fused")]
+    grids.append(fuse(grids[0], grids[1], "two_grid", name="two_grid"))
+    report = compare(grids, gt2, "kinect_laser_room", exp.view_pose, reference="fused")
+    rows = {r.name: r for r in report.maps}
+    assert rows["fused"].fov["horizontal"].covered_degrees >= rows["camera"].fov["horizontal"].covered_degrees
+    assert rows["fused"].fov["vertical"] is None
+    assert rows["camera"].mahalanobis["count"] == rows["camera"].scores["map_occupied"]
+    assert rows["laser"].objects["near_obstacle"]["detected"]
+    scores = {g.name: occupancy_scores(g, gt2) for g in grids}
+    assert scores["fused"]["recall"] > scores["camera"]["recall"]
+    assert scores["fused"]["recall"] >= scores["laser"]["recall"]
+    assert scores["two_grid"]["map_occupied"] >= scores["laser"]["map_occupied"]
