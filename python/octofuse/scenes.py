@@ -440,7 +440,7 @@ def xtion_lab() -> Scene:
     objects, trajs, eval_box = _shift(objs, {"corridor": np.stack(corridor),
                                               "door_view": corridor[-1][None]},
                                       box((-t / 2, -t / 2, -t / 2), (lx + t / 2, ly + t / 2, h)))
-    return Scene("xtion_lab", objects, eval_box, trajs, "xtion+urg04lx",
+    return Scene("xtion_lab", objects, eval_box, trajs, "xtion+patrolbot",
                  xtion_lab.__doc__.split("\n")[0])
 
 

@@ -167,10 +167,16 @@ URG_04LX = LaserScanner("urg_04lx", 682, -340.5 * _URG_STEP, _URG_STEP, min_rang
 UTM_30LX = LaserScanner("utm_30lx", 1081, math.radians(-135.0), math.radians(0.25),
                         min_range=0.1, max_range=30.0, noise_fraction=0.0, noise_floor=0.01)
 
+# The Xtion paper's robot laser (PatrolBot): 512 readings over 180 degrees. Its range and
+# noise are not given there; those of a URG-class scanner are assumed.
+PATROLBOT_LASER = LaserScanner("patrolbot_laser", 512, -math.pi / 2, math.pi / 511,
+                               min_range=0.06, max_range=5.6, noise_fraction=0.01,
+                               noise_floor=0.01)
+
 PRESETS: dict[str, Sensor] = {
     s.name: s
     for s in (KINECT_V1, XTION_PRO_LIVE, TUM_FREIBURG1, TUM_FREIBURG2, TUM_FREIBURG3, URG_04LX,
-              UTM_30LX)
+              UTM_30LX, PATROLBOT_LASER)
 }
 
 

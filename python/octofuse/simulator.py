@@ -17,8 +17,8 @@ import numpy as np
 from octofuse._validate import as_pose
 from octofuse.captures import DepthFrame, LaserScan
 from octofuse.scenes import Scene
-from octofuse.sensors import (KINECT_V1, URG_04LX, XTION_PRO_LIVE, DepthCamera, LaserScanner,
-                              Rig, kinect_laser_rig)
+from octofuse.sensors import (KINECT_V1, PATROLBOT_LASER, URG_04LX, XTION_PRO_LIVE, DepthCamera,
+                              LaserScanner, Rig, kinect_laser_rig)
 
 
 class Simulator:
@@ -115,6 +115,7 @@ class Simulator:
 RIGS = {
     "kinect+urg04lx": lambda: kinect_laser_rig(KINECT_V1, URG_04LX),
     "xtion+urg04lx": lambda: kinect_laser_rig(XTION_PRO_LIVE, URG_04LX),
+    "xtion+patrolbot": lambda: kinect_laser_rig(XTION_PRO_LIVE, PATROLBOT_LASER),
     "kinect": lambda: Rig({"camera": KINECT_V1}, {"camera": kinect_laser_rig().mounts["camera"]}),
     "urg04lx": lambda: Rig({"laser": URG_04LX}, {"laser": kinect_laser_rig().mounts["laser"]}),
 }

@@ -1,0 +1,230 @@
+"""Writes the notebooks in notebooks/ (stored without outputs; the tests execute them).
+
+    python scripts/make_notebooks.py
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import nbformat
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+
+OUT = Path(__file__).resolve().parents[1] / "notebooks"
+
+SETUP = """\
+import os, tempfile
+from pathlib import Path
+import numpy as np
+from IPython.display import Image, display
+FIGURES = Path(os.environ.get("OCTOFUSE_FIGURES", tempfile.mkdtemp(prefix="octofuse-figures-")))
+FIGURES.mkdir(parents=True, exist_ok=True)
+"""
+
+KINECT = [
+    new_markdown_cell("""\
+# Kinect + laser in one octree: field of view and minimum range
+
+Reproduces *Improvement of Kinect sensor capabilities by fusion with laser sensing data using
+octree*: a Kinect (57.8° × 45°, nothing nearer than 0.6 m) with a URG-04LX laser on top
+(240°, from 6 cm) insert into **one** OctoMap tree. The scene is the bundled
+`kinect_laser_room`: walls with a door and a corridor opening, furniture, and a post
+0.38 m in front of the rig, in the laser's plane and inside the camera's minimum range."""),
+    new_code_cell(SETUP + """\
+from octofuse.experiments import run_fusion_experiment, write_plots
+exp = run_fusion_experiment("kinect_laser_room", resolution=0.05, seed=0)
+exp.timings"""),
+    new_markdown_cell("""\
+## Occupied and empty volumes per sensor (the paper's Figs. 5–7)
+Occupied voxels of the camera-only, laser-only and fused trees, and the volumes each holds."""),
+    new_code_cell("""\
+from octofuse import plots
+display(Image(filename=plots.plot_occupied_3d(exp.maps, FIGURES / "occupied_3d.png")))
+volumes = {name: (m.stats.occupied_volume, m.stats.free_volume) for name, m in exp.maps.items()}
+for name, (occ, free) in volumes.items():
+    print(f"{name:>7}: occupied {occ:6.3f} m^3, empty {free:6.2f} m^3")"""),
+    new_markdown_cell("""\
+## Field of view
+Azimuth bins (1°) that hold ground-truth obstacles between 5 cm and 2 m above the floor, and
+those in which each map holds a correctly occupied voxel."""),
+    new_code_cell("""\
+figs = write_plots(exp, FIGURES)
+display(Image(filename=str(FIGURES / "azimuth_coverage.png")))
+fov = {r.name: r.fov["horizontal"].covered_degrees for r in exp.report.maps}
+print({k: fov[k] for k in ("camera", "laser", "fused")},
+      f"gain over the camera: {fov['fused'] - fov['camera']:.0f} degrees")"""),
+    new_markdown_cell("""\
+## The obstacle 0.38 m in front of the rig (the paper's Figs. 10–12)
+The slice at the laser's height: the camera map has nothing at the post, the fused map has it."""),
+    new_code_cell("""\
+display(Image(filename=str(FIGURES / "slice.png")))
+display(Image(filename=str(FIGURES / "recall_vs_distance.png")))
+near = {r.name: r.objects["near_obstacle"] for r in exp.report.maps}
+nearest = {r.name: r.range["nearest_detected"] for r in exp.report.maps}
+print(near, nearest)"""),
+    new_markdown_cell("## All metrics"),
+    new_code_cell("print(exp.report.table())"),
+    new_code_cell("""\
+# the findings this notebook stands for
+assert fov["fused"] >= fov["laser"] >= fov["camera"] and fov["camera"] <= 57.8 + 1
+assert fov["fused"] - fov["camera"] > 90
+assert near["fused"]["detected"] and near["laser"]["detected"] and not near["camera"]["detected"]
+assert nearest["fused"] < 0.45 < 0.6 < nearest["camera"]
+rec = {r.name: r.scores["recall"] for r in exp.report.maps}
+assert rec["fused"] > max(rec["camera"], rec["laser"])"""),
+]
+
+XTION = [
+    new_markdown_cell("""\
+# Xtion + laser in the lab: fusion methods compared
+
+Reproduces *Map building based on a Xtion Pro Live RGBD and a laser sensor*: a robot drives
+the middle corridor of a 5.0 m × 7.06 m lab with an Xtion and a 512-reading, 180° laser,
+ending turned 45° towards a wall with a door. The paper builds one 2D grid per sensor
+(5 cm cells) and fuses them afterwards (its eqs. 4–5, T_o = 0.55); here that two-grid fusion
+and the independent opinion pool are compared with octofuse's one-tree log-odds fusion,
+in 3D and projected to the paper's 2D grids."""),
+    new_code_cell(SETUP + """\
+from octofuse.experiments import run_fusion_experiment
+from octofuse.sensors import XTION_PAPER_MODEL
+paper = (XTION_PAPER_MODEL["prob_hit"], XTION_PAPER_MODEL["prob_miss"])
+exp = run_fusion_experiment("xtion_lab", resolution=0.05, trajectory="corridor", seed=0,
+                            camera_model=paper, laser_model=paper)
+print(exp.report.table())"""),
+    new_markdown_cell("""\
+## The paper's 2D grids (5 cm cells)
+Each tree projected over the band 0.05–1.0 m (a cell is occupied if any voxel of its column
+in the band is), then the single-sensor grids fused both ways."""),
+    new_code_cell("""\
+from octofuse.fusion import fuse
+from octofuse.grid2d import project_ground_truth, project_on
+from octofuse.metrics import compare
+band = (0.05, 1.0)
+gt2 = project_ground_truth(exp.ground_truth, *band)
+grids = [project_on(exp.maps[n], gt2, *band, name=n) for n in ("camera", "laser", "fused")]
+names = {"camera": "RGBD", "laser": "laser", "fused": "one-tree fusion"}
+grids.append(fuse(grids[1], grids[0], "two_grid", name="two_grid"))
+grids.append(fuse(grids[1], grids[0], "opinion_pool", name="opinion_pool"))
+rep2d = compare(grids, gt2, "xtion_lab 2D", exp.view_pose, reference="two_grid")
+print(rep2d.table())
+from octofuse import plots
+trees = [g for g in exp.grids if g.name in ("camera", "laser", "fused")]
+display(Image(filename=plots.plot_slice(trees, exp.ground_truth, 0.3, FIGURES / "lab_slice.png")))"""),
+    new_markdown_cell("""\
+## Tables 1–2: occupied cells and Mahalanobis distances
+The paper reports occupied-cell counts (laser 2180, RGBD 1151, fused 2906) and the mean
+Mahalanobis distance of each single-sensor map's occupied cells to the fused map's
+distribution (laser 2.1603, RGBD 1.4863)."""),
+    new_code_cell("""\
+rows = {r.name: r for r in rep2d.maps}
+print(f"{'map':>12} {'ours: cells':>12} {'maha mean':>10} {'maha var':>9} | paper: cells, maha mean")
+for ours, theirs in (("laser", (2180, 2.1603)), ("camera", (1151, 1.4863)), ("two_grid", (2906, None))):
+    r = rows[ours]
+    print(f"{ours:>12} {r.scores['map_occupied']:>12} {r.mahalanobis['mean']:>10.4f} "
+          f"{r.mahalanobis['variance']:>9.4f} | {theirs[0]}, {theirs[1]}")"""),
+    new_markdown_cell("""\
+What agrees: as in the paper, the fused grid holds more occupied cells than either sensor's
+but fewer than their sum (both sensors see the walls ahead), and the laser's cells lie
+further from the fused distribution than the RGBD's (mean Mahalanobis distance about 1.6
+against 1.1 here, 2.16 against 1.49 in the paper): the fused map's mass sits where the camera
+looks, while the laser adds cells all around the robot. What differs: the paper's laser grid
+holds about twice the RGBD grid's cells (2180 against 1151), ours about as many (some 840
+against 930). Our simulated lab is smaller and cleaner than the authors' (furniture of
+boxes, 16 poses, a 5.6 m laser in a 5 m room), so the laser meets fewer distinct surfaces,
+while the camera's 2D projection keeps everything it sees between 5 cm and 1 m (desk tops,
+chair seats) that a single laser plane misses; absolute counts depend on the room and the
+path, not on the method."""),
+    new_code_cell("""\
+errors = {r.name: r.scores["error_count"] for r in rep2d.maps}
+print("cell-state error E per 2D map:", errors)
+# the effect of the sensor model: OctoMap's default (0.7/0.4) against the paper's (0.95/0.40)
+default = run_fusion_experiment("xtion_lab", resolution=0.05, trajectory="corridor", seed=0)
+for label, e in (("octomap 0.70/0.40", default), ("paper 0.95/0.40", exp)):
+    r = {m.name: m.scores for m in e.report.maps}
+    print(f"{label}: fused occupied {r['fused']['map_occupied']}, precision "
+          f"{r['fused']['precision']:.3f}, recall {r['fused']['recall']:.3f}")"""),
+    new_code_cell("""\
+# the findings this notebook stands for
+s = {r.name: r.scores for r in rep2d.maps}
+singles = s["laser"]["map_occupied"] + s["camera"]["map_occupied"]
+assert max(s["laser"]["map_occupied"], s["camera"]["map_occupied"]) < s["two_grid"]["map_occupied"] < singles
+assert s["fused"]["recall"] > max(s["laser"]["recall"], s["camera"]["recall"])
+assert rows["laser"].mahalanobis["mean"] > rows["camera"].mahalanobis["mean"]
+assert errors["fused"] < min(errors["camera"], errors["laser"])"""),
+]
+
+REAL = [
+    new_markdown_cell("""\
+# Real captures: TUM fr1/xyz (Kinect) and a URG-04LX log
+
+The real sensor data in `../shared/data` (not part of the package: every cell below skips
+when it is absent): the first 37 depth frames of TUM RGB-D `freiburg1_xyz` with their
+motion-capture poses, inserted into one tree, and a Hokuyo URG-04LX log of a wheeled robot
+with odometry poses."""),
+    new_code_cell(SETUP + """\
+import time
+DATA = Path("..") / "shared" / "data"
+if not DATA.is_dir():
+    DATA = Path.cwd().parent.parent / "shared" / "data"
+HAVE_DATA = (DATA / "tum_fr1_xyz").is_dir() and (DATA / "urg04lx_breezyslam").is_dir()
+print("real data:", DATA.resolve() if HAVE_DATA else "not found, skipping")"""),
+    new_code_cell("""\
+if HAVE_DATA:
+    from octofuse import OccupancyMap
+    from octofuse.datasets import TumRgbd
+    tum = TumRgbd(DATA / "tum_fr1_xyz")
+    frames = list(tum)
+    speeds, maps = {}, {}
+    for method in ("exact", "projective"):
+        m = OccupancyMap(0.05)
+        start = time.perf_counter()
+        for f in frames:
+            f.insert_into(m, method=method)
+        speeds[method] = len(frames) / (time.perf_counter() - start)
+        maps[method] = m
+    print(f"{len(frames)} frames ({tum.skipped} without a pose within 20 ms)")
+    for k, m in maps.items():
+        print(f"{k:>10}: {speeds[k]:5.1f} frames/s, {m.stats}")"""),
+    new_code_cell("""\
+if HAVE_DATA:
+    from octofuse import plots
+    display(Image(filename=plots.plot_occupied_3d({"TUM fr1/xyz, exact": maps["exact"]},
+                                                  FIGURES / "tum_3d.png")))"""),
+    new_code_cell("""\
+if HAVE_DATA:
+    from octofuse.datasets import HokuyoLog
+    from octofuse.grid2d import project
+    log = HokuyoLog(DATA / "urg04lx_breezyslam" / "exp2.dat")
+    scans = OccupancyMap(0.05)
+    start = time.perf_counter()
+    for s in log:
+        s.insert_into(scans)
+    scan_rate = len(log) / (time.perf_counter() - start)
+    grid = project(scans, -0.05, 0.05)
+    written = grid.save(FIGURES / "urg_map.yaml")
+    print(f"{len(log)} scans at {scan_rate:.0f} scans/s; 2D map {grid.state.shape}, "
+          f"{(grid.state == 1).sum()} occupied cells")
+    display(Image(filename=str(FIGURES / "urg_map.png")))"""),
+    new_code_cell("""\
+# the findings this notebook stands for
+if HAVE_DATA:
+    assert len(frames) + tum.skipped == 37
+    assert maps["exact"].stats.occupied_leaves > 1000
+    assert speeds["projective"] > speeds["exact"]
+    assert (grid.state == 1).sum() > 1000 and len(log) == 641"""),
+]
+
+
+def main() -> None:
+    OUT.mkdir(exist_ok=True)
+    for name, cells in (("kinect_laser_fov_min_range", KINECT),
+                        ("xtion_lab_fusion_methods", XTION), ("real_data", REAL)):
+        nb = new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3",
+                                                                "display_name": "Python 3",
+                                                                "language": "python"}})
+        nbformat.write(nb, OUT / f"{name}.ipynb")
+        print(f"wrote {OUT / name}.ipynb")
+
+
+if __name__ == "__main__":
+    main()
