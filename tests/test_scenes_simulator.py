@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import ROOT
 from octofuse import scenes
 from octofuse.scenes import Box, Cylinder, Scene, SceneObject, voxelize
 from octofuse.sensors import KINECT_V1, URG_04LX, BODY_FROM_OPTICAL
@@ -53,7 +54,7 @@ def test_bundled_scenes_round_trip_and_open_in_open3d(tmp_path):
         path = s.save(tmp_path)
         back = Scene.load(path)
         assert back.to_json() == s.to_json()
-        assert json.loads(path.read_text()) == json.loads((scenes.DATA_DIR / f"{name}.json").read_text())
+        assert json.loads(path.read_text()) == json.loads((ROOT / "data" / "scenes" / f"{name}.json").read_text())
         mesh = o3d.io.read_triangle_mesh(str(path.with_suffix(".ply")))
         assert len(mesh.triangles) == len(s.mesh()[1])
 

@@ -21,7 +21,6 @@ import numpy as np
 from octofuse._files import write_atomic
 
 GRID_OFFSET = np.array([0.013, 0.017, 0.011])
-DATA_DIR = Path(__file__).resolve().parents[2] / "data" / "scenes"
 
 
 @dataclass(frozen=True)
@@ -467,11 +466,14 @@ def bundled(name: str) -> Scene:
     return BUILDERS[name]()
 
 
-def write_bundled(folder: str | os.PathLike = DATA_DIR, names: Sequence[str] = tuple(BUILDERS)) -> list:
-    """Regenerates the bundled scenes' ``.json`` and ``.ply`` files."""
+def write_bundled(folder: str | os.PathLike, names: Sequence[str] = tuple(BUILDERS)) -> list:
+    """Writes the bundled scenes' ``.json`` and ``.ply`` files into ``folder``."""
     return [bundled(n).save(folder) for n in names]
 
 
 if __name__ == "__main__":
-    for p in write_bundled():
+    # python -m octofuse.scenes [FOLDER]: regenerates data/scenes (run from the repository)
+    import sys
+
+    for p in write_bundled(sys.argv[1] if len(sys.argv) > 1 else "data/scenes"):
         print(f"wrote {p} and {p.with_suffix('.ply')}")
