@@ -178,9 +178,10 @@ OccupancyMap::KeyStats OccupancyMap::integrate(const point3d& origin, const std:
   std::vector<KeySet> free_sets(n_threads), occupied_sets(n_threads);
   std::atomic<std::size_t> next_block{0};
   auto work = [&](std::size_t t) {
+    // Thread-local sets, moved out at the end: the vectors' neighbouring set objects share
+    // cache lines, and every insert writes to its set object.
     KeyRay key_ray;
-    KeySet& free_cells = free_sets[t];
-    KeySet& occupied_cells = occupied_sets[t];
+    KeySet free_cells, occupied_cells;
     for (std::size_t b = next_block++; b < blocks; b = next_block++) {
       const std::size_t end = std::min(rays.size(), (b + 1) * kRayBlock);
       for (std::size_t i = b * kRayBlock; i < end; ++i) {
@@ -193,6 +194,8 @@ OccupancyMap::KeyStats OccupancyMap::integrate(const point3d& origin, const std:
         }
       }
     }
+    free_sets[t] = std::move(free_cells);
+    occupied_sets[t] = std::move(occupied_cells);
   };
   if (n_threads == 1) {
     work(0);
@@ -234,19 +237,48 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
   InsertStats stats;
   std::vector<Ray> rays;
   rays.reserve(n);
-  KeySet end_keys;  // discretize: one ray per end voxel, to its centre (computeDiscreteUpdate)
-  for (std::size_t i = 0; i < n; ++i) {
-    const point3d p(static_cast<float>(xyz[3 * i]), static_cast<float>(xyz[3 * i + 1]),
-                    static_cast<float>(xyz[3 * i + 2]));
-    OcTreeKey key;
-    if (!finite(p) || !tree_->coordToKeyChecked(p, key)) {
-      ++stats.dropped;
-      continue;
-    }
-    if (!discretize)
+  if (!discretize) {
+    for (std::size_t i = 0; i < n; ++i) {
+      const point3d p(static_cast<float>(xyz[3 * i]), static_cast<float>(xyz[3 * i + 1]),
+                      static_cast<float>(xyz[3 * i + 2]));
+      if (!finite(p) || !inKeyRange(p)) {
+        ++stats.dropped;
+        continue;
+      }
       rays.push_back(Ray{p, true});
-    else if (end_keys.insert(key).second)
-      rays.push_back(Ray{tree_->keyToCoord(key), true});
+    }
+  } else {
+    // computeDiscreteUpdate: one ray per end voxel, ending at its centre. Which point of a
+    // voxel comes first does not matter (the ray ends at the centre either way), so the
+    // de-duplication runs on several threads and the per-thread sets are merged.
+    const std::size_t parts =
+        std::max<std::size_t>(1, std::min<std::size_t>(threads_, n / 65536 + 1));
+    std::vector<KeySet> keys(parts);
+    std::vector<std::size_t> dropped(parts, 0);
+    auto dedupe = [&](std::size_t part) {
+      // local set and counter: the shared vectors' elements sit on one cache line
+      KeySet local;
+      std::size_t local_dropped = 0;
+      const std::size_t begin = n * part / parts, end = n * (part + 1) / parts;
+      for (std::size_t i = begin; i < end; ++i) {
+        const point3d p(static_cast<float>(xyz[3 * i]), static_cast<float>(xyz[3 * i + 1]),
+                        static_cast<float>(xyz[3 * i + 2]));
+        OcTreeKey key;
+        if (!finite(p) || !tree_->coordToKeyChecked(p, key))
+          ++local_dropped;
+        else
+          local.insert(key);
+      }
+      keys[part] = std::move(local);
+      dropped[part] = local_dropped;
+    };
+    std::vector<std::thread> pool;
+    for (std::size_t t = 1; t < parts; ++t) pool.emplace_back(dedupe, t);
+    dedupe(0);
+    for (auto& th : pool) th.join();
+    for (std::size_t t = 1; t < parts; ++t) keys[0].insert(keys[t].begin(), keys[t].end());
+    for (std::size_t d : dropped) stats.dropped += d;
+    for (const OcTreeKey& key : keys[0]) rays.push_back(Ray{tree_->keyToCoord(key), true});
   }
 
   std::size_t kept = 0;
