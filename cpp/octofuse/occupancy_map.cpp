@@ -265,14 +265,17 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
   } else {
     // computeDiscreteUpdate: one ray per end voxel, ending at its centre. Which point of a
     // voxel comes first does not matter (the ray ends at the centre either way), so the
-    // de-duplication runs on several threads and the per-thread sets are merged.
+    // de-duplication runs on several threads; rays keep the points' order, so neighbouring
+    // rays stay neighbours (the key cache in integrate() relies on it).
     const std::size_t parts =
         std::max<std::size_t>(1, std::min<std::size_t>(threads_, n / 65536 + 1));
     std::vector<KeySet> keys(parts);
+    std::vector<std::vector<OcTreeKey>> firsts(parts);
     std::vector<std::size_t> dropped(parts, 0);
     auto dedupe = [&](std::size_t part) {
-      // local set and counter: the shared vectors' elements sit on one cache line
+      // local containers: the shared vectors' elements sit on one cache line
       KeySet local;
+      std::vector<OcTreeKey> order;
       std::size_t local_dropped = 0;
       const std::size_t begin = n * part / parts, end = n * (part + 1) / parts;
       for (std::size_t i = begin; i < end; ++i) {
@@ -281,19 +284,24 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
         OcTreeKey key;
         if (!finite(p) || !tree_->coordToKeyChecked(p, key))
           ++local_dropped;
-        else
-          local.insert(key);
+        else if (local.insert(key).second)
+          order.push_back(key);
       }
       keys[part] = std::move(local);
+      firsts[part] = std::move(order);
       dropped[part] = local_dropped;
     };
     std::vector<std::thread> pool;
     for (std::size_t t = 1; t < parts; ++t) pool.emplace_back(dedupe, t);
     dedupe(0);
     for (auto& th : pool) th.join();
-    for (std::size_t t = 1; t < parts; ++t) keys[0].insert(keys[t].begin(), keys[t].end());
     for (std::size_t d : dropped) stats.dropped += d;
-    for (const OcTreeKey& key : keys[0]) rays.push_back(Ray{tree_->keyToCoord(key), true});
+    for (std::size_t t = 0; t < parts; ++t)
+      for (const OcTreeKey& key : firsts[t]) {
+        bool earlier = false;
+        for (std::size_t s = 0; s < t && !earlier; ++s) earlier = keys[s].count(key) > 0;
+        if (!earlier) rays.push_back(Ray{tree_->keyToCoord(key), true});
+      }
   }
 
   std::size_t kept = 0;
