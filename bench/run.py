@@ -149,6 +149,7 @@ def main() -> None:
                 rows.append([res, "yes" if disc else "no", fmt(nat), fmt(one), fmt(one / nat, 2),
                              fmt(many), fmt(many / nat, 2), fmt(proj),
                              fmt(proj / nat, 2) if proj else "-"])
+        native_rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss // 1024
         extra = {}
         if args.bindings:
             extra = bindings(work, {0: cloud0}, configs)
@@ -217,8 +218,9 @@ def main() -> None:
                     depths, ds.camera)
         else:
             print(f"\n(c) skipped: {TUM} not found")
-        print(f"\npeak RSS: octofuse process {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024} MiB, "
-              f"native runs {resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss // 1024} MiB")
+        print(f"\npeak RSS: native OctoMap inserting one frame {native_rss} MiB; this process "
+              f"(octofuse, with all frames of (a)-(c) in memory) "
+              f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024} MiB")
 
 
 if __name__ == "__main__":
