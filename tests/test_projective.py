@@ -84,5 +84,4 @@ def test_real_tum_frames_agree_with_exact():
     for f in frames:
         f.insert_into(a)
         f.insert_into(b, method="projective")
-    # measured 0.96 on all 37 frames; the 0.98 target is not met on these cluttered frames
-    assert agreement(a, b) >= 0.95
+    assert agreement(a, b) >= 0.98  # 0.996 on all 37 frames (bench/run.py)

@@ -2,11 +2,14 @@
 //
 // Exact insertion traces every pixel's ray: ~40 voxel steps and a hash-set insert per step
 // for a Kinect pixel at 0.05 m, ~96% of a frame's time. Here every voxel of the camera's
-// frustum is visited once instead: its centre is projected into the (strided) depth image
-// and the voxel is free when it lies in front of the depth measured at that pixel. No free
-// key is ever produced twice, so no hash set is needed for free space; voxels come out in
-// key order, which keeps the tree updates local. Occupied voxels are the end points' keys,
-// exactly as in the exact path, and win over free.
+// frustum is visited once instead and decided from the (strided) depth image:
+//  - free at once when a pixel near its projected centre (0.3 voxel edges, projected)
+//    measured beyond the voxel's centre: that pixel's ray crosses the voxel before its end;
+//  - not free when no pixel within its silhouette's bound measured beyond its near corner;
+//  - otherwise (voxels at depth edges and next to holes, a few per cent) by the slab test of
+//    up to 16 x 16 of those pixels' rays against the voxel, which is what ray tracing does.
+// No free key is ever produced twice, so no hash set is needed for free space. Occupied
+// voxels are the end points' keys, exactly as in the exact path, and win over free.
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -101,14 +104,9 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     k1[i] = std::min(key_max, static_cast<int>(std::floor(hi[i] / res)) + 32768);
   }
 
-  // A square sparse table of the image (table[k] holds the max over 2^k x 2^k blocks): a
-  // voxel is free when a pixel inside its footprint around the projected centre measured
-  // beyond it, which is when exact ray tracing would pass a ray through it. Holes (-1) never
-  // free anything. Any window's max takes a few overlapping block lookups.
-  // The footprint's half-width (0.55 voxel edge, projected) and the border margin (0.75)
-  // were fitted to the exact path (bench/bench_mapping.py): a larger footprint frees voxels
-  // behind depth edges that no ray crosses, a smaller one misses voxels crossed by the rays
-  // of pixels next to holes.
+  // A square sparse table of the image (table[k] holds the max over 2^k x 2^k blocks), so
+  // that the largest depth in any window takes a few overlapping block lookups. Holes (-1)
+  // never free anything.
   std::vector<std::vector<float>> table{image};
   for (std::size_t k = 1; (std::size_t{1} << k) <= std::min(w, h); ++k) {
     const std::size_t half = std::size_t{1} << (k - 1), size = std::size_t{1} << k;
@@ -148,8 +146,37 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     return best;
   };
   const double focal = std::max(sfx, sfy);
-  const double footprint = 0.55 * tree_->getResolution() * focal;
-  const double border = 0.75 * tree_->getResolution() * focal;
+  const double inner = 0.3 * res * focal;  // rays of pixels this near the centre cross it
+  const double border = 0.75 * res * focal;
+  const double half_diagonal = 0.87 * res;
+
+  // Whether the ray of some pixel of the window crosses the voxel [lo, hi] before its end:
+  // the slab test on up to 16 x 16 pixels of the window (a ray's parameter is its depth).
+  auto crossed = [&](double u, double v, double r, const double lo_w[3], const double hi_w[3]) {
+    const long u0 = std::max(0L, std::lround(u - r)), u1 = std::min(static_cast<long>(w) - 1, std::lround(u + r));
+    const long v0 = std::max(0L, std::lround(v - r)), v1 = std::min(static_cast<long>(h) - 1, std::lround(v + r));
+    const long step = std::max(1L, std::max(u1 - u0, v1 - v0) / 16);
+    for (long pv = v0; pv <= v1; pv += step)
+      for (long pu = u0; pu <= u1; pu += step) {
+        const float d = image[pv * w + pu];
+        if (d == kNoInformation) continue;
+        const double dc[3] = {(pu - scx) / sfx, (pv - scy) / sfy, 1.0};
+        double t_in = 0.0, t_out = d;
+        for (int i = 0; i < 3 && t_in < t_out; ++i) {
+          const double dw = R[3 * i] * dc[0] + R[3 * i + 1] * dc[1] + R[3 * i + 2] * dc[2];
+          if (std::abs(dw) < 1e-12) {
+            if (t[i] < lo_w[i] || t[i] > hi_w[i]) t_in = t_out;
+            continue;
+          }
+          double a = (lo_w[i] - t[i]) / dw, b = (hi_w[i] - t[i]) / dw;
+          if (a > b) std::swap(a, b);
+          t_in = std::max(t_in, a);
+          t_out = std::min(t_out, b);
+        }
+        if (t_in < t_out) return true;
+      }
+    return false;
+  };
 
   // Classify frustum voxels, x slabs shared among threads; each thread keeps its keys in
   // order, and slabs are applied in x order.
@@ -170,9 +197,18 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
           if (z <= 0.0 || z >= max_range) continue;
           const double x = R[0] * wx + R[3] * wy + R[6] * wz;
           const double y = R[1] * wx + R[4] * wy + R[7] * wz;
-          const float d = max_depth(sfx * x / z + scx, sfy * y / z + scy, footprint / z,
-                                    border / z);
-          if (d == kNoInformation || z >= d) continue;
+          const double u = sfx * x / z + scx, v = sfy * y / z + scy;
+          const float d_in = max_depth(u, v, inner / z, border / z);
+          if (!(d_in != kNoInformation && z < d_in)) {
+            // the voxel's silhouette lies within its projected half-diagonal, taken at the
+            // voxel's nearest depth (plus a pixel): no ray outside it crosses the voxel
+            const double outer = half_diagonal * focal / std::max(z - half_diagonal, 0.01) + 1.0;
+            const float d_out = max_depth(u, v, outer, outer);
+            if (d_out == kNoInformation || d_out <= z - half_diagonal) continue;
+            const double lo_w[3] = {wx + t[0] - res / 2, wy + t[1] - res / 2, wz + t[2] - res / 2};
+            const double hi_w[3] = {lo_w[0] + res, lo_w[1] + res, lo_w[2] + res};
+            if (!crossed(u, v, outer, lo_w, hi_w)) continue;
+          }
           out.push_back(OcTreeKey(static_cast<octomap::key_type>(kx),
                                   static_cast<octomap::key_type>(ky),
                                   static_cast<octomap::key_type>(kz)));
