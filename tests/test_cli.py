@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from conftest import ROOT, TUM_DIR, URG_LOG, needs_tum, needs_urg
 from octofuse import OccupancyMap

@@ -5,7 +5,7 @@ import pytest
 import yaml
 from PIL import Image
 
-from octofuse import OccupancyMap, scenes
+from octofuse import OccupancyMap
 from octofuse.fusion import fuse
 from octofuse.grid2d import Grid2D, project, project_ground_truth, project_on
 from octofuse.metrics import compare, occupancy_scores

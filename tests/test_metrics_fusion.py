@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from octofuse import OccupancyMap, scenes
+from octofuse import OccupancyMap
 from octofuse.experiments import run_fusion_experiment
 from octofuse.fusion import fuse, gaussian_fusion, independent_opinion_pool, two_grid_fusion
-from octofuse.metrics import (compare, fov_coverage, grid_from_probability, grid_of,
+from octofuse.metrics import (fov_coverage, grid_from_probability, grid_of,
                               kl_divergence, mahalanobis, object_detection, occupancy_scores,
                               range_coverage)
 from octofuse.scenes import Box, Scene, SceneObject, voxelize

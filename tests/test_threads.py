@@ -2,7 +2,6 @@
 
 import threading
 
-import numpy as np
 
 from conftest import room_cloud
 from octofuse import OccupancyMap

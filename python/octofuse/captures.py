@@ -26,7 +26,7 @@ import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Optional, Sequence, Union
+from typing import Optional, Sequence, Union
 
 import numpy as np
 
@@ -266,6 +266,3 @@ def save_npz(path: str | os.PathLike, captures: Union[Capture, Sequence[Capture]
 
     return write_atomic(path, write)
 
-
-def iter_npz(path: str | os.PathLike) -> Iterator[Capture]:
-    yield from load_npz(path)

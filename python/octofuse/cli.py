@@ -228,7 +228,7 @@ def map_summary(m: OccupancyMap) -> dict:
     }
 
 
-def insert_capture(m: OccupancyMap, capture, args) -> "object":
+def insert_capture(m: OccupancyMap, capture, args):
     """Inserts one capture with the convert options (ranges, models, strides)."""
     hit_miss = {}
     if isinstance(capture, DepthFrame) and args.camera_model:
