@@ -42,3 +42,25 @@ def test_thread_count_does_not_change_the_tree():
         m.insert_point_cloud(points, (0, 0, 1), discretize=False)
         trees.append(m.to_bytes("ot"))
     assert trees[0] == trees[1] == trees[2]
+
+
+def test_long_inserts_release_the_gil():
+    points = room_cloud(200000, seed=5)
+    m = OccupancyMap(0.05, threads=1)
+    count, done = [0], threading.Event()
+
+    def spin():
+        while not done.is_set():
+            count[0] += 1
+
+    t = threading.Thread(target=spin)
+    t.start()
+    try:
+        before = count[0]
+        m.insert_point_cloud(points, (0, 0, 1))  # ~0.5 s of C++ work
+        during = count[0] - before
+    finally:
+        done.set()
+        t.join()
+    # with the GIL held the other thread would not run at all during the call
+    assert during > 10000
