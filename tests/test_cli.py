@@ -176,3 +176,24 @@ def test_evaluate_scores_saved_maps(tmp_path):
     other = tmp_path / "coarse.bt"
     OccupancyMap(0.2).save(other)
     assert "resolutions" in error(tmp_path, "evaluate", maps[0], other, "--scene", "corridor")
+
+
+def test_user_mesh_scene_end_to_end(tmp_path):
+    import open3d as o3d
+    room = o3d.geometry.TriangleMesh.create_box(3.0, 3.0, 1.5)
+    room.translate([-1.487, -1.483, 0.011])
+    o3d.io.write_triangle_mesh(str(tmp_path / "room.ply"), room)
+    (tmp_path / "poses.txt").write_text("0.013 0.017 0.0\n0.013 0.017 1.57\n")
+    run("simulate", tmp_path / "room.ply", "--poses", tmp_path / "poses.txt", "-o", tmp_path / "sim")
+    run("convert", tmp_path / "sim" / "camera.npz", tmp_path / "sim" / "laser.npz", "-o",
+        tmp_path / "fused.bt", "-r", "0.1")
+    run("convert", tmp_path / "sim" / "camera.npz", "-o", tmp_path / "camera.bt", "-r", "0.1")
+    p = run("evaluate", tmp_path / "fused.bt", tmp_path / "camera.bt", "--scene",
+            tmp_path / "room.ply", "--pose", "0.013", "0.017", "0.3", "0", "--bin-deg", "4", "--json")
+    fused, camera = json.loads(p.stdout)["maps"]
+    assert fused["scores"]["true_positive"] > camera["scores"]["true_positive"] > 100
+    h = fused["fov"]["horizontal"]
+    # two laser scans, 90 degrees apart, see the walls all around but behind the rig
+    assert h["covered_share"] > 0.8 and h["covered_degrees"] >= 300
+    # two 57.8-degree views, each rounded out by at most a bin at either edge
+    assert camera["fov"]["horizontal"]["covered_degrees"] <= 2 * (57.8 + 2 * 4)

@@ -146,3 +146,24 @@ def test_same_seed_same_captures():
             dc = z.depth if name == "camera" else z.ranges
             np.testing.assert_array_equal(da, db)
             assert not np.array_equal(np.nan_to_num(da), np.nan_to_num(dc))
+
+
+def test_user_mesh_scene_ground_truth_and_simulation(tmp_path):
+    import open3d as o3d
+    from octofuse.scenes import Surface
+    # an open box (a room shell) 2 x 2 x 1 m, off the voxel grid
+    box = o3d.geometry.TriangleMesh.create_box(2.0, 2.0, 1.0)
+    box.translate([0.013, 0.017, 0.011])
+    o3d.io.write_triangle_mesh(str(tmp_path / "shell.ply"), box)
+    scene = Scene.load(tmp_path / "shell.ply")
+    assert isinstance(scene.objects[0].solids[0], Surface)
+    gt = voxelize(scene, 0.1)
+    # the six faces' voxels: the 21 x 21 x 11 cells the box overlaps minus the 19 x 19 x 9 inside
+    assert int(gt.occupied.sum()) == 21 * 21 * 11 - 19 * 19 * 9
+    assert (gt.state == -1).sum() == 0  # a surface has no inside: the rest is free
+    path = Scene.save(scene, tmp_path / "saved")
+    assert Scene.load(path).to_json() == scene.to_json()
+    pose = BODY_FROM_OPTICAL.copy()
+    pose[:3, 3] = [1.0, 1.0, 0.5]
+    depth = Simulator(scene, noise=False, dropout=0.0).depth_image(KINECT_V1, pose)
+    np.testing.assert_allclose(depth[240, 320], 2.013 - 1.0, atol=1e-3)

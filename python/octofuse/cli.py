@@ -160,6 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="viewpoint for field-of-view and range coverage (default: the rig's "
                          "camera at the first pose of the scene's first trajectory)")
     ev.add_argument("--reference", help="map (file stem) for the Mahalanobis distances")
+    ev.add_argument("--bin-deg", type=_positive, default=1.0,
+                    help="angular bins (degrees) of the coverage metrics; no narrower than a "
+                         "voxel seen from the viewpoint, or coverage is under-counted")
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--plots", metavar="DIR", help="write figures into DIR")
 
@@ -449,7 +452,7 @@ def cmd_evaluate(args) -> int:
         view = view_pose(rig_by_name(scene.rig), next(iter(scene.trajectories.values()))[0])
     gt = voxelize(scene, resolutions.pop())
     grids = [grid_of(m, gt, name) for name, m in maps.items()]
-    report = compare(grids, gt, scene.name, view, reference=args.reference)
+    report = compare(grids, gt, scene.name, view, reference=args.reference, bin_deg=args.bin_deg)
     print(report.to_json(indent=2) if args.json else report.table())
     if args.plots:
         from octofuse import plots

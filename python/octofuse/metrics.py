@@ -13,6 +13,10 @@ baselines produce GridMaps directly. Choices made where DESIGN.md §6–7 leave 
   mismatches on the cells the map knows.
 - Obstacles for field-of-view and range coverage are ground-truth occupied cells in a height
   band (default 0.05–2.0 m above the floor: the floor is not an obstacle).
+- A cell belongs to the angular bin of its centre, for the ground truth and the maps alike.
+  Bins narrower than a voxel seen from the viewpoint (0.1 m at 1.5 m spans 3.8°) leave bins
+  between voxel centres empty in both, which under-counts covered degrees: choose
+  ``bin_deg`` no narrower than that (the share of covered bins is unaffected in expectation).
 """
 
 from __future__ import annotations

@@ -109,7 +109,58 @@ class Cylinder:
                 "z0": self.z0, "z1": self.z1, "segments": self.segments}
 
 
-Solid = Union[Box, Cylinder]
+@dataclass(frozen=True, eq=False)
+class Surface:
+    """A triangle mesh taken as a surface (a user's scan or CAD model): it has no inside,
+    so its ground truth is the voxels it passes through, found by sampling every triangle
+    at a quarter of the voxel size (a voxel the surface clips by less than that can be
+    missed)."""
+
+    vertices: np.ndarray  # (V, 3)
+    triangles: np.ndarray  # (T, 3) int
+
+    def __post_init__(self):
+        v, t = np.asarray(self.vertices, float), np.asarray(self.triangles, np.int64)
+        if v.ndim != 2 or v.shape[1] != 3 or t.ndim != 2 or t.shape[1] != 3 or len(t) == 0:
+            raise ValueError("a surface needs (V, 3) vertices and (T, 3) triangles")
+        if t.min() < 0 or t.max() >= len(v) or not np.all(np.isfinite(v)):
+            raise ValueError("surface triangles index missing vertices, or vertices are not finite")
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "triangles", t)
+
+    def shifted(self, d) -> "Surface":
+        return Surface(self.vertices + np.asarray(d, float), self.triangles)
+
+    def contains(self, p: np.ndarray) -> np.ndarray:
+        return np.zeros(np.asarray(p).shape[:-1], bool)
+
+    def bounds(self):
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
+    def mesh(self):
+        return self.vertices, self.triangles
+
+    def samples(self, spacing: float) -> np.ndarray:
+        """Points covering every triangle at most ``spacing`` apart."""
+        a, b, c = (self.vertices[self.triangles[:, i]] for i in range(3))
+        longest = np.max([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
+                          np.linalg.norm(a - c, axis=1)], axis=0)
+        out = []
+        for n in np.unique(np.maximum(1, np.ceil(longest / spacing)).astype(int)):
+            sel = np.ceil(np.maximum(longest, 1e-12) / spacing).clip(1).astype(int) == n
+            i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+            keep = i + j <= n
+            u, v = (i[keep] / n)[:, None], (j[keep] / n)[:, None]
+            pa, pb, pc = a[sel][:, None], b[sel][:, None], c[sel][:, None]
+            out.append((pa + u[None] * (pb - pa) + v[None] * (pc - pa)).reshape(-1, 3))
+        return np.vstack(out)
+
+    def to_json(self):
+        return {"type": "surface", "vertices": self.vertices.round(9).tolist(),
+                "triangles": self.triangles.tolist()}
+
+
+Solid = Union[Box, Cylinder, Surface]
 
 
 def solid_from_json(d: dict) -> Solid:
@@ -118,6 +169,8 @@ def solid_from_json(d: dict) -> Solid:
     if d.get("type") == "cylinder":
         return Cylinder(tuple(d["center"]), float(d["radius"]), float(d["z0"]), float(d["z1"]),
                         int(d.get("segments", 32)))
+    if d.get("type") == "surface":
+        return Surface(np.asarray(d["vertices"], float), np.asarray(d["triangles"], np.int64))
     raise ValueError(f"unknown solid type {d.get('type')!r}")
 
 
@@ -210,6 +263,8 @@ class Scene:
         if not p.suffix and not p.exists() and str(path) in BUILDERS:
             return bundled(str(path))
         if p.suffix == ".ply":
+            if not p.with_suffix(".json").is_file():
+                return cls.from_mesh(p)
             p = p.with_suffix(".json")
         if not p.is_file():
             known = ", ".join(sorted(BUILDERS))
@@ -218,6 +273,29 @@ class Scene:
             return cls.from_json(json.loads(p.read_text()))
         except (ValueError, KeyError, TypeError) as e:
             raise ValueError(f"{p}: bad scene file ({e})") from None
+
+
+    @classmethod
+    def from_mesh(cls, path: str | os.PathLike, eval_box: Optional[Box] = None,
+                  name: Optional[str] = None) -> "Scene":
+        """A scene of one surface read from a triangle mesh (any format Open3D reads); the
+        evaluation box defaults to the mesh's bounds grown by 0.1 m, so that the voxels of
+        surfaces on the bounds are scored (at resolutions up to 0.2 m). It has no
+        trajectories: give poses."""
+        import open3d as o3d
+
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: no such mesh")
+        mesh = o3d.io.read_triangle_mesh(str(p))
+        v, t = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+        if len(t) == 0:
+            raise ValueError(f"{p}: no triangles could be read")
+        surface = Surface(v.copy(), t.copy())
+        lo, hi = surface.bounds()
+        box_ = eval_box or Box(tuple(lo - 0.1), tuple(hi + 0.1))
+        return cls(name or p.stem, [SceneObject(p.stem, "surface", [surface])], box_, {}, "kinect+urg04lx",
+                   f"triangle mesh {p.name}")
 
 
 def _write_mesh_ply(path: Path, v: np.ndarray, t: np.ndarray, labels: np.ndarray) -> None:
@@ -279,8 +357,14 @@ def voxelize(scene: Scene, resolution: float, subsamples: int = 3) -> GroundTrut
     touched = np.zeros(shape, bool)
     f = np.linspace(0.0, 1.0, subsamples)
     sub = np.stack(np.meshgrid(f, f, f, indexing="ij"), -1).reshape(-1, 3)
+    surface_hits = []  # (object index, cell indices) of sampled surfaces
     for obj_index, obj in enumerate(scene.objects):
         for solid in obj.solids:
+            if isinstance(solid, Surface):
+                idx = np.floor(solid.samples(res / 4) / res).astype(int) - i0
+                idx = idx[np.all((idx >= 0) & (idx < np.array(shape)), axis=1)]
+                surface_hits.append((obj_index, np.unique(idx, axis=0)))
+                continue
             slo, shi = solid.bounds()
             a = np.maximum(np.floor(slo / res).astype(int) - i0, 0)
             b = np.minimum(np.ceil(shi / res).astype(int) - i0, np.array(shape))
@@ -302,6 +386,10 @@ def voxelize(scene: Scene, resolution: float, subsamples: int = 3) -> GroundTrut
         state[tuple(cand[all_inside].T)] = -1
         state[tuple(cand[~all_inside].T)] = 1
         label[tuple(cand[all_inside].T)] = -1
+    for obj_index, idx in surface_hits:
+        cells = tuple(idx.T)
+        label[cells] = np.where(state[cells] == 1, label[cells], obj_index)
+        state[cells] = 1
     return GroundTruth(res, i0, state, label, [o.name for o in scene.objects])
 
 
