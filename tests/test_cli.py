@@ -195,5 +195,6 @@ def test_user_mesh_scene_end_to_end(tmp_path):
     h = fused["fov"]["horizontal"]
     # two laser scans, 90 degrees apart, see the walls all around but behind the rig
     assert h["covered_share"] > 0.8 and h["covered_degrees"] >= 300
-    # two 57.8-degree views, each rounded out by at most a bin at either edge
-    assert camera["fov"]["horizontal"]["covered_degrees"] <= 2 * (57.8 + 2 * 4)
+    # two 57.8-degree views, each rounded out to whole bins and by voxel centres up to a
+    # bin beyond either edge
+    assert camera["fov"]["horizontal"]["covered_degrees"] <= 2 * (57.8 + 4 * 4)
