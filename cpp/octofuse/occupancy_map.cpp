@@ -168,8 +168,8 @@ void OccupancyMap::discretizeRays(std::vector<Ray>& rays) const {
 // The resulting tree does not depend on the order of the per-key updates (each key is
 // updated once, pruning and inner values depend only on the final leaves), so it is
 // byte-identical to OctoMap's single-threaded insertPointCloud.
-OccupancyMap::KeyStats OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays,
-                                               UpdateModel update) {
+void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays,
+                             UpdateModel update, InsertStats& stats) {
   const float hit_log = std::isnan(update.prob_hit) ? tree_->getProbHitLog()
                                                     : toLogOdds(update.prob_hit);
   const float miss_log = std::isnan(update.prob_miss) ? tree_->getProbMissLog()
@@ -224,7 +224,7 @@ OccupancyMap::KeyStats OccupancyMap::integrate(const point3d& origin, const std:
   KeySet& occupied = occupied_sets[0];
   for (std::size_t t = 1; t < n_threads; ++t) occupied.insert(occupied_sets[t].begin(),
                                                              occupied_sets[t].end());
-  KeyStats stats{0, occupied.size()};
+  stats.occupied_voxels = occupied.size();
   for (std::size_t t = 0; t < n_threads; ++t) {
     for (const OcTreeKey& key : free_sets[t]) {
       if (occupied.count(key)) continue;
@@ -236,7 +236,6 @@ OccupancyMap::KeyStats OccupancyMap::integrate(const point3d& origin, const std:
     }
   }
   for (const OcTreeKey& key : occupied) tree_->updateNode(key, hit_log, false);
-  return stats;
 }
 
 template <typename T>
@@ -319,9 +318,7 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
   }
   rays.resize(kept);
 
-  KeyStats keys = integrate(origin, rays, update);
-  stats.free_voxels = keys.free_voxels;
-  stats.occupied_voxels = keys.occupied_voxels;
+  integrate(origin, rays, update, stats);
   return stats;
 }
 
@@ -372,9 +369,7 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
     rays[kept++] = ray;
   }
   rays.resize(kept);
-  KeyStats keys = integrate(origin, rays, update);
-  stats.free_voxels = keys.free_voxels;
-  stats.occupied_voxels = keys.occupied_voxels;
+  integrate(origin, rays, update, stats);
   return stats;
 }
 
@@ -409,9 +404,7 @@ InsertStats OccupancyMap::insertScan(const T* ranges, const double* angles, std:
     ++(hit ? stats.hits : stats.free_rays);
     rays.push_back(Ray{end, hit});
   }
-  KeyStats keys = integrate(origin, rays, update);
-  stats.free_voxels = keys.free_voxels;
-  stats.occupied_voxels = keys.occupied_voxels;
+  integrate(origin, rays, update, stats);
   return stats;
 }
 
@@ -433,37 +426,35 @@ std::size_t OccupancyMap::updateVoxels(const double* xyz, std::size_t n, const f
   return updated;
 }
 
-void OccupancyMap::occupancy(const double* xyz, std::size_t n, double* out) const {
+// Calls visit(i, node) for every point, node == nullptr where the map knows nothing.
+template <typename Visit>
+void OccupancyMap::forEachNode(const double* xyz, std::size_t n, Visit visit) const {
   std::shared_lock lock(mutex_);
   for (std::size_t i = 0; i < n; ++i) {
     OcTreeKey key;
     const octomap::OcTreeNode* node = nullptr;
     if (tree_->coordToKeyChecked(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
       node = tree_->search(key);
-    out[i] = node ? node->getOccupancy() : std::nan("");
+    visit(i, node);
   }
+}
+
+void OccupancyMap::occupancy(const double* xyz, std::size_t n, double* out) const {
+  forEachNode(xyz, n, [&](std::size_t i, const octomap::OcTreeNode* node) {
+    out[i] = node ? node->getOccupancy() : std::nan("");
+  });
 }
 
 void OccupancyMap::logOdds(const double* xyz, std::size_t n, float* out) const {
-  std::shared_lock lock(mutex_);
-  for (std::size_t i = 0; i < n; ++i) {
-    OcTreeKey key;
-    const octomap::OcTreeNode* node = nullptr;
-    if (tree_->coordToKeyChecked(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
-      node = tree_->search(key);
+  forEachNode(xyz, n, [&](std::size_t i, const octomap::OcTreeNode* node) {
     out[i] = node ? node->getLogOdds() : std::nanf("");
-  }
+  });
 }
 
 void OccupancyMap::classify(const double* xyz, std::size_t n, std::int8_t* out) const {
-  std::shared_lock lock(mutex_);
-  for (std::size_t i = 0; i < n; ++i) {
-    OcTreeKey key;
-    const octomap::OcTreeNode* node = nullptr;
-    if (tree_->coordToKeyChecked(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
-      node = tree_->search(key);
+  forEachNode(xyz, n, [&](std::size_t i, const octomap::OcTreeNode* node) {
     out[i] = node ? (tree_->isNodeOccupied(node) ? 1 : 0) : -1;
-  }
+  });
 }
 
 void OccupancyMap::castRays(const double* origins, const double* directions, std::size_t n,

@@ -152,9 +152,6 @@ class OccupancyMap {
     octomap::point3d end;
     bool hit;
   };
-  struct KeyStats {
-    std::size_t free_voxels, occupied_voxels;
-  };
 
   explicit OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const SensorModel& model,
                         int threads);
@@ -162,8 +159,11 @@ class OccupancyMap {
   bool inKeyRange(const octomap::point3d& p) const;
   bool rayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
   void discretizeRays(std::vector<Ray>& rays) const;
-  KeyStats integrate(const octomap::point3d& origin, const std::vector<Ray>& rays,
-                     UpdateModel update);
+  template <typename Visit>
+  void forEachNode(const double* xyz, std::size_t n, Visit visit) const;
+  /// Traces the rays, updates their voxels; fills stats.free_voxels/occupied_voxels.
+  void integrate(const octomap::point3d& origin, const std::vector<Ray>& rays,
+                 UpdateModel update, InsertStats& stats);
 
   std::unique_ptr<octomap::OcTree> tree_;
   SensorModel model_;
