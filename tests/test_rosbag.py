@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bagtools import write_bag
+from octofuse.datasets.rosbag import write_bag
 from octofuse import OccupancyMap, scenes
 from octofuse.captures import CaptureError, DepthFrame, LaserScan, PointCloud
 from octofuse.datasets.rosbag import RosBag, TransformBuffer
@@ -120,3 +120,17 @@ def test_cli_converts_a_bag(tmp_path, sim_run):
     p = subprocess.run([shutil.which("octofuse"), "convert", str(path), "-o", str(tmp_path / "x.bt"),
                         "--depth-topic", "/nope"], capture_output=True, text=True)
     assert p.returncode == 2 and "no topic '/nope'" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_simulate_writes_a_bag_that_converts(tmp_path):
+    import shutil
+    import subprocess
+    exe = shutil.which("octofuse")
+    for bag in ("run.bag", "run2"):
+        p = subprocess.run([exe, "simulate", "corridor", "-o", str(tmp_path / "sim"), "--bag",
+                            str(tmp_path / bag)], capture_output=True, text=True)
+        assert p.returncode == 0, p.stderr
+        assert len(RosBag(tmp_path / bag)) == 2 * 13
+    p = subprocess.run([exe, "simulate", "corridor", "-o", str(tmp_path / "sim"), "--bag",
+                        str(tmp_path / "run.bag")], capture_output=True, text=True)
+    assert p.returncode == 2 and "exists" in p.stderr

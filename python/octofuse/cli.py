@@ -137,6 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--poses", help="body poses: .npy (F,4,4), or text with 'x y yaw' or 16 "
                                    "numbers per line")
     s.add_argument("-o", "--output", required=True, help="folder for the .npz sequences")
+    s.add_argument("--bag", help="also write a ROS bag: NAME.bag (ROS 1), NAME.mcap (a ROS 2 "
+                                 "folder NAME, mcap storage) or NAME (ROS 2, sqlite3)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--dropout", type=float, default=0.01, help="share of pixels lost (0.01)")
     s.add_argument("--no-noise", action="store_true")
@@ -398,6 +400,15 @@ def cmd_simulate(args) -> int:
     seconds = time.perf_counter() - start
     for name, items in captures.items():
         save_npz(out / f"{name}.npz", items)
+    if args.bag:
+        from octofuse.datasets.rosbag import write_bag
+
+        bag = Path(args.bag)
+        kind = {".bag": "ros1", ".mcap": "mcap"}.get(bag.suffix, "sqlite3")
+        if bag.exists():
+            raise UsageError(f"{bag}: exists already")
+        write_bag(bag.with_suffix("") if kind == "mcap" else bag, kind, rig, poses, captures,
+                  [1.0 + i / 10.0 for i in range(len(poses))])
     print(f"simulated {len(poses)} poses of {scene.name} with {args.rig or scene.rig} in "
           f"{seconds:.2f} s: {', '.join(str(out / f'{n}.npz') for n in captures)}")
     return 0
