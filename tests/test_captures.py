@@ -171,3 +171,22 @@ def test_carmen_robotlaser_line(tmp_path):
     (tmp_path / "b.log").write_text("FLASER 3 1 2\n")
     with pytest.raises(CaptureError, match="b.log:1"):
         CarmenLog(tmp_path / "b.log")
+
+
+def test_corrupt_inputs_found_by_fuzzing(tmp_path):
+    # binary junk in a text log
+    (tmp_path / "junk.dat").write_bytes(b"\xff\xfe" + bytes(range(256)) * 20)
+    with pytest.raises(CaptureError, match="junk.dat"):
+        HokuyoLog(tmp_path / "junk.dat")
+    # flipped bytes inside a compressed array
+    data = bytearray((EXAMPLES / "urg_sequence.npz").read_bytes())
+    for i in range(200, len(data) - 200, 97):
+        data[i] ^= 0x5A
+    (tmp_path / "flipped.npz").write_bytes(bytes(data))
+    with pytest.raises(CaptureError, match="flipped.npz"):
+        load_npz(tmp_path / "flipped.npz")
+    # a corrupt property type in a PLY header (Open3D would print raw bytes and read garbage)
+    ply = (EXAMPLES / "room_cloud.ply").read_bytes().replace(b"property float x", b"property \xffloat x", 1)
+    (tmp_path / "bad.ply").write_bytes(ply)
+    with pytest.raises(CaptureError, match="bad PLY property"):
+        load_ply(tmp_path / "bad.ply", origin=[0, 0, 0])

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence, Union
@@ -207,7 +208,7 @@ def load_npz(path: str | os.PathLike) -> list[Capture]:
     try:
         with open(p, "rb") as f, np.load(f, allow_pickle=False) as z:
             return _read(z)
-    except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile) as e:
+    except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:
         raise CaptureError(f"{p}: {e}") from None
 
 

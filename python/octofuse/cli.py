@@ -515,7 +515,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         return handler(args)
     except (UsageError, CaptureError, MapFileError, FileNotFoundError, IsADirectoryError,
-            PermissionError) as e:
+            PermissionError, FileExistsError, ValueError) as e:
         print(f"octofuse: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # e.g. piped into head

@@ -47,6 +47,9 @@ def check_ply(path: Path) -> None:
         elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
             elements.append([words[1], int(words[2]), [], False])
         elif words[0] == "property" and elements and len(words) >= 3:
+            types = words[2:4] if words[1] == "list" else words[1:2]
+            if len(words) != (5 if words[1] == "list" else 3) or any(t not in _PLY_TYPES for t in types):
+                raise CaptureError(f"{path}: bad PLY property line {line.strip()[:60]!r}")
             if words[1] == "list":
                 elements[-1][3] = True
             else:
@@ -67,7 +70,7 @@ def check_ply(path: Path) -> None:
         return
     needed = 0
     for name, n, props, has_list in elements:
-        if has_list or any(t not in _PLY_TYPES for _, t in props):
+        if has_list:
             break  # sizes of list elements are not known in advance
         needed += n * sum(_PLY_TYPES[t] for _, t in props)
         if name == "vertex":

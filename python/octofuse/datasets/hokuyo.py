@@ -46,7 +46,7 @@ class HokuyoLog:
         self.zero_as_no_return = zero_as_no_return
         stamps, ticks, ranges = [], [], []
         n = scanner.beams
-        with open(self.path) as f:
+        with open(self.path, errors="replace") as f:
             for line_no, line in enumerate(f, 1):
                 fields = line.split()
                 if not fields:
@@ -59,7 +59,7 @@ class HokuyoLog:
                     ticks.append((float(fields[2]), float(fields[3])))
                     ranges.append([float(v) for v in fields[FIRST_RANGE_FIELD:FIRST_RANGE_FIELD + n]])
                 except ValueError as e:
-                    raise CaptureError(f"{self.path}:{line_no}: {e}") from None
+                    raise CaptureError(f"{self.path}:{line_no}: not a Hokuyo log line ({e})") from None
         if not stamps:
             raise CaptureError(f"{self.path}: no scans")
         self.timestamps = np.array(stamps)

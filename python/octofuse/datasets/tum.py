@@ -34,7 +34,7 @@ def _read_list(path: Path, columns: int) -> list[list[str]]:
     if not path.is_file():
         raise CaptureError(f"{path}: missing (a TUM folder needs depth.txt and groundtruth.txt)")
     rows = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
