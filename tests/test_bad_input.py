@@ -120,3 +120,10 @@ def test_bad_queries():
         m.leaves("maybe")
     with pytest.raises(ValueError, match="format"):
         m.to_bytes("png")
+
+
+def test_depth_image_must_match_its_camera():
+    from octofuse import KINECT_V1
+    m = OccupancyMap(0.1)
+    with pytest.raises(ValueError, match=r"camera 'kinect_v1' is 480x640"):
+        m.insert_depth_image(np.ones((240, 320)), camera=KINECT_V1, pose=POSE, stride=2)

@@ -191,7 +191,7 @@ class OccupancyMap:
             prob_miss = camera.prob_miss if prob_miss is None else prob_miss
             if depth_scale is None and d.dtype.kind in "iu":
                 depth_scale = camera.depth_scale
-            if (d.shape[1], d.shape[0]) != (camera.width, camera.height) and stride == 1:
+            if (d.shape[1], d.shape[0]) != (camera.width, camera.height):
                 raise ValueError(f"depth image has shape {d.shape}, but camera {camera.name!r} "
                                  f"is {camera.height}x{camera.width}")
         for name, value in (("fx", fx), ("fy", fy), ("cx", cx), ("cy", cy),
