@@ -198,3 +198,9 @@ def test_user_mesh_scene_end_to_end(tmp_path):
     # two 57.8-degree views, each rounded out to whole bins and by voxel centres up to a
     # bin beyond either edge
     assert camera["fov"]["horizontal"]["covered_degrees"] <= 2 * (57.8 + 4 * 4)
+
+
+def test_progress_bar_on_request(tmp_path):
+    p = run("convert", EXAMPLES / "urg_sequence.npz", "-o", tmp_path / "p.bt", "--progress")
+    last = p.stderr.strip().split("\r")[-1]
+    assert "3/3" in last and "frames/s" in last and "#" * 30 in last

@@ -211,8 +211,12 @@ class Progress:
         if not self.enabled:
             return
         fps = self.done / max(time.perf_counter() - self.start, 1e-9)
-        total = f"/{self.total}" if self.total else ""
-        sys.stderr.write(f"\r{label}: frame {self.done}{total}  {fps:6.1f} frames/s")
+        if self.total:
+            filled = int(30 * min(self.done / self.total, 1.0))
+            bar = f"[{'#' * filled}{'.' * (30 - filled)}] {self.done}/{self.total}"
+        else:
+            bar = f"frame {self.done}"
+        sys.stderr.write(f"\r{label}: {bar}  {fps:6.1f} frames/s")
         sys.stderr.flush()
 
     def close(self) -> None:
