@@ -1,4 +1,5 @@
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/recent_keys.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -24,8 +25,6 @@ constexpr long kMaxRayKeys = 100000 - 2;
 // Rays are handed to threads in blocks: small enough to balance uneven ray lengths,
 // large enough that neighbouring rays (sharing voxels) land in the same key set.
 constexpr std::size_t kRayBlock = 2048;
-constexpr int kRecentBits = 15;
-constexpr std::size_t kRecentKeys = std::size_t{1} << kRecentBits;
 
 float toLogOdds(double p) { return static_cast<float>(std::log(p / (1.0 - p))); }
 
@@ -184,24 +183,14 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
     // cache lines, and every insert writes to its set object.
     KeyRay key_ray;
     KeySet free_cells, occupied_cells;
-    // Neighbouring rays share most of their keys: a small direct-mapped cache of keys
-    // already inserted skips most hash-set inserts (a key is skipped only if it was
-    // inserted before, so the set is unchanged).
-    std::vector<std::uint64_t> recent(kRecentKeys, ~std::uint64_t{0});
+    RecentKeys recent;
     for (std::size_t b = next_block++; b < blocks; b = next_block++) {
       const std::size_t end = std::min(rays.size(), (b + 1) * kRayBlock);
       for (std::size_t i = b * kRayBlock; i < end; ++i) {
         const Ray& ray = rays[i];
         if (tree_->computeRayKeys(origin, ray.end, key_ray)) {
-          for (const OcTreeKey& key : key_ray) {
-            const std::uint64_t packed = key[0] | (std::uint64_t{key[1]} << 16) |
-                                         (std::uint64_t{key[2]} << 32);
-            const std::size_t slot =
-                static_cast<std::size_t>((packed * 0x9E3779B97F4A7C15ull) >> (64 - kRecentBits));
-            if (recent[slot] == packed) continue;
-            recent[slot] = packed;
-            free_cells.insert(key);
-          }
+          for (const OcTreeKey& key : key_ray)
+            if (!recent.seen(key)) free_cells.insert(key);
         }
         if (ray.hit) {
           OcTreeKey key;

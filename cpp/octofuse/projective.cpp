@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/recent_keys.hpp"
 
 namespace octofuse {
 
@@ -57,6 +58,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   std::vector<float> image(h * w, kNoInformation);
   InsertStats stats;
   KeySet occupied;
+  RecentKeys recent;
   for (std::size_t v = 0; v < h; ++v) {
     for (std::size_t u = 0; u < w; ++u) {
       double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
@@ -80,7 +82,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
         ++stats.dropped;
         continue;
       }
-      occupied.insert(key);
+      if (!recent.seen(key)) occupied.insert(key);
       ++stats.hits;
     }
   }
