@@ -27,34 +27,22 @@ class UsageError(Exception):
     """A user error: reported in one line, exit code 2."""
 
 
-def _probability(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 < value < 1.0:
-        raise argparse.ArgumentTypeError(f"must lie in (0, 1), got {value}")
-    return value
+def _checked(convert, ok, what: str, kind: str = "number"):
+    """An argparse type: ``convert`` the text, then require ``ok(value)`` ("must ``what``")."""
+    def parse(text: str):
+        try:
+            value = convert(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a {kind}: {text!r}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"must {what}, got {value}")
+        return value
+    return parse
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+_probability = _checked(float, lambda v: 0.0 < v < 1.0, "lie in (0, 1)")
+_positive = _checked(float, lambda v: bool(np.isfinite(v) and v > 0), "be > 0")
+_count = _checked(int, lambda v: v >= 1, "be >= 1", "whole number")
 
 
 def sensor_model(text: str) -> tuple[float, float]:
