@@ -22,17 +22,6 @@ namespace {
 template <typename T>
 using CArray = py::array_t<T, py::array::c_style | py::array::forcecast>;
 
-py::dict toDict(const InsertStats& s) {
-  py::dict d;
-  d["hits"] = s.hits;
-  d["free_rays"] = s.free_rays;
-  d["no_information"] = s.no_information;
-  d["dropped"] = s.dropped;
-  d["free_voxels"] = s.free_voxels;
-  d["occupied_voxels"] = s.occupied_voxels;
-  return d;
-}
-
 CArray<double> points3(const py::handle& obj, const char* name) {
   auto a = CArray<double>::ensure(obj);
   if (!a || a.ndim() != 2 || a.shape(1) != 3)
@@ -55,12 +44,24 @@ octofuse::Pose toPose(const py::handle& obj) {
   return pose;
 }
 
+py::array_t<double> fromPose(const octofuse::Pose& pose) {
+  py::array_t<double> out({4, 4});
+  auto m = out.mutable_unchecked<2>();
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) m(i, j) = pose.rotation[3 * i + j];
+    m(i, 3) = pose.translation[i];
+    m(3, i) = 0.0;
+  }
+  m(3, 3) = 1.0;
+  return out;
+}
+
 octofuse::UpdateModel toUpdate(std::optional<double> hit, std::optional<double> miss) {
   return {hit.value_or(std::nan("")), miss.value_or(std::nan(""))};
 }
 
 template <typename T>
-py::dict insertCloud(OccupancyMap& self, const py::array& points, const double origin[3],
+InsertStats insertCloud(OccupancyMap& self, const py::array& points, const double origin[3],
                      double max_range, bool discretize, octofuse::UpdateModel update) {
   auto a = CArray<T>::ensure(points);
   if (!a || a.ndim() != 2 || a.shape(1) != 3)
@@ -72,11 +73,11 @@ py::dict insertCloud(OccupancyMap& self, const py::array& points, const double o
     py::gil_scoped_release release;
     stats = self.insertPointCloud(data, n, origin, max_range, discretize, update);
   }
-  return toDict(stats);
+  return stats;
 }
 
 template <typename T>
-py::dict insertDepth(OccupancyMap& self, const py::array& depth, double scale, double fx,
+InsertStats insertDepth(OccupancyMap& self, const py::array& depth, double scale, double fx,
                      double fy, double cx, double cy, const octofuse::Pose& pose, double min_range,
                      double max_range, std::size_t stride, bool discretize, bool projective,
                      octofuse::UpdateModel update) {
@@ -93,11 +94,11 @@ py::dict insertDepth(OccupancyMap& self, const py::array& depth, double scale, d
                        : self.insertDepthImage(data, h, w, scale, fx, fy, cx, cy, pose, min_range,
                                                max_range, stride, discretize, update);
   }
-  return toDict(stats);
+  return stats;
 }
 
 template <typename T>
-py::dict insertScan(OccupancyMap& self, const py::array& ranges, const CArray<double>& angles,
+InsertStats insertScan(OccupancyMap& self, const py::array& ranges, const CArray<double>& angles,
                     const octofuse::Pose& pose, double min_range, double max_range,
                     octofuse::UpdateModel update) {
   auto a = CArray<T>::ensure(ranges);
@@ -112,7 +113,7 @@ py::dict insertScan(OccupancyMap& self, const py::array& ranges, const CArray<do
     py::gil_scoped_release release;
     stats = self.insertScan(r, ang, n, pose, min_range, max_range, update);
   }
-  return toDict(stats);
+  return stats;
 }
 
 template <typename T>
@@ -124,12 +125,126 @@ py::array_t<T> vectorToArray(const std::vector<T>& v, std::size_t columns) {
   return out;
 }
 
+py::dict insertStatsDict(const InsertStats& s) {
+  py::dict d;
+  d["hits"] = s.hits;
+  d["free_rays"] = s.free_rays;
+  d["no_information"] = s.no_information;
+  d["dropped"] = s.dropped;
+  d["free_voxels"] = s.free_voxels;
+  d["occupied_voxels"] = s.occupied_voxels;
+  return d;
+}
+
+py::dict treeStatsDict(const octofuse::TreeStats& s) {
+  py::dict d;
+  d["resolution"] = s.resolution;
+  d["nodes"] = s.nodes;
+  d["leaves"] = s.leaves;
+  d["occupied_leaves"] = s.occupied_leaves;
+  d["free_leaves"] = s.free_leaves;
+  d["memory_bytes"] = s.memory_bytes;
+  d["occupied_volume"] = s.occupied_volume;
+  d["free_volume"] = s.free_volume;
+  return d;
+}
+
+std::string reprOf(const char* name, const py::dict& fields) {
+  std::string out = std::string(name) + "(";
+  bool first = true;
+  for (auto item : fields) {
+    if (!first) out += ", ";
+    first = false;
+    out += py::str(item.first).cast<std::string>() + "=" + py::repr(item.second).cast<std::string>();
+  }
+  return out + ")";
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "octofuse's C++ core (private; use octofuse.OccupancyMap).";
   py::register_exception<octofuse::InvalidArgument>(m, "InvalidArgument", PyExc_ValueError);
   py::register_exception<octofuse::InvalidTreeData>(m, "InvalidTreeData", PyExc_ValueError);
+
+  m.attr("DEFAULT_PROB_HIT") = octofuse::kDefaultProbHit;
+  m.attr("DEFAULT_PROB_MISS") = octofuse::kDefaultProbMiss;
+  m.attr("DEFAULT_CLAMP_MIN") = octofuse::kDefaultClampMin;
+  m.attr("DEFAULT_CLAMP_MAX") = octofuse::kDefaultClampMax;
+  m.attr("DEFAULT_OCCUPANCY_THRESHOLD") = octofuse::kDefaultOccupancyThreshold;
+  m.attr("KEY_OFFSET") = octofuse::kKeyOffset;
+  m.attr("ROTATION_TOLERANCE") = octofuse::kRotationTolerance;
+  m.attr("ROTATION_EXACT") = octofuse::kRotationExact;
+
+  m.def(
+      "rigid_pose",
+      [](const py::array& pose) { return fromPose(octofuse::rigidPose(toPose(pose))); },
+      py::arg("pose"), "The pose rule: a 4x4 rigid pose, re-orthonormalised within tolerance.");
+  m.def(
+      "rotation_deviation",
+      [](const py::array& pose) { return octofuse::rotationDeviation(toPose(pose)); },
+      py::arg("pose"), "||R^T R - I|| (Frobenius) of a 4x4 pose's rotation block.");
+
+  py::enum_<octofuse::LeafFilter>(m, "LeafFilter")
+      .value("ALL", octofuse::LeafFilter::kAll)
+      .value("OCCUPIED", octofuse::LeafFilter::kOccupied)
+      .value("FREE", octofuse::LeafFilter::kFree);
+
+  py::class_<InsertStats>(m, "InsertResult",
+                          "What one insertion did; each input point, pixel or beam is counted "
+                          "in exactly one of hits, free_rays, no_information and dropped.")
+      .def(py::init([](std::size_t hits, std::size_t free_rays, std::size_t no_information,
+                       std::size_t dropped, std::size_t free_voxels, std::size_t occupied_voxels) {
+             return InsertStats{hits, free_rays, no_information, dropped, free_voxels,
+                                occupied_voxels};
+           }),
+           py::arg("hits") = 0, py::arg("free_rays") = 0, py::arg("no_information") = 0,
+           py::arg("dropped") = 0, py::arg("free_voxels") = 0, py::arg("occupied_voxels") = 0)
+      .def_readonly("hits", &InsertStats::hits, "rays that marked their end voxel occupied")
+      .def_readonly("free_rays", &InsertStats::free_rays,
+                    "rays beyond max range (or without return) that only cleared space")
+      .def_readonly("no_information", &InsertStats::no_information,
+                    "pixels/beams ignored by the range rules (0, NaN, below min range)")
+      .def_readonly("dropped", &InsertStats::dropped,
+                    "non-finite points, points outside the key range, rays too long to trace")
+      .def_readonly("free_voxels", &InsertStats::free_voxels, "distinct voxels updated as free")
+      .def_readonly("occupied_voxels", &InsertStats::occupied_voxels,
+                    "distinct voxels updated as occupied")
+      .def("as_dict", &insertStatsDict)
+      .def("__eq__", [](const InsertStats& a, const InsertStats& b) {
+        return insertStatsDict(a).equal(insertStatsDict(b));
+      })
+      .def("__repr__", [](const InsertStats& s) { return reprOf("InsertResult", insertStatsDict(s)); })
+      .def(py::pickle([](const InsertStats& s) { return insertStatsDict(s); },
+                      [](const py::dict& d) {
+                        InsertStats s;
+                        s.hits = d["hits"].cast<std::size_t>();
+                        s.free_rays = d["free_rays"].cast<std::size_t>();
+                        s.no_information = d["no_information"].cast<std::size_t>();
+                        s.dropped = d["dropped"].cast<std::size_t>();
+                        s.free_voxels = d["free_voxels"].cast<std::size_t>();
+                        s.occupied_voxels = d["occupied_voxels"].cast<std::size_t>();
+                        return s;
+                      }));
+
+  py::class_<octofuse::TreeStats>(m, "MapStats",
+                                  "The tree's node and leaf counts (pruned leaves, as OctoMap "
+                                  "counts them), memory and known volumes.")
+      .def_readonly("resolution", &octofuse::TreeStats::resolution, "metres")
+      .def_readonly("nodes", &octofuse::TreeStats::nodes, "inner nodes and leaves")
+      .def_readonly("leaves", &octofuse::TreeStats::leaves, "leaves (a pruned leaf counts once)")
+      .def_readonly("occupied_leaves", &octofuse::TreeStats::occupied_leaves)
+      .def_readonly("free_leaves", &octofuse::TreeStats::free_leaves)
+      .def_readonly("memory_bytes", &octofuse::TreeStats::memory_bytes,
+                    "OctoMap's memoryUsage()")
+      .def_readonly("occupied_volume", &octofuse::TreeStats::occupied_volume, "m^3")
+      .def_readonly("free_volume", &octofuse::TreeStats::free_volume, "m^3")
+      .def("as_dict", &treeStatsDict)
+      .def("__eq__", [](const octofuse::TreeStats& a, const octofuse::TreeStats& b) {
+        return treeStatsDict(a).equal(treeStatsDict(b));
+      })
+      .def("__repr__",
+           [](const octofuse::TreeStats& s) { return reprOf("MapStats", treeStatsDict(s)); });
 
   py::class_<OccupancyMap>(m, "_OccupancyMap")
       .def(py::init([](double resolution, double hit, double miss, double cmin, double cmax,
@@ -271,12 +386,11 @@ PYBIND11_MODULE(_core, m) {
           py::arg("ignore_unknown"))
       .def(
           "leaves",
-          [](const OccupancyMap& self, int filter, bool expand) {
-            if (filter < 0 || filter > 2) throw py::value_error("filter must be 0, 1 or 2");
+          [](const OccupancyMap& self, octofuse::LeafFilter filter, bool expand) {
             octofuse::Leaves leaves;
             {
               py::gil_scoped_release release;
-              leaves = self.leaves(static_cast<octofuse::LeafFilter>(filter), expand);
+              leaves = self.leaves(filter, expand);
             }
             return py::make_tuple(vectorToArray(leaves.centers, 3), vectorToArray(leaves.sizes, 1),
                                   vectorToArray(leaves.log_odds, 1));
@@ -295,16 +409,7 @@ PYBIND11_MODULE(_core, m) {
                py::gil_scoped_release release;
                s = self.stats();
              }
-             py::dict d;
-             d["nodes"] = s.nodes;
-             d["leaves"] = s.leaves;
-             d["occupied_leaves"] = s.occupied_leaves;
-             d["free_leaves"] = s.free_leaves;
-             d["memory_bytes"] = s.memory_bytes;
-             d["occupied_volume"] = s.occupied_volume;
-             d["free_volume"] = s.free_volume;
-             d["resolution"] = self.resolution();
-             return d;
+             return s;
            })
       .def("clear", &OccupancyMap::clear, py::call_guard<py::gil_scoped_release>())
       .def("binary_bytes",

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from octofuse.captures import DepthFrame, LaserScan, PointCloud, save_npz
-from octofuse.ply import write_ply
+from octofuse.captures import DepthFrame, LaserScan, PointCloud
+from octofuse.io.npz import save_npz
+from octofuse.io.ply import write_ply
 from octofuse.sensors import KINECT_V1, URG_04LX, kinect_laser_rig
 
 OUT = Path(__file__).resolve().parents[1] / "data" / "examples"
@@ -35,7 +36,7 @@ def cast(o, d):
     return np.minimum(t_wall, t_box)
 
 
-def body_pose(x, y, yaw):
+def planar_pose(x, y, yaw):
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, 0], [0, 0, 0, 1.0]])
 
@@ -58,7 +59,7 @@ def scan(pose):
 def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     rig = kinect_laser_rig(camera=CAMERA)
-    bodies = [body_pose(-1.2, 0.0, 0.0), body_pose(-1.0, 0.3, 0.3), body_pose(-0.8, -0.3, -0.3)]
+    bodies = [planar_pose(-1.2, 0.0, 0.0), planar_pose(-1.0, 0.3, 0.3), planar_pose(-0.8, -0.3, -0.3)]
     frames = [DepthFrame(depth_frame(rig.pose_of("camera", b)), CAMERA, rig.pose_of("camera", b),
                          float(i) / 10) for i, b in enumerate(bodies)]
     scans = [LaserScan(scan(rig.pose_of("laser", b)), URG_04LX, rig.pose_of("laser", b),

@@ -31,14 +31,14 @@ octree*: a Kinect (57.8° × 45°, nothing nearer than 0.6 m) with a URG-04LX la
 `kinect_laser_room`: walls with a door and a corridor opening, furniture, and a post
 0.38 m in front of the rig, in the laser's plane and inside the camera's minimum range."""),
     new_code_cell(SETUP + """\
-from octofuse.experiments import run_fusion_experiment, write_plots
+from octofuse.eval.experiments import run_fusion_experiment, write_plots
 exp = run_fusion_experiment("kinect_laser_room", resolution=0.05, seed=0)
 exp.timings"""),
     new_markdown_cell("""\
 ## Occupied and empty volumes per sensor (the paper's Figs. 5–7)
 Occupied voxels of the camera-only, laser-only and fused trees, and the volumes each holds."""),
     new_code_cell("""\
-from octofuse import plots
+from octofuse.eval import plots
 display(Image(filename=plots.plot_occupied_3d(exp.maps, FIGURES / "occupied_3d.png")))
 volumes = {name: (m.stats.occupied_volume, m.stats.free_volume) for name, m in exp.maps.items()}
 for name, (occ, free) in volumes.items():
@@ -85,7 +85,7 @@ ending turned 45° towards a wall with a door. The paper builds one 2D grid per 
 and the independent opinion pool are compared with octofuse's one-tree log-odds fusion,
 in 3D and projected to the paper's 2D grids."""),
     new_code_cell(SETUP + """\
-from octofuse.experiments import run_fusion_experiment
+from octofuse.eval.experiments import run_fusion_experiment
 from octofuse.sensors import XTION_PAPER_MODEL
 paper = (XTION_PAPER_MODEL["prob_hit"], XTION_PAPER_MODEL["prob_miss"])
 exp = run_fusion_experiment("xtion_lab", resolution=0.05, trajectory="corridor", seed=0,
@@ -96,9 +96,10 @@ print(exp.report.table())"""),
 Each tree projected over the band 0.05–1.0 m (a cell is occupied if any voxel of its column
 in the band is), then the single-sensor grids fused both ways."""),
     new_code_cell("""\
-from octofuse.fusion import fuse
-from octofuse.grid2d import project_ground_truth, project_on
-from octofuse.metrics import compare
+from octofuse.eval.fusion import fuse
+from octofuse.eval.metrics import project_on
+from octofuse.eval.scenes import project_ground_truth
+from octofuse.eval.metrics import compare
 band = (0.05, 1.0)
 gt2 = project_ground_truth(exp.ground_truth, *band)
 grids = [project_on(exp.maps[n], gt2, *band, name=n) for n in ("camera", "laser", "fused")]
@@ -107,7 +108,7 @@ grids.append(fuse(grids[1], grids[0], "two_grid", name="two_grid"))
 grids.append(fuse(grids[1], grids[0], "opinion_pool", name="opinion_pool"))
 rep2d = compare(grids, gt2, "xtion_lab 2D", exp.view_pose, reference="two_grid")
 print(rep2d.table())
-from octofuse import plots
+from octofuse.eval import plots
 trees = [g for g in exp.grids if g.name in ("camera", "laser", "fused")]
 display(Image(filename=plots.plot_slice(trees, exp.ground_truth, 0.3, FIGURES / "lab_slice.png")))"""),
     new_markdown_cell("""\
@@ -187,7 +188,7 @@ if HAVE_DATA:
         print(f"{k:>10}: {speeds[k]:5.1f} frames/s, {m.stats}")"""),
     new_code_cell("""\
 if HAVE_DATA:
-    from octofuse import plots
+    from octofuse.eval import plots
     display(Image(filename=plots.plot_occupied_3d({"TUM fr1/xyz, exact": maps["exact"]},
                                                   FIGURES / "tum_3d.png")))"""),
     new_code_cell("""\

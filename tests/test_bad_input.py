@@ -63,7 +63,7 @@ def test_ray_longer_than_octomap_key_ray_is_dropped_not_overflowed():
     # would write past its buffer
     m = OccupancyMap(0.01)
     r = m.insert_point_cloud([[300.0, 300.0, 300.0], [1.0, 0, 0]], (-300.0, -300.0, -300.0))
-    assert (r.hits, r.dropped) == (0, 2) or r.dropped >= 1
+    assert (r.hits, r.dropped) == (1, 1)  # the long ray dropped, the 1 m one inserted
     r = m.insert_point_cloud([[300.0, 300.0, 300.0]], (-300.0, -300.0, -300.0), max_range=5.0)
     assert (r.free_rays, r.dropped) == (1, 0)
 

@@ -5,11 +5,12 @@ import pytest
 
 from conftest import ROOT, TUM_DIR, URG_LOG, needs_tum, needs_urg
 from octofuse import OccupancyMap
-from octofuse.captures import CaptureError, DepthFrame, LaserScan, PointCloud, load_npz, save_npz
+from octofuse.captures import CaptureError, DepthFrame, LaserScan, PointCloud
+from octofuse.io.npz import load_npz, save_npz
 from octofuse.datasets import CarmenLog, HokuyoLog, TumRgbd
-from octofuse.datasets.tum import quaternion_pose
-from octofuse.inputs import open_input
-from octofuse.ply import load_ply, write_ply
+from octofuse.poses import pose_from_quaternion
+from octofuse.datasets.registry import open_input
+from octofuse.io.ply import load_ply, write_ply
 from octofuse.sensors import KINECT_V1, URG_04LX
 
 EXAMPLES = ROOT / "data" / "examples"
@@ -105,7 +106,7 @@ def test_ply_origin_from_option_or_sidecar(tmp_path):
 
 def test_quaternion_pose():
     # 90 degrees about z
-    pose = quaternion_pose([1, 2, 3], [0, 0, np.sqrt(0.5), np.sqrt(0.5)])
+    pose = pose_from_quaternion([1, 2, 3], [0, 0, np.sqrt(0.5), np.sqrt(0.5)])
     np.testing.assert_allclose(pose[:3, :3] @ [1, 0, 0], [0, 1, 0], atol=1e-12)
     np.testing.assert_allclose(pose[:3, 3], [1, 2, 3])
 

@@ -44,7 +44,7 @@ def test_convert_equals_the_api(tmp_path):
     out = tmp_path / "seq.ot"
     run("convert", EXAMPLES / "urg_sequence.npz", "-o", out, "-r", "0.05",
         "--laser-model", "xtion_paper")
-    from octofuse.inputs import open_input
+    from octofuse.datasets.registry import open_input
     m = OccupancyMap(0.05)
     for scan in open_input(EXAMPLES / "urg_sequence.npz"):
         scan.insert_into(m, prob_hit=0.95, prob_miss=0.40)
@@ -63,7 +63,7 @@ def test_frame_stride_and_limit(tmp_path):
 def test_export_ply_opens_in_open3d(tmp_path):
     run("convert", EXAMPLES / "kinect_frame.npz", "-o", tmp_path / "k.bt", "-r", "0.1")
     run("export", tmp_path / "k.bt", "-o", tmp_path / "k.ply")
-    from octofuse.ply import read_points
+    from octofuse.io.ply import read_points
     pts = read_points(tmp_path / "k.ply")
     m = OccupancyMap.load(tmp_path / "k.bt")
     assert len(pts) == m.stats.occupied_leaves
@@ -127,7 +127,7 @@ def test_never_overwrites_an_input(tmp_path):
 
 
 def test_simulate_is_deterministic_and_converts(tmp_path):
-    from octofuse.captures import load_npz
+    from octofuse.io.npz import load_npz
     (tmp_path / "poses.txt").write_text("# x y yaw\n1.413 2.517 0.0\n1.413 2.517 0.3\n")
     for out in ("a", "b"):
         run("simulate", "kinect_laser_room", "--poses", tmp_path / "poses.txt", "-o",

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import OCTOMAP_EXAMPLES, room_cloud
 from octofuse import MapFileError, OccupancyMap
-from octofuse._files import write_atomic
+from octofuse.io.files import write_atomic
 
 
 @pytest.fixture
@@ -121,10 +121,10 @@ def test_random_bytes_after_a_valid_header_never_crash(tmp_path, room_map):
         body = bytearray(data[start:])
         for i in rng.integers(0, len(body), size=5):
             body[i] = rng.integers(0, 256)
-        try:
+        # 5 random bytes in 32,178 nodes' stream always break its structure: every case is
+        # refused by the validator (never handed to OctoMap's reader), none crashes
+        with pytest.raises(MapFileError, match="header says 32178 nodes|corrupt tree data"):
             OccupancyMap.from_bytes(data[:start] + bytes(body))
-        except ValueError:
-            pass
 
 
 def test_failed_save_leaves_old_file_intact(tmp_path, room_map):

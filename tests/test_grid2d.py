@@ -6,9 +6,10 @@ import yaml
 from PIL import Image
 
 from octofuse import OccupancyMap
-from octofuse.fusion import fuse
-from octofuse.grid2d import Grid2D, project, project_ground_truth, project_on
-from octofuse.metrics import compare, occupancy_scores
+from octofuse.eval.fusion import fuse
+from octofuse.eval.metrics import compare, occupancy_scores, project_on
+from octofuse.eval.scenes import project_ground_truth
+from octofuse.grid2d import Grid, project
 
 R = 0.1
 
@@ -70,7 +71,7 @@ def test_map_server_files_round_trip(tmp_path):
     np.testing.assert_array_equal(np.asarray(Image.open(tmp_path / "room.png")), pgm)
     # the first image row is the largest y: the top-left pixel is cell (0, ny - 1)
     assert pgm[0, 0] == 0 and pgm[4 - 4 + 3, 4] == 205
-    back = Grid2D.load(tmp_path / "room.yaml")
+    back = Grid.load(tmp_path / "room.yaml")
     np.testing.assert_array_equal(back.state, g.state)
     assert (back.resolution, back.origin) == (0.1, (-1.25, 2.5))
     np.testing.assert_array_equal(np.load(tmp_path / "room.npy"), g.state)
@@ -84,7 +85,7 @@ def test_cli_project(tmp_path):
                         str(tmp_path / "m.yaml"), "--z-min", "0.1", "--z-max", "0.4"],
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
-    np.testing.assert_array_equal(Grid2D.load(tmp_path / "m.yaml").state, expected())
+    np.testing.assert_array_equal(Grid.load(tmp_path / "m.yaml").state, expected())
     p = subprocess.run([shutil.which("octofuse"), "project", str(tmp_path / "room.bt"), "-o",
                         str(tmp_path / "m.yaml"), "--z-min", "1", "--z-max", "0.4"],
                        capture_output=True, text=True)
@@ -92,7 +93,7 @@ def test_cli_project(tmp_path):
 
 
 def test_two_grid_fusion_and_metrics_on_2d_grids():
-    from octofuse.experiments import run_fusion_experiment
+    from octofuse.eval.experiments import run_fusion_experiment
     exp = run_fusion_experiment("kinect_laser_room", resolution=0.05, seed=0)
     band = (0.05, 1.0)
     gt2 = project_ground_truth(exp.ground_truth, *band)

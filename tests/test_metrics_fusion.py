@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 
 from octofuse import OccupancyMap
-from octofuse.experiments import run_fusion_experiment
-from octofuse.fusion import fuse, gaussian_fusion, independent_opinion_pool, two_grid_fusion
-from octofuse.metrics import (fov_coverage, grid_from_probability, grid_of,
+from octofuse.eval.experiments import run_fusion_experiment
+from octofuse.eval.fusion import fuse, gaussian_fusion, independent_opinion_pool, two_grid_fusion
+from octofuse.grid2d import Grid
+from octofuse.eval.metrics import (fov_coverage, grid_of,
                               kl_divergence, mahalanobis, object_detection, occupancy_scores,
                               range_coverage)
-from octofuse.scenes import Box, Scene, SceneObject, voxelize
+from octofuse.eval.scenes import Box, Scene, SceneObject, voxelize
 
 RES = 0.1
 
@@ -104,7 +105,8 @@ def test_two_grid_fusion_and_opinion_pool_formulas():
     op = independent_opinion_pool(p1, p2)
     assert op[2] == pytest.approx(0.49 / (0.49 + 0.09))
     assert op[3] == pytest.approx(0.8) and op[5] == pytest.approx(0.09 / (0.09 + 0.49))
-    g = fuse(grid_from_probability("a", p1), grid_from_probability("b", p2), "opinion_pool")
+    g = fuse(Grid.from_probability("a", p1, 0.1, (0.0,)), Grid.from_probability("b", p2, 0.1, (0.0,)),
+             "opinion_pool")
     assert g.state.tolist() == [0, 0, 1, 1, -1, 0]
     with pytest.raises(ValueError, match="method"):
         fuse(g, g, "average")
@@ -123,7 +125,7 @@ def test_mahalanobis_of_known_points():
     assert d["variance"] == pytest.approx(np.var([0, math.sqrt(3)], ddof=1))
     # against itself: the squared distances sum to (n - 1) * dimensions, exactly
     pts = np.random.default_rng(0).normal(size=(50, 3)) * [1, 2, 3]
-    from octofuse.metrics import mahalanobis as m
+    from octofuse.eval.metrics import mahalanobis as m
     diff = pts - pts.mean(0)
     inv = np.linalg.inv(np.cov(pts, rowvar=False))
     assert np.einsum("ij,jk,ik->i", diff, inv, diff).sum() == pytest.approx(49 * 3)
@@ -131,8 +133,8 @@ def test_mahalanobis_of_known_points():
 
 
 def test_kl_divergence():
-    a = grid_from_probability("a", np.array([0.7, 0.4, np.nan]))
-    b = grid_from_probability("b", np.array([0.7, 0.6, 0.5]))
+    a = Grid.from_probability("a", np.array([0.7, 0.4, np.nan]), 0.1, (0.0,))
+    b = Grid.from_probability("b", np.array([0.7, 0.6, 0.5]), 0.1, (0.0,))
     k = kl_divergence(a, b)
     assert k["cells_both"] == 2 and k["only_second"] == 1
     assert k["kl_sum"] == pytest.approx(0.4 * math.log(0.4 / 0.6) + 0.6 * math.log(0.6 / 0.4))

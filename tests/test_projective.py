@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from conftest import TUM_DIR, needs_tum
-from octofuse import KINECT_V1, OccupancyMap, scenes
-from octofuse.metrics import grid_of, occupancy_scores
-from octofuse.simulator import Simulator, rig_by_name
+from octofuse import KINECT_V1, OccupancyMap
+from octofuse.eval import scenes
+from octofuse.eval.metrics import grid_of, occupancy_scores
+from octofuse.eval.simulator import Simulator, rig_by_name
 
 
 def agreement(a, b):

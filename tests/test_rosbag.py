@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 
-from octofuse.datasets.rosbag import write_bag
-from octofuse import OccupancyMap, scenes
+from octofuse.io.bag_writer import write_bag
+from octofuse import OccupancyMap
+from octofuse.eval import scenes
 from octofuse.captures import CaptureError, DepthFrame, LaserScan, PointCloud
 from octofuse.datasets.rosbag import RosBag, TransformBuffer
-from octofuse.simulator import Simulator, rig_by_name
+from octofuse.eval.simulator import Simulator, rig_by_name
 
 pytest.importorskip("rosbags")
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from octofuse import scenes
-from octofuse.scenes import Box, Cylinder, Scene, SceneObject, voxelize
+from octofuse.eval import scenes
+from octofuse.eval.scenes import Box, Cylinder, Scene, SceneObject, voxelize
 from octofuse.sensors import KINECT_V1, URG_04LX, BODY_FROM_OPTICAL
-from octofuse.simulator import Simulator, rig_by_name
+from octofuse.eval.simulator import Simulator, rig_by_name
 
 EVAL = Box((-1.0, -1.0, -1.0), (2.0, 2.0, 2.0))
 
@@ -150,7 +150,7 @@ def test_same_seed_same_captures():
 
 def test_user_mesh_scene_ground_truth_and_simulation(tmp_path):
     import open3d as o3d
-    from octofuse.scenes import Surface
+    from octofuse.eval.scenes import Surface
     # an open box (a room shell) 2 x 2 x 1 m, off the voxel grid
     box = o3d.geometry.TriangleMesh.create_box(2.0, 2.0, 1.0)
     box.translate([0.013, 0.017, 0.011])

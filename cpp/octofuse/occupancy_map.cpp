@@ -60,22 +60,64 @@ void validateRanges(double min_range, double max_range) {
                           number(max_range) + ")");
 }
 
-void validatePose(const Pose& pose) {
+double rotationDeviation(const Pose& pose) {
+  const double* r = pose.rotation;
+  double sum = 0.0;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      // (R^T R)_ij = column i . column j
+      const double dot = r[i] * r[j] + r[3 + i] * r[3 + j] + r[6 + i] * r[6 + j];
+      const double e = dot - (i == j ? 1.0 : 0.0);
+      sum += e * e;
+    }
+  return std::sqrt(sum);
+}
+
+namespace {
+
+double determinant(const double* r) {
+  return r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6]) +
+         r[2] * (r[3] * r[7] - r[4] * r[6]);
+}
+
+// The polar factor of a near-orthonormal matrix (the nearest rotation in the Frobenius
+// norm, what an SVD gives as U V^T) by Newton's iteration R <- (R + R^-T) / 2, which
+// converges quadratically from ||R^T R - I|| < 1.
+void nearestRotation(double* r) {
+  for (int iteration = 0; iteration < 20; ++iteration) {
+    const double det = determinant(r);
+    // R^-T = cofactor(R) / det
+    const double cof[9] = {
+        r[4] * r[8] - r[5] * r[7], r[5] * r[6] - r[3] * r[8], r[3] * r[7] - r[4] * r[6],
+        r[2] * r[7] - r[1] * r[8], r[0] * r[8] - r[2] * r[6], r[1] * r[6] - r[0] * r[7],
+        r[1] * r[5] - r[2] * r[4], r[2] * r[3] - r[0] * r[5], r[0] * r[4] - r[1] * r[3]};
+    double change = 0.0;
+    for (int k = 0; k < 9; ++k) {
+      const double next = 0.5 * (r[k] + cof[k] / det);
+      change = std::max(change, std::abs(next - r[k]));
+      r[k] = next;
+    }
+    if (change < 1e-15) break;
+  }
+}
+
+}  // namespace
+
+Pose rigidPose(const Pose& pose) {
   for (double v : pose.rotation)
     if (!std::isfinite(v)) throw InvalidArgument("pose has non-finite entries");
   for (double v : pose.translation)
     if (!std::isfinite(v)) throw InvalidArgument("pose has non-finite entries");
-  const double* r = pose.rotation;
-  // R R^T = I and det R = +1, to a tolerance that float32-derived poses meet.
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) {
-      double dot = r[3 * i] * r[3 * j] + r[3 * i + 1] * r[3 * j + 1] + r[3 * i + 2] * r[3 * j + 2];
-      if (std::abs(dot - (i == j ? 1.0 : 0.0)) > 1e-5)
-        throw InvalidArgument("pose is not rigid: its rotation block is not orthonormal");
-    }
-  double det = r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6]) +
-               r[2] * (r[3] * r[7] - r[4] * r[6]);
-  if (det < 0) throw InvalidArgument("pose is not rigid: its rotation block is a reflection");
+  const double deviation = rotationDeviation(pose);
+  if (!(deviation <= kRotationTolerance))
+    throw InvalidArgument("pose is not rigid: its rotation block deviates from orthonormal by " +
+                          number(deviation) + " (||R^T R - I||), more than the tolerance " +
+                          number(kRotationTolerance));
+  if (determinant(pose.rotation) < 0)
+    throw InvalidArgument("pose is not rigid: its rotation block is a reflection (det < 0)");
+  Pose out = pose;
+  if (deviation > kRotationExact) nearestRotation(out.rotation);
+  return out;
 }
 
 void validateCamera(double depth_scale, double fx, double fy, double cx, double cy,
@@ -88,7 +130,7 @@ void validateCamera(double depth_scale, double fx, double fy, double cx, double 
   if (stride < 1) throw InvalidArgument("stride must be >= 1");
 }
 
-void validateModel(const SensorModel& m) {
+void validateModel(const MapModel& m) {
   if (!isProbability(m.prob_hit))
     throw InvalidArgument("prob_hit must lie in (0, 1), got " + number(m.prob_hit));
   if (!isProbability(m.prob_miss))
@@ -112,7 +154,7 @@ static int resolveThreads(int threads) {
   return threads;
 }
 
-OccupancyMap::OccupancyMap(double resolution, const SensorModel& model, int threads)
+OccupancyMap::OccupancyMap(double resolution, const MapModel& model, int threads)
     : model_(model), threads_(resolveThreads(threads)) {
   if (!std::isfinite(resolution) || resolution <= 0.0)
     throw InvalidArgument("resolution must be finite and > 0, got " + number(resolution));
@@ -121,7 +163,7 @@ OccupancyMap::OccupancyMap(double resolution, const SensorModel& model, int thre
   applyModel();
 }
 
-OccupancyMap::OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const SensorModel& model,
+OccupancyMap::OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
                            int threads)
     : tree_(std::move(tree)), model_(model), threads_(resolveThreads(threads)) {}
 
@@ -314,12 +356,12 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
 template <typename T>
 InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, std::size_t width,
                                            double depth_scale, double fx, double fy, double cx,
-                                           double cy, const Pose& pose, double min_range,
+                                           double cy, const Pose& pose_in, double min_range,
                                            double max_range, std::size_t stride, bool discretize,
                                            UpdateModel update) {
   validateCamera(depth_scale, fx, fy, cx, cy, stride);
   validateRanges(min_range, max_range);
-  validatePose(pose);
+  const Pose pose = rigidPose(pose_in);
   const point3d origin = transform(pose, 0, 0, 0);
   std::unique_lock lock(mutex_);
   if (!inKeyRange(origin)) throw InvalidArgument("pose puts the camera outside the map's key range");
@@ -364,10 +406,10 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
 
 template <typename T>
 InsertStats OccupancyMap::insertScan(const T* ranges, const double* angles, std::size_t n,
-                                     const Pose& pose, double min_range, double max_range,
+                                     const Pose& pose_in, double min_range, double max_range,
                                      UpdateModel update) {
   validateRanges(min_range, max_range);
-  validatePose(pose);
+  const Pose pose = rigidPose(pose_in);
   for (std::size_t i = 0; i < n; ++i)
     if (!std::isfinite(angles[i])) throw InvalidArgument("beam angles must be finite");
   const point3d origin = transform(pose, 0, 0, 0);
@@ -509,6 +551,7 @@ bool OccupancyMap::bounds(double out_min[3], double out_max[3]) const {
 TreeStats OccupancyMap::stats() const {
   std::shared_lock lock(mutex_);
   TreeStats s;
+  s.resolution = tree_->getResolution();
   s.nodes = tree_->size();
   s.memory_bytes = tree_->memoryUsage();
   for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it) {
@@ -558,7 +601,7 @@ std::string OccupancyMap::fullBytes() const {
 }
 
 std::unique_ptr<OccupancyMap> OccupancyMap::fromBytes(const std::string& data,
-                                                      const SensorModel& model, int threads) {
+                                                      const MapModel& model, int threads) {
   validateModel(model);
   std::unique_ptr<octomap::OcTree> tree = readTree(data, model);
   return std::unique_ptr<OccupancyMap>(new OccupancyMap(std::move(tree), model, threads));

@@ -4,6 +4,8 @@
 
 #include <octomap/OcTree.h>
 
+#include "octofuse/constants.hpp"
+
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -26,13 +28,15 @@ class InvalidTreeData : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-/// Parameters of the binary Bayes filter (probabilities, OctoMap's defaults).
-struct SensorModel {
-  double prob_hit = 0.7;
-  double prob_miss = 0.4;
-  double clamp_min = 0.1192;
-  double clamp_max = 0.971;
-  double occupancy_threshold = 0.5;
+/// The map's binary Bayes filter: its default inverse sensor model (each insert may bring
+/// its sensor's own, an UpdateModel), the clamping bounds and the occupancy threshold.
+/// Probabilities; OctoMap's defaults.
+struct MapModel {
+  double prob_hit = kDefaultProbHit;
+  double prob_miss = kDefaultProbMiss;
+  double clamp_min = kDefaultClampMin;
+  double clamp_max = kDefaultClampMax;
+  double occupancy_threshold = kDefaultOccupancyThreshold;
 };
 
 /// A rigid sensor-to-world transform: world = rotation (row-major) * p + translation.
@@ -52,7 +56,8 @@ struct InsertStats {
   std::size_t occupied_voxels = 0; ///< distinct voxels updated as occupied
 };
 
-/// Per-call log-odds update of one sensor; NaN means "use the map's model".
+/// One sensor's inverse sensor model for one insert (probabilities); NaN means "use the
+/// map's default".
 struct UpdateModel {
   double prob_hit;
   double prob_miss;
@@ -68,6 +73,7 @@ struct Leaves {
 enum class LeafFilter { kAll = 0, kOccupied = 1, kFree = 2 };
 
 struct TreeStats {
+  double resolution = 0.0;       ///< metres
   std::size_t nodes = 0;
   std::size_t leaves = 0;
   std::size_t occupied_leaves = 0;
@@ -81,10 +87,10 @@ struct TreeStats {
 /// Insertions take an exclusive lock, queries a shared one; none touches Python.
 class OccupancyMap {
  public:
-  OccupancyMap(double resolution, const SensorModel& model, int threads);
+  OccupancyMap(double resolution, const MapModel& model, int threads);
 
   double resolution() const { return tree_->getResolution(); }
-  const SensorModel& model() const { return model_; }
+  const MapModel& model() const { return model_; }
   int threads() const { return threads_; }
   void setThreads(int threads);
 
@@ -142,10 +148,8 @@ class OccupancyMap {
   std::string binaryBytes() const;  ///< .bt: writeBinary on a copy (max-likelihood, pruned)
   std::string fullBytes() const;    ///< .ot: write() with log-odds
   /// Reads .bt or .ot bytes (recognised by their first line) after validating them.
-  static std::unique_ptr<OccupancyMap> fromBytes(const std::string& data, const SensorModel& model,
+  static std::unique_ptr<OccupancyMap> fromBytes(const std::string& data, const MapModel& model,
                                                  int threads);
-
-  const octomap::OcTree& tree() const { return *tree_; }
 
  private:
   struct Ray {
@@ -153,7 +157,7 @@ class OccupancyMap {
     bool hit;
   };
 
-  explicit OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const SensorModel& model,
+  explicit OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
                         int threads);
   void applyModel();
   bool inKeyRange(const octomap::point3d& p) const;
@@ -166,23 +170,28 @@ class OccupancyMap {
                  UpdateModel update, InsertStats& stats);
 
   std::unique_ptr<octomap::OcTree> tree_;
-  SensorModel model_;
+  MapModel model_;
   int threads_;
   mutable std::shared_mutex mutex_;
 };
 
 /// Checks a sensor model; throws InvalidArgument naming the bad parameter.
-void validateModel(const SensorModel& model);
+void validateModel(const MapModel& model);
 /// Checks 0 <= min_range < max_range, both finite.
 void validateRanges(double min_range, double max_range);
-/// Checks that a pose is finite and rigid (orthonormal rotation, no reflection).
-void validatePose(const Pose& pose);
+/// The deviation ||R^T R - I|| (Frobenius norm) of a pose's rotation block from orthonormal.
+double rotationDeviation(const Pose& pose);
+/// The one rule for poses: finite; a rotation block within kRotationTolerance of
+/// orthonormal (and no reflection) is replaced by the nearest rotation (its polar factor),
+/// unless it deviates by less than kRotationExact, when it is used as given. Throws
+/// InvalidArgument naming the deviation and the tolerance otherwise.
+Pose rigidPose(const Pose& pose);
 /// Checks a depth image's scale, intrinsics and pixel stride.
 void validateCamera(double depth_scale, double fx, double fy, double cx, double cy,
                     std::size_t stride);
 
 /// Parses and validates .bt or .ot bytes into a tree carrying `model`'s parameters (the
 /// clamping bounds give .bt leaves their values); throws InvalidTreeData on any defect.
-std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const SensorModel& model);
+std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const MapModel& model);
 
 }  // namespace octofuse

@@ -36,12 +36,12 @@ template <typename T>
 InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t height,
                                                      std::size_t width, double depth_scale,
                                                      double fx, double fy, double cx, double cy,
-                                                     const Pose& pose, double min_range,
+                                                     const Pose& pose_in, double min_range,
                                                      double max_range, std::size_t stride,
                                                      UpdateModel update) {
   validateCamera(depth_scale, fx, fy, cx, cy, stride);
   validateRanges(min_range, max_range);
-  validatePose(pose);
+  const Pose pose = rigidPose(pose_in);
   const double* R = pose.rotation;
   const double* t = pose.translation;
   const point3d origin(static_cast<float>(t[0]), static_cast<float>(t[1]), static_cast<float>(t[2]));
@@ -99,11 +99,11 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
       }
     }
   const double res = tree_->getResolution();
-  const int key_max = 2 * 32768 - 1;
+  const int key_max = 2 * kKeyOffset - 1;
   int k0[3], k1[3];
   for (int i = 0; i < 3; ++i) {
-    k0[i] = std::max(0, static_cast<int>(std::floor(lo[i] / res)) + 32768);
-    k1[i] = std::min(key_max, static_cast<int>(std::floor(hi[i] / res)) + 32768);
+    k0[i] = std::max(0, static_cast<int>(std::floor(lo[i] / res)) + kKeyOffset);
+    k1[i] = std::min(key_max, static_cast<int>(std::floor(hi[i] / res)) + kKeyOffset);
   }
 
   // A square sparse table of the image (table[k] holds the max over 2^k x 2^k blocks), so
@@ -189,11 +189,11 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     for (int s = next++; s < slabs; s = next++) {
       std::vector<OcTreeKey>& out = free_keys[s];
       const int kx = k0[0] + s;
-      const double wx = (kx - 32768 + 0.5) * res - t[0];
+      const double wx = (kx - kKeyOffset + 0.5) * res - t[0];
       for (int ky = k0[1]; ky <= k1[1]; ++ky) {
-        const double wy = (ky - 32768 + 0.5) * res - t[1];
+        const double wy = (ky - kKeyOffset + 0.5) * res - t[1];
         for (int kz = k0[2]; kz <= k1[2]; ++kz) {
-          const double wz = (kz - 32768 + 0.5) * res - t[2];
+          const double wz = (kz - kKeyOffset + 0.5) * res - t[2];
           // camera coordinates: R^T (c - t)
           const double z = R[2] * wx + R[5] * wy + R[8] * wz;
           if (z <= 0.0 || z >= max_range) continue;

@@ -150,7 +150,7 @@ class Walker {
 
 }  // namespace
 
-std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const SensorModel& model) {
+std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const MapModel& model) {
   const Header h = parseHeader(data);
   std::size_t nodes = 0;
   std::size_t end = h.data_offset;

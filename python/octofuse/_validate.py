@@ -39,21 +39,3 @@ def as_vector3(value, name: str) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite, got {a.tolist()}")
     return a
-
-
-def as_pose(pose, name: str = "pose", tolerance: float = 1e-5) -> np.ndarray:
-    """A rigid 4x4 float64 transform, or ValueError saying what is wrong with it."""
-    a = np.asarray(pose)
-    if a.dtype.kind not in "fiu":
-        raise ValueError(f"{name} has dtype {a.dtype}, expected real numbers")
-    if a.shape != (4, 4):
-        raise ValueError(f"{name} has shape {a.shape}, expected (4, 4)")
-    a = np.array(a, dtype=np.float64)
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} has non-finite entries")
-    if not np.array_equal(a[3], [0.0, 0.0, 0.0, 1.0]):
-        raise ValueError(f"{name} is not rigid: its last row is {a[3].tolist()}, not [0, 0, 0, 1]")
-    r = a[:3, :3]
-    if not np.allclose(r @ r.T, np.eye(3), atol=tolerance) or np.linalg.det(r) < 0:
-        raise ValueError(f"{name} is not rigid: its rotation block is not a rotation")
-    return a

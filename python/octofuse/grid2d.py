@@ -1,4 +1,6 @@
-"""2D occupancy grids: a tree projected over a height band, written as ROS ``map_server`` maps.
+"""Occupancy grids: :class:`Grid` (cells of a 2D or 3D grid with probabilities and states,
+what the metrics score and the fusion baselines combine), a tree projected over a height
+band into a 2D grid, and 2D grids written as ROS ``map_server`` maps.
 
 Projection rule: the tree is sampled at the centres of its finest voxels whose centres lie
 in ``[z_min, z_max]``; a column (cell) is **occupied** if any of them is occupied, **free** if
@@ -23,28 +25,40 @@ from typing import Optional
 
 import numpy as np
 
-from octofuse._files import write_atomic
+from octofuse.io.files import write_atomic
 from octofuse.map import OccupancyMap
-from octofuse.metrics import FREE, OCCUPIED, UNKNOWN, GridMap
-from octofuse.scenes import GroundTruth
 
+UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
 
 
 @dataclass
-class Grid2D:
-    """Cells indexed [ix, iy]; cell (ix, iy) spans [x0 + ix·r, x0 + (ix+1)·r) in x (and y)."""
+class Grid:
+    """Cells of a regular 2D or 3D grid: cell ``i`` spans ``[origin + i·resolution,
+    origin + (i+1)·resolution)`` along each axis.
 
-    state: np.ndarray  # int8: -1 unknown, 0 free, 1 occupied
-    probability: np.ndarray  # float, NaN unknown
+    ``probability`` is the occupancy probability (NaN unknown), ``state`` int8 (-1 unknown,
+    0 free, 1 occupied); ``name`` labels the grid in reports and plots.
+    """
+
+    name: str
+    probability: np.ndarray
+    state: np.ndarray
     resolution: float
-    origin: tuple  # (x0, y0): lower-left corner
+    origin: tuple  # lower corner of cell 0 (x0, y0[, z0]), metres
 
-    def as_grid_map(self, name: str) -> GridMap:
-        return GridMap(name, self.probability, self.state)
+    @classmethod
+    def from_probability(cls, name: str, probability: np.ndarray, resolution: float,
+                         origin: tuple, threshold: float = 0.5) -> "Grid":
+        """A grid from probabilities: occupied at or above ``threshold``, NaN unknown."""
+        p = np.asarray(probability, float)
+        state = np.where(np.isnan(p), UNKNOWN, np.where(p >= threshold, OCCUPIED, FREE))
+        return cls(name, p, state.astype(np.int8), resolution, tuple(origin))
 
     def image(self) -> np.ndarray:
-        """The map_server image (rows from the largest y down), uint8."""
+        """The map_server image of a 2D grid (rows from the largest y down), uint8."""
+        if self.state.ndim != 2:
+            raise ValueError(f"grid {self.name!r} is {self.state.ndim}D; map images are 2D")
         img = np.full(self.state.shape, PGM_UNKNOWN, np.uint8)
         img[self.state == OCCUPIED] = PGM_OCCUPIED
         img[self.state == FREE] = PGM_FREE
@@ -75,7 +89,7 @@ class Grid2D:
         return written
 
     @classmethod
-    def load(cls, yaml_path: str | os.PathLike) -> "Grid2D":
+    def load(cls, yaml_path: str | os.PathLike) -> "Grid":
         """Reads a map_server map (trinary PGM thresholds as map_server applies them)."""
         import yaml
         from PIL import Image
@@ -90,7 +104,7 @@ class Grid2D:
         state[p < meta["free_thresh"]] = FREE
         state = state[::-1].T
         prob = np.where(state == UNKNOWN, np.nan, state.astype(float))
-        return cls(np.ascontiguousarray(state), prob, float(meta["resolution"]),
+        return cls(y.stem, prob, np.ascontiguousarray(state), float(meta["resolution"]),
                    (float(meta["origin"][0]), float(meta["origin"][1])))
 
 
@@ -108,7 +122,8 @@ def _merge(state3: np.ndarray, prob3: np.ndarray, min_free_fraction: float):
 
 
 def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[float] = None,
-            bounds: Optional[tuple] = None, min_free_fraction: float = 0.0) -> Grid2D:
+            bounds: Optional[tuple] = None, min_free_fraction: float = 0.0,
+            name: str = "map") -> Grid:
     """Projects a tree over the band [z_min, z_max] (see the module docstring).
 
     ``bounds`` = (x_min, y_min, x_max, y_max) in metres (default: the tree's bounds).
@@ -151,31 +166,4 @@ def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[fl
         st, pr = _merge(s3, p3, min_free_fraction)
         state[start:start + len(st)] = st
         prob[start:start + len(pr)] = pr
-    return Grid2D(state, prob, cell, (ix0 * cell, iy0 * cell))
-
-
-def project_on(m: OccupancyMap, gt2d: GroundTruth, z_min: float, z_max: float,
-               name: str = "map", min_free_fraction: float = 0.0) -> GridMap:
-    """A tree projected onto the cells of a 2D ground truth (same resolution)."""
-    r = gt2d.resolution
-    lo = gt2d.index_lo * r
-    hi = (gt2d.index_lo + np.array(gt2d.state.shape)) * r
-    g = project(m, z_min, z_max, r if not math.isclose(r, m.resolution) else None,
-                (lo[0] + 1e-9, lo[1] + 1e-9, hi[0] - 1e-9, hi[1] - 1e-9), min_free_fraction)
-    return GridMap(name, g.probability, g.state)
-
-
-def project_ground_truth(gt: GroundTruth, z_min: float, z_max: float) -> GroundTruth:
-    """The 2D ground truth of a band: occupied where any cell of the column in the band is,
-    free where all its scored cells are free, not scored otherwise."""
-    r = gt.resolution
-    kz = np.arange(gt.state.shape[2]) + gt.index_lo[2]
-    zc = (kz + 0.5) * r
-    band = (zc >= z_min) & (zc <= z_max)
-    s = gt.state[:, :, band]
-    occupied = (s == OCCUPIED).any(axis=-1)
-    free = ~occupied & (s == FREE).any(axis=-1) & ((s == FREE) | (s == UNKNOWN)).all(axis=-1)
-    state = np.where(occupied, OCCUPIED, np.where(free, FREE, UNKNOWN)).astype(np.int8)
-    lab = np.where(s == OCCUPIED, gt.label[:, :, band], -1)
-    label = np.where(occupied, lab.max(axis=-1), -1).astype(np.int16)
-    return GroundTruth(r, gt.index_lo[:2].copy(), state, label, list(gt.object_names))
+    return Grid(name, prob, state, cell, (ix0 * cell, iy0 * cell))

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
 from octofuse import _core
-from octofuse._files import write_bytes_atomic
-from octofuse._validate import as_points, as_pose, as_vector3, check_positive, check_probability
+from octofuse._validate import as_points, as_vector3, check_positive, check_probability
+from octofuse.io.files import write_bytes_atomic
+from octofuse.poses import as_pose
 from octofuse.sensors import DepthCamera, LaserScanner
 
 FORMATS = ("bt", "ot")
@@ -22,32 +22,14 @@ class MapFileError(ValueError):
     """A tree file that cannot be read: missing, truncated, corrupt or not an octree."""
 
 
-@dataclass(frozen=True)
-class InsertResult:
-    """What one insertion did; each input point, pixel or beam is counted in exactly one of
-    ``hits``, ``free_rays``, ``no_information`` and ``dropped``."""
+# What one insertion did, and the tree's counts: types of the core (see their docstrings).
+InsertResult = _core.InsertResult
+MapStats = _core.MapStats
 
-    hits: int  #: rays that marked their end voxel occupied
-    free_rays: int  #: rays beyond max range (or without return) that only cleared space
-    no_information: int  #: pixels/beams ignored by the range rules (0, NaN, below min range)
-    dropped: int  #: non-finite points, points outside the key range, rays too long to trace
-    free_voxels: int  #: distinct voxels updated as free
-    occupied_voxels: int  #: distinct voxels updated as occupied
-
-
-@dataclass(frozen=True)
-class MapStats:
-    resolution: float
-    nodes: int
-    leaves: int
-    occupied_leaves: int
-    free_leaves: int
-    memory_bytes: int
-    occupied_volume: float  #: m^3
-    free_volume: float  #: m^3
-
-    def as_dict(self) -> dict:
-        return asdict(self)
+#: OctoMap's default model: the constructor's defaults, and those of maps read from files.
+OCTOMAP_MODEL = dict(prob_hit=_core.DEFAULT_PROB_HIT, prob_miss=_core.DEFAULT_PROB_MISS,
+                     clamp_min=_core.DEFAULT_CLAMP_MIN, clamp_max=_core.DEFAULT_CLAMP_MAX,
+                     occupancy_threshold=_core.DEFAULT_OCCUPANCY_THRESHOLD)
 
 
 def _format_of(path: Path, format: Optional[str]) -> str:
@@ -72,9 +54,12 @@ class OccupancyMap:
     Every method is safe to call from several Python threads; long calls release the GIL.
     """
 
-    def __init__(self, resolution: float, *, prob_hit: float = 0.7, prob_miss: float = 0.4,
-                 clamp_min: float = 0.1192, clamp_max: float = 0.971,
-                 occupancy_threshold: float = 0.5, threads: int = 0) -> None:
+    def __init__(self, resolution: float, *, prob_hit: float = OCTOMAP_MODEL["prob_hit"],
+                 prob_miss: float = OCTOMAP_MODEL["prob_miss"],
+                 clamp_min: float = OCTOMAP_MODEL["clamp_min"],
+                 clamp_max: float = OCTOMAP_MODEL["clamp_max"],
+                 occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"],
+                 threads: int = 0) -> None:
         check_positive("resolution", resolution)
         for name, value in (("prob_hit", prob_hit), ("prob_miss", prob_miss),
                             ("clamp_min", clamp_min), ("clamp_max", clamp_max),
@@ -129,7 +114,7 @@ class OccupancyMap:
         return (f"OccupancyMap(resolution={self.resolution}, prob_hit={m['prob_hit']}, "
                 f"prob_miss={m['prob_miss']}, clamp_min={m['clamp_min']}, "
                 f"clamp_max={m['clamp_max']}, occupancy_threshold={m['occupancy_threshold']}, "
-                f"nodes={self._map.stats()['nodes']})")
+                f"nodes={self._map.stats().nodes})")
 
     # -- insertion -----------------------------------------------------------------------
     def insert_point_cloud(self, points, origin, *, max_range: Optional[float] = None,
@@ -148,8 +133,7 @@ class OccupancyMap:
         o = as_vector3(origin, "origin")
         max_range = _optional_range("max_range", max_range)
         hit, miss = _optional_model(prob_hit, prob_miss)
-        return InsertResult(**self._map.insert_point_cloud(pts, o, max_range, bool(discretize),
-                                                           hit, miss))
+        return self._map.insert_point_cloud(pts, o, max_range, bool(discretize), hit, miss)
 
     def insert_depth_image(self, depth, fx: Optional[float] = None, fy: Optional[float] = None,
                            cx: Optional[float] = None, cy: Optional[float] = None, *, pose,
@@ -212,10 +196,10 @@ class OccupancyMap:
         if method not in DEPTH_METHODS:
             raise ValueError(f"method must be one of {DEPTH_METHODS}, got {method!r}")
         hit, miss = _optional_model(prob_hit, prob_miss)
-        return InsertResult(**self._map.insert_depth_image(
+        return self._map.insert_depth_image(
             d, float(depth_scale), float(fx), float(fy), float(cx), float(cy), as_pose(pose),
             float(min_range), float(max_range), int(stride), bool(discretize),
-            method == "projective", hit, miss))
+            method == "projective", hit, miss)
 
     def insert_scan(self, ranges, angle_min: Optional[float] = None,
                     angle_increment: Optional[float] = None, *, pose,
@@ -258,9 +242,9 @@ class OccupancyMap:
             if value is None:
                 raise ValueError(f"{name} is required (or pass scanner=)")
         hit, miss = _optional_model(prob_hit, prob_miss)
-        return InsertResult(**self._map.insert_scan(
+        return self._map.insert_scan(
             np.ascontiguousarray(r, dtype=np.float32 if r.dtype == np.float32 else np.float64),
-            a, as_pose(pose), float(min_range), float(max_range), hit, miss))
+            a, as_pose(pose), float(min_range), float(max_range), hit, miss)
 
     def update_voxels(self, points, log_odds) -> int:
         """Adds log-odds to the finest voxel holding each point (clamped), like OctoMap's
@@ -318,7 +302,8 @@ class OccupancyMap:
         ``which`` is "all", "occupied" or "free"; ``expand`` splits pruned leaves into
         voxels of the finest resolution.
         """
-        filters = {"all": 0, "occupied": 1, "free": 2}
+        filters = {"all": _core.LeafFilter.ALL, "occupied": _core.LeafFilter.OCCUPIED,
+                   "free": _core.LeafFilter.FREE}
         if which not in filters:
             raise ValueError(f"which must be one of {list(filters)}, got {which!r}")
         return self._map.leaves(filters[which], bool(expand))
@@ -342,11 +327,11 @@ class OccupancyMap:
     @property
     def stats(self) -> MapStats:
         """Node and leaf counts, memory (OctoMap's ``memoryUsage``) and known volumes."""
-        return MapStats(**self._map.stats())
+        return self._map.stats()
 
     def __len__(self) -> int:
         """Number of nodes of the tree."""
-        return self._map.stats()["nodes"]
+        return self._map.stats().nodes
 
     # -- files ---------------------------------------------------------------------------
     def to_bytes(self, format: str = "bt") -> bytes:
@@ -367,18 +352,21 @@ class OccupancyMap:
 
     @classmethod
     def from_bytes(cls, data: bytes, *, threads: int = 0, **model) -> "OccupancyMap":
-        """A map from ``.bt`` or ``.ot`` bytes (recognised by their first line). The file
-        holds the resolution; the sensor model is OctoMap's default unless given."""
-        params = dict(prob_hit=0.7, prob_miss=0.4, clamp_min=0.1192, clamp_max=0.971,
-                      occupancy_threshold=0.5)
+        """A map from ``.bt`` or ``.ot`` bytes (recognised by their first line); raises
+        MapFileError if they are not a valid tree. The bytes hold the resolution; the map's
+        model (clamps, threshold, default hit/miss) is OctoMap's unless given."""
+        params = dict(OCTOMAP_MODEL)
         unknown = set(model) - set(params)
         if unknown:
             raise TypeError(f"unknown model parameters: {sorted(unknown)}")
         params.update({k: check_probability(k, v) for k, v in model.items()})
         self = cls.__new__(cls)
         self._model = params
-        self._map = _core._OccupancyMap.from_bytes(bytes(data), threads=_check_threads(threads),
-                                                   **params)
+        try:
+            self._map = _core._OccupancyMap.from_bytes(bytes(data),
+                                                       threads=_check_threads(threads), **params)
+        except _core.InvalidTreeData as e:
+            raise MapFileError(str(e)) from None
         return self
 
     @classmethod
@@ -393,7 +381,7 @@ class OccupancyMap:
         data = p.read_bytes()
         try:
             return cls.from_bytes(data, threads=threads, **model)
-        except _core.InvalidTreeData as e:
+        except MapFileError as e:
             raise MapFileError(f"{p}: {e}") from None
 
     def copy(self) -> "OccupancyMap":

@@ -1,6 +1,6 @@
 """Sensor models: depth cameras, 2D laser scanners, and rigs that carry them.
 
-Figures are those of ``DESIGN.md`` §4; every field can be overridden with
+Figures are those of the sensors' data sheets (docs/design.md); every field can be overridden with
 :meth:`DepthCamera.replace` / :meth:`LaserScanner.replace`. Units: metres, radians.
 """
 
@@ -13,7 +13,8 @@ from typing import Mapping, Union
 
 import numpy as np
 
-from octofuse._validate import as_pose, check_probability
+from octofuse._validate import check_probability
+from octofuse.poses import as_pose, planar_pose
 
 
 @dataclass(frozen=True)
@@ -180,18 +181,6 @@ PRESETS: dict[str, Sensor] = {
 }
 
 
-def preset(name: str) -> Sensor:
-    """The preset sensor called ``name`` (see ``PRESETS``)."""
-    key = name.lower().replace("-", "_")
-    aliases = {"kinect": "kinect_v1", "xtion": "xtion_pro_live", "urg04lx": "urg_04lx",
-               "utm30lx": "utm_30lx", "tum_fr1": "tum_freiburg1", "tum_fr2": "tum_freiburg2",
-               "tum_fr3": "tum_freiburg3"}
-    key = aliases.get(key, key)
-    if key not in PRESETS:
-        raise ValueError(f"unknown sensor {name!r}; known: {', '.join(sorted(PRESETS))}")
-    return PRESETS[key]
-
-
 # Rotation taking optical-frame vectors (z forward, x right, y down) to a body frame
 # (x forward, y left, z up).
 BODY_FROM_OPTICAL = np.array(
@@ -206,8 +195,7 @@ def mount(x: float = 0.0, y: float = 0.0, z: float = 0.0, yaw: float = 0.0,
     With ``optical=True`` the sensor's frame is an optical camera frame looking along the
     mount's +x.
     """
-    c, s = math.cos(yaw), math.sin(yaw)
-    t = np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, z], [0, 0, 0, 1]], dtype=float)
+    t = planar_pose(x, y, yaw, z)
     return t @ BODY_FROM_OPTICAL if optical else t
 
 

@@ -20,12 +20,8 @@ from typing import Iterator
 import numpy as np
 
 from octofuse.captures import CaptureError, LaserScan
+from octofuse.poses import planar_pose
 from octofuse.sensors import LaserScanner
-
-
-def _pose2d(x: float, y: float, theta: float, height: float) -> np.ndarray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, height], [0, 0, 0, 1]])
 
 
 class CarmenLog:
@@ -67,7 +63,7 @@ class CarmenLog:
         step = math.pi / (n - 1) if n % 2 == 1 and n > 1 else math.pi / n
         scanner = LaserScanner(f"carmen_flaser_{n}", n, -math.pi / 2, step,
                                min_range=self.min_range, max_range=self.max_range)
-        return LaserScan(ranges, scanner, _pose2d(x, y, theta, self.laser_height),
+        return LaserScan(ranges, scanner, planar_pose(x, y, theta, self.laser_height),
                          float(f[8 + n]))
 
     def _robotlaser(self, f: list[str]) -> LaserScan:
@@ -81,7 +77,7 @@ class CarmenLog:
                                min_range=min(self.min_range, max_range / 2),
                                max_range=max_range)
         stamp = float(rest[11]) if len(rest) > 11 else None
-        return LaserScan(ranges, scanner, _pose2d(x, y, theta, self.laser_height), stamp)
+        return LaserScan(ranges, scanner, planar_pose(x, y, theta, self.laser_height), stamp)
 
     def __len__(self) -> int:
         return len(self._scans)

@@ -16,6 +16,7 @@ from typing import Iterator
 import numpy as np
 
 from octofuse.captures import CaptureError, LaserScan
+from octofuse.poses import planar_pose
 from octofuse.sensors import URG_04LX, LaserScanner
 
 FIRST_RANGE_FIELD = 24
@@ -94,7 +95,5 @@ def odometry_poses(ticks: np.ndarray, ticks_per_revolution: int, wheel_radius: f
         x += ds * math.cos(theta + dtheta / 2)
         y += ds * math.sin(theta + dtheta / 2)
         theta += dtheta
-        c, s = math.cos(theta), math.sin(theta)
-        poses[i, :3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
-        poses[i, :3, 3] = [x, y, height]
+        poses[i] = planar_pose(x, y, theta, height)
     return poses

@@ -25,6 +25,7 @@ from typing import Iterator, Optional
 import numpy as np
 
 from octofuse.captures import CaptureError, DepthFrame, LaserScan, PointCloud
+from octofuse.poses import pose_from_quaternion
 from octofuse.sensors import KINECT_V1, DepthCamera, LaserScanner
 
 IMAGE, INFO = "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo"
@@ -37,13 +38,6 @@ def _stamp(header) -> float:
     return float(s.sec) + float(s.nanosec) * 1e-9
 
 
-def _quat_to_matrix(q) -> np.ndarray:
-    x, y, z, w = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
 def _slerp(q0: np.ndarray, q1: np.ndarray, a: float) -> np.ndarray:
     d = float(np.dot(q0, q1))
     if d < 0:
@@ -53,13 +47,6 @@ def _slerp(q0: np.ndarray, q1: np.ndarray, a: float) -> np.ndarray:
         return q / np.linalg.norm(q)
     theta = math.acos(d)
     return (math.sin((1 - a) * theta) * q0 + math.sin(a * theta) * q1) / math.sin(theta)
-
-
-def _matrix(t: np.ndarray, q: np.ndarray) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3] = _quat_to_matrix(q)
-    m[:3, 3] = t
-    return m
 
 
 @dataclass
@@ -95,18 +82,18 @@ class TransformBuffer:
             if not e.static and abs(e.times[0] - stamp) > self.tolerance:
                 raise LookupError(f"transform {e.parent} -> {child} is known only at "
                                   f"{e.times[0]:.3f} s, not at {stamp:.3f} s")
-            return _matrix(e.translations[-1], e.rotations[-1])
+            return pose_from_quaternion(e.translations[-1], e.rotations[-1])
         i = bisect.bisect(e.times, stamp)
         if i == 0 or i == len(e.times):
             j = 0 if i == 0 else len(e.times) - 1
             if abs(e.times[j] - stamp) > self.tolerance:
                 raise LookupError(f"transform {e.parent} -> {child} is known from "
                                   f"{e.times[0]:.3f} to {e.times[-1]:.3f} s, not at {stamp:.3f} s")
-            return _matrix(e.translations[j], e.rotations[j])
+            return pose_from_quaternion(e.translations[j], e.rotations[j])
         t0, t1 = e.times[i - 1], e.times[i]
         a = 0.0 if t1 == t0 else (stamp - t0) / (t1 - t0)
         t = (1 - a) * e.translations[i - 1] + a * e.translations[i]
-        return _matrix(t, _slerp(e.rotations[i - 1], e.rotations[i], a))
+        return pose_from_quaternion(t, _slerp(e.rotations[i - 1], e.rotations[i], a))
 
     def chain(self, frame: str) -> list:
         """Frames from ``frame`` up to its root."""
@@ -316,151 +303,3 @@ class RosBag:
                 for r in range(height)]
         pts = np.concatenate(rows) if rows else np.zeros(0, dtype)
         return np.stack([pts["x"], pts["y"], pts["z"]], -1).astype(np.float64)
-
-
-# -- writing ------------------------------------------------------------------------
-def _quat(m):
-    """(x, y, z, w) of a rotation matrix (Shepperd's method)."""
-    r = np.asarray(m, float)[:3, :3]
-    tr = np.trace(r)
-    if tr > 0:
-        s = 2 * np.sqrt(tr + 1)
-        q = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, s / 4]
-    else:
-        i = int(np.argmax(np.diag(r)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2 * np.sqrt(1 + r[i, i] - r[j, j] - r[k, k])
-        q = [0.0] * 4
-        q[i], q[j], q[k] = s / 4, (r[j, i] + r[i, j]) / s, (r[k, i] + r[i, k]) / s
-        q[3] = (r[k, j] - r[j, k]) / s
-    return np.array(q)
-
-
-def write_bag(path: str | os.PathLike, kind: str, rig, body_poses, captures: dict, stamps, *,
-              tf_static: bool = True, depth_encoding: str = "16UC1",
-              odom_topic: Optional[str] = None, cloud_from: Optional[str] = None,
-              scan_msgtype: str = SCAN):
-    """Writes a rig's captures (sensor name -> one capture per body pose) as a ROS bag.
-
-    ``kind`` is "ros1" (a ``.bag`` file), "sqlite3" or "mcap" (ROS 2 bag folders). The bag
-    holds map -> base_link on /tf (or an Odometry topic), base_link -> ``NAME_frame`` of each
-    sensor on /tf_static, depth on /camera/depth/image_raw (16UC1 mm or 32FC1 m) with
-    /camera/depth/camera_info, scans on /scan and, with ``cloud_from`` (a camera's name), its
-    back-projected cloud on /points. Written beside ``path`` and renamed onto it at the end.
-    """
-    from rosbags.typesys import Stores, get_typestore
-
-    ros1 = kind == "ros1"
-    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    if "tf2_msgs/msg/TFMessage" not in ts.types:
-        from rosbags.typesys import get_types_from_msg
-        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
-                                       "tf2_msgs/msg/TFMessage"))
-    T = ts.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    Vec, Quat = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
-    Tr, TrS, TF = T["geometry_msgs/msg/Transform"], T["geometry_msgs/msg/TransformStamped"], T["tf2_msgs/msg/TFMessage"]
-
-    def header(stamp, frame):
-        t = Time(sec=int(stamp), nanosec=int(round((stamp % 1) * 1e9)))
-        return Header(seq=0, stamp=t, frame_id=frame) if ros1 else Header(stamp=t, frame_id=frame)
-
-    def transform(m, stamp, parent, child):
-        q = _quat(m)
-        return TrS(header=header(stamp, parent), child_frame_id=child,
-                   transform=Tr(translation=Vec(x=m[0, 3], y=m[1, 3], z=m[2, 3]),
-                                rotation=Quat(x=q[0], y=q[1], z=q[2], w=q[3])))
-
-    if kind not in ("ros1", "sqlite3", "mcap"):
-        raise ValueError(f"bag kind must be ros1, sqlite3 or mcap, got {kind!r}")
-    target = Path(path)
-    if target.exists():
-        raise FileExistsError(f"{target}: exists already")
-    tmp = target.with_name(f".{target.name}.tmp{os.getpid()}")
-    if ros1:
-        from rosbags.rosbag1 import Writer
-        writer = Writer(tmp)
-    else:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        writer = Writer(tmp, version=9,
-                        storage_plugin=StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3)
-    ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
-    frames = {name: f"{name}_frame" for name in rig.sensors}
-    with writer:
-        conns = {}
-
-        def conn(topic, msgtype):
-            if topic not in conns:
-                conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
-            return conns[topic]
-
-        def put(topic, msgtype, msg, stamp):
-            writer.write(conn(topic, msgtype), int(stamp * 1e9), ser(msg, msgtype))
-
-        t0 = stamps[0]
-        static = TF(transforms=[transform(rig.mounts[n], t0, "base_link", frames[n]) for n in rig.sensors])
-        put("/tf_static" if tf_static else "/tf", "tf2_msgs/msg/TFMessage", static, t0)
-        for i, (body, stamp) in enumerate(zip(body_poses, stamps)):
-            if odom_topic:
-                Odom = T["nav_msgs/msg/Odometry"]
-                PwC, Pose, Pt = T["geometry_msgs/msg/PoseWithCovariance"], T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Point"]
-                TwC, Tw = T["geometry_msgs/msg/TwistWithCovariance"], T["geometry_msgs/msg/Twist"]
-                q = _quat(body)
-                put(odom_topic, "nav_msgs/msg/Odometry", Odom(
-                    header=header(stamp, "odom"), child_frame_id="base_link",
-                    pose=PwC(pose=Pose(position=Pt(x=body[0, 3], y=body[1, 3], z=body[2, 3]),
-                                       orientation=Quat(x=q[0], y=q[1], z=q[2], w=q[3])),
-                             covariance=np.zeros(36)),
-                    twist=TwC(twist=Tw(linear=Vec(x=0, y=0, z=0), angular=Vec(x=0, y=0, z=0)),
-                              covariance=np.zeros(36))), stamp)
-            else:
-                put("/tf", "tf2_msgs/msg/TFMessage", TF(transforms=[transform(body, stamp, "map", "base_link")]), stamp)
-            for name, items in captures.items():
-                c = items[i]
-                h = header(stamp, frames[name])
-                if hasattr(c, "depth"):
-                    cam = c.camera
-                    Info, Roi = T["sensor_msgs/msg/CameraInfo"], T["sensor_msgs/msg/RegionOfInterest"]
-                    k = np.array([cam.fx, 0, cam.cx, 0, cam.fy, cam.cy, 0, 0, 1.0])
-                    mats = dict(D=np.zeros(5), K=k, R=np.eye(3).ravel(), P=np.zeros(12)) if ros1 else \
-                        dict(d=np.zeros(5), k=k, r=np.eye(3).ravel(), p=np.zeros(12))
-                    put("/camera/depth/camera_info", "sensor_msgs/msg/CameraInfo",
-                        Info(header=h, height=cam.height, width=cam.width, distortion_model="plumb_bob",
-                             binning_x=0, binning_y=0,
-                             roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False), **mats), stamp)
-                    if depth_encoding == "16UC1":
-                        img = np.round(c.depth * 1000).astype("<u2")
-                    else:
-                        img = c.depth.astype("<f4")
-                    Image = T["sensor_msgs/msg/Image"]
-                    put("/camera/depth/image_raw", "sensor_msgs/msg/Image",
-                        Image(header=h, height=img.shape[0], width=img.shape[1], encoding=depth_encoding,
-                              is_bigendian=0, step=img.shape[1] * img.itemsize,
-                              data=np.frombuffer(img.tobytes(), np.uint8)), stamp)
-                    if cloud_from == name:
-                        v, u = np.nonzero(c.depth)
-                        z = c.depth[v, u].astype(float)
-                        pts = np.stack([(u - cam.cx) * z / cam.fx, (v - cam.cy) * z / cam.fy, z], -1).astype("<f4")
-                        PF, PC2 = T["sensor_msgs/msg/PointField"], T["sensor_msgs/msg/PointCloud2"]
-                        fields = [PF(name=n, offset=4 * j, datatype=7, count=1) for j, n in enumerate("xyz")]
-                        put("/points", "sensor_msgs/msg/PointCloud2",
-                            PC2(header=h, height=1, width=len(pts), fields=fields, is_bigendian=False,
-                                point_step=12, row_step=12 * len(pts),
-                                data=np.frombuffer(pts.tobytes(), np.uint8), is_dense=True), stamp)
-                else:
-                    s = c.scanner
-                    Scan = T[scan_msgtype]
-                    put("/scan", scan_msgtype, Scan(
-                        header=h, angle_min=s.angle_min,
-                        angle_max=s.angle_min + (s.beams - 1) * s.angle_increment,
-                        angle_increment=s.angle_increment, time_increment=0.0, scan_time=0.1,
-                        range_min=s.min_range, range_max=s.max_range,
-                        ranges=c.ranges.astype(np.float32), intensities=np.zeros(0, np.float32)), stamp)
-    if not ros1:  # rosbag2 names its storage file after the folder
-        for f in tmp.iterdir():
-            if f.name.startswith(tmp.name):
-                f.rename(tmp / f.name.replace(tmp.name, target.name, 1))
-        meta = tmp / "metadata.yaml"
-        meta.write_text(meta.read_text().replace(tmp.name, target.name))
-    os.replace(tmp, target)
-    return target

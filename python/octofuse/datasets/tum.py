@@ -14,20 +14,8 @@ from typing import Iterator, Optional
 import numpy as np
 
 from octofuse.captures import CaptureError, DepthFrame
+from octofuse.poses import pose_from_quaternion
 from octofuse.sensors import TUM_FREIBURG1, TUM_FREIBURG2, TUM_FREIBURG3, DepthCamera
-
-
-def quaternion_pose(t, q) -> np.ndarray:
-    """4x4 transform from a translation and a unit quaternion (x, y, z, w)."""
-    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    pose = np.eye(4)
-    pose[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-    pose[:3, 3] = t
-    return pose
 
 
 def _read_list(path: Path, columns: int) -> list[list[str]]:
@@ -105,4 +93,4 @@ class TumRgbd:
             if depth.dtype != np.uint16 or depth.ndim != 2:
                 raise CaptureError(f"{path}: expected a 16-bit single-channel PNG, got "
                                    f"{depth.dtype} {depth.shape}")
-            yield DepthFrame(depth, self.camera, quaternion_pose(g[1:4], g[4:8]), float(stamp))
+            yield DepthFrame(depth, self.camera, pose_from_quaternion(g[1:4], g[4:8]), float(stamp))

@@ -12,12 +12,12 @@ from typing import Optional
 
 import numpy as np
 
-from octofuse.fusion import fuse
+from octofuse.eval.fusion import fuse
 from octofuse.map import OccupancyMap
-from octofuse.metrics import ComparisonReport, GridMap, compare, grid_of
-from octofuse.scenes import GroundTruth, Scene, voxelize
+from octofuse.eval.metrics import ComparisonReport, Grid, compare, grid_of
+from octofuse.eval.scenes import GroundTruth, Scene, voxelize
 from octofuse.sensors import DepthCamera, Rig
-from octofuse.simulator import Simulator, rig_by_name
+from octofuse.eval.simulator import Simulator, rig_by_name
 
 
 @dataclass
@@ -86,7 +86,7 @@ def run_fusion_experiment(scene: str | Scene = "kinect_laser_room", resolution: 
 
     t0 = time.perf_counter()
     gt = voxelize(scene, resolution)
-    grids: list[GridMap] = [grid_of(m, gt, n) for n, m in maps.items()]
+    grids: list[Grid] = [grid_of(m, gt, n) for n, m in maps.items()]
     singles = [g for g in grids if g.name != "fused"]
     if len(singles) == 2:
         grids.append(fuse(singles[0], singles[1], "two_grid", two_grid_threshold, name="two_grid"))
@@ -100,7 +100,7 @@ def run_fusion_experiment(scene: str | Scene = "kinect_laser_room", resolution: 
 def write_plots(exp: FusionExperiment, folder, fmt: str = "png") -> list:
     """The experiment's figures: slice at the laser's height, azimuth coverage, recall
     against distance, occupied voxels in 3D."""
-    from octofuse import plots
+    from octofuse.eval import plots
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

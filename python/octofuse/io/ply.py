@@ -12,7 +12,7 @@ from typing import Optional
 
 import numpy as np
 
-from octofuse._files import write_atomic
+from octofuse.io.files import write_atomic
 from octofuse._validate import as_points, as_vector3
 from octofuse.captures import CaptureError, PointCloud
 

@@ -18,7 +18,9 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from octofuse._files import write_atomic
+from octofuse.grid2d import FREE, OCCUPIED, UNKNOWN
+from octofuse.io.files import write_atomic
+from octofuse.poses import planar_pose
 
 GRID_OFFSET = np.array([0.013, 0.017, 0.011])
 
@@ -454,11 +456,6 @@ def chair(x, y, s=0.45, seat=0.45, back=0.9, leg=0.04) -> list:
     return parts
 
 
-def body_pose(x: float, y: float, yaw: float = 0.0, z: float = 0.0) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, z], [0, 0, 0, 1.0]])
-
-
 def _shift(objects, trajectories, eval_box, d=GRID_OFFSET):
     objects = [SceneObject(o.name, o.kind, [s.shifted(d) for s in o.solids]) for o in objects]
     moved = {}
@@ -497,8 +494,8 @@ def kinect_laser_room() -> Scene:
         SceneObject("cabinet", "box", [box((4.4, 1.6, 0.0), (4.9, 2.4, 1.2))]),
         SceneObject("box_left", "box", [box((2.6, 3.8, 0.0), (3.2, 4.3, 0.5))]),
     ]
-    start = body_pose(1.4, 2.5, 0.0)
-    sweep = np.stack([body_pose(1.4, 2.5, yaw) for yaw in np.radians(np.arange(-30, 31, 10))])
+    start = planar_pose(1.4, 2.5, 0.0)
+    sweep = np.stack([planar_pose(1.4, 2.5, yaw) for yaw in np.radians(np.arange(-30, 31, 10))])
     objects, trajs, eval_box = _shift(
         objs, {"start": start[None], "sweep": sweep}, box((-t / 2, -t / 2, -t / 2), (lx + t / 2, ly + t / 2, h)))
     return Scene("kinect_laser_room", objects, eval_box, trajs, "kinect+urg04lx",
@@ -522,8 +519,8 @@ def xtion_lab() -> Scene:
         SceneObject("chair_e", "chair", chair(3.45, 3.5)),
         SceneObject("bin", "cylinder", [Cylinder((4.6, 6.6), 0.2, 0.0, 0.5)]),
     ]
-    corridor = [body_pose(2.5, y, math.pi / 2) for y in np.arange(0.8, 5.6, 0.4)]
-    corridor += [body_pose(2.5, 5.6, math.pi / 2 - k * math.pi / 16) for k in range(1, 5)]
+    corridor = [planar_pose(2.5, y, math.pi / 2) for y in np.arange(0.8, 5.6, 0.4)]
+    corridor += [planar_pose(2.5, 5.6, math.pi / 2 - k * math.pi / 16) for k in range(1, 5)]
     objects, trajs, eval_box = _shift(objs, {"corridor": np.stack(corridor),
                                               "door_view": corridor[-1][None]},
                                       box((-t / 2, -t / 2, -t / 2), (lx + t / 2, ly + t / 2, h)))
@@ -537,7 +534,7 @@ def corridor() -> Scene:
     objs = [SceneObject("floor", "floor", [box((0, -t, -0.1), (length, width + t, 0.0))]),
             SceneObject("wall_right", "wall", [box((0, -t, 0), (length, 0, h))]),
             SceneObject("wall_left", "wall", [box((0, width, 0), (length, width + t, h))])]
-    drive = np.stack([body_pose(x, width / 2, 0.0) for x in np.arange(0.5, 6.6, 0.5)])
+    drive = np.stack([planar_pose(x, width / 2, 0.0) for x in np.arange(0.5, 6.6, 0.5)])
     objects, trajs, eval_box = _shift(objs, {"drive": drive},
                                       box((0, -t / 2, -t / 2), (length, width + t / 2, h)))
     return Scene("corridor", objects, eval_box, trajs, "kinect+urg04lx",
@@ -560,8 +557,24 @@ def write_bundled(folder: str | os.PathLike, names: Sequence[str] = tuple(BUILDE
 
 
 if __name__ == "__main__":
-    # python -m octofuse.scenes [FOLDER]: regenerates data/scenes (run from the repository)
+    # python3 -m octofuse.eval.scenes [FOLDER]: regenerates data/scenes (run from the repository)
     import sys
 
     for p in write_bundled(sys.argv[1] if len(sys.argv) > 1 else "data/scenes"):
         print(f"wrote {p} and {p.with_suffix('.ply')}")
+
+
+def project_ground_truth(gt: GroundTruth, z_min: float, z_max: float) -> GroundTruth:
+    """The 2D ground truth of a band: occupied where any cell of the column in the band is,
+    free where all its scored cells are free, not scored otherwise."""
+    r = gt.resolution
+    kz = np.arange(gt.state.shape[2]) + gt.index_lo[2]
+    zc = (kz + 0.5) * r
+    band = (zc >= z_min) & (zc <= z_max)
+    s = gt.state[:, :, band]
+    occupied = (s == OCCUPIED).any(axis=-1)
+    free = ~occupied & (s == FREE).any(axis=-1) & ((s == FREE) | (s == UNKNOWN)).all(axis=-1)
+    state = np.where(occupied, OCCUPIED, np.where(free, FREE, UNKNOWN)).astype(np.int8)
+    lab = np.where(s == OCCUPIED, gt.label[:, :, band], -1)
+    label = np.where(occupied, lab.max(axis=-1), -1).astype(np.int16)
+    return GroundTruth(r, gt.index_lo[:2].copy(), state, label, list(gt.object_names))

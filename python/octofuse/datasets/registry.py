@@ -8,9 +8,12 @@ from typing import Iterable, Optional, Sized
 
 import numpy as np
 
-from octofuse.captures import Capture, CaptureError, load_npz
-from octofuse.datasets import CarmenLog, HokuyoLog, TumRgbd
-from octofuse.ply import load_ply
+from octofuse.captures import Capture, CaptureError
+from octofuse.io.npz import load_npz
+from octofuse.datasets.carmen import CarmenLog
+from octofuse.datasets.hokuyo import HokuyoLog
+from octofuse.datasets.tum import TumRgbd
+from octofuse.io.ply import load_ply
 
 KINDS = {
     ".npz": "octofuse .npz capture",

@@ -10,9 +10,10 @@ from typing import Sequence
 
 import numpy as np
 
-from octofuse._files import write_atomic
-from octofuse.metrics import OCCUPIED, UNKNOWN, ComparisonReport, GridMap
-from octofuse.scenes import GroundTruth
+from octofuse.io.files import write_atomic
+from octofuse.eval.metrics import ComparisonReport
+from octofuse.grid2d import OCCUPIED, UNKNOWN, Grid
+from octofuse.eval.scenes import GroundTruth
 
 _COLOURS = {"unknown": "#ffffff", "free": "#cfe8ff", "true occupied": "#1b9e4b",
             "false occupied": "#d7301f", "missed obstacle": "#fdae61", "solid": "#bdbdbd"}
@@ -40,7 +41,7 @@ def _save(fig, path: str | os.PathLike) -> Path:
 SLICE_CLASSES = ("unknown", "free", "true occupied", "false occupied", "missed obstacle", "solid")
 
 
-def slice_classes(grid: GridMap, gt: GroundTruth, z: float) -> np.ndarray:
+def slice_classes(grid: Grid, gt: GroundTruth, z: float) -> np.ndarray:
     """Per cell of the horizontal layer holding height z: an index into SLICE_CLASSES."""
     k = int(np.floor(z / gt.resolution)) - gt.index_lo[2]
     if not 0 <= k < gt.state.shape[2]:
@@ -55,7 +56,7 @@ def slice_classes(grid: GridMap, gt: GroundTruth, z: float) -> np.ndarray:
     return out
 
 
-def plot_slice(grids: Sequence[GridMap], gt: GroundTruth, z: float, path, title: str = "") -> Path:
+def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: float, path, title: str = "") -> Path:
     """Top-down slices at height z, one panel per map: free, unknown, true/false occupied,
     missed obstacles."""
     from matplotlib.colors import ListedColormap

@@ -1,9 +1,9 @@
 """Scoring maps against ground truth, on the same evaluation cells for every map.
 
-A map to score is a :class:`GridMap`: occupancy probabilities and states on the cells of a
+A map to score is a :class:`~octofuse.grid2d.Grid`: occupancy probabilities and states on the cells of a
 :class:`~octofuse.scenes.GroundTruth` grid. :func:`grid_of` samples an
 :class:`~octofuse.OccupancyMap` (its own states, OctoMap's ``isNodeOccupied``); the fusion
-baselines produce GridMaps directly. Choices made where DESIGN.md §6–7 leave one:
+baselines produce GridMaps directly. Choices made where the papers leave one (docs/metrics.md):
 
 - Cells inside solids (ground truth -1) are never scored; "scored cells" are the rest.
 - Precision/recall count map-occupied cells against ground-truth occupied ones; a map's
@@ -28,43 +28,38 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from octofuse.eval.scenes import GroundTruth
+from octofuse.grid2d import FREE, OCCUPIED, UNKNOWN, Grid, project
 from octofuse.map import OccupancyMap
-from octofuse.scenes import GroundTruth
 
-UNKNOWN, FREE, OCCUPIED = -1, 0, 1
-
-
-@dataclass
-class GridMap:
-    """Probabilities (NaN unknown) and states (-1/0/1) on a ground-truth grid's cells."""
-
-    name: str
-    probability: np.ndarray
-    state: np.ndarray
-
-
-def grid_of(m: OccupancyMap, gt: GroundTruth, name: str = "map") -> GridMap:
+def grid_of(m: OccupancyMap, gt: GroundTruth, name: str = "map") -> Grid:
     """Samples a map at the centre of every ground-truth cell."""
     if not math.isclose(m.resolution, gt.resolution, rel_tol=1e-9):
         raise ValueError(f"map resolution {m.resolution} differs from the ground truth's "
                          f"{gt.resolution}: score maps at the resolution they were built at")
     centers = gt.centers()
     shape = gt.state.shape
-    return GridMap(name, m.occupancy(centers).reshape(shape), m.classify(centers).reshape(shape))
+    return Grid(name, m.occupancy(centers).reshape(shape), m.classify(centers).reshape(shape),
+                gt.resolution, tuple(gt.index_lo * gt.resolution))
 
 
-def grid_from_probability(name: str, probability: np.ndarray, threshold: float = 0.5) -> GridMap:
-    """A GridMap from probabilities: occupied at or above ``threshold``, NaN unknown."""
-    p = np.asarray(probability, float)
-    state = np.where(np.isnan(p), UNKNOWN, np.where(p >= threshold, OCCUPIED, FREE)).astype(np.int8)
-    return GridMap(name, p, state)
+def project_on(m: OccupancyMap, gt2d: GroundTruth, z_min: float, z_max: float,
+               name: str = "map", min_free_fraction: float = 0.0) -> Grid:
+    """A tree projected over [z_min, z_max] onto the cells of a 2D ground truth (same
+    resolution or a whole multiple of the tree's)."""
+    r = gt2d.resolution
+    lo = gt2d.index_lo * r
+    hi = (gt2d.index_lo + np.array(gt2d.state.shape)) * r
+    return project(m, z_min, z_max, r if not math.isclose(r, m.resolution) else None,
+                   (lo[0] + 1e-9, lo[1] + 1e-9, hi[0] - 1e-9, hi[1] - 1e-9), min_free_fraction,
+                   name)
 
 
 def _ratio(a: int, b: int) -> Optional[float]:
     return a / b if b else None
 
 
-def confusion(grid: GridMap, gt: GroundTruth) -> dict:
+def confusion(grid: Grid, gt: GroundTruth) -> dict:
     scored = gt.state != UNKNOWN
     g_occ, g_free = gt.state == OCCUPIED, gt.state == FREE
     m_occ, m_free = grid.state == OCCUPIED, grid.state == FREE
@@ -82,7 +77,7 @@ def confusion(grid: GridMap, gt: GroundTruth) -> dict:
     }
 
 
-def occupancy_scores(grid: GridMap, gt: GroundTruth) -> dict:
+def occupancy_scores(grid: Grid, gt: GroundTruth) -> dict:
     """Occupied precision, recall, F1, free recall, known fraction, the error count."""
     c = confusion(grid, gt)
     precision = _ratio(c["true_positive"], c["true_positive"] + c["false_positive"])
@@ -94,7 +89,7 @@ def occupancy_scores(grid: GridMap, gt: GroundTruth) -> dict:
             "known_fraction": _ratio(c["known"], c["scored_cells"])}
 
 
-def kl_divergence(a: GridMap, b: GridMap, gt: Optional[GroundTruth] = None) -> dict:
+def kl_divergence(a: Grid, b: Grid, gt: Optional[GroundTruth] = None) -> dict:
     """KL divergence of b from a over the cells both know (like OctoMap's compare_octrees:
     the Bernoulli KL of each cell's occupancy), with the counts known to one map only."""
     ka, kb = ~np.isnan(a.probability), ~np.isnan(b.probability)
@@ -149,7 +144,7 @@ def _angular_coverage(angles, detected, bin_deg, lo, hi) -> Coverage:
                     has_n * bin_deg, got_n * bin_deg, _ratio(got_n, has_n))
 
 
-def fov_coverage(grid: GridMap, gt: GroundTruth, pose: np.ndarray, bin_deg: float = 1.0,
+def fov_coverage(grid: Grid, gt: GroundTruth, pose: np.ndarray, bin_deg: float = 1.0,
                  z_band=(0.05, 2.0), max_distance: Optional[float] = None) -> dict:
     """Horizontal and vertical field-of-view coverage seen from ``pose`` (a 4x4 world pose
     whose x axis, projected on the floor, is the heading; for an optical camera frame pass
@@ -175,7 +170,7 @@ def fov_coverage(grid: GridMap, gt: GroundTruth, pose: np.ndarray, bin_deg: floa
     return {"horizontal": horizontal, "vertical": vertical}
 
 
-def range_coverage(grid: GridMap, gt: GroundTruth, origin, bin_m: float = 0.1,
+def range_coverage(grid: Grid, gt: GroundTruth, origin, bin_m: float = 0.1,
                    max_distance: float = 5.0, z_band=(0.05, 2.0), heading_pose=None,
                    half_angle_deg: Optional[float] = None) -> dict:
     """Obstacle recall by distance from ``origin`` (bins from 0), the nearest correctly
@@ -202,7 +197,7 @@ def range_coverage(grid: GridMap, gt: GroundTruth, origin, bin_m: float = 0.1,
             "nearest_obstacle": float(dist.min()) if len(dist) else None}
 
 
-def object_detection(grid: GridMap, gt: GroundTruth, names: Optional[Sequence[str]] = None) -> dict:
+def object_detection(grid: Grid, gt: GroundTruth, names: Optional[Sequence[str]] = None) -> dict:
     """Per named object: its ground-truth occupied cells, how many the map holds occupied,
     and whether it was detected (at least one)."""
     out = {}
@@ -217,7 +212,7 @@ def object_detection(grid: GridMap, gt: GroundTruth, names: Optional[Sequence[st
     return out
 
 
-def occupied_coordinates(grid: GridMap, gt: GroundTruth) -> np.ndarray:
+def occupied_coordinates(grid: Grid, gt: GroundTruth) -> np.ndarray:
     """Cell coordinates (in cell units) of a map's occupied scored cells."""
     return (np.argwhere((grid.state == OCCUPIED) & (gt.state != UNKNOWN)) + gt.index_lo).astype(float)
 
@@ -321,7 +316,7 @@ class ComparisonReport:
         return self.table()
 
 
-def compare(grids: Sequence[GridMap], gt: GroundTruth, scene_name: str, pose: np.ndarray,
+def compare(grids: Sequence[Grid], gt: GroundTruth, scene_name: str, pose: np.ndarray,
             origin=None, reference: Optional[str] = None, bin_deg: float = 1.0,
             range_bin: float = 0.1, z_band=(0.05, 2.0), objects: Optional[Sequence[str]] = None,
             fov_max_distance: Optional[float] = None) -> ComparisonReport:

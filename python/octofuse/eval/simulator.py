@@ -14,9 +14,9 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from octofuse._validate import as_pose
+from octofuse.poses import as_pose
 from octofuse.captures import DepthFrame, LaserScan
-from octofuse.scenes import Scene
+from octofuse.eval.scenes import Scene
 from octofuse.sensors import (KINECT_V1, PATROLBOT_LASER, URG_04LX, XTION_PRO_LIVE, DepthCamera,
                               LaserScanner, Rig, kinect_laser_rig)
 

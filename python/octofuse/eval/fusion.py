@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from octofuse.metrics import GridMap, grid_from_probability
+from octofuse.grid2d import Grid
 
 TWO_GRID_THRESHOLD = 0.55
 
@@ -43,9 +43,9 @@ def independent_opinion_pool(p1: np.ndarray, p2: np.ndarray) -> np.ndarray:
     return product_rule(p1, p2)
 
 
-def fuse(a: GridMap, b: GridMap, method: str = "two_grid", threshold: float = TWO_GRID_THRESHOLD,
-         occupancy_threshold: float = 0.5, name: str | None = None) -> GridMap:
-    """Fuses two GridMaps on the same cells; ``method`` is "two_grid" or "opinion_pool"."""
+def fuse(a: Grid, b: Grid, method: str = "two_grid", threshold: float = TWO_GRID_THRESHOLD,
+         occupancy_threshold: float = 0.5, name: str | None = None) -> Grid:
+    """Fuses two grids on the same cells; ``method`` is "two_grid" or "opinion_pool"."""
     if a.probability.shape != b.probability.shape:
         raise ValueError("the two maps must be sampled on the same cells")
     if method == "two_grid":
@@ -54,7 +54,8 @@ def fuse(a: GridMap, b: GridMap, method: str = "two_grid", threshold: float = TW
         p = independent_opinion_pool(a.probability, b.probability)
     else:
         raise ValueError(f"unknown fusion method {method!r}; use 'two_grid' or 'opinion_pool'")
-    return grid_from_probability(name or f"{method}({a.name},{b.name})", p, occupancy_threshold)
+    return Grid.from_probability(name or f"{method}({a.name},{b.name})", p, a.resolution,
+                                 a.origin, occupancy_threshold)
 
 
 def gaussian_fusion(z1, sigma1, z2, sigma2):

@@ -1,0 +1,71 @@
+"""octofuse evaluate: maps scored against a scene's ground truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from octofuse.cli.common import UsageError, positive
+from octofuse.map import OccupancyMap
+
+
+def add_parser(sub) -> None:
+    ev = sub.add_parser("evaluate", help="score maps against a scene's ground truth",
+                        description="Score each map on the scene's ground truth (same cells "
+                                    "for every map) and print one comparison table.")
+    ev.add_argument("maps", nargs="+", metavar="MAP")
+    ev.add_argument("--scene", required=True, help="a bundled scene name or a scene .json")
+    ev.add_argument("--pose", type=float, nargs=4, metavar=("X", "Y", "Z", "YAW"),
+                    help="viewpoint for field-of-view and range coverage (default: the rig's "
+                         "camera at the first pose of the scene's first trajectory)")
+    ev.add_argument("--reference", help="map (file stem) for the Mahalanobis distances")
+    ev.add_argument("--bin-deg", type=positive, default=1.0,
+                    help="angular bins (degrees) of the coverage metrics; no narrower than a "
+                         "voxel seen from the viewpoint, or coverage is under-counted")
+    ev.add_argument("--json", action="store_true")
+    ev.add_argument("--plots", metavar="DIR", help="write figures into DIR")
+    ev.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from octofuse.eval.experiments import view_pose
+    from octofuse.eval.metrics import compare, grid_of
+    from octofuse.eval.scenes import Scene, voxelize
+    from octofuse.eval.simulator import rig_by_name
+    from octofuse.poses import planar_pose
+
+    try:
+        scene = Scene.load(args.scene)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    maps = {}
+    for path in args.maps:
+        name = Path(path).stem
+        if name in maps:
+            raise UsageError(f"{path}: two maps are called {name!r}")
+        maps[name] = OccupancyMap.load(path)
+    resolutions = {m.resolution for m in maps.values()}
+    if len(resolutions) != 1:
+        raise UsageError(f"maps have different resolutions {sorted(resolutions)}: score them "
+                         "separately")
+    if args.reference and args.reference not in maps:
+        raise UsageError(f"--reference {args.reference!r} is none of the maps ({', '.join(maps)})")
+    if args.pose:
+        x, y, z, yaw = args.pose
+        view = planar_pose(x, y, yaw, z)
+    else:
+        if not scene.trajectories:
+            raise UsageError(f"scene {scene.name!r} has no trajectory: pass --pose")
+        view = view_pose(rig_by_name(scene.rig), next(iter(scene.trajectories.values()))[0])
+    gt = voxelize(scene, resolutions.pop())
+    grids = [grid_of(m, gt, name) for name, m in maps.items()]
+    report = compare(grids, gt, scene.name, view, reference=args.reference, bin_deg=args.bin_deg)
+    print(report.to_json(indent=2) if args.json else report.table())
+    if args.plots:
+        from octofuse.eval import plots
+
+        folder = Path(args.plots)
+        folder.mkdir(parents=True, exist_ok=True)
+        plots.plot_slice(grids, gt, float(view[2, 3]), folder / "slice.png")
+        plots.plot_azimuth_coverage(report, folder / "azimuth_coverage.png")
+        plots.plot_recall_vs_distance(report, folder / "recall_vs_distance.png")
+    return 0

@@ -1,0 +1,225 @@
+"""The ``.npz`` capture format.
+
+An ``.npz`` capture holds ``octofuse_format`` (the format version, 1) and ``kind``, one of:
+
+========================  ==========================================================
+kind                      keys (``?``: optional)
+========================  ==========================================================
+``depth_frame``           depth (H,W) float metres or uint16, fx, fy, cx, cy,
+                          depth_scale (units per metre), pose (4,4), sensor (name),
+                          min_range, max_range, timestamp?, prob_hit?, prob_miss?
+``depth_sequence``        as depth_frame with depth (F,H,W), poses (F,4,4), timestamps? (F,)
+``laser_scan``            ranges (N,) metres, angle_min, angle_increment, pose (4,4),
+                          sensor, min_range, max_range, timestamp?, prob_hit?, prob_miss?
+``scan_sequence``         as laser_scan with ranges (F,N), poses (F,4,4), timestamps? (F,)
+``point_cloud``           points (N,3) and origin (3,) (points in the world frame), or
+                          points in the sensor frame and pose (4,4); timestamp?
+========================  ==========================================================
+
+Poses are world-from-sensor (camera: optical frame; laser: x forward, y left, z up).
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+import zlib
+from pathlib import Path
+from typing import Optional, Sequence, Union
+
+import numpy as np
+
+from octofuse._validate import as_points, as_vector3
+from octofuse.poses import as_pose
+from octofuse.captures import Capture, CaptureError, DepthFrame, LaserScan, PointCloud
+from octofuse.io.files import write_atomic
+from octofuse.sensors import PRESETS, DepthCamera, LaserScanner
+
+FORMAT_VERSION = 1
+
+
+
+_COMMON = {"octofuse_format", "kind"}
+_KEYS = {
+    "depth_frame": ({"depth", "fx", "fy", "cx", "cy", "depth_scale", "pose", "sensor",
+                     "min_range", "max_range"}, {"timestamp", "prob_hit", "prob_miss"}),
+    "depth_sequence": ({"depth", "fx", "fy", "cx", "cy", "depth_scale", "poses", "sensor",
+                        "min_range", "max_range"}, {"timestamps", "prob_hit", "prob_miss"}),
+    "laser_scan": ({"ranges", "angle_min", "angle_increment", "pose", "sensor", "min_range",
+                    "max_range"}, {"timestamp", "prob_hit", "prob_miss"}),
+    "scan_sequence": ({"ranges", "angle_min", "angle_increment", "poses", "sensor",
+                       "min_range", "max_range"}, {"timestamps", "prob_hit", "prob_miss"}),
+    "point_cloud": ({"points"}, {"origin", "pose", "timestamp"}),
+}
+
+
+def _sensor_model(sensor_name: str, z) -> dict:
+    """prob_hit/prob_miss: from the file, else the preset of that name, else OctoMap's."""
+    base = PRESETS.get(sensor_name)
+    out = {}
+    for key in ("prob_hit", "prob_miss"):
+        if key in z:
+            out[key] = float(z[key])
+        elif base is not None:
+            out[key] = getattr(base, key)
+    return out
+
+
+def _camera(z, depth_shape) -> DepthCamera:
+    name = str(z["sensor"])
+    base = PRESETS.get(name)
+    extra = {"noise_k": base.noise_k} if isinstance(base, DepthCamera) else {}
+    return DepthCamera(name, int(depth_shape[-1]), int(depth_shape[-2]), float(z["fx"]),
+                       float(z["fy"]), float(z["cx"]), float(z["cy"]),
+                       min_range=float(z["min_range"]), max_range=float(z["max_range"]),
+                       depth_scale=float(z["depth_scale"]), **extra, **_sensor_model(name, z))
+
+
+def _scanner(z, beams: int) -> LaserScanner:
+    name = str(z["sensor"])
+    base = PRESETS.get(name)
+    extra = ({"noise_fraction": base.noise_fraction, "noise_floor": base.noise_floor}
+             if isinstance(base, LaserScanner) else {})
+    return LaserScanner(name, beams, float(z["angle_min"]), float(z["angle_increment"]),
+                        min_range=float(z["min_range"]), max_range=float(z["max_range"]),
+                        **extra, **_sensor_model(name, z))
+
+
+def _timestamps(z, key: str, n: int):
+    if key not in z:
+        return [None] * n
+    t = np.asarray(z[key], dtype=float).reshape(-1)
+    if len(t) != n:
+        raise ValueError(f"'{key}' has {len(t)} entries for {n} frames")
+    return t.tolist()
+
+
+def _poses(z, n: int) -> np.ndarray:
+    poses = np.asarray(z["poses"])
+    if poses.shape != (n, 4, 4):
+        raise ValueError(f"'poses' has shape {poses.shape}, expected ({n}, 4, 4)")
+    return np.stack([as_pose(p, f"poses[{i}]") for i, p in enumerate(poses)])
+
+
+def _read(z) -> list[Capture]:
+    for key in ("octofuse_format", "kind"):
+        if key not in z.files:
+            raise ValueError(f"missing key '{key}': not an octofuse capture")
+    version = int(z["octofuse_format"])
+    if version != FORMAT_VERSION:
+        raise ValueError(f"format version {version} is not supported (this octofuse reads "
+                         f"{FORMAT_VERSION})")
+    kind = str(z["kind"])
+    if kind not in _KEYS:
+        raise ValueError(f"unknown capture kind {kind!r}; known: {', '.join(_KEYS)}")
+    required, optional = _KEYS[kind]
+    present = set(z.files)
+    for key in sorted(required - present):
+        raise ValueError(f"missing key '{key}' for a {kind} capture")
+    for key in sorted(present - required - optional - _COMMON):
+        raise ValueError(f"unknown key '{key}' in a {kind} capture")
+
+    if kind == "depth_frame":
+        depth = np.asarray(z["depth"])
+        if depth.ndim != 2:
+            raise ValueError(f"'depth' has shape {depth.shape}, expected (H, W)")
+        t = float(z["timestamp"]) if "timestamp" in z else None
+        return [DepthFrame(depth, _camera(z, depth.shape), as_pose(z["pose"]), t)]
+    if kind == "depth_sequence":
+        depth = np.asarray(z["depth"])
+        if depth.ndim != 3:
+            raise ValueError(f"'depth' has shape {depth.shape}, expected (F, H, W)")
+        camera, poses = _camera(z, depth.shape), _poses(z, len(depth))
+        ts = _timestamps(z, "timestamps", len(depth))
+        return [DepthFrame(depth[i], camera, poses[i], ts[i]) for i in range(len(depth))]
+    if kind == "laser_scan":
+        ranges = np.asarray(z["ranges"], dtype=float)
+        if ranges.ndim != 1:
+            raise ValueError(f"'ranges' has shape {ranges.shape}, expected (N,)")
+        t = float(z["timestamp"]) if "timestamp" in z else None
+        return [LaserScan(ranges, _scanner(z, len(ranges)), as_pose(z["pose"]), t)]
+    if kind == "scan_sequence":
+        ranges = np.asarray(z["ranges"], dtype=float)
+        if ranges.ndim != 2:
+            raise ValueError(f"'ranges' has shape {ranges.shape}, expected (F, N)")
+        scanner, poses = _scanner(z, ranges.shape[1]), _poses(z, len(ranges))
+        ts = _timestamps(z, "timestamps", len(ranges))
+        return [LaserScan(ranges[i], scanner, poses[i], ts[i]) for i in range(len(ranges))]
+    # point_cloud
+    points = as_points(z["points"], "'points'")
+    t = float(z["timestamp"]) if "timestamp" in z else None
+    if ("origin" in z) == ("pose" in z):
+        raise ValueError("a point_cloud capture needs exactly one of 'origin' and 'pose'")
+    if "origin" in z:
+        return [PointCloud(points, as_vector3(z["origin"], "'origin'"), t)]
+    pose = as_pose(z["pose"])
+    return [PointCloud(points @ pose[:3, :3].T + pose[:3, 3], pose[:3, 3].copy(), t)]
+
+
+def load_npz(path: str | os.PathLike) -> list[Capture]:
+    """Reads an ``.npz`` capture (one frame or a sequence) into a list of captures."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no such capture file")
+    try:
+        with open(p, "rb") as f, np.load(f, allow_pickle=False) as z:
+            return _read(z)
+    except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+        raise CaptureError(f"{p}: {e}") from None
+
+
+def _camera_keys(camera: DepthCamera) -> dict:
+    return dict(fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy,
+                depth_scale=camera.depth_scale, sensor=camera.name, min_range=camera.min_range,
+                max_range=camera.max_range, prob_hit=camera.prob_hit,
+                prob_miss=camera.prob_miss)
+
+
+def _scanner_keys(scanner: LaserScanner) -> dict:
+    return dict(angle_min=scanner.angle_min, angle_increment=scanner.angle_increment,
+                sensor=scanner.name, min_range=scanner.min_range, max_range=scanner.max_range,
+                prob_hit=scanner.prob_hit, prob_miss=scanner.prob_miss)
+
+
+def capture_arrays(captures: Sequence[Capture]) -> dict:
+    """The ``.npz`` keys of one capture, or of a sequence of captures of one sensor."""
+    if not captures:
+        raise ValueError("no captures to write")
+    first = captures[0]
+    if any(type(c) is not type(first) for c in captures):
+        raise ValueError("a sequence holds captures of one kind only")
+    head = {"octofuse_format": FORMAT_VERSION}
+    stamps = [c.timestamp for c in captures]
+    if len(captures) == 1:
+        extra = {} if first.timestamp is None else {"timestamp": first.timestamp}
+        if isinstance(first, DepthFrame):
+            return {**head, "kind": "depth_frame", "depth": first.depth, "pose": first.pose,
+                    **_camera_keys(first.camera), **extra}
+        if isinstance(first, LaserScan):
+            return {**head, "kind": "laser_scan", "ranges": first.ranges, "pose": first.pose,
+                    **_scanner_keys(first.scanner), **extra}
+        return {**head, "kind": "point_cloud", "points": first.points, "origin": first.origin,
+                **extra}
+    extra = {} if None in stamps else {"timestamps": np.array(stamps, dtype=float)}
+    poses = np.stack([c.pose for c in captures]) if not isinstance(first, PointCloud) else None
+    if isinstance(first, DepthFrame):
+        return {**head, "kind": "depth_sequence", "depth": np.stack([c.depth for c in captures]),
+                "poses": poses, **_camera_keys(first.camera), **extra}
+    if isinstance(first, LaserScan):
+        return {**head, "kind": "scan_sequence",
+                "ranges": np.stack([c.ranges for c in captures]), "poses": poses,
+                **_scanner_keys(first.scanner), **extra}
+    raise ValueError("point clouds are written one per file")
+
+
+def save_npz(path: str | os.PathLike, captures: Union[Capture, Sequence[Capture]]) -> Path:
+    """Writes one capture, or a sequence of one sensor's captures, to ``path`` atomically."""
+    items = [captures] if isinstance(captures, (DepthFrame, LaserScan, PointCloud)) else list(captures)
+    arrays = capture_arrays(items)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+
+    return write_atomic(path, write)
+

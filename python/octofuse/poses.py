@@ -1,0 +1,100 @@
+"""Poses: 4x4 world-from-sensor transforms, the one rule that accepts them, and the builders
+every reader uses (quaternions, planar x-y-yaw poses).
+
+The rule (the C++ core applies the same one, :func:`octofuse._core.rigid_pose`): a pose is
+finite, its last row is ``[0, 0, 0, 1]``, and its rotation block ``R`` deviates from
+orthonormal by at most ``ROTATION_TOLERANCE`` = 1e-3 in ``‖RᵀR − I‖`` (Frobenius norm), with
+no reflection. Real poses are only nearly rigid — tracking systems and text files with 6–8
+digits give deviations of ~1e-4, float32 storage ~1e-7 — so such a rotation is replaced by
+the nearest rotation (its polar factor, what an SVD gives as ``U Vᵀ``) and used; one within
+``ROTATION_EXACT`` = 1e-9 is used exactly as given. Beyond the tolerance the error names the
+pose, the measured deviation and the tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from octofuse import _core
+
+ROTATION_TOLERANCE: float = _core.ROTATION_TOLERANCE
+ROTATION_EXACT: float = _core.ROTATION_EXACT
+
+
+def as_pose(pose, name: str = "pose") -> np.ndarray:
+    """A rigid 4x4 float64 transform by the rule above, or ValueError naming ``name``."""
+    a = np.asarray(pose)
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{name} has dtype {a.dtype}, expected real numbers")
+    if a.shape != (4, 4):
+        raise ValueError(f"{name} has shape {a.shape}, expected (4, 4)")
+    a = np.array(a, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} has non-finite entries")
+    if not np.array_equal(a[3], [0.0, 0.0, 0.0, 1.0]):
+        raise ValueError(f"{name} is not rigid: its last row is {a[3].tolist()}, not [0, 0, 0, 1]")
+    try:
+        return _core.rigid_pose(a)
+    except ValueError as e:
+        raise ValueError(f"{name}: {e}") from None
+
+
+def rotation_deviation(pose) -> float:
+    """``‖RᵀR − I‖`` (Frobenius norm) of a 4x4 pose's rotation block."""
+    return float(_core.rotation_deviation(np.asarray(pose, dtype=np.float64)))
+
+
+def pose_from_quaternion(t, q) -> np.ndarray:
+    """A 4x4 transform from a translation (3,) and a quaternion (x, y, z, w), normalised."""
+    q = np.asarray(q, dtype=float)
+    norm = float(np.linalg.norm(q))
+    if not (math.isfinite(norm) and norm > 0):
+        raise ValueError(f"quaternion {q.tolist()} has no direction (norm {norm})")
+    x, y, z, w = q / norm
+    pose = np.eye(4)
+    pose[:3, :3] = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+    pose[:3, 3] = t
+    return pose
+
+
+def quaternion_of(m) -> np.ndarray:
+    """(x, y, z, w) of a rotation matrix, or of a 4x4 pose's rotation (Shepperd's method)."""
+    r = np.asarray(m, float)[:3, :3]
+    tr = np.trace(r)
+    if tr > 0:
+        s = 2 * np.sqrt(tr + 1)
+        q = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, s / 4]
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2 * np.sqrt(1 + r[i, i] - r[j, j] - r[k, k])
+        q = [0.0] * 4
+        q[i], q[j], q[k] = s / 4, (r[j, i] + r[i, j]) / s, (r[k, i] + r[i, k]) / s
+        q[3] = (r[k, j] - r[j, k]) / s
+    return np.array(q)
+
+
+def planar_pose(x: float, y: float, yaw: float = 0.0, z: float = 0.0) -> np.ndarray:
+    """The 4x4 pose at (x, y, z) turned by ``yaw`` radians about +z (a robot's 2D pose)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, z], [0.0, 0.0, 0.0, 1.0]])
+
+
+def euler_pose(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """The 4x4 pose at (x, y, z) with rotation ``Rz(yaw) · Ry(pitch) · Rx(roll)`` (radians;
+    ROS's fixed-axis roll-pitch-yaw), e.g. a sensor's mounting pose on a robot."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr, x],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr, y],
+        [-sp, cp * sr, cp * cr, z],
+        [0.0, 0.0, 0.0, 1.0],
+    ])
