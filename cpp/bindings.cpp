@@ -175,6 +175,11 @@ PYBIND11_MODULE(_core, m) {
   m.attr("KEY_OFFSET") = octofuse::kKeyOffset;
   m.attr("ROTATION_TOLERANCE") = octofuse::kRotationTolerance;
   m.attr("ROTATION_EXACT") = octofuse::kRotationExact;
+  m.attr("MIN_RESOLUTION") = octofuse::kMinResolution;
+  m.attr("MAX_RESOLUTION") = octofuse::kMaxResolution;
+  m.attr("MAX_THREADS") = octofuse::kMaxThreads;
+  m.attr("MAX_MODEL_LOG_ODDS") = octofuse::kMaxModelLogOdds;
+  m.attr("DEFAULT_MAX_VOXELS") = octofuse::kDefaultMaxVoxels;
 
   m.def(
       "rigid_pose",
@@ -386,14 +391,22 @@ PYBIND11_MODULE(_core, m) {
           py::arg("ignore_unknown"))
       .def(
           "leaves",
-          [](const OccupancyMap& self, octofuse::LeafFilter filter, bool expand) {
+          [](const OccupancyMap& self, octofuse::LeafFilter filter, bool expand,
+             double max_voxels) {
             octofuse::Leaves leaves;
             {
               py::gil_scoped_release release;
-              leaves = self.leaves(filter, expand);
+              leaves = self.leaves(filter, expand, max_voxels);
             }
             return py::make_tuple(vectorToArray(leaves.centers, 3), vectorToArray(leaves.sizes, 1),
                                   vectorToArray(leaves.log_odds, 1));
+          },
+          py::arg("filter"), py::arg("expand"), py::arg("max_voxels"))
+      .def(
+          "leaf_count",
+          [](const OccupancyMap& self, octofuse::LeafFilter filter, bool expand) {
+            py::gil_scoped_release release;
+            return self.leafCount(filter, expand);
           },
           py::arg("filter"), py::arg("expand"))
       .def("bounds",

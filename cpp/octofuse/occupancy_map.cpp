@@ -1,10 +1,14 @@
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/parallel.hpp"
 #include "octofuse/recent_keys.hpp"
 
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <cfloat>
 #include <cstdlib>
+#include <iomanip>
+#include <limits>
 #include <mutex>
 #include <sstream>
 #include <thread>
@@ -36,12 +40,15 @@ std::string number(double v) {
   return s.str();
 }
 
-point3d transform(const Pose& pose, double x, double y, double z) {
+struct Point {
+  double x, y, z;
+};
+
+Point transform(const Pose& pose, double x, double y, double z) {
   const double* r = pose.rotation;
   const double* t = pose.translation;
-  return point3d(static_cast<float>(r[0] * x + r[1] * y + r[2] * z + t[0]),
-                 static_cast<float>(r[3] * x + r[4] * y + r[5] * z + t[1]),
-                 static_cast<float>(r[6] * x + r[7] * y + r[8] * z + t[2]));
+  return Point{r[0] * x + r[1] * y + r[2] * z + t[0], r[3] * x + r[4] * y + r[5] * z + t[1],
+               r[6] * x + r[7] * y + r[8] * z + t[2]};
 }
 
 bool finite(const point3d& p) {
@@ -145,19 +152,39 @@ void validateModel(const MapModel& m) {
   if (m.clamp_min >= m.clamp_max)
     throw InvalidArgument("clamp_min (" + number(m.clamp_min) + ") must be smaller than clamp_max (" +
                           number(m.clamp_max) + ")");
+  const std::pair<const char*, double> probabilities[] = {
+      {"prob_hit", m.prob_hit},   {"prob_miss", m.prob_miss},
+      {"clamp_min", m.clamp_min}, {"clamp_max", m.clamp_max},
+      {"occupancy_threshold", m.occupancy_threshold}};
+  for (const auto& [name, p] : probabilities) {
+    const double lo = std::log(p / (1.0 - p));
+    if (!(std::abs(lo) <= kMaxModelLogOdds))
+      throw InvalidArgument(std::string(name) + " = " + number(p) + " has log-odds " + number(lo) +
+                            ", outside [-" + number(kMaxModelLogOdds) + ", " +
+                            number(kMaxModelLogOdds) + "] (OctoMap's .bt reader takes log-odds "
+                            "-200 for an inner node)");
+  }
 }
 
-static int resolveThreads(int threads) {
+void validateResolution(double resolution) {
+  if (!std::isfinite(resolution) || resolution <= 0.0)
+    throw InvalidArgument("resolution must be finite and > 0, got " + number(resolution));
+  if (resolution < kMinResolution || resolution > kMaxResolution)
+    throw InvalidArgument("resolution " + number(resolution) + " is outside [" +
+                          number(kMinResolution) + ", " + number(kMaxResolution) +
+                          "] m, the range OctoMap's float keys and rays handle");
+}
+
+int resolveThreads(int threads) {
   if (threads < 0) throw InvalidArgument("threads must be >= 1 (or 0 for all cores), got " +
                                          std::to_string(threads));
   if (threads == 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  return threads;
+  return std::min(threads, kMaxThreads);
 }
 
 OccupancyMap::OccupancyMap(double resolution, const MapModel& model, int threads)
     : model_(model), threads_(resolveThreads(threads)) {
-  if (!std::isfinite(resolution) || resolution <= 0.0)
-    throw InvalidArgument("resolution must be finite and > 0, got " + number(resolution));
+  validateResolution(resolution);
   validateModel(model);
   tree_ = std::make_unique<octomap::OcTree>(resolution);
   applyModel();
@@ -165,7 +192,9 @@ OccupancyMap::OccupancyMap(double resolution, const MapModel& model, int threads
 
 OccupancyMap::OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
                            int threads)
-    : tree_(std::move(tree)), model_(model), threads_(resolveThreads(threads)) {}
+    : tree_(std::move(tree)), model_(model), threads_(resolveThreads(threads)) {
+  validateResolution(tree_->getResolution());
+}
 
 void OccupancyMap::setThreads(int threads) {
   std::unique_lock lock(mutex_);
@@ -180,9 +209,31 @@ void OccupancyMap::applyModel() {
   tree_->setOccupancyThres(model_.occupancy_threshold);
 }
 
+bool OccupancyMap::toKey(double x, double y, double z, OcTreeKey& key) const {
+  // OctoMap computes (int) floor(c / resolution): keep |c / resolution| far below INT_MAX.
+  const double limit = 2.0 * kKeyOffset * tree_->getResolution();
+  if (!(std::abs(x) < limit && std::abs(y) < limit && std::abs(z) < limit)) return false;
+  return tree_->coordToKeyChecked(x, y, z, key);
+}
+
 bool OccupancyMap::inKeyRange(const point3d& p) const {
   OcTreeKey key;
-  return tree_->coordToKeyChecked(p, key);
+  return toKey(p.x(), p.y(), p.z(), key);
+}
+
+bool OccupancyMap::floatPoint(double x, double y, double z, point3d& out) const {
+  out = point3d(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
+  if (inKeyRange(out)) return true;
+  const double limit = 2.0 * kKeyOffset * tree_->getResolution();
+  auto axisInRange = [&](double c) {
+    octomap::key_type k;
+    return std::abs(c) < limit && tree_->coordToKeyChecked(c, k);
+  };
+  const double in[3] = {x, y, z};
+  for (int i = 0; i < 3; ++i)
+    for (int step = 0; step < 2 && axisInRange(in[i]) && !axisInRange(out(i)); ++step)
+      out(i) = std::nextafter(out(i), 0.0f);
+  return inKeyRange(out);
 }
 
 bool OccupancyMap::rayFits(const point3d& origin, const point3d& end) const {
@@ -190,7 +241,15 @@ bool OccupancyMap::rayFits(const point3d& origin, const point3d& end) const {
   const point3d d = end - origin;
   const double steps =
       (std::abs(d.x()) + std::abs(d.y()) + std::abs(d.z())) / tree_->getResolution() + 4.0;
-  return steps < static_cast<double>(kMaxRayKeys);
+  if (!(steps < static_cast<double>(kMaxRayKeys))) return false;
+  // computeRayKeys divides by the ray's length, computed in float (Vector3::norm squares in
+  // float): a length that underflows (points a few float steps apart across a voxel border
+  // near the origin) gives infinite or NaN directions and a ray that never ends. Such a ray
+  // crosses at most a voxel border; OctoMap cannot trace it.
+  if (!inKeyRange(end)) return false;  // computeRayKeys would refuse it, with a warning
+  const float length = static_cast<float>(d.norm());
+  return std::isfinite(length) && (length >= FLT_MIN || origin == end ||
+                                   tree_->coordToKey(origin) == tree_->coordToKey(end));
 }
 
 // OctoMap's computeDiscreteUpdate: one ray per end voxel (first seen), ending at its centre.
@@ -236,21 +295,14 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
         }
         if (ray.hit) {
           OcTreeKey key;
-          if (tree_->coordToKeyChecked(ray.end, key)) occupied_cells.insert(key);
+          if (toKey(ray.end.x(), ray.end.y(), ray.end.z(), key)) occupied_cells.insert(key);
         }
       }
     }
     free_sets[t] = std::move(free_cells);
     occupied_sets[t] = std::move(occupied_cells);
   };
-  if (n_threads == 1) {
-    work(0);
-  } else {
-    std::vector<std::thread> pool;
-    for (std::size_t t = 1; t < n_threads; ++t) pool.emplace_back(work, t);
-    work(0);
-    for (auto& th : pool) th.join();
-  }
+  runParallel(n_threads, work);
 
   KeySet& occupied = occupied_sets[0];
   for (std::size_t t = 1; t < n_threads; ++t) occupied.insert(occupied_sets[t].begin(),
@@ -273,20 +325,19 @@ template <typename T>
 InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const double origin_in[3],
                                            double max_range, bool discretize, UpdateModel update) {
   if (std::isnan(max_range)) throw InvalidArgument("max_range must not be NaN");
-  const point3d origin(static_cast<float>(origin_in[0]), static_cast<float>(origin_in[1]),
-                       static_cast<float>(origin_in[2]));
   std::unique_lock lock(mutex_);
-  if (!finite(origin) || !inKeyRange(origin))
-    throw InvalidArgument("origin must be finite and inside the map's key range");
+  point3d origin;
+  if (!floatPoint(origin_in[0], origin_in[1], origin_in[2], origin))
+    throw InvalidArgument("origin must be finite and inside the map's key range (+-" +
+                          number(kKeyOffset * tree_->getResolution()) + " m)");
 
   InsertStats stats;
   std::vector<Ray> rays;
   rays.reserve(n);
   if (!discretize) {
     for (std::size_t i = 0; i < n; ++i) {
-      const point3d p(static_cast<float>(xyz[3 * i]), static_cast<float>(xyz[3 * i + 1]),
-                      static_cast<float>(xyz[3 * i + 2]));
-      if (!finite(p) || !inKeyRange(p)) {
+      point3d p;
+      if (!floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p)) {
         ++stats.dropped;
         continue;
       }
@@ -309,10 +360,10 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
       std::size_t local_dropped = 0;
       const std::size_t begin = n * part / parts, end = n * (part + 1) / parts;
       for (std::size_t i = begin; i < end; ++i) {
-        const point3d p(static_cast<float>(xyz[3 * i]), static_cast<float>(xyz[3 * i + 1]),
-                        static_cast<float>(xyz[3 * i + 2]));
+        point3d p;
         OcTreeKey key;
-        if (!finite(p) || !tree_->coordToKeyChecked(p, key))
+        if (!floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p) ||
+            !toKey(p.x(), p.y(), p.z(), key))
           ++local_dropped;
         else if (local.insert(key).second)
           order.push_back(key);
@@ -321,10 +372,7 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
       firsts[part] = std::move(order);
       dropped[part] = local_dropped;
     };
-    std::vector<std::thread> pool;
-    for (std::size_t t = 1; t < parts; ++t) pool.emplace_back(dedupe, t);
-    dedupe(0);
-    for (auto& th : pool) th.join();
+    runParallel(parts, dedupe);
     for (std::size_t d : dropped) stats.dropped += d;
     for (std::size_t t = 0; t < parts; ++t)
       for (const OcTreeKey& key : firsts[t]) {
@@ -362,9 +410,11 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
   validateCamera(depth_scale, fx, fy, cx, cy, stride);
   validateRanges(min_range, max_range);
   const Pose pose = rigidPose(pose_in);
-  const point3d origin = transform(pose, 0, 0, 0);
   std::unique_lock lock(mutex_);
-  if (!inKeyRange(origin)) throw InvalidArgument("pose puts the camera outside the map's key range");
+  point3d origin;
+  if (!floatPoint(pose.translation[0], pose.translation[1], pose.translation[2], origin))
+    throw InvalidArgument("pose puts the camera outside the map's key range (+-" +
+                          number(kKeyOffset * tree_->getResolution()) + " m)");
 
   InsertStats stats;
   std::vector<Ray> rays;
@@ -381,8 +431,9 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
       if (!hit) z = max_range;
       const double x = (static_cast<double>(u) - cx) * z / fx;
       const double y = (static_cast<double>(v) - cy) * z / fy;
-      const point3d end = transform(pose, x, y, z);
-      if (!finite(end) || !inKeyRange(end)) {
+      const Point e = transform(pose, x, y, z);
+      point3d end;
+      if (!floatPoint(e.x, e.y, e.z, end)) {
         ++stats.dropped;
         continue;
       }
@@ -412,9 +463,11 @@ InsertStats OccupancyMap::insertScan(const T* ranges, const double* angles, std:
   const Pose pose = rigidPose(pose_in);
   for (std::size_t i = 0; i < n; ++i)
     if (!std::isfinite(angles[i])) throw InvalidArgument("beam angles must be finite");
-  const point3d origin = transform(pose, 0, 0, 0);
   std::unique_lock lock(mutex_);
-  if (!inKeyRange(origin)) throw InvalidArgument("pose puts the laser outside the map's key range");
+  point3d origin;
+  if (!floatPoint(pose.translation[0], pose.translation[1], pose.translation[2], origin))
+    throw InvalidArgument("pose puts the laser outside the map's key range (+-" +
+                          number(kKeyOffset * tree_->getResolution()) + " m)");
 
   InsertStats stats;
   std::vector<Ray> rays;
@@ -427,8 +480,9 @@ InsertStats OccupancyMap::insertScan(const T* ranges, const double* angles, std:
     }
     const bool hit = r < max_range;  // +inf and >= max_range: no return
     if (!hit) r = max_range;
-    const point3d end = transform(pose, r * std::cos(angles[i]), r * std::sin(angles[i]), 0.0);
-    if (!inKeyRange(end) || !rayFits(origin, end)) {
+    const Point e = transform(pose, r * std::cos(angles[i]), r * std::sin(angles[i]), 0.0);
+    point3d end;
+    if (!floatPoint(e.x, e.y, e.z, end) || !rayFits(origin, end)) {
       ++stats.dropped;
       continue;
     }
@@ -445,8 +499,7 @@ std::size_t OccupancyMap::updateVoxels(const double* xyz, std::size_t n, const f
   std::size_t updated = 0;
   for (std::size_t i = 0; i < n; ++i) {
     OcTreeKey key;
-    if (!std::isfinite(log_odds[i]) ||
-        !tree_->coordToKeyChecked(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
+    if (!std::isfinite(log_odds[i]) || !toKey(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
       continue;
     if (set)
       tree_->setNodeValue(key, log_odds[i], false);
@@ -464,8 +517,7 @@ void OccupancyMap::forEachNode(const double* xyz, std::size_t n, Visit visit) co
   for (std::size_t i = 0; i < n; ++i) {
     OcTreeKey key;
     const octomap::OcTreeNode* node = nullptr;
-    if (tree_->coordToKeyChecked(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
-      node = tree_->search(key);
+    if (toKey(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key)) node = tree_->search(key);
     visit(i, node);
   }
 }
@@ -493,14 +545,21 @@ void OccupancyMap::castRays(const double* origins, const double* directions, std
                             double* out_end) const {
   std::shared_lock lock(mutex_);
   for (std::size_t i = 0; i < n; ++i) {
-    const point3d o(static_cast<float>(origins[3 * i]), static_cast<float>(origins[3 * i + 1]),
-                    static_cast<float>(origins[3 * i + 2]));
-    const point3d d(static_cast<float>(directions[3 * i]), static_cast<float>(directions[3 * i + 1]),
-                    static_cast<float>(directions[3 * i + 2]));
     point3d end(0, 0, 0);
     bool hit = false;
-    if (finite(o) && finite(d) && d.norm() > 0.0 && inKeyRange(o))
-      hit = tree_->castRay(o, d, end, ignore_unknown, max_range);
+    // the direction is normalised in double: in float its squared length over- or
+    // underflows for components above ~1.8e19 or below ~1e-22
+    const double* dd = directions + 3 * i;
+    const double scale = std::max({std::abs(dd[0]), std::abs(dd[1]), std::abs(dd[2])});
+    point3d o;
+    if (std::isfinite(scale) && scale > 0.0 &&
+        floatPoint(origins[3 * i], origins[3 * i + 1], origins[3 * i + 2], o)) {
+      const double u[3] = {dd[0] / scale, dd[1] / scale, dd[2] / scale};
+      const double len = std::sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+      const point3d d(static_cast<float>(u[0] / len), static_cast<float>(u[1] / len),
+                      static_cast<float>(u[2] / len));
+      hit = castRayQuiet(o, d, end, ignore_unknown, max_range);
+    }
     out_hit[i] = hit ? 1 : 0;
     out_end[3 * i] = end.x();
     out_end[3 * i + 1] = end.y();
@@ -508,7 +567,94 @@ void OccupancyMap::castRays(const double* origins, const double* directions, std
   }
 }
 
-Leaves OccupancyMap::leaves(LeafFilter filter, bool expand) const {
+// OccupancyOcTreeBase::castRay (OctoMap 1.9.7) without its OCTOMAP_WARNING/ERROR output:
+// the same steps and arithmetic. The caller has checked the origin and the direction.
+bool OccupancyMap::castRayQuiet(const point3d& origin, const point3d& direction_in,
+                                point3d& end, bool ignore_unknown, double max_range) const {
+  OcTreeKey current_key;
+  if (!tree_->coordToKeyChecked(origin, current_key)) return false;
+  const octomap::OcTreeNode* starting_node = tree_->search(current_key);
+  if (starting_node) {
+    if (tree_->isNodeOccupied(starting_node)) {
+      end = tree_->keyToCoord(current_key);
+      return true;
+    }
+  } else if (!ignore_unknown) {
+    end = tree_->keyToCoord(current_key);
+    return false;
+  }
+  const point3d direction = direction_in.normalized();
+  const bool max_range_set = max_range > 0.0;
+  const double resolution = tree_->getResolution();
+  int step[3];
+  double t_max[3], t_delta[3];
+  for (unsigned i = 0; i < 3; ++i) {
+    step[i] = direction(i) > 0.0 ? 1 : direction(i) < 0.0 ? -1 : 0;
+    if (step[i] != 0) {
+      double voxel_border = tree_->keyToCoord(current_key[i]);
+      voxel_border += double(step[i] * resolution * 0.5);
+      t_max[i] = (voxel_border - origin(i)) / direction(i);
+      t_delta[i] = resolution / std::fabs(direction(i));
+    } else {
+      t_max[i] = std::numeric_limits<double>::max();
+      t_delta[i] = std::numeric_limits<double>::max();
+    }
+  }
+  if (step[0] == 0 && step[1] == 0 && step[2] == 0) return false;
+  const double max_range_sq = max_range * max_range;
+  const unsigned key_max = 2 * kKeyOffset - 1;
+  while (true) {
+    unsigned dim;
+    if (t_max[0] < t_max[1])
+      dim = t_max[0] < t_max[2] ? 0 : 2;
+    else
+      dim = t_max[1] < t_max[2] ? 1 : 2;
+    if ((step[dim] < 0 && current_key[dim] == 0) || (step[dim] > 0 && current_key[dim] == key_max)) {
+      end = tree_->keyToCoord(current_key);  // the key range's border
+      return false;
+    }
+    current_key[dim] += step[dim];
+    t_max[dim] += t_delta[dim];
+    end = tree_->keyToCoord(current_key);
+    if (max_range_set) {
+      double dist_sq = 0.0;
+      for (unsigned j = 0; j < 3; ++j) dist_sq += (end(j) - origin(j)) * (end(j) - origin(j));
+      if (dist_sq > max_range_sq) return false;
+    }
+    const octomap::OcTreeNode* node = tree_->search(current_key);
+    if (node) {
+      if (tree_->isNodeOccupied(node)) return true;
+    } else if (!ignore_unknown) {
+      return false;
+    }
+  }
+}
+
+double OccupancyMap::leafCount(LeafFilter filter, bool expand) const {
+  std::shared_lock lock(mutex_);
+  double count = 0.0;
+  const unsigned depth = tree_->getTreeDepth();
+  for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it) {
+    const bool occupied = tree_->isNodeOccupied(*it);
+    if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
+      continue;
+    count += expand ? std::ldexp(1.0, 3 * static_cast<int>(depth - it.getDepth())) : 1.0;
+  }
+  return count;
+}
+
+Leaves OccupancyMap::leaves(LeafFilter filter, bool expand, double max_voxels) const {
+  if (expand) {
+    const double count = leafCount(filter, true);
+    if (!(count <= max_voxels)) {
+      std::ostringstream msg;
+      msg << "expanding the leaves gives " << count << " voxels of the finest resolution, more "
+          << "than the limit of " << max_voxels << " (about " << std::setprecision(3)
+          << count * 36 / 1e9 << " GB); take the pruned leaves (expand=False) or raise "
+          << "max_voxels";
+      throw InvalidArgument(msg.str());
+    }
+  }
   std::shared_lock lock(mutex_);
   Leaves out;
   const double res = tree_->getResolution();

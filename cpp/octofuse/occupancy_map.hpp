@@ -139,7 +139,11 @@ class OccupancyMap {
   void classify(const double* xyz, std::size_t n, std::int8_t* out_state) const;
   void castRays(const double* origins, const double* directions, std::size_t n, double max_range,
                 bool ignore_unknown, std::uint8_t* out_hit, double* out_end) const;
-  Leaves leaves(LeafFilter filter, bool expand) const;
+  /// With `expand`, refuses (InvalidArgument, with the count) to return more than
+  /// `max_voxels` voxels; the count is taken before anything is allocated.
+  Leaves leaves(LeafFilter filter, bool expand, double max_voxels = kDefaultMaxVoxels) const;
+  /// How many voxels leaves(filter, expand) returns (a double: it can exceed 2^64).
+  double leafCount(LeafFilter filter, bool expand) const;
   bool bounds(double out_min[3], double out_max[3]) const;
   TreeStats stats() const;
   void clear();
@@ -161,6 +165,16 @@ class OccupancyMap {
                         int threads);
   void applyModel();
   bool inKeyRange(const octomap::point3d& p) const;
+  /// coordToKeyChecked, after a check in double that keeps OctoMap's int conversion of
+  /// far-away coordinates (undefined behaviour) from ever running.
+  bool toKey(double x, double y, double z, octomap::OcTreeKey& key) const;
+  /// The float point OctoMap sees for a double one; false if outside the key range. A
+  /// point inside the key range in double that float rounding moves out of it (-2^15 res
+  /// exactly, say) is moved back by one float step towards the origin.
+  bool floatPoint(double x, double y, double z, octomap::point3d& out) const;
+  /// OctoMap's castRay, step for step, without its messages on stderr.
+  bool castRayQuiet(const octomap::point3d& origin, const octomap::point3d& direction,
+                    octomap::point3d& end, bool ignore_unknown, double max_range) const;
   bool rayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
   void discretizeRays(std::vector<Ray>& rays) const;
   template <typename Visit>
@@ -177,6 +191,10 @@ class OccupancyMap {
 
 /// Checks a sensor model; throws InvalidArgument naming the bad parameter.
 void validateModel(const MapModel& model);
+/// Checks kMinResolution <= resolution <= kMaxResolution; throws InvalidArgument.
+void validateResolution(double resolution);
+/// The number of threads to use for a request: 0 = all cores, capped to kMaxThreads.
+int resolveThreads(int threads);
 /// Checks 0 <= min_range < max_range, both finite.
 void validateRanges(double min_range, double max_range);
 /// The deviation ||R^T R - I|| (Frobenius norm) of a pose's rotation block from orthonormal.

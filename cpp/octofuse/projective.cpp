@@ -10,6 +10,12 @@
 //    up to 16 x 16 of those pixels' rays against the voxel, which is what ray tracing does.
 // No free key is ever produced twice, so no hash set is needed for free space. Occupied
 // voxels are the end points' keys, exactly as in the exact path, and win over free.
+//
+// The frustum visited ends at the deepest depth the image holds (measured, or max_range for
+// pixels without return), not at max_range, so the cost follows the scene. When even that
+// frustum's bounding box has many more voxels than tracing every ray would visit (a few
+// pixels without return and a far max_range, say), the frame goes the exact way instead:
+// tracing is then the cheaper way to the same free space.
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -18,6 +24,7 @@
 #include <vector>
 
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/parallel.hpp"
 #include "octofuse/recent_keys.hpp"
 
 namespace octofuse {
@@ -44,10 +51,39 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   const Pose pose = rigidPose(pose_in);
   const double* R = pose.rotation;
   const double* t = pose.translation;
-  const point3d origin(static_cast<float>(t[0]), static_cast<float>(t[1]), static_cast<float>(t[2]));
+  const double res = tree_->getResolution();  // fixed for the map's life: no lock needed
+
+  {
+    // The cost of both ways: the frustum's bounding box (in voxels) and the rays' steps.
+    // Camera-frame extent of the image at depth 1: the corners' |x| and |y| over z.
+    const double ax = std::max(std::abs(-0.5 - cx), std::abs(width - 0.5 - cx)) / fx;
+    const double ay = std::max(std::abs(-0.5 - cy), std::abs(height - 0.5 - cy)) / fy;
+    double deepest = 0.0, steps = 0.0;
+    for (std::size_t v = 0; v < height; v += stride)
+      for (std::size_t u = 0; u < width; u += stride) {
+        const double z = static_cast<double>(depth[v * width + u]) / depth_scale;
+        if (!(z > 0.0) || z < min_range) continue;
+        const double used = std::min(z, max_range);
+        deepest = std::max(deepest, used);
+        steps += used * (1.0 + ax + ay) / res + 1.0;
+      }
+    double box = 1.0;
+    for (int i = 0; i < 3; ++i) {
+      // the box's extent along world axis i: the camera axes' contributions at `deepest`
+      const double extent = deepest * (std::abs(R[3 * i]) * 2 * ax + std::abs(R[3 * i + 1]) * 2 * ay +
+                                       std::abs(R[3 * i + 2]));
+      box *= std::min(extent / res + 3.0, 2.0 * kKeyOffset);
+    }
+    if (box > 8.0 * steps + 1e6)
+      return insertDepthImage(depth, height, width, depth_scale, fx, fy, cx, cy, pose, min_range,
+                              max_range, stride, false, update);
+  }
 
   std::unique_lock lock(mutex_);
-  if (!inKeyRange(origin)) throw InvalidArgument("pose puts the camera outside the map's key range");
+  point3d origin;
+  if (!floatPoint(t[0], t[1], t[2], origin))
+    throw InvalidArgument("pose puts the camera outside the map's key range (+-" +
+                          std::to_string(kKeyOffset * res) + " m)");
   const float hit_log = std::isnan(update.prob_hit) ? tree_->getProbHitLog() : logOddsOf(update.prob_hit);
   const float miss_log =
       std::isnan(update.prob_miss) ? tree_->getProbMissLog() : logOddsOf(update.prob_miss);
@@ -59,6 +95,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   InsertStats stats;
   KeySet occupied;
   RecentKeys recent;
+  double deepest = 0.0;  // the largest depth in the image: no voxel beyond it is free
   for (std::size_t v = 0; v < h; ++v) {
     for (std::size_t u = 0; u < w; ++u) {
       double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
@@ -66,20 +103,23 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
         ++stats.no_information;
         continue;
       }
-      if (z > max_range) {
-        image[v * w + u] = static_cast<float>(max_range);
-        ++stats.free_rays;
+      // as in the exact path: a pixel whose ray ends outside the key range is dropped
+      const bool hit = z <= max_range;
+      if (!hit) z = max_range;
+      const double x = (static_cast<double>(u * stride) - cx) * z / fx;
+      const double y = (static_cast<double>(v * stride) - cy) * z / fy;
+      point3d end;
+      OcTreeKey key;
+      if (!floatPoint(R[0] * x + R[1] * y + R[2] * z + t[0], R[3] * x + R[4] * y + R[5] * z + t[1],
+                      R[6] * x + R[7] * y + R[8] * z + t[2], end) ||
+          !toKey(end.x(), end.y(), end.z(), key)) {
+        ++stats.dropped;
         continue;
       }
       image[v * w + u] = static_cast<float>(z);
-      const double x = (static_cast<double>(u * stride) - cx) * z / fx;
-      const double y = (static_cast<double>(v * stride) - cy) * z / fy;
-      const point3d end(static_cast<float>(R[0] * x + R[1] * y + R[2] * z + t[0]),
-                        static_cast<float>(R[3] * x + R[4] * y + R[5] * z + t[1]),
-                        static_cast<float>(R[6] * x + R[7] * y + R[8] * z + t[2]));
-      OcTreeKey key;
-      if (!tree_->coordToKeyChecked(end, key)) {
-        ++stats.dropped;
+      deepest = std::max(deepest, z);
+      if (!hit) {
+        ++stats.free_rays;
         continue;
       }
       if (!recent.seen(key)) occupied.insert(key);
@@ -87,24 +127,29 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     }
   }
 
-  // The frustum's bounding box in keys: the origin and the image corners at max_range.
+  // The frustum's bounding box in keys: the origin and the image corners at the deepest
+  // depth, a voxel wider on every side (centres projecting just outside the image, voxels
+  // whose centre lies beyond the deepest depth but whose near part does not).
   double lo[3] = {t[0], t[1], t[2]}, hi[3] = {t[0], t[1], t[2]};
   for (double cu : {-0.5, static_cast<double>(w) - 0.5})
     for (double cv : {-0.5, static_cast<double>(h) - 0.5}) {
-      const double x = (cu - scx) * max_range / sfx, y = (cv - scy) * max_range / sfy, z = max_range;
+      const double x = (cu - scx) * deepest / sfx, y = (cv - scy) * deepest / sfy, z = deepest;
       for (int i = 0; i < 3; ++i) {
         const double c = R[3 * i] * x + R[3 * i + 1] * y + R[3 * i + 2] * z + t[i];
         lo[i] = std::min(lo[i], c);
         hi[i] = std::max(hi[i], c);
       }
     }
-  const double res = tree_->getResolution();
   const int key_max = 2 * kKeyOffset - 1;
   int k0[3], k1[3];
   for (int i = 0; i < 3; ++i) {
-    k0[i] = std::max(0, static_cast<int>(std::floor(lo[i] / res)) + kKeyOffset);
-    k1[i] = std::min(key_max, static_cast<int>(std::floor(hi[i] / res)) + kKeyOffset);
+    // clamped in double: far corners must not overflow the int conversion
+    k0[i] = static_cast<int>(std::clamp(std::floor(lo[i] / res) - 1.0 + kKeyOffset, 0.0,
+                                        static_cast<double>(key_max)));
+    k1[i] = static_cast<int>(std::clamp(std::floor(hi[i] / res) + 1.0 + kKeyOffset, 0.0,
+                                        static_cast<double>(key_max)));
   }
+  if (deepest <= 0.0) k1[0] = k0[0] - 1;  // nothing measured: nothing to clear
 
   // A square sparse table of the image (table[k] holds the max over 2^k x 2^k blocks), so
   // that the largest depth in any window takes a few overlapping block lookups. Holes (-1)
@@ -185,7 +230,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   const int slabs = std::max(0, k1[0] - k0[0] + 1);
   std::vector<std::vector<OcTreeKey>> free_keys(slabs);
   std::atomic<int> next{0};
-  auto work = [&]() {
+  auto work = [&](std::size_t) {
     for (int s = next++; s < slabs; s = next++) {
       std::vector<OcTreeKey>& out = free_keys[s];
       const int kx = k0[0] + s;
@@ -196,7 +241,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
           const double wz = (kz - kKeyOffset + 0.5) * res - t[2];
           // camera coordinates: R^T (c - t)
           const double z = R[2] * wx + R[5] * wy + R[8] * wz;
-          if (z <= 0.0 || z >= max_range) continue;
+          if (z <= 0.0 || z >= max_range || z - half_diagonal >= deepest) continue;
           const double x = R[0] * wx + R[3] * wy + R[6] * wz;
           const double y = R[1] * wx + R[4] * wy + R[7] * wz;
           const double u = sfx * x / z + scx, v = sfy * y / z + scy;
@@ -219,10 +264,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     }
   };
   const int n_threads = std::max(1, std::min(threads_, slabs));
-  std::vector<std::thread> pool;
-  for (int i = 1; i < n_threads; ++i) pool.emplace_back(work);
-  work();
-  for (auto& th : pool) th.join();
+  runParallel(static_cast<std::size_t>(n_threads), work);
 
   for (const auto& slab : free_keys)
     for (const OcTreeKey& key : slab) {

@@ -27,6 +27,31 @@ struct Header {
   bool has_size = false, has_resolution = false;
 };
 
+// A header line as it may appear in a message: printable ASCII, other bytes as \xNN (a
+// header need not be UTF-8, and messages must be).
+std::string printable(const std::string& line, std::size_t max_chars = 60) {
+  std::string out;
+  for (std::size_t i = 0; i < line.size() && i < max_chars; ++i) {
+    const unsigned char c = static_cast<unsigned char>(line[i]);
+    if (c >= 0x20 && c < 0x7f) {
+      out += static_cast<char>(c);
+    } else {
+      static const char* hex = "0123456789abcdef";
+      out += "\\x";
+      out += hex[c >> 4];
+      out += hex[c & 15];
+    }
+  }
+  if (line.size() > max_chars) out += "...";
+  return out;
+}
+
+std::string number(double v) {
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+
 std::string firstLine(const std::string& data) {
   std::size_t end = data.find('\n');
   std::string line = data.substr(0, std::min<std::size_t>(end, 80));
@@ -65,20 +90,25 @@ Header parseHeader(const std::string& data) {
       tokens >> h.id;
     } else if (key == "size") {
       long long size = -1;
-      if (!(tokens >> size) || size < 0) throw InvalidTreeData("bad 'size' line in header: " + line);
+      if (!(tokens >> size) || size < 0)
+        throw InvalidTreeData("bad 'size' line in header: '" + printable(line) + "'");
       h.size = static_cast<std::size_t>(size);
       h.has_size = true;
     } else if (key == "res") {
       if (!(tokens >> h.resolution) || !std::isfinite(h.resolution) || h.resolution <= 0)
-        throw InvalidTreeData("bad 'res' line in header: " + line);
+        throw InvalidTreeData("bad 'res' line in header: '" + printable(line) + "'");
+      if (h.resolution < kMinResolution || h.resolution > kMaxResolution)
+        throw InvalidTreeData("header's resolution " + number(h.resolution) + " is outside [" +
+                              number(kMinResolution) + ", " + number(kMaxResolution) +
+                              "] m, the range OctoMap's float keys and rays handle");
       h.has_resolution = true;
     } else {
-      throw InvalidTreeData("unknown header line: '" + line.substr(0, 60) + "'");
+      throw InvalidTreeData("unknown header line: '" + printable(line) + "'");
     }
   }
   if (h.binary && h.id.empty()) h.id = "OcTree";
   if (h.id != "OcTree")
-    throw InvalidTreeData("tree type '" + h.id + "' is not supported (only OcTree)");
+    throw InvalidTreeData("tree type '" + printable(h.id) + "' is not supported (only OcTree)");
   if (!h.has_resolution) throw InvalidTreeData("header has no 'res' line");
   if (!h.has_size) throw InvalidTreeData("header has no 'size' line");
   return h;
@@ -165,6 +195,10 @@ std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const MapMode
   if (end != data.size())
     throw InvalidTreeData(std::to_string(data.size() - end) + " unexpected bytes after the tree data");
 
+  // OctoMap's .bt reader gives free leaves the clamping minimum's log-odds and takes any
+  // value within 1e-3 of -200 for an inner node still to read: validateModel keeps the
+  // clamps far from it, so the reader walks exactly the stream checked above.
+  validateModel(model);
   auto tree = std::make_unique<octomap::OcTree>(h.resolution);
   tree->setProbHit(model.prob_hit);
   tree->setProbMiss(model.prob_miss);
@@ -177,6 +211,9 @@ std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const MapMode
       tree->readBinaryData(in);
     else
       tree->readData(in);
+    if (!in || tree->size() != h.size)
+      throw InvalidTreeData("OctoMap read " + std::to_string(tree->size()) + " nodes of the " +
+                            std::to_string(h.size) + " checked");
   }
   return tree;
 }

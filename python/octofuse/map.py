@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 from pathlib import Path
 from typing import Optional
 
@@ -20,6 +22,18 @@ DEPTH_METHODS = ("exact", "projective")
 
 class MapFileError(ValueError):
     """A tree file that cannot be read: missing, truncated, corrupt or not an octree."""
+
+
+class MapFileNotFoundError(MapFileError, FileNotFoundError):
+    """A map file that does not exist (both a MapFileError and a FileNotFoundError)."""
+
+
+#: Resolutions accepted (metres): what OctoMap's float keys and rays handle (docs/limits.md).
+MIN_RESOLUTION, MAX_RESOLUTION = _core.MIN_RESOLUTION, _core.MAX_RESOLUTION
+#: Ray-tracing threads: a request above this is capped to it.
+MAX_THREADS = _core.MAX_THREADS
+#: Default limit on the voxels a query returns when it expands pruned leaves.
+DEFAULT_MAX_VOXELS = int(_core.DEFAULT_MAX_VOXELS)
 
 
 # What one insertion did, and the tree's counts: types of the core (see their docstrings).
@@ -49,7 +63,8 @@ class OccupancyMap:
             may override them with its sensor's own.
         clamp_min, clamp_max: clamping bounds (probabilities).
         occupancy_threshold: a voxel with a probability at or above it is occupied.
-        threads: threads used to trace rays (0: all cores). The tree does not depend on it.
+        threads: threads used to trace rays (0: all cores; capped to ``MAX_THREADS``, 256).
+            The tree does not depend on it.
 
     Every method is safe to call from several Python threads; long calls release the GIL.
     """
@@ -236,6 +251,9 @@ class OccupancyMap:
         a = np.asarray(angles, dtype=np.float64)
         if a.shape != r.shape:
             raise ValueError(f"angles has shape {a.shape}, but ranges has {r.shape}")
+        if scanner is not None and r.shape[0] != scanner.beams:
+            raise ValueError(f"the scan has {r.shape[0]} beams, but scanner {scanner.name!r} "
+                             f"has {scanner.beams}")
         if not np.all(np.isfinite(a)):
             raise ValueError("angles must be finite")
         for name, value in (("min_range", min_range), ("max_range", max_range)):
@@ -296,26 +314,39 @@ class OccupancyMap:
         mr = -1.0 if max_range is None else check_positive("max_range", max_range)
         return self._map.cast_rays(o, d, mr, bool(ignore_unknown))
 
-    def leaves(self, which: str = "all", expand: bool = False):
+    def leaves(self, which: str = "all", expand: bool = False,
+               max_voxels: int = DEFAULT_MAX_VOXELS):
         """Leaf voxels: ``(centers (N,3), sizes (N,), log_odds (N,))``.
 
         ``which`` is "all", "occupied" or "free"; ``expand`` splits pruned leaves into
-        voxels of the finest resolution.
+        voxels of the finest resolution. Expanding counts the voxels first and raises
+        ValueError (with the count) above ``max_voxels`` (default 10 million, ~360 MB):
+        one pruned leaf near the root stands for up to 2.8e14 voxels.
         """
         filters = {"all": _core.LeafFilter.ALL, "occupied": _core.LeafFilter.OCCUPIED,
                    "free": _core.LeafFilter.FREE}
         if which not in filters:
             raise ValueError(f"which must be one of {list(filters)}, got {which!r}")
-        return self._map.leaves(filters[which], bool(expand))
+        return self._map.leaves(filters[which], bool(expand), _max_count(max_voxels))
 
-    def occupied_voxels(self, expand: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Centres (N,3) and sizes (N,) of occupied leaves."""
-        centers, sizes, _ = self.leaves("occupied", expand)
+    def leaf_count(self, which: str = "all", expand: bool = False) -> int:
+        """How many voxels ``leaves(which, expand)`` returns, without building them."""
+        filters = {"all": _core.LeafFilter.ALL, "occupied": _core.LeafFilter.OCCUPIED,
+                   "free": _core.LeafFilter.FREE}
+        if which not in filters:
+            raise ValueError(f"which must be one of {list(filters)}, got {which!r}")
+        return int(self._map.leaf_count(filters[which], bool(expand)))
+
+    def occupied_voxels(self, expand: bool = False,
+                        max_voxels: int = DEFAULT_MAX_VOXELS) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (N,3) and sizes (N,) of occupied leaves (``max_voxels``: see leaves)."""
+        centers, sizes, _ = self.leaves("occupied", expand, max_voxels)
         return centers, sizes
 
-    def free_voxels(self, expand: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Centres (N,3) and sizes (N,) of free leaves."""
-        centers, sizes, _ = self.leaves("free", expand)
+    def free_voxels(self, expand: bool = False,
+                    max_voxels: int = DEFAULT_MAX_VOXELS) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (N,3) and sizes (N,) of free leaves (``max_voxels``: see leaves)."""
+        centers, sizes, _ = self.leaves("free", expand, max_voxels)
         return centers, sizes
 
     @property
@@ -374,11 +405,21 @@ class OccupancyMap:
         """Reads a ``.bt`` or ``.ot`` file; raises MapFileError naming the file if it is
         truncated, corrupt or not an OctoMap tree."""
         p = Path(path)
-        if not p.exists():
-            raise FileNotFoundError(f"{p}: no such map file")
-        if p.is_dir():
+        try:
+            st = p.stat()
+        except FileNotFoundError:
+            raise MapFileNotFoundError(errno.ENOENT, f"{p}: no such map file") from None
+        except OSError as e:
+            raise MapFileError(f"{p}: cannot read the map file ({e.strerror})") from None
+        if stat.S_ISDIR(st.st_mode):
             raise MapFileError(f"{p}: is a folder, not a map file")
-        data = p.read_bytes()
+        if not stat.S_ISREG(st.st_mode):  # a device (/dev/zero), a FIFO, a socket: no end
+            raise MapFileError(f"{p}: is not a regular file")
+        try:
+            with open(p, "rb") as f:
+                data = f.read()
+        except OSError as e:
+            raise MapFileError(f"{p}: cannot read the map file ({e.strerror})") from None
         try:
             return cls.from_bytes(data, threads=threads, **model)
         except MapFileError as e:
@@ -390,9 +431,20 @@ class OccupancyMap:
 
 
 def _check_threads(threads: int) -> int:
-    if int(threads) != threads or threads < 0:
+    try:
+        whole = int(threads) == threads
+    except (TypeError, ValueError, OverflowError):
+        whole = False
+    if not whole or threads < 0:
         raise ValueError(f"threads must be an integer >= 0 (0: all cores), got {threads}")
-    return int(threads)
+    return min(int(threads), MAX_THREADS)
+
+
+def _max_count(value) -> float:
+    v = float(value)
+    if not v >= 0:
+        raise ValueError(f"max_voxels must be >= 0, got {value}")
+    return v
 
 
 def _optional_range(name: str, value: Optional[float]) -> float:

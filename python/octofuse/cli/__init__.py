@@ -14,6 +14,7 @@ from octofuse import __version__
 from octofuse.captures import CaptureError
 from octofuse.cli import convert, demo, evaluate, export, info, project, simulate
 from octofuse.cli.common import EXIT_USAGE, UsageError
+from octofuse.io.files import OutputError
 from octofuse.map import MapFileError
 
 COMMANDS = (convert, info, export, simulate, project, evaluate, demo)
@@ -35,13 +36,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (UsageError, CaptureError, MapFileError, FileNotFoundError, IsADirectoryError,
-            PermissionError, FileExistsError, ValueError) as e:
-        print(f"octofuse: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
     except BrokenPipeError:  # e.g. piped into head
         sys.stderr.close()
         return 0
+    except (UsageError, CaptureError, MapFileError, FileNotFoundError, IsADirectoryError,
+            PermissionError, FileExistsError, ValueError, OutputError) as e:
+        print(f"octofuse: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print("octofuse: interrupted; nothing written", file=sys.stderr)
         return 130
