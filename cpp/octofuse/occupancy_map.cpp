@@ -648,10 +648,10 @@ Leaves OccupancyMap::leaves(LeafFilter filter, bool expand, double max_voxels) c
     const double count = leafCount(filter, true);
     if (!(count <= max_voxels)) {
       std::ostringstream msg;
-      msg << "expanding the leaves gives " << count << " voxels of the finest resolution, more "
-          << "than the limit of " << max_voxels << " (about " << std::setprecision(3)
-          << count * 36 / 1e9 << " GB); take the pruned leaves (expand=False) or raise "
-          << "max_voxels";
+      msg << std::setprecision(3) << "expanding the leaves gives " << count
+          << " voxels of the finest resolution (about " << count * 36 / 1e9
+          << " GB), more than the limit of " << std::setprecision(15) << max_voxels
+          << "; take the pruned leaves (expand=False) or raise max_voxels";
       throw InvalidArgument(msg.str());
     }
   }

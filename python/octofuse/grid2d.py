@@ -29,6 +29,9 @@ from octofuse.io.files import write_atomic
 from octofuse.map import OccupancyMap
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1
+#: The most voxels project() samples (columns x layers of the band): the estimate is taken
+#: first, so a tiny tree whose bounds span the whole key range is refused, not allocated.
+MAX_PROJECTION_SAMPLES = 500_000_000
 PGM_OCCUPIED, PGM_FREE, PGM_UNKNOWN = 0, 254, 205
 
 
@@ -123,11 +126,18 @@ def _merge(state3: np.ndarray, prob3: np.ndarray, min_free_fraction: float):
 
 def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[float] = None,
             bounds: Optional[tuple] = None, min_free_fraction: float = 0.0,
-            name: str = "map") -> Grid:
+            name: str = "map", max_samples: int = MAX_PROJECTION_SAMPLES) -> Grid:
     """Projects a tree over the band [z_min, z_max] (see the module docstring).
 
     ``bounds`` = (x_min, y_min, x_max, y_max) in metres (default: the tree's bounds).
+    Refuses (ValueError, with the estimate) a projection that would sample more than
+    ``max_samples`` voxels (finest columns times the band's layers).
     """
+    for label, v in (("z_min", z_min), ("z_max", z_max)):
+        if not math.isfinite(v):
+            raise ValueError(f"{label} must be finite, got {v}")
+    if bounds is not None and not all(math.isfinite(v) for v in bounds):
+        raise ValueError(f"bounds must be finite, got {list(bounds)}")
     if not z_max > z_min:
         raise ValueError(f"z_max ({z_max}) must be greater than z_min ({z_min})")
     if not 0.0 <= min_free_fraction <= 1.0:
@@ -149,6 +159,11 @@ def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[fl
     kz0, kz1 = math.ceil(z_min / r - 0.5), math.floor(z_max / r - 0.5)
     if kz1 < kz0:
         raise ValueError(f"no voxel centre lies between z_min {z_min} and z_max {z_max}")
+    samples = float(nx) * ny * k * k * (kz1 - kz0 + 1)
+    if samples > max_samples:
+        raise ValueError(f"projecting {nx}x{ny} cells of {cell:g} m over {kz1 - kz0 + 1} layers "
+                         f"samples {samples:.3g} voxels, more than the limit of {max_samples}; "
+                         "narrow the band or the bounds (or raise max_samples)")
     zs = (np.arange(kz0, kz1 + 1) + 0.5) * r
     state = np.full((nx, ny), UNKNOWN, np.int8)
     prob = np.full((nx, ny), np.nan)

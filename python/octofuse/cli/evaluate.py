@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from octofuse.cli.common import UsageError, positive
@@ -28,12 +29,13 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from octofuse.eval.experiments import view_pose
-    from octofuse.eval.metrics import compare, grid_of
+    from octofuse.eval.metrics import check_bins, compare, grid_of
     from octofuse.eval.scenes import Scene, voxelize
     from octofuse.eval.simulator import rig_by_name
     from octofuse.poses import planar_pose
 
     try:
+        check_bins("--bin-deg", args.bin_deg, 360.0, "degrees")
         scene = Scene.load(args.scene)
     except ValueError as e:
         raise UsageError(str(e)) from None
@@ -51,6 +53,8 @@ def run(args) -> int:
         raise UsageError(f"--reference {args.reference!r} is none of the maps ({', '.join(maps)})")
     if args.pose:
         x, y, z, yaw = args.pose
+        if not all(math.isfinite(v) for v in args.pose):
+            raise UsageError(f"--pose must be 4 finite numbers, got {' '.join(map(str, args.pose))}")
         view = planar_pose(x, y, yaw, z)
     else:
         if not scene.trajectories:
@@ -58,7 +62,11 @@ def run(args) -> int:
         view = view_pose(rig_by_name(scene.rig), next(iter(scene.trajectories.values()))[0])
     gt = voxelize(scene, resolutions.pop())
     grids = [grid_of(m, gt, name) for name, m in maps.items()]
-    report = compare(grids, gt, scene.name, view, reference=args.reference, bin_deg=args.bin_deg)
+    try:
+        report = compare(grids, gt, scene.name, view, reference=args.reference,
+                         bin_deg=args.bin_deg)
+    except ValueError as e:
+        raise UsageError(str(e).replace("bin_deg", "--bin-deg")) from None
     print(report.to_json(indent=2) if args.json else report.table())
     if args.plots:
         from octofuse.eval import plots

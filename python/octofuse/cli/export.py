@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from octofuse.cli.common import check_output
-from octofuse.map import OccupancyMap
+from octofuse.cli.common import UsageError, check_output
+from octofuse.map import DEFAULT_MAX_VOXELS, OccupancyMap
 
 
 def add_parser(sub) -> None:
@@ -14,6 +14,8 @@ def add_parser(sub) -> None:
     e.add_argument("-o", "--output", required=True, help="the .ply to write")
     e.add_argument("--free", action="store_true", help="export free voxels instead")
     e.add_argument("--expand", action="store_true", help="split leaves into finest voxels")
+    e.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS,
+                   help=f"refuse to expand into more voxels ({DEFAULT_MAX_VOXELS})")
     e.set_defaults(run=run)
 
 
@@ -22,7 +24,12 @@ def run(args) -> int:
 
     out = check_output(args.output, (".ply",), [args.map])
     m = OccupancyMap.load(args.map)
-    centers, _, log_odds = m.leaves("free" if args.free else "occupied", args.expand)
+    which = "free" if args.free else "occupied"
+    if args.expand and m.leaf_count(which, expand=True) > args.max_voxels:
+        raise UsageError(f"{args.map}: --expand gives {m.leaf_count(which, expand=True):.3g} "
+                         f"{which} voxels, more than --max-voxels {args.max_voxels}; drop "
+                         "--expand (pruned leaves, with their sizes) or raise --max-voxels")
+    centers, _, log_odds = m.leaves(which, args.expand, max_voxels=args.max_voxels)
     write_ply(out, centers, 1.0 / (1.0 + np.exp(-log_odds.astype(np.float64))), "occupancy")
     print(f"wrote {out}: {len(centers)} {'free' if args.free else 'occupied'} voxel centres")
     return 0

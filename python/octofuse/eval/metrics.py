@@ -31,6 +31,21 @@ import numpy as np
 from octofuse.eval.scenes import GroundTruth
 from octofuse.grid2d import FREE, OCCUPIED, UNKNOWN, Grid, project
 from octofuse.map import OccupancyMap
+from octofuse.poses import as_pose
+
+#: The most bins an angular (field-of-view) or range coverage may have: every bin is a
+#: list entry of the report (and its JSON), so 0.01 degrees is the narrowest angular bin.
+MAX_COVERAGE_BINS = 36_000
+
+
+def check_bins(name: str, width: float, span: float, unit: str) -> None:
+    if not (math.isfinite(width) and width > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {width}")
+    bins = span / width
+    if bins > MAX_COVERAGE_BINS:
+        raise ValueError(f"{name} {width:g} gives {bins:.3g} bins over {span:g} {unit}, more than "
+                         f"the limit of {MAX_COVERAGE_BINS}; use {name} >= "
+                         f"{span / MAX_COVERAGE_BINS:g}")
 
 def grid_of(m: OccupancyMap, gt: GroundTruth, name: str = "map") -> Grid:
     """Samples a map at the centre of every ground-truth cell."""
@@ -135,6 +150,7 @@ class Coverage:
 
 
 def _angular_coverage(angles, detected, bin_deg, lo, hi) -> Coverage:
+    check_bins("bin_deg", bin_deg, hi - lo, "degrees")
     edges = np.arange(lo, hi + 1e-9, bin_deg)
     which = np.clip(np.digitize(angles, edges) - 1, 0, len(edges) - 2)
     has = np.bincount(which, minlength=len(edges) - 1) > 0
@@ -185,6 +201,7 @@ def range_coverage(grid: Grid, gt: GroundTruth, origin, bin_m: float = 0.1,
         idx, rel = idx[keep], rel[keep]
     dist = np.linalg.norm(rel, axis=1)
     detected = grid.state[tuple(idx.T)] == OCCUPIED
+    check_bins("bin_m", bin_m, max_distance, "m")
     edges = np.arange(0.0, max_distance + 1e-9, bin_m)
     which = np.digitize(dist, edges) - 1
     inside = (which >= 0) & (which < len(edges) - 1)
@@ -324,8 +341,12 @@ def compare(grids: Sequence[Grid], gt: GroundTruth, scene_name: str, pose: np.nd
     range coverage from ``origin`` (default the pose's position), object detection and,
     with ``reference`` (a grid's name), Mahalanobis distances of each map's occupied cells
     to the reference map's."""
-    pose = np.asarray(pose, float)
+    pose = as_pose(pose, "the viewpoint pose")
+    check_bins("bin_deg", bin_deg, 360.0, "degrees")
+    check_bins("range_bin", range_bin, 5.0, "m")
     origin = pose[:3, 3] if origin is None else np.asarray(origin, float)
+    if not (origin.shape == (3,) and np.all(np.isfinite(origin))):
+        raise ValueError(f"origin must be 3 finite numbers, got {origin.tolist()}")
     ref = next((g for g in grids if g.name == reference), None) if reference else None
     if reference and ref is None:
         raise ValueError(f"no map called {reference!r} to compare against")
