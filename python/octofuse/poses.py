@@ -49,8 +49,17 @@ def rotation_deviation(pose) -> float:
 def pose_from_quaternion(t, q) -> np.ndarray:
     """A 4x4 transform from a translation (3,) and a quaternion (x, y, z, w), normalised."""
     q = np.asarray(q, dtype=float)
-    norm = float(np.linalg.norm(q))
-    if not (math.isfinite(norm) and norm > 0):
+    t = np.asarray(t, dtype=float)
+    if not np.all(np.isfinite(t)):
+        raise ValueError(f"translation {t.tolist()} is not finite")
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"quaternion {q.tolist()} is not 4 finite numbers")
+    with np.errstate(all="ignore"):
+        norm = float(np.linalg.norm(q))
+        if not (math.isfinite(norm) and norm > 1e-150):  # over- or underflowing squares
+            q = q / np.max(np.abs(q)) if np.any(q) else q
+            norm = float(np.linalg.norm(q))
+    if not norm > 0:
         raise ValueError(f"quaternion {q.tolist()} has no direction (norm {norm})")
     x, y, z, w = q / norm
     pose = np.eye(4)
@@ -82,6 +91,8 @@ def quaternion_of(m) -> np.ndarray:
 
 def planar_pose(x: float, y: float, yaw: float = 0.0, z: float = 0.0) -> np.ndarray:
     """The 4x4 pose at (x, y, z) turned by ``yaw`` radians about +z (a robot's 2D pose)."""
+    if not all(math.isfinite(float(v)) for v in (x, y, yaw, z)):
+        raise ValueError(f"a planar pose needs finite x, y, yaw, z, got {x}, {y}, {yaw}, {z}")
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, z], [0.0, 0.0, 0.0, 1.0]])
 
@@ -89,6 +100,9 @@ def planar_pose(x: float, y: float, yaw: float = 0.0, z: float = 0.0) -> np.ndar
 def euler_pose(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> np.ndarray:
     """The 4x4 pose at (x, y, z) with rotation ``Rz(yaw) · Ry(pitch) · Rx(roll)`` (radians;
     ROS's fixed-axis roll-pitch-yaw), e.g. a sensor's mounting pose on a robot."""
+    if not all(math.isfinite(float(v)) for v in (x, y, z, roll, pitch, yaw)):
+        raise ValueError(f"a pose needs finite x, y, z, roll, pitch, yaw, got "
+                         f"{x}, {y}, {z}, {roll}, {pitch}, {yaw}")
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)

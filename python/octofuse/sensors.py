@@ -47,6 +47,8 @@ class DepthCamera:
             value = getattr(self, attr)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{self.name}: {attr} must be finite and > 0, got {value}")
+        if not (math.isfinite(self.cx) and math.isfinite(self.cy)):
+            raise ValueError(f"{self.name}: cx and cy must be finite, got {self.cx}, {self.cy}")
         if not (0 <= self.min_range < self.max_range and math.isfinite(self.max_range)):
             raise ValueError(
                 f"{self.name}: need 0 <= min_range < max_range, got {self.min_range}, {self.max_range}"
@@ -108,6 +110,8 @@ class LaserScanner:
             raise ValueError(f"{self.name}: beams must be >= 1")
         if not (math.isfinite(self.angle_increment) and self.angle_increment > 0):
             raise ValueError(f"{self.name}: angle_increment must be finite and > 0")
+        if not math.isfinite(self.angle_min):
+            raise ValueError(f"{self.name}: angle_min must be finite, got {self.angle_min}")
         if not (0 <= self.min_range < self.max_range and math.isfinite(self.max_range)):
             raise ValueError(
                 f"{self.name}: need 0 <= min_range < max_range, got {self.min_range}, {self.max_range}"

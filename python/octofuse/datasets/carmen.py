@@ -63,20 +63,28 @@ class CarmenLog:
         step = math.pi / (n - 1) if n % 2 == 1 and n > 1 else math.pi / n
         scanner = LaserScanner(f"carmen_flaser_{n}", n, -math.pi / 2, step,
                                min_range=self.min_range, max_range=self.max_range)
-        return LaserScan(ranges, scanner, planar_pose(x, y, theta, self.laser_height),
-                         float(f[8 + n]))
+        stamp = float(f[8 + n])
+        if not math.isfinite(stamp):
+            raise ValueError(f"timestamp {f[8 + n]!r} is not finite")
+        return LaserScan(ranges, scanner, planar_pose(x, y, theta, self.laser_height), stamp)
 
     def _robotlaser(self, f: list[str]) -> LaserScan:
         start, _fov, resolution, max_range = (float(v) for v in f[2:6])
         n = int(f[8])
+        if n < 1 or len(f) < 10 + n:
+            raise ValueError(f"{n} readings announced, {len(f) - 9} fields follow")
         ranges = np.array(f[9:9 + n], dtype=float)
         m = int(f[9 + n])
+        if m < 0 or len(f) < 13 + n + m:
+            raise ValueError(f"{m} remission values announced, {len(f) - 10 - n} fields follow")
         rest = f[10 + n + m:]
         x, y, theta = (float(v) for v in rest[0:3])
         scanner = LaserScanner(f"carmen_robotlaser_{n}", n, start, resolution,
                                min_range=min(self.min_range, max_range / 2),
                                max_range=max_range)
         stamp = float(rest[11]) if len(rest) > 11 else None
+        if stamp is not None and not math.isfinite(stamp):
+            raise ValueError(f"timestamp {rest[11]!r} is not finite")
         return LaserScan(ranges, scanner, planar_pose(x, y, theta, self.laser_height), stamp)
 
     def __len__(self) -> int:

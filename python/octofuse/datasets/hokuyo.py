@@ -56,19 +56,28 @@ class HokuyoLog:
                     raise CaptureError(f"{self.path}:{line_no}: expected at least "
                                        f"{FIRST_RANGE_FIELD + n} fields, got {len(fields)}")
                 try:
-                    stamps.append(float(fields[0]) * 1e-6)
-                    ticks.append((float(fields[2]), float(fields[3])))
-                    ranges.append([float(v) for v in fields[FIRST_RANGE_FIELD:FIRST_RANGE_FIELD + n]])
+                    row = [float(v) for v in fields[:FIRST_RANGE_FIELD + n]]
                 except ValueError as e:
                     raise CaptureError(f"{self.path}:{line_no}: not a Hokuyo log line ({e})") from None
+                used = (0, 2, 3, *range(FIRST_RANGE_FIELD, FIRST_RANGE_FIELD + n))
+                bad = next((i for i in used if not math.isfinite(row[i])), None)
+                if bad is not None:
+                    raise CaptureError(f"{self.path}:{line_no}: field {bad} is {fields[bad]!r}, "
+                                       "not a finite number")
+                stamps.append(row[0] * 1e-6)
+                ticks.append((row[2], row[3]))
+                ranges.append(row[FIRST_RANGE_FIELD:])
         if not stamps:
             raise CaptureError(f"{self.path}: no scans")
         self.timestamps = np.array(stamps)
         self.ranges_mm = np.array(ranges)
         ticks = np.array(ticks)
         if odometry:
-            self.poses = odometry_poses(ticks, ticks_per_revolution, wheel_radius, half_axle,
-                                        laser_height)
+            try:
+                self.poses = odometry_poses(ticks, ticks_per_revolution, wheel_radius,
+                                            half_axle, laser_height)
+            except ValueError as e:
+                raise CaptureError(f"{self.path}: {e}") from None
         else:
             self.poses = np.repeat(np.eye(4)[None], len(stamps), axis=0)
             self.poses[:, 2, 3] = laser_height
@@ -86,14 +95,20 @@ class HokuyoLog:
 def odometry_poses(ticks: np.ndarray, ticks_per_revolution: int, wheel_radius: float,
                    half_axle: float, height: float = 0.0) -> np.ndarray:
     """World-from-body poses (F, 4, 4) integrated from cumulative (left, right) ticks."""
-    metres = (ticks - ticks[0]) * (2 * math.pi * wheel_radius / ticks_per_revolution)
-    steps = np.diff(metres, axis=0, prepend=metres[:1])
+    with np.errstate(all="ignore"):
+        metres = (ticks - ticks[0]) * (2 * math.pi * wheel_radius / ticks_per_revolution)
+        steps = np.diff(metres, axis=0, prepend=metres[:1])
     x = y = theta = 0.0
     poses = np.repeat(np.eye(4)[None], len(ticks), axis=0)
     for i, (dl, dr) in enumerate(steps):
         ds, dtheta = (dl + dr) / 2, (dr - dl) / (2 * half_axle)
-        x += ds * math.cos(theta + dtheta / 2)
-        y += ds * math.sin(theta + dtheta / 2)
+        heading = theta + dtheta / 2
+        if math.isfinite(heading):
+            x += ds * math.cos(heading)
+            y += ds * math.sin(heading)
         theta += dtheta
+        if not all(math.isfinite(v) for v in (x, y, theta, heading)):
+            raise ValueError(f"the wheel odometry of scan {i + 1} is not finite (ticks "
+                             f"{ticks[i].tolist()} overflow the pose)")
         poses[i] = planar_pose(x, y, theta, height)
     return poses

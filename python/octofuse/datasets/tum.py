@@ -6,8 +6,10 @@ Each depth frame is paired with the nearest motion-capture pose; pairs further a
 
 from __future__ import annotations
 
+import math
 import os
 import re
+import warnings
 from pathlib import Path
 from typing import Iterator, Optional
 
@@ -31,6 +33,22 @@ def _read_list(path: Path, columns: int) -> list[list[str]]:
             raise CaptureError(f"{path}:{n}: expected {columns} fields, got {len(fields)}")
         rows.append(fields)
     return rows
+
+
+def _numbers(path: Path, rows: list[list[str]], columns: int) -> np.ndarray:
+    """The first ``columns`` fields of every row as finite numbers, or CaptureError."""
+    out = np.empty((len(rows), columns))
+    for i, row in enumerate(rows):
+        for j in range(columns):
+            try:
+                v = float(row[j])
+            except ValueError:
+                v = math.nan
+            if not math.isfinite(v):
+                raise CaptureError(f"{path}: row {i + 1}: field {j + 1} is {row[j][:40]!r}, "
+                                   "not a finite number")
+            out[i, j] = v
+    return out
 
 
 def camera_for_folder(folder: Path) -> DepthCamera:
@@ -59,13 +77,15 @@ class TumRgbd:
         self.camera = camera or camera_for_folder(self.folder)
         depth_rows = _read_list(self.folder / "depth.txt", 2)
         gt_rows = _read_list(self.folder / "groundtruth.txt", 8)
-        try:
-            gt = np.array([[float(v) for v in r[:8]] for r in gt_rows])
-            stamps = np.array([float(r[0]) for r in depth_rows])
-        except ValueError as e:
-            raise CaptureError(f"{self.folder}: {e}") from None
+        gt = _numbers(self.folder / "groundtruth.txt", gt_rows, 8)
+        stamps = _numbers(self.folder / "depth.txt", depth_rows, 1)[:, 0]
         if len(gt) == 0:
             raise CaptureError(f"{self.folder / 'groundtruth.txt'}: no poses")
+        for line_no, g in enumerate(gt, 1):
+            try:
+                pose_from_quaternion(g[1:4], g[4:8])
+            except ValueError as e:
+                raise CaptureError(f"{self.folder / 'groundtruth.txt'}: pose {line_no}: {e}") from None
         order = np.argsort(gt[:, 0])
         gt = gt[order]
         idx = np.clip(np.searchsorted(gt[:, 0], stamps), 1, len(gt) - 1) if len(gt) > 1 else \
@@ -86,9 +106,20 @@ class TumRgbd:
         for stamp, name, g in self._frames:
             path = self.folder / name
             try:
-                with Image.open(path) as im:
-                    depth = np.asarray(im)
-            except (OSError, ValueError) as e:
+                with warnings.catch_warnings():
+                    # past Image.MAX_IMAGE_PIXELS Pillow warns (and past twice that raises)
+                    warnings.simplefilter("error", Image.DecompressionBombWarning)
+                    with Image.open(path) as im:
+                        if im.size != (self.camera.width, self.camera.height):
+                            raise CaptureError(f"{path}: the depth image is {im.size[0]}x"
+                                               f"{im.size[1]}, the camera "
+                                               f"{self.camera.name!r} {self.camera.width}x"
+                                               f"{self.camera.height}")
+                        depth = np.asarray(im)
+            except CaptureError:
+                raise
+            except (OSError, ValueError, SyntaxError, Image.DecompressionBombError,
+                    Image.DecompressionBombWarning) as e:
                 raise CaptureError(f"{path}: cannot read depth image ({e})") from None
             if depth.dtype != np.uint16 or depth.ndim != 2:
                 raise CaptureError(f"{path}: expected a 16-bit single-channel PNG, got "

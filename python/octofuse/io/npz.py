@@ -21,6 +21,7 @@ Poses are world-from-sensor (camera: optical frame; laser: x forward, y left, z 
 
 from __future__ import annotations
 
+import math
 import os
 import zipfile
 import zlib
@@ -37,6 +38,91 @@ from octofuse.sensors import PRESETS, DepthCamera, LaserScanner
 
 FORMAT_VERSION = 1
 
+#: The most bytes the arrays of one ``.npz`` capture may hold, uncompressed (checked from
+#: the zip directory and the arrays' headers before anything is read).
+MAX_CAPTURE_BYTES = 4 * 2**30
+# zip compression methods Python reads (numpy writes stored and deflate)
+_COMPRESSIONS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflate",
+                 zipfile.ZIP_BZIP2: "bzip2", zipfile.ZIP_LZMA: "lzma"}
+
+
+def read_arrays(path: Path) -> dict:
+    """The arrays of an ``.npz`` file, read without numpy's loader: every member's size is
+    checked against the zip directory and its array header before it is read (a header may
+    claim 10^12 elements), object arrays and compression methods Python cannot read are
+    refused. Raises ValueError (or zipfile.BadZipFile, zlib.error, OSError)."""
+    arrays = {}
+    with zipfile.ZipFile(path) as zf:
+        infos = zf.infolist()
+        total = 0
+        for info in infos:
+            if info.compress_type not in _COMPRESSIONS:
+                raise ValueError(f"member {info.filename!r} uses zip compression method "
+                                 f"{info.compress_type}, which is not supported "
+                                 f"({', '.join(_COMPRESSIONS.values())} are)")
+            if info.flag_bits & 0x1:
+                raise ValueError(f"member {info.filename!r} is encrypted")
+            if not info.filename.endswith(".npy"):
+                raise ValueError(f"member {info.filename!r} is not a .npy array")
+            total += info.file_size
+        if total > MAX_CAPTURE_BYTES:
+            raise ValueError(f"its arrays hold {total} bytes uncompressed, more than the limit "
+                             f"of {MAX_CAPTURE_BYTES} (octofuse.io.npz.MAX_CAPTURE_BYTES)")
+        for info in infos:
+            key = info.filename[:-4]
+            if key in arrays:
+                raise ValueError(f"key {key!r} appears twice")
+            with zf.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
+                elif version == (2, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
+                else:
+                    raise ValueError(f"'{key}': .npy format version {version} is not supported")
+                if dtype.hasobject:
+                    raise ValueError(f"'{key}' holds Python objects ({dtype}), not numbers or text")
+                count = math.prod(int(n) for n in shape)
+                nbytes = count * dtype.itemsize
+                held = info.file_size - f.tell()
+                if nbytes != held:
+                    raise ValueError(f"'{key}' claims shape {tuple(shape)} of {dtype} "
+                                     f"({nbytes} bytes) but holds {held} bytes")
+                arr = np.empty(count, dtype)
+                if nbytes:
+                    got = f.readinto(memoryview(arr.view(np.uint8)))
+                    if got != nbytes:
+                        raise ValueError(f"'{key}' is truncated ({got} of {nbytes} bytes)")
+                arrays[key] = arr.reshape(shape, order="F" if fortran else "C")
+    return arrays
+
+
+def _number(z, key: str) -> float:
+    """One finite real number of the capture, or ValueError naming the key."""
+    a = np.asarray(z[key])
+    if a.size != 1 or a.ndim > 1:
+        raise ValueError(f"'{key}' must be one number, got an array of shape {a.shape}")
+    if a.dtype.kind not in "fiub":
+        raise ValueError(f"'{key}' must be a number, got {a.dtype}")
+    v = float(a.reshape(()))
+    if not math.isfinite(v):
+        raise ValueError(f"'{key}' must be finite, got {v}")
+    return v
+
+
+def _text(z, key: str) -> str:
+    a = np.asarray(z[key])
+    if a.size != 1 or a.ndim > 1 or a.dtype.kind not in "US":
+        raise ValueError(f"'{key}' must be one text value, got {a.dtype} of shape {a.shape}")
+    v = a.reshape(()).item()
+    return v.decode("utf-8", "replace") if isinstance(v, bytes) else str(v)
+
+
+def _array(z, key: str, kinds: str = "fiu") -> np.ndarray:
+    a = np.asarray(z[key])
+    if a.dtype.kind not in kinds:
+        raise ValueError(f"'{key}' has dtype {a.dtype}, expected real numbers")
+    return a
 
 
 _COMMON = {"octofuse_format", "kind"}
@@ -59,87 +145,89 @@ def _sensor_model(sensor_name: str, z) -> dict:
     out = {}
     for key in ("prob_hit", "prob_miss"):
         if key in z:
-            out[key] = float(z[key])
+            out[key] = _number(z, key)
         elif base is not None:
             out[key] = getattr(base, key)
     return out
 
 
 def _camera(z, depth_shape) -> DepthCamera:
-    name = str(z["sensor"])
+    name = _text(z, "sensor")
     base = PRESETS.get(name)
     extra = {"noise_k": base.noise_k} if isinstance(base, DepthCamera) else {}
-    return DepthCamera(name, int(depth_shape[-1]), int(depth_shape[-2]), float(z["fx"]),
-                       float(z["fy"]), float(z["cx"]), float(z["cy"]),
-                       min_range=float(z["min_range"]), max_range=float(z["max_range"]),
-                       depth_scale=float(z["depth_scale"]), **extra, **_sensor_model(name, z))
+    return DepthCamera(name, int(depth_shape[-1]), int(depth_shape[-2]), _number(z, "fx"),
+                       _number(z, "fy"), _number(z, "cx"), _number(z, "cy"),
+                       min_range=_number(z, "min_range"), max_range=_number(z, "max_range"),
+                       depth_scale=_number(z, "depth_scale"), **extra, **_sensor_model(name, z))
 
 
 def _scanner(z, beams: int) -> LaserScanner:
-    name = str(z["sensor"])
+    name = _text(z, "sensor")
     base = PRESETS.get(name)
     extra = ({"noise_fraction": base.noise_fraction, "noise_floor": base.noise_floor}
              if isinstance(base, LaserScanner) else {})
-    return LaserScanner(name, beams, float(z["angle_min"]), float(z["angle_increment"]),
-                        min_range=float(z["min_range"]), max_range=float(z["max_range"]),
+    return LaserScanner(name, beams, _number(z, "angle_min"), _number(z, "angle_increment"),
+                        min_range=_number(z, "min_range"), max_range=_number(z, "max_range"),
                         **extra, **_sensor_model(name, z))
 
 
 def _timestamps(z, key: str, n: int):
     if key not in z:
         return [None] * n
-    t = np.asarray(z[key], dtype=float).reshape(-1)
+    t = _array(z, key, "fiu").astype(float).reshape(-1)
     if len(t) != n:
         raise ValueError(f"'{key}' has {len(t)} entries for {n} frames")
+    if not np.all(np.isfinite(t)):
+        raise ValueError(f"'{key}' must be finite")
     return t.tolist()
 
 
 def _poses(z, n: int) -> np.ndarray:
-    poses = np.asarray(z["poses"])
+    poses = _array(z, "poses")
     if poses.shape != (n, 4, 4):
         raise ValueError(f"'poses' has shape {poses.shape}, expected ({n}, 4, 4)")
     return np.stack([as_pose(p, f"poses[{i}]") for i, p in enumerate(poses)])
 
 
-def _read(z) -> list[Capture]:
+def _read(z: dict) -> list[Capture]:
     for key in ("octofuse_format", "kind"):
-        if key not in z.files:
+        if key not in z:
             raise ValueError(f"missing key '{key}': not an octofuse capture")
-    version = int(z["octofuse_format"])
+    version = _number(z, "octofuse_format")
     if version != FORMAT_VERSION:
-        raise ValueError(f"format version {version} is not supported (this octofuse reads "
+        raise ValueError(f"format version {version:g} is not supported (this octofuse reads "
                          f"{FORMAT_VERSION})")
-    kind = str(z["kind"])
+    kind = _text(z, "kind")
     if kind not in _KEYS:
         raise ValueError(f"unknown capture kind {kind!r}; known: {', '.join(_KEYS)}")
     required, optional = _KEYS[kind]
-    present = set(z.files)
+    present = set(z)
     for key in sorted(required - present):
         raise ValueError(f"missing key '{key}' for a {kind} capture")
     for key in sorted(present - required - optional - _COMMON):
         raise ValueError(f"unknown key '{key}' in a {kind} capture")
 
     if kind == "depth_frame":
-        depth = np.asarray(z["depth"])
+        depth = _array(z, "depth")
         if depth.ndim != 2:
             raise ValueError(f"'depth' has shape {depth.shape}, expected (H, W)")
-        t = float(z["timestamp"]) if "timestamp" in z else None
+        t = _number(z, "timestamp") if "timestamp" in z else None
         return [DepthFrame(depth, _camera(z, depth.shape), as_pose(z["pose"]), t)]
     if kind == "depth_sequence":
-        depth = np.asarray(z["depth"])
+        depth = _array(z, "depth")
         if depth.ndim != 3:
             raise ValueError(f"'depth' has shape {depth.shape}, expected (F, H, W)")
         camera, poses = _camera(z, depth.shape), _poses(z, len(depth))
         ts = _timestamps(z, "timestamps", len(depth))
         return [DepthFrame(depth[i], camera, poses[i], ts[i]) for i in range(len(depth))]
     if kind == "laser_scan":
-        ranges = np.asarray(z["ranges"], dtype=float)
+        ranges = _array(z, "ranges").astype(float)
         if ranges.ndim != 1:
             raise ValueError(f"'ranges' has shape {ranges.shape}, expected (N,)")
-        t = float(z["timestamp"]) if "timestamp" in z else None
+        t = _number(z, "timestamp") if "timestamp" in z else None
         return [LaserScan(ranges, _scanner(z, len(ranges)), as_pose(z["pose"]), t)]
     if kind == "scan_sequence":
-        ranges = np.asarray(z["ranges"], dtype=float)
+        ranges = _array(z, "ranges").astype(float)
         if ranges.ndim != 2:
             raise ValueError(f"'ranges' has shape {ranges.shape}, expected (F, N)")
         scanner, poses = _scanner(z, ranges.shape[1]), _poses(z, len(ranges))
@@ -147,25 +235,30 @@ def _read(z) -> list[Capture]:
         return [LaserScan(ranges[i], scanner, poses[i], ts[i]) for i in range(len(ranges))]
     # point_cloud
     points = as_points(z["points"], "'points'")
-    t = float(z["timestamp"]) if "timestamp" in z else None
+    t = _number(z, "timestamp") if "timestamp" in z else None
     if ("origin" in z) == ("pose" in z):
         raise ValueError("a point_cloud capture needs exactly one of 'origin' and 'pose'")
     if "origin" in z:
         return [PointCloud(points, as_vector3(z["origin"], "'origin'"), t)]
     pose = as_pose(z["pose"])
-    return [PointCloud(points @ pose[:3, :3].T + pose[:3, 3], pose[:3, 3].copy(), t)]
+    with np.errstate(all="ignore"):  # overflowing points become inf: dropped on insert
+        world = points @ pose[:3, :3].T + pose[:3, 3]
+    return [PointCloud(world, pose[:3, 3].copy(), t)]
 
 
 def load_npz(path: str | os.PathLike) -> list[Capture]:
     """Reads an ``.npz`` capture (one frame or a sequence) into a list of captures."""
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise FileNotFoundError(f"{p}: no such capture file")
+    if not p.is_file():
+        raise CaptureError(f"{p}: not a regular file")
     try:
-        with open(p, "rb") as f, np.load(f, allow_pickle=False) as z:
-            return _read(z)
-    except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:
-        raise CaptureError(f"{p}: {e}") from None
+        return _read(read_arrays(p))
+    except (ValueError, TypeError, KeyError, OSError, EOFError, OverflowError,
+            zipfile.BadZipFile, zlib.error, NotImplementedError) as e:
+        reason = str(e) or type(e).__name__
+        raise CaptureError(f"{p}: {reason}") from None
 
 
 def _camera_keys(camera: DepthCamera) -> dict:

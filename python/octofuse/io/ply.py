@@ -1,4 +1,4 @@
-"""``.ply`` point clouds: read with Open3D, written as binary little-endian PLY.
+"""``.ply`` point clouds: read by a strict PLY parser, written as binary little-endian PLY.
 
 A ``.ply`` capture is a world-frame cloud; its sensor origin comes from the ``origin``
 argument or from a sidecar ``NAME.origin.txt`` beside ``NAME.ply`` holding three numbers.
@@ -21,77 +21,237 @@ def sidecar_path(path: Path) -> Path:
     return path.with_name(path.stem + ".origin.txt")
 
 
-_PLY_TYPES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2,
-              "int16": 2, "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4,
-              "float": 4, "float32": 4, "double": 8, "float64": 8}
+_PLY_TYPES = {"char": "i1", "uchar": "u1", "int8": "i1", "uint8": "u1", "short": "i2",
+              "ushort": "u2", "int16": "i2", "uint16": "u2", "int": "i4", "uint": "u4",
+              "int32": "i4", "uint32": "u4", "float": "f4", "float32": "f4", "double": "f8",
+              "float64": "f8"}
+_FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
 
 
-def check_ply(path: Path) -> None:
-    """Checks the header and that the vertex data is all there (Open3D returns garbage
-    for a truncated file rather than failing)."""
-    with open(path, "rb") as f:
-        data = f.read()
+class _Element:
+    def __init__(self, name: str, count: int) -> None:
+        self.name, self.count = name, count
+        self.properties: list = []  # (name, type) or (name, (count type, item type))
+
+    @property
+    def has_lists(self) -> bool:
+        return any(isinstance(t, tuple) for _, t in self.properties)
+
+
+def _shown(line: bytes) -> str:
+    text = line.strip()[:60].decode("ascii", "backslashreplace")
+    return "'" + "".join(c if c.isprintable() else f"\\x{ord(c):02x}" for c in text) + "'"
+
+
+def _parse_header(data: bytes, path: Path):
     if not (data.startswith(b"ply\n") or data.startswith(b"ply\r\n")):
         raise CaptureError(f"{path}: not a PLY file (it does not start with 'ply')")
     end = data.find(b"end_header")
     if end < 0:
         raise CaptureError(f"{path}: truncated PLY header (no end_header)")
-    body = data[data.index(b"\n", end) + 1:] if b"\n" in data[end:] else b""
+    newline = data.find(b"\n", end)
+    body_start = len(data) if newline < 0 else newline + 1
+    if data[end + len(b"end_header"):body_start].strip():
+        raise CaptureError(f"{path}: bad PLY header line {_shown(data[end:body_start])}")
     fmt, elements = None, []
-    for line in data[:end].decode("ascii", "replace").splitlines()[1:]:
+    for line in data[:end].split(b"\n")[1:]:
         words = line.split()
-        if not words or words[0] in ("comment", "obj_info"):
+        if not words or words[0] in (b"comment", b"obj_info"):
             continue
-        if words[0] == "format" and len(words) >= 2:
+        try:
+            words = [w.decode("ascii") for w in words]
+        except UnicodeDecodeError:
+            kind = "property" if words[0] == b"property" else "header"
+            raise CaptureError(f"{path}: bad PLY {kind} line {_shown(line)}") from None
+        if words[0] == "format" and len(words) == 3 and fmt is None:
             fmt = words[1]
         elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
-            elements.append([words[1], int(words[2]), [], False])
-        elif words[0] == "property" and elements and len(words) >= 3:
-            types = words[2:4] if words[1] == "list" else words[1:2]
-            if len(words) != (5 if words[1] == "list" else 3) or any(t not in _PLY_TYPES for t in types):
-                raise CaptureError(f"{path}: bad PLY property line {line.strip()[:60]!r}")
-            if words[1] == "list":
-                elements[-1][3] = True
+            elements.append(_Element(words[1], int(words[2])))
+        elif words[0] == "property" and elements:
+            if words[1] == "list" and len(words) == 5 and words[2] in _PLY_TYPES \
+                    and words[3] in _PLY_TYPES and _PLY_TYPES[words[2]][0] in "iu":
+                elements[-1].properties.append((words[4], (_PLY_TYPES[words[2]],
+                                                           _PLY_TYPES[words[3]])))
+            elif words[1] != "list" and len(words) == 3 and words[1] in _PLY_TYPES:
+                elements[-1].properties.append((words[2], _PLY_TYPES[words[1]]))
             else:
-                elements[-1][2].append((words[2], words[1]))
+                raise CaptureError(f"{path}: bad PLY property line {_shown(line)}")
         else:
-            raise CaptureError(f"{path}: bad PLY header line {line.strip()[:60]!r}")
-    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+            raise CaptureError(f"{path}: bad PLY header line {_shown(line)}")
+    if fmt not in _FORMATS:
         raise CaptureError(f"{path}: unknown PLY format {fmt!r}")
-    vertex = next((e for e in elements if e[0] == "vertex"), None)
-    if vertex is None or vertex[1] == 0:
+    for e in elements:
+        if not e.properties and e.count:
+            raise CaptureError(f"{path}: PLY element {e.name!r} has no properties")
+        names = [n for n, _ in e.properties]
+        if len(set(names)) != len(names):
+            raise CaptureError(f"{path}: PLY element {e.name!r} repeats a property name")
+    vertex = [e for e in elements if e.name == "vertex"]
+    if len(vertex) != 1 or vertex[0].count == 0:
         raise CaptureError(f"{path}: no points (no vertex element)")
-    names = [n for n, _ in vertex[2]]
-    if not {"x", "y", "z"} <= set(names):
+    props = dict(vertex[0].properties)
+    if not {"x", "y", "z"} <= set(props) or any(isinstance(props[a], tuple) for a in "xyz"):
         raise CaptureError(f"{path}: vertices have no x, y, z properties")
-    if fmt == "ascii":
-        if len(body.split(b"\n")) < vertex[1]:
-            raise CaptureError(f"{path}: truncated PLY data ({vertex[1]} vertices announced)")
-        return
-    needed = 0
-    for name, n, props, has_list in elements:
-        if has_list:
-            break  # sizes of list elements are not known in advance
-        needed += n * sum(_PLY_TYPES[t] for _, t in props)
-        if name == "vertex":
-            break
-    if len(body) < needed:
-        raise CaptureError(f"{path}: truncated PLY data ({len(body)} of {needed} bytes)")
+    return fmt, elements, body_start
+
+
+def _binary_element(data: bytes, pos: int, e: _Element, order: str, path: Path):
+    """Rows of one element from ``pos``: (a structured array of its scalar properties, the
+    position after it)."""
+    remaining = len(data) - pos
+    if not e.has_lists:
+        dtype = np.dtype([(n, order + t) for n, t in e.properties])
+        nbytes = e.count * dtype.itemsize
+        if nbytes > remaining:
+            raise CaptureError(f"{path}: truncated PLY data ({remaining} of {nbytes} bytes for "
+                               f"{e.count} {e.name} rows)")
+        return np.frombuffer(data, dtype, e.count, pos), pos + nbytes
+    # elements with lists (faces): rows of varying size, walked one by one; every count is
+    # checked against the bytes left before anything is allocated
+    if e.count > remaining:
+        raise CaptureError(f"{path}: truncated PLY data ({e.count} {e.name} rows announced, "
+                           f"{remaining} bytes left)")
+    uniform = _uniform_rows(data, pos, e, order)
+    if uniform is not None:
+        return None, uniform
+    for _ in range(e.count):
+        for name, t in e.properties:
+            if isinstance(t, tuple):
+                size = np.dtype(t[0]).itemsize
+                if pos + size > len(data):
+                    raise CaptureError(f"{path}: truncated PLY data in element {e.name!r}")
+                n = int(np.frombuffer(data, order + t[0], 1, pos)[0])
+                pos += size
+                need = n * np.dtype(t[1]).itemsize
+                if n < 0 or pos + need > len(data):
+                    raise CaptureError(f"{path}: PLY list {e.name}.{name} claims {n} entries, "
+                                       f"more than the {len(data) - pos} bytes left")
+                pos += need
+            else:
+                pos += np.dtype(t).itemsize
+                if pos > len(data):
+                    raise CaptureError(f"{path}: truncated PLY data in element {e.name!r}")
+    return None, pos
+
+
+def _uniform_rows(data: bytes, pos: int, e: _Element, order: str):
+    """The end of a list element whose rows all have the first row's list lengths (faces
+    that are all triangles), read at once; None if they do not."""
+    fields, at = [], pos
+    for name, t in e.properties:
+        if isinstance(t, tuple):
+            size = np.dtype(t[0]).itemsize
+            if at + size > len(data):
+                return None
+            n = int(np.frombuffer(data, order + t[0], 1, at)[0])
+            fields.append((f"n_{name}", order + t[0]))
+            if n > 0:
+                fields.append((name, order + t[1], (n,)))
+            at += size + n * np.dtype(t[1]).itemsize
+        else:
+            fields.append((name, order + t))
+            at += np.dtype(t).itemsize
+    dtype = np.dtype(fields)
+    if pos + e.count * dtype.itemsize > len(data):
+        return None
+    rows = np.frombuffer(data, dtype, e.count, pos)
+    first = rows[:1]
+    for name, t in e.properties:
+        if isinstance(t, tuple) and not np.all(rows[f"n_{name}"] == first[f"n_{name}"]):
+            return None
+    return pos + e.count * dtype.itemsize
+
+
+def _ascii_element(lines: list, start: int, e: _Element, path: Path):
+    if start + e.count > len(lines):
+        raise CaptureError(f"{path}: truncated PLY data ({e.count} {e.name} rows announced, "
+                           f"{len(lines) - start} lines left)")
+    rows = lines[start:start + e.count]
+    if not e.has_lists:
+        k = len(e.properties)
+        bad = next((i for i, line in enumerate(rows) if len(line) != k), None)
+        if bad is not None:
+            raise CaptureError(f"{path}: PLY {e.name} row {bad + 1} has {len(rows[bad])} values, "
+                               f"expected {k}")
+        try:
+            values = np.array([w for line in rows for w in line], dtype=np.float64)
+        except ValueError:
+            word = next(w for line in rows for w in line if not _is_number(w))
+            raise CaptureError(f"{path}: PLY {e.name} data holds {_shown(word)}, not a "
+                               "number") from None
+        return values.reshape(e.count, k), start + e.count
+    for i, line in enumerate(rows):
+        j = 0
+        for name, t in e.properties:
+            if j >= len(line):
+                raise CaptureError(f"{path}: PLY {e.name} row {i + 1} is too short")
+            if isinstance(t, tuple):
+                if not line[j].isdigit():
+                    raise CaptureError(f"{path}: PLY {e.name} row {i + 1}: list count "
+                                       f"{_shown(line[j])} is not a whole number")
+                j += 1 + int(line[j])
+            else:
+                j += 1
+        if j != len(line):
+            raise CaptureError(f"{path}: PLY {e.name} row {i + 1} has {len(line)} values, "
+                               f"its properties take {j}")
+        if not all(_is_number(w) for w in line):
+            raise CaptureError(f"{path}: PLY {e.name} row {i + 1} holds a value that is not "
+                               "a number")
+    return None, start + e.count
+
+
+def _is_number(word: bytes) -> bool:
+    try:
+        float(word)
+        return True
+    except ValueError:
+        return False
 
 
 def read_points(path: str | os.PathLike) -> np.ndarray:
-    """The (N, 3) float64 vertices of a ``.ply`` file (any PLY variant Open3D reads)."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: no such point cloud file")
-    check_ply(p)
-    import open3d as o3d  # heavy: imported only when a PLY is read
+    """The (N, 3) float64 vertices of a ``.ply`` file (ascii or binary, either byte order).
 
-    cloud = o3d.io.read_point_cloud(str(p), format="ply")
-    points = np.asarray(cloud.points)
-    if len(points) == 0 or not np.all(np.isfinite(points)):
-        raise CaptureError(f"{p}: no points could be read (truncated or corrupt PLY?)")
-    return points.copy()
+    The whole file is parsed: every element's rows must be complete and well formed, and
+    nothing may follow the last one; anything else is a CaptureError naming the file.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such point cloud file")
+    if not p.is_file():
+        raise CaptureError(f"{p}: not a regular file")
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise CaptureError(f"{p}: cannot read ({e.strerror})") from None
+    fmt, elements, body_start = _parse_header(data, p)
+    vertex = None
+    if _FORMATS[fmt] is None:
+        lines = [line.split() for line in data[body_start:].split(b"\n")]
+        while lines and not lines[-1]:
+            lines.pop()
+        if any(not line for line in lines):
+            raise CaptureError(f"{p}: blank line inside the PLY data")
+        pos = 0
+        for e in elements:
+            rows, pos = _ascii_element(lines, pos, e, p)
+            if e.name == "vertex":
+                names = [n for n, _ in e.properties]
+                vertex = rows[:, [names.index(a) for a in "xyz"]]
+        if pos != len(lines):
+            raise CaptureError(f"{p}: {len(lines) - pos} lines after the PLY data's last element")
+    else:
+        pos = body_start
+        for e in elements:
+            rows, pos = _binary_element(data, pos, e, _FORMATS[fmt], p)
+            if e.name == "vertex":
+                vertex = np.stack([rows[a].astype(np.float64) for a in "xyz"], -1)
+        if pos != len(data):
+            raise CaptureError(f"{p}: {len(data) - pos} bytes after the PLY data's last element")
+    bad = ~np.all(np.isfinite(vertex), axis=1)
+    if bad.any():
+        raise CaptureError(f"{p}: vertex {int(np.argmax(bad)) + 1} has a non-finite coordinate")
+    return np.ascontiguousarray(vertex)
 
 
 def load_ply(path: str | os.PathLike, origin=None) -> PointCloud:
@@ -103,10 +263,11 @@ def load_ply(path: str | os.PathLike, origin=None) -> PointCloud:
         if not side.is_file():
             raise CaptureError(f"{p}: no sensor origin: pass one, or write x y z into {side.name}")
         try:
-            origin = np.loadtxt(side, dtype=float).reshape(-1)
-            origin = as_vector3(origin, "origin")
-        except ValueError as e:
-            raise CaptureError(f"{side}: {e}") from None
+            words = side.read_bytes().split()
+            origin = as_vector3(np.array([float(w) for w in words]), "origin")
+        except (ValueError, OSError) as e:
+            reason = e.strerror if isinstance(e, OSError) else e
+            raise CaptureError(f"{side}: expected three numbers x y z ({reason})") from None
     return PointCloud(points, as_vector3(origin, "origin"))
 
 
