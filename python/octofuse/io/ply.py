@@ -144,6 +144,8 @@ def _uniform_rows(data: bytes, pos: int, e: _Element, order: str):
             if at + size > len(data):
                 return None
             n = int(np.frombuffer(data, order + t[0], 1, at)[0])
+            if n < 0 or at + size + n * np.dtype(t[1]).itemsize > len(data):
+                return None  # the row-by-row walk says what is wrong
             fields.append((f"n_{name}", order + t[0]))
             if n > 0:
                 fields.append((name, order + t[1], (n,)))

@@ -1,0 +1,289 @@
+"""Issue 13's reproducers for the readers and the CLI: every bad input is one error naming
+the file (CaptureError / MapFileError in the API, one line and exit 2 in the CLI)."""
+
+import errno
+import io
+import struct
+import zipfile
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from conftest import ROOT
+from octofuse import OccupancyMap
+from octofuse.captures import CaptureError
+from octofuse.datasets import CarmenLog, HokuyoLog, TumRgbd
+from octofuse.io.files import OutputError, write_atomic
+from octofuse.io.npz import capture_arrays, load_npz, read_arrays
+from octofuse.io.ply import read_points
+from octofuse.poses import planar_pose
+from octofuse.sensors import TUM_FREIBURG1
+
+EXAMPLES = ROOT / "data" / "examples"
+ROOT_WITH_8_FREE_LEAVES = (b"# Octomap OcTree binary file\nid OcTree\nsize 9\nres 0.1\ndata\n"
+                           b"\x55\x55")
+
+
+def write_npz(path, arrays, compression=zipfile.ZIP_STORED):
+    with zipfile.ZipFile(path, "w", compression) as zf:
+        for key, value in arrays.items():
+            if isinstance(value, bytes):
+                zf.writestr(key + ".npy", value)
+                continue
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.asarray(value), allow_pickle=False)
+            zf.writestr(key + ".npy", buf.getvalue())
+    return path
+
+
+def scan_arrays():
+    return dict(capture_arrays(load_npz(EXAMPLES / "urg_scan.npz")))
+
+
+# -- .npz ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("key, value, match", [
+    ("angle_min", "left", r"'angle_min' must be a number, got <U4"),
+    ("angle_min", np.zeros(3), r"'angle_min' must be one number, got an array of shape \(3,\)"),
+    ("max_range", np.inf, r"'max_range' must be finite, got inf"),
+    ("octofuse_format", np.inf, r"'octofuse_format' must be finite"),
+    ("octofuse_format", 1 + 2j, r"'octofuse_format' must be a number, got complex128"),
+    ("kind", 7, r"'kind' must be one text value"),
+    ("ranges", np.array(["a", "b"]), r"'ranges' has dtype <U1, expected real numbers"),
+])
+def test_npz_values_of_the_wrong_type_name_the_key_and_the_file(tmp_path, key, value, match):
+    arrays = scan_arrays()
+    arrays[key] = value
+    path = write_npz(tmp_path / "bad.npz", arrays)
+    with pytest.raises(CaptureError, match=f"bad.npz: {match}"):
+        load_npz(path)
+
+
+def test_npz_array_header_claiming_1e12_elements_is_refused_before_reading(tmp_path):
+    arrays = scan_arrays()
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False,
+                                                  "shape": (10**12,)})
+    arrays["ranges"] = header.getvalue() + bytes(80)  # raw member bytes
+    path = write_npz(tmp_path / "huge.npz", arrays)
+    with pytest.raises(CaptureError, match=r"huge.npz: 'ranges' claims shape \(1000000000000,\) "
+                                           r"of float64 \(8000000000000 bytes\) but holds 80"):
+        load_npz(path)
+
+
+def test_npz_with_unsupported_zip_compression_or_objects(tmp_path):
+    path = write_npz(tmp_path / "method.npz", scan_arrays())
+    data = bytearray(path.read_bytes())
+    # compression method 99 (AES) in every local and central header
+    for sig, offset in ((b"PK\x03\x04", 8), (b"PK\x01\x02", 10)):
+        start = 0
+        while (i := data.find(sig, start)) >= 0:
+            struct.pack_into("<H", data, i + offset, 99)
+            start = i + 4
+    path.write_bytes(bytes(data))
+    with pytest.raises(CaptureError, match="method.npz: member .* uses zip compression method 99"):
+        load_npz(path)
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    with zipfile.ZipFile(tmp_path / "obj.npz", "w") as zf:
+        zf.writestr("kind.npy", buf.getvalue())
+    with pytest.raises(CaptureError, match="obj.npz: 'kind' holds Python objects"):
+        load_npz(tmp_path / "obj.npz")
+
+
+def test_npz_point_cloud_with_overflowing_points_warns_nothing(tmp_path):
+    path = write_npz(tmp_path / "far.npz", dict(
+        octofuse_format=1, kind="point_cloud", points=np.array([[1e308, 1e308, 0], [1, 0, 0]]),
+        pose=planar_pose(0.0, 0.0, np.pi / 4)))  # rotates (1e308, 1e308) to (0, 1.4e308)
+    (cloud,) = load_npz(path)  # RuntimeWarnings are errors in the test suite
+    r = cloud.insert_into(OccupancyMap(0.1))
+    assert (r.dropped, r.hits) == (1, 1)
+
+
+def test_npz_round_trip_still_reads_every_example():
+    for path in sorted(EXAMPLES.glob("*.npz")):
+        arrays = read_arrays(path)
+        with np.load(path) as z:
+            assert sorted(arrays) == sorted(z.files)
+            for key in z.files:
+                assert np.array_equal(arrays[key], z[key])
+
+
+# -- .ply ---------------------------------------------------------------------------------
+
+def ascii_ply(body: str, vertices: int = 3, extra_header: str = "") -> bytes:
+    return (f"ply\nformat ascii 1.0\nelement vertex {vertices}\nproperty float x\n"
+            f"property float y\nproperty float z\n{extra_header}end_header\n{body}").encode()
+
+
+@pytest.mark.parametrize("body, vertices, extra, match", [
+    ("1 2 3\na b c\n4 5 6\n", 3, "", r"vertex data holds 'a', not a number"),
+    ("1 2 3\n4 5\n6 7 8\n", 3, "", r"vertex row 2 has 2 values, expected 3"),
+    ("1 2 3\n4 5 6\n", 3, "", r"truncated PLY data \(3 vertex rows announced, 2 lines left\)"),
+    ("1 2 3\n4 5 6\n7 8 9\n10 11 12\n", 3, "", r"1 lines after the PLY data's last element"),
+    ("1 2 3\n4 5 6\n7 8 9\n99999999 0 1 2\n", 3,
+     "element face 1\nproperty list uchar int vertex_indices\n",
+     r"face row 1 has 4 values, its properties take 100000000"),
+    ("1 2 nan\n", 1, "", r"vertex 1 has a non-finite coordinate"),
+])
+def test_corrupt_ascii_ply_is_an_error(tmp_path, body, vertices, extra, match):
+    path = tmp_path / "bad.ply"
+    path.write_bytes(ascii_ply(body, vertices, extra))
+    with pytest.raises(CaptureError, match="bad.ply: (PLY )?" + match):
+        read_points(path)
+
+
+def test_binary_ply_list_with_a_huge_count_is_an_error(tmp_path):
+    header = (b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\n"
+              b"property float y\nproperty float z\nelement face 1\n"
+              b"property list uint int vertex_indices\nend_header\n")
+    body = struct.pack("<3f", 1, 2, 3) + struct.pack("<I", 4_000_000_000) + bytes(12)
+    (tmp_path / "huge.ply").write_bytes(header + body)
+    with pytest.raises(CaptureError, match="huge.ply: PLY list face.vertex_indices claims "
+                                           "4000000000 entries"):
+        read_points(tmp_path / "huge.ply")
+    (tmp_path / "junk.ply").write_bytes(header.replace(b"element face 1\n", b"").replace(
+        b"property list uint int vertex_indices\n", b"") + body)
+    with pytest.raises(CaptureError, match="junk.ply: 16 bytes after the PLY data's last element"):
+        read_points(tmp_path / "junk.ply")
+
+
+def test_a_ply_parses_the_same_way_every_time(tmp_path):
+    path = tmp_path / "ok.ply"
+    path.write_bytes(ascii_ply("1 2 3\n4 5 6\n7 8 9\n", 3,
+                               "element face 1\nproperty list uchar int vertex_indices\n")
+                     + b"3 0 1 2\n")
+    for _ in range(3):
+        assert read_points(path).tolist() == [[1, 2, 3], [4, 5, 6], [7, 8, 9]]
+
+
+# -- logs and folders ------------------------------------------------------------------------
+
+def test_hokuyo_log_with_inf_ticks_or_overflowing_odometry(tmp_path):
+    line = ["1000", "0", "0", "0"] + ["0"] * 20 + ["1500"] * 682
+    rows = [line, line[:2] + ["inf", "5"] + line[4:]]
+    (tmp_path / "inf.dat").write_text("\n".join(" ".join(r) for r in rows) + "\n")
+    with pytest.raises(CaptureError, match=r"inf.dat:2: field 2 is 'inf', not a finite number"):
+        HokuyoLog(tmp_path / "inf.dat")
+    rows = [line[:2] + ["-1e308", "0"] + line[4:], line[:2] + ["1e308", "0"] + line[4:]]
+    (tmp_path / "far.dat").write_text("\n".join(" ".join(r) for r in rows) + "\n")
+    with pytest.raises(CaptureError, match=r"far.dat: the wheel odometry of scan 2 is not finite"):
+        HokuyoLog(tmp_path / "far.dat")
+
+
+def test_carmen_lines_with_bad_counts_or_values(tmp_path):
+    good = "FLASER 3 1.0 1.0 1.0 0 0 0 0 0 0 12.5 host 12.5"
+    cases = {
+        "ROBOTLASER1 0 -1.5 3.1 0.01 8 0.1 0 -5 1 2 3": "-5 readings announced",
+        "ROBOTLASER1 0 -1.5 3.1 0.01 8 0.1 0 2 1.0 1.0 999 0 0 0": "999 remission values",
+        "FLASER 3 1.0 1.0 1.0 0 0 inf 0 0 0 12.5 host 12.5": "finite",
+        "FLASER 3 1.0 1.0 1.0 0 0 0 0 0 0 nan host 12.5": "timestamp 'nan' is not finite",
+    }
+    for i, (line, match) in enumerate(cases.items()):
+        path = tmp_path / f"c{i}.log"
+        path.write_text(good + "\n" + line + "\n")
+        with pytest.raises(CaptureError, match=f"c{i}.log:2: bad .* line .*{match}"):
+            CarmenLog(path)
+
+
+def tum_folder(tmp_path, image: Image.Image):
+    folder = tmp_path / "tum"
+    (folder / "depth").mkdir(parents=True)
+    image.save(folder / "depth" / "1.png")
+    (folder / "depth.txt").write_text("1.0 depth/1.png\n")
+    (folder / "groundtruth.txt").write_text("1.0 0 0 0 0 0 0 1\n")
+    return folder
+
+
+def test_tum_png_of_the_wrong_size_or_a_decompression_bomb(tmp_path, monkeypatch):
+    folder = tum_folder(tmp_path, Image.new("I;16", (64, 48)))
+    with pytest.raises(CaptureError, match=r"1.png: the depth image is 64x48, the camera "
+                                           r"'tum_freiburg1' 640x480"):
+        list(TumRgbd(folder))
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)  # a 640x480 PNG is then a "bomb"
+    folder = tum_folder(tmp_path / "b", Image.new("I;16", (640, 480)))
+    with pytest.raises(CaptureError, match=r"1.png: cannot read depth image \(Image size"):
+        list(TumRgbd(folder, camera=TUM_FREIBURG1))
+
+
+def test_tum_lists_with_inf_or_bad_quaternions(tmp_path):
+    folder = tum_folder(tmp_path, Image.new("I;16", (640, 480)))
+    (folder / "groundtruth.txt").write_text("1.0 0 0 inf 0 0 0 1\n")
+    with pytest.raises(CaptureError, match=r"groundtruth.txt: row 1: field 4 is 'inf'"):
+        TumRgbd(folder)
+    (folder / "groundtruth.txt").write_text("1.0 0 0 0 0 0 0 0\n")
+    with pytest.raises(CaptureError, match=r"groundtruth.txt: pose 1: quaternion .* no direction"):
+        TumRgbd(folder)
+    (folder / "groundtruth.txt").write_text("1.0 0 0 0 1e200 1e200 0 0\n")
+    assert len(TumRgbd(folder)) == 1  # huge but finite: normalised without overflow
+
+
+# -- writes and the CLI -------------------------------------------------------------------
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EROFS, errno.EACCES])
+def test_failed_writes_name_the_target(tmp_path, code):
+    def fail(tmp):
+        raise OSError(code, os_strerror(code))
+
+    with pytest.raises(OutputError, match=f"m.bt: cannot write \\({os_strerror(code)}\\)") as e:
+        write_atomic(tmp_path / "m.bt", fail)
+    assert e.value.errno == code and list(tmp_path.iterdir()) == []
+
+
+def os_strerror(code):
+    import os
+    return os.strerror(code)
+
+
+def cli(capsys, *args):
+    from octofuse.cli import main
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EROFS])
+def test_cli_disk_full_or_read_only_is_one_line(tmp_path, capsys, monkeypatch, code):
+    import octofuse.io.files as files
+
+    def no_space(fd):
+        raise OSError(code, os_strerror(code))
+
+    monkeypatch.setattr(files.os, "fsync", no_space)
+    m = OccupancyMap(0.1)
+    m.insert_point_cloud([[1.0, 0, 0]], (0, 0, 0))
+    (tmp_path / "m.bt").write_bytes(m.to_bytes("bt"))
+    for args in (["convert", EXAMPLES / "urg_scan.npz", "-o", tmp_path / "o.bt"],
+                 ["export", tmp_path / "m.bt", "-o", tmp_path / "o.ply"]):
+        status, _, err = cli(capsys, *args)
+        assert status == 2 and err.count("\n") == 1, err
+        assert err.startswith("octofuse: error: ") and os_strerror(code) in err
+
+
+def test_cli_bad_numbers_and_huge_outputs_are_one_line(tmp_path, capsys):
+    tiny = tmp_path / "tiny.bt"
+    tiny.write_bytes(ROOT_WITH_8_FREE_LEAVES)
+    cases = [
+        (["convert", EXAMPLES / "urg_scan.npz", "-o", tmp_path / "a.bt", "--threads", "100000"], 0),
+        (["convert", EXAMPLES / "urg_scan.npz", "-o", tmp_path / "b.bt", "--threads",
+          "2147483648"], 0),
+        (["export", tiny, "-o", tmp_path / "t.ply", "--free", "--expand"], "--max-voxels"),
+        (["project", tiny, "-o", tmp_path / "t.yaml", "--z-min", "0", "--z-max", "1"],
+         "more than the limit"),
+        (["project", tiny, "-o", tmp_path / "t.yaml", "--z-min", "0", "--z-max", "inf"],
+         "z_max must be finite"),
+        (["info", "/dev/zero"], "/dev/zero: is not a regular file"),
+        (["info", tmp_path / "missing.bt"], "missing.bt: no such map file"),
+        (["evaluate", tiny, "--scene", "kinect_laser_room", "--pose", "nan", "0", "0", "0"],
+         "--pose must be 4 finite numbers"),
+        (["evaluate", tiny, "--scene", "kinect_laser_room", "--bin-deg", "1e-9"],
+         "--bin-deg 1e-09 gives 3.6e\\+11 bins"),
+    ]
+    import re
+    for args, expected in cases:
+        status, out, err = cli(capsys, *args)
+        if expected == 0:
+            assert (status, err) == (0, ""), (args, err)
+        else:
+            assert status == 2 and err.count("\n") == 1 and re.search(expected, err), (args, err)
