@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import math
 import os
 import stat
 from pathlib import Path
@@ -247,7 +248,11 @@ class OccupancyMap:
         if angles is None:
             if angle_min is None or angle_increment is None:
                 raise ValueError("give angle_min and angle_increment, angles, or scanner=")
-            angles = float(angle_min) + np.arange(r.shape[0]) * float(angle_increment)
+            if not (math.isfinite(float(angle_min)) and math.isfinite(float(angle_increment))):
+                raise ValueError(f"angle_min and angle_increment must be finite, got "
+                                 f"{angle_min}, {angle_increment}")
+            with np.errstate(all="ignore"):  # overflowing angles are refused below
+                angles = float(angle_min) + np.arange(r.shape[0]) * float(angle_increment)
         a = np.asarray(angles, dtype=np.float64)
         if a.shape != r.shape:
             raise ValueError(f"angles has shape {a.shape}, but ranges has {r.shape}")
@@ -268,15 +273,13 @@ class OccupancyMap:
         """Adds log-odds to the finest voxel holding each point (clamped), like OctoMap's
         ``updateNode``; returns how many points were inside the key range."""
         pts = as_points(points)
-        lo = np.broadcast_to(np.asarray(log_odds, dtype=np.float32), (pts.shape[0],))
-        return self._map.update_voxels(pts, np.ascontiguousarray(lo), False)
+        return self._map.update_voxels(pts, _log_odds(log_odds, pts.shape[0]), False)
 
     def set_voxels(self, points, log_odds) -> int:
         """Sets the log-odds of the finest voxel holding each point (clamped), like
         OctoMap's ``setNodeValue``; returns how many points were inside the key range."""
         pts = as_points(points)
-        lo = np.broadcast_to(np.asarray(log_odds, dtype=np.float32), (pts.shape[0],))
-        return self._map.update_voxels(pts, np.ascontiguousarray(lo), True)
+        return self._map.update_voxels(pts, _log_odds(log_odds, pts.shape[0]), True)
 
     def clear(self) -> None:
         """Removes every node."""
@@ -438,6 +441,15 @@ def _check_threads(threads: int) -> int:
     if not whole or threads < 0:
         raise ValueError(f"threads must be an integer >= 0 (0: all cores), got {threads}")
     return min(int(threads), MAX_THREADS)
+
+
+def _log_odds(log_odds, n: int) -> np.ndarray:
+    """float32 log-odds, one per point: finite values beyond float32's range are clipped
+    (the map clamps them anyway), non-finite ones stay so (their points are skipped)."""
+    lo = np.asarray(log_odds, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        lo = np.where(np.isfinite(lo), np.clip(lo, -1e38, 1e38), lo).astype(np.float32)
+    return np.ascontiguousarray(np.broadcast_to(lo, (n,)))
 
 
 def _max_count(value) -> float:

@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Long fuzz runs of the targets in tests/fuzz/ (the test suite runs them with 60 examples).
+#
+#   scripts/fuzz.sh [-n EXAMPLES] [-c CORPUS] [-t SECONDS] [-m MEMORY_MB] [TARGET...]
+#
+# TARGETs: from_bytes load npz ply hokuyo carmen tum numbers (default: all). Each runs in its
+# own process with EXAMPLES random (not derandomised) examples (default 100000), under a
+# memory limit (default 4096 MB: an unbounded allocation fails instead of swapping) and a
+# time limit (default 10800 s: a hang ends the run). Per target CORPUS (default
+# fuzz-corpus/) gets TARGET.log; an example that raises anything but the documented errors
+# is kept in CORPUS/failures/ (input and traceback; hypothesis prints the shrunk example in
+# the log); when the process dies (a crash, exit >= 128) or hangs, the input it was running
+# is copied to CORPUS/crashes/. The exit code is non-zero if any target failed.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+
+examples=100000 corpus=fuzz-corpus seconds=10800 memory_mb=4096
+while getopts "n:c:t:m:" opt; do
+  case $opt in
+    n) examples=$OPTARG ;; c) corpus=$OPTARG ;; t) seconds=$OPTARG ;; m) memory_mb=$OPTARG ;;
+    *) sed -n '2,13p' "$0"; exit 2 ;;
+  esac
+done
+shift $((OPTIND - 1))
+targets=("$@")
+[ ${#targets[@]} -eq 0 ] && targets=(from_bytes load npz ply hokuyo carmen tum numbers)
+python=${PYTHON:-python3}
+declare -A tests=(
+  [from_bytes]=tests/fuzz/test_fuzz_maps.py::test_from_bytes
+  [load]=tests/fuzz/test_fuzz_maps.py::test_load
+  [npz]=tests/fuzz/test_fuzz_captures.py::test_npz
+  [ply]=tests/fuzz/test_fuzz_captures.py::test_ply
+  [hokuyo]=tests/fuzz/test_fuzz_captures.py::test_hokuyo
+  [carmen]=tests/fuzz/test_fuzz_captures.py::test_carmen
+  [tum]=tests/fuzz/test_fuzz_captures.py::test_tum
+  [numbers]=tests/fuzz/test_fuzz_numbers.py::test_numeric_entry_points
+)
+mkdir -p "$corpus/crashes"
+corpus=$(cd "$corpus" && pwd)
+status=0
+for target in "${targets[@]}"; do
+  test=${tests[$target]:-}
+  if [ -z "$test" ]; then echo "unknown target $target (known: ${!tests[*]})"; exit 2; fi
+  start=$(date +%s)
+  (
+    ulimit -v $((memory_mb * 1024))
+    OCTOFUSE_FUZZ_EXAMPLES=$examples OCTOFUSE_FUZZ_CORPUS=$corpus \
+      exec timeout --signal=KILL "$seconds" "$python" -m pytest -q -p no:cacheprovider \
+      -W ignore::DeprecationWarning "$test"
+  ) >"$corpus/$target.log" 2>&1
+  rc=$?
+  took=$(( $(date +%s) - start ))
+  if [ $rc -eq 0 ]; then
+    result="ok"
+  elif [ $rc -ge 124 ]; then  # killed by a signal, or by timeout (124, 137)
+    last="$corpus/last-$target.bin"
+    keep="$corpus/crashes/$target-$(sha1sum "$last" 2>/dev/null | cut -c1-12).bin"
+    [ -f "$last" ] && cp "$last" "$keep"
+    result="CRASH or HANG (exit $rc), input kept in $keep"
+    status=1
+  else
+    result="FAILED (exit $rc): see $corpus/$target.log and $corpus/failures/"
+    status=1
+  fi
+  echo "$target: $examples examples, $took s: $result"
+done
+exit $status
