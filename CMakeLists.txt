@@ -26,4 +26,17 @@ target_compile_options(octofuse_core PRIVATE -ffp-contract=off -Wall -Wextra)
 
 pybind11_add_module(_core MODULE cpp/bindings.cpp)
 target_link_libraries(_core PRIVATE octofuse_core)
+
+# AddressSanitizer + UndefinedBehaviorSanitizer for the core and the binding (OctoMap's
+# insertion templates are compiled into them; liboctomap.so itself is not instrumented).
+# scripts/sanitize.sh builds this into its own venv and runs the tests with libasan preloaded.
+option(OCTOFUSE_SANITIZE "Build the core with AddressSanitizer and UBSan" OFF)
+if(OCTOFUSE_SANITIZE)
+  set(OCTOFUSE_SANITIZE_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=undefined
+      -fno-omit-frame-pointer -g)
+  foreach(target octofuse_core _core)
+    target_compile_options(${target} PRIVATE ${OCTOFUSE_SANITIZE_FLAGS})
+    target_link_options(${target} PRIVATE -fsanitize=address,undefined)
+  endforeach()
+endif()
 install(TARGETS _core LIBRARY DESTINATION octofuse)

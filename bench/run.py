@@ -78,8 +78,8 @@ def octofuse_depth_run(depth_frames, resolution, camera, method, threads=0):
 
 
 def agreement(a, b):
-    ca, _, _ = a.leaves("all", expand=True)
-    cb, _, _ = b.leaves("all", expand=True)
+    ca, _, _ = a.leaves("all", expand=True, max_voxels=10**9)
+    cb, _, _ = b.leaves("all", expand=True, max_voxels=10**9)
     pts = np.unique(np.vstack([ca, cb]).round(6), axis=0)
     return float((a.classify(pts) == b.classify(pts)).mean())
 
