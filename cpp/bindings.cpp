@@ -80,6 +80,7 @@ template <typename T>
 InsertStats insertDepth(OccupancyMap& self, const py::array& depth, double scale, double fx,
                      double fy, double cx, double cy, const octofuse::Pose& pose, double min_range,
                      double max_range, std::size_t stride, bool discretize, bool projective,
+                     bool ray_range,
                      octofuse::UpdateModel update) {
   auto a = CArray<T>::ensure(depth);
   if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
@@ -90,9 +91,10 @@ InsertStats insertDepth(OccupancyMap& self, const py::array& depth, double scale
   {
     py::gil_scoped_release release;
     stats = projective ? self.insertDepthImageProjective(data, h, w, scale, fx, fy, cx, cy, pose,
-                                                         min_range, max_range, stride, update)
+                                                         min_range, max_range, stride, ray_range,
+                                                         update)
                        : self.insertDepthImage(data, h, w, scale, fx, fy, cx, cy, pose, min_range,
-                                               max_range, stride, discretize, update);
+                                               max_range, stride, discretize, ray_range, update);
   }
   return stats;
 }
@@ -271,24 +273,25 @@ PYBIND11_MODULE(_core, m) {
           "insert_depth_image",
           [](OccupancyMap& self, const py::array& depth, double scale, double fx, double fy,
              double cx, double cy, const py::array& pose, double min_range, double max_range,
-             std::size_t stride, bool discretize, bool projective, std::optional<double> hit,
-             std::optional<double> miss) {
+             std::size_t stride, bool discretize, bool projective, bool ray_range,
+             std::optional<double> hit, std::optional<double> miss) {
             auto p = toPose(pose);
             auto update = toUpdate(hit, miss);
             if (depth.dtype().is(py::dtype::of<std::uint16_t>()))
               return insertDepth<std::uint16_t>(self, depth, scale, fx, fy, cx, cy, p, min_range,
                                                 max_range, stride, discretize, projective,
-                                                update);
+                                                ray_range, update);
             if (depth.dtype().is(py::dtype::of<float>()))
               return insertDepth<float>(self, depth, scale, fx, fy, cx, cy, p, min_range,
-                                        max_range, stride, discretize, projective, update);
+                                        max_range, stride, discretize, projective, ray_range,
+                                        update);
             return insertDepth<double>(self, depth, scale, fx, fy, cx, cy, p, min_range, max_range,
-                                       stride, discretize, projective, update);
+                                       stride, discretize, projective, ray_range, update);
           },
           py::arg("depth"), py::arg("depth_scale"), py::arg("fx"), py::arg("fy"), py::arg("cx"),
           py::arg("cy"), py::arg("pose"), py::arg("min_range"), py::arg("max_range"),
-          py::arg("stride"), py::arg("discretize"), py::arg("projective"), py::arg("prob_hit"),
-          py::arg("prob_miss"))
+          py::arg("stride"), py::arg("discretize"), py::arg("projective"), py::arg("ray_range"),
+          py::arg("prob_hit"), py::arg("prob_miss"))
       .def(
           "insert_scan",
           [](OccupancyMap& self, const py::array& ranges, const CArray<double>& angles,

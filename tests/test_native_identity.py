@@ -45,3 +45,31 @@ def test_per_call_sensor_model_matches_native(native_reference):
     assert m.to_bytes("ot") == ot
     # the override lasts one call only: the map's own model is unchanged
     assert m.prob_hit == 0.7
+
+
+@pytest.mark.parametrize("discretize", [False, True])
+def test_depth_image_in_ray_range_mode_matches_native_insert_point_cloud(native_reference,
+                                                                         discretize):
+    # OctoMap users reproduce depth images as clouds cut at a Euclidean maxrange
+    rng = np.random.default_rng(11)
+    h, w, fx, fy, cx, cy = 48, 64, 40.0, 40.0, 31.5, 23.5
+    depth = rng.uniform(0.7, 3.2, size=(h, w))
+    depth[rng.random(depth.shape) < 0.1] = 0.0
+    pose = np.array([[0, 0, 1, 0.31], [-1, 0, 0, -0.12], [0, -1, 0, 1.04], [0, 0, 0, 1.0]])
+    v, u = np.nonzero(depth > 0)
+    z = depth[v, u]
+    x, y = (u - cx) * z / fx, (v - cy) * z / fy
+    r, t = pose[:3, :3], pose[:3, 3]
+    cloud = np.stack([r[i, 0] * x + r[i, 1] * y + r[i, 2] * z + t[i] for i in range(3)], -1)
+    bt, ot = native_reference([(cloud.astype(np.float32), t)], 0.05, max_range=2.5,
+                              discretize=discretize)
+    args = dict(fx=fx, fy=fy, cx=cx, cy=cy, pose=pose, min_range=0.1, max_range=2.5,
+                discretize=discretize)
+    m = OccupancyMap(0.05)
+    res = m.insert_depth_image(depth, range_mode="ray", **args)
+    assert m.to_bytes("ot") == ot and m.to_bytes("bt") == bt
+    assert res.no_information == int((depth == 0).sum())
+    # the depth convention cuts fewer rays (a ray is longer than its depth): another tree
+    d = OccupancyMap(0.05)
+    d.insert_depth_image(depth, range_mode="depth", **args)
+    assert d.to_bytes("ot") != ot

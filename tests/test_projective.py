@@ -86,3 +86,20 @@ def test_real_tum_frames_agree_with_exact():
         f.insert_into(a)
         f.insert_into(b, method="projective")
     assert agreement(a, b) >= 0.98  # 0.996 on all 37 frames (bench/run.py)
+
+
+def test_ray_range_mode_agrees_with_exact(room_frames):
+    _, frames = room_frames
+    maps = {}
+    for method in ("exact", "projective"):
+        m = OccupancyMap(0.05)
+        for f in frames[:3]:
+            f.insert_into(m, method=method, range_mode="ray", max_range=2.5)
+        maps[method] = m
+    # 0.979 measured: voxels at the max-range cut inside the room are the hard ones, as in
+    # depth mode at the same cut (0.979)
+    assert agreement(maps["exact"], maps["projective"]) >= 0.975
+    depth_mode = OccupancyMap(0.05)
+    for f in frames[:3]:
+        f.insert_into(depth_mode, range_mode="depth", max_range=2.5)
+    assert agreement(maps["exact"], depth_mode) < 0.8  # 0.78: the conventions differ

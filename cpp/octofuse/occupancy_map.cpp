@@ -269,6 +269,26 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   for (const OcTreeKey& key : occupied) tree_->updateNode(key, hit_log, false);
 }
 
+// insertPointCloud's maxrange rule (a ray longer than max_range, Euclidean, is cut there and
+// only clears), then drops rays too long to trace and counts hits and free rays.
+void OccupancyMap::cutAtMaxRange(const point3d& origin, double max_range, std::vector<Ray>& rays,
+                                 InsertStats& stats) const {
+  std::size_t kept = 0;
+  for (Ray ray : rays) {
+    if (max_range > 0.0 && (ray.end - origin).norm() > max_range) {
+      ray.end = origin + (ray.end - origin).normalized() * static_cast<float>(max_range);
+      ray.hit = false;
+    }
+    if (!rayFits(origin, ray.end)) {
+      ++stats.dropped;
+      continue;
+    }
+    ++(ray.hit ? stats.hits : stats.free_rays);
+    rays[kept++] = ray;
+  }
+  rays.resize(kept);
+}
+
 template <typename T>
 InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const double origin_in[3],
                                            double max_range, bool discretize, UpdateModel update) {
@@ -334,21 +354,7 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
       }
   }
 
-  std::size_t kept = 0;
-  for (Ray ray : rays) {
-    if (max_range > 0.0 && (ray.end - origin).norm() > max_range) {
-      ray.end = origin + (ray.end - origin).normalized() * static_cast<float>(max_range);
-      ray.hit = false;
-    }
-    if (!rayFits(origin, ray.end)) {
-      ++stats.dropped;
-      continue;
-    }
-    ++(ray.hit ? stats.hits : stats.free_rays);
-    rays[kept++] = ray;
-  }
-  rays.resize(kept);
-
+  cutAtMaxRange(origin, max_range, rays, stats);
   integrate(origin, rays, update, stats);
   return stats;
 }
@@ -358,7 +364,7 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
                                            double depth_scale, double fx, double fy, double cx,
                                            double cy, const Pose& pose_in, double min_range,
                                            double max_range, std::size_t stride, bool discretize,
-                                           UpdateModel update) {
+                                           bool ray_range, UpdateModel update) {
   validateCamera(depth_scale, fx, fy, cx, cy, stride);
   validateRanges(min_range, max_range);
   const Pose pose = rigidPose(pose_in);
@@ -373,7 +379,28 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
     const T* row = depth + v * width;
     for (std::size_t u = 0; u < width; u += stride) {
       double z = static_cast<double>(row[u]) / depth_scale;
-      if (!(z > 0.0) || z < min_range) {  // 0, NaN, negative, too close: no information
+      if (!(z > 0.0)) {  // 0, NaN, negative: no information
+        ++stats.no_information;
+        continue;
+      }
+      if (ray_range) {
+        // OctoMap's convention: the ranges are Euclidean, and max_range is applied to the
+        // back-projected cloud exactly as insertPointCloud applies its maxrange
+        const double x = (static_cast<double>(u) - cx) * z / fx;
+        const double y = (static_cast<double>(v) - cy) * z / fy;
+        if (std::sqrt(x * x + y * y + z * z) < min_range) {
+          ++stats.no_information;
+          continue;
+        }
+        const point3d end = transform(pose, x, y, z);
+        if (!finite(end) || !inKeyRange(end)) {
+          ++stats.dropped;
+          continue;
+        }
+        rays.push_back(Ray{end, true});
+        continue;
+      }
+      if (z < min_range) {  // too close: no information
         ++stats.no_information;
         continue;
       }
@@ -390,16 +417,8 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
     }
   }
   if (discretize) discretizeRays(rays);
-  std::size_t kept = 0;
-  for (const Ray& ray : rays) {
-    if (!rayFits(origin, ray.end)) {
-      ++stats.dropped;
-      continue;
-    }
-    ++(ray.hit ? stats.hits : stats.free_rays);
-    rays[kept++] = ray;
-  }
-  rays.resize(kept);
+  // depth mode has cut its rays at depth max_range already: no Euclidean cut
+  cutAtMaxRange(origin, ray_range ? max_range : -1.0, rays, stats);
   integrate(origin, rays, update, stats);
   return stats;
 }
@@ -616,17 +635,13 @@ OCTOFUSE_INSTANTIATE(float)
 OCTOFUSE_INSTANTIATE(double)
 #undef OCTOFUSE_INSTANTIATE
 
-template InsertStats OccupancyMap::insertDepthImage<float>(const float*, std::size_t, std::size_t,
-                                                           double, double, double, double, double,
-                                                           const Pose&, double, double,
-                                                           std::size_t, bool, UpdateModel);
-template InsertStats OccupancyMap::insertDepthImage<double>(const double*, std::size_t,
-                                                            std::size_t, double, double, double,
-                                                            double, double, const Pose&, double,
-                                                            double, std::size_t, bool,
-                                                            UpdateModel);
-template InsertStats OccupancyMap::insertDepthImage<std::uint16_t>(
-    const std::uint16_t*, std::size_t, std::size_t, double, double, double, double, double,
-    const Pose&, double, double, std::size_t, bool, UpdateModel);
+#define OCTOFUSE_INSTANTIATE_DEPTH(T)                                                          \
+  template InsertStats OccupancyMap::insertDepthImage<T>(                                      \
+      const T*, std::size_t, std::size_t, double, double, double, double, double, const Pose&, \
+      double, double, std::size_t, bool, bool, UpdateModel);
+OCTOFUSE_INSTANTIATE_DEPTH(float)
+OCTOFUSE_INSTANTIATE_DEPTH(double)
+OCTOFUSE_INSTANTIATE_DEPTH(std::uint16_t)
+#undef OCTOFUSE_INSTANTIATE_DEPTH
 
 }  // namespace octofuse

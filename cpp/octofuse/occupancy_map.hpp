@@ -103,13 +103,16 @@ class OccupancyMap {
                                double max_range, bool discretize, UpdateModel update);
 
   /// A depth image (h x w, row-major) in the optical frame (z forward, x right, y down);
-  /// depth = value / depth_scale metres. 0, NaN and depth < min_range give no
-  /// information; depth > max_range clears the pixel's ray up to depth max_range.
+  /// depth = value / depth_scale metres. 0, NaN and a range < min_range give no
+  /// information; a range > max_range clears the pixel's ray up to max_range. The ranges
+  /// are depths (z) or, with ray_range, Euclidean along the ray (insertPointCloud's maxrange
+  /// on the back-projected cloud, byte for byte).
   template <typename T>
   InsertStats insertDepthImage(const T* depth, std::size_t height, std::size_t width,
                                double depth_scale, double fx, double fy, double cx, double cy,
                                const Pose& pose, double min_range, double max_range,
-                               std::size_t stride, bool discretize, UpdateModel update);
+                               std::size_t stride, bool discretize, bool ray_range,
+                               UpdateModel update);
 
   /// The fast depth-image path: free space by projecting every voxel of the camera's
   /// frustum into the image (free when its centre lies in front of the measured depth, or of
@@ -120,7 +123,7 @@ class OccupancyMap {
   InsertStats insertDepthImageProjective(const T* depth, std::size_t height, std::size_t width,
                                          double depth_scale, double fx, double fy, double cx,
                                          double cy, const Pose& pose, double min_range,
-                                         double max_range, std::size_t stride,
+                                         double max_range, std::size_t stride, bool ray_range,
                                          UpdateModel update);
 
   /// A 2D laser scan in the laser frame (x forward, y left, beams in the x-y plane).
@@ -163,6 +166,8 @@ class OccupancyMap {
   bool inKeyRange(const octomap::point3d& p) const;
   bool rayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
   void discretizeRays(std::vector<Ray>& rays) const;
+  void cutAtMaxRange(const octomap::point3d& origin, double max_range, std::vector<Ray>& rays,
+                     InsertStats& stats) const;
   template <typename Visit>
   void forEachNode(const double* xyz, std::size_t n, Visit visit) const;
   /// Traces the rays, updates their voxels; fills stats.free_voxels/occupied_voxels.

@@ -38,7 +38,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
                                                      double fx, double fy, double cx, double cy,
                                                      const Pose& pose_in, double min_range,
                                                      double max_range, std::size_t stride,
-                                                     UpdateModel update) {
+                                                     bool ray_range, UpdateModel update) {
   validateCamera(depth_scale, fx, fy, cx, cy, stride);
   validateRanges(min_range, max_range);
   const Pose pose = rigidPose(pose_in);
@@ -62,18 +62,21 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   for (std::size_t v = 0; v < h; ++v) {
     for (std::size_t u = 0; u < w; ++u) {
       double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
-      if (!(z > 0.0) || z < min_range) {
+      const double x = (static_cast<double>(u * stride) - cx) * z / fx;
+      const double y = (static_cast<double>(v * stride) - cy) * z / fy;
+      // the measured range in the chosen convention, and the depth at which the pixel's ray
+      // reaches max_range
+      const double range = ray_range ? std::sqrt(x * x + y * y + z * z) : z;
+      if (!(z > 0.0) || range < min_range) {
         ++stats.no_information;
         continue;
       }
-      if (z > max_range) {
-        image[v * w + u] = static_cast<float>(max_range);
+      if (range > max_range) {
+        image[v * w + u] = static_cast<float>(z * max_range / range);
         ++stats.free_rays;
         continue;
       }
       image[v * w + u] = static_cast<float>(z);
-      const double x = (static_cast<double>(u * stride) - cx) * z / fx;
-      const double y = (static_cast<double>(v * stride) - cy) * z / fy;
       const point3d end(static_cast<float>(R[0] * x + R[1] * y + R[2] * z + t[0]),
                         static_cast<float>(R[3] * x + R[4] * y + R[5] * z + t[1]),
                         static_cast<float>(R[6] * x + R[7] * y + R[8] * z + t[2]));
@@ -196,7 +199,8 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
           const double wz = (kz - kKeyOffset + 0.5) * res - t[2];
           // camera coordinates: R^T (c - t)
           const double z = R[2] * wx + R[5] * wy + R[8] * wz;
-          if (z <= 0.0 || z >= max_range) continue;
+          if (z <= 0.0 || (ray_range ? std::sqrt(wx * wx + wy * wy + wz * wz) : z) >= max_range)
+            continue;
           const double x = R[0] * wx + R[3] * wy + R[6] * wz;
           const double y = R[1] * wx + R[4] * wy + R[7] * wz;
           const double u = sfx * x / z + scx, v = sfy * y / z + scy;
@@ -235,14 +239,13 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   return stats;
 }
 
-template InsertStats OccupancyMap::insertDepthImageProjective<float>(
-    const float*, std::size_t, std::size_t, double, double, double, double, double, const Pose&,
-    double, double, std::size_t, UpdateModel);
-template InsertStats OccupancyMap::insertDepthImageProjective<double>(
-    const double*, std::size_t, std::size_t, double, double, double, double, double, const Pose&,
-    double, double, std::size_t, UpdateModel);
-template InsertStats OccupancyMap::insertDepthImageProjective<std::uint16_t>(
-    const std::uint16_t*, std::size_t, std::size_t, double, double, double, double, double,
-    const Pose&, double, double, std::size_t, UpdateModel);
+#define OCTOFUSE_INSTANTIATE_PROJECTIVE(T)                                                     \
+  template InsertStats OccupancyMap::insertDepthImageProjective<T>(                            \
+      const T*, std::size_t, std::size_t, double, double, double, double, double, const Pose&, \
+      double, double, std::size_t, bool, UpdateModel);
+OCTOFUSE_INSTANTIATE_PROJECTIVE(float)
+OCTOFUSE_INSTANTIATE_PROJECTIVE(double)
+OCTOFUSE_INSTANTIATE_PROJECTIVE(std::uint16_t)
+#undef OCTOFUSE_INSTANTIATE_PROJECTIVE
 
 }  // namespace octofuse

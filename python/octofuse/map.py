@@ -16,6 +16,9 @@ from octofuse.sensors import DepthCamera, LaserScanner
 
 FORMATS = ("bt", "ot")
 DEPTH_METHODS = ("exact", "projective")
+#: How a depth camera's min/max range is measured: the depth z (the default) or the
+#: Euclidean length of the pixel's ray (OctoMap's insertPointCloud convention).
+RANGE_MODES = ("depth", "ray")
 
 
 class MapFileError(ValueError):
@@ -141,7 +144,7 @@ class OccupancyMap:
                            min_range: Optional[float] = None, max_range: Optional[float] = None,
                            depth_scale: Optional[float] = None, stride: int = 1,
                            discretize: bool = False, method: str = "exact",
-                           prob_hit: Optional[float] = None,
+                           range_mode: str = "depth", prob_hit: Optional[float] = None,
                            prob_miss: Optional[float] = None) -> InsertResult:
         """Inserts one depth image (H, W) as one update.
 
@@ -158,6 +161,12 @@ class OccupancyMap:
         camera's frustum is projected into the image and is free when its centre lies in
         front of the measured depth (``discretize`` does not apply); occupied voxels are the
         same end-point voxels. Same log-odds rule, clamping and one update per voxel.
+
+        ``range_mode`` says what ``min_range``/``max_range`` measure: ``"depth"`` (default) the
+        pixel's depth z, as depth cameras specify their range; ``"ray"`` the Euclidean length
+        of the pixel's ray, as OctoMap's ``insertPointCloud(cloud, origin, maxrange)`` cuts
+        rays — with it the exact path gives native OctoMap's tree of the back-projected cloud,
+        byte for byte. The two differ at the image's edges, where rays are longest.
         """
         d = np.asarray(depth)
         if d.ndim != 2:
@@ -195,11 +204,13 @@ class OccupancyMap:
             raise ValueError(f"stride must be an integer >= 1, got {stride}")
         if method not in DEPTH_METHODS:
             raise ValueError(f"method must be one of {DEPTH_METHODS}, got {method!r}")
+        if range_mode not in RANGE_MODES:
+            raise ValueError(f"range_mode must be one of {RANGE_MODES}, got {range_mode!r}")
         hit, miss = _optional_model(prob_hit, prob_miss)
         return self._map.insert_depth_image(
             d, float(depth_scale), float(fx), float(fy), float(cx), float(cy), as_pose(pose),
             float(min_range), float(max_range), int(stride), bool(discretize),
-            method == "projective", hit, miss)
+            method == "projective", range_mode == "ray", hit, miss)
 
     def insert_scan(self, ranges, angle_min: Optional[float] = None,
                     angle_increment: Optional[float] = None, *, pose,
