@@ -201,7 +201,7 @@ if HAVE_DATA:
     for s in log:
         s.insert_into(scans)
     scan_rate = len(log) / (time.perf_counter() - start)
-    grid = project(scans, -0.05, 0.05)
+    grid = project(scans, 0.05, 2.0)  # the scan plane is at the URG mount, 0.36 m
     written = grid.save(FIGURES / "urg_map.yaml")
     print(f"{len(log)} scans at {scan_rate:.0f} scans/s; 2D map {grid.state.shape}, "
           f"{(grid.state == 1).sum()} occupied cells")

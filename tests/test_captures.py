@@ -152,7 +152,9 @@ def test_hokuyo_log_scans_and_odometry():
     assert scans[0].ranges.shape == (682,)
     assert 0.5 < (log.ranges_mm == 0).mean() < 0.6  # the dataset's README: about 55%
     assert np.isnan(scans[0].ranges).sum() == (log.ranges_mm[0] == 0).sum()
-    np.testing.assert_allclose(scans[0].pose, np.eye(4))
+    expected = np.eye(4)
+    expected[2, 3] = 0.36  # the URG preset's mount: the scan plane 0.36 m up
+    np.testing.assert_allclose(scans[0].pose, expected)
     travelled = np.linalg.norm(np.diff(log.poses[:, :2, 3], axis=0), axis=1).sum()
     assert 30.0 < travelled < 60.0  # the robot drives a ~45 m loop
     m = OccupancyMap(0.05)
@@ -168,7 +170,7 @@ def test_carmen_robotlaser_line(tmp_path):
     (tmp_path / "a.log").write_text("PARAM x y\n" + line)
     (s,) = list(CarmenLog(tmp_path / "a.log"))
     assert s.scanner.beams == 5 and s.scanner.angle_min == -1.0 and s.timestamp == 12.5
-    np.testing.assert_allclose(s.pose[:3, 3], [1, 2, 0])
+    np.testing.assert_allclose(s.pose[:3, 3], [1, 2, 0.3])  # SICK preset mount: 0.30 m
     (tmp_path / "b.log").write_text("FLASER 3 1 2\n")
     with pytest.raises(CaptureError, match="b.log:1"):
         CarmenLog(tmp_path / "b.log")

@@ -100,7 +100,7 @@ def test_user_errors_exit_2_with_one_line_and_no_output(tmp_path):
     out = tmp_path / "o.bt"
     assert "missing.npz" in error(tmp_path, "convert", tmp_path / "missing.npz", "-o", out)
     (tmp_path / "x.xyz").write_text("1 2 3\n")
-    assert "unknown input format" in error(tmp_path, "convert", tmp_path / "x.xyz", "-o", out)
+    assert "no dataloader recognises" in error(tmp_path, "convert", tmp_path / "x.xyz", "-o", out)
     cut = tmp_path / "cut.npz"
     data = (EXAMPLES / "kinect_frame.npz").read_bytes()
     cut.write_bytes(data[: len(data) // 2])

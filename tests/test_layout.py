@@ -10,7 +10,7 @@ LAYERS = [
     ("octofuse._core", "octofuse._validate", "octofuse.poses", "octofuse.io.files"),
     ("octofuse.sensors", "octofuse.map"),
     ("octofuse.captures", "octofuse.grid2d", "octofuse.io", "octofuse.config"),
-    ("octofuse.datasets",),
+    ("octofuse.datasets", "octofuse.pipeline"),
     ("octofuse.eval", "octofuse.distributed"),
     ("octofuse.cli", "octofuse"),
 ]

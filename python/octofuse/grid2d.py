@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
@@ -46,6 +46,8 @@ class Grid:
     state: np.ndarray
     resolution: float
     origin: tuple  # lower corner of cell 0 (x0, y0[, z0]), metres
+    #: what the grid's maker noticed (e.g. a projection band holding no known voxel)
+    warnings: list = field(default_factory=list)
 
     @classmethod
     def from_probability(cls, name: str, probability: np.ndarray, resolution: float,
@@ -166,4 +168,10 @@ def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[fl
         st, pr = _merge(s3, p3, min_free_fraction)
         state[start:start + len(st)] = st
         prob[start:start + len(pr)] = pr
-    return Grid(name, prob, state, cell, (ix0 * cell, iy0 * cell))
+    grid = Grid(name, prob, state, cell, (ix0 * cell, iy0 * cell))
+    b = m.bounds
+    if b is not None and not (state != UNKNOWN).any():
+        grid.warnings.append(
+            f"the band z {z_min:g}..{z_max:g} m holds no known voxel: the map's known space "
+            f"spans z {b[0][2]:g}..{b[1][2]:g} m (choose a band inside it)")
+    return grid

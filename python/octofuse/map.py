@@ -224,8 +224,9 @@ class OccupancyMap:
         counter-clockwise from +x in the laser frame (x forward, y left, z up); ``pose`` is
         the 4x4 world-from-laser transform. Geometry, ranges and the hit/miss model come
         from ``scanner`` unless given explicitly. NaN, 0, negative values and ranges below
-        ``min_range`` give no information; +inf and ranges >= ``max_range`` are beams
-        without return, which clear up to ``max_range`` and mark nothing.
+        ``min_range`` give no information; +inf, ranges >= ``max_range`` and the scanner's
+        ``no_return_codes`` (saturation values) are beams without return, which clear up to
+        ``max_range`` and mark nothing.
         """
         r = np.asarray(ranges)
         if r.ndim != 1:
@@ -234,6 +235,7 @@ class OccupancyMap:
             raise ValueError(f"ranges has dtype {r.dtype}, expected float metres "
                              "(convert integer millimetres first)")
         if scanner is not None:
+            r = scanner.no_return(r)
             if angles is None and angle_min is None:
                 angle_min, angle_increment = scanner.angle_min, scanner.angle_increment
             min_range = scanner.min_range if min_range is None else min_range

@@ -14,7 +14,7 @@ from typing import Mapping, Union
 import numpy as np
 
 from octofuse._validate import check_probability
-from octofuse.poses import as_pose, planar_pose
+from octofuse.poses import as_pose, euler_pose, planar_pose
 
 
 @dataclass(frozen=True)
@@ -102,8 +102,17 @@ class LaserScanner:
     noise_floor: float = 0.0
     prob_hit: float = 0.7
     prob_miss: float = 0.4
+    #: readings (metres) the scanner reports for "no return" (saturation codes): cleared up
+    #: to max_range, never marked; readings at or above max_range are no return too
+    no_return_codes: tuple = ()
+    #: x, y, z, roll, pitch, yaw (metres, radians) of the scanner on its robot: where logs
+    #: that carry only the robot's 2D pose put the scan plane
+    mount: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        if len(self.mount) != 6 or not all(math.isfinite(float(v)) for v in self.mount):
+            raise ValueError(f"{self.name}: mount must be 6 finite numbers (x y z roll pitch "
+                             f"yaw), got {self.mount}")
         if self.beams < 1:
             raise ValueError(f"{self.name}: beams must be >= 1")
         if not (math.isfinite(self.angle_increment) and self.angle_increment > 0):
@@ -124,6 +133,20 @@ class LaserScanner:
     def fov_deg(self) -> float:
         """Angle between the first and the last beam, degrees."""
         return math.degrees((self.beams - 1) * self.angle_increment)
+
+    @property
+    def mount_pose(self) -> np.ndarray:
+        """The 4x4 robot-from-scanner transform of ``mount``."""
+        return euler_pose(*(float(v) for v in self.mount))
+
+    def no_return(self, ranges: np.ndarray) -> np.ndarray:
+        """``ranges`` with the scanner's no-return codes replaced by +inf."""
+        r = np.asarray(ranges)
+        if not self.no_return_codes:
+            return r
+        codes = np.asarray(self.no_return_codes, dtype=float)
+        is_code = np.any(np.abs(r[..., None] - codes) < 5e-4, axis=-1)
+        return np.where(is_code, np.inf, r).astype(r.dtype, copy=False)
 
     def range_sigma(self, ranges: np.ndarray | float) -> np.ndarray | float:
         """Standard deviation of a range reading, metres."""
@@ -163,21 +186,33 @@ TUM_FREIBURG3 = DepthCamera("tum_freiburg3", 640, 480, 535.4, 539.2, 320.1, 247.
 # URG-04LX: 1024 steps per turn (0.352 deg), 682 beams centred on +x (240 deg).
 _URG_STEP = 2 * math.pi / 1024
 # Accuracy figures of the data sheets (URG: +-30 mm below 1 m, +-3% above) are read as 3 sigma.
+# Mounts: the height at which logs without one put the scan plane (the Kinect paper's rig for
+# the URG, a Pioneer-class robot's deck for the others); --laser-pose overrides it.
 URG_04LX = LaserScanner("urg_04lx", 682, -340.5 * _URG_STEP, _URG_STEP, min_range=0.06,
-                        max_range=4.0, noise_fraction=0.01, noise_floor=0.01)
+                        max_range=4.0, noise_fraction=0.01, noise_floor=0.01,
+                        mount=(0.0, 0.0, 0.36, 0.0, 0.0, 0.0))
 UTM_30LX = LaserScanner("utm_30lx", 1081, math.radians(-135.0), math.radians(0.25),
-                        min_range=0.1, max_range=30.0, noise_fraction=0.0, noise_floor=0.01)
+                        min_range=0.1, max_range=30.0, noise_fraction=0.0, noise_floor=0.01,
+                        mount=(0.0, 0.0, 0.30, 0.0, 0.0, 0.0))
+# SICK LMS 200 / 291, the scanners of most CARMEN logs: 181 beams over 180 deg (the 0.5 deg
+# modes give 361, which logs carry as their own geometry). They report "no return" as
+# saturation values: 8.191 m (8 m mode), 32.767 m (0x7FFF mm) and 81.91 m (80 m mode).
+_SICK_CODES = (8.191, 32.767, 81.91)
+SICK_LMS200 = LaserScanner("sick_lms200", 181, -math.pi / 2, math.pi / 180, min_range=0.01,
+                           max_range=80.0, noise_floor=0.01, no_return_codes=_SICK_CODES,
+                           mount=(0.0, 0.0, 0.30, 0.0, 0.0, 0.0))
+SICK_LMS291 = SICK_LMS200.replace(name="sick_lms291")
 
 # The Xtion paper's robot laser (PatrolBot): 512 readings over 180 degrees. Its range and
 # noise are not given there; those of a URG-class scanner are assumed.
 PATROLBOT_LASER = LaserScanner("patrolbot_laser", 512, -math.pi / 2, math.pi / 511,
                                min_range=0.06, max_range=5.6, noise_fraction=0.01,
-                               noise_floor=0.01)
+                               noise_floor=0.01, mount=(0.0, 0.0, 0.30, 0.0, 0.0, 0.0))
 
 PRESETS: dict[str, Sensor] = {
     s.name: s
     for s in (KINECT_V1, XTION_PRO_LIVE, TUM_FREIBURG1, TUM_FREIBURG2, TUM_FREIBURG3, URG_04LX,
-              UTM_30LX, PATROLBOT_LASER)
+              UTM_30LX, SICK_LMS200, SICK_LMS291, PATROLBOT_LASER)
 }
 
 
@@ -233,3 +268,40 @@ def kinect_laser_rig(camera: DepthCamera = KINECT_V1, laser: LaserScanner = URG_
             "laser": mount(z=camera_height + laser_above_camera),
         },
     )
+
+
+def _preset(value, kind, what: str):
+    if isinstance(value, kind):
+        return value
+    key = str(value).lower().replace("-", "_")
+    if not isinstance(PRESETS.get(key), kind):
+        known = sorted(k for k, v in PRESETS.items() if isinstance(v, kind))
+        raise ValueError(f"unknown {what} preset {value!r}; known: {', '.join(known)}")
+    return PRESETS[key]
+
+
+def camera_preset(camera: Union[DepthCamera, str]) -> DepthCamera:
+    """A DepthCamera, or the preset of that name."""
+    return _preset(camera, DepthCamera, "camera")
+
+
+def laser_preset(scanner: Union[LaserScanner, str]) -> LaserScanner:
+    """A LaserScanner, or the preset of that name."""
+    return _preset(scanner, LaserScanner, "laser")
+
+
+def laser_mount(scanner: LaserScanner, laser_pose=None) -> tuple[np.ndarray, list]:
+    """The robot-from-scanner transform for logs with 2D robot poses: ``laser_pose``
+    (x, y, z, roll, pitch, yaw) if given, else the scanner's ``mount`` (said in the notes)."""
+    if laser_pose is None:
+        x, y, z, roll, pitch, yaw = scanner.mount
+        note = (f"laser mounted {z:g} m above the robot's origin ({scanner.name}'s default"
+                + (f", offset {x:g} {y:g}, roll/pitch/yaw {roll:g} {pitch:g} {yaw:g}"
+                   if any((x, y, roll, pitch, yaw)) else "")
+                + "); --laser-pose X Y Z ROLL PITCH YAW to change")
+        return scanner.mount_pose, [note]
+    values = [float(v) for v in laser_pose]
+    if len(values) != 6 or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"laser_pose must be 6 finite numbers (x y z roll pitch yaw), got "
+                         f"{laser_pose}")
+    return euler_pose(*values), []

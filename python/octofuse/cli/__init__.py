@@ -12,11 +12,11 @@ from typing import Optional, Sequence
 
 from octofuse import __version__
 from octofuse.captures import CaptureError
-from octofuse.cli import convert, demo, evaluate, export, info, project, simulate
+from octofuse.cli import convert, datasets, demo, evaluate, export, info, project, simulate
 from octofuse.cli.common import EXIT_USAGE, UsageError
 from octofuse.map import MapFileError
 
-COMMANDS = (convert, info, export, simulate, project, evaluate, demo)
+COMMANDS = (convert, datasets, info, export, simulate, project, evaluate, demo)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -49,19 +49,6 @@ def sensor_model(text: str) -> tuple[float, float]:
     return probability(parts[0]), probability(parts[1])
 
 
-def add_model_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("sensor model (probabilities)")
-    g.add_argument("--hit", type=probability, help="hit probability for every sensor")
-    g.add_argument("--miss", type=probability, help="miss probability for every sensor")
-    g.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS",
-                   help="depth cameras' model (or 'xtion_paper': 0.95,0.40)")
-    g.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS",
-                   help="laser scanners' model")
-    g.add_argument("--clamp-min", type=probability, default=0.1192)
-    g.add_argument("--clamp-max", type=probability, default=0.971)
-    g.add_argument("--threshold", type=probability, default=0.5, help="occupancy threshold")
-
-
 def check_output(output: str, suffixes: Sequence[str], inputs: Sequence[str] = ()) -> Path:
     out = Path(output)
     if out.suffix.lower() not in suffixes:

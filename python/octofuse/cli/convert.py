@@ -1,46 +1,75 @@
-"""octofuse convert: captures and datasets into one tree."""
+"""octofuse convert: captures and datasets into one tree, by a MappingConfig (a YAML file,
+flags, or both; flags win), with the effective config written beside the tree."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
-
-from octofuse.captures import DepthFrame, LaserScan, PointCloud
-from octofuse.cli.common import (
-    UsageError,
-    add_model_options,
-    check_output,
-    count_type,
-    map_summary,
-    positive,
-    print_table,
-)
+from octofuse.cli.common import (UsageError, check_output, count_type, map_summary, positive,
+                                 print_table, probability, sensor_model)
 from octofuse.cli.progress import Progress
-from octofuse.map import OccupancyMap
+from octofuse.config import MappingConfig
+from octofuse.map import DEPTH_METHODS, RANGE_MODES
+
+# flag destination -> config key, where they differ
+_RENAMED = {"hit": "prob_hit", "miss": "prob_miss", "threshold": "occupancy_threshold"}
+_NOT_CONFIG = {"inputs", "output", "config", "progress", "json", "run", "command"}
 
 
 def add_parser(sub) -> None:
-    c = sub.add_parser("convert", help="captures and datasets -> one .bt/.ot tree",
-                       description="Insert every input (.npz captures, .ply clouds, TUM RGB-D "
-                                   "folders, Hokuyo .dat and CARMEN .log files) into one tree.")
-    c.add_argument("inputs", nargs="+", metavar="INPUT")
+    c = sub.add_parser(
+        "convert", help="captures and datasets -> one .bt/.ot tree",
+        description="Insert every input into one tree. Inputs are recognised by their "
+                    "dataloader (see 'octofuse datasets'): .npz captures, .ply clouds, TUM "
+                    "RGB-D, 7-Scenes, 3DMatch, Redwood, ScanNet and generic depth folders, "
+                    "Hokuyo .dat and CARMEN .log files, ROS bags. The effective config is "
+                    "written to OUT.yaml (e.g. map.bt.yaml); --config reads one (flags win).")
+    c.add_argument("inputs", nargs="*", metavar="INPUT",
+                   help="files or folders (default: the config's inputs)")
     c.add_argument("-o", "--output", required=True, help="the tree to write (.bt or .ot)")
-    c.add_argument("-r", "--resolution", type=positive, default=0.05, help="metres (0.05)")
-    c.add_argument("--max-range", type=positive,
+    c.add_argument("--config", metavar="YAML", help="a MappingConfig (e.g. a map's .bt.yaml)")
+    c.add_argument("-r", "--resolution", type=positive, help="metres (default 0.05)")
+    c.add_argument("--threads", type=int, help="ray-tracing threads (default 0: all cores)")
+    i = c.add_argument_group("insertion")
+    i.add_argument("--max-range", type=positive,
                    help="cap every sensor's max range (metres); clouds: OctoMap's maxrange")
-    c.add_argument("--discretize", action="store_true", help="one ray per end voxel")
-    c.add_argument("--depth-method", choices=("exact", "projective"), default="exact",
-                   help="depth images: trace every ray (exact) or the fast projective path")
-    c.add_argument("--pixel-stride", type=count_type, default=1, help="take every Nth pixel")
-    c.add_argument("--every", type=count_type, default=1, help="take every Nth frame")
-    c.add_argument("--limit", type=count_type, help="stop after N frames in all")
-    c.add_argument("--origin", type=float, nargs=3, metavar=("X", "Y", "Z"),
+    i.add_argument("--range-mode", choices=RANGE_MODES,
+                   help="what depth cameras' ranges measure: depth z (default) or the "
+                        "Euclidean ray length (OctoMap's insertPointCloud convention)")
+    i.add_argument("--depth-method", choices=DEPTH_METHODS,
+                   help="depth images: trace every ray (exact, default) or the projective path")
+    i.add_argument("--discretize", action=argparse.BooleanOptionalAction, default=None,
+                   help="one ray per end voxel (OctoMap's discretize)")
+    i.add_argument("--pixel-stride", type=count_type, help="take every Nth pixel (1)")
+    i.add_argument("--every", type=count_type, help="take every Nth frame (1)")
+    i.add_argument("--limit", type=count_type, help="stop after N frames in all")
+    m = c.add_argument_group("models (probabilities)")
+    m.add_argument("--hit", type=probability, help="hit probability for every sensor")
+    m.add_argument("--miss", type=probability, help="miss probability for every sensor")
+    m.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS",
+                   help="depth cameras' model (or 'xtion_paper': 0.95,0.40)")
+    m.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS",
+                   help="laser scanners' model")
+    m.add_argument("--clamp-min", type=probability, help="lower clamp (0.1192)")
+    m.add_argument("--clamp-max", type=probability, help="upper clamp (0.971)")
+    m.add_argument("--threshold", type=probability, help="occupancy threshold (0.5)")
+    d = c.add_argument_group("dataloaders")
+    d.add_argument("--dataloader", help="read every input with this dataloader (default: "
+                                        "recognised per input)")
+    d.add_argument("--camera", help="a camera preset for depth layouts (e.g. kinect_v1)")
+    d.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
+                   help="depth images' intrinsics (pixels), over the layout's own")
+    d.add_argument("--depth-scale", type=positive, help="depth units per metre (e.g. 1000)")
+    d.add_argument("--laser", help="a laser preset for logs: max range, no-return codes, "
+                                   "mount (e.g. sick_lms200, urg_04lx)")
+    d.add_argument("--laser-pose", type=float, nargs=6,
+                   metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+                   help="the laser on the robot, for logs with 2D poses (m, rad)")
+    d.add_argument("--origin", type=float, nargs=3, metavar=("X", "Y", "Z"),
                    help="sensor origin of .ply inputs without an .origin.txt sidecar")
-    c.add_argument("--threads", type=int, default=0, help="ray-tracing threads (0: all cores)")
     b = c.add_argument_group("ROS bags (.bag, ROS 2 folders, .mcap, .db3)")
     b.add_argument("--depth-topic", help="sensor_msgs/Image depth topic ('' to skip)")
     b.add_argument("--camera-info-topic", help="its sensor_msgs/CameraInfo topic")
@@ -50,90 +79,52 @@ def add_parser(sub) -> None:
     b.add_argument("--fixed-frame", help="world frame (default map, else odom)")
     c.add_argument("--progress", action="store_true", help="show progress even when piped")
     c.add_argument("--json", action="store_true", help="print the summary as JSON")
-    add_model_options(c)
     c.set_defaults(run=run)
 
 
-def insert_capture(m: OccupancyMap, capture, args):
-    """Inserts one capture with the convert options (ranges, models, strides)."""
-    hit_miss = {}
-    if isinstance(capture, DepthFrame) and args.camera_model:
-        hit_miss = dict(zip(("prob_hit", "prob_miss"), args.camera_model))
-    if isinstance(capture, LaserScan) and args.laser_model:
-        hit_miss = dict(zip(("prob_hit", "prob_miss"), args.laser_model))
-    if args.hit is not None:
-        hit_miss["prob_hit"] = args.hit
-    if args.miss is not None:
-        hit_miss["prob_miss"] = args.miss
-    if isinstance(capture, DepthFrame):
-        max_range = capture.camera.max_range
-        if args.max_range is not None:
-            max_range = min(max_range, args.max_range)
-        if max_range <= capture.camera.min_range:
-            raise UsageError(f"--max-range {args.max_range} is below the camera's min range")
-        return capture.insert_into(m, max_range=max_range, stride=args.pixel_stride,
-                                   discretize=args.discretize, method=args.depth_method,
-                                   **hit_miss)
-    if isinstance(capture, LaserScan):
-        max_range = capture.scanner.max_range
-        if args.max_range is not None:
-            max_range = min(max_range, args.max_range)
-        if max_range <= capture.scanner.min_range:
-            raise UsageError(f"--max-range {args.max_range} is below the laser's min range")
-        return capture.insert_into(m, max_range=max_range, **hit_miss)
-    assert isinstance(capture, PointCloud)
-    return capture.insert_into(m, max_range=args.max_range, discretize=args.discretize,
-                               **hit_miss)
+def effective_config(args) -> MappingConfig:
+    """The config file's values, overridden by every flag given."""
+    base = MappingConfig.load(args.config).to_dict() if args.config else {}
+    for dest, value in vars(args).items():
+        if dest in _NOT_CONFIG or value is None:
+            continue
+        base[_RENAMED.get(dest, dest)] = list(value) if isinstance(value, tuple) else value
+    if args.inputs:
+        base["inputs"] = list(args.inputs)
+    return MappingConfig.from_dict(base, "options")
 
 
 def run(args) -> int:
-    from octofuse.datasets.registry import count, open_input
+    from octofuse.pipeline import InputError, build_map, frame_total, open_inputs
 
-    out = check_output(args.output, (".bt", ".ot"), args.inputs)
-    origin = np.array(args.origin) if args.origin else None
-    bag_options = {k: getattr(args, k) for k in ("depth_topic", "camera_info_topic", "scan_topic",
-                                                "cloud_topic", "pose_topic", "fixed_frame")
-                   if getattr(args, k) is not None}
-    sources = [(name, open_input(name, origin, **bag_options)) for name in args.inputs]
-    total = sum(count(s) or 0 for _, s in sources) if all(count(s) for _, s in sources) else None
-    if total is not None:
-        total = -(-total // args.every) if args.every > 1 else total
-        total = min(total, args.limit) if args.limit else total
+    config = effective_config(args)
+    if not config.inputs:
+        raise UsageError("no inputs: name them, or give a --config that lists them")
+    out = check_output(args.output, (".bt", ".ot"), config.inputs)
+    sources = open_inputs(config, config.inputs)
+    progress = Progress(frame_total(config, sources), args.progress or sys.stderr.isatty())
     try:
-        m = OccupancyMap(args.resolution, clamp_min=args.clamp_min, clamp_max=args.clamp_max,
-                         occupancy_threshold=args.threshold, threads=args.threads)
-    except ValueError as e:
+        result = build_map(config, sources=sources, on_frame=progress.step)
+    except InputError as e:
         raise UsageError(str(e)) from None
-    progress = Progress(total, args.progress or sys.stderr.isatty())
-    totals = {"frames": 0, "hits": 0, "free_rays": 0, "no_information": 0, "dropped": 0}
-    start = time.perf_counter()
-    frame_index = 0
-    for name, captures in sources:
-        for capture in captures:
-            frame_index += 1
-            if (frame_index - 1) % args.every:
-                continue
-            if args.limit and totals["frames"] >= args.limit:
-                break
-            try:
-                r = insert_capture(m, capture, args)
-            except ValueError as e:
-                raise UsageError(f"{name}: frame {frame_index}: {e}") from None
-            totals["frames"] += 1
-            for key in ("hits", "free_rays", "no_information", "dropped"):
-                totals[key] += getattr(r, key)
-            progress.step(Path(name).name)
-    progress.close()
-    seconds = time.perf_counter() - start
-    m.save(out)
-    summary = {"output": str(out), "file_bytes": out.stat().st_size, **totals, "seconds": round(seconds, 3),
-               "frames_per_second": round(totals["frames"] / seconds, 2) if seconds > 0 else None,
-               **map_summary(m)}
+    finally:
+        progress.close()
+    for note in result.notes:
+        print(f"octofuse: note: {note}", file=sys.stderr)
+    result.map.save(out)
+    config_path = config.save(Path(f"{out}.yaml"), result.notes)
+    seconds = result.seconds
+    summary = {"output": str(out), "config": str(config_path),
+               "file_bytes": out.stat().st_size, **result.totals(),
+               "seconds": round(seconds, 3),
+               "frames_per_second": round(result.frames / seconds, 2) if seconds > 0 else None,
+               **map_summary(result.map), "notes": result.notes}
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        print(f"wrote {out}: {totals['frames']} frames, {totals['hits']} hits, "
-              f"{totals['free_rays']} free rays, {totals['no_information']} without information, "
-              f"{totals['dropped']} dropped, in {seconds:.2f} s")
-        print_table(map_summary(m))
+        t = result.totals()
+        print(f"wrote {out} (and {config_path.name}): {t['frames']} frames, {t['hits']} hits, "
+              f"{t['free_rays']} free rays, {t['no_information']} without information, "
+              f"{t['dropped']} dropped, in {seconds:.2f} s")
+        print_table(map_summary(result.map))
     return 0

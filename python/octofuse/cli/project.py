@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from octofuse.cli.common import UsageError, check_output, positive
 from octofuse.map import OccupancyMap
 
@@ -12,8 +14,9 @@ def add_parser(sub) -> None:
                                     "and write it as map_server YAML + PGM (and PNG, NPY).")
     pr.add_argument("map")
     pr.add_argument("-o", "--output", required=True, help="the .yaml to write")
-    pr.add_argument("--z-min", type=float, required=True, help="band bottom (m)")
-    pr.add_argument("--z-max", type=float, required=True, help="band top (m)")
+    pr.add_argument("--z-min", type=float, default=0.05,
+                    help="band bottom (m, default 0.05: above the floor)")
+    pr.add_argument("--z-max", type=float, default=2.0, help="band top (m, default 2.0)")
     pr.add_argument("--resolution", type=positive, help="cell size, a multiple of the tree's")
     pr.add_argument("--min-free-fraction", type=float, default=0.0,
                     help="share of a column's band voxels that must be free (0: any)")
@@ -30,6 +33,8 @@ def run(args) -> int:
                        min_free_fraction=args.min_free_fraction)
     except ValueError as e:
         raise UsageError(f"{args.map}: {e}") from None
+    for warning in grid.warnings:
+        print(f"octofuse: warning: {args.map}: {warning}", file=sys.stderr)
     written = grid.save(out)
     counts = {n: int((grid.state == v).sum()) for n, v in (("occupied", 1), ("free", 0), ("unknown", -1))}
     print(f"wrote {', '.join(map(str, written))}: {grid.state.shape[0]}x{grid.state.shape[1]} cells "

@@ -1,10 +1,23 @@
-"""Real datasets, each one small module behind one iterator of captures."""
+"""Real datasets, each one small module behind one iterator of captures, and the registry
+that recognises them (:func:`open_input`, :func:`detect`, :func:`dataloaders`).
+
+Adding a dataset kind is one module holding ``DATALOADER`` (see :mod:`.registry`) and its
+name in ``registry.ORDER``.
+"""
 
 from octofuse.datasets.carmen import CarmenLog
+from octofuse.datasets.generic import GenericFolder
 from octofuse.datasets.hokuyo import HokuyoLog
+from octofuse.datasets.redwood import Redwood
+from octofuse.datasets.registry import Dataloader, dataloaders, detect, open_input
+from octofuse.datasets.scannet import ScanNet
+from octofuse.datasets.seven_scenes import SevenScenes
+from octofuse.datasets.threedmatch import ThreeDMatch
 from octofuse.datasets.tum import TumRgbd
 
-__all__ = ["TumRgbd", "HokuyoLog", "CarmenLog", "RosBag"]
+__all__ = ["TumRgbd", "SevenScenes", "ThreeDMatch", "Redwood", "ScanNet", "GenericFolder",
+           "HokuyoLog", "CarmenLog", "RosBag", "Dataloader", "dataloaders", "detect",
+           "open_input"]
 
 
 def __getattr__(name):

@@ -2,12 +2,18 @@
 laser datasets. Other lines (ODOM, PARAM, comments) are skipped.
 
 ``FLASER n r1..rn x y theta odom_x odom_y odom_theta timestamp host logger_timestamp``:
-a 180° scan centred on the robot's heading (odd n: beams at both ends, step 180°/(n-1);
-even n: step 180°/n), posed at (x, y, theta).
+a 180° scan centred on the heading (odd n: beams at both ends, step 180°/(n-1); even n:
+step 180°/n) at the laser's 2D pose (x, y, theta). FLASER lines carry no maximum range:
+it comes from the scanner preset (default SICK LMS 200, 80 m).
 ``ROBOTLASER1 type start_angle fov resolution max_range accuracy remission_mode n r1..rn
 m v1..vm laser_x laser_y laser_theta robot_x robot_y robot_theta ...``: the scan carries
-its own geometry and the laser's pose.
-Readings at or beyond the maximum range are beams without return.
+its own geometry, maximum range and the laser's 2D pose.
+
+Readings at or above the maximum range, and the scanner's saturation codes (SICK: 8.191,
+32.767, 81.91 m), are beams without return: they clear, never mark. The logged poses are
+the laser's own in the plane; the scan plane's height (and roll, pitch) come from
+``laser_pose`` (x y z roll pitch yaw; its x, y, yaw are in the logged pose already), by
+default the preset's mount (SICK: 0.30 m).
 """
 
 from __future__ import annotations
@@ -20,8 +26,11 @@ from typing import Iterator
 import numpy as np
 
 from octofuse.captures import CaptureError, LaserScan
+from octofuse.datasets.registry import Dataloader
 from octofuse.poses import planar_pose
-from octofuse.sensors import LaserScanner
+from octofuse.sensors import SICK_LMS200, LaserScanner, laser_mount, laser_preset
+
+MARKERS = ("FLASER", "ROBOTLASER1")
 
 
 class CarmenLog:
@@ -29,30 +38,51 @@ class CarmenLog:
 
     Args:
         path: the log file.
-        max_range: maximum range for FLASER scans (which do not record one), metres.
-        min_range: readings below it give no information, metres.
-        laser_height: height of the scan plane, metres.
+        scanner: the scanner (a LaserScanner or preset name) giving the maximum range of
+            FLASER lines, the no-return codes, the minimum range, the noise and the mount;
+            its beam count and angles are the log's own.
+        laser_pose: the scan plane's (x, y, z, roll, pitch, yaw); only z, roll and pitch
+            apply (the log holds the laser's 2D pose). Default: the scanner's mount.
     """
 
-    def __init__(self, path: str | os.PathLike, max_range: float = 80.0,
-                 min_range: float = 0.01, laser_height: float = 0.0) -> None:
+    def __init__(self, path: str | os.PathLike, scanner: LaserScanner | str = SICK_LMS200,
+                 laser_pose=None) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: no such CARMEN log")
-        self.max_range, self.min_range, self.laser_height = max_range, min_range, laser_height
+        self.scanner = laser_preset(scanner)
+        mount, self.notes = laser_mount(self.scanner, laser_pose)
+        # the log's 2D pose already places the laser in the plane: keep z, roll and pitch
+        self._lift = np.eye(4)
+        self._lift[:3, :3] = planar_pose(0, 0, -math.atan2(mount[1, 0], mount[0, 0]))[:3, :3] \
+            @ mount[:3, :3]
+        self._lift[2, 3] = mount[2, 3]
         self._scans: list[LaserScan] = []
+        flaser = 0
         with open(self.path, errors="replace") as f:
             for line_no, line in enumerate(f, 1):
                 fields = line.split()
-                if not fields or fields[0] not in ("FLASER", "ROBOTLASER1"):
+                if not fields or fields[0] not in MARKERS:
                     continue
                 try:
-                    scan = (self._flaser if fields[0] == "FLASER" else self._robotlaser)(fields)
-                except (ValueError, IndexError) as e:
+                    if fields[0] == "FLASER":
+                        scan = self._flaser(fields)
+                        flaser += 1
+                    else:
+                        scan = self._robotlaser(fields)
+                except (ValueError, IndexError, OverflowError) as e:
                     raise CaptureError(f"{self.path}:{line_no}: bad {fields[0]} line ({e})") from None
                 self._scans.append(scan)
         if not self._scans:
             raise CaptureError(f"{self.path}: no FLASER or ROBOTLASER1 lines")
+        if flaser:
+            self.notes.append(f"FLASER lines carry no maximum range: using {self.scanner.name}'s "
+                              f"{self.scanner.max_range:g} m and its no-return codes "
+                              f"{list(self.scanner.no_return_codes)} (--laser to choose "
+                              "another scanner)")
+
+    def _pose(self, x: float, y: float, theta: float) -> np.ndarray:
+        return planar_pose(x, y, theta) @ self._lift
 
     def _flaser(self, f: list[str]) -> LaserScan:
         n = int(f[1])
@@ -61,26 +91,38 @@ class CarmenLog:
         ranges = np.array(f[2:2 + n], dtype=float)
         x, y, theta = (float(v) for v in f[2 + n:5 + n])
         step = math.pi / (n - 1) if n % 2 == 1 and n > 1 else math.pi / n
-        scanner = LaserScanner(f"carmen_flaser_{n}", n, -math.pi / 2, step,
-                               min_range=self.min_range, max_range=self.max_range)
-        return LaserScan(ranges, scanner, planar_pose(x, y, theta, self.laser_height),
-                         float(f[8 + n]))
+        scanner = self.scanner.replace(name=f"{self.scanner.name}_flaser_{n}", beams=n,
+                                       angle_min=-math.pi / 2, angle_increment=step)
+        return LaserScan(ranges, scanner, self._pose(x, y, theta), float(f[8 + n]))
 
     def _robotlaser(self, f: list[str]) -> LaserScan:
         start, _fov, resolution, max_range = (float(v) for v in f[2:6])
         n = int(f[8])
         ranges = np.array(f[9:9 + n], dtype=float)
+        if len(ranges) != n:
+            raise ValueError(f"{n} readings announced, {len(ranges)} follow")
         m = int(f[9 + n])
         rest = f[10 + n + m:]
         x, y, theta = (float(v) for v in rest[0:3])
-        scanner = LaserScanner(f"carmen_robotlaser_{n}", n, start, resolution,
-                               min_range=min(self.min_range, max_range / 2),
-                               max_range=max_range)
+        scanner = self.scanner.replace(
+            name=f"{self.scanner.name}_robotlaser_{n}", beams=n, angle_min=start,
+            angle_increment=resolution, max_range=max_range,
+            min_range=min(self.scanner.min_range, max_range / 2))
         stamp = float(rest[11]) if len(rest) > 11 else None
-        return LaserScan(ranges, scanner, planar_pose(x, y, theta, self.laser_height), stamp)
+        return LaserScan(ranges, scanner, self._pose(x, y, theta), stamp)
 
     def __len__(self) -> int:
         return len(self._scans)
 
     def __iter__(self) -> Iterator[LaserScan]:
         return iter(self._scans)
+
+
+def detect(path: Path) -> bool:
+    return path.is_file() and path.suffix.lower() in (".log", ".clf")
+
+
+DATALOADER = Dataloader(
+    "carmen", "CARMEN laser logs (FLASER, ROBOTLASER1), e.g. the Radish / Freiburg datasets",
+    "a .log/.clf file with FLASER or ROBOTLASER1 lines; --laser PRESET for FLASER's scanner",
+    detect, CarmenLog, ("scanner", "laser_pose"))

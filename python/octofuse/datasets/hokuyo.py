@@ -4,6 +4,8 @@ One scan per line, whitespace separated: field 0 the timestamp in microseconds, 
 and 3 the left and right wheel encoder ticks, fields 24..705 the 682 ranges in millimetres
 (0: the sensor reported no distance). Poses come from wheel odometry (differential drive:
 2000 ticks per revolution, wheel radius 77 mm, half axle 165 mm) or are the identity.
+Odometry gives the robot's 2D pose; the scanner sits on the robot at ``laser_pose`` (x y z
+roll pitch yaw), by default its preset's mount (URG-04LX: 0.36 m up, said in a note).
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ import numpy as np
 
 from octofuse.captures import CaptureError, LaserScan
 from octofuse.poses import planar_pose
-from octofuse.sensors import URG_04LX, LaserScanner
+from octofuse.datasets.registry import Dataloader
+from octofuse.sensors import URG_04LX, LaserScanner, laser_mount, laser_preset
 
 FIRST_RANGE_FIELD = 24
 
@@ -27,24 +30,27 @@ class HokuyoLog:
 
     Args:
         path: the log file.
-        scanner: the laser (its beam count must match the log's).
+        scanner: the laser, a LaserScanner or preset name (its beam count must match the
+            log's).
         odometry: poses from the wheel ticks; otherwise every scan at the identity pose.
-        laser_height: height of the scan plane above the floor, metres.
+        laser_pose: the scanner on the robot, (x, y, z, roll, pitch, yaw) metres/radians;
+            default the scanner preset's ``mount``.
         zero_as_no_return: read 0 mm as "no return" (clears up to max range) instead of
             "no information". URG-04LX reports error codes below 20 mm, which include
             reflections too weak to measure, so the default keeps 0 as no information.
         ticks_per_revolution, wheel_radius, half_axle: the robot's odometry (metres).
     """
 
-    def __init__(self, path: str | os.PathLike, scanner: LaserScanner = URG_04LX,
-                 odometry: bool = True, laser_height: float = 0.0,
-                 zero_as_no_return: bool = False, ticks_per_revolution: int = 2000,
-                 wheel_radius: float = 0.077, half_axle: float = 0.165) -> None:
+    def __init__(self, path: str | os.PathLike, scanner: LaserScanner | str = URG_04LX,
+                 odometry: bool = True, laser_pose=None, zero_as_no_return: bool = False,
+                 ticks_per_revolution: int = 2000, wheel_radius: float = 0.077,
+                 half_axle: float = 0.165) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: no such laser log")
-        self.scanner = scanner
+        self.scanner = scanner = laser_preset(scanner)
         self.zero_as_no_return = zero_as_no_return
+        mount, self.notes = laser_mount(scanner, laser_pose)
         stamps, ticks, ranges = [], [], []
         n = scanner.beams
         with open(self.path, errors="replace") as f:
@@ -67,11 +73,10 @@ class HokuyoLog:
         self.ranges_mm = np.array(ranges)
         ticks = np.array(ticks)
         if odometry:
-            self.poses = odometry_poses(ticks, ticks_per_revolution, wheel_radius, half_axle,
-                                        laser_height)
+            robot = odometry_poses(ticks, ticks_per_revolution, wheel_radius, half_axle)
         else:
-            self.poses = np.repeat(np.eye(4)[None], len(stamps), axis=0)
-            self.poses[:, 2, 3] = laser_height
+            robot = np.repeat(np.eye(4)[None], len(stamps), axis=0)
+        self.poses = robot @ mount
 
     def __len__(self) -> int:
         return len(self.timestamps)
@@ -97,3 +102,13 @@ def odometry_poses(ticks: np.ndarray, ticks_per_revolution: int, wheel_radius: f
         theta += dtheta
         poses[i] = planar_pose(x, y, theta, height)
     return poses
+
+
+def detect(path: Path) -> bool:
+    return path.is_file() and path.suffix.lower() == ".dat"
+
+
+DATALOADER = Dataloader(
+    "hokuyo", "Hokuyo URG-04LX logs in the BreezySLAM format, posed by wheel odometry",
+    "a .dat file: timestamp, wheel ticks, 682 ranges in mm per line", detect, HokuyoLog,
+    ("scanner", "laser_pose"))

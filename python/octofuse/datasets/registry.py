@@ -1,61 +1,84 @@
-"""Opening any supported input — a capture file or a dataset — as an iterable of captures."""
+"""The dataloader registry: every input kind octofuse reads, how it is recognised, and one
+call that opens any path as an iterable of captures.
+
+A dataloader is one module of :mod:`octofuse.datasets` holding a ``DATALOADER``: its name,
+what it reads, what the path must hold, ``detect(path)``, the class that opens it and the
+options that class takes. :func:`open_input` picks the first whose ``detect`` accepts the
+path (in :data:`ORDER`), unless one is named.
+"""
 
 from __future__ import annotations
 
+import importlib
 import os
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Optional, Sized
-
-import numpy as np
+from typing import Callable, Iterable, Optional, Sized
 
 from octofuse.captures import Capture, CaptureError
-from octofuse.io.npz import load_npz
-from octofuse.datasets.carmen import CarmenLog
-from octofuse.datasets.hokuyo import HokuyoLog
-from octofuse.datasets.tum import TumRgbd
-from octofuse.io.ply import load_ply
-
-KINDS = {
-    ".npz": "octofuse .npz capture",
-    ".ply": "PLY point cloud",
-    ".dat": "Hokuyo log (BreezySLAM format)",
-    ".log": "CARMEN laser log",
-    ".clf": "CARMEN laser log",
-    ".bag": "ROS 1 bag",
-    ".mcap": "ROS 2 bag (mcap)",
-    "/": "TUM RGB-D folder or ROS 2 bag folder",
-}
 
 
-def open_input(path: str | os.PathLike, origin: Optional[np.ndarray] = None,
-               **bag_options) -> Iterable[Capture]:
-    """The captures of ``path``: a folder is a TUM RGB-D dataset or a ROS 2 bag; files go by
-    suffix (``.npz``, ``.ply``, ``.dat`` Hokuyo, ``.log``/``.clf`` CARMEN, ``.bag`` ROS 1,
-    ``.mcap``/``.db3`` ROS 2). ``bag_options`` go to :class:`~octofuse.datasets.RosBag`."""
+@dataclass(frozen=True)
+class Dataloader:
+    """One input kind: ``open(path, **options)`` gives its captures."""
+
+    name: str
+    summary: str  #: what it reads
+    needs: str  #: what the path must hold
+    detect: Callable[[Path], bool]
+    open: Callable[..., Iterable[Capture]]
+    options: tuple = ()  #: keyword options ``open`` takes
+
+
+#: Modules of octofuse.datasets in detection order: files by suffix first, then folder
+#: layouts from the most specific marker file to the generic layout.
+ORDER = ("npz_capture", "ply_cloud", "hokuyo", "carmen", "rosbag", "tum", "scannet",
+         "threedmatch", "seven_scenes", "redwood", "generic")
+
+
+def dataloaders() -> dict[str, Dataloader]:
+    """Every dataloader by name, in detection order."""
+    loaders = (importlib.import_module(f"octofuse.datasets.{m}").DATALOADER for m in ORDER)
+    return {d.name: d for d in loaders}
+
+
+def detect(path: str | os.PathLike) -> Dataloader:
+    """The dataloader that recognises ``path``, or CaptureError saying what is known."""
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file or folder")
-    if p.is_dir() and (p / "metadata.yaml").is_file() or p.suffix.lower() in (".bag", ".mcap", ".db3"):
-        from octofuse.datasets.rosbag import RosBag
+    loaders = dataloaders()
+    for loader in loaders.values():
+        if loader.detect(p):
+            return loader
+    what = "folder" if p.is_dir() else f"file ({p.suffix or 'no suffix'})"
+    raise CaptureError(f"{p}: no dataloader recognises this {what}; known: "
+                       f"{', '.join(loaders)} ('octofuse datasets' says what each needs; "
+                       "--dataloader NAME chooses one)")
 
-        return RosBag(p, **bag_options)
-    if p.is_dir():
-        if not (p / "depth.txt").is_file():
-            raise CaptureError(f"{p}: a folder input must be a TUM RGB-D dataset (depth.txt) "
-                               "or a ROS 2 bag (metadata.yaml)")
-        return TumRgbd(p)
-    suffix = p.suffix.lower()
-    if suffix == ".npz":
-        return load_npz(p)
-    if suffix == ".ply":
-        return [load_ply(p, origin)]
-    if suffix == ".dat":
-        return HokuyoLog(p)
-    if suffix in (".log", ".clf"):
-        return CarmenLog(p)
-    raise CaptureError(f"{p}: unknown input format {suffix or '(no suffix)'!r}; known: "
-                       f"{', '.join(f'{k} ({v})' for k, v in KINDS.items())}")
+
+def open_input(path: str | os.PathLike, dataloader: Optional[str] = None,
+               **options) -> Iterable[Capture]:
+    """The captures of ``path``, read by the named dataloader or the one that recognises it.
+
+    ``options`` (e.g. ``intrinsics=``, ``camera=``, ``scanner=``, ``laser_pose=``, bag
+    topics) go to the dataloader where it takes them; None values are left out. The result
+    has ``.notes`` (what the dataloader assumed) when the dataloader keeps any.
+    """
+    p = Path(path)
+    if dataloader is None:
+        loader = detect(p)
+    else:
+        loaders = dataloaders()
+        if dataloader not in loaders:
+            raise ValueError(f"unknown dataloader {dataloader!r}; known: {', '.join(loaders)}")
+        loader = loaders[dataloader]
+        if not p.exists():
+            raise FileNotFoundError(f"{p}: no such file or folder")
+    given = {k: v for k, v in options.items() if v is not None}
+    return loader.open(p, **{k: v for k, v in given.items() if k in loader.options})
 
 
 def count(captures: Iterable[Capture]) -> Optional[int]:
+    """The number of captures, when the source knows it without reading them."""
     return len(captures) if isinstance(captures, Sized) else None

@@ -25,8 +25,9 @@ from typing import Iterator, Optional
 import numpy as np
 
 from octofuse.captures import CaptureError, DepthFrame, LaserScan, PointCloud
+from octofuse.datasets.registry import Dataloader
 from octofuse.poses import pose_from_quaternion
-from octofuse.sensors import KINECT_V1, DepthCamera, LaserScanner
+from octofuse.sensors import KINECT_V1, DepthCamera, LaserScanner, camera_preset
 
 IMAGE, INFO = "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo"
 SCAN, CLOUD = "sensor_msgs/msg/LaserScan", "sensor_msgs/msg/PointCloud2"
@@ -158,6 +159,7 @@ class RosBag:
         p = Path(path)
         if not p.exists():
             raise FileNotFoundError(f"{p}: no such bag")
+        camera = camera_preset(camera)
         if p.is_file() and p.suffix in (".db3", ".mcap") and (p.parent / "metadata.yaml").is_file():
             p = p.parent
         self.path, self.camera, self.base_frame = p, camera, base_frame
@@ -303,3 +305,20 @@ class RosBag:
                 for r in range(height)]
         pts = np.concatenate(rows) if rows else np.zeros(0, dtype)
         return np.stack([pts["x"], pts["y"], pts["z"]], -1).astype(np.float64)
+
+
+def detect(path: Path) -> bool:
+    if path.is_dir():
+        return (path / "metadata.yaml").is_file()
+    return path.is_file() and path.suffix.lower() in (".bag", ".mcap", ".db3")
+
+
+def open_bag(path: Path, **options) -> "RosBag":
+    return RosBag(path, **options)
+
+
+DATALOADER = Dataloader(
+    "rosbag", "ROS 1 .bag and ROS 2 bags (sqlite3, mcap): depth images, scans, clouds, tf",
+    "a .bag file or a ROS 2 bag folder (metadata.yaml); topics found or named with --*-topic",
+    detect, open_bag, ("depth_topic", "camera_info_topic", "scan_topic", "cloud_topic",
+                       "pose_topic", "fixed_frame", "camera"))

@@ -1,7 +1,16 @@
-"""TUM RGB-D benchmark folders: ``depth.txt``, ``depth/*.png`` and ``groundtruth.txt``.
+"""TUM RGB-D layout: ``depth.txt`` (``timestamp filename``), ``depth/*.png`` (scale 5000) and
+a TUM trajectory (``t tx ty tz qx qy qz qw``), as the TUM RGB-D benchmark publishes it and
+as the TUM-format exports of ICL-NUIM and ETH3D use it.
 
-Each depth frame is paired with the nearest motion-capture pose; pairs further apart than
-``max_difference`` seconds (TUM's tools: 20 ms) are skipped and counted in ``skipped``.
+- Poses: ``groundtruth.txt`` (TUM, ETH3D) or ``*.gt.freiburg`` (ICL-NUIM). Each depth frame
+  takes the nearest pose; pairs more than ``max_difference`` (TUM's tools: 20 ms) apart are
+  skipped and counted.
+- Frames: ``depth.txt``, or an association file (``associations.txt``/``associated.txt``:
+  ``t_rgb rgb_file t_depth depth_file`` as TUM's associate.py writes it, or ICL-NUIM's
+  ``t_depth depth_file t_rgb rgb_file``).
+- Camera: ``calibration.txt`` (ETH3D: ``fx fy cx cy``) when present; else freiburg1/2/3 when
+  the folder's name says it (``freiburg2``, ``fr3``, ...); ICL-NUIM's published intrinsics
+  when the trajectory is a ``.gt.freiburg``; else freiburg1's, said in a note.
 """
 
 from __future__ import annotations
@@ -9,88 +18,113 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
-from typing import Iterator, Optional
+from typing import Optional
 
 import numpy as np
 
-from octofuse.captures import CaptureError, DepthFrame
-from octofuse.poses import pose_from_quaternion
+from octofuse.captures import CaptureError
+from octofuse.datasets.depth_folder import (DEPTH_OPTIONS, DepthFolder, associate,
+                                            choose_camera, image_size, read_intrinsics,
+                                            read_tum_trajectory)
+from octofuse.datasets.registry import Dataloader
 from octofuse.sensors import TUM_FREIBURG1, TUM_FREIBURG2, TUM_FREIBURG3, DepthCamera
 
+# ICL-NUIM (Handa et al., ICRA 2014), TUM-format export: depth scale 5000. The benchmark
+# gives fy = -480 for its renderer's upward y axis; the TUM-format images and trajectories
+# use the optical frame's downward y, hence +480.
+ICL_NUIM = DepthCamera("icl_nuim", 640, 480, 481.20, 480.00, 319.5, 239.5, min_range=0.1,
+                       max_range=8.0, depth_scale=5000.0, noise_k=0.0)
 
-def _read_list(path: Path, columns: int) -> list[list[str]]:
-    if not path.is_file():
-        raise CaptureError(f"{path}: missing (a TUM folder needs depth.txt and groundtruth.txt)")
+
+def _folder_camera(folder: Path) -> Optional[DepthCamera]:
+    name = folder.name.lower()
+    for pattern, camera in ((r"freiburg1|fr1", TUM_FREIBURG1), (r"freiburg2|fr2", TUM_FREIBURG2),
+                            (r"freiburg3|fr3", TUM_FREIBURG3)):
+        if re.search(pattern, name):
+            return camera
+    return None
+
+
+def _trajectory(folder: Path) -> Optional[Path]:
+    if (folder / "groundtruth.txt").is_file():
+        return folder / "groundtruth.txt"
+    found = sorted(folder.glob("*.gt.freiburg"))
+    return found[0] if found else None
+
+
+def _frames_file(folder: Path) -> Optional[Path]:
+    for name in ("depth.txt", "associations.txt", "associated.txt", "association.txt"):
+        if (folder / name).is_file():
+            return folder / name
+    return None
+
+
+def detect(path: Path) -> bool:
+    return path.is_dir() and _frames_file(path) is not None and _trajectory(path) is not None
+
+
+def _depth_rows(path: Path) -> list[tuple[float, str]]:
     rows = []
     for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
-        line = line.strip()
-        if not line or line.startswith("#"):
+        fields = line.split("#")[0].replace(",", " ").split()
+        if not fields:
             continue
-        fields = line.replace(",", " ").split()
-        if len(fields) < columns:
-            raise CaptureError(f"{path}:{n}: expected {columns} fields, got {len(fields)}")
-        rows.append(fields)
+        pairs = [(fields[i], fields[i + 1]) for i in range(0, len(fields) - 1, 2)]
+        depth = [(t, f) for t, f in pairs if "depth" in f.lower()] or pairs[:1]
+        if not depth:
+            raise CaptureError(f"{path}:{n}: expected 'timestamp filename', got {line.strip()!r}")
+        try:
+            rows.append((float(depth[0][0]), depth[0][1]))
+        except ValueError as e:
+            raise CaptureError(f"{path}:{n}: {e}") from None
     return rows
 
 
-def camera_for_folder(folder: Path) -> DepthCamera:
-    name = folder.name.lower()
-    for pattern, camera in ((r"freiburg2|fr2", TUM_FREIBURG2), (r"freiburg3|fr3", TUM_FREIBURG3)):
-        if re.search(pattern, name):
-            return camera
-    return TUM_FREIBURG1
-
-
-class TumRgbd:
-    """Depth frames of a TUM RGB-D folder with their ground-truth poses.
+class TumRgbd(DepthFolder):
+    """Depth frames of a TUM-layout folder with their poses.
 
     Args:
-        folder: holds ``depth.txt``, the PNGs it names, and ``groundtruth.txt``.
-        camera: the calibration; by default freiburg1/2/3 from the folder's name (fr1 if
-            it names none).
+        folder: the dataset folder (see the module docstring for what it holds).
+        camera: a DepthCamera or preset name; intrinsics: (fx, fy, cx, cy); depth_scale:
+            units per metre (default 5000) — given ones win over the folder's own.
         max_difference: largest allowed time between a frame and its pose, seconds.
     """
 
-    def __init__(self, folder: str | os.PathLike, camera: Optional[DepthCamera] = None,
-                 max_difference: float = 0.02) -> None:
-        self.folder = Path(folder)
-        if not self.folder.is_dir():
-            raise FileNotFoundError(f"{self.folder}: no such TUM folder")
-        self.camera = camera or camera_for_folder(self.folder)
-        depth_rows = _read_list(self.folder / "depth.txt", 2)
-        gt_rows = _read_list(self.folder / "groundtruth.txt", 8)
-        try:
-            gt = np.array([[float(v) for v in r[:8]] for r in gt_rows])
-            stamps = np.array([float(r[0]) for r in depth_rows])
-        except ValueError as e:
-            raise CaptureError(f"{self.folder}: {e}") from None
-        if len(gt) == 0:
-            raise CaptureError(f"{self.folder / 'groundtruth.txt'}: no poses")
-        order = np.argsort(gt[:, 0])
-        gt = gt[order]
-        idx = np.clip(np.searchsorted(gt[:, 0], stamps), 1, len(gt) - 1) if len(gt) > 1 else \
-            np.zeros(len(stamps), int)
-        if len(gt) > 1:
-            idx = np.where(np.abs(gt[idx - 1, 0] - stamps) <= np.abs(gt[idx, 0] - stamps),
-                           idx - 1, idx)
-        ok = np.abs(gt[idx, 0] - stamps) <= max_difference
-        self.skipped = int((~ok).sum())
-        self._frames = [(stamps[i], depth_rows[i][1], gt[idx[i]]) for i in np.nonzero(ok)[0]]
+    def __init__(self, folder: str | os.PathLike, camera=None, intrinsics=None,
+                 depth_scale: Optional[float] = None, max_difference: float = 0.02) -> None:
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise FileNotFoundError(f"{folder}: no such TUM folder")
+        frames_file, trajectory = _frames_file(folder), _trajectory(folder)
+        if frames_file is None or trajectory is None:
+            raise CaptureError(f"{folder}: a TUM folder needs depth.txt (or an association "
+                               "file) and groundtruth.txt (or a .gt.freiburg trajectory)")
+        rows = _depth_rows(frames_file)
+        if not rows:
+            raise CaptureError(f"{frames_file}: no frames")
+        pose_stamps, poses = read_tum_trajectory(trajectory)
+        stamps = np.array([t for t, _ in rows])
+        match = associate(stamps, pose_stamps, max_difference)
+        frames = [(folder / rows[i][1], poses[j], float(stamps[i])) for i, j in enumerate(match)
+                  if j >= 0]
+        notes: list = []
+        calibration = folder / "calibration.txt"
+        default = _folder_camera(folder)
+        if default is None:
+            default = ICL_NUIM if trajectory.name.endswith(".gt.freiburg") else None
+        if default is None and not calibration.is_file() and camera is None and intrinsics is None:
+            default = TUM_FREIBURG1
+        width, height = image_size(frames[0][0]) if frames else (640, 480)
+        cam = choose_camera(width, height, folder.name, notes, camera=camera,
+                            intrinsics=intrinsics, depth_scale=depth_scale,
+                            file_intrinsics=read_intrinsics(calibration) if calibration.is_file()
+                            else None, file_name=calibration.name, default=default,
+                            base=TUM_FREIBURG1)
+        super().__init__(folder, frames, cam, notes=notes, skipped=int((match < 0).sum()))
 
-    def __len__(self) -> int:
-        return len(self._frames)
 
-    def __iter__(self) -> Iterator[DepthFrame]:
-        from PIL import Image
-
-        for stamp, name, g in self._frames:
-            path = self.folder / name
-            try:
-                with Image.open(path) as im:
-                    depth = np.asarray(im)
-            except (OSError, ValueError) as e:
-                raise CaptureError(f"{path}: cannot read depth image ({e})") from None
-            if depth.dtype != np.uint16 or depth.ndim != 2:
-                raise CaptureError(f"{path}: expected a 16-bit single-channel PNG, got "
-                                   f"{depth.dtype} {depth.shape}")
-            yield DepthFrame(depth, self.camera, pose_from_quaternion(g[1:4], g[4:8]), float(stamp))
+DATALOADER = Dataloader(
+    "tum", "TUM RGB-D folders (also the TUM-format exports of ICL-NUIM and ETH3D)",
+    "depth.txt or associations.txt, depth/*.png (5000 per metre), groundtruth.txt or "
+    "*.gt.freiburg; calibration.txt (fx fy cx cy) if not freiburg1/2/3 or ICL-NUIM",
+    detect, TumRgbd, DEPTH_OPTIONS)

@@ -25,7 +25,7 @@ import os
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Optional, Sequence, Union
+from typing import Sequence, Union
 
 import numpy as np
 
@@ -78,7 +78,8 @@ def _camera(z, depth_shape) -> DepthCamera:
 def _scanner(z, beams: int) -> LaserScanner:
     name = str(z["sensor"])
     base = PRESETS.get(name)
-    extra = ({"noise_fraction": base.noise_fraction, "noise_floor": base.noise_floor}
+    extra = ({"noise_fraction": base.noise_fraction, "noise_floor": base.noise_floor,
+              "no_return_codes": base.no_return_codes, "mount": base.mount}
              if isinstance(base, LaserScanner) else {})
     return LaserScanner(name, beams, float(z["angle_min"]), float(z["angle_increment"]),
                         min_range=float(z["min_range"]), max_range=float(z["max_range"]),

@@ -1,0 +1,327 @@
+"""What the depth-image dataset layouts share: 16-bit depth PNGs, intrinsics files, pose
+files, and the choice of camera (given preset > given intrinsics > the dataset's own file >
+the layout's documented default, said in a note).
+
+Each layout module (``tum``, ``seven_scenes``, ``threedmatch``, ``redwood``, ``scannet``,
+``generic``) finds its frames and poses and hands them to :class:`DepthFolder`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+from typing import Iterator, Optional, Sequence, Union
+
+import numpy as np
+
+from octofuse.captures import CaptureError, DepthFrame
+from octofuse.poses import as_pose, pose_from_quaternion
+from octofuse.sensors import PRESETS, DepthCamera
+
+#: options every depth layout accepts
+DEPTH_OPTIONS = ("camera", "intrinsics", "depth_scale")
+
+#: Ranges, noise and model of a structured-light RGB-D camera (Kinect v1, PrimeSense,
+#: Xtion, Structure) for layouts whose files give intrinsics only; the intrinsics are
+#: Open3D's PrimeSense default (525, 525, 319.5, 239.5), depth in millimetres.
+RGBD_CAMERA = DepthCamera("primesense_default", 640, 480, 525.0, 525.0, 319.5, 239.5,
+                          min_range=0.3, max_range=4.0, depth_scale=1000.0)
+
+_FRAME_NUMBER = re.compile(r"(\d+)(?!.*\d)")
+
+
+def frame_number(path: Path) -> int:
+    """The last number in a file name (``frame-000042.depth.png`` -> 42)."""
+    m = _FRAME_NUMBER.search(path.name)
+    return int(m.group(1)) if m else -1
+
+
+def sorted_frames(paths) -> list[Path]:
+    """Paths in frame order (by the number in their names, then by name)."""
+    return sorted(paths, key=lambda p: (frame_number(p), p.name))
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(width, height) of an image, read from its header."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            return im.size
+    except (OSError, ValueError) as e:
+        raise CaptureError(f"{path}: cannot read image ({e})") from None
+
+
+def read_depth_png(path: Path, invalid: Optional[int] = None) -> np.ndarray:
+    """A 16-bit single-channel depth image; ``invalid`` (e.g. 65535) reads as 0."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            depth = np.asarray(im)
+    except (OSError, ValueError) as e:
+        raise CaptureError(f"{path}: cannot read depth image ({e})") from None
+    if depth.ndim != 2 or depth.dtype not in (np.uint16, np.int32, np.uint8):
+        raise CaptureError(f"{path}: expected a 16-bit single-channel depth image, got "
+                           f"{depth.dtype} {depth.shape}")
+    if depth.dtype == np.int32:  # Pillow reads some 16-bit PNGs as 32-bit integers
+        if depth.min(initial=0) < 0 or depth.max(initial=0) > 65535:
+            raise CaptureError(f"{path}: depth values outside 0..65535")
+    depth = depth.astype(np.uint16, copy=False)
+    if invalid is not None:
+        depth = np.where(depth == invalid, 0, depth).astype(np.uint16)
+    return depth
+
+
+def _numbers(path: Path) -> list[float]:
+    try:
+        text = path.read_text(errors="replace")
+    except OSError as e:
+        raise CaptureError(f"{path}: cannot read ({e.strerror})") from None
+    rows = [line.split("#")[0].replace(",", " ") for line in text.splitlines()]
+    try:
+        return [float(v) for row in rows for v in row.split()]
+    except ValueError as e:
+        raise CaptureError(f"{path}: not a file of numbers ({e})") from None
+
+
+def read_matrix(path: Path) -> np.ndarray:
+    """A 4x4 pose from a text file of 16 numbers, by the pose rule (named by the file)."""
+    values = _numbers(path)
+    if len(values) != 16:
+        raise CaptureError(f"{path}: expected a 4x4 matrix (16 numbers), got {len(values)}")
+    m = np.array(values).reshape(4, 4)
+    if not np.all(np.isfinite(m)):
+        raise CaptureError(f"{path}: pose has non-finite entries (an invalid frame)")
+    try:
+        return as_pose(m, str(path))
+    except ValueError as e:
+        raise CaptureError(str(e)) from None
+
+
+def _intrinsics_from_matrix(k: Sequence[float], path: Path) -> dict:
+    k = np.asarray(k, float)
+    if k.size == 16:
+        k = k.reshape(4, 4)[:3, :3]
+    elif k.size == 9:
+        k = k.reshape(3, 3)
+    else:
+        raise CaptureError(f"{path}: a camera matrix has 9 (3x3) or 16 (4x4) numbers, "
+                           f"got {k.size}")
+    return {"fx": k[0, 0], "fy": k[1, 1], "cx": k[0, 2], "cy": k[1, 2]}
+
+
+def read_intrinsics(path: Path) -> dict:
+    """fx, fy, cx, cy (and width, height, depth_scale where given) from an intrinsics file:
+
+    - text: ``fx fy cx cy`` (4 numbers, ETH3D's calibration.txt), a 3x3 camera matrix
+      (9 numbers, 3DMatch's camera-intrinsics.txt) or a 4x4 one (ScanNet's intrinsic_depth.txt);
+    - JSON or YAML: Open3D's ``PinholeCameraIntrinsic`` (``width``, ``height``,
+      ``intrinsic_matrix``: 9 numbers, column-major), or keys ``fx fy cx cy`` (optionally
+      ``width height depth_scale``), or ``K``/``camera_matrix`` (3x3, row-major; OpenCV's
+      ``{rows, cols, data}`` too).
+    """
+    suffix = path.suffix.lower()
+    if suffix not in (".json", ".yaml", ".yml"):
+        values = _numbers(path)
+        if len(values) == 4:
+            out = dict(zip(("fx", "fy", "cx", "cy"), values))
+        else:
+            out = _intrinsics_from_matrix(values, path)
+    else:
+        try:
+            text = path.read_text(errors="replace")
+            if suffix == ".json":
+                data = json.loads(text)
+            else:
+                import yaml
+
+                data = yaml.safe_load(text)
+        except (OSError, ValueError) as e:
+            raise CaptureError(f"{path}: cannot read intrinsics ({e})") from None
+        except Exception as e:  # yaml.YAMLError
+            raise CaptureError(f"{path}: cannot read intrinsics ({type(e).__name__})") from None
+        if not isinstance(data, dict):
+            raise CaptureError(f"{path}: intrinsics must be a mapping")
+        try:
+            if "intrinsic_matrix" in data:  # Open3D: column-major
+                k = np.asarray(data["intrinsic_matrix"], float).reshape(3, 3).T
+                out = _intrinsics_from_matrix(k.ravel(), path)
+            elif all(key in data for key in ("fx", "fy", "cx", "cy")):
+                out = {key: float(data[key]) for key in ("fx", "fy", "cx", "cy")}
+            elif "K" in data or "camera_matrix" in data:
+                k = data.get("K", data.get("camera_matrix"))
+                if isinstance(k, dict):
+                    k = k.get("data")
+                out = _intrinsics_from_matrix(np.asarray(k, float).ravel(), path)
+            else:
+                raise CaptureError(f"{path}: no intrinsics found (expected fx fy cx cy, "
+                                   "K, camera_matrix or Open3D's intrinsic_matrix)")
+            for key in ("width", "height"):
+                if key in data:
+                    out[key] = int(data[key])
+            if "depth_scale" in data:
+                out["depth_scale"] = float(data["depth_scale"])
+        except (TypeError, ValueError) as e:
+            raise CaptureError(f"{path}: bad intrinsics ({e})") from None
+    for key in ("fx", "fy", "cx", "cy"):
+        if not math.isfinite(out[key]):
+            raise CaptureError(f"{path}: {key} is not finite")
+    return out
+
+
+def read_tum_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps (N,), poses (N, 4, 4)) of a TUM trajectory: ``t tx ty tz qx qy qz qw`` lines."""
+    stamps, poses = [], []
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError as e:
+        raise CaptureError(f"{path}: cannot read ({e.strerror})") from None
+    for n, line in enumerate(lines, 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = line.replace(",", " ").split()
+        if len(fields) < 8:
+            raise CaptureError(f"{path}:{n}: expected 't tx ty tz qx qy qz qw', got "
+                               f"{len(fields)} fields")
+        try:
+            v = [float(x) for x in fields[:8]]
+            if not all(math.isfinite(x) for x in v):
+                raise ValueError("non-finite value")
+            poses.append(pose_from_quaternion(v[1:4], v[4:8]))
+        except ValueError as e:
+            raise CaptureError(f"{path}:{n}: {e}") from None
+        stamps.append(v[0])
+    if not stamps:
+        raise CaptureError(f"{path}: no poses")
+    return np.array(stamps), np.array(poses)
+
+
+def read_redwood_log(path: Path) -> dict[int, np.ndarray]:
+    """Frame index -> pose of a Redwood / Open3D ``.log`` trajectory (per frame a line whose
+    first number is the frame's index, and four rows of the 4x4 camera-to-world matrix)."""
+    try:
+        lines = [ln.split() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError as e:
+        raise CaptureError(f"{path}: cannot read ({e.strerror})") from None
+    if len(lines) % 5:
+        raise CaptureError(f"{path}: a .log trajectory has 5 lines per frame, got {len(lines)}")
+    poses = {}
+    for i in range(0, len(lines), 5):
+        try:
+            frame = int(lines[i][0])
+            m = np.array([[float(v) for v in row] for row in lines[i + 1:i + 5]])
+            if m.shape != (4, 4):
+                raise ValueError(f"rows of {[len(r) for r in lines[i + 1:i + 5]]} numbers")
+            poses[frame] = as_pose(m, f"{path}: frame {frame}")
+        except (ValueError, IndexError) as e:
+            raise CaptureError(f"{path}:{i + 1}: {e}") from None
+    return poses
+
+
+def associate(stamps: np.ndarray, pose_stamps: np.ndarray, max_difference: float) -> np.ndarray:
+    """For each stamp the index of the nearest pose stamp, or -1 if none is within
+    ``max_difference`` (TUM's association rule)."""
+    order = np.argsort(pose_stamps)
+    ps = pose_stamps[order]
+    idx = np.clip(np.searchsorted(ps, stamps), 1, max(len(ps) - 1, 1)) if len(ps) > 1 else \
+        np.zeros(len(stamps), int)
+    if len(ps) > 1:
+        idx = np.where(np.abs(ps[idx - 1] - stamps) <= np.abs(ps[idx] - stamps), idx - 1, idx)
+    ok = np.abs(ps[idx] - stamps) <= max_difference
+    return np.where(ok, order[idx], -1)
+
+
+def choose_camera(width: int, height: int, name: str, notes: list, *,
+                  camera: Union[DepthCamera, str, None] = None,
+                  intrinsics: Optional[Sequence[float]] = None,
+                  depth_scale: Optional[float] = None, file_intrinsics: Optional[dict] = None,
+                  file_name: str = "", default: Optional[DepthCamera] = None,
+                  base: Optional[DepthCamera] = None) -> DepthCamera:
+    """The camera of a depth layout: a given preset (or DepthCamera), else the given
+    intrinsics (fx, fy, cx, cy), else the dataset's intrinsics file, else ``default`` (said
+    in ``notes``). ``base`` gives ranges, noise and model where a file or the user gives the
+    intrinsics only; ``depth_scale`` overrides every source's."""
+    if isinstance(camera, str):
+        if not isinstance(PRESETS.get(camera), DepthCamera):
+            known = sorted(k for k, v in PRESETS.items() if isinstance(v, DepthCamera))
+            raise ValueError(f"unknown camera preset {camera!r}; known: {', '.join(known)}")
+        camera = PRESETS[camera]
+    base = base or default
+    if base is None:
+        raise ValueError(f"{name}: no base camera for ranges")
+    if camera is not None:
+        if (camera.width, camera.height) != (width, height):
+            raise ValueError(f"{name}: images are {width}x{height}, camera {camera.name!r} is "
+                             f"{camera.width}x{camera.height}")
+        cam = camera
+    elif intrinsics is not None:
+        fx, fy, cx, cy = (float(v) for v in intrinsics)
+        cam = base.replace(name=f"{name}_camera", width=width, height=height, fx=fx, fy=fy,
+                           cx=cx, cy=cy)
+    elif file_intrinsics is not None:
+        k = file_intrinsics
+        for key, size in (("width", width), ("height", height)):
+            if key in k and k[key] != size:
+                notes.append(f"{file_name} gives {key} {k[key]}, the images are "
+                             f"{width}x{height}: using the images' size")
+        cam = base.replace(name=f"{name}_camera", width=width, height=height, fx=k["fx"],
+                           fy=k["fy"], cx=k["cx"], cy=k["cy"],
+                           depth_scale=k.get("depth_scale", base.depth_scale))
+    elif default is not None:
+        cam = default if (default.width, default.height) == (width, height) else \
+            default.replace(width=width, height=height)
+        notes.append(f"no intrinsics given: using {default.name}'s (fx {default.fx:g}, "
+                     f"fy {default.fy:g}, cx {default.cx:g}, cy {default.cy:g}); pass "
+                     "--intrinsics FX FY CX CY or --camera PRESET if they are not the camera's")
+    else:
+        raise CaptureError(f"{name}: the layout holds no intrinsics: pass --intrinsics FX FY "
+                           "CX CY (or --camera PRESET)")
+    if depth_scale is not None:
+        cam = cam.replace(depth_scale=float(depth_scale))
+    return cam
+
+
+class DepthFolder:
+    """Depth frames (16-bit PNGs) with their poses, as a layout module found them.
+
+    Args:
+        frames: (depth image path, world-from-camera pose, timestamp or None), in order.
+        camera: the frames' camera.
+        invalid: a depth value meaning "no measurement" besides 0 (7-Scenes: 65535).
+        notes: what the layout assumed (defaults it fell back to), for the user.
+        skipped: frames left out (no pose, invalid pose), counted.
+    """
+
+    def __init__(self, root: Path, frames: list, camera: DepthCamera,
+                 invalid: Optional[int] = None, notes: Optional[list] = None,
+                 skipped: int = 0) -> None:
+        self.root = root
+        self._frames = frames
+        self.camera = camera
+        self.invalid = invalid
+        self.notes = list(notes or [])
+        self.skipped = skipped
+        if skipped:
+            self.notes.append(f"{skipped} frame(s) without a valid pose skipped")
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def __iter__(self) -> Iterator[DepthFrame]:
+        for path, pose, stamp in self._frames:
+            depth = read_depth_png(path, self.invalid)
+            if depth.shape != (self.camera.height, self.camera.width):
+                raise CaptureError(f"{path}: {depth.shape[1]}x{depth.shape[0]} image in a "
+                                   f"{self.camera.width}x{self.camera.height} sequence")
+            yield DepthFrame(depth, self.camera, pose, stamp)
+
+
+def first_image_size(paths: Sequence[Path], root: Path) -> tuple[int, int]:
+    """(width, height) of the first of a layout's depth images."""
+    if not paths:
+        raise CaptureError(f"{root}: no depth images")
+    return image_size(paths[0])

@@ -1,0 +1,77 @@
+"""The 7-Scenes layout (Microsoft RGB-D relocalisation benchmark, Kinect v1):
+``seq-XX/frame-XXXXXX.depth.png`` (millimetres, 65535 = no measurement) beside
+``frame-XXXXXX.pose.txt`` (the 4x4 camera-to-world matrix). The path is a scene folder
+(all its ``seq-*`` in order) or one ``seq-*`` folder. The layout holds no intrinsics: the
+benchmark's published ones (585, 585, 320, 240) are used, said in a note.
+
+Its poses come from KinectFusion tracking and are orthonormal to ~1e-4 only: they are
+re-orthonormalised by the pose rule (:mod:`octofuse.poses`).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from octofuse.captures import CaptureError
+from octofuse.datasets.depth_folder import (DEPTH_OPTIONS, DepthFolder, choose_camera,
+                                            first_image_size, read_matrix, sorted_frames)
+from octofuse.datasets.registry import Dataloader
+from octofuse.sensors import KINECT_V1
+
+SEVEN_SCENES = KINECT_V1.replace(name="seven_scenes", fx=585.0, fy=585.0, cx=320.0, cy=240.0,
+                                 depth_scale=1000.0)
+INVALID = 65535
+
+
+def sequences(path: Path) -> list[Path]:
+    """The ``seq-*`` folders of a scene, or the folder itself if it holds frames."""
+    if any(path.glob("frame-*.depth.png")):
+        return [path]
+    return sorted(p for p in path.glob("seq*") if p.is_dir() and any(p.glob("frame-*.depth.png")))
+
+
+def frames_with_poses(path: Path) -> tuple[list, int]:
+    """(depth image, pose, None) of every frame with a pose file, and the count without."""
+    frames, skipped = [], 0
+    for seq in sequences(path):
+        for depth in sorted_frames(seq.glob("frame-*.depth.png")):
+            pose_file = depth.with_name(depth.name.replace(".depth.png", ".pose.txt"))
+            if not pose_file.is_file():
+                skipped += 1
+                continue
+            try:
+                frames.append((depth, read_matrix(pose_file), None))
+            except CaptureError as e:
+                if "non-finite" not in str(e):
+                    raise
+                skipped += 1
+    return frames, skipped
+
+
+def detect(path: Path) -> bool:
+    if not path.is_dir() or (path / "camera-intrinsics.txt").is_file():
+        return False
+    seqs = sequences(path)
+    return bool(seqs) and any(seqs[0].glob("frame-*.pose.txt"))
+
+
+class SevenScenes(DepthFolder):
+    """Depth frames of a 7-Scenes scene (or one of its sequences) with their poses."""
+
+    def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
+                 depth_scale=None) -> None:
+        root = Path(path)
+        frames, skipped = frames_with_poses(root)
+        width, height = first_image_size([f[0] for f in frames], root)
+        notes: list = []
+        cam = choose_camera(width, height, root.name, notes, camera=camera,
+                            intrinsics=intrinsics, depth_scale=depth_scale,
+                            default=SEVEN_SCENES)
+        super().__init__(root, frames, cam, INVALID, notes, skipped)
+
+
+DATALOADER = Dataloader(
+    "seven_scenes", "7-Scenes (RGB-D relocalisation benchmark) scenes and sequences",
+    "seq-XX/frame-XXXXXX.depth.png (mm, 65535 invalid) + frame-XXXXXX.pose.txt (4x4)",
+    detect, SevenScenes, DEPTH_OPTIONS)

@@ -1,0 +1,135 @@
+"""One pipeline from inputs to a map: open every input with its dataloader, insert every
+capture with the config's models, ranges and options, and report what was done.
+
+``octofuse convert`` is this pipeline plus files; in Python::
+
+    from octofuse.config import MappingConfig
+    from octofuse.pipeline import build_map
+
+    result = build_map(MappingConfig(resolution=0.05, intrinsics=[525, 525, 319.5, 239.5]),
+                       ["my_recording/"])
+    result.map.save("map.bt")
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+from octofuse.captures import DepthFrame, LaserScan, PointCloud
+from octofuse.config import MappingConfig
+from octofuse.datasets.registry import count, open_input
+from octofuse.map import InsertResult, OccupancyMap
+
+
+class InputError(ValueError):
+    """An input that cannot be inserted; the message names the input and the frame."""
+
+
+@dataclass
+class MappingResult:
+    map: OccupancyMap
+    frames: int = 0
+    hits: int = 0
+    free_rays: int = 0
+    no_information: int = 0
+    dropped: int = 0
+    seconds: float = 0.0
+    notes: list = field(default_factory=list)  #: what the dataloaders assumed, per input
+
+    def totals(self) -> dict:
+        return {"frames": self.frames, "hits": self.hits, "free_rays": self.free_rays,
+                "no_information": self.no_information, "dropped": self.dropped}
+
+
+def _sensor_model(config: MappingConfig, capture) -> dict:
+    model = {}
+    kind_model = config.camera_model if isinstance(capture, DepthFrame) else \
+        config.laser_model if isinstance(capture, LaserScan) else None
+    if kind_model:
+        model = {"prob_hit": kind_model[0], "prob_miss": kind_model[1]}
+    if config.prob_hit is not None:
+        model["prob_hit"] = config.prob_hit
+    if config.prob_miss is not None:
+        model["prob_miss"] = config.prob_miss
+    return model
+
+
+def _capped(config: MappingConfig, sensor) -> float:
+    max_range = sensor.max_range if config.max_range is None else min(sensor.max_range,
+                                                                      config.max_range)
+    if max_range <= sensor.min_range:
+        raise ValueError(f"max_range {config.max_range} is not above {sensor.name}'s min range "
+                         f"{sensor.min_range}")
+    return max_range
+
+
+def insert_capture(m: OccupancyMap, capture, config: MappingConfig) -> InsertResult:
+    """Inserts one capture with the config's models, ranges and options."""
+    model = _sensor_model(config, capture)
+    if isinstance(capture, DepthFrame):
+        return capture.insert_into(m, max_range=_capped(config, capture.camera),
+                                   stride=config.pixel_stride, discretize=config.discretize,
+                                   method=config.depth_method, range_mode=config.range_mode,
+                                   **model)
+    if isinstance(capture, LaserScan):
+        return capture.insert_into(m, max_range=_capped(config, capture.scanner), **model)
+    if isinstance(capture, PointCloud):
+        return capture.insert_into(m, max_range=config.max_range, discretize=config.discretize,
+                                   **model)
+    raise TypeError(f"not a capture: {type(capture).__name__}")
+
+
+def open_inputs(config: MappingConfig, inputs: Sequence[str]) -> list:
+    """(name, captures) of every input, opened by its dataloader."""
+    options = config.dataloader_options()
+    return [(str(name), open_input(name, config.dataloader, **options)) for name in inputs]
+
+
+def frame_total(config: MappingConfig, sources: list) -> Optional[int]:
+    """How many frames the run will insert, when the sources know their lengths."""
+    counts = [count(s) for _, s in sources]
+    if any(c is None for c in counts):
+        return None
+    total = -(-sum(counts) // config.every)
+    return min(total, config.limit) if config.limit else total
+
+
+def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
+              sources: Optional[list] = None,
+              on_frame: Optional[Callable[[str], None]] = None) -> MappingResult:
+    """Builds one map from ``inputs`` (default: the config's) by the config.
+
+    ``sources`` (from :func:`open_inputs`) may be given instead, ``on_frame(input name)`` is
+    called after each inserted frame. Bad frames raise InputError naming input and frame.
+    """
+    if sources is None:
+        sources = open_inputs(config, config.inputs if inputs is None else inputs)
+    m = OccupancyMap(config.resolution, threads=config.threads, **config.map_model())
+    result = MappingResult(m)
+    for name, captures in sources:
+        result.notes += [f"{name}: {note}" for note in getattr(captures, "notes", [])]
+    start = time.perf_counter()
+    frame_index = 0
+    for name, captures in sources:
+        for capture in captures:
+            frame_index += 1
+            if (frame_index - 1) % config.every:
+                continue
+            if config.limit and result.frames >= config.limit:
+                break
+            try:
+                r = insert_capture(m, capture, config)
+            except ValueError as e:
+                raise InputError(f"{name}: frame {frame_index}: {e}") from None
+            result.frames += 1
+            result.hits += r.hits
+            result.free_rays += r.free_rays
+            result.no_information += r.no_information
+            result.dropped += r.dropped
+            if on_frame is not None:
+                on_frame(Path(name).name)
+    result.seconds = time.perf_counter() - start
+    return result
