@@ -17,7 +17,8 @@ INTRINSICS = Path("intrinsic") / "intrinsic_depth.txt"
 
 
 def detect(path: Path) -> bool:
-    return path.is_dir() and (path / "depth").is_dir() and (path / "pose").is_dir()
+    return path.is_dir() and (path / "depth").is_dir() and (path / "pose").is_dir() \
+        and (path / INTRINSICS).is_file()
 
 
 class ScanNet(DepthFolder):
