@@ -74,3 +74,5 @@ def test_builders():
     np.testing.assert_allclose(euler_pose(0, 0, 0, 0, 0, 0.4), planar_pose(0, 0, 0.4), atol=1e-15)
     with pytest.raises(ValueError, match="quaternion"):
         pose_from_quaternion([0, 0, 0], [0, 0, 0, 0])
+    # found by fuzzing: a huge quaternion's norm overflowed (a RuntimeWarning, then NaN)
+    np.testing.assert_allclose(pose_from_quaternion([0, 0, 0], [0, 0, 0, 1.34e154]), np.eye(4))

@@ -49,10 +49,11 @@ def rotation_deviation(pose) -> float:
 def pose_from_quaternion(t, q) -> np.ndarray:
     """A 4x4 transform from a translation (3,) and a quaternion (x, y, z, w), normalised."""
     q = np.asarray(q, dtype=float)
-    norm = float(np.linalg.norm(q))
-    if not (math.isfinite(norm) and norm > 0):
-        raise ValueError(f"quaternion {q.tolist()} has no direction (norm {norm})")
-    x, y, z, w = q / norm
+    largest = float(np.max(np.abs(q))) if q.size == 4 else math.nan
+    if not (math.isfinite(largest) and largest > 0):
+        raise ValueError(f"quaternion {q.tolist()} is not 4 finite numbers with a direction")
+    q = q / largest  # scaled first: the norm of huge or tiny numbers neither overflows nor underflows
+    x, y, z, w = q / math.sqrt(float(np.dot(q, q)))
     pose = np.eye(4)
     pose[:3, :3] = [
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],

@@ -1,0 +1,134 @@
+"""Fuzzing the dataset readers: intrinsics, pose and trajectory files, dataset folders and
+configs. Any input gives a result or a CaptureError/ValueError naming the file — never
+another exception. A small fixed budget runs in the test suite; scripts/fuzz.sh runs more."""
+
+import os
+import string
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from octofuse.captures import CaptureError
+from octofuse.config import MappingConfig
+from octofuse.datasets import open_input
+from octofuse.datasets.depth_folder import (read_intrinsics, read_matrix, read_redwood_log,
+                                            read_tum_trajectory)
+
+BUDGET = int(os.environ.get("OCTOFUSE_FUZZ_EXAMPLES", "60"))
+FUZZ = settings(max_examples=BUDGET, deadline=None, derandomize=True,
+                suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                       HealthCheck.too_slow])
+
+numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**20, 10**20))
+number_text = numbers.map(repr) | st.sampled_from(["nan", "inf", "-inf", "1e999", "0x10", "", "-"])
+lines = st.lists(st.lists(number_text, max_size=18).map(" ".join), max_size=12).map("\n".join)
+junk = st.one_of(lines, st.text(max_size=300), st.binary(max_size=300).map(
+    lambda b: b.decode("latin-1")))
+
+
+def write(tmp: Path, name: str, text: str) -> Path:
+    p = tmp / name
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_bytes(text.encode("utf-8", "surrogateescape"))
+    return p
+
+
+def refused_cleanly(call, path: Path):
+    try:
+        call()
+    except (CaptureError, ValueError) as e:
+        assert str(path.name) in str(e) or "intrinsics" in str(e) or path.parent.name in str(e), e
+
+
+@FUZZ
+@given(text=junk, name=st.sampled_from(["calibration.txt", "K.txt", "camera_intrinsic.json",
+                                        "intrinsics.yaml", "camera-intrinsics.txt"]))
+def test_intrinsics_files(tmp_path_factory, text, name):
+    path = write(tmp_path_factory.mktemp("k"), name, text)
+    try:
+        k = read_intrinsics(path)
+        assert all(np.isfinite(k[key]) for key in ("fx", "fy", "cx", "cy"))
+    except CaptureError as e:
+        assert path.name in str(e)
+
+
+@FUZZ
+@given(text=junk)
+def test_pose_files(tmp_path_factory, text):
+    path = write(tmp_path_factory.mktemp("p"), "frame-000000.pose.txt", text)
+    try:
+        pose = read_matrix(path)
+        r = pose[:3, :3]
+        assert np.allclose(r.T @ r, np.eye(3), atol=1e-9)
+    except CaptureError as e:
+        assert path.name in str(e)
+
+
+@FUZZ
+@given(text=junk)
+def test_trajectories(tmp_path_factory, text):
+    tmp = tmp_path_factory.mktemp("t")
+    tum = write(tmp, "groundtruth.txt", text)
+    log = write(tmp, "trajectory.log", text)
+    for path, read in ((tum, read_tum_trajectory), (log, read_redwood_log)):
+        try:
+            read(path)
+        except CaptureError as e:
+            assert path.name in str(e)
+
+
+@FUZZ
+@given(text=junk, layout=st.sampled_from(["generic", "tum", "seven_scenes", "redwood", "scannet"]))
+def test_dataset_folders_with_bad_metadata(tmp_path_factory, text, layout):
+    """A valid depth image beside fuzzed pose/intrinsics/list files."""
+    from PIL import Image
+
+    tmp = tmp_path_factory.mktemp("d")
+    img = np.full((4, 5), 1500, np.uint16)
+    if layout == "generic":
+        Image.fromarray(img).save(write(tmp, "depth/0.png", ""))
+        write(tmp, "poses.txt", text)
+        write(tmp, "intrinsics.yaml", "fx: 5\nfy: 5\ncx: 2\ncy: 2\n")
+    elif layout == "tum":
+        Image.fromarray(img).save(write(tmp, "depth/1.0.png", ""))
+        write(tmp, "depth.txt", "1.0 depth/1.0.png\n")
+        write(tmp, "groundtruth.txt", text)
+    elif layout == "seven_scenes":
+        Image.fromarray(img).save(write(tmp, "seq-01/frame-000000.depth.png", ""))
+        write(tmp, "seq-01/frame-000000.pose.txt", text)
+    elif layout == "redwood":
+        Image.fromarray(img).save(write(tmp, "depth/000000.png", ""))
+        write(tmp, "trajectory.log", text)
+    else:
+        Image.fromarray(img).save(write(tmp, "depth/0.png", ""))
+        write(tmp, "pose/0.txt", "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n")
+        write(tmp, "intrinsic/intrinsic_depth.txt", text)
+    try:
+        data = open_input(tmp, layout, intrinsics=[5, 5, 2, 2] if layout != "generic" else None)
+        for frame in data:
+            assert frame.depth.shape == (4, 5)
+    except (CaptureError, ValueError) as e:
+        assert str(tmp.name) in str(e) or "intrinsics" in str(e) or "camera" in str(e), e
+
+
+config_values = st.one_of(st.none(), st.booleans(), numbers, st.text(max_size=10),
+                          st.lists(numbers, max_size=7))
+config_keys = st.sampled_from([f for f in MappingConfig.__dataclass_fields__] + ["bogus"])
+
+
+@FUZZ
+@given(entries=st.dictionaries(config_keys, config_values, max_size=6), text=junk,
+       use_text=st.booleans())
+def test_configs(tmp_path_factory, entries, text, use_text):
+    import yaml
+
+    tmp = tmp_path_factory.mktemp("c")
+    body = text if use_text else yaml.safe_dump(entries)
+    path = write(tmp, "run.yaml", body)
+    try:
+        MappingConfig.load(path)
+    except ValueError as e:
+        assert path.name in str(e)
