@@ -109,11 +109,16 @@ class TumRgbd(DepthFolder):
                   if j >= 0]
         notes: list = []
         calibration = folder / "calibration.txt"
-        default = _folder_camera(folder)
-        if default is None:
-            default = ICL_NUIM if trajectory.name.endswith(".gt.freiburg") else None
-        if default is None and not calibration.is_file() and camera is None and intrinsics is None:
-            default = TUM_FREIBURG1
+        default = None
+        named = _folder_camera(folder)
+        if camera is None and intrinsics is None and not calibration.is_file():
+            if named is not None:
+                camera = named  # the benchmark's calibration, known from the folder's name
+                notes.append(f"calibration of {named.name} (from the folder's name)")
+            elif trajectory.name.endswith(".gt.freiburg"):
+                default = ICL_NUIM
+            else:
+                default = TUM_FREIBURG1
         width, height = image_size(frames[0][0]) if frames else (640, 480)
         cam = choose_camera(width, height, folder.name, notes, camera=camera,
                             intrinsics=intrinsics, depth_scale=depth_scale,
