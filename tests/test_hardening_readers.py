@@ -196,24 +196,26 @@ def tum_folder(tmp_path, image: Image.Image):
     return folder
 
 
-def test_tum_png_of_the_wrong_size_or_a_decompression_bomb(tmp_path, monkeypatch):
-    folder = tum_folder(tmp_path, Image.new("I;16", (64, 48)))
-    with pytest.raises(CaptureError, match=r"1.png: the depth image is 64x48, the camera "
-                                           r"'tum_freiburg1' 640x480"):
-        list(TumRgbd(folder))
+def test_tum_png_of_another_size_or_a_decompression_bomb(tmp_path, monkeypatch):
+    folder = tum_folder(tmp_path, Image.new("I;16", (640, 480)))
+    Image.new("I;16", (64000, 48)).save(folder / "depth" / "2.png")
+    (folder / "depth.txt").write_text("1.0 depth/1.png\n1.001 depth/2.png\n")
+    frames = iter(TumRgbd(folder))
+    next(frames)
+    with pytest.raises(CaptureError, match=r"2.png: 64000x48 image in a 640x480 sequence"):
+        next(frames)  # refused from the header, before 3 million pixels are decoded
     monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)  # a 640x480 PNG is then a "bomb"
-    folder = tum_folder(tmp_path / "b", Image.new("I;16", (640, 480)))
-    with pytest.raises(CaptureError, match=r"1.png: cannot read depth image \(Image size"):
-        list(TumRgbd(folder, camera=TUM_FREIBURG1))
+    with pytest.raises(CaptureError, match=r"1.png: cannot read image \(Image size"):
+        TumRgbd(folder)
 
 
 def test_tum_lists_with_inf_or_bad_quaternions(tmp_path):
     folder = tum_folder(tmp_path, Image.new("I;16", (640, 480)))
     (folder / "groundtruth.txt").write_text("1.0 0 0 inf 0 0 0 1\n")
-    with pytest.raises(CaptureError, match=r"groundtruth.txt: row 1: field 4 is 'inf'"):
+    with pytest.raises(CaptureError, match=r"groundtruth.txt:1: non-finite value"):
         TumRgbd(folder)
     (folder / "groundtruth.txt").write_text("1.0 0 0 0 0 0 0 0\n")
-    with pytest.raises(CaptureError, match=r"groundtruth.txt: pose 1: quaternion .* no direction"):
+    with pytest.raises(CaptureError, match=r"groundtruth.txt:1: quaternion .*direction"):
         TumRgbd(folder)
     (folder / "groundtruth.txt").write_text("1.0 0 0 0 1e200 1e200 0 0\n")
     assert len(TumRgbd(folder)) == 1  # huge but finite: normalised without overflow

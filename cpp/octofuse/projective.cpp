@@ -45,7 +45,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
                                                      double fx, double fy, double cx, double cy,
                                                      const Pose& pose_in, double min_range,
                                                      double max_range, std::size_t stride,
-                                                     UpdateModel update) {
+                                                     bool ray_range, UpdateModel update) {
   validateCamera(depth_scale, fx, fy, cx, cy, stride);
   validateRanges(min_range, max_range);
   const Pose pose = rigidPose(pose_in);
@@ -62,8 +62,14 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     for (std::size_t v = 0; v < height; v += stride)
       for (std::size_t u = 0; u < width; u += stride) {
         const double z = static_cast<double>(depth[v * width + u]) / depth_scale;
-        if (!(z > 0.0) || z < min_range) continue;
-        const double used = std::min(z, max_range);
+        if (!(z > 0.0)) continue;
+        const double x = (static_cast<double>(u) - cx) * z / fx;
+        const double y = (static_cast<double>(v) - cy) * z / fy;
+        const double range = ray_range ? std::sqrt(x * x + y * y + z * z) : z;
+        if (!(range >= min_range)) continue;
+        const double used =
+            range <= max_range ? z : ray_range ? z * max_range / range : max_range;
+        if (!std::isfinite(used)) continue;  // dropped below
         deepest = std::max(deepest, used);
         steps += used * (1.0 + ax + ay) / res + 1.0;
       }
@@ -76,7 +82,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     }
     if (box > 8.0 * steps + 1e6)
       return insertDepthImage(depth, height, width, depth_scale, fx, fy, cx, cy, pose, min_range,
-                              max_range, stride, false, update);
+                              max_range, stride, false, ray_range, update);
   }
 
   std::unique_lock lock(mutex_);
@@ -99,25 +105,36 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   for (std::size_t v = 0; v < h; ++v) {
     for (std::size_t u = 0; u < w; ++u) {
       double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
-      if (!(z > 0.0) || z < min_range) {
+      const double x = (static_cast<double>(u * stride) - cx) * z / fx;
+      const double y = (static_cast<double>(v * stride) - cy) * z / fy;
+      // the measured range in the chosen convention, and the depth at which the pixel's ray
+      // reaches max_range
+      const double range = ray_range ? std::sqrt(x * x + y * y + z * z) : z;
+      if (!(z > 0.0) || range < min_range) {
         ++stats.no_information;
         continue;
       }
-      // as in the exact path: a pixel whose ray ends outside the key range is dropped
-      const bool hit = z <= max_range;
-      if (!hit) z = max_range;
-      const double x = (static_cast<double>(u * stride) - cx) * z / fx;
-      const double y = (static_cast<double>(v * stride) - cy) * z / fy;
+      // as in the exact path, a pixel whose ray ends outside the key range is dropped: the
+      // measured end with ray ranges (cut at max_range afterwards), the end at max_range
+      // with depth ranges
+      const bool hit = range <= max_range;
+      double ex = x, ey = y, ez = z;
+      if (!hit && !ray_range) {  // the exact path's end at depth max_range, computed alike
+        ez = max_range;
+        ex = (static_cast<double>(u * stride) - cx) * ez / fx;
+        ey = (static_cast<double>(v * stride) - cy) * ez / fy;
+      }
       point3d end;
       OcTreeKey key;
-      if (!floatPoint(R[0] * x + R[1] * y + R[2] * z + t[0], R[3] * x + R[4] * y + R[5] * z + t[1],
-                      R[6] * x + R[7] * y + R[8] * z + t[2], end) ||
+      if (!floatPoint(R[0] * ex + R[1] * ey + R[2] * ez + t[0], R[3] * ex + R[4] * ey + R[5] * ez + t[1],
+                      R[6] * ex + R[7] * ey + R[8] * ez + t[2], end) ||
           !toKey(end.x(), end.y(), end.z(), key)) {
         ++stats.dropped;
         continue;
       }
-      image[v * w + u] = static_cast<float>(z);
-      deepest = std::max(deepest, z);
+      const double depth_used = hit ? z : ray_range ? z * max_range / range : max_range;
+      image[v * w + u] = static_cast<float>(depth_used);
+      deepest = std::max(deepest, depth_used);
       if (!hit) {
         ++stats.free_rays;
         continue;
@@ -241,7 +258,9 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
           const double wz = (kz - kKeyOffset + 0.5) * res - t[2];
           // camera coordinates: R^T (c - t)
           const double z = R[2] * wx + R[5] * wy + R[8] * wz;
-          if (z <= 0.0 || z >= max_range || z - half_diagonal >= deepest) continue;
+          if (z <= 0.0 || z - half_diagonal >= deepest ||
+              (ray_range ? std::sqrt(wx * wx + wy * wy + wz * wz) : z) >= max_range)
+            continue;
           const double x = R[0] * wx + R[3] * wy + R[6] * wz;
           const double y = R[1] * wx + R[4] * wy + R[7] * wz;
           const double u = sfx * x / z + scx, v = sfy * y / z + scy;
@@ -277,14 +296,13 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   return stats;
 }
 
-template InsertStats OccupancyMap::insertDepthImageProjective<float>(
-    const float*, std::size_t, std::size_t, double, double, double, double, double, const Pose&,
-    double, double, std::size_t, UpdateModel);
-template InsertStats OccupancyMap::insertDepthImageProjective<double>(
-    const double*, std::size_t, std::size_t, double, double, double, double, double, const Pose&,
-    double, double, std::size_t, UpdateModel);
-template InsertStats OccupancyMap::insertDepthImageProjective<std::uint16_t>(
-    const std::uint16_t*, std::size_t, std::size_t, double, double, double, double, double,
-    const Pose&, double, double, std::size_t, UpdateModel);
+#define OCTOFUSE_INSTANTIATE_PROJECTIVE(T)                                                     \
+  template InsertStats OccupancyMap::insertDepthImageProjective<T>(                            \
+      const T*, std::size_t, std::size_t, double, double, double, double, double, const Pose&, \
+      double, double, std::size_t, bool, UpdateModel);
+OCTOFUSE_INSTANTIATE_PROJECTIVE(float)
+OCTOFUSE_INSTANTIATE_PROJECTIVE(double)
+OCTOFUSE_INSTANTIATE_PROJECTIVE(std::uint16_t)
+#undef OCTOFUSE_INSTANTIATE_PROJECTIVE
 
 }  // namespace octofuse

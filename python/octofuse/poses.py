@@ -52,16 +52,11 @@ def pose_from_quaternion(t, q) -> np.ndarray:
     t = np.asarray(t, dtype=float)
     if not np.all(np.isfinite(t)):
         raise ValueError(f"translation {t.tolist()} is not finite")
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
-        raise ValueError(f"quaternion {q.tolist()} is not 4 finite numbers")
-    with np.errstate(all="ignore"):
-        norm = float(np.linalg.norm(q))
-        if not (math.isfinite(norm) and norm > 1e-150):  # over- or underflowing squares
-            q = q / np.max(np.abs(q)) if np.any(q) else q
-            norm = float(np.linalg.norm(q))
-    if not norm > 0:
-        raise ValueError(f"quaternion {q.tolist()} has no direction (norm {norm})")
-    x, y, z, w = q / norm
+    largest = float(np.max(np.abs(q))) if q.size == 4 else math.nan
+    if not (math.isfinite(largest) and largest > 0):
+        raise ValueError(f"quaternion {q.tolist()} is not 4 finite numbers with a direction")
+    q = q / largest  # scaled first: the norm of huge or tiny numbers neither overflows nor underflows
+    x, y, z, w = q / math.sqrt(float(np.dot(q, q)))
     pose = np.eye(4)
     pose[:3, :3] = [
         [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],

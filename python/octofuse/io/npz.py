@@ -26,7 +26,7 @@ import os
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Optional, Sequence, Union
+from typing import Sequence, Union
 
 import numpy as np
 
@@ -164,7 +164,8 @@ def _camera(z, depth_shape) -> DepthCamera:
 def _scanner(z, beams: int) -> LaserScanner:
     name = _text(z, "sensor")
     base = PRESETS.get(name)
-    extra = ({"noise_fraction": base.noise_fraction, "noise_floor": base.noise_floor}
+    extra = ({"noise_fraction": base.noise_fraction, "noise_floor": base.noise_floor,
+              "no_return_codes": base.no_return_codes, "mount": base.mount}
              if isinstance(base, LaserScanner) else {})
     return LaserScanner(name, beams, _number(z, "angle_min"), _number(z, "angle_increment"),
                         min_range=_number(z, "min_range"), max_range=_number(z, "max_range"),
