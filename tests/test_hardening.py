@@ -285,3 +285,20 @@ def test_a_header_that_is_not_utf8_is_reported_with_escapes(tmp_path):
     path.write_bytes(data)
     with pytest.raises(MapFileError, match=r"latin1.bt: unknown header line: 'r\\xe9s\\xff 0.1'"):
         OccupancyMap.load(path)
+
+
+# -- found by the fuzz targets -----------------------------------------------------------
+
+def test_scan_with_an_infinite_angle_increment_is_refused_without_a_warning():
+    m = OccupancyMap(0.1)
+    with pytest.raises(ValueError, match="angle_min and angle_increment must be finite"):
+        m.insert_scan(np.ones(3), 0.0, np.inf, pose=np.eye(4), min_range=0.1, max_range=4)
+    with pytest.raises(ValueError, match="angles must be finite"):
+        m.insert_scan(np.ones(3), 0.0, 1e308, pose=np.eye(4), min_range=0.1, max_range=4)
+
+
+def test_huge_log_odds_updates_are_clamped_without_a_cast_warning():
+    m = OccupancyMap(0.1)
+    assert m.update_voxels([[0.05, 0.05, 0.05], [1.05, 0, 0]], [3.4e38, np.nan]) == 1
+    assert m.set_voxels([[0.05, 0.05, 0.05]], -1e300) == 1
+    assert m.log_odds([[0.05, 0.05, 0.05]])[0] == pytest.approx(np.log(0.1192 / 0.8808), 1e-6)
