@@ -1,5 +1,6 @@
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/recent_keys.hpp"
+#include "octofuse/sharded_update.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -256,17 +257,19 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   for (std::size_t t = 1; t < n_threads; ++t) occupied.insert(occupied_sets[t].begin(),
                                                              occupied_sets[t].end());
   stats.occupied_voxels = occupied.size();
+  std::vector<KeyUpdate> updates;
   for (std::size_t t = 0; t < n_threads; ++t) {
     for (const OcTreeKey& key : free_sets[t]) {
       if (occupied.count(key)) continue;
       bool seen_before = false;
       for (std::size_t s = 0; s < t && !seen_before; ++s) seen_before = free_sets[s].count(key) > 0;
       if (seen_before) continue;
-      tree_->updateNode(key, miss_log, false);
-      ++stats.free_voxels;
+      updates.push_back(KeyUpdate{key, miss_log});
     }
   }
-  for (const OcTreeKey& key : occupied) tree_->updateNode(key, hit_log, false);
+  stats.free_voxels = updates.size();
+  for (const OcTreeKey& key : occupied) updates.push_back(KeyUpdate{key, hit_log});
+  applyUpdates(*tree_, updates, threads_);
 }
 
 // insertPointCloud's maxrange rule (a ray longer than max_range, Euclidean, is cut there and

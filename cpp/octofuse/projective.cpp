@@ -19,6 +19,7 @@
 
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/recent_keys.hpp"
+#include "octofuse/sharded_update.hpp"
 
 namespace octofuse {
 
@@ -228,14 +229,14 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   work();
   for (auto& th : pool) th.join();
 
+  std::vector<KeyUpdate> updates;
   for (const auto& slab : free_keys)
-    for (const OcTreeKey& key : slab) {
-      if (occupied.count(key)) continue;
-      tree_->updateNode(key, miss_log, false);
-      ++stats.free_voxels;
-    }
-  for (const OcTreeKey& key : occupied) tree_->updateNode(key, hit_log, false);
+    for (const OcTreeKey& key : slab)
+      if (!occupied.count(key)) updates.push_back(KeyUpdate{key, miss_log});
+  stats.free_voxels = updates.size();
+  for (const OcTreeKey& key : occupied) updates.push_back(KeyUpdate{key, hit_log});
   stats.occupied_voxels = occupied.size();
+  applyUpdates(*tree_, updates, threads_);
   return stats;
 }
 

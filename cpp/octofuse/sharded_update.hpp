@@ -1,0 +1,35 @@
+// The tree update of one insertion, on several threads, giving exactly the tree that serial
+// OctoMap updateNode(key, log_odds, false) calls give.
+#pragma once
+
+#include <octomap/OcTree.h>
+
+#include <cstddef>
+#include <vector>
+
+namespace octofuse {
+
+/// One key's log-odds change; an insertion's update set holds each key once.
+struct KeyUpdate {
+  octomap::OcTreeKey key;
+  float log_odds;
+};
+
+/// Applies `updates` (each key at most once) to `tree` as serial
+/// `tree.updateNode(key, log_odds, false)` calls do, with the same resulting tree (values,
+/// structure, pruning and node count) whatever their order and the thread count.
+///
+/// Why it is exact: an update's early abort (the key already clamped in its direction)
+/// depends only on the key's value before the insertion; below a node, the final subtree
+/// depends only on the updates to keys inside it; above, each node ends as the prune rule
+/// or the max of its children makes it after the last update through it. So the key space
+/// is cut into shards (subtrees at a fixed depth, ~1 m wide), the paths to the shards are
+/// made serially as updateNode makes them, the shards are updated in parallel with
+/// OctoMap's own updateNodeRecurs (each thread on scratch trees that hold its node counts,
+/// so no counter is shared), and the nodes above the shards are then settled bottom-up.
+void applyUpdates(octomap::OcTree& tree, std::vector<KeyUpdate>& updates, int threads);
+
+/// Levels below a shard's root: shards 2^levels voxels wide (~1 m).
+unsigned shardLevels(double resolution);
+
+}  // namespace octofuse
