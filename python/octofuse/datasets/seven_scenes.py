@@ -15,7 +15,8 @@ from pathlib import Path
 
 from octofuse.captures import CaptureError
 from octofuse.datasets.depth_folder import (DEPTH_OPTIONS, DepthFolder, choose_camera,
-                                            first_image_size, read_matrix, sorted_frames)
+                                            first_image_size, read_intrinsics, read_matrix,
+                                            sorted_frames)
 from octofuse.datasets.registry import Dataloader
 from octofuse.sensors import KINECT_V1
 
@@ -59,16 +60,24 @@ def detect(path: Path) -> bool:
 class SevenScenes(DepthFolder):
     """Depth frames of a 7-Scenes scene (or one of its sequences) with their poses."""
 
+    invalid = INVALID  #: depth value meaning "no measurement" besides 0
+    intrinsics_file = None  #: the layout's own intrinsics file, beside the sequences
+    default_camera = SEVEN_SCENES  #: the camera when the layout holds no intrinsics
+    base_camera = SEVEN_SCENES  #: ranges, noise and model where a file gives intrinsics
+
     def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
                  depth_scale=None) -> None:
         root = Path(path)
         frames, skipped = frames_with_poses(root)
         width, height = first_image_size([f[0] for f in frames], root)
         notes: list = []
+        k = root / self.intrinsics_file if self.intrinsics_file else None
         cam = choose_camera(width, height, root.name, notes, camera=camera,
                             intrinsics=intrinsics, depth_scale=depth_scale,
-                            default=SEVEN_SCENES)
-        super().__init__(root, frames, cam, INVALID, notes, skipped)
+                            file_intrinsics=read_intrinsics(k) if k else None,
+                            file_name=self.intrinsics_file or "", default=self.default_camera,
+                            base=self.base_camera)
+        super().__init__(root, frames, cam, self.invalid, notes, skipped)
 
 
 DATALOADER = Dataloader(

@@ -4,13 +4,11 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
-from octofuse.datasets.depth_folder import (DEPTH_OPTIONS, RGBD_CAMERA, DepthFolder,
-                                            choose_camera, first_image_size, read_intrinsics)
+from octofuse.datasets.depth_folder import DEPTH_OPTIONS, RGBD_CAMERA
 from octofuse.datasets.registry import Dataloader
-from octofuse.datasets.seven_scenes import frames_with_poses, sequences
+from octofuse.datasets.seven_scenes import SevenScenes, sequences
 
 INTRINSICS = "camera-intrinsics.txt"
 
@@ -19,20 +17,13 @@ def detect(path: Path) -> bool:
     return path.is_dir() and (path / INTRINSICS).is_file() and bool(sequences(path))
 
 
-class ThreeDMatch(DepthFolder):
+class ThreeDMatch(SevenScenes):
     """Depth frames of a 3DMatch/SUN3D scene with their poses."""
 
-    def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
-                 depth_scale=None) -> None:
-        root = Path(path)
-        frames, skipped = frames_with_poses(root)
-        width, height = first_image_size([f[0] for f in frames], root)
-        notes: list = []
-        cam = choose_camera(width, height, root.name, notes, camera=camera,
-                            intrinsics=intrinsics, depth_scale=depth_scale,
-                            file_intrinsics=read_intrinsics(root / INTRINSICS),
-                            file_name=INTRINSICS, base=RGBD_CAMERA)
-        super().__init__(root, frames, cam, None, notes, skipped)
+    invalid = None
+    intrinsics_file = INTRINSICS
+    default_camera = None
+    base_camera = RGBD_CAMERA
 
 
 DATALOADER = Dataloader(
