@@ -289,3 +289,16 @@ def test_cli_bad_numbers_and_huge_outputs_are_one_line(tmp_path, capsys):
             assert (status, err) == (0, ""), (args, err)
         else:
             assert status == 2 and err.count("\n") == 1 and re.search(expected, err), (args, err)
+
+
+def test_npz_with_a_corrupt_array_header_found_by_fuzzing(tmp_path):
+    # numpy parses .npy headers as Python: an unclosed bracket is a tokenize.TokenError
+    arrays = scan_arrays()
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False,
+                                                  "shape": (682,)})
+    raw = header.getvalue().replace(b"(682,)", b"(682\xc3\xb5")
+    arrays["ranges"] = raw + bytes(8 * 682)
+    path = write_npz(tmp_path / "header.npz", arrays)
+    with pytest.raises(CaptureError, match="header.npz: 'ranges' has a corrupt .npy header"):
+        load_npz(path)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import os
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -74,12 +75,14 @@ def read_arrays(path: Path) -> dict:
                 raise ValueError(f"key {key!r} appears twice")
             with zf.open(info) as f:
                 version = np.lib.format.read_magic(f)
-                if version == (1, 0):
-                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
-                elif version == (2, 0):
-                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
-                else:
+                if version not in ((1, 0), (2, 0)):
                     raise ValueError(f"'{key}': .npy format version {version} is not supported")
+                try:
+                    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                                   else np.lib.format.read_array_header_2_0)
+                    shape, fortran, dtype = read_header(f)
+                except (SyntaxError, tokenize.TokenError) as e:  # numpy parses it as Python
+                    raise ValueError(f"'{key}' has a corrupt .npy header ({e})") from None
                 if dtype.hasobject:
                     raise ValueError(f"'{key}' holds Python objects ({dtype}), not numbers or text")
                 count = math.prod(int(n) for n in shape)
