@@ -17,6 +17,7 @@ find_package(pybind11 CONFIG REQUIRED)
 add_library(octofuse_core STATIC
   cpp/octofuse/occupancy_map.cpp
   cpp/octofuse/projective.cpp
+  cpp/octofuse/range_model.cpp
   cpp/octofuse/tree_io.cpp)
 target_include_directories(octofuse_core PUBLIC cpp ${OCTOMAP_INCLUDE_DIRS})
 target_link_libraries(octofuse_core PUBLIC ${OCTOMAP_LIBRARIES} Threads::Threads)

@@ -160,6 +160,43 @@ std::string reprOf(const char* name, const py::dict& fields) {
   return out + ")";
 }
 
+template <typename T>
+InsertStats insertDepthRanged(OccupancyMap& self, const py::array& depth,
+                              const CArray<float>& sigma, double scale, double fx, double fy,
+                              double cx, double cy, const octofuse::Pose& pose, double min_range,
+                              double max_range, std::size_t stride, bool discretize,
+                              octofuse::UpdateModel update) {
+  auto a = CArray<T>::ensure(depth);
+  if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
+  if (sigma.ndim() != 2 || sigma.shape(0) != a.shape(0) || sigma.shape(1) != a.shape(1))
+    throw py::value_error("sigma must be an (H, W) array of the depth image's shape");
+  const T* data = a.data();
+  const float* s = sigma.data();
+  const auto h = static_cast<std::size_t>(a.shape(0));
+  const auto w = static_cast<std::size_t>(a.shape(1));
+  py::gil_scoped_release release;
+  return self.insertDepthImageRanged(data, s, h, w, scale, fx, fy, cx, cy, pose, min_range,
+                                     max_range, stride, discretize, update);
+}
+
+template <typename T>
+InsertStats insertScanRanged(OccupancyMap& self, const py::array& ranges,
+                             const CArray<float>& sigma, const CArray<double>& angles,
+                             const octofuse::Pose& pose, double min_range, double max_range,
+                             octofuse::UpdateModel update) {
+  auto a = CArray<T>::ensure(ranges);
+  if (!a || a.ndim() != 1) throw py::value_error("ranges must be a 1-D array");
+  if (angles.ndim() != 1 || angles.shape(0) != a.shape(0) || sigma.ndim() != 1 ||
+      sigma.shape(0) != a.shape(0))
+    throw py::value_error("angles and sigma must be 1-D arrays as long as ranges");
+  const T* r = a.data();
+  const float* s = sigma.data();
+  const double* ang = angles.data();
+  const auto n = static_cast<std::size_t>(a.shape(0));
+  py::gil_scoped_release release;
+  return self.insertScanRanged(r, s, ang, n, pose, min_range, max_range, update);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
@@ -440,4 +477,49 @@ PYBIND11_MODULE(_core, m) {
           },
           py::arg("data"), py::arg("prob_hit"), py::arg("prob_miss"), py::arg("clamp_min"),
           py::arg("clamp_max"), py::arg("occupancy_threshold"), py::arg("threads"));
+
+  // The range-dependent inverse sensor model (cpp/octofuse/range_model.cpp): module-level
+  // functions taking the map first.
+  m.def(
+      "insert_depth_image_ranged",
+      [](OccupancyMap& self, const py::array& depth, const CArray<float>& sigma, double scale,
+         double fx, double fy, double cx, double cy, const py::array& pose, double min_range,
+         double max_range, std::size_t stride, bool discretize, std::optional<double> hit,
+         std::optional<double> miss) {
+        auto p = toPose(pose);
+        auto update = toUpdate(hit, miss);
+        if (depth.dtype().is(py::dtype::of<std::uint16_t>()))
+          return insertDepthRanged<std::uint16_t>(self, depth, sigma, scale, fx, fy, cx, cy, p,
+                                                  min_range, max_range, stride, discretize,
+                                                  update);
+        if (depth.dtype().is(py::dtype::of<float>()))
+          return insertDepthRanged<float>(self, depth, sigma, scale, fx, fy, cx, cy, p,
+                                          min_range, max_range, stride, discretize, update);
+        return insertDepthRanged<double>(self, depth, sigma, scale, fx, fy, cx, cy, p, min_range,
+                                         max_range, stride, discretize, update);
+      },
+      py::arg("map"), py::arg("depth"), py::arg("sigma"), py::arg("depth_scale"), py::arg("fx"),
+      py::arg("fy"), py::arg("cx"), py::arg("cy"), py::arg("pose"), py::arg("min_range"),
+      py::arg("max_range"), py::arg("stride"), py::arg("discretize"), py::arg("prob_hit"),
+      py::arg("prob_miss"));
+  m.def(
+      "insert_scan_ranged",
+      [](OccupancyMap& self, const py::array& ranges, const CArray<float>& sigma,
+         const CArray<double>& angles, const py::array& pose, double min_range,
+         double max_range, std::optional<double> hit, std::optional<double> miss) {
+        auto p = toPose(pose);
+        auto update = toUpdate(hit, miss);
+        if (ranges.dtype().is(py::dtype::of<float>()))
+          return insertScanRanged<float>(self, ranges, sigma, angles, p, min_range, max_range,
+                                         update);
+        return insertScanRanged<double>(self, ranges, sigma, angles, p, min_range, max_range,
+                                        update);
+      },
+      py::arg("map"), py::arg("ranges"), py::arg("sigma"), py::arg("angles"), py::arg("pose"),
+      py::arg("min_range"), py::arg("max_range"), py::arg("prob_hit"), py::arg("prob_miss"));
+  m.def("hit_weight", &octofuse::hitWeight, py::arg("sigma"), py::arg("resolution"),
+        "The range-dependent model's weight of a hit's log-odds.");
+  m.def("miss_weight", &octofuse::missWeight, py::arg("sigma"), py::arg("range"),
+        py::arg("exit"),
+        "The range-dependent model's weight of a free voxel's log-odds.");
 }

@@ -130,6 +130,21 @@ class OccupancyMap {
   InsertStats insertScan(const T* ranges, const double* angles, std::size_t n, const Pose& pose,
                          double min_range, double max_range, UpdateModel update);
 
+  // -- the range-dependent inverse sensor model (range_model.cpp, docs/sensor_models.md):
+  // as insertDepthImage / insertScan, with each pixel's or beam's measurement σ (metres;
+  // for depth images σ of the depth z, one per pixel of the full image) weighting its hit
+  // and miss log-odds. Only measured pixels/beams read their σ, which must be finite, > 0.
+  template <typename T>
+  InsertStats insertDepthImageRanged(const T* depth, const float* sigma, std::size_t height,
+                                     std::size_t width, double depth_scale, double fx, double fy,
+                                     double cx, double cy, const Pose& pose, double min_range,
+                                     double max_range, std::size_t stride, bool discretize,
+                                     UpdateModel update);
+  template <typename T>
+  InsertStats insertScanRanged(const T* ranges, const float* sigma, const double* angles,
+                               std::size_t n, const Pose& pose, double min_range,
+                               double max_range, UpdateModel update);
+
   /// Adds `log_odds` to (or with `set`, sets) the finest voxel at each point, clamped.
   std::size_t updateVoxels(const double* xyz, std::size_t n, const float* log_odds, bool set);
 
@@ -157,6 +172,12 @@ class OccupancyMap {
     bool hit;
   };
 
+  struct RangedRay {
+    octomap::point3d end;
+    float sigma;  ///< along the ray, metres; 0: weights 1 (rays without return)
+    bool hit;
+  };
+
   explicit OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
                         int threads);
   void applyModel();
@@ -169,11 +190,23 @@ class OccupancyMap {
   void integrate(const octomap::point3d& origin, const std::vector<Ray>& rays,
                  UpdateModel update, InsertStats& stats);
 
+  /// integrate() for RangedRays: per-ray weighted log-odds, the key-set rule of
+  /// range_model.cpp.
+  void integrateRanged(const octomap::point3d& origin, const std::vector<RangedRay>& rays,
+                       UpdateModel update, InsertStats& stats);
+  bool rangedRayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
+
   std::unique_ptr<octomap::OcTree> tree_;
   MapModel model_;
   int threads_;
   mutable std::shared_mutex mutex_;
 };
+
+/// The range-dependent model's weights: of a hit, erf(res / (2 sqrt(2) sigma)); of a
+/// voxel that a ray of `range` leaves at distance `exit`, Phi((range - exit) / sigma).
+/// 1 for sigma <= 0.
+float hitWeight(double sigma, double resolution);
+float missWeight(double sigma, double range, double exit);
 
 /// Checks a sensor model; throws InvalidArgument naming the bad parameter.
 void validateModel(const MapModel& model);

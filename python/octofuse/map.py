@@ -11,6 +11,7 @@ import numpy as np
 from octofuse import _core
 from octofuse._validate import as_points, as_vector3, check_positive, check_probability
 from octofuse.io.files import write_bytes_atomic
+from octofuse.noise import NoiseModel, pixel_radius
 from octofuse.poses import as_pose
 from octofuse.sensors import DepthCamera, LaserScanner
 
@@ -142,7 +143,8 @@ class OccupancyMap:
                            depth_scale: Optional[float] = None, stride: int = 1,
                            discretize: bool = False, method: str = "exact",
                            prob_hit: Optional[float] = None,
-                           prob_miss: Optional[float] = None) -> InsertResult:
+                           prob_miss: Optional[float] = None,
+                           model: Optional[NoiseModel] = None) -> InsertResult:
         """Inserts one depth image (H, W) as one update.
 
         ``depth`` is float metres, or integers with ``depth_scale`` units per metre (uint16
@@ -158,6 +160,12 @@ class OccupancyMap:
         camera's frustum is projected into the image and is free when its centre lies in
         front of the measured depth (``discretize`` does not apply); occupied voxels are the
         same end-point voxels. Same log-odds rule, clamping and one update per voxel.
+
+        ``model`` (a :class:`~octofuse.noise.NoiseModel` of the depth, exact method only)
+        switches to the range-dependent inverse sensor model: each pixel's σ weights its hit
+        and miss log-odds by the chance its return lies in the voxel (docs/sensor_models.md);
+        ``prob_hit``/``prob_miss`` are then the weights' full values. Default: the constant
+        model, byte-identical to OctoMap.
         """
         d = np.asarray(depth)
         if d.ndim != 2:
@@ -196,6 +204,16 @@ class OccupancyMap:
         if method not in DEPTH_METHODS:
             raise ValueError(f"method must be one of {DEPTH_METHODS}, got {method!r}")
         hit, miss = _optional_model(prob_hit, prob_miss)
+        if model is not None:
+            if method != "exact":
+                raise ValueError("model= (the range-dependent inverse sensor model) needs "
+                                 "method='exact'")
+            sigma = _depth_sigma(model, d, float(depth_scale), float(fx), float(fy), float(cx),
+                                 float(cy))
+            return _core.insert_depth_image_ranged(
+                self._map, d, sigma, float(depth_scale), float(fx), float(fy), float(cx),
+                float(cy), as_pose(pose), float(min_range), float(max_range), int(stride),
+                bool(discretize), hit, miss)
         return self._map.insert_depth_image(
             d, float(depth_scale), float(fx), float(fy), float(cx), float(cy), as_pose(pose),
             float(min_range), float(max_range), int(stride), bool(discretize),
@@ -206,7 +224,8 @@ class OccupancyMap:
                     scanner: Optional[LaserScanner] = None, angles=None,
                     min_range: Optional[float] = None, max_range: Optional[float] = None,
                     prob_hit: Optional[float] = None,
-                    prob_miss: Optional[float] = None) -> InsertResult:
+                    prob_miss: Optional[float] = None,
+                    model: Optional[NoiseModel] = None) -> InsertResult:
         """Inserts one 2D laser scan (ranges in metres) as one update.
 
         Beam ``i`` points at ``angles[i]`` or ``angle_min + i * angle_increment`` radians,
@@ -215,6 +234,9 @@ class OccupancyMap:
         from ``scanner`` unless given explicitly. NaN, 0, negative values and ranges below
         ``min_range`` give no information; +inf and ranges >= ``max_range`` are beams
         without return, which clear up to ``max_range`` and mark nothing.
+
+        ``model`` (a :class:`~octofuse.noise.NoiseModel` of the range) switches to the
+        range-dependent inverse sensor model, as in :meth:`insert_depth_image`.
         """
         r = np.asarray(ranges)
         if r.ndim != 1:
@@ -242,9 +264,15 @@ class OccupancyMap:
             if value is None:
                 raise ValueError(f"{name} is required (or pass scanner=)")
         hit, miss = _optional_model(prob_hit, prob_miss)
-        return self._map.insert_scan(
-            np.ascontiguousarray(r, dtype=np.float32 if r.dtype == np.float32 else np.float64),
-            a, as_pose(pose), float(min_range), float(max_range), hit, miss)
+        r = np.ascontiguousarray(r, dtype=np.float32 if r.dtype == np.float32 else np.float64)
+        if model is not None:
+            sigma = _check_model(model).sigma_of(range=np.where(np.isfinite(r), r, 0.0),
+                                                 bearing=a)
+            return _core.insert_scan_ranged(self._map, r, np.ascontiguousarray(sigma, np.float32),
+                                            a, as_pose(pose), float(min_range), float(max_range),
+                                            hit, miss)
+        return self._map.insert_scan(r, a, as_pose(pose), float(min_range), float(max_range),
+                                     hit, miss)
 
     def update_voxels(self, points, log_odds) -> int:
         """Adds log-odds to the finest voxel holding each point (clamped), like OctoMap's
@@ -399,6 +427,23 @@ def _optional_range(name: str, value: Optional[float]) -> float:
     if value is None:
         return -1.0
     return check_positive(name, value)
+
+
+def _check_model(model) -> NoiseModel:
+    if not isinstance(model, NoiseModel):
+        raise TypeError(f"model must be a NoiseModel (octofuse.noise), got {type(model).__name__}")
+    return model
+
+
+def _depth_sigma(model, depth: np.ndarray, depth_scale: float, fx: float, fy: float,
+                 cx: float, cy: float) -> np.ndarray:
+    """σ of every pixel's depth (H, W) float32, from the model's inputs."""
+    z = depth.astype(np.float64) / depth_scale
+    z = np.where(np.isfinite(z) & (z > 0), z, 0.0)
+    radius = None
+    if "pixel_radius" in _check_model(model).inputs:
+        radius = pixel_radius(depth.shape[1], depth.shape[0], fx, fy, cx, cy)
+    return np.ascontiguousarray(model.sigma_of(depth=z, pixel_radius=radius), np.float32)
 
 
 def _optional_model(prob_hit: Optional[float], prob_miss: Optional[float]):

@@ -9,11 +9,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Mapping, Union
+from typing import Mapping, Optional, Union
 
 import numpy as np
 
 from octofuse._validate import check_probability
+from octofuse.noise import NoiseModel
 from octofuse.poses import as_pose, planar_pose
 
 
@@ -22,8 +23,9 @@ class DepthCamera:
     """A pinhole depth camera in the optical frame (z forward, x right, y down).
 
     ``min_range``/``max_range`` bound the measured depth (z), as the sensor reports it.
-    Depth noise is ``sigma_z = noise_k * z**2`` (metres); ``depth_scale`` is the number of
-    uint16 units per metre in the sensor's images (1000 for most, 5000 for TUM).
+    Depth noise is ``sigma_z = noise_k * z**2`` (metres), or ``noise(depth, pixel_radius,
+    incidence)`` when a :class:`~octofuse.noise.NoiseModel` is given; ``depth_scale`` is the
+    number of uint16 units per metre in the sensor's images (1000 for most, 5000 for TUM).
     """
 
     name: str
@@ -39,8 +41,11 @@ class DepthCamera:
     noise_k: float = 1.6e-3
     prob_hit: float = 0.7
     prob_miss: float = 0.4
+    noise: Optional[NoiseModel] = None
 
     def __post_init__(self) -> None:
+        if self.noise is not None and not isinstance(self.noise, NoiseModel):
+            raise ValueError(f"{self.name}: noise must be a NoiseModel, got {type(self.noise).__name__}")
         if self.width < 1 or self.height < 1:
             raise ValueError(f"{self.name}: width and height must be >= 1")
         for attr in ("fx", "fy", "depth_scale"):
@@ -75,9 +80,14 @@ class DepthCamera:
         """The 3x3 camera matrix K."""
         return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], dtype=float)
 
-    def depth_sigma(self, depth: np.ndarray | float) -> np.ndarray | float:
-        """Standard deviation of a depth measurement at ``depth`` metres."""
-        return self.noise_k * np.square(depth)
+    def depth_sigma(self, depth: np.ndarray | float, pixel_radius=None,
+                    incidence=None) -> np.ndarray | float:
+        """Standard deviation of a depth measurement at ``depth`` metres: ``noise_k·z²``, or
+        the noise model's σ (which may also use the pixel's ``pixel_radius`` and the ray's
+        ``incidence``, see :data:`octofuse.noise.INPUTS`)."""
+        if self.noise is None:
+            return self.noise_k * np.square(depth)
+        return self.noise.sigma_of(depth=depth, pixel_radius=pixel_radius, incidence=incidence)
 
     def replace(self, **changes) -> "DepthCamera":
         """A copy with the given fields changed."""
@@ -89,7 +99,8 @@ class LaserScanner:
     """A 2D laser range finder in the laser frame (x forward, y left, z up).
 
     Beam ``i`` points at ``angle_min + i * angle_increment``, counter-clockwise from +x.
-    Range noise: ``sigma = max(noise_floor, noise_fraction * r)``.
+    Range noise: ``sigma = max(noise_floor, noise_fraction * r)``, or ``noise(range, bearing,
+    incidence)`` when a :class:`~octofuse.noise.NoiseModel` is given.
     """
 
     name: str
@@ -102,8 +113,11 @@ class LaserScanner:
     noise_floor: float = 0.0
     prob_hit: float = 0.7
     prob_miss: float = 0.4
+    noise: Optional[NoiseModel] = None
 
     def __post_init__(self) -> None:
+        if self.noise is not None and not isinstance(self.noise, NoiseModel):
+            raise ValueError(f"{self.name}: noise must be a NoiseModel, got {type(self.noise).__name__}")
         if self.beams < 1:
             raise ValueError(f"{self.name}: beams must be >= 1")
         if not (math.isfinite(self.angle_increment) and self.angle_increment > 0):
@@ -125,9 +139,13 @@ class LaserScanner:
         """Angle between the first and the last beam, degrees."""
         return math.degrees((self.beams - 1) * self.angle_increment)
 
-    def range_sigma(self, ranges: np.ndarray | float) -> np.ndarray | float:
-        """Standard deviation of a range reading, metres."""
-        return np.maximum(self.noise_floor, self.noise_fraction * np.asarray(ranges))
+    def range_sigma(self, ranges: np.ndarray | float, bearing=None,
+                    incidence=None) -> np.ndarray | float:
+        """Standard deviation of a range reading, metres: ``max(floor, fraction·r)``, or the
+        noise model's σ (which may also use the beam's ``bearing`` and ``incidence``)."""
+        if self.noise is None:
+            return np.maximum(self.noise_floor, self.noise_fraction * np.asarray(ranges))
+        return self.noise.sigma_of(range=ranges, bearing=bearing, incidence=incidence)
 
     def replace(self, **changes) -> "LaserScanner":
         """A copy with the given fields changed."""

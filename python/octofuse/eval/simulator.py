@@ -1,9 +1,10 @@
 """Renders realistic depth images and laser scans of a scene (Open3D ``RaycastingScene``).
 
 Depth images: exact pinhole intrinsics, pixels nearer than ``min_range`` or beyond
-``max_range`` read 0 (as a Kinect's do), Gaussian depth noise ``sigma = k·z²``, seeded
-random dropout and holes at grazing incidence. Laser scans: the scanner's beam angles,
-range noise ``max(floor, fraction·r)``, readings below ``min_range`` NaN (no information),
+``max_range`` read 0 (as a Kinect's do), Gaussian depth noise ``sigma = k·z²`` (or the
+camera's noise model), seeded random dropout and holes at grazing incidence. Laser scans: the
+scanner's beam angles, range noise ``max(floor, fraction·r)`` (or the scanner's noise
+model), readings below ``min_range`` NaN (no information),
 beams without a hit within ``max_range`` +inf (no return). Same seed, same calls → the same
 captures.
 """
@@ -61,8 +62,12 @@ class Simulator:
         obj[hit] = self.triangle_object[ids[hit]]
         return t, out["primitive_normals"].numpy().astype(np.float64), obj
 
-    def depth_image(self, camera: DepthCamera, pose: np.ndarray) -> np.ndarray:
-        """A float32 depth image (H, W) in metres, 0 where nothing was measured."""
+    def depth_image(self, camera: DepthCamera, pose: np.ndarray, return_truth: bool = False):
+        """A float32 depth image (H, W) in metres, 0 where nothing was measured.
+
+        With ``return_truth`` also the noiseless depth of the same pixels (float64, 0 where
+        the image reads 0): the truth of the camera's noise model's training pairs.
+        """
         pose = as_pose(pose)
         v, u = np.mgrid[0:camera.height, 0:camera.width]
         rays_cam = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy,
@@ -71,26 +76,39 @@ class Simulator:
         t, normals, _ = self.cast(pose[:3, 3], d)
         depth = np.where(np.isfinite(t), t, 0.0)
         valid = depth > 0
+        cos = np.abs(np.sum(normals * d, -1)) / np.linalg.norm(d, axis=-1)
         if self.grazing_deg is not None:
-            cos = np.abs(np.sum(normals * d, -1)) / np.linalg.norm(d, axis=-1)
             valid &= cos >= np.cos(np.radians(self.grazing_deg))
+        truth = depth
         if self.noise:
-            depth = depth + self.rng.normal(size=depth.shape) * camera.depth_sigma(depth)
+            sigma = camera.depth_sigma(
+                depth, pixel_radius=np.hypot(rays_cam[..., 0], rays_cam[..., 1]),
+                incidence=np.arccos(np.clip(cos, 0.0, 1.0)))
+            depth = depth + self.rng.normal(size=depth.shape) * np.nan_to_num(sigma)
         if self.dropout > 0:
             valid &= self.rng.random(depth.shape) >= self.dropout
         valid &= (depth >= camera.min_range) & (depth <= camera.max_range)
-        return np.where(valid, depth, 0.0).astype(np.float32)
+        image = np.where(valid, depth, 0.0).astype(np.float32)
+        return (image, np.where(valid, truth, 0.0)) if return_truth else image
 
-    def scan(self, scanner: LaserScanner, pose: np.ndarray) -> np.ndarray:
-        """Ranges (beams,) in metres: NaN below min range, +inf without a return."""
+    def scan(self, scanner: LaserScanner, pose: np.ndarray, return_truth: bool = False):
+        """Ranges (beams,) in metres: NaN below min range, +inf without a return.
+
+        With ``return_truth`` also the noiseless range of every beam (+inf without a hit).
+        """
         pose = as_pose(pose)
         a = scanner.angles
         d = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], -1) @ pose[:3, :3].T
-        r, _, _ = self.cast(pose[:3, 3], d)
+        truth, normals, _ = self.cast(pose[:3, 3], d)
+        r = truth
         if self.noise:
-            r = r + self.rng.normal(size=r.shape) * scanner.range_sigma(np.where(np.isfinite(r), r, 0))
+            cos = np.clip(np.abs(np.sum(normals * d, -1)), 0.0, 1.0)
+            sigma = scanner.range_sigma(np.where(np.isfinite(r), r, 0), bearing=a,
+                                        incidence=np.arccos(cos))
+            r = r + self.rng.normal(size=r.shape) * np.nan_to_num(sigma)
         r = np.where(r > scanner.max_range, np.inf, r)
-        return np.where(r < scanner.min_range, np.nan, r)
+        r = np.where(r < scanner.min_range, np.nan, r)
+        return (r, truth) if return_truth else r
 
     def capture(self, rig: Rig, body_pose: np.ndarray, timestamp: Optional[float] = None) -> dict:
         """One synchronised capture of every sensor of the rig: name -> capture."""
