@@ -37,9 +37,17 @@ positive = checked(float, lambda v: bool(np.isfinite(v) and v > 0), "be > 0")
 count_type = checked(int, lambda v: v >= 1, "be >= 1", "whole number")
 
 
-def sensor_model(text: str) -> tuple[float, float]:
-    """``HIT,MISS`` probabilities, or the name of a preset model (``xtion_paper``)."""
+def sensor_model(text: str):
+    """``HIT,MISS`` probabilities, the name of a preset model (``xtion_paper``), or a noise
+    model file (``.json``, octofuse.noise), which selects the range-dependent model."""
     presets = {"xtion_paper": XTION_PAPER_MODEL, "octomap": {"prob_hit": 0.7, "prob_miss": 0.4}}
+    if text.lower().endswith(".json"):
+        from octofuse.noise import NoiseModel
+
+        try:
+            return NoiseModel.load(text)
+        except (OSError, ValueError) as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
     if text in presets:
         return presets[text]["prob_hit"], presets[text]["prob_miss"]
     parts = text.split(",")
@@ -53,10 +61,11 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("sensor model (probabilities)")
     g.add_argument("--hit", type=probability, help="hit probability for every sensor")
     g.add_argument("--miss", type=probability, help="miss probability for every sensor")
-    g.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS",
-                   help="depth cameras' model (or 'xtion_paper': 0.95,0.40)")
-    g.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS",
-                   help="laser scanners' model")
+    g.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS|FILE.json",
+                   help="depth cameras' model (or 'xtion_paper': 0.95,0.40; or a noise-model "
+                        ".json: the range-dependent model, docs/sensor_models.md)")
+    g.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS|FILE.json",
+                   help="laser scanners' model (or a noise-model .json)")
     g.add_argument("--clamp-min", type=probability, default=0.1192)
     g.add_argument("--clamp-max", type=probability, default=0.971)
     g.add_argument("--threshold", type=probability, default=0.5, help="occupancy threshold")

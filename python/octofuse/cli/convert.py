@@ -21,6 +21,7 @@ from octofuse.cli.common import (
 )
 from octofuse.cli.progress import Progress
 from octofuse.map import OccupancyMap
+from octofuse.noise import NoiseModel
 
 
 def add_parser(sub) -> None:
@@ -57,10 +58,12 @@ def add_parser(sub) -> None:
 def insert_capture(m: OccupancyMap, capture, args):
     """Inserts one capture with the convert options (ranges, models, strides)."""
     hit_miss = {}
-    if isinstance(capture, DepthFrame) and args.camera_model:
-        hit_miss = dict(zip(("prob_hit", "prob_miss"), args.camera_model))
-    if isinstance(capture, LaserScan) and args.laser_model:
-        hit_miss = dict(zip(("prob_hit", "prob_miss"), args.laser_model))
+    chosen = (args.camera_model if isinstance(capture, DepthFrame)
+              else args.laser_model if isinstance(capture, LaserScan) else None)
+    if isinstance(chosen, NoiseModel):  # a noise-model file: the range-dependent model
+        hit_miss["model"] = chosen
+    elif chosen:
+        hit_miss = dict(zip(("prob_hit", "prob_miss"), chosen))
     if args.hit is not None:
         hit_miss["prob_hit"] = args.hit
     if args.miss is not None:

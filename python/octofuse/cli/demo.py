@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -23,6 +24,10 @@ def add_parser(sub) -> None:
     d.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS")
     d.add_argument("--json", action="store_true", help="print the comparison as JSON")
     d.add_argument("--no-plots", action="store_true")
+    d.add_argument("--sensor-models", action="store_true",
+                   help="also learn each sensor's σ (rigid and learned) and print the learned "
+                        "vs rigid comparison (likelihood ratios, Table I); writes the models "
+                        "as camera_noise.json / laser_noise.json")
     d.set_defaults(run=run)
 
 
@@ -44,10 +49,38 @@ def run(args) -> int:
     text = exp.report.to_json(indent=2)
     write_atomic(report_path, lambda tmp: tmp.write_text(text))
     figures = [] if args.no_plots else write_plots(exp, out)
+    sm = None
+    if args.sensor_models:
+        sm, files = sensor_models_report(args.scene, args.resolution, args.seed, out)
+        written += files
     if args.json:
-        print(text)
+        print(text if sm is None else json.dumps({**exp.report.to_dict(),
+                                                  "sensor_models": sm.to_dict()}, indent=2))
     else:
         print(exp.report.table())
+        if sm is not None:
+            print(sm)
         print(f"wrote {', '.join(str(p) for p in written + [report_path] + figures)} "
               f"in {time.perf_counter() - start:.1f} s")
     return 0
+
+
+def sensor_models_report(scene, resolution, seed, folder=None):
+    """The learned-vs-rigid comparison on a scene (eval.learned_fusion) and, with a folder,
+    the files written there: sensor_models.json and the learned models."""
+    from octofuse.eval.learned_fusion import run_sensor_model_experiment
+    from octofuse.io.files import write_atomic
+
+    try:
+        sm = run_sensor_model_experiment(scene, resolution, seed=seed)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    if folder is None:
+        return sm, []
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(sm.to_dict(), indent=2)
+    path = folder / "sensor_models.json"
+    write_atomic(path, lambda tmp: tmp.write_text(text))
+    return sm, [path] + [sm.fits[k].learned.save(folder / f"{k}_noise.json")
+                         for k in ("camera", "laser")]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from octofuse.cli.common import UsageError, positive
@@ -23,6 +24,9 @@ def add_parser(sub) -> None:
                          "voxel seen from the viewpoint, or coverage is under-counted")
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--plots", metavar="DIR", help="write figures into DIR")
+    ev.add_argument("--sensor-models", action="store_true",
+                    help="also learn σ on the scene (simulated) and print the learned vs rigid "
+                         "comparison (likelihood ratios, Table I)")
     ev.set_defaults(run=run)
 
 
@@ -59,7 +63,18 @@ def run(args) -> int:
     gt = voxelize(scene, resolutions.pop())
     grids = [grid_of(m, gt, name) for name, m in maps.items()]
     report = compare(grids, gt, scene.name, view, reference=args.reference, bin_deg=args.bin_deg)
-    print(report.to_json(indent=2) if args.json else report.table())
+    sm = None
+    if args.sensor_models:
+        from octofuse.cli.demo import sensor_models_report
+
+        sm, _ = sensor_models_report(scene, gt.resolution, 0, args.plots)
+    if args.json:
+        print(json.dumps({**report.to_dict(), **({"sensor_models": sm.to_dict()} if sm else {})},
+                         indent=2))
+    else:
+        print(report.table())
+        if sm is not None:
+            print(sm)
     if args.plots:
         from octofuse.eval import plots
 

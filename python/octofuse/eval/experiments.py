@@ -14,6 +14,7 @@ import numpy as np
 
 from octofuse.eval.fusion import fuse
 from octofuse.map import OccupancyMap
+from octofuse.noise import NoiseModel
 from octofuse.eval.metrics import ComparisonReport, Grid, compare, grid_of
 from octofuse.eval.scenes import GroundTruth, Scene, voxelize
 from octofuse.sensors import DepthCamera, Rig
@@ -56,7 +57,7 @@ def run_fusion_experiment(scene: str | Scene = "kinect_laser_room", resolution: 
                           two_grid_threshold: float = 0.55, threads: int = 0,
                           noise: bool = True) -> FusionExperiment:
     """Runs the experiment; ``camera_model``/``laser_model`` are (hit, miss) probabilities
-    (default: each sensor's own)."""
+    (default: each sensor's own) or noise models (the range-dependent inverse model)."""
     timings = {}
     t0 = time.perf_counter()
     scene = Scene.load(scene) if isinstance(scene, str) else scene
@@ -73,7 +74,10 @@ def run_fusion_experiment(scene: str | Scene = "kinect_laser_room", resolution: 
     models = {}
     for sensor_name, sensor in rig_obj.sensors.items():
         model = camera_model if isinstance(sensor, DepthCamera) else laser_model
-        models[sensor_name] = {} if model is None else {"prob_hit": model[0], "prob_miss": model[1]}
+        if isinstance(model, NoiseModel):
+            models[sensor_name] = {"model": model}
+        else:
+            models[sensor_name] = {} if model is None else {"prob_hit": model[0], "prob_miss": model[1]}
     maps = {n: OccupancyMap(resolution, threads=threads) for n in (*rig_obj.sensors, "fused")}
     frames = 0
     for sensor_name, items in captures.items():

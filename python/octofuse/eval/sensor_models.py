@@ -419,84 +419,106 @@ def _ransac_plane(points, rng, iterations, tolerance):
     return normal, float(normal @ centre), inliers
 
 
-def tum_samples(folder, planes: int = 3, reference_stride: int = 8, stride: int = 4,
-                band: float = 0.06, min_inliers: float = 0.05, seed: int = 0,
-                iterations: int = 300) -> Samples:
-    """Pairs from real Kinect frames of a TUM RGB-D folder: planes fitted to the **even**
-    frames' points (world frame, motion-capture poses) are the truth of the **odd** frames'
-    pixels.
+def _tum_cloud(frame, stride):
+    cam = frame.camera
+    d = frame.depth[::stride, ::stride].astype(float) / cam.depth_scale
+    v, u = np.mgrid[0:cam.height:stride, 0:cam.width:stride]
+    ok = d > 0
+    rays = np.stack([(u[ok] - cam.cx) / cam.fx, (v[ok] - cam.cy) / cam.fy, np.ones(ok.sum())], -1)
+    world = (rays * d[ok][:, None]) @ frame.pose[:3, :3].T + frame.pose[:3, 3]
+    return world, d[ok], rays
 
-    The ``planes`` largest planes are found by RANSAC in the even frames' cloud (tolerance
-    2 cm, refined by least squares on the inliers; planes holding less than ``min_inliers``
-    of the cloud are dropped). An odd frame's pixel is a pair when its back-projected point
-    lies within ``band`` of a plane and its ray meets that plane nearer than every other
-    plane; x is the depth of that intersection. The truth's own error: the plane's
-    least-squares fit from tens of thousands of points (negligible), how flat the real
-    surface is (a desk top, a wall: millimetres), and the motion-capture pose error (about
-    1 mm and a fraction of a degree, i.e. a few mm at 2–3 m), which enters z − x as well;
-    the ``band`` truncates residuals beyond it (6 cm: 4σ at 3.7 m for a Kinect).
+
+def tum_samples(folder, method: str = "local", stride: int = 4, reference_stride: int = 8,
+                neighbours: int = 30, max_curvature: float = 0.1, max_residual: float = 0.1,
+                planes: int = 3, band: float = 0.03, seed: int = 0,
+                iterations: int = 300) -> Samples:
+    """Pairs from real Kinect frames of a TUM RGB-D folder: the **odd** frames' pixels
+    against a reference built from the **even** frames' points (world frame, motion-capture
+    poses). x is the depth at which the pixel's ray meets the reference surface.
+
+    ``method="local"`` (default): the reference surface at a pixel is the plane fitted (least
+    squares) to the ``neighbours`` nearest even-frame points of its measured point; pixels
+    whose neighbourhood is not flat (curvature λ_min/Σλ above ``max_curvature``: edges,
+    corners, small objects) are left out. ``method="planes"``: the ``planes`` largest planes of
+    the even frames' cloud (RANSAC, 2 cm, refined) and pixels within ``band`` of one.
+    Residuals beyond ``max_residual`` (mismatched surfaces) are left out in both.
+
+    The truth's own error: the local plane averages ~``neighbours`` points that carry the
+    same sensor noise, so it adds about σ/sqrt(neighbours) (σ over-estimated by ~2% for 30);
+    the motion-capture poses (about 1 mm, a fraction of a degree) add a few mm at 1–3 m; and
+    the sequence's first 37 frames span 1.2 s of slow motion, so the even frames see the
+    surface through nearly the same pixels: the Kinect's static per-pixel depth distortion is
+    largely in the reference too, and the fit measures the frame-to-frame noise. The planes
+    method keeps the static distortion in z − x, but real desk tops carry objects a few mm to
+    cm high, which it counts as noise.
     """
+    from scipy.spatial import cKDTree
+
     from octofuse.datasets.tum import TumRgbd
 
+    if method not in ("local", "planes"):
+        raise ValueError(f"method must be 'local' or 'planes', got {method!r}")
     tum = TumRgbd(folder)
     frames = list(tum)
     if len(frames) < 2:
         raise ValueError(f"{folder}: need at least two frames")
-    cam = frames[0].camera
-    rng = np.random.default_rng(seed)
-
-    def cloud(f, s):
-        d = f.depth[::s, ::s].astype(float) / cam.depth_scale
-        v, u = np.mgrid[0:cam.height:s, 0:cam.width:s]
-        ok = d > 0
-        xyz = np.stack([(u[ok] - cam.cx) / cam.fx * d[ok], (v[ok] - cam.cy) / cam.fy * d[ok], d[ok]], -1)
-        return xyz @ f.pose[:3, :3].T + f.pose[:3, 3], d[ok], u[ok], v[ok]
-
-    ref = np.concatenate([cloud(f, reference_stride)[0] for f in frames[0::2]])
-    remaining = ref
-    found = []
-    for _ in range(planes):
-        if len(remaining) < 100:
-            break
-        normal, d, inl = _ransac_plane(remaining, rng, iterations, 0.02)
-        if inl.sum() < min_inliers * len(ref):
-            break
-        spread = float(np.std(remaining[inl] @ normal - d))
-        found.append((normal, d, int(inl.sum()), spread))
-        remaining = remaining[~inl]
-    if not found:
-        raise ValueError(f"{folder}: no plane found")
+    ref = np.concatenate([_tum_cloud(f, reference_stride)[0] for f in frames[0::2]])
+    extra: dict = {"reference_points": int(len(ref))}
+    if method == "planes":
+        rng = np.random.default_rng(seed)
+        remaining, found = ref, []
+        for _ in range(planes):
+            if len(remaining) < 100:
+                break
+            normal, d, inl = _ransac_plane(remaining, rng, iterations, 0.02)
+            if inl.sum() < 0.05 * len(ref):
+                break
+            found.append((normal, d, int(inl.sum()), float(np.std(remaining[inl] @ normal - d))))
+            remaining = remaining[~inl]
+        if not found:
+            raise ValueError(f"{folder}: no plane found")
+        extra["planes"] = [{"normal": n.tolist(), "d": d, "inliers": k, "inlier_std_m": sd}
+                           for n, d, k, sd in found]
+    else:
+        tree = cKDTree(ref)
     parts = []
     for f in frames[1::2]:
-        world, z, u, v = cloud(f, stride)
+        world, z, rays_cam = _tum_cloud(f, stride)
         o = f.pose[:3, 3]
-        rays_cam = np.stack([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, np.ones_like(z)], -1)
-        rays = rays_cam @ f.pose[:3, :3].T  # depth t along these rays is the camera z
-        best_t = np.full(len(z), np.inf)
-        near = np.zeros(len(z), bool)
-        t_all = []
-        for normal, d, _, _ in found:
+        rays = rays_cam @ f.pose[:3, :3].T  # the depth z is the parameter along these rays
+        if method == "planes":
+            t_all = []
+            for normal, d, _, _ in found:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t = (d - o @ normal) / (rays @ normal)
+                t_all.append(np.where(t > 0, t, np.inf))
+            t_all = np.array(t_all)
+            nearest = np.argmin(t_all, axis=0)
+            x = t_all[nearest, np.arange(len(z))]
+            ok = np.zeros(len(z), bool)
+            for j, (normal, d, _, _) in enumerate(found):
+                ok |= (nearest == j) & (np.abs(world @ normal - d) < band)
+        else:
+            _, idx = tree.query(world, k=neighbours)
+            q = ref[idx]  # (N, k, 3)
+            c = q.mean(axis=1)
+            dq = q - c[:, None]
+            evals, evecs = np.linalg.eigh(np.einsum("nki,nkj->nij", dq, dq) / neighbours)
+            normal = evecs[:, :, 0]
+            curvature = evals[:, 0] / np.maximum(evals.sum(axis=1), 1e-18)
             with np.errstate(divide="ignore", invalid="ignore"):
-                t = (d - o @ normal) / (rays @ normal)
-            t = np.where(t > 0, t, np.inf)
-            t_all.append(t)
-        t_all = np.array(t_all)
-        nearest = np.argmin(t_all, axis=0)
-        best_t = t_all[nearest, np.arange(len(z))]
-        for j, (normal, d, _, _) in enumerate(found):
-            near |= (nearest == j) & (np.abs(world @ normal - d) < band)
-        ok = near & np.isfinite(best_t)
-        parts.append(Samples(z[ok], best_t[ok],
-                             {"depth": z[ok], "pixel_radius": np.hypot(rays_cam[ok, 0], rays_cam[ok, 1])}))
+                x = np.sum((c - o) * normal, axis=1) / np.sum(rays * normal, axis=1)
+            ok = curvature <= max_curvature
+        ok &= np.isfinite(x) & (x > 0) & (np.abs(z - x) <= max_residual)
+        parts.append(Samples(z[ok], x[ok], {"depth": z[ok],
+                                            "pixel_radius": np.hypot(rays_cam[ok, 0], rays_cam[ok, 1])}))
     out = Samples.concatenate(parts)
     out.source = (f"TUM {tum.folder.name}: {len(frames[1::2])} odd frames (stride {stride}) "
-                  f"against {len(found)} planes of the {len(frames[0::2])} even frames")
-    out.truth = ("the depth where the pixel's ray meets a plane (desk, wall) fitted to the even "
-                 "frames' points; own error: surface flatness and motion-capture pose error, "
-                 "a few mm")
-    out.truth_sigma = None
-    out.extra = {"planes": [{"normal": n.tolist(), "d": d, "inliers": k, "inlier_std_m": s}
-                            for n, d, k, s in found]}
+                  f"against the {len(frames[0::2])} even frames ({method} reference)")
+    out.truth = ("local planes of the even frames' points around each pixel's point"
+                 if method == "local" else "the largest planes of the even frames' points")
+    out.extra = extra
     return out
 
 
