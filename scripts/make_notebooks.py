@@ -215,11 +215,138 @@ if HAVE_DATA:
     assert (grid.state == 1).sum() > 1000 and len(log) == 641"""),
 ]
 
+SENSOR_MODELS = [
+    new_markdown_cell("""\
+# Learned sensor models: σ by maximum likelihood, and fusion weighted by them
+
+Reproduces the third source paper (sensor modelling and fusion in 3D occupancy grids) in
+octofuse's setting. A sensor's error is Gaussian, `p(z | x) = N(z; x, σ(I)²)`, with σ a
+function of the sensor's own signal I (here the depth or range). The **rigid** model is one
+constant σ fitted by maximum likelihood; the **learned** model is a network with one hidden
+layer of 5 nodes and a softplus output, trained without any target σ by maximising
+`Σ log N(z_i; x_i, σ(I_i)²)` over pairs (measured z, true x). Then: grids from the points'
+posteriors (eqs. 13–15), fusion weighted by the models (eqs. 17–20), against the opinion
+pool, scored by the error E (eq. 29, cells wrong); and octofuse's one-tree OctoMap fusion
+with the constant and the learned range-dependent inverse sensor model.
+
+The likelihood ratio is per sample: `exp(mean(log p_learned − log p_rigid))` on held-out
+pairs (the geometric mean of the per-sample ratios; the total ratio of n pairs is its n-th
+power). The source's figures can only be per sample (docs/sensor_models.md)."""),
+    new_code_cell(SETUP + """\
+import time
+from octofuse.eval import plots, sensor_models as sm
+from octofuse.eval.learned_fusion import SOURCE_RATIOS, SOURCE_TABLE_I, run_sensor_model_experiment
+from octofuse.sensors import KINECT_V1, URG_04LX
+start = time.perf_counter()
+FIT = dict(restarts=2, max_samples=4000, seed=0)
+# training pairs from the simulator: truth is the noiseless ray cast of the same pixel/beam
+cam_s = sm.simulated_camera_samples("kinect_laser_room", stride=8, seed=0)
+las_s = sm.simulated_laser_samples("kinect_laser_room", repeats=4, seed=0)
+sim = {"camera": sm.fit_both("camera (simulated Kinect)", cam_s, ("depth",), **FIT),
+       "laser": sm.fit_both("laser (simulated URG-04LX)", las_s, ("range",), **FIT)}
+truth = {"camera": lambda z: KINECT_V1.noise_k * np.square(z), "laser": URG_04LX.range_sigma}
+recovery = {}
+for key, s in (("camera", cam_s), ("laser", las_s)):
+    lo, hi = np.quantile(s.z, [0.02, 0.98])
+    inside = (s.z >= lo) & (s.z <= hi)
+    recovery[key] = sm.sigma_recovery(sim[key].learned, truth[key](s.x[inside]),
+                                      {sim[key].learned.inputs[0]: s.z[inside]})
+    print(f"{key}: {len(s)} pairs, learned σ vs the simulator's: max error "
+          f"{recovery[key]['max_relative_error']:.1%}, RMS {recovery[key]['rms_relative_error']:.1%}")
+display(Image(filename=plots.plot_sigma_curves(list(sim.values()), FIGURES / "sigma_simulated.png",
+                                               truths={sim[k].name: truth[k] for k in sim})))"""),
+    new_markdown_cell("""\
+## Real captures
+The Kinect frames of TUM fr1/xyz (odd frames against local planes fitted to the even frames'
+points, motion-capture poses) and the URG-04LX log (each beam against the line fitted to its
+20 neighbours, itself left out). docs/sensor_models.md says what each truth is and its own
+error. Skipped when `../shared/data` is absent."""),
+    new_code_cell("""\
+DATA = Path("..") / "shared" / "data"
+if not DATA.is_dir():
+    DATA = Path.cwd().parent.parent / "shared" / "data"
+HAVE_DATA = (DATA / "tum_fr1_xyz").is_dir() and (DATA / "urg04lx_breezyslam").is_dir()
+real = {}
+if HAVE_DATA:
+    from octofuse.datasets import HokuyoLog
+    tum_s = sm.tum_samples(DATA / "tum_fr1_xyz", stride=8)
+    urg_s = sm.laser_line_samples(HokuyoLog(DATA / "urg04lx_breezyslam" / "exp2.dat"), every=8)
+    real = {"camera": sm.fit_both("camera (TUM fr1/xyz Kinect)", tum_s, ("depth",), **FIT),
+            "laser": sm.fit_both("laser (URG-04LX log)", urg_s, ("range",), **FIT)}
+    display(Image(filename=plots.plot_sigma_curves(list(real.values()), FIGURES / "sigma_real.png")))
+    for f in real.values():
+        print(f"{f.name}: {f.samples.source}; truth: {f.samples.truth}")
+else:
+    print("real data not found, skipping")"""),
+    new_markdown_cell("## Likelihood ratios learned / rigid, next to the source's"),
+    new_code_cell("""\
+print(f"{'fit':>30} {'pairs':>7} {'rigid σ mm':>10} {'train':>7} {'held-out':>8}")
+for f in list(sim.values()) + list(real.values()):
+    r = f.row()
+    print(f"{f.name:>30} {r['pairs']:>7} {r['rigid_sigma_mm']:>10.2f} {r['ratio_train']:>7.3f} "
+          f"{r['ratio_heldout']:>8.3f}")
+print("source: stereo (x, y, z)", SOURCE_RATIOS["stereo"], " IR (x, y, z)", SOURCE_RATIOS["IR"])"""),
+    new_markdown_cell("""\
+## Table I in our setting
+The Kinect + URG-04LX rig in `kinect_laser_room` along its sweep (7 poses), the models fitted
+above on a training run (seed 0), scored on a test run (seed 1): the 2D grid (5 cm cells) of
+the band ±10 cm around the laser's plane, where both sensors see the same walls."""),
+    new_code_cell("""\
+exp = run_sensor_model_experiment("kinect_laser_room", 0.05, fits=sim)
+print(exp.table())
+E = exp.errors
+print("co-located pairs fused:", exp.pairs_fused)
+display(Image(filename=plots.plot_slice([exp.grids[k] for k in ("camera, learned σ", "laser, learned σ",
+                                                                 "fused, learned σ", "one tree, learned model")],
+                                        exp.ground_truth, 0.0, FIGURES / "sensor_models_slice.png")))
+print(f"{time.perf_counter() - start:.1f} s")"""),
+    new_markdown_cell("""\
+**What agrees with the source.** The learned model raises the held-out likelihood over the
+rigid one for every sensor, most where σ varies most: the depth camera's σ grows as z²
+(about 2.0× per sample in simulation, 1.6× on the real Kinect frames), the lasers' much less
+(1.03–1.08×, the range of the source's stereo figures 1.10–1.21). On the simulator, where σ is
+known, the learned σ(z) is within 8% of it everywhere it has data. Fusing the two sensors'
+point grids gives fewer wrong cells than either sensor alone, as in the source (956 against
+1070 and 1160).
+
+**What does not.** Our ratios never approach the source's IR figures (27.4, 2.34e4): its IR
+sensor's σ spans orders of magnitude with its voltage, ours about 40× (camera) and 4×
+(laser). In Table I the learned model makes no material difference to the point-posterior
+grids (camera, laser and fused within about ten cells of the rigid model's, the rigid one
+even slightly ahead), where the source reports 956 against 1214; and the independent opinion
+pool is as good as the model-weighted fusion, where the source found it no better than IR
+alone. The reason is the scale: our σ (1–40 mm) is below the 5 cm cell and the points are
+dense, so the union rule (eq. 15) saturates every cell next to a surface whatever σ is; σ
+only moves where a cell boundary falls. Where the learned model does pay here is in the
+octree: the range-dependent inverse sensor model lowers the one-tree map's error (and raises
+its precision) against the constant model, and the one-tree maps have the fewest wrong cells
+of all."""),
+    new_code_cell("""\
+# the findings this notebook stands for
+assert recovery["camera"]["max_relative_error"] < 0.10 and recovery["laser"]["max_relative_error"] < 0.15
+fits = list(sim.values()) + list(real.values())
+assert all(f.heldout["ratio"] > 1.0 for f in fits)
+assert sim["camera"].heldout["ratio"] > 1.5 and 1.0 < sim["laser"].heldout["ratio"] < 1.2
+if real:
+    assert real["camera"].heldout["ratio"] > 1.3 and 1.0 < real["laser"].heldout["ratio"] < 1.2
+assert max(f.heldout["ratio"] for f in fits) < SOURCE_RATIOS["IR"][1]
+singles = min(E["camera, learned σ"], E["laser, learned σ"])
+assert E["fused, learned σ"] < singles and E["fused, rigid σ"] < singles
+assert abs(E["fused, learned σ"] - E["fused, rigid σ"]) < 0.05 * E["fused, rigid σ"]
+assert abs(E["camera, learned σ"] - E["camera, rigid σ"]) < 0.05 * E["camera, rigid σ"]
+assert E["opinion pool"] < singles and E["opinion pool"] <= 1.02 * E["fused, learned σ"]
+assert E["one tree, learned model"] < E["one tree, constant model"] < min(
+    v for k, v in E.items() if not k.startswith("one tree"))
+prec = {k: exp.scores[k]["precision"] for k in ("one tree, constant model", "one tree, learned model")}
+assert prec["one tree, learned model"] > prec["one tree, constant model"]"""),
+]
+
 
 def main() -> None:
     OUT.mkdir(exist_ok=True)
     for name, cells in (("kinect_laser_fov_min_range", KINECT),
-                        ("xtion_lab_fusion_methods", XTION), ("real_data", REAL)):
+                        ("xtion_lab_fusion_methods", XTION), ("real_data", REAL),
+                        ("sensor_models_fusion", SENSOR_MODELS)):
         nb = new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3",
                                                                 "display_name": "Python 3",
                                                                 "language": "python"}})

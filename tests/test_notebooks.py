@@ -11,7 +11,7 @@ NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 
 
 @pytest.mark.parametrize("name", ["kinect_laser_fov_min_range", "xtion_lab_fusion_methods",
-                                  "real_data"])
+                                  "real_data", "sensor_models_fusion"])
 def test_notebook_runs(name, tmp_path, monkeypatch):
     monkeypatch.setenv("OCTOFUSE_FIGURES", str(tmp_path))
     nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)

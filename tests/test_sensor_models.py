@@ -65,14 +65,15 @@ def test_simulator_fit_recovers_the_camera_sigma_k_z2():
 
 
 def test_simulator_fit_recovers_the_laser_sigma_max_floor_fraction():
-    """The learned σ(r) of simulated URG-04LX pairs is within 15% (max) / 6% (RMS) of
-    max(0.01, 0.01·r) over the ranges it was trained on."""
+    """The learned σ(r) of simulated URG-04LX pairs is within 10% (max) / 4% (RMS) of
+    max(0.01, 0.01·r) over the ranges it was trained on (0.35–0.5 m, on the floor, and
+    1.5–4 m, on the fraction: the room has no surface between)."""
     s = sm.simulated_laser_samples(repeats=4, seed=0)
     learned = sm.fit_learned(s, s.z, s.x, names=("range",), restarts=3, max_samples=8000)
     lo, hi = np.quantile(s.z, [0.02, 0.98])
     inside = (s.z >= lo) & (s.z <= hi)
     rec = sm.sigma_recovery(learned, URG_04LX.range_sigma(s.x[inside]), {"range": s.z[inside]})
-    assert rec["max_relative_error"] < 0.15 and rec["rms_relative_error"] < 0.06
+    assert rec["max_relative_error"] < 0.10 and rec["rms_relative_error"] < 0.04
 
 
 # -- noise models in files, sensors and the simulator -----------------------------------

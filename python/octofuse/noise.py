@@ -152,8 +152,9 @@ class NoiseModel:
             s = np.interp(a[:, 0], self.table["x"], self.table["sigma"])
         else:
             net = self.network
-            hidden = np.tanh(((a - net["mean"]) / net["std"]) @ net["W1"] + net["b1"])
-            s = self.sigma0 * softplus(hidden @ net["w2"] + net["b2"])
+            hidden = np.tanh(np.einsum("nk,kh->nh", (a - net["mean"]) / net["std"], net["W1"])
+                             + net["b1"])
+            s = self.sigma0 * softplus(np.einsum("nh,h->n", hidden, net["w2"]) + net["b2"])
         s = np.maximum(s, SIGMA_FLOOR)
         return np.where(bad, np.nan, s)
 

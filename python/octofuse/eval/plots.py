@@ -42,11 +42,15 @@ SLICE_CLASSES = ("unknown", "free", "true occupied", "false occupied", "missed o
 
 
 def slice_classes(grid: Grid, gt: GroundTruth, z: float) -> np.ndarray:
-    """Per cell of the horizontal layer holding height z: an index into SLICE_CLASSES."""
-    k = int(np.floor(z / gt.resolution)) - gt.index_lo[2]
-    if not 0 <= k < gt.state.shape[2]:
-        raise ValueError(f"height {z} m is outside the ground truth's grid")
-    g, m = gt.state[:, :, k], grid.state[:, :, k]
+    """Per cell of the horizontal layer holding height z (a 2D grid: its cells, z unused):
+    an index into SLICE_CLASSES."""
+    if gt.state.ndim == 2:
+        g, m = gt.state, grid.state
+    else:
+        k = int(np.floor(z / gt.resolution)) - gt.index_lo[2]
+        if not 0 <= k < gt.state.shape[2]:
+            raise ValueError(f"height {z} m is outside the ground truth's grid")
+        g, m = gt.state[:, :, k], grid.state[:, :, k]
     out = np.zeros(g.shape, int)
     out[m == 0] = 1
     out[(m == OCCUPIED) & (g == OCCUPIED)] = 2
@@ -131,4 +135,41 @@ def plot_occupied_3d(maps: dict, path, max_points: int = 20000, seed: int = 0) -
         ax.scatter(c[:, 0], c[:, 1], c[:, 2], s=1, c=c[:, 2], cmap="viridis")
         ax.set_title(f"{name}: {len(m.occupied_voxels()[0])} occupied", fontsize=9)
         ax.tick_params(labelsize=6)
+    return _save(fig, path)
+
+
+def plot_sigma_curves(reports: Sequence, path: str | os.PathLike, truths: dict | None = None,
+                      bins: int = 25) -> Path:
+    """σ against the first input of each fit (one panel per FitReport): the data's RMS
+    residual per bin (points), the learned and the rigid model, and a known σ if given
+    (``truths[name]`` a function of the input)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(reports), figsize=(4.6 * len(reports), 3.6), squeeze=False)
+    for ax, rep in zip(axes[0], reports):
+        name = rep.learned.inputs[0]
+        x = rep.samples.inputs[name]
+        r = rep.samples.z - rep.samples.x
+        lo, hi = np.quantile(x, [0.01, 0.99])
+        edges = np.linspace(lo, hi, bins + 1)
+        which = np.digitize(x, edges) - 1
+        centres, rms = [], []
+        for b in range(bins):
+            sel = which == b
+            if sel.sum() >= 20:
+                centres.append(0.5 * (edges[b] + edges[b + 1]))
+                rms.append(np.sqrt(np.mean(r[sel] ** 2)))
+        q = np.linspace(lo, hi, 200)
+        cols = {n: np.full_like(q, np.median(rep.samples.inputs[n])) for n in rep.learned.inputs}
+        cols[name] = q
+        ax.plot(centres, 1000 * np.array(rms), "o", ms=3.5, color="#636363", label="data (RMS per bin)")
+        ax.plot(q, 1000 * rep.learned.sigma_of(**cols), color="#d7301f", label="learned σ")
+        ax.plot(q, 1000 * rep.rigid.sigma_of(**cols), "--", color="#2b8cbe", label="rigid σ")
+        if truths and rep.name in truths:
+            ax.plot(q, 1000 * np.asarray(truths[rep.name](q)), ":", color="#1b9e4b", lw=2,
+                    label="simulator's σ")
+        ax.set_xlabel(f"{name} (m)" if name in ("depth", "range") else name)
+        ax.set_ylabel("σ (mm)")
+        ax.set_title(rep.name, fontsize=9)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
     return _save(fig, path)

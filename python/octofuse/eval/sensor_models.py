@@ -176,9 +176,10 @@ def _unpack(theta, k, h):
 
 
 def _nll_and_grad(theta, X, r2, s0, k, h, decay):
+    # einsum, not @: these matrices are tiny, and a threaded BLAS only adds overhead
     W1, b1, w2, b2 = _unpack(theta, k, h)
-    H = np.tanh(X @ W1 + b1)
-    a = H @ w2 + b2
+    H = np.tanh(np.einsum("nk,kh->nh", X, W1) + b1)
+    a = np.einsum("nh,h->n", H, w2) + b2
     sp = softplus(a)
     sigma = s0 * sp + 1e-12
     n = len(r2)
@@ -186,10 +187,10 @@ def _nll_and_grad(theta, X, r2, s0, k, h, decay):
     nll += 0.5 * decay * (np.sum(W1 ** 2) + np.sum(w2 ** 2))
     g_sigma = (1.0 / sigma - r2 / sigma ** 3) / n
     g_a = g_sigma * s0 / (1.0 + np.exp(-a))  # d softplus = sigmoid
-    g_w2 = H.T @ g_a + decay * w2
+    g_w2 = np.einsum("nh,n->h", H, g_a) + decay * w2
     g_b2 = g_a.sum()
     g_pre = (g_a[:, None] * w2[None, :]) * (1.0 - H * H)
-    g_W1 = X.T @ g_pre + decay * W1
+    g_W1 = np.einsum("nk,nh->kh", X, g_pre) + decay * W1
     g_b1 = g_pre.sum(axis=0)
     return nll, np.concatenate([g_W1.ravel(), g_b1, g_w2, [g_b2]])
 
