@@ -238,12 +238,12 @@ from octofuse.eval import plots, sensor_models as sm
 from octofuse.eval.learned_fusion import SOURCE_RATIOS, SOURCE_TABLE_I, run_sensor_model_experiment
 from octofuse.sensors import KINECT_V1, URG_04LX
 start = time.perf_counter()
-FIT = dict(restarts=2, max_samples=4000, seed=0)
-# training pairs from the simulator: truth is the noiseless ray cast of the same pixel/beam
-cam_s = sm.simulated_camera_samples("kinect_laser_room", stride=8, seed=0)
-las_s = sm.simulated_laser_samples("kinect_laser_room", repeats=4, seed=0)
-sim = {"camera": sm.fit_both("camera (simulated Kinect)", cam_s, ("depth",), **FIT),
-       "laser": sm.fit_both("laser (simulated URG-04LX)", las_s, ("range",), **FIT)}
+# the whole experiment: fits on a simulated training run (truth: the noiseless ray cast of the
+# same pixel/beam), Table I on a test run; `octofuse demo --sensor-models` prints the same
+exp = run_sensor_model_experiment("kinect_laser_room", 0.05, seed=0)
+sim = exp.fits
+cam_s, las_s = sim["camera"].samples, sim["laser"].samples
+FIT = dict(restarts=2, max_samples=8000, seed=0)  # the experiment's fit settings
 truth = {"camera": lambda z: KINECT_V1.noise_k * np.square(z), "laser": URG_04LX.range_sigma}
 recovery = {}
 for key, s in (("camera", cam_s), ("laser", las_s)):
@@ -292,7 +292,6 @@ The Kinect + URG-04LX rig in `kinect_laser_room` along its sweep (7 poses), the 
 above on a training run (seed 0), scored on a test run (seed 1): the 2D grid (5 cm cells) of
 the band ±10 cm around the laser's plane, where both sensors see the same walls."""),
     new_code_cell("""\
-exp = run_sensor_model_experiment("kinect_laser_room", 0.05, fits=sim)
 print(exp.table())
 E = exp.errors
 print("co-located pairs fused:", exp.pairs_fused)
@@ -301,17 +300,21 @@ display(Image(filename=plots.plot_slice([exp.grids[k] for k in ("camera, learned
                                         exp.ground_truth, 0.0, FIGURES / "sensor_models_slice.png")))
 print(f"{time.perf_counter() - start:.1f} s")"""),
     new_markdown_cell("""\
-**What agrees with the source.** The learned model raises the held-out likelihood over the
-rigid one for every sensor, most where σ varies most: the depth camera's σ grows as z²
-(about 2.0× per sample in simulation, 1.6× on the real Kinect frames), the lasers' much less
-(1.03–1.08×, the range of the source's stereo figures 1.10–1.21). On the simulator, where σ is
-known, the learned σ(z) is within 8% of it everywhere it has data. Fusing the two sensors'
+**What agrees with the source.** The learned model raises the likelihood of held-out frames
+over the rigid one where σ varies with the signal: the depth camera's σ grows as z² (about
+2.0× per sample in simulation, 1.5× on the real Kinect frames, between the source's stereo
+figures 1.10–1.21 and its IR x figure 3.67); the simulated laser's σ = max(1 cm, 1%·r) much
+less (1.07×). On the real URG-04LX log it gains nothing measurable on scans held out (about
+0.99, against 1.03 on the scans it was trained on): within 0.5–3.5 m the log's errors,
+against line fits, do not depend on the range, and the network's bumps fit particular walls. On the simulator, where σ is
+known, the learned σ(z) is within 15% of it everywhere it has data (2–4% RMS; the largest
+errors at the ends of the range, where pairs are few). Fusing the two sensors'
 point grids gives fewer wrong cells than either sensor alone, as in the source (956 against
 1070 and 1160).
 
 **What does not.** Our ratios never approach the source's IR figures (27.4, 2.34e4): its IR
-sensor's σ spans orders of magnitude with its voltage, ours about 40× (camera) and 4×
-(laser). In Table I the learned model makes no material difference to the point-posterior
+sensor's σ spans orders of magnitude with its voltage, ours about 25× (camera over 0.75–4 m)
+and 4× (simulated laser). In Table I the learned model makes no material difference to the point-posterior
 grids (camera, laser and fused within about ten cells of the rigid model's, the rigid one
 even slightly ahead), where the source reports 956 against 1214; and the independent opinion
 pool is as good as the model-weighted fusion, where the source found it no better than IR
@@ -323,12 +326,12 @@ its precision) against the constant model, and the one-tree maps have the fewest
 of all."""),
     new_code_cell("""\
 # the findings this notebook stands for
-assert recovery["camera"]["max_relative_error"] < 0.10 and recovery["laser"]["max_relative_error"] < 0.15
+assert all(r["max_relative_error"] < 0.15 and r["rms_relative_error"] < 0.04 for r in recovery.values())
 fits = list(sim.values()) + list(real.values())
-assert all(f.heldout["ratio"] > 1.0 for f in fits)
-assert sim["camera"].heldout["ratio"] > 1.5 and 1.0 < sim["laser"].heldout["ratio"] < 1.2
-if real:
-    assert real["camera"].heldout["ratio"] > 1.3 and 1.0 < real["laser"].heldout["ratio"] < 1.2
+assert sim["camera"].heldout["ratio"] > 1.5 and 1.03 < sim["laser"].heldout["ratio"] < 1.2
+if real:  # the real Kinect gains clearly; the real URG not measurably, on scans held out
+    assert real["camera"].heldout["ratio"] > 1.3 and 0.97 < real["laser"].heldout["ratio"] < 1.03
+    assert real["laser"].train["ratio"] > real["laser"].heldout["ratio"]
 assert max(f.heldout["ratio"] for f in fits) < SOURCE_RATIOS["IR"][1]
 singles = min(E["camera, learned σ"], E["laser, learned σ"])
 assert E["fused, learned σ"] < singles and E["fused, rigid σ"] < singles

@@ -106,8 +106,8 @@ def _xy(points, sigma):
 def run_sensor_model_experiment(scene="kinect_laser_room", resolution: float = 0.05,
                                 trajectory: Optional[str] = None, seed: int = 0,
                                 stride: int = 4, tree_stride: int = 2, band_half: float = 0.1,
-                                train_repeats: int = 2, max_samples: int = 8000,
-                                restarts: int = 3, threads: int = 0,
+                                train_repeats: int = 1, max_samples: int = 8000,
+                                restarts: int = 2, threads: int = 0,
                                 fits: Optional[dict] = None) -> SensorModelExperiment:
     """Runs the experiment (see the module docstring). Training uses seed ``seed``, the
     test captures ``seed + 1``; ``fits`` may bring FitReports already made (keys "camera",
@@ -124,10 +124,10 @@ def run_sensor_model_experiment(scene="kinect_laser_room", resolution: float = 0
                                          stride=8, repeats=train_repeats)
         las_s = simulated_laser_samples(scene_obj, trajectory=trajectory, seed=seed,
                                         repeats=4 * train_repeats)
-        fits = {"camera": fit_both("camera", cam_s, ("depth",), restarts=restarts, seed=seed,
-                                   max_samples=max_samples),
-                "laser": fit_both("laser", las_s, ("range",), restarts=restarts, seed=seed,
-                                  max_samples=max_samples)}
+        fits = {"camera": fit_both("camera (simulated)", cam_s, ("depth",), restarts=restarts,
+                                   seed=seed, max_samples=max_samples),
+                "laser": fit_both("laser (simulated)", las_s, ("range",), restarts=restarts,
+                                  seed=seed, max_samples=max_samples)}
     bodies = scene_obj.trajectories[trajectory]
     captures = Simulator(scene_obj, seed=seed + 1).trajectory(rig, bodies)
     z_laser = float(rig.pose_of(las_name, bodies[0])[2, 3])

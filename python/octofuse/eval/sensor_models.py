@@ -11,8 +11,8 @@ I (depth, range, pixel radius, ...):
   likelihood is maximised by L-BFGS (scipy) from several seeded starts, the best kept.
 
 Both return a :class:`~octofuse.noise.NoiseModel`, whose ``info`` holds the fit's figures:
-the training and held-out log-likelihoods (a seeded share of the pairs is held out, so
-overfitting shows). :func:`likelihood_ratio` compares two models on the same pairs.
+the training and held-out log-likelihoods (a seeded share of the pairs is held out — whole
+frames or scans when the pairs know theirs — so overfitting shows). :func:`likelihood_ratio` compares two models on the same pairs.
 
 **Likelihood ratio.** The source reports the learned model "raising the likelihood" by
 1.21/1.10/1.13 (stereo x/y/z) and 3.67/27.4/2.34e4 (IR) without saying over how many samples.
@@ -53,10 +53,15 @@ class Samples:
     truth: str = ""  # what the truth is, and its own error
     truth_sigma: Optional[float] = None  # typical σ of the truth itself (metres), if known
     extra: dict = field(default_factory=dict)
+    group: Optional[np.ndarray] = None  # (N,) frame or scan of each pair: held out together
 
     def __post_init__(self) -> None:
         self.z = np.asarray(self.z, float)
         self.x = np.asarray(self.x, float)
+        if self.group is not None:
+            self.group = np.asarray(self.group, np.int64)
+            if self.group.shape != self.z.shape:
+                raise ValueError(f"group has shape {self.group.shape}, expected {self.z.shape}")
         self.inputs = {k: np.asarray(v, float) for k, v in self.inputs.items()}
         if self.z.shape != self.x.shape or self.z.ndim != 1:
             raise ValueError("z and x must be 1-D arrays of one length")
@@ -75,14 +80,17 @@ class Samples:
 
     def subset(self, index) -> "Samples":
         return Samples(self.z[index], self.x[index], {k: v[index] for k, v in self.inputs.items()},
-                       self.source, self.truth, self.truth_sigma, dict(self.extra))
+                       self.source, self.truth, self.truth_sigma, dict(self.extra),
+                       None if self.group is None else self.group[index])
 
     @staticmethod
     def concatenate(parts: Sequence["Samples"]) -> "Samples":
-        names = set(parts[0].inputs)
+        """One set of pairs; each part (a frame, a scan) becomes a group."""
+        names = list(parts[0].inputs)
         return Samples(np.concatenate([p.z for p in parts]), np.concatenate([p.x for p in parts]),
                        {n: np.concatenate([p.inputs[n] for p in parts]) for n in names},
-                       parts[0].source, parts[0].truth, parts[0].truth_sigma, dict(parts[0].extra))
+                       parts[0].source, parts[0].truth, parts[0].truth_sigma, dict(parts[0].extra),
+                       np.concatenate([np.full(len(p), i) for i, p in enumerate(parts)]))
 
 
 # -- likelihoods -------------------------------------------------------------------------
@@ -109,11 +117,23 @@ def likelihood_ratio(learned: NoiseModel, rigid: NoiseModel, inputs, z, x) -> di
             "mean_log_likelihood_rigid": float(b.mean()), "n": int(len(d))}
 
 
-def split(n: int, heldout: float = 0.2, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """A seeded (train, held-out) split of n pairs."""
+def split(n: int, heldout: float = 0.2, seed: int = 0,
+          groups: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
+    """A seeded (train, held-out) split of n pairs: a ``heldout`` share of the pairs, or,
+    with ``groups`` (the frame or scan of each pair), that share of the groups, whole — so
+    the held-out pairs come from frames the fit never saw."""
     if not 0.0 <= heldout < 1.0:
         raise ValueError(f"heldout must lie in [0, 1), got {heldout}")
-    order = np.random.default_rng(seed).permutation(n)
+    rng = np.random.default_rng(seed)
+    if groups is not None:
+        g = np.asarray(groups)
+        names = np.unique(g)
+        if len(names) > 1:
+            k = min(len(names) - 1, max(1 if heldout > 0 else 0, int(round(heldout * len(names)))))
+            held_names = rng.permutation(names)[:k]
+            held = np.isin(g, held_names)
+            return np.nonzero(~held)[0], np.nonzero(held)[0]
+    order = rng.permutation(n)
     k = int(round(heldout * n))
     return np.sort(order[k:]), np.sort(order[:k])
 
@@ -154,11 +174,12 @@ def _summary(train_ll: np.ndarray, held_ll: np.ndarray, z, x) -> dict:
 
 # -- fits --------------------------------------------------------------------------------
 def fit_rigid(z, x, inputs: Sequence[str] = ("range",), heldout: float = 0.2,
-              seed: int = 0) -> NoiseModel:
+              seed: int = 0, groups: Optional[np.ndarray] = None) -> NoiseModel:
     """One constant σ by maximum likelihood: ``σ̂ = sqrt(mean((z − x)²))`` over the training
-    share of the pairs. ``inputs`` only names the model's inputs (it ignores them)."""
+    share of the pairs (:func:`split`). ``inputs`` only names the model's inputs (it ignores
+    them)."""
     z, x = _check_pairs(z, x)
-    train, held = split(len(z), heldout, seed)
+    train, held = split(len(z), heldout, seed, groups)
     r = z[train] - x[train]
     sigma = float(np.sqrt(np.mean(r * r)))
     if not sigma > 0:
@@ -198,7 +219,8 @@ def _nll_and_grad(theta, X, r2, s0, k, h, decay):
 def fit_learned(inputs, z, x, hidden: int = 5, names: Optional[Sequence[str]] = None,
                 restarts: int = 5, heldout: float = 0.2, seed: int = 0,
                 weight_decay: float = 1e-4, max_iterations: int = 400,
-                max_samples: Optional[int] = 20000) -> NoiseModel:
+                max_samples: Optional[int] = 20000,
+                groups: Optional[np.ndarray] = None) -> NoiseModel:
     """σ(inputs) by maximum likelihood: a network with one hidden layer of ``hidden`` tanh
     nodes and a softplus output scaled by the rigid σ (so the start ``w2 = 0`` is the rigid
     model). ``inputs`` is a mapping name -> (N,) array, a :class:`Samples`, or an (N, k)
@@ -208,12 +230,14 @@ def fit_learned(inputs, z, x, hidden: int = 5, names: Optional[Sequence[str]] = 
     the one with the lowest training negative log-likelihood is kept. ``weight_decay`` is a
     small L2 penalty on the weights (keeps the tanh nodes out of saturation). At most
     ``max_samples`` training pairs are used (a seeded subset; None: all), which keeps a fit
-    to seconds.
+    to seconds. The held-out share is :func:`split`'s (by ``groups``, or a Samples' groups).
     """
     from scipy.optimize import minimize
 
     z, x = _check_pairs(z, x)
     if isinstance(inputs, Samples):
+        if groups is None:
+            groups = inputs.group
         names = tuple(names or inputs.inputs)
         X = inputs.matrix(names)
     elif isinstance(inputs, Mapping):
@@ -233,7 +257,7 @@ def fit_learned(inputs, z, x, hidden: int = 5, names: Optional[Sequence[str]] = 
     if int(restarts) != restarts or restarts < 1:
         raise ValueError(f"restarts must be a whole number >= 1, got {restarts}")
     k, h = X.shape[1], int(hidden)
-    train, held = split(len(z), heldout, seed)
+    train, held = split(len(z), heldout, seed, groups)
     rng = np.random.default_rng(seed)
     fit_index = train
     if max_samples is not None and len(train) > max_samples:
@@ -290,11 +314,12 @@ class FitReport:
 def fit_both(name: str, samples: Samples, names: Sequence[str], hidden: int = 5,
              restarts: int = 5, heldout: float = 0.2, seed: int = 0, **kw) -> FitReport:
     """Fits the rigid and the learned model to the same pairs (same split) and compares
-    them on the training and the held-out share."""
-    rigid = fit_rigid(samples.z, samples.x, names, heldout, seed)
+    them on the training and the held-out share (whole frames/scans when the samples have
+    groups)."""
+    rigid = fit_rigid(samples.z, samples.x, names, heldout, seed, samples.group)
     learned = fit_learned(samples, samples.z, samples.x, hidden, names, restarts, heldout, seed,
                           **kw)
-    train, held = split(len(samples), heldout, seed)
+    train, held = split(len(samples), heldout, seed, samples.group)
     t, h = samples.subset(train), samples.subset(held)
     return FitReport(name, samples, rigid, learned,
                      likelihood_ratio(learned, rigid, t, t.z, t.x),
@@ -539,8 +564,8 @@ def laser_line_samples(scans, half_window: int = 10, max_line_rms: float = 0.02,
     from numpy.lib.stride_tricks import sliding_window_view
 
     w = int(half_window)
-    zs, xs, bs = [], [], []
-    for scan in list(scans)[::every]:
+    zs, xs, bs, gs = [], [], [], []
+    for scan_index, scan in enumerate(list(scans)[::every]):
         r = np.asarray(scan.ranges, float)
         a = scan.scanner.angles
         if len(r) < 2 * w + 1:
@@ -568,9 +593,11 @@ def laser_line_samples(scans, half_window: int = 10, max_line_rms: float = 0.02,
         zs.append(r[centre][keep])
         xs.append(x[keep])
         bs.append(a[centre][keep])
+        gs.append(np.full(int(keep.sum()), scan_index))
     z = np.concatenate(zs) if zs else np.zeros(0)
     out = Samples(z, np.concatenate(xs) if xs else np.zeros(0),
-                  {"range": z.copy(), "bearing": np.concatenate(bs) if bs else np.zeros(0)})
+                  {"range": z.copy(), "bearing": np.concatenate(bs) if bs else np.zeros(0)},
+                  group=np.concatenate(gs) if gs else np.zeros(0, np.int64))
     out.source = f"laser scans against lines of ±{w} neighbouring beams"
     out.truth = (f"the range where the beam meets the line fitted to its {2 * w} neighbours "
                  f"(itself left out); own error about σ/sqrt({2 * w})")
