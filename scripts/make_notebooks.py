@@ -313,7 +313,7 @@ point grids gives fewer wrong cells than either sensor alone, as in the source (
 1070 and 1160).
 
 **What does not.** Our ratios never approach the source's IR figures (27.4, 2.34e4): its IR
-sensor's σ spans orders of magnitude with its voltage, ours about 25× (camera over 0.75–4 m)
+sensor's σ spans orders of magnitude with its voltage, ours about 28× (camera over 0.75–4 m)
 and 4× (simulated laser). In Table I the learned model makes no material difference to the point-posterior
 grids (camera, laser and fused within about ten cells of the rigid model's, the rigid one
 even slightly ahead), where the source reports 956 against 1214; and the independent opinion

@@ -336,3 +336,23 @@ def test_urg_pairs_against_line_fits():
     assert len(s) > 3000
     r = s.z - s.x
     assert abs(np.median(r)) < 0.003 and 0.003 < np.sqrt(np.mean(r * r)) < 0.03
+
+
+def test_demo_prints_learned_vs_rigid_and_writes_the_models(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "demo"
+    p = subprocess.run([sys.executable, "-m", "octofuse.cli", "demo", "-o", str(out), "-r", "0.1",
+                        "--no-plots", "--sensor-models", "--json"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    s = d["sensor_models"]
+    assert set(s["errors"]) >= {"fused, learned σ", "fused, rigid σ", "opinion pool",
+                                "one tree, constant model", "one tree, learned model"}
+    assert s["likelihood_ratios"]["camera"]["ratio_heldout"] > 1.3
+    assert s["source_table_i"]["fused, learned"] == 956
+    camera = NoiseModel.load(out / "camera_noise.json")
+    assert camera.kind == "learned" and camera.inputs == ("depth",)
+    assert camera.sigma([3.5])[0] > 4 * camera.sigma([1.0])[0]  # σ grows with depth
+    assert json.loads((out / "sensor_models.json").read_text())["errors"] == s["errors"]

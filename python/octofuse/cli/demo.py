@@ -68,8 +68,13 @@ def run(args) -> int:
 def sensor_models_report(scene, resolution, seed, folder=None):
     """The learned-vs-rigid comparison on a scene (eval.learned_fusion) and, with a folder,
     the files written there: sensor_models.json and the learned models."""
-    from octofuse.eval.learned_fusion import run_sensor_model_experiment
     from octofuse.io.files import write_atomic
+
+    try:
+        from octofuse.eval.learned_fusion import run_sensor_model_experiment
+    except ImportError as e:
+        raise UsageError(f"--sensor-models needs scipy ({e}): pip install "
+                         "'octofuse[sensor-models]'") from None
 
     try:
         sm = run_sensor_model_experiment(scene, resolution, seed=seed)
