@@ -80,6 +80,7 @@ template <typename T>
 InsertStats insertDepth(OccupancyMap& self, const py::array& depth, double scale, double fx,
                      double fy, double cx, double cy, const octofuse::Pose& pose, double min_range,
                      double max_range, std::size_t stride, bool discretize, bool projective,
+                     bool ray_range,
                      octofuse::UpdateModel update) {
   auto a = CArray<T>::ensure(depth);
   if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
@@ -90,9 +91,10 @@ InsertStats insertDepth(OccupancyMap& self, const py::array& depth, double scale
   {
     py::gil_scoped_release release;
     stats = projective ? self.insertDepthImageProjective(data, h, w, scale, fx, fy, cx, cy, pose,
-                                                         min_range, max_range, stride, update)
+                                                         min_range, max_range, stride, ray_range,
+                                                         update)
                        : self.insertDepthImage(data, h, w, scale, fx, fy, cx, cy, pose, min_range,
-                                               max_range, stride, discretize, update);
+                                               max_range, stride, discretize, ray_range, update);
   }
   return stats;
 }
@@ -165,7 +167,7 @@ InsertStats insertDepthRanged(OccupancyMap& self, const py::array& depth,
                               const CArray<float>& sigma, double scale, double fx, double fy,
                               double cx, double cy, const octofuse::Pose& pose, double min_range,
                               double max_range, std::size_t stride, bool discretize,
-                              octofuse::UpdateModel update) {
+                              bool ray_range, octofuse::UpdateModel update) {
   auto a = CArray<T>::ensure(depth);
   if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
   if (sigma.ndim() != 2 || sigma.shape(0) != a.shape(0) || sigma.shape(1) != a.shape(1))
@@ -176,7 +178,7 @@ InsertStats insertDepthRanged(OccupancyMap& self, const py::array& depth,
   const auto w = static_cast<std::size_t>(a.shape(1));
   py::gil_scoped_release release;
   return self.insertDepthImageRanged(data, s, h, w, scale, fx, fy, cx, cy, pose, min_range,
-                                     max_range, stride, discretize, update);
+                                     max_range, stride, discretize, ray_range, update);
 }
 
 template <typename T>
@@ -308,24 +310,25 @@ PYBIND11_MODULE(_core, m) {
           "insert_depth_image",
           [](OccupancyMap& self, const py::array& depth, double scale, double fx, double fy,
              double cx, double cy, const py::array& pose, double min_range, double max_range,
-             std::size_t stride, bool discretize, bool projective, std::optional<double> hit,
-             std::optional<double> miss) {
+             std::size_t stride, bool discretize, bool projective, bool ray_range,
+             std::optional<double> hit, std::optional<double> miss) {
             auto p = toPose(pose);
             auto update = toUpdate(hit, miss);
             if (depth.dtype().is(py::dtype::of<std::uint16_t>()))
               return insertDepth<std::uint16_t>(self, depth, scale, fx, fy, cx, cy, p, min_range,
                                                 max_range, stride, discretize, projective,
-                                                update);
+                                                ray_range, update);
             if (depth.dtype().is(py::dtype::of<float>()))
               return insertDepth<float>(self, depth, scale, fx, fy, cx, cy, p, min_range,
-                                        max_range, stride, discretize, projective, update);
+                                        max_range, stride, discretize, projective, ray_range,
+                                        update);
             return insertDepth<double>(self, depth, scale, fx, fy, cx, cy, p, min_range, max_range,
-                                       stride, discretize, projective, update);
+                                       stride, discretize, projective, ray_range, update);
           },
           py::arg("depth"), py::arg("depth_scale"), py::arg("fx"), py::arg("fy"), py::arg("cx"),
           py::arg("cy"), py::arg("pose"), py::arg("min_range"), py::arg("max_range"),
-          py::arg("stride"), py::arg("discretize"), py::arg("projective"), py::arg("prob_hit"),
-          py::arg("prob_miss"))
+          py::arg("stride"), py::arg("discretize"), py::arg("projective"), py::arg("ray_range"),
+          py::arg("prob_hit"), py::arg("prob_miss"))
       .def(
           "insert_scan",
           [](OccupancyMap& self, const py::array& ranges, const CArray<double>& angles,
@@ -484,24 +487,25 @@ PYBIND11_MODULE(_core, m) {
       "insert_depth_image_ranged",
       [](OccupancyMap& self, const py::array& depth, const CArray<float>& sigma, double scale,
          double fx, double fy, double cx, double cy, const py::array& pose, double min_range,
-         double max_range, std::size_t stride, bool discretize, std::optional<double> hit,
-         std::optional<double> miss) {
+         double max_range, std::size_t stride, bool discretize, bool ray_range,
+         std::optional<double> hit, std::optional<double> miss) {
         auto p = toPose(pose);
         auto update = toUpdate(hit, miss);
         if (depth.dtype().is(py::dtype::of<std::uint16_t>()))
           return insertDepthRanged<std::uint16_t>(self, depth, sigma, scale, fx, fy, cx, cy, p,
                                                   min_range, max_range, stride, discretize,
-                                                  update);
+                                                  ray_range, update);
         if (depth.dtype().is(py::dtype::of<float>()))
           return insertDepthRanged<float>(self, depth, sigma, scale, fx, fy, cx, cy, p,
-                                          min_range, max_range, stride, discretize, update);
+                                          min_range, max_range, stride, discretize, ray_range,
+                                          update);
         return insertDepthRanged<double>(self, depth, sigma, scale, fx, fy, cx, cy, p, min_range,
-                                         max_range, stride, discretize, update);
+                                         max_range, stride, discretize, ray_range, update);
       },
       py::arg("map"), py::arg("depth"), py::arg("sigma"), py::arg("depth_scale"), py::arg("fx"),
       py::arg("fy"), py::arg("cx"), py::arg("cy"), py::arg("pose"), py::arg("min_range"),
-      py::arg("max_range"), py::arg("stride"), py::arg("discretize"), py::arg("prob_hit"),
-      py::arg("prob_miss"));
+      py::arg("max_range"), py::arg("stride"), py::arg("discretize"), py::arg("ray_range"),
+      py::arg("prob_hit"), py::arg("prob_miss"));
   m.def(
       "insert_scan_ranged",
       [](OccupancyMap& self, const py::array& ranges, const CArray<float>& sigma,

@@ -221,6 +221,15 @@ def test_model_none_is_the_constant_path_and_tiny_sigma_gives_its_bytes(threads)
     c.insert_scan(ranges, scanner=las, pose=lpose, model=NoiseModel.rigid(1e-7))
     assert rc == ra
     assert c.to_bytes("ot") == a.to_bytes("ot")
+    # the same in range_mode="ray" (Euclidean ranges, rays cut at max_range), with a cap
+    # that cuts some rays
+    d, e = OccupancyMap(0.05, threads=threads), OccupancyMap(0.05, threads=threads)
+    rd = d.insert_depth_image(depth, camera=cam, pose=cpose, stride=2, range_mode="ray",
+                              max_range=2.5)
+    re_ = e.insert_depth_image(depth, camera=cam, pose=cpose, stride=2, range_mode="ray",
+                               max_range=2.5, model=NoiseModel.rigid(1e-7, ("depth",)))
+    assert rd == re_ and rd.free_rays > 0
+    assert d.to_bytes("ot") == e.to_bytes("ot")
 
 
 def test_range_model_weakens_hits_and_near_surface_misses_only():

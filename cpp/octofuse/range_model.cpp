@@ -181,7 +181,7 @@ InsertStats OccupancyMap::insertDepthImageRanged(const T* depth, const float* si
                                                  double cx, double cy, const Pose& pose_in,
                                                  double min_range, double max_range,
                                                  std::size_t stride, bool discretize,
-                                                 UpdateModel update) {
+                                                 bool ray_range, UpdateModel update) {
   validateCamera(depth_scale, fx, fy, cx, cy, stride);
   validateRanges(min_range, max_range);
   const Pose pose = rigidPose(pose_in);
@@ -197,7 +197,31 @@ InsertStats OccupancyMap::insertDepthImageRanged(const T* depth, const float* si
   for (std::size_t v = 0; v < height; v += stride) {
     for (std::size_t u = 0; u < width; u += stride) {
       double z = static_cast<double>(depth[v * width + u]) / depth_scale;
-      if (!(z > 0.0) || z < min_range) {
+      if (!(z > 0.0)) {
+        ++stats.no_information;
+        continue;
+      }
+      if (ray_range) {
+        // Euclidean ranges (OctoMap's convention): rays beyond max_range are cut below
+        const double x = (static_cast<double>(u) - cx) * z / fx;
+        const double y = (static_cast<double>(v) - cy) * z / fy;
+        const double length = std::sqrt(x * x + y * y + z * z);
+        if (length < min_range) {
+          ++stats.no_information;
+          continue;
+        }
+        const double s = sigma[v * width + u];
+        checkSigma(s);
+        const point3d end = transformPoint(pose, x, y, z);
+        OcTreeKey key;
+        if (!finitePoint(end) || !tree_->coordToKeyChecked(end, key)) {
+          ++stats.dropped;
+          continue;
+        }
+        rays.push_back(RangedRay{end, static_cast<float>(s * length / z), true});
+        continue;
+      }
+      if (z < min_range) {
         ++stats.no_information;
         continue;
       }
@@ -234,7 +258,12 @@ InsertStats OccupancyMap::insertDepthImageRanged(const T* depth, const float* si
     rays.resize(kept);
   }
   std::size_t kept = 0;
-  for (const RangedRay& ray : rays) {
+  for (RangedRay ray : rays) {
+    if (ray_range && (ray.end - origin).norm() > max_range) {  // as cutAtMaxRange
+      ray.end = origin + (ray.end - origin).normalized() * static_cast<float>(max_range);
+      ray.hit = false;
+      ray.sigma = 0.0f;
+    }
     if (!rangedRayFits(origin, ray.end)) {
       ++stats.dropped;
       continue;
@@ -295,7 +324,7 @@ InsertStats OccupancyMap::insertScanRanged(const T* ranges, const float* sigma,
 #define OCTOFUSE_INSTANTIATE_RANGED(T)                                                        \
   template InsertStats OccupancyMap::insertDepthImageRanged<T>(                               \
       const T*, const float*, std::size_t, std::size_t, double, double, double, double,       \
-      double, const Pose&, double, double, std::size_t, bool, UpdateModel);
+      double, const Pose&, double, double, std::size_t, bool, bool, UpdateModel);
 OCTOFUSE_INSTANTIATE_RANGED(float)
 OCTOFUSE_INSTANTIATE_RANGED(double)
 OCTOFUSE_INSTANTIATE_RANGED(std::uint16_t)

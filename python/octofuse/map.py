@@ -17,6 +17,9 @@ from octofuse.sensors import DepthCamera, LaserScanner
 
 FORMATS = ("bt", "ot")
 DEPTH_METHODS = ("exact", "projective")
+#: How a depth camera's min/max range is measured: the depth z (the default) or the
+#: Euclidean length of the pixel's ray (OctoMap's insertPointCloud convention).
+RANGE_MODES = ("depth", "ray")
 
 
 class MapFileError(ValueError):
@@ -142,7 +145,7 @@ class OccupancyMap:
                            min_range: Optional[float] = None, max_range: Optional[float] = None,
                            depth_scale: Optional[float] = None, stride: int = 1,
                            discretize: bool = False, method: str = "exact",
-                           prob_hit: Optional[float] = None,
+                           range_mode: str = "depth", prob_hit: Optional[float] = None,
                            prob_miss: Optional[float] = None,
                            model: Optional[NoiseModel] = None) -> InsertResult:
         """Inserts one depth image (H, W) as one update.
@@ -160,6 +163,12 @@ class OccupancyMap:
         camera's frustum is projected into the image and is free when its centre lies in
         front of the measured depth (``discretize`` does not apply); occupied voxels are the
         same end-point voxels. Same log-odds rule, clamping and one update per voxel.
+
+        ``range_mode`` says what ``min_range``/``max_range`` measure: ``"depth"`` (default) the
+        pixel's depth z, as depth cameras specify their range; ``"ray"`` the Euclidean length
+        of the pixel's ray, as OctoMap's ``insertPointCloud(cloud, origin, maxrange)`` cuts
+        rays — with it the exact path gives native OctoMap's tree of the back-projected cloud,
+        byte for byte. The two differ at the image's edges, where rays are longest.
 
         ``model`` (a :class:`~octofuse.noise.NoiseModel` of the depth, exact method only)
         switches to the range-dependent inverse sensor model: each pixel's σ weights its hit
@@ -203,6 +212,8 @@ class OccupancyMap:
             raise ValueError(f"stride must be an integer >= 1, got {stride}")
         if method not in DEPTH_METHODS:
             raise ValueError(f"method must be one of {DEPTH_METHODS}, got {method!r}")
+        if range_mode not in RANGE_MODES:
+            raise ValueError(f"range_mode must be one of {RANGE_MODES}, got {range_mode!r}")
         hit, miss = _optional_model(prob_hit, prob_miss)
         if model is not None:
             if method != "exact":
@@ -213,11 +224,11 @@ class OccupancyMap:
             return _core.insert_depth_image_ranged(
                 self._map, d, sigma, float(depth_scale), float(fx), float(fy), float(cx),
                 float(cy), as_pose(pose), float(min_range), float(max_range), int(stride),
-                bool(discretize), hit, miss)
+                bool(discretize), range_mode == "ray", hit, miss)
         return self._map.insert_depth_image(
             d, float(depth_scale), float(fx), float(fy), float(cx), float(cy), as_pose(pose),
             float(min_range), float(max_range), int(stride), bool(discretize),
-            method == "projective", hit, miss)
+            method == "projective", range_mode == "ray", hit, miss)
 
     def insert_scan(self, ranges, angle_min: Optional[float] = None,
                     angle_increment: Optional[float] = None, *, pose,
@@ -232,8 +243,9 @@ class OccupancyMap:
         counter-clockwise from +x in the laser frame (x forward, y left, z up); ``pose`` is
         the 4x4 world-from-laser transform. Geometry, ranges and the hit/miss model come
         from ``scanner`` unless given explicitly. NaN, 0, negative values and ranges below
-        ``min_range`` give no information; +inf and ranges >= ``max_range`` are beams
-        without return, which clear up to ``max_range`` and mark nothing.
+        ``min_range`` give no information; +inf, ranges >= ``max_range`` and the scanner's
+        ``no_return_codes`` (saturation values) are beams without return, which clear up to
+        ``max_range`` and mark nothing.
 
         ``model`` (a :class:`~octofuse.noise.NoiseModel` of the range) switches to the
         range-dependent inverse sensor model, as in :meth:`insert_depth_image`.
@@ -245,6 +257,7 @@ class OccupancyMap:
             raise ValueError(f"ranges has dtype {r.dtype}, expected float metres "
                              "(convert integer millimetres first)")
         if scanner is not None:
+            r = scanner.no_return(r)
             if angles is None and angle_min is None:
                 angle_min, angle_increment = scanner.angle_min, scanner.angle_increment
             min_range = scanner.min_range if min_range is None else min_range

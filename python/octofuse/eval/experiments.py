@@ -74,6 +74,8 @@ def run_fusion_experiment(scene: str | Scene = "kinect_laser_room", resolution: 
     models = {}
     for sensor_name, sensor in rig_obj.sensors.items():
         model = camera_model if isinstance(sensor, DepthCamera) else laser_model
+        if isinstance(model, str):  # a noise-model file
+            model = NoiseModel.load(model)
         if isinstance(model, NoiseModel):
             models[sensor_name] = {"model": model}
         else:

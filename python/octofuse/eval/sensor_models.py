@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Mapping, Optional, Sequence
 
 import numpy as np
@@ -540,7 +541,7 @@ def tum_samples(folder, method: str = "local", stride: int = 4, reference_stride
         parts.append(Samples(z[ok], x[ok], {"depth": z[ok],
                                             "pixel_radius": np.hypot(rays_cam[ok, 0], rays_cam[ok, 1])}))
     out = Samples.concatenate(parts)
-    out.source = (f"TUM {tum.folder.name}: {len(frames[1::2])} odd frames (stride {stride}) "
+    out.source = (f"TUM {Path(folder).name}: {len(frames[1::2])} odd frames (stride {stride}) "
                   f"against the {len(frames[0::2])} even frames ({method} reference)")
     out.truth = ("local planes of the even frames' points around each pixel's point"
                  if method == "local" else "the largest planes of the even frames' points")
