@@ -232,6 +232,18 @@ def test_model_none_is_the_constant_path_and_tiny_sigma_gives_its_bytes(threads)
     assert d.to_bytes("ot") == e.to_bytes("ot")
 
 
+def test_range_model_tree_does_not_depend_on_threads():
+    depth, cam, cpose, ranges, las, lpose = _camera_frame()
+    model = NoiseModel.tabulated("depth", [0.5, 4.0], [0.002, 0.06])
+    trees = []
+    for threads in (1, 2, 7):
+        m = OccupancyMap(0.05, threads=threads)
+        m.insert_depth_image(depth, camera=cam, pose=cpose, stride=2, model=model)
+        m.insert_scan(ranges, scanner=las, pose=lpose, model=NoiseModel.rigid(0.03))
+        trees.append(m.to_bytes("ot"))
+    assert trees[0] == trees[1] == trees[2]
+
+
 def test_range_model_weakens_hits_and_near_surface_misses_only():
     """One beam at a wall 2.0 m away, σ = 0.1 m: the end voxel gets erf(res/(2√2σ))·L_hit,
     a voxel well before the wall the full L_miss, the last voxels before it Φ(gap/σ)·L_miss."""

@@ -25,6 +25,7 @@
 #include <vector>
 
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/sharded_update.hpp"
 
 namespace octofuse {
 
@@ -159,12 +160,14 @@ void OccupancyMap::integrateRanged(const point3d& origin, const std::vector<Rang
     for (const auto& [key, v] : free_sets[t]) keepMin(free, key, v);
   }
   stats.occupied_voxels = occupied.size();
-  for (const auto& [key, v] : free) {
-    if (occupied.count(key)) continue;
-    tree_->updateNode(key, v, false);
-    ++stats.free_voxels;
-  }
-  for (const auto& [key, v] : occupied) tree_->updateNode(key, v, false);
+  std::vector<KeyUpdate> updates;
+  updates.reserve(free.size() + occupied.size());
+  for (const auto& [key, v] : free)
+    if (!occupied.count(key)) updates.push_back(KeyUpdate{key, v});
+  stats.free_voxels = updates.size();
+  for (const auto& [key, v] : occupied) updates.push_back(KeyUpdate{key, v});
+  // the same tree as serial updateNode calls, on several threads (sharded_update.hpp)
+  applyUpdates(*tree_, updates, threads_);
 }
 
 bool OccupancyMap::rangedRayFits(const point3d& origin, const point3d& end) const {
