@@ -306,14 +306,16 @@ def test_model_needs_the_exact_path_and_finite_sigma():
 
 
 def test_convert_with_a_learned_model_file(tmp_path):
-    """A noise-model file drives convert: same hits and occupied voxels as the constant
-    model, weaker log-odds where σ is large next to the voxel."""
+    """A noise-model file drives convert and changes the map only where σ says: with
+    σ = 1 mm up to 1.5 m (weights 1) the near voxels keep the constant model's log-odds;
+    beyond, where σ grows to 8 cm, hits are weaker."""
     import subprocess
     import sys
 
     from conftest import ROOT
+    from octofuse.datasets.registry import open_input
 
-    model = NoiseModel.tabulated("depth", [0.5, 4.0], [0.002, 0.08])
+    model = NoiseModel.tabulated("depth", [0.5, 1.5, 4.0], [0.001, 0.001, 0.08])
     path = model.save(tmp_path / "learned.json")
     example = ROOT / "data" / "examples" / "kinect_frame.npz"
     cmd = [sys.executable, "-m", "octofuse.cli"]  # this interpreter's octofuse
@@ -326,10 +328,15 @@ def test_convert_with_a_learned_model_file(tmp_path):
         outs[label] = (json.loads(p.stdout), OccupancyMap.load(out))
     (sc, mc), (sl, ml) = outs["const"], outs["learned"]
     assert sc["hits"] == sl["hits"]
-    c_occ, _, c_lo = mc.leaves("occupied")
+    frame = next(iter(open_input(example)))
+    c_occ, _, c_lo = mc.leaves("occupied", expand=True)
     l_lo = ml.log_odds(c_occ)
+    dist = np.linalg.norm(c_occ - frame.pose[:3, 3], axis=1)
+    near, far = dist < 1.4, dist > 3.0
+    assert near.sum() > 50 and far.sum() > 50
+    np.testing.assert_allclose(l_lo[near], c_lo[near], rtol=1e-6)  # σ ≪ voxel: unchanged
     assert np.all(l_lo <= c_lo + 1e-6)  # no hit is stronger than the constant model's
-    assert np.any(l_lo < 0.5 * c_lo)  # and far (large σ) ones are much weaker
+    assert np.median(l_lo[far] / c_lo[far]) < 0.6  # σ ~ voxel: weaker
     bad = tmp_path / "broken.json"
     bad.write_text("{")
     p = subprocess.run(cmd + ["convert", str(example), "-o", str(tmp_path / "x.bt"),
