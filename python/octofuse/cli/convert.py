@@ -49,10 +49,11 @@ def add_parser(sub) -> None:
     m = c.add_argument_group("models (probabilities)")
     m.add_argument("--hit", type=probability, help="hit probability for every sensor")
     m.add_argument("--miss", type=probability, help="miss probability for every sensor")
-    m.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS",
-                   help="depth cameras' model (or 'xtion_paper': 0.95,0.40)")
-    m.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS",
-                   help="laser scanners' model")
+    m.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS|FILE.json",
+                   help="depth cameras' model (or 'xtion_paper': 0.95,0.40; or a noise-model "
+                        ".json: the range-dependent model, docs/sensor_models.md)")
+    m.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS|FILE.json",
+                   help="laser scanners' model (or a noise-model .json)")
     m.add_argument("--clamp-min", type=probability, help="lower clamp (0.1192)")
     m.add_argument("--clamp-max", type=probability, help="upper clamp (0.971)")
     m.add_argument("--threshold", type=probability, help="occupancy threshold (0.5)")
