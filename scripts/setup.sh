@@ -52,7 +52,7 @@ EXTRAS="all,test"
 # The stamp: what was built (sources, build files, extras, the Python) when it last succeeded.
 stamp_of() {
   {
-    find cpp python tests/native CMakeLists.txt pyproject.toml -type f \
+    find cpp python CMakeLists.txt pyproject.toml -type f \
       ! -path "*/__pycache__/*" ! -name "*.pyc" -print0 | LC_ALL=C sort -z | xargs -0 sha256sum
     echo "extras $EXTRAS"
     "$PY" -c "import sys; print(sys.executable, sys.version)"
