@@ -70,7 +70,7 @@ def test_octomap_tools_open_our_files(tmp_path, room_map):
 
 
 def test_missing_and_folder_paths(tmp_path):
-    with pytest.raises(FileNotFoundError, match="nope.bt"):
+    with pytest.raises(MapFileError, match="nope.bt: no such map file"):
         OccupancyMap.load(tmp_path / "nope.bt")
     with pytest.raises(MapFileError, match="folder"):
         OccupancyMap.load(tmp_path)

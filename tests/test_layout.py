@@ -7,11 +7,12 @@ PACKAGE = Path(__file__).resolve().parents[1] / "python" / "octofuse"
 
 # Lowest first; a module may import from its own layer and the ones below it.
 LAYERS = [
-    ("octofuse._core", "octofuse._validate", "octofuse.poses", "octofuse.io.files"),
+    ("octofuse._core", "octofuse._validate", "octofuse._extras", "octofuse.poses",
+     "octofuse.io.files"),
     ("octofuse.sensors", "octofuse.map"),
     ("octofuse.captures", "octofuse.grid2d", "octofuse.io", "octofuse.config"),
     ("octofuse.datasets",),
-    ("octofuse.eval", "octofuse.distributed"),
+    ("octofuse.eval", "octofuse.distributed", "octofuse.viewer"),
     ("octofuse.cli", "octofuse"),
 ]
 

@@ -14,6 +14,23 @@ def check_probability(name: str, value: float) -> float:
     return value
 
 
+def check_sensor_model(prob_hit: float, prob_miss: float, allow: bool = False) -> None:
+    """Refuses an inverse sensor model that cannot mark anything: hits must raise occupancy
+    (prob_hit > 0.5) and misses lower it (prob_miss < 0.5), unless ``allow``."""
+    if allow:
+        return
+    problems = []
+    if prob_hit <= 0.5:
+        problems.append(f"prob_hit {prob_hit} <= 0.5: a hit never marks a voxel occupied")
+    if prob_miss >= 0.5:
+        problems.append(f"prob_miss {prob_miss} >= 0.5: a miss never clears a voxel")
+    if prob_hit < prob_miss:
+        problems.append("prob_hit < prob_miss: the model is inverted")
+    if problems:
+        raise ValueError("; ".join(problems) + " (allow_uninformative_model=True inserts "
+                         "with it anyway)")
+
+
 def check_positive(name: str, value: float) -> float:
     value = float(value)
     if not (math.isfinite(value) and value > 0.0):

@@ -9,7 +9,8 @@ from typing import Optional
 import numpy as np
 
 from octofuse import _core
-from octofuse._validate import as_points, as_vector3, check_positive, check_probability
+from octofuse._validate import (as_points, as_vector3, check_positive, check_probability,
+                                check_sensor_model)
 from octofuse.io.files import write_bytes_atomic
 from octofuse.poses import as_pose
 from octofuse.sensors import DepthCamera, LaserScanner
@@ -50,6 +51,9 @@ class OccupancyMap:
         clamp_min, clamp_max: clamping bounds (probabilities).
         occupancy_threshold: a voxel with a probability at or above it is occupied.
         threads: threads used to trace rays (0: all cores). The tree does not depend on it.
+        allow_uninformative_model: accept hit/miss models that cannot mark anything
+            (prob_hit <= 0.5, prob_miss >= 0.5, or prob_hit < prob_miss), here and in every
+            insert; refused (ValueError) otherwise.
 
     Every method is safe to call from several Python threads; long calls release the GIL.
     """
@@ -59,12 +63,14 @@ class OccupancyMap:
                  clamp_min: float = OCTOMAP_MODEL["clamp_min"],
                  clamp_max: float = OCTOMAP_MODEL["clamp_max"],
                  occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"],
-                 threads: int = 0) -> None:
+                 threads: int = 0, allow_uninformative_model: bool = False) -> None:
         check_positive("resolution", resolution)
         for name, value in (("prob_hit", prob_hit), ("prob_miss", prob_miss),
                             ("clamp_min", clamp_min), ("clamp_max", clamp_max),
                             ("occupancy_threshold", occupancy_threshold)):
             check_probability(name, value)
+        check_sensor_model(float(prob_hit), float(prob_miss), allow_uninformative_model)
+        self._allow_uninformative = bool(allow_uninformative_model)
         self._model = dict(prob_hit=float(prob_hit), prob_miss=float(prob_miss),
                            clamp_min=float(clamp_min), clamp_max=float(clamp_max),
                            occupancy_threshold=float(occupancy_threshold))
@@ -132,7 +138,7 @@ class OccupancyMap:
         pts = as_points(points, "points", keep_float32=True)
         o = as_vector3(origin, "origin")
         max_range = _optional_range("max_range", max_range)
-        hit, miss = _optional_model(prob_hit, prob_miss)
+        hit, miss = self._insert_model(prob_hit, prob_miss)
         return self._map.insert_point_cloud(pts, o, max_range, bool(discretize), hit, miss)
 
     def insert_depth_image(self, depth, fx: Optional[float] = None, fy: Optional[float] = None,
@@ -195,7 +201,7 @@ class OccupancyMap:
             raise ValueError(f"stride must be an integer >= 1, got {stride}")
         if method not in DEPTH_METHODS:
             raise ValueError(f"method must be one of {DEPTH_METHODS}, got {method!r}")
-        hit, miss = _optional_model(prob_hit, prob_miss)
+        hit, miss = self._insert_model(prob_hit, prob_miss)
         return self._map.insert_depth_image(
             d, float(depth_scale), float(fx), float(fy), float(cx), float(cy), as_pose(pose),
             float(min_range), float(max_range), int(stride), bool(discretize),
@@ -224,6 +230,9 @@ class OccupancyMap:
                              "(convert integer millimetres first)")
         if scanner is not None:
             if angles is None and angle_min is None:
+                if r.shape[0] != scanner.beams:
+                    raise ValueError(f"scan has {r.shape[0]} beams, but scanner "
+                                     f"{scanner.name!r} has {scanner.beams}")
                 angle_min, angle_increment = scanner.angle_min, scanner.angle_increment
             min_range = scanner.min_range if min_range is None else min_range
             max_range = scanner.max_range if max_range is None else max_range
@@ -241,7 +250,7 @@ class OccupancyMap:
         for name, value in (("min_range", min_range), ("max_range", max_range)):
             if value is None:
                 raise ValueError(f"{name} is required (or pass scanner=)")
-        hit, miss = _optional_model(prob_hit, prob_miss)
+        hit, miss = self._insert_model(prob_hit, prob_miss)
         return self._map.insert_scan(
             np.ascontiguousarray(r, dtype=np.float32 if r.dtype == np.float32 else np.float64),
             a, as_pose(pose), float(min_range), float(max_range), hit, miss)
@@ -259,6 +268,13 @@ class OccupancyMap:
         pts = as_points(points)
         lo = np.broadcast_to(np.asarray(log_odds, dtype=np.float32), (pts.shape[0],))
         return self._map.update_voxels(pts, np.ascontiguousarray(lo), True)
+
+    def _insert_model(self, prob_hit: Optional[float], prob_miss: Optional[float]):
+        """One insert's hit/miss overrides (None: the map's), checked."""
+        hit, miss = _optional_model(prob_hit, prob_miss)
+        check_sensor_model(self.prob_hit if hit is None else hit,
+                           self.prob_miss if miss is None else miss, self._allow_uninformative)
+        return hit, miss
 
     def clear(self) -> None:
         """Removes every node."""
@@ -329,6 +345,13 @@ class OccupancyMap:
         """Node and leaf counts, memory (OctoMap's ``memoryUsage``) and known volumes."""
         return self._map.stats()
 
+    def voxel_counts(self) -> dict:
+        """``{"occupied": N, "free": M}``: voxels of the finest resolution the tree holds
+        occupied and free (a pruned leaf counts as the voxels it covers). Unlike node and
+        leaf counts, these do not depend on pruning: a saved ``.bt``/``.ot`` has the same."""
+        st, cell = self._map.stats(), self.resolution ** 3
+        return {"occupied": round(st.occupied_volume / cell), "free": round(st.free_volume / cell)}
+
     def __len__(self) -> int:
         """Number of nodes of the tree."""
         return self._map.stats().nodes
@@ -362,6 +385,7 @@ class OccupancyMap:
         params.update({k: check_probability(k, v) for k, v in model.items()})
         self = cls.__new__(cls)
         self._model = params
+        self._allow_uninformative = False
         try:
             self._map = _core._OccupancyMap.from_bytes(bytes(data),
                                                        threads=_check_threads(threads), **params)
@@ -372,10 +396,10 @@ class OccupancyMap:
     @classmethod
     def load(cls, path: str | os.PathLike, *, threads: int = 0, **model) -> "OccupancyMap":
         """Reads a ``.bt`` or ``.ot`` file; raises MapFileError naming the file if it is
-        truncated, corrupt or not an OctoMap tree."""
+        missing, a folder, truncated, corrupt or not an OctoMap tree."""
         p = Path(path)
         if not p.exists():
-            raise FileNotFoundError(f"{p}: no such map file")
+            raise MapFileError(f"{p}: no such map file")
         if p.is_dir():
             raise MapFileError(f"{p}: is a folder, not a map file")
         data = p.read_bytes()
@@ -386,7 +410,9 @@ class OccupancyMap:
 
     def copy(self) -> "OccupancyMap":
         """An independent copy with the same log-odds and model."""
-        return OccupancyMap.from_bytes(self.to_bytes("ot"), threads=self.threads, **self._model)
+        other = OccupancyMap.from_bytes(self.to_bytes("ot"), threads=self.threads, **self._model)
+        other._allow_uninformative = self._allow_uninformative
+        return other
 
 
 def _check_threads(threads: int) -> int:

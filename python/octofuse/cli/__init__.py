@@ -1,26 +1,30 @@
 """The ``octofuse`` command line: thin wrappers over the API, one module per command.
 
-User errors (missing or corrupt files, bad option values) print one line
-``octofuse: error: ...`` and exit with code 2; outputs are written atomically at the end.
+The promise: every user error (missing or corrupt files, bad option values, files that
+cannot be written, a missing optional dependency) prints one line ``octofuse: error: ...``
+and exits with code 2, argparse's own errors included; outputs are written atomically at
+the end. Anything else is a bug: one line ``octofuse: internal error: ...``, exit code 1
+(``OCTOFUSE_TRACEBACK=1`` shows the traceback).
 """
 
 from __future__ import annotations
 
-import argparse
+import os
 import sys
 from typing import Optional, Sequence
 
 from octofuse import __version__
+from octofuse._extras import MissingExtraError
 from octofuse.captures import CaptureError
-from octofuse.cli import convert, demo, evaluate, export, info, project, simulate
-from octofuse.cli.common import EXIT_USAGE, UsageError
+from octofuse.cli import convert, demo, evaluate, export, info, project, simulate, view
+from octofuse.cli.common import Parser, UsageError, fail, one_line, os_error_words
 from octofuse.map import MapFileError
 
-COMMANDS = (convert, info, export, simulate, project, evaluate, demo)
+COMMANDS = (convert, info, export, view, simulate, project, evaluate, demo)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def build_parser() -> Parser:
+    parser = Parser(
         prog="octofuse",
         description="Fuse depth cameras and 2D lasers into one OctoMap occupancy octree.")
     parser.add_argument("--version", action="version", version=f"octofuse {__version__}")
@@ -35,15 +39,19 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (UsageError, CaptureError, MapFileError, FileNotFoundError, IsADirectoryError,
-            PermissionError, FileExistsError, ValueError) as e:
-        print(f"octofuse: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
+    except (UsageError, CaptureError, MapFileError, MissingExtraError, ValueError) as e:
+        return fail(str(e))
     except BrokenPipeError:  # e.g. piped into head
         sys.stderr.close()
         return 0
+    except OSError as e:
+        return fail(os_error_words(e))
     except KeyboardInterrupt:
         print("octofuse: interrupted; nothing written", file=sys.stderr)
         return 130
-
-
+    except Exception as e:  # a bug: one line, unless asked for the traceback
+        if os.environ.get("OCTOFUSE_TRACEBACK"):
+            raise
+        print(f"octofuse: internal error: {type(e).__name__}: {one_line(e)} (please report "
+              "it; OCTOFUSE_TRACEBACK=1 shows where)", file=sys.stderr)
+        return 1

@@ -4,11 +4,16 @@ options, output checks, and the map summary the commands print."""
 from __future__ import annotations
 
 import argparse
+import errno
+import os
+import sys
+import tempfile
 from pathlib import Path
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
+from octofuse._validate import check_sensor_model
 from octofuse.map import OccupancyMap
 from octofuse.sensors import XTION_PAPER_MODEL
 
@@ -17,6 +22,88 @@ EXIT_USAGE = 2
 
 class UsageError(Exception):
     """A user error: reported in one line, exit code 2."""
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's help, with each option's default appended (except None and False)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if ("%(default)" in text or not action.option_strings
+                or action.default in (None, False, argparse.SUPPRESS)):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line ``octofuse: error: COMMAND: ...``, exit
+    code 2, without the usage block (``--help`` prints that)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str):
+        command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        fail(f"{command}{message} (see '{self.prog} --help')")
+        sys.exit(EXIT_USAGE)
+
+
+def one_line(text: str) -> str:
+    return "; ".join(part.strip() for part in str(text).splitlines() if part.strip())
+
+
+def fail(message: str) -> int:
+    """Prints ``octofuse: error: MESSAGE`` on one line; returns the exit code 2."""
+    print(f"octofuse: error: {one_line(message)}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+_OS_ERRORS = {
+    errno.ENOENT: "no such file or folder", errno.EEXIST: "exists already",
+    errno.EISDIR: "is a folder", errno.ENOTDIR: "a part of the path is not a folder",
+    errno.EACCES: "permission denied", errno.EPERM: "not permitted",
+    errno.EROFS: "on a read-only file system", errno.ENOSPC: "no space left on the device",
+    errno.EDQUOT: "disk quota exceeded", errno.ENAMETOOLONG: "name too long",
+    errno.ELOOP: "too many symbolic links", errno.EMFILE: "too many open files",
+    errno.EIO: "input/output error", errno.ENOTEMPTY: "folder not empty",
+    errno.EXDEV: "on another file system",
+}
+
+
+def os_error_words(e: OSError) -> str:
+    """An OSError in words: ``PATH: is a folder`` rather than ``[Errno 21] Is a directory``."""
+    if e.errno is None:  # raised by octofuse with its own message
+        return str(e)
+    words = _OS_ERRORS.get(e.errno, (e.strerror or str(e)).lower())
+    return f"{e.filename}: {words}" if e.filename else words
+
+
+def _make_writable_folder(folder: Path, what: Path) -> None:
+    """Creates ``folder`` (and its parents) and checks a file can be created in it."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=".octofuse-check.", dir=folder)
+    except OSError as e:
+        existing = next((p for p in (folder, *folder.parents) if p.exists()), Path("."))
+        if not existing.is_dir():
+            raise UsageError(f"{what}: {existing} is not a folder") from None
+        why = {errno.EACCES: "permission denied", errno.EPERM: "not permitted",
+               errno.EROFS: "a read-only file system", errno.ENOSPC: "no space left",
+               errno.EDQUOT: "disk quota exceeded"}.get(e.errno)
+        raise UsageError(f"{what}: cannot write into {existing}"
+                         + (f" ({why})" if why else "")) from None
+    os.close(fd)
+    os.unlink(name)
+
+
+def check_output_folder(folder: str | os.PathLike) -> Path:
+    """An output folder: created if missing, and writable; else a UsageError in words."""
+    out = Path(folder)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: output exists and is a file, not a folder")
+    _make_writable_folder(out, out)
+    return out
 
 
 def checked(convert, ok, what: str, kind: str = "number"):
@@ -37,32 +124,71 @@ positive = checked(float, lambda v: bool(np.isfinite(v) and v > 0), "be > 0")
 count_type = checked(int, lambda v: v >= 1, "be >= 1", "whole number")
 
 
+MODEL_PRESETS = {"xtion_paper": XTION_PAPER_MODEL, "octomap": {"prob_hit": 0.7, "prob_miss": 0.4}}
+MODEL_HELP = ("HIT,MISS probabilities or a preset: "
+              + ", ".join(f"{k} ({v['prob_hit']},{v['prob_miss']})" for k, v in MODEL_PRESETS.items()))
+
+
 def sensor_model(text: str) -> tuple[float, float]:
     """``HIT,MISS`` probabilities, or the name of a preset model (``xtion_paper``)."""
-    presets = {"xtion_paper": XTION_PAPER_MODEL, "octomap": {"prob_hit": 0.7, "prob_miss": 0.4}}
-    if text in presets:
-        return presets[text]["prob_hit"], presets[text]["prob_miss"]
+    if text in MODEL_PRESETS:
+        return MODEL_PRESETS[text]["prob_hit"], MODEL_PRESETS[text]["prob_miss"]
     parts = text.split(",")
     if len(parts) != 2:
         raise argparse.ArgumentTypeError(
-            f"expected HIT,MISS or one of {', '.join(presets)}, got {text!r}")
+            f"expected HIT,MISS or one of {', '.join(MODEL_PRESETS)}, got {text!r}")
     return probability(parts[0]), probability(parts[1])
+
+
+ALLOW_HELP = ("accept hit/miss models that cannot mark anything (hit <= 0.5, miss >= 0.5, or "
+              "hit < miss); refused otherwise")
 
 
 def add_model_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("sensor model (probabilities)")
-    g.add_argument("--hit", type=probability, help="hit probability for every sensor")
-    g.add_argument("--miss", type=probability, help="miss probability for every sensor")
+    g.add_argument("--hit", type=probability,
+                   help="hit probability for every sensor (default: each sensor's own)")
+    g.add_argument("--miss", type=probability,
+                   help="miss probability for every sensor (default: each sensor's own)")
     g.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS",
-                   help="depth cameras' model (or 'xtion_paper': 0.95,0.40)")
+                   help=f"depth cameras' model: {MODEL_HELP} (default: the camera's own)")
     g.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS",
-                   help="laser scanners' model")
-    g.add_argument("--clamp-min", type=probability, default=0.1192)
-    g.add_argument("--clamp-max", type=probability, default=0.971)
-    g.add_argument("--threshold", type=probability, default=0.5, help="occupancy threshold")
+                   help=f"laser scanners' model: {MODEL_HELP} (default: the laser's own)")
+    g.add_argument("--clamp-min", type=probability, default=0.1192,
+                   help="lower clamping bound of every voxel's probability (OctoMap's)")
+    g.add_argument("--clamp-max", type=probability, default=0.971,
+                   help="upper clamping bound of every voxel's probability (OctoMap's)")
+    g.add_argument("--threshold", type=probability, default=0.5,
+                   help="occupancy threshold: a voxel at or above it is occupied")
+    g.add_argument("--allow-uninformative-model", action="store_true", help=ALLOW_HELP)
+
+
+def check_model_options(args, default_hit: float = 0.7, default_miss: float = 0.4) -> None:
+    """Refuses --hit/--miss/--camera-model/--laser-model combinations that cannot mark
+    anything, naming the options (before any work is done)."""
+    if getattr(args, "allow_uninformative_model", False):
+        return
+    for option, model in (("--camera-model", getattr(args, "camera_model", None)),
+                          ("--laser-model", getattr(args, "laser_model", None)),
+                          (None, None)):
+        hit = getattr(args, "hit", None) or (model[0] if model else None)
+        miss = getattr(args, "miss", None) or (model[1] if model else None)
+        if hit is None and miss is None:
+            continue
+        names = [n for n, v in ((option, model), ("--hit", getattr(args, "hit", None)),
+                                ("--miss", getattr(args, "miss", None))) if n and v is not None]
+        try:
+            check_sensor_model(default_hit if hit is None else hit,
+                               default_miss if miss is None else miss)
+        except ValueError as e:
+            text = str(e).split(" (allow")[0].replace("prob_hit", "hit").replace("prob_miss", "miss")
+            raise UsageError(f"{' '.join(names)}: {text} (--allow-uninformative-model inserts "
+                             "with it anyway)") from None
 
 
 def check_output(output: str, suffixes: Sequence[str], inputs: Sequence[str] = ()) -> Path:
+    """An output file: a known suffix, not an input, not a folder, its folder created and
+    writable; else a UsageError in words."""
     out = Path(output)
     if out.suffix.lower() not in suffixes:
         raise UsageError(f"{out}: unknown output format {out.suffix or '(none)'!r}; "
@@ -70,18 +196,26 @@ def check_output(output: str, suffixes: Sequence[str], inputs: Sequence[str] = (
     for name in inputs:
         if Path(name).exists() and Path(name).resolve() == out.resolve():
             raise UsageError(f"{out}: refusing to overwrite an input")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"{out}: cannot create its folder ({e.strerror})") from None
+    if out.is_dir():
+        raise UsageError(f"{out}: output exists and is a folder")
+    _make_writable_folder(out.parent, out)
     return out
 
 
+COUNTS_NOTE = ("voxels: cells of the finest resolution (a pruned leaf counts as the voxels it "
+               "covers); nodes and leaves: of the pruned tree as stored in the file "
+               "(docs/formats.md)")
+
+
 def map_summary(m: OccupancyMap) -> dict:
+    """The counts ``info`` prints (and ``convert``, of the tree it saved): one meaning each,
+    see COUNTS_NOTE."""
     st = m.stats
     bounds = m.bounds
+    voxels = m.voxel_counts()
     return {
-        "resolution": st.resolution, "nodes": st.nodes, "leaves": st.leaves,
+        "resolution": st.resolution, "occupied_voxels": voxels["occupied"],
+        "free_voxels": voxels["free"], "nodes": st.nodes, "leaves": st.leaves,
         "occupied_leaves": st.occupied_leaves, "free_leaves": st.free_leaves,
         "occupied_volume_m3": round(st.occupied_volume, 6),
         "free_volume_m3": round(st.free_volume, 6), "memory_bytes": st.memory_bytes,

@@ -11,8 +11,10 @@ import numpy as np
 
 from octofuse.captures import DepthFrame, LaserScan, PointCloud
 from octofuse.cli.common import (
+    COUNTS_NOTE,
     UsageError,
     add_model_options,
+    check_model_options,
     check_output,
     count_type,
     map_summary,
@@ -27,9 +29,11 @@ def add_parser(sub) -> None:
     c = sub.add_parser("convert", help="captures and datasets -> one .bt/.ot tree",
                        description="Insert every input (.npz captures, .ply clouds, TUM RGB-D "
                                    "folders, Hokuyo .dat and CARMEN .log files) into one tree.")
-    c.add_argument("inputs", nargs="+", metavar="INPUT")
+    c.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="capture files and datasets, inserted in this order")
     c.add_argument("-o", "--output", required=True, help="the tree to write (.bt or .ot)")
-    c.add_argument("-r", "--resolution", type=positive, default=0.05, help="metres (0.05)")
+    c.add_argument("-r", "--resolution", type=positive, default=0.05,
+                   help="finest voxel edge, metres")
     c.add_argument("--max-range", type=positive,
                    help="cap every sensor's max range (metres); clouds: OctoMap's maxrange")
     c.add_argument("--discretize", action="store_true", help="one ray per end voxel")
@@ -90,6 +94,7 @@ def run(args) -> int:
     from octofuse.datasets.registry import count, open_input
 
     out = check_output(args.output, (".bt", ".ot"), args.inputs)
+    check_model_options(args)
     origin = np.array(args.origin) if args.origin else None
     bag_options = {k: getattr(args, k) for k in ("depth_topic", "camera_info_topic", "scan_topic",
                                                 "cloud_topic", "pose_topic", "fixed_frame")
@@ -101,7 +106,8 @@ def run(args) -> int:
         total = min(total, args.limit) if args.limit else total
     try:
         m = OccupancyMap(args.resolution, clamp_min=args.clamp_min, clamp_max=args.clamp_max,
-                         occupancy_threshold=args.threshold, threads=args.threads)
+                         occupancy_threshold=args.threshold, threads=args.threads,
+                         allow_uninformative_model=args.allow_uninformative_model)
     except ValueError as e:
         raise UsageError(str(e)) from None
     progress = Progress(total, args.progress or sys.stderr.isatty())
@@ -126,14 +132,16 @@ def run(args) -> int:
     progress.close()
     seconds = time.perf_counter() - start
     m.save(out)
+    saved = OccupancyMap.load(out)  # counts of the file, as `octofuse info` prints them
     summary = {"output": str(out), "file_bytes": out.stat().st_size, **totals, "seconds": round(seconds, 3),
                "frames_per_second": round(totals["frames"] / seconds, 2) if seconds > 0 else None,
-               **map_summary(m)}
+               **map_summary(saved)}
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
         print(f"wrote {out}: {totals['frames']} frames, {totals['hits']} hits, "
               f"{totals['free_rays']} free rays, {totals['no_information']} without information, "
               f"{totals['dropped']} dropped, in {seconds:.2f} s")
-        print_table(map_summary(m))
+        print_table(map_summary(saved))
+        print(COUNTS_NOTE)
     return 0

@@ -3,44 +3,76 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
-from octofuse.cli.common import UsageError, count_type, positive, sensor_model
+from octofuse.cli.common import (
+    ALLOW_HELP,
+    MODEL_HELP,
+    UsageError,
+    check_model_options,
+    check_output_folder,
+    count_type,
+    positive,
+    read_poses,
+    sensor_model,
+)
+
+BUNDLED_SCENES = "kinect_laser_room, xtion_lab, corridor"
 
 
 def add_parser(sub) -> None:
     d = sub.add_parser("demo", help="the Kinect + laser fusion experiment, end to end",
-                       description="Simulate the Kinect paper's rig in kinect_laser_room, build "
-                                   "camera-only, laser-only and fused trees, write them, print "
+                       description="Simulate a rig in a scene (by default the Kinect paper's "
+                                   "rig in kinect_laser_room), build camera-only, laser-only "
+                                   "and fused trees, write them with a picture of each, print "
                                    "the comparison and write the plots.")
-    d.add_argument("-o", "--output", default="out/demo", help="folder (out/demo)")
-    d.add_argument("--scene", default="kinect_laser_room")
-    d.add_argument("--trajectory", help="the scene's trajectory (default: its first)")
-    d.add_argument("-r", "--resolution", type=positive, default=0.05)
-    d.add_argument("--frames-per-pose", type=count_type, default=1)
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS")
-    d.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS")
-    d.add_argument("--json", action="store_true", help="print the comparison as JSON")
-    d.add_argument("--no-plots", action="store_true")
+    d.add_argument("-o", "--output", default="out/demo", help="folder for everything written")
+    d.add_argument("--scene", default="kinect_laser_room",
+                   help=f"a bundled scene ({BUNDLED_SCENES}), a scene .json, or a triangle "
+                        "mesh (.ply, .obj, ...: give --poses)")
+    g = d.add_mutually_exclusive_group()
+    g.add_argument("--trajectory", help="the scene's trajectory (default: its first)")
+    g.add_argument("--poses", metavar="FILE",
+                   help="body poses instead: .npy (F,4,4), or text with 'x y yaw' or 16 "
+                        "numbers per line")
+    d.add_argument("-r", "--resolution", type=positive, default=0.05,
+                   help="finest voxel edge, metres")
+    d.add_argument("--frames-per-pose", type=count_type, default=1,
+                   help="frames each sensor takes at every pose")
+    d.add_argument("--seed", type=int, default=0,
+                   help="seed of the simulator's noise and dropout (same seed, same output)")
+    d.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS",
+                   help=f"the camera's model: {MODEL_HELP} (default: the camera's own, 0.7,0.4)")
+    d.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS",
+                   help=f"the laser's model: {MODEL_HELP} (default: the laser's own, 0.7,0.4)")
+    d.add_argument("--allow-uninformative-model", action="store_true", help=ALLOW_HELP)
+    d.add_argument("--json", action="store_true",
+                   help="print the comparison as JSON instead of a table")
+    d.add_argument("--no-plots", action="store_true",
+                   help="write no figures or pictures (no matplotlib needed)")
     d.set_defaults(run=run)
 
 
 def run(args) -> int:
+    from octofuse._extras import require
     from octofuse.eval.experiments import run_fusion_experiment, write_plots
+    from octofuse.io.files import write_atomic
 
     start = time.perf_counter()
+    check_model_options(args)
+    out = check_output_folder(args.output)
+    poses = read_poses(args.poses) if args.poses else None
+    if not args.no_plots:
+        require("matplotlib", "the demo's figures (or pass --no-plots)")
     try:
         exp = run_fusion_experiment(args.scene, args.resolution, args.trajectory,
                                     args.frames_per_pose, args.seed,
-                                    camera_model=args.camera_model, laser_model=args.laser_model)
+                                    camera_model=args.camera_model, laser_model=args.laser_model,
+                                    poses=poses,
+                                    allow_uninformative_model=args.allow_uninformative_model)
     except ValueError as e:
         raise UsageError(str(e)) from None
-    out = Path(args.output)
     written = exp.save_maps(out)
     report_path = out / "report.json"
-    from octofuse.io.files import write_atomic
-
     text = exp.report.to_json(indent=2)
     write_atomic(report_path, lambda tmp: tmp.write_text(text))
     figures = [] if args.no_plots else write_plots(exp, out)

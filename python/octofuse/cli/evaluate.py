@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from octofuse.cli.common import UsageError, positive
+from octofuse.cli.common import UsageError, check_output_folder, positive
 from octofuse.map import OccupancyMap
 
 
@@ -12,8 +12,10 @@ def add_parser(sub) -> None:
     ev = sub.add_parser("evaluate", help="score maps against a scene's ground truth",
                         description="Score each map on the scene's ground truth (same cells "
                                     "for every map) and print one comparison table.")
-    ev.add_argument("maps", nargs="+", metavar="MAP")
-    ev.add_argument("--scene", required=True, help="a bundled scene name or a scene .json")
+    ev.add_argument("maps", nargs="+", metavar="MAP", help=".bt/.ot trees of one resolution")
+    ev.add_argument("--scene", required=True,
+                    help="a bundled scene (kinect_laser_room, xtion_lab, corridor), a scene "
+                         ".json, or a triangle mesh (.ply, .obj, ...)")
     ev.add_argument("--pose", type=float, nargs=4, metavar=("X", "Y", "Z", "YAW"),
                     help="viewpoint for field-of-view and range coverage (default: the rig's "
                          "camera at the first pose of the scene's first trajectory)")
@@ -21,8 +23,9 @@ def add_parser(sub) -> None:
     ev.add_argument("--bin-deg", type=positive, default=1.0,
                     help="angular bins (degrees) of the coverage metrics; no narrower than a "
                          "voxel seen from the viewpoint, or coverage is under-counted")
-    ev.add_argument("--json", action="store_true")
-    ev.add_argument("--plots", metavar="DIR", help="write figures into DIR")
+    ev.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    ev.add_argument("--plots", metavar="DIR",
+                    help="write figures into DIR (slice, azimuth coverage, recall by distance)")
     ev.set_defaults(run=run)
 
 
@@ -47,6 +50,12 @@ def run(args) -> int:
     if len(resolutions) != 1:
         raise UsageError(f"maps have different resolutions {sorted(resolutions)}: score them "
                          "separately")
+    folder = None
+    if args.plots:
+        from octofuse._extras import require
+
+        require("matplotlib", "--plots")
+        folder = check_output_folder(args.plots)
     if args.reference and args.reference not in maps:
         raise UsageError(f"--reference {args.reference!r} is none of the maps ({', '.join(maps)})")
     if args.pose:
@@ -63,8 +72,6 @@ def run(args) -> int:
     if args.plots:
         from octofuse.eval import plots
 
-        folder = Path(args.plots)
-        folder.mkdir(parents=True, exist_ok=True)
         plots.plot_slice(grids, gt, float(view[2, 3]), folder / "slice.png")
         plots.plot_azimuth_coverage(report, folder / "azimuth_coverage.png")
         plots.plot_recall_vs_distance(report, folder / "recall_vs_distance.png")

@@ -9,11 +9,14 @@ from octofuse.map import OccupancyMap
 
 
 def add_parser(sub) -> None:
-    e = sub.add_parser("export", help="occupied (or free) voxel centres -> .ply")
-    e.add_argument("map")
+    e = sub.add_parser("export", help="occupied (or free) voxel centres -> .ply",
+                       description="Write the centres of a tree's occupied (or free) leaves as "
+                                   "a PLY cloud with each one's occupancy probability.")
+    e.add_argument("map", metavar="MAP", help="a .bt or .ot tree")
     e.add_argument("-o", "--output", required=True, help="the .ply to write")
     e.add_argument("--free", action="store_true", help="export free voxels instead")
-    e.add_argument("--expand", action="store_true", help="split leaves into finest voxels")
+    e.add_argument("--expand", action="store_true",
+                   help="split pruned leaves into voxels of the finest resolution")
     e.set_defaults(run=run)
 
 
@@ -24,5 +27,7 @@ def run(args) -> int:
     m = OccupancyMap.load(args.map)
     centers, _, log_odds = m.leaves("free" if args.free else "occupied", args.expand)
     write_ply(out, centers, 1.0 / (1.0 + np.exp(-log_odds.astype(np.float64))), "occupancy")
-    print(f"wrote {out}: {len(centers)} {'free' if args.free else 'occupied'} voxel centres")
+    kind = "free" if args.free else "occupied"
+    what = f"{kind} voxels (finest resolution)" if args.expand else f"{kind} leaves"
+    print(f"wrote {out}: the centres of {len(centers)} {what}")
     return 0

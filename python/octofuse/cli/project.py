@@ -10,13 +10,15 @@ def add_parser(sub) -> None:
     pr = sub.add_parser("project", help="a tree over a height band -> a 2D map_server map",
                         description="Project a tree onto a 2D occupancy grid over a height band "
                                     "and write it as map_server YAML + PGM (and PNG, NPY).")
-    pr.add_argument("map")
+    pr.add_argument("map", metavar="MAP", help="a .bt or .ot tree")
     pr.add_argument("-o", "--output", required=True, help="the .yaml to write")
     pr.add_argument("--z-min", type=float, required=True, help="band bottom (m)")
     pr.add_argument("--z-max", type=float, required=True, help="band top (m)")
-    pr.add_argument("--resolution", type=positive, help="cell size, a multiple of the tree's")
+    pr.add_argument("--resolution", type=positive,
+                    help="cell size, a whole multiple of the tree's (default: the tree's)")
     pr.add_argument("--min-free-fraction", type=float, default=0.0,
-                    help="share of a column's band voxels that must be free (0: any)")
+                    help="share of a column's band voxels that must be free for a free cell "
+                         "(0: any one)")
     pr.set_defaults(run=run)
 
 

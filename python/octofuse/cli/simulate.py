@@ -5,16 +5,19 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from octofuse.cli.common import UsageError, read_poses
+from octofuse.cli.common import UsageError, check_output_folder, read_poses
 
 
 def add_parser(sub) -> None:
     s = sub.add_parser("simulate", help="render a rig's captures along poses in a scene",
                        description="Render depth frames and laser scans of a scene with "
                                    "Open3D; writes one .npz sequence per sensor into DIR.")
-    s.add_argument("scene", help="a bundled scene name or a scene .json")
-    s.add_argument("--rig", default=None, help="kinect+urg04lx, xtion+urg04lx, kinect, urg04lx "
-                                               "(default: the scene's)")
+    s.add_argument("scene", metavar="SCENE",
+                   help="a bundled scene (kinect_laser_room, xtion_lab, corridor), a scene "
+                        ".json, or a triangle mesh (.ply, .obj, ...: give --poses)")
+    s.add_argument("--rig", default=None,
+                   help="kinect+urg04lx, xtion+urg04lx, xtion+patrolbot, kinect or urg04lx "
+                        "(default: the scene's)")
     g = s.add_mutually_exclusive_group()
     g.add_argument("--trajectory", help="a trajectory of the scene (default: its first)")
     g.add_argument("--poses", help="body poses: .npy (F,4,4), or text with 'x y yaw' or 16 "
@@ -22,9 +25,11 @@ def add_parser(sub) -> None:
     s.add_argument("-o", "--output", required=True, help="folder for the .npz sequences")
     s.add_argument("--bag", help="also write a ROS bag: NAME.bag (ROS 1), NAME.mcap (a ROS 2 "
                                  "folder NAME, mcap storage) or NAME (ROS 2, sqlite3)")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--dropout", type=float, default=0.01, help="share of pixels lost (0.01)")
-    s.add_argument("--no-noise", action="store_true")
+    s.add_argument("--seed", type=int, default=0,
+                   help="seed of the noise and dropout (same seed, same captures)")
+    s.add_argument("--dropout", type=float, default=0.01,
+                   help="share of valid depth pixels that read 0")
+    s.add_argument("--no-noise", action="store_true", help="exact depths and ranges")
     s.set_defaults(run=run)
 
 
@@ -48,10 +53,7 @@ def run(args) -> int:
         poses = scene.trajectories[name]
     if not 0 <= args.dropout < 1:
         raise UsageError(f"--dropout must lie in [0, 1), got {args.dropout}")
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_folder(args.output)
     sim = Simulator(scene, seed=args.seed, dropout=args.dropout, noise=not args.no_noise)
     start = time.perf_counter()
     captures = sim.trajectory(rig, poses)

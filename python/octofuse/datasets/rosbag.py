@@ -25,6 +25,7 @@ from typing import Iterator, Optional
 import numpy as np
 
 from octofuse.captures import CaptureError, DepthFrame, LaserScan, PointCloud
+from octofuse._extras import require
 from octofuse.poses import pose_from_quaternion
 from octofuse.sensors import KINECT_V1, DepthCamera, LaserScanner
 
@@ -152,6 +153,7 @@ class RosBag:
                  cloud_topic: Optional[str] = None, pose_topic: Optional[str] = None,
                  fixed_frame: Optional[str] = None, base_frame: str = "base_link",
                  camera: DepthCamera = KINECT_V1, tf_tolerance: float = 0.05) -> None:
+        require("rosbags", "reading ROS bags")
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 

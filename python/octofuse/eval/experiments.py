@@ -54,17 +54,28 @@ def run_fusion_experiment(scene: str | Scene = "kinect_laser_room", resolution: 
                           camera_model: Optional[tuple] = None,
                           laser_model: Optional[tuple] = None,
                           two_grid_threshold: float = 0.55, threads: int = 0,
-                          noise: bool = True) -> FusionExperiment:
-    """Runs the experiment; ``camera_model``/``laser_model`` are (hit, miss) probabilities
+                          noise: bool = True, poses: Optional[np.ndarray] = None,
+                          allow_uninformative_model: bool = False) -> FusionExperiment:
+    """Runs the experiment along the scene's ``trajectory`` (default: its first) or along
+    body ``poses`` (F, 4, 4); ``camera_model``/``laser_model`` are (hit, miss) probabilities
     (default: each sensor's own)."""
     timings = {}
     t0 = time.perf_counter()
     scene = Scene.load(scene) if isinstance(scene, str) else scene
     rig_obj = rig_by_name(rig or scene.rig)
-    name = trajectory or next(iter(scene.trajectories))
-    if name not in scene.trajectories:
-        raise ValueError(f"scene {scene.name!r} has no trajectory {name!r}")
-    bodies = scene.trajectories[name]
+    if poses is not None:
+        bodies = np.asarray(poses, float).reshape(-1, 4, 4)
+        if len(bodies) == 0:
+            raise ValueError("no body poses given")
+    else:
+        if not scene.trajectories:
+            raise ValueError(f"scene {scene.name!r} has no trajectory: give body poses "
+                             "(--poses FILE)")
+        name = trajectory or next(iter(scene.trajectories))
+        if name not in scene.trajectories:
+            raise ValueError(f"scene {scene.name!r} has no trajectory {name!r}; it has "
+                             f"{', '.join(scene.trajectories)}")
+        bodies = scene.trajectories[name]
     sim = Simulator(scene, seed=seed, noise=noise)
     captures = sim.trajectory(rig_obj, [b for b in bodies for _ in range(frames_per_pose)])
     timings["simulate_s"] = time.perf_counter() - t0
@@ -74,7 +85,9 @@ def run_fusion_experiment(scene: str | Scene = "kinect_laser_room", resolution: 
     for sensor_name, sensor in rig_obj.sensors.items():
         model = camera_model if isinstance(sensor, DepthCamera) else laser_model
         models[sensor_name] = {} if model is None else {"prob_hit": model[0], "prob_miss": model[1]}
-    maps = {n: OccupancyMap(resolution, threads=threads) for n in (*rig_obj.sensors, "fused")}
+    maps = {n: OccupancyMap(resolution, threads=threads,
+                            allow_uninformative_model=allow_uninformative_model)
+            for n in (*rig_obj.sensors, "fused")}
     frames = 0
     for sensor_name, items in captures.items():
         for c in items:
@@ -93,26 +106,58 @@ def run_fusion_experiment(scene: str | Scene = "kinect_laser_room", resolution: 
         grids.append(fuse(singles[0], singles[1], "opinion_pool", name="opinion_pool"))
     view = view_pose(rig_obj, bodies[0])
     report = compare(grids, gt, scene.name, view, reference="fused")
+    report.notes += same_as_fused_notes(grids, gt, frames_per_sensor=len(bodies) * frames_per_pose)
     timings["evaluate_s"] = time.perf_counter() - t0
     return FusionExperiment(scene, rig_obj, gt, maps, grids, report, view, bodies[0], timings)
 
 
+def same_as_fused_notes(grids: list, gt: GroundTruth, frames_per_sensor: int) -> list:
+    """A note naming the fusion baselines whose states equal the one tree's in every scored
+    cell, and why (their rows in the table are then identical)."""
+    by_name = {g.name: g for g in grids}
+    fused = by_name.get("fused")
+    same = [n for n in ("two_grid", "opinion_pool") if n in by_name and fused is not None
+            and np.array_equal(by_name[n].state[gt.state != -1], fused.state[gt.state != -1])]
+    if not same:
+        return []
+    text = (f"{' and '.join(same)} {'equal' if len(same) > 1 else 'equals'} fused in every "
+            "scored cell, hence the same rows: the opinion pool multiplies the two posteriors' "
+            "odds, which is the one tree's sum of log-odds; ")
+    if frames_per_sensor == 1:
+        text += ("two-grid fusion (P > 0.55 read as 1) changes a state only where one "
+                 "sensor's misses outweigh the other's hits, which takes more than one frame "
+                 "per sensor")
+    else:
+        text += ("on these data no cell is clamped differently, and no occupied reading "
+                 "(P > 0.55, read as 1 by two-grid fusion) is outweighed by the other "
+                 "sensor's misses")
+    return [text]
+
+
 def write_plots(exp: FusionExperiment, folder, fmt: str = "png") -> list:
-    """The experiment's figures: slice at the laser's height, azimuth coverage, recall
-    against distance, occupied voxels in 3D."""
+    """The experiment's figures: slice at the laser's height with the rig and its fields of
+    view, azimuth coverage, recall against distance, occupied voxels in 3D, and a picture of
+    each tree (``view_NAME.png``, as ``octofuse view --png`` draws it)."""
     from octofuse.eval import plots
+    from octofuse.viewer import render_png, view_of
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     laser = next((n for n, s in exp.rig.sensors.items() if not isinstance(s, DepthCamera)), None)
     z = exp.rig.pose_of(laser, exp.body_pose)[2, 3] if laser else exp.view_pose[2, 3]
     trees = [g for g in exp.grids if g.name in exp.maps]
+    sensor_poses = np.stack([exp.rig.pose_of(n, exp.body_pose) for n in exp.rig.sensors])
+    pictures = [render_png(view_of(m, poses=sensor_poses), folder / f"view_{name}.png",
+                           f"{exp.scene.name}: {name} ({m.voxel_counts()['occupied']} occupied "
+                           f"voxels)").path for name, m in exp.maps.items()]
     return [
         plots.plot_slice(exp.grids, exp.ground_truth, z, folder / f"slice.{fmt}",
-                         f"{exp.scene.name}: slice at the laser's height, z = {z:.2f} m"),
+                         f"{exp.scene.name}: slice at the laser's height, z = {z:.2f} m",
+                         rig=exp.rig, body_pose=exp.body_pose),
         plots.plot_azimuth_coverage(exp.report, folder / f"azimuth_coverage.{fmt}",
                                     [g.name for g in trees]),
         plots.plot_recall_vs_distance(exp.report, folder / f"recall_vs_distance.{fmt}",
                                       [g.name for g in trees]),
-        plots.plot_occupied_3d(exp.maps, folder / f"occupied_3d.{fmt}"),
+        plots.plot_occupied_3d(exp.maps, folder / f"occupied_3d.{fmt}", sensor_poses),
+        *pictures,
     ]

@@ -245,6 +245,11 @@ class MapReport:
     mahalanobis: dict = field(default_factory=dict)
 
 
+OCCUPIED_SCORED_NOTE = ("occupied_scored: voxels the map holds occupied among the scored cells "
+                        "(the evaluation box, outside solids); `octofuse info` counts the "
+                        "whole tree (docs/metrics.md)")
+
+
 @dataclass
 class ComparisonReport:
     """All metrics of several maps on one scene; prints as a table, serialises to JSON."""
@@ -253,13 +258,14 @@ class ComparisonReport:
     resolution: float
     maps: list
     reference: Optional[str] = None
+    notes: list = field(default_factory=list)  # printed under the table
 
     def row(self, r: MapReport) -> dict:
         s = r.scores
         h = r.fov.get("horizontal") if r.fov else None
         v = r.fov.get("vertical") if r.fov else None
         return {
-            "map": r.name, "occupied": s["map_occupied"], "precision": s["precision"],
+            "map": r.name, "occupied_scored": s["map_occupied"], "precision": s["precision"],
             "recall": s["recall"], "f1": s["f1"], "free_recall": s["free_recall"],
             "known": s["known_fraction"], "error": s["error_count"],
             "fov_h_deg": h.covered_degrees if h else None,
@@ -292,6 +298,8 @@ class ComparisonReport:
             names = list(detected[0][1])
             lines.append("objects detected: " + "; ".join(
                 f"{n}: " + ", ".join(o for o in names if d[o]) for n, d in detected))
+        lines.append(OCCUPIED_SCORED_NOTE)
+        lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
@@ -307,7 +315,8 @@ class ComparisonReport:
             return o
 
         return {"scene": self.scene, "resolution": self.resolution, "reference": self.reference,
-                "maps": [plain(asdict(r)) | {"fov": plain(r.fov)} for r in self.maps]}
+                "maps": [plain(asdict(r)) | {"fov": plain(r.fov)} for r in self.maps],
+                "notes": list(self.notes)}
 
     def to_json(self, **kw) -> str:
         return json.dumps(self.to_dict(), **kw)

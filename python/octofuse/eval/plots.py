@@ -10,6 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
+from octofuse._extras import require
 from octofuse.io.files import write_atomic
 from octofuse.eval.metrics import ComparisonReport
 from octofuse.grid2d import OCCUPIED, UNKNOWN, Grid
@@ -20,8 +21,7 @@ _COLOURS = {"unknown": "#ffffff", "free": "#cfe8ff", "true occupied": "#1b9e4b",
 
 
 def _pyplot():
-    import matplotlib
-
+    matplotlib = require("matplotlib", "plots")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -56,9 +56,54 @@ def slice_classes(grid: Grid, gt: GroundTruth, z: float) -> np.ndarray:
     return out
 
 
-def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: float, path, title: str = "") -> Path:
+def _sensor_wedges(ax, rig, body_pose) -> list:
+    """Each sensor of the rig on a top-down plot: its position, and its horizontal field of
+    view from min to max range (the camera's blind zone below min range stays outside)."""
+    from matplotlib.patches import Wedge
+
+    from octofuse.sensors import DepthCamera
+
+    handles = []
+    for name, sensor in rig.sensors.items():
+        pose = rig.pose_of(name, body_pose)
+        if isinstance(sensor, DepthCamera):  # optical frame: z forward
+            forward, half, centre = pose[:3, 2], sensor.horizontal_fov_deg / 2, 0.0
+            colour, style = "#7b3294", "--"
+        else:  # laser frame: x forward, beams counter-clockwise from angle_min
+            forward, half = pose[:3, 0], sensor.fov_deg / 2
+            centre = np.degrees(sensor.angle_min) + half
+            colour, style = "#e66101", ":"
+        heading = np.degrees(np.arctan2(forward[1], forward[0])) + centre
+        w = Wedge(tuple(pose[:2, 3]), sensor.max_range, heading - half, heading + half,
+                  width=sensor.max_range - sensor.min_range, fill=False, edgecolor=colour,
+                  linestyle=style, linewidth=0.9, label=f"{name} field of view "
+                  f"({2 * half:.0f}°, {sensor.min_range:g}–{sensor.max_range:g} m)")
+        ax.add_patch(w)
+        handles.append(w)
+    ax.plot(*body_pose[:2, 3], marker="o", markersize=3.5, color="black", linestyle="none")
+    return handles
+
+
+def _object_labels(ax, gt: GroundTruth, k: int, names: Sequence[str] | None = None) -> None:
+    """Names of the objects cut by layer k, at the middle of their cells there."""
+    layer = gt.label[:, :, k]
+    for i, name in enumerate(gt.object_names):
+        if names is not None and name not in names:
+            continue
+        cells = np.argwhere(layer == i)
+        if len(cells) == 0 or name.startswith(("wall", "floor", "ceiling")):
+            continue
+        x, y = (cells.mean(axis=0) + gt.index_lo[:2] + 0.5) * gt.resolution
+        ax.annotate(name, (x, y), fontsize=5.5, ha="center", va="bottom",
+                    xytext=(0, 4), textcoords="offset points", color="0.15")
+
+
+def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: float, path, title: str = "",
+               rig=None, body_pose=None, label_objects: bool = True) -> Path:
     """Top-down slices at height z, one panel per map: free, unknown, true/false occupied,
-    missed obstacles."""
+    missed obstacles; with ``rig`` and ``body_pose``, the rig and its sensors' horizontal
+    fields of view (min to max range) on every panel; the named objects cut by the slice
+    labelled (walls and floor excepted)."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
@@ -73,9 +118,17 @@ def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: float, path, title: st
         ax.set_title(g.name, fontsize=9)
         ax.set_xlabel("x (m)", fontsize=8)
         ax.tick_params(labelsize=7)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        wedges = _sensor_wedges(ax, rig, body_pose) if rig is not None else []
+        if label_objects:
+            _object_labels(ax, gt, int(np.floor(z / gt.resolution)) - gt.index_lo[2])
     axes[0][0].set_ylabel("y (m)", fontsize=8)
     handles = [Patch(color=_COLOURS[n], label=n) for n in _COLOURS if n != "unknown"]
-    fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=7, frameon=False)
+    handles += [Patch(fill=False, edgecolor=w.get_edgecolor(), linestyle=w.get_linestyle(),
+                      label=w.get_label()) for w in wedges]
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 7), fontsize=7,
+               frameon=False, bbox_to_anchor=(0.5, -0.06))
     fig.suptitle(title or f"slice at z = {z:.2f} m", fontsize=10)
     return _save(fig, path)
 
@@ -101,16 +154,24 @@ def plot_azimuth_coverage(report: ComparisonReport, path, names: Sequence[str] |
     return _save(fig, path)
 
 
+# Line styles for maps drawn over each other: wide and light first, narrow and dark last, so a
+# line lying on another still shows (the fused tree equals the camera's beyond its min range).
+_LINES = [dict(linewidth=4.5, alpha=0.45, linestyle="-"), dict(linewidth=2.0, linestyle="--"),
+          dict(linewidth=1.2, linestyle=":"), dict(linewidth=1.0, linestyle="-.")]
+
+
 def plot_recall_vs_distance(report: ComparisonReport, path, names: Sequence[str] | None = None) -> Path:
-    """Obstacle recall per distance bin, one line per map."""
+    """Obstacle recall per distance bin, one line per map (styles that stay apart where the
+    lines coincide)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.0, 3.2))
-    for r in report.maps:
-        if names is not None and r.name not in names:
-            continue
+    maps = [r for r in report.maps if names is None or r.name in names]
+    # the map with the most detections underneath, drawn widest
+    maps.sort(key=lambda r: -sum(r.range["detected"]))
+    for i, r in enumerate(maps):
         edges = np.array(r.range["bin_edges"])
         rec = np.array([np.nan if v is None else v for v in r.range["recall"]])
-        ax.step(edges[:-1], rec, where="post", label=r.name)
+        ax.step(edges[:-1], rec, where="post", label=r.name, **_LINES[i % len(_LINES)])
     ax.set_xlabel("distance from the sensor (m)")
     ax.set_ylabel("obstacle recall")
     ax.set_ylim(0, 1.02)
@@ -118,17 +179,25 @@ def plot_recall_vs_distance(report: ComparisonReport, path, names: Sequence[str]
     return _save(fig, path)
 
 
-def plot_occupied_3d(maps: dict, path, max_points: int = 20000, seed: int = 0) -> Path:
-    """3D scatter of occupied voxel centres, one panel per map (name -> OccupancyMap)."""
+def plot_occupied_3d(maps: dict, path, poses=None) -> Path:
+    """Occupied voxels in 3D, one panel per map (name -> OccupancyMap), coloured by height on
+    one scale, with the same axis limits in every panel; ``poses`` (P, 4, 4), if given, are
+    drawn in each."""
+    from octofuse.viewer import draw_view, height_colour_bar, shared_limits, view_of
+
     plt = _pyplot()
-    rng = np.random.default_rng(seed)
-    fig = plt.figure(figsize=(4.0 * len(maps), 4.0))
-    for i, (name, m) in enumerate(maps.items(), 1):
-        c, _ = m.occupied_voxels()
-        if len(c) > max_points:
-            c = c[rng.choice(len(c), max_points, replace=False)]
+    views = {name: view_of(m, poses=poses) for name, m in maps.items()}
+    z = [v.z_range for v in views.values()]
+    z_range = (min(a for a, _ in z), max(b for _, b in z))
+    views = {name: view_of(m, poses=poses, z_range=z_range) for name, m in maps.items()}
+    limits = shared_limits(list(views.values()))
+    fig = plt.figure(figsize=(4.2 * len(maps) + 0.8, 4.2))
+    axes = []
+    for i, (name, view) in enumerate(views.items(), 1):
         ax = fig.add_subplot(1, len(maps), i, projection="3d")
-        ax.scatter(c[:, 0], c[:, 1], c[:, 2], s=1, c=c[:, 2], cmap="viridis")
-        ax.set_title(f"{name}: {len(m.occupied_voxels()[0])} occupied", fontsize=9)
-        ax.tick_params(labelsize=6)
+        draw_view(ax, view, limits)
+        n = maps[name].voxel_counts()["occupied"]
+        ax.set_title(f"{name}: {n} occupied voxels", fontsize=9)
+        axes.append(ax)
+    height_colour_bar(fig, axes, z_range)
     return _save(fig, path)

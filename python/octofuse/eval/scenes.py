@@ -19,6 +19,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from octofuse.grid2d import FREE, OCCUPIED, UNKNOWN
+from octofuse._extras import require
 from octofuse.io.files import write_atomic
 from octofuse.poses import planar_pose
 
@@ -284,11 +285,10 @@ class Scene:
         evaluation box defaults to the mesh's bounds grown by 0.1 m, so that the voxels of
         surfaces on the bounds are scored (at resolutions up to 0.2 m). It has no
         trajectories: give poses."""
-        import open3d as o3d
-
         p = Path(path)
         if not p.is_file():
             raise FileNotFoundError(f"{p}: no such mesh")
+        o3d = require("open3d", "mesh scenes")
         mesh = o3d.io.read_triangle_mesh(str(p))
         v, t = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
         if len(t) == 0:

@@ -17,6 +17,7 @@ import numpy as np
 from octofuse.poses import as_pose
 from octofuse.captures import DepthFrame, LaserScan
 from octofuse.eval.scenes import Scene
+from octofuse._extras import require
 from octofuse.sensors import (KINECT_V1, PATROLBOT_LASER, URG_04LX, XTION_PRO_LIVE, DepthCamera,
                               LaserScanner, Rig, kinect_laser_rig)
 
@@ -35,7 +36,7 @@ class Simulator:
 
     def __init__(self, scene: Scene, seed: int = 0, dropout: float = 0.01,
                  grazing_deg: Optional[float] = 85.0, noise: bool = True) -> None:
-        import open3d as o3d  # heavy: imported only when simulating
+        o3d = require("open3d", "the simulator")  # heavy: imported only when simulating
 
         self.scene = scene
         self.rng = np.random.default_rng(seed)

@@ -9,6 +9,7 @@ from typing import Optional
 
 import numpy as np
 
+from octofuse._extras import require
 from octofuse.poses import quaternion_of
 
 SCAN = "sensor_msgs/msg/LaserScan"
@@ -26,6 +27,7 @@ def write_bag(path: str | os.PathLike, kind: str, rig, body_poses, captures: dic
     /camera/depth/camera_info, scans on /scan and, with ``cloud_from`` (a camera's name), its
     back-projected cloud on /points. Written beside ``path`` and renamed onto it at the end.
     """
+    require("rosbags", "writing ROS bags")
     from rosbags.typesys import Stores, get_typestore
 
     ros1 = kind == "ros1"

@@ -161,6 +161,9 @@ def load_npz(path: str | os.PathLike) -> list[Capture]:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such capture file")
+    with open(p, "rb") as f:
+        if f.read(4) not in (b"PK\x03\x04", b"PK\x05\x06"):  # numpy would suggest pickles
+            raise CaptureError(f"{p}: not an .npz (zip) file")
     try:
         with open(p, "rb") as f, np.load(f, allow_pickle=False) as z:
             return _read(z)

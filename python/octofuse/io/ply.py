@@ -13,6 +13,7 @@ from typing import Optional
 import numpy as np
 
 from octofuse.io.files import write_atomic
+from octofuse._extras import require
 from octofuse._validate import as_points, as_vector3
 from octofuse.captures import CaptureError, PointCloud
 
@@ -85,7 +86,7 @@ def read_points(path: str | os.PathLike) -> np.ndarray:
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such point cloud file")
     check_ply(p)
-    import open3d as o3d  # heavy: imported only when a PLY is read
+    o3d = require("open3d", "reading .ply clouds")  # heavy: imported only when a PLY is read
 
     cloud = o3d.io.read_point_cloud(str(p), format="ply")
     points = np.asarray(cloud.points)
