@@ -1,6 +1,8 @@
 """Writes the notebooks in notebooks/ (stored without outputs; the tests execute them).
 
-    python scripts/make_notebooks.py
+    python3 scripts/make_notebooks.py [FOLDER]
+
+The same bytes on every run: cells get stable ids (``cell-00``, ``cell-01``, ...).
 """
 
 from __future__ import annotations
@@ -109,8 +111,18 @@ grids.append(fuse(grids[1], grids[0], "opinion_pool", name="opinion_pool"))
 rep2d = compare(grids, gt2, "xtion_lab 2D", exp.view_pose, reference="two_grid")
 print(rep2d.table())
 from octofuse.eval import plots
+# the five 2D grids scored above, against the 2D ground truth, with the robot at its first pose
+display(Image(filename=plots.plot_slice(
+    grids, gt2, None, FIGURES / "lab_grids_2d.png",
+    f"xtion_lab: the 2D grids scored (band {band[0]}–{band[1]} m, 5 cm cells)",
+    rig=exp.rig, body_pose=exp.body_pose)))
+# and the trees themselves, sliced at the laser's height
+z = exp.rig.pose_of("laser", exp.body_pose)[2, 3]
 trees = [g for g in exp.grids if g.name in ("camera", "laser", "fused")]
-display(Image(filename=plots.plot_slice(trees, exp.ground_truth, 0.3, FIGURES / "lab_slice.png")))"""),
+display(Image(filename=plots.plot_slice(
+    trees, exp.ground_truth, z, FIGURES / "lab_slice.png",
+    f"xtion_lab: slice at the laser's height, z = {z:.2f} m", rig=exp.rig,
+    body_pose=exp.body_pose)))"""),
     new_markdown_cell("""\
 ## Tables 1–2: occupied cells and Mahalanobis distances
 The paper reports occupied-cell counts (laser 2180, RGBD 1151, fused 2906) and the mean
@@ -216,16 +228,28 @@ if HAVE_DATA:
 ]
 
 
-def main() -> None:
-    OUT.mkdir(exist_ok=True)
-    for name, cells in (("kinect_laser_fov_min_range", KINECT),
-                        ("xtion_lab_fusion_methods", XTION), ("real_data", REAL)):
+NOTEBOOKS = {"kinect_laser_fov_min_range": KINECT, "xtion_lab_fusion_methods": XTION,
+             "real_data": REAL}
+
+
+def main(folder: Path = OUT) -> list:
+    folder = Path(folder)
+    folder.mkdir(exist_ok=True)
+    written = []
+    for name, cells in NOTEBOOKS.items():
+        for i, cell in enumerate(cells):  # nbformat gives random ids: these are stable
+            cell["id"] = f"cell-{i:02d}"
         nb = new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3",
                                                                 "display_name": "Python 3",
                                                                 "language": "python"}})
-        nbformat.write(nb, OUT / f"{name}.ipynb")
-        print(f"wrote {OUT / name}.ipynb")
+        path = folder / f"{name}.ipynb"
+        nbformat.write(nb, path)
+        written.append(path)
+        print(f"wrote {path}")
+    return written
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(Path(sys.argv[1]) if len(sys.argv) > 1 else OUT)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,11 @@ SHARED_DATA = ROOT.parent / "shared" / "data"
 TUM_DIR = SHARED_DATA / "tum_fr1_xyz"
 URG_LOG = SHARED_DATA / "urg04lx_breezyslam" / "exp2.dat"
 OCTOMAP_EXAMPLES = Path("/usr/share/doc/liboctomap-dev/examples/data")
+
+# The installed entry point beside the Python running the tests (a virtual environment's
+# bin/, whether or not it is activated, i.e. on PATH), else the module.
+_SCRIPT = Path(sys.executable).parent / "octofuse"
+OCTOFUSE = [str(_SCRIPT)] if _SCRIPT.is_file() else [sys.executable, "-m", "octofuse.cli"]
 
 needs_tum = pytest.mark.skipif(not TUM_DIR.is_dir(),
                                reason=f"real TUM captures not found at {TUM_DIR}")

@@ -3,20 +3,17 @@
 import json
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 
-from conftest import ROOT, TUM_DIR, URG_LOG, needs_tum, needs_urg
+from conftest import OCTOFUSE, ROOT, TUM_DIR, URG_LOG, needs_tum, needs_urg
 from octofuse import OccupancyMap
 
 EXAMPLES = ROOT / "data" / "examples"
 
 
 def run(*args, check_exit=0):
-    exe = shutil.which("octofuse")
-    cmd = [exe] if exe else [sys.executable, "-m", "octofuse.cli"]
-    p = subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=300)
+    p = subprocess.run(OCTOFUSE + [str(a) for a in args], capture_output=True, text=True, timeout=300)
     assert p.returncode == check_exit, (p.returncode, p.stdout, p.stderr)
     return p
 
@@ -37,7 +34,7 @@ def test_convert_every_example_into_one_tree(tmp_path):
     assert summary["file_bytes"] == out.stat().st_size and summary["occupied_leaves"] > 0
     m = OccupancyMap.load(out)  # the .bt is the max-likelihood, pruned tree
     info = json.loads(run("info", out, "--json").stdout)
-    assert info["nodes"] == m.stats.nodes <= summary["nodes"]
+    assert info["nodes"] == m.stats.nodes == summary["nodes"]  # convert counts the file too
 
 
 def test_convert_equals_the_api(tmp_path):
@@ -158,7 +155,8 @@ def test_demo_writes_trees_report_and_plots(tmp_path):
     assert [m["name"] for m in report["maps"]][:3] == ["camera", "laser", "fused"]
     for name in ("camera", "laser", "fused"):
         assert OccupancyMap.load(tmp_path / "demo" / f"{name}.bt").resolution == 0.1
-    for fig in ("slice", "azimuth_coverage", "recall_vs_distance", "occupied_3d"):
+    for fig in ("slice", "azimuth_coverage", "recall_vs_distance", "occupied_3d", "view_camera",
+                "view_laser", "view_fused"):
         assert (tmp_path / "demo" / f"{fig}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((tmp_path / "demo" / "report.json").read_text()) == report
 

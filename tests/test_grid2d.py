@@ -78,15 +78,16 @@ def test_map_server_files_round_trip(tmp_path):
 
 
 def test_cli_project(tmp_path):
-    import shutil
     import subprocess
+
+    from conftest import OCTOFUSE
     box_room().save(tmp_path / "room.bt")
-    p = subprocess.run([shutil.which("octofuse"), "project", str(tmp_path / "room.bt"), "-o",
+    p = subprocess.run([*OCTOFUSE, "project", str(tmp_path / "room.bt"), "-o",
                         str(tmp_path / "m.yaml"), "--z-min", "0.1", "--z-max", "0.4"],
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     np.testing.assert_array_equal(Grid.load(tmp_path / "m.yaml").state, expected())
-    p = subprocess.run([shutil.which("octofuse"), "project", str(tmp_path / "room.bt"), "-o",
+    p = subprocess.run([*OCTOFUSE, "project", str(tmp_path / "room.bt"), "-o",
                         str(tmp_path / "m.yaml"), "--z-min", "1", "--z-max", "0.4"],
                        capture_output=True, text=True)
     assert p.returncode == 2 and "z_max" in p.stderr

@@ -107,31 +107,32 @@ def test_bad_bags_name_the_topic_or_frame(tmp_path, sim_run):
 def test_cli_converts_a_bag(tmp_path, sim_run):
     import json
     import subprocess
-    import shutil
+
+    from conftest import OCTOFUSE
     rig, bodies, caps, stamps = sim_run
     path = tmp_path / "run"
     write_bag(path, "mcap", rig, bodies, caps, stamps)
     out = tmp_path / "bag.ot"
-    p = subprocess.run([shutil.which("octofuse"), "convert", str(path), "-o", str(out), "--json",
+    p = subprocess.run([*OCTOFUSE, "convert", str(path), "-o", str(out), "--json",
                         "--depth-topic", "/camera/depth/image_raw", "--scan-topic", "/scan"],
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["frames"] == 6
     assert out.read_bytes() == direct_tree(caps).to_bytes("ot")
-    p = subprocess.run([shutil.which("octofuse"), "convert", str(path), "-o", str(tmp_path / "x.bt"),
+    p = subprocess.run([*OCTOFUSE, "convert", str(path), "-o", str(tmp_path / "x.bt"),
                         "--depth-topic", "/nope"], capture_output=True, text=True)
     assert p.returncode == 2 and "no topic '/nope'" in p.stderr and "Traceback" not in p.stderr
 
 
 def test_simulate_writes_a_bag_that_converts(tmp_path):
-    import shutil
     import subprocess
-    exe = shutil.which("octofuse")
+
+    from conftest import OCTOFUSE
     for bag in ("run.bag", "run2"):
-        p = subprocess.run([exe, "simulate", "corridor", "-o", str(tmp_path / "sim"), "--bag",
+        p = subprocess.run([*OCTOFUSE, "simulate", "corridor", "-o", str(tmp_path / "sim"), "--bag",
                             str(tmp_path / bag)], capture_output=True, text=True)
         assert p.returncode == 0, p.stderr
         assert len(RosBag(tmp_path / bag)) == 2 * 13
-    p = subprocess.run([exe, "simulate", "corridor", "-o", str(tmp_path / "sim"), "--bag",
+    p = subprocess.run([*OCTOFUSE, "simulate", "corridor", "-o", str(tmp_path / "sim"), "--bag",
                         str(tmp_path / "run.bag")], capture_output=True, text=True)
     assert p.returncode == 2 and "exists" in p.stderr

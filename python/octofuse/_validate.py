@@ -21,9 +21,9 @@ def check_sensor_model(prob_hit: float, prob_miss: float, allow: bool = False) -
         return
     problems = []
     if prob_hit <= 0.5:
-        problems.append(f"prob_hit {prob_hit} <= 0.5: a hit never marks a voxel occupied")
+        problems.append(f"prob_hit {prob_hit} <= 0.5: hits never raise a voxel's occupancy")
     if prob_miss >= 0.5:
-        problems.append(f"prob_miss {prob_miss} >= 0.5: a miss never clears a voxel")
+        problems.append(f"prob_miss {prob_miss} >= 0.5: misses never lower a voxel's occupancy")
     if prob_hit < prob_miss:
         problems.append("prob_hit < prob_miss: the model is inverted")
     if problems:

@@ -1,6 +1,6 @@
 """Sensor models: depth cameras, 2D laser scanners, and rigs that carry them.
 
-Figures are those of the sensors' data sheets (docs/design.md); every field can be overridden with
+Figures are those of the sensors' data sheets (docs/conventions.md); every field can be overridden with
 :meth:`DepthCamera.replace` / :meth:`LaserScanner.replace`. Units: metres, radians.
 """
 

@@ -200,11 +200,10 @@ def render_png(view: View, path: str | os.PathLike, title: str = "",
                size_px: Sequence[int] = (900, 700), elevation: float = 30.0,
                azimuth: float = -60.0) -> Rendering:
     """Renders the view off-screen into a PNG (matplotlib) and says where the voxels are."""
-    from mpl_toolkits.mplot3d import proj3d
-
     matplotlib = require("matplotlib", "rendering a picture")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d import proj3d
 
     p = Path(path)
     if p.suffix.lower() != ".png":

@@ -296,8 +296,10 @@ class ComparisonReport:
                     for r in self.maps if r.objects]
         if detected:
             names = list(detected[0][1])
-            lines.append("objects detected: " + "; ".join(
-                f"{n}: " + ", ".join(o for o in names if d[o]) for n, d in detected))
+            width = max(len(n) for n, _ in detected)
+            lines.append("objects detected (at least one voxel occupied):")
+            lines += [f"{n:>{width}}: " + (", ".join(o for o in names if d[o]) or "none")
+                      for n, d in detected]
         lines.append(OCCUPIED_SCORED_NOTE)
         lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)

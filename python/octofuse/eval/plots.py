@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -41,12 +41,21 @@ def _save(fig, path: str | os.PathLike) -> Path:
 SLICE_CLASSES = ("unknown", "free", "true occupied", "false occupied", "missed obstacle", "solid")
 
 
-def slice_classes(grid: Grid, gt: GroundTruth, z: float) -> np.ndarray:
-    """Per cell of the horizontal layer holding height z: an index into SLICE_CLASSES."""
+def _layer(gt: GroundTruth, z) -> Optional[int]:
+    """The index of the horizontal layer holding height z (None for a 2D ground truth)."""
+    if gt.state.ndim == 2:
+        return None
     k = int(np.floor(z / gt.resolution)) - gt.index_lo[2]
     if not 0 <= k < gt.state.shape[2]:
         raise ValueError(f"height {z} m is outside the ground truth's grid")
-    g, m = gt.state[:, :, k], grid.state[:, :, k]
+    return k
+
+
+def slice_classes(grid: Grid, gt: GroundTruth, z: Optional[float]) -> np.ndarray:
+    """Per cell of the horizontal layer holding height z (of a 2D grid: per cell; z is then
+    ignored): an index into SLICE_CLASSES."""
+    k = _layer(gt, z)
+    g, m = (gt.state, grid.state) if k is None else (gt.state[:, :, k], grid.state[:, :, k])
     out = np.zeros(g.shape, int)
     out[m == 0] = 1
     out[(m == OCCUPIED) & (g == OCCUPIED)] = 2
@@ -84,9 +93,11 @@ def _sensor_wedges(ax, rig, body_pose) -> list:
     return handles
 
 
-def _object_labels(ax, gt: GroundTruth, k: int, names: Sequence[str] | None = None) -> None:
-    """Names of the objects cut by layer k, at the middle of their cells there."""
-    layer = gt.label[:, :, k]
+def _object_labels(ax, gt: GroundTruth, k: Optional[int],
+                   names: Sequence[str] | None = None) -> None:
+    """Names of the objects cut by layer k (of a 2D grid: all), at the middle of their cells
+    there."""
+    layer = gt.label if k is None else gt.label[:, :, k]
     for i, name in enumerate(gt.object_names):
         if names is not None and name not in names:
             continue
@@ -98,10 +109,11 @@ def _object_labels(ax, gt: GroundTruth, k: int, names: Sequence[str] | None = No
                     xytext=(0, 4), textcoords="offset points", color="0.15")
 
 
-def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: float, path, title: str = "",
+def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: Optional[float], path, title: str = "",
                rig=None, body_pose=None, label_objects: bool = True) -> Path:
     """Top-down slices at height z, one panel per map: free, unknown, true/false occupied,
-    missed obstacles; with ``rig`` and ``body_pose``, the rig and its sensors' horizontal
+    missed obstacles (of 2D grids, such as projections over a band: the grids themselves, z
+    ignored); with ``rig`` and ``body_pose``, the rig and its sensors' horizontal
     fields of view (min to max range) on every panel; the named objects cut by the slice
     labelled (walls and floor excepted)."""
     from matplotlib.colors import ListedColormap
@@ -110,8 +122,8 @@ def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: float, path, title: st
     plt = _pyplot()
     cmap = ListedColormap([_COLOURS[n] for n in SLICE_CLASSES])
     fig, axes = plt.subplots(1, len(grids), figsize=(3.6 * len(grids), 3.6), squeeze=False)
-    lo = gt.index_lo * gt.resolution
-    hi = (gt.index_lo + np.array(gt.state.shape)) * gt.resolution
+    lo = gt.index_lo[:2] * gt.resolution
+    hi = (gt.index_lo[:2] + np.array(gt.state.shape[:2])) * gt.resolution
     for ax, g in zip(axes[0], grids):
         ax.imshow(slice_classes(g, gt, z).T, origin="lower", cmap=cmap, vmin=0, vmax=len(SLICE_CLASSES) - 1,
                   extent=(lo[0], hi[0], lo[1], hi[1]), interpolation="nearest")
@@ -122,14 +134,14 @@ def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: float, path, title: st
         ax.set_ylim(lo[1], hi[1])
         wedges = _sensor_wedges(ax, rig, body_pose) if rig is not None else []
         if label_objects:
-            _object_labels(ax, gt, int(np.floor(z / gt.resolution)) - gt.index_lo[2])
+            _object_labels(ax, gt, _layer(gt, z))
     axes[0][0].set_ylabel("y (m)", fontsize=8)
     handles = [Patch(color=_COLOURS[n], label=n) for n in _COLOURS if n != "unknown"]
     handles += [Patch(fill=False, edgecolor=w.get_edgecolor(), linestyle=w.get_linestyle(),
                       label=w.get_label()) for w in wedges]
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 7), fontsize=7,
                frameon=False, bbox_to_anchor=(0.5, -0.06))
-    fig.suptitle(title or f"slice at z = {z:.2f} m", fontsize=10)
+    fig.suptitle(title or ("2D grids" if z is None else f"slice at z = {z:.2f} m"), fontsize=10)
     return _save(fig, path)
 
 

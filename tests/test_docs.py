@@ -1,0 +1,59 @@
+"""The README and docs/ say what the code does: the demo's output, the two commands, CI's
+command, the documents they point to, the notebooks' generator."""
+
+import importlib.util
+import re
+import subprocess
+
+import pytest
+
+from conftest import OCTOFUSE, ROOT
+
+README = (ROOT / "README.md").read_text()
+DOCS = sorted((ROOT / "docs").glob("*.md"))
+
+
+def test_readme_demo_block_is_the_demo_output(tmp_path):
+    block = README.split("What `octofuse demo` prints")[1].split("```\n")[1]
+    p = subprocess.run(OCTOFUSE + ["demo", "-o", str(tmp_path / "demo"), "--no-plots"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    assert lines[-1].startswith("wrote ")
+    assert "\n".join(lines[:-1]) + "\n" == block
+
+
+def test_the_two_commands_and_ci():
+    commands = re.findall(r"^(bash scripts/setup\.sh && .*)$", README, re.M)
+    assert commands == ["bash scripts/setup.sh && .venv/bin/octofuse demo",
+                        "bash scripts/setup.sh && .venv/bin/python3 -m pytest"]
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert ci.rstrip().splitlines()[-1] == commands[1]
+    assert "export PATH=/usr/sbin:/usr/bin:/sbin:/bin" in ci  # the stock system's PATH
+
+
+def test_docs_are_ours_and_commands_say_python3():
+    texts = {"README.md": README, **{f"docs/{p.name}": p.read_text() for p in DOCS}}
+    for name, text in texts.items():
+        assert "DESIGN.md" not in text, name
+        # a command starting with `python ` (not python3) in code or backticks
+        assert not re.search(r"(^|`|\$ )python (?!.*bindings)", text, re.M), name
+    for target in re.findall(r"\]\((docs/[^)#]+)", README):
+        assert (ROOT / target).is_file(), target
+    for path in (ROOT / "python" / "octofuse").rglob("*.py"):
+        for target in re.findall(r"docs/[a-z_]+\.md", path.read_text()):
+            assert (ROOT / target).is_file(), f"{path.name} points to {target}"
+    assert {p.name for p in DOCS} >= {"design.md", "conventions.md", "formats.md", "metrics.md"}
+
+
+def test_make_notebooks_writes_the_stored_bytes_every_run(tmp_path, capsys):
+    pytest.importorskip("nbformat")
+    spec = importlib.util.spec_from_file_location("make_notebooks",
+                                                  ROOT / "scripts" / "make_notebooks.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    first = {p.name: p.read_bytes() for p in module.main(tmp_path / "a")}
+    second = {p.name: p.read_bytes() for p in module.main(tmp_path / "b")}
+    assert first == second
+    stored = {name: (ROOT / "notebooks" / name).read_bytes() for name in first}
+    assert stored == first, "notebooks/ differ from scripts/make_notebooks.py's: regenerate"
