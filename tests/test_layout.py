@@ -11,7 +11,7 @@ LAYERS = [
      "octofuse.io.files"),
     ("octofuse.sensors", "octofuse.map"),
     ("octofuse.captures", "octofuse.grid2d", "octofuse.io", "octofuse.config"),
-    ("octofuse.datasets",),
+    ("octofuse.datasets", "octofuse.pipeline"),
     ("octofuse.eval", "octofuse.distributed", "octofuse.viewer"),
     ("octofuse.cli", "octofuse"),
 ]

@@ -16,11 +16,11 @@ from typing import Optional, Sequence
 from octofuse import __version__
 from octofuse._extras import MissingExtraError
 from octofuse.captures import CaptureError
-from octofuse.cli import convert, demo, evaluate, export, info, project, simulate, view
+from octofuse.cli import convert, datasets, demo, evaluate, export, info, project, simulate, view
 from octofuse.cli.common import Parser, UsageError, fail, one_line, os_error_words
 from octofuse.map import MapFileError
 
-COMMANDS = (convert, info, export, view, simulate, project, evaluate, demo)
+COMMANDS = (convert, datasets, info, export, view, simulate, project, evaluate, demo)
 
 
 def build_parser() -> Parser:

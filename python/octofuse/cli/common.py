@@ -144,42 +144,22 @@ ALLOW_HELP = ("accept hit/miss models that cannot mark anything (hit <= 0.5, mis
               "hit < miss); refused otherwise")
 
 
-def add_model_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("sensor model (probabilities)")
-    g.add_argument("--hit", type=probability,
-                   help="hit probability for every sensor (default: each sensor's own)")
-    g.add_argument("--miss", type=probability,
-                   help="miss probability for every sensor (default: each sensor's own)")
-    g.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS",
-                   help=f"depth cameras' model: {MODEL_HELP} (default: the camera's own)")
-    g.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS",
-                   help=f"laser scanners' model: {MODEL_HELP} (default: the laser's own)")
-    g.add_argument("--clamp-min", type=probability, default=0.1192,
-                   help="lower clamping bound of every voxel's probability (OctoMap's)")
-    g.add_argument("--clamp-max", type=probability, default=0.971,
-                   help="upper clamping bound of every voxel's probability (OctoMap's)")
-    g.add_argument("--threshold", type=probability, default=0.5,
-                   help="occupancy threshold: a voxel at or above it is occupied")
-    g.add_argument("--allow-uninformative-model", action="store_true", help=ALLOW_HELP)
-
-
-def check_model_options(args, default_hit: float = 0.7, default_miss: float = 0.4) -> None:
+def check_model_options(hit=None, miss=None, camera_model=None, laser_model=None,
+                        allow: bool = False, default=(0.7, 0.4)) -> None:
     """Refuses --hit/--miss/--camera-model/--laser-model combinations that cannot mark
     anything, naming the options (before any work is done)."""
-    if getattr(args, "allow_uninformative_model", False):
+    if allow:
         return
-    for option, model in (("--camera-model", getattr(args, "camera_model", None)),
-                          ("--laser-model", getattr(args, "laser_model", None)),
+    for option, model in (("--camera-model", camera_model), ("--laser-model", laser_model),
                           (None, None)):
-        hit = getattr(args, "hit", None) or (model[0] if model else None)
-        miss = getattr(args, "miss", None) or (model[1] if model else None)
-        if hit is None and miss is None:
+        h = hit if hit is not None else (model[0] if model else None)
+        m = miss if miss is not None else (model[1] if model else None)
+        if h is None and m is None:
             continue
-        names = [n for n, v in ((option, model), ("--hit", getattr(args, "hit", None)),
-                                ("--miss", getattr(args, "miss", None))) if n and v is not None]
+        names = [n for n, v in ((option, model), ("--hit", hit), ("--miss", miss))
+                 if n and v is not None]
         try:
-            check_sensor_model(default_hit if hit is None else hit,
-                               default_miss if miss is None else miss)
+            check_sensor_model(default[0] if h is None else h, default[1] if m is None else m)
         except ValueError as e:
             text = str(e).split(" (allow")[0].replace("prob_hit", "hit").replace("prob_miss", "miss")
             raise UsageError(f"{' '.join(names)}: {text} (--allow-uninformative-model inserts "

@@ -58,7 +58,8 @@ def run(args) -> int:
     from octofuse.io.files import write_atomic
 
     start = time.perf_counter()
-    check_model_options(args)
+    check_model_options(camera_model=args.camera_model, laser_model=args.laser_model,
+                        allow=args.allow_uninformative_model)
     out = check_output_folder(args.output)
     poses = read_poses(args.poses) if args.poses else None
     if not args.no_plots:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from octofuse.cli.common import UsageError, check_output, positive
 from octofuse.map import OccupancyMap
 
@@ -12,8 +14,8 @@ def add_parser(sub) -> None:
                                     "and write it as map_server YAML + PGM (and PNG, NPY).")
     pr.add_argument("map", metavar="MAP", help="a .bt or .ot tree")
     pr.add_argument("-o", "--output", required=True, help="the .yaml to write")
-    pr.add_argument("--z-min", type=float, required=True, help="band bottom (m)")
-    pr.add_argument("--z-max", type=float, required=True, help="band top (m)")
+    pr.add_argument("--z-min", type=float, default=0.05, help="band bottom (m; above the floor)")
+    pr.add_argument("--z-max", type=float, default=2.0, help="band top (m)")
     pr.add_argument("--resolution", type=positive,
                     help="cell size, a whole multiple of the tree's (default: the tree's)")
     pr.add_argument("--min-free-fraction", type=float, default=0.0,
@@ -32,6 +34,8 @@ def run(args) -> int:
                        min_free_fraction=args.min_free_fraction)
     except ValueError as e:
         raise UsageError(f"{args.map}: {e}") from None
+    for warning in grid.warnings:
+        print(f"octofuse: warning: {args.map}: {warning}", file=sys.stderr)
     written = grid.save(out)
     counts = {n: int((grid.state == v).sum()) for n, v in (("occupied", 1), ("free", 0), ("unknown", -1))}
     print(f"wrote {', '.join(map(str, written))}: {grid.state.shape[0]}x{grid.state.shape[1]} cells "
