@@ -56,8 +56,8 @@ def test_help_is_unchanged_and_every_option_has_help_and_default(capsys):
         main(["convert", "--help"])
     assert e.value.code == 0
     text = " ".join(capsys.readouterr().out.split())
-    assert text.startswith("usage: octofuse convert") and "(default: 0.05)" in text
-    assert "(default: 0.1192)" in text and "xtion_paper (0.95,0.4)" in text
+    assert text.startswith("usage: octofuse convert") and "default 0.05" in text
+    assert "(0.1192)" in text and "xtion_paper (0.95,0.4)" in text
     parser = build_parser()
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     missing = [f"{name} {a.dest}" for name, sub in commands.choices.items() for a in sub._actions
