@@ -4,12 +4,12 @@ read by its dataloader, and mapped into the same tree as the same frames from an
 import json
 import math
 import subprocess
-import shutil
 
 import numpy as np
 import pytest
 from PIL import Image
 
+from conftest import OCTOFUSE
 from octofuse import OccupancyMap
 from octofuse.captures import DepthFrame, LaserScan
 from octofuse.config import MappingConfig
@@ -300,18 +300,17 @@ def test_convert_recognises_a_layout_and_writes_its_config(tmp_path, room):
     for i, (raw, p) in enumerate(zip(raws, poses)):
         write_png(tmp_path / "scene" / "seq-01" / f"frame-{i:06d}.depth.png", raw)
         (tmp_path / "scene" / "seq-01" / f"frame-{i:06d}.pose.txt").write_text(pose_text(p))
-    exe = shutil.which("octofuse")
     out = tmp_path / "out" / "map.bt"
-    p = subprocess.run([exe, "convert", str(tmp_path / "scene"), "-o", str(out), "-r", "0.1",
+    p = subprocess.run([*OCTOFUSE, "convert", str(tmp_path / "scene"), "-o", str(out), "-r", "0.1",
                         "--max-range", "3.5"], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert "note:" in p.stderr and "585" in p.stderr
     config = MappingConfig.load(tmp_path / "out" / "map.bt.yaml")
     assert config.resolution == 0.1 and config.max_range == 3.5
     again = tmp_path / "again.bt"
-    p = subprocess.run([exe, "convert", "--config", str(tmp_path / "out" / "map.bt.yaml"), "-o",
+    p = subprocess.run([*OCTOFUSE, "convert", "--config", str(tmp_path / "out" / "map.bt.yaml"), "-o",
                         str(again)], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert again.read_bytes() == out.read_bytes()
-    p = subprocess.run([exe, "datasets"], capture_output=True, text=True)
+    p = subprocess.run([*OCTOFUSE, "datasets"], capture_output=True, text=True)
     assert p.returncode == 0 and "seven_scenes" in p.stdout and "needs:" in p.stdout

@@ -32,6 +32,12 @@ def test_the_two_commands_and_ci():
     assert "export PATH=/usr/sbin:/usr/bin:/sbin:/bin" in ci  # the stock system's PATH
 
 
+def test_tests_find_octofuse_without_path():
+    # `.venv/bin/python3 -m pytest` does not put .venv/bin on PATH: run conftest.OCTOFUSE
+    for path in (ROOT / "tests").rglob("*.py"):
+        assert 'which("octofuse")' not in path.read_text(), path.name
+
+
 def test_docs_are_ours_and_commands_say_python3():
     texts = {"README.md": README, **{f"docs/{p.name}": p.read_text() for p in DOCS}}
     for name, text in texts.items():
