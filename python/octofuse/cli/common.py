@@ -129,8 +129,18 @@ MODEL_HELP = ("HIT,MISS probabilities or a preset: "
               + ", ".join(f"{k} ({v['prob_hit']},{v['prob_miss']})" for k, v in MODEL_PRESETS.items()))
 
 
-def sensor_model(text: str) -> tuple[float, float]:
-    """``HIT,MISS`` probabilities, or the name of a preset model (``xtion_paper``)."""
+def sensor_model(text: str):
+    """``HIT,MISS`` probabilities, the name of a preset model (``xtion_paper``), or a noise
+    model file (``FILE.json``, octofuse.noise: the range-dependent model), returned as its
+    path once it has been read."""
+    if text.lower().endswith(".json"):
+        from octofuse.noise import NoiseModel
+
+        try:
+            NoiseModel.load(text)
+        except (OSError, ValueError) as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+        return text
     if text in MODEL_PRESETS:
         return MODEL_PRESETS[text]["prob_hit"], MODEL_PRESETS[text]["prob_miss"]
     parts = text.split(",")
@@ -152,6 +162,8 @@ def check_model_options(hit=None, miss=None, camera_model=None, laser_model=None
         return
     for option, model in (("--camera-model", camera_model), ("--laser-model", laser_model),
                           (None, None)):
+        if isinstance(model, str):  # a noise-model file: its own range-dependent model
+            model = None
         h = hit if hit is not None else (model[0] if model else None)
         m = miss if miss is not None else (model[1] if model else None)
         if h is None and m is None:

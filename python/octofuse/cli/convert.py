@@ -51,10 +51,12 @@ def add_parser(sub) -> None:
     m = c.add_argument_group("models (probabilities)")
     m.add_argument("--hit", type=probability, help="hit probability for every sensor")
     m.add_argument("--miss", type=probability, help="miss probability for every sensor")
-    m.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS",
-                   help=f"depth cameras' model: {MODEL_HELP} (default: the camera's own)")
-    m.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS",
-                   help=f"laser scanners' model: {MODEL_HELP} (default: the laser's own)")
+    m.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS|FILE.json",
+                   help=f"depth cameras' model: {MODEL_HELP}; or a noise-model .json: the "
+                        "range-dependent model, docs/sensor_models.md (default: the camera's own)")
+    m.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS|FILE.json",
+                   help=f"laser scanners' model: {MODEL_HELP}; or a noise-model .json "
+                        "(default: the laser's own)")
     m.add_argument("--clamp-min", type=probability, help="lower clamp (0.1192)")
     m.add_argument("--clamp-max", type=probability, help="upper clamp (0.971)")
     m.add_argument("--threshold", type=probability, help="occupancy threshold (0.5)")
