@@ -35,7 +35,8 @@ def test_the_two_commands_and_ci():
 def test_tests_find_octofuse_without_path():
     # `.venv/bin/python3 -m pytest` does not put .venv/bin on PATH: run conftest.OCTOFUSE
     for path in (ROOT / "tests").rglob("*.py"):
-        assert 'which("octofuse")' not in path.read_text(), path.name
+        if path.name != "test_docs.py":
+            assert 'which("octofuse")' not in path.read_text(), path.name
 
 
 def test_docs_are_ours_and_commands_say_python3():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 from octofuse.cli.common import (
     ALLOW_HELP,
