@@ -2,7 +2,6 @@
 read by its dataloader, and mapped into the same tree as the same frames from an .npz."""
 
 import json
-import math
 import subprocess
 
 import numpy as np
@@ -11,7 +10,7 @@ from PIL import Image
 
 from conftest import OCTOFUSE
 from octofuse import OccupancyMap
-from octofuse.captures import DepthFrame, LaserScan
+from octofuse.captures import DepthFrame
 from octofuse.config import MappingConfig
 from octofuse.datasets import dataloaders, detect, open_input
 from octofuse.datasets.depth_folder import RGBD_CAMERA

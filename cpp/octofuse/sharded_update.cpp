@@ -1,4 +1,5 @@
 #include "octofuse/sharded_update.hpp"
+#include "octofuse/parallel.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -53,16 +54,12 @@ struct Shard {
   std::size_t begin = 0, end = 0;  // its updates in the bucketed array
 };
 
+// fewer threads than asked when the system refuses some: the ones started and this one share
+// the work; an exception in a worker (out of memory) reaches the caller after every join
 template <typename Work>
 void runOnThreads(int threads, Work work) {
-  std::vector<std::thread> pool;
-  try {
-    for (int t = 1; t < threads; ++t) pool.emplace_back(work, t);
-  } catch (const std::system_error&) {
-    // fewer threads than asked: the ones started and this one share the work
-  }
-  work(0);
-  for (auto& th : pool) th.join();
+  runParallel(static_cast<std::size_t>(std::max(threads, 1)),
+              [&](std::size_t t) { work(static_cast<int>(t)); });
 }
 
 }  // namespace

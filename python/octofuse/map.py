@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import errno
+import math
 import os
+import stat
 from pathlib import Path
 from typing import Optional
 
@@ -25,6 +28,18 @@ RANGE_MODES = ("depth", "ray")
 
 class MapFileError(ValueError):
     """A tree file that cannot be read: missing, truncated, corrupt or not an octree."""
+
+
+class MapFileNotFoundError(MapFileError, FileNotFoundError):
+    """A map file that does not exist (both a MapFileError and a FileNotFoundError)."""
+
+
+#: Resolutions accepted (metres): what OctoMap's float keys and rays handle (docs/limits.md).
+MIN_RESOLUTION, MAX_RESOLUTION = _core.MIN_RESOLUTION, _core.MAX_RESOLUTION
+#: Ray-tracing threads: a request above this is capped to it.
+MAX_THREADS = _core.MAX_THREADS
+#: Default limit on the voxels a query returns when it expands pruned leaves.
+DEFAULT_MAX_VOXELS = int(_core.DEFAULT_MAX_VOXELS)
 
 
 # What one insertion did, and the tree's counts: types of the core (see their docstrings).
@@ -54,7 +69,8 @@ class OccupancyMap:
             may override them with its sensor's own.
         clamp_min, clamp_max: clamping bounds (probabilities).
         occupancy_threshold: a voxel with a probability at or above it is occupied.
-        threads: threads used to trace rays (0: all cores). The tree does not depend on it.
+        threads: threads used to trace rays (0: all cores; capped to ``MAX_THREADS``, 256).
+            The tree does not depend on it.
         allow_uninformative_model: accept hit/miss models that cannot mark anything
             (prob_hit <= 0.5, prob_miss >= 0.5, or prob_hit < prob_miss), here and in every
             insert; refused (ValueError) otherwise.
@@ -276,10 +292,17 @@ class OccupancyMap:
         if angles is None:
             if angle_min is None or angle_increment is None:
                 raise ValueError("give angle_min and angle_increment, angles, or scanner=")
-            angles = float(angle_min) + np.arange(r.shape[0]) * float(angle_increment)
+            if not (math.isfinite(float(angle_min)) and math.isfinite(float(angle_increment))):
+                raise ValueError(f"angle_min and angle_increment must be finite, got "
+                                 f"{angle_min}, {angle_increment}")
+            with np.errstate(all="ignore"):  # overflowing angles are refused below
+                angles = float(angle_min) + np.arange(r.shape[0]) * float(angle_increment)
         a = np.asarray(angles, dtype=np.float64)
         if a.shape != r.shape:
             raise ValueError(f"angles has shape {a.shape}, but ranges has {r.shape}")
+        if scanner is not None and r.shape[0] != scanner.beams:
+            raise ValueError(f"the scan has {r.shape[0]} beams, but scanner {scanner.name!r} "
+                             f"has {scanner.beams}")
         if not np.all(np.isfinite(a)):
             raise ValueError("angles must be finite")
         for name, value in (("min_range", min_range), ("max_range", max_range)):
@@ -300,15 +323,13 @@ class OccupancyMap:
         """Adds log-odds to the finest voxel holding each point (clamped), like OctoMap's
         ``updateNode``; returns how many points were inside the key range."""
         pts = as_points(points)
-        lo = np.broadcast_to(np.asarray(log_odds, dtype=np.float32), (pts.shape[0],))
-        return self._map.update_voxels(pts, np.ascontiguousarray(lo), False)
+        return self._map.update_voxels(pts, _log_odds(log_odds, pts.shape[0]), False)
 
     def set_voxels(self, points, log_odds) -> int:
         """Sets the log-odds of the finest voxel holding each point (clamped), like
         OctoMap's ``setNodeValue``; returns how many points were inside the key range."""
         pts = as_points(points)
-        lo = np.broadcast_to(np.asarray(log_odds, dtype=np.float32), (pts.shape[0],))
-        return self._map.update_voxels(pts, np.ascontiguousarray(lo), True)
+        return self._map.update_voxels(pts, _log_odds(log_odds, pts.shape[0]), True)
 
     def _insert_model(self, prob_hit: Optional[float], prob_miss: Optional[float]):
         """One insert's hit/miss overrides (None: the map's), checked."""
@@ -353,26 +374,39 @@ class OccupancyMap:
         mr = -1.0 if max_range is None else check_positive("max_range", max_range)
         return self._map.cast_rays(o, d, mr, bool(ignore_unknown))
 
-    def leaves(self, which: str = "all", expand: bool = False):
+    def leaves(self, which: str = "all", expand: bool = False,
+               max_voxels: int = DEFAULT_MAX_VOXELS):
         """Leaf voxels: ``(centers (N,3), sizes (N,), log_odds (N,))``.
 
         ``which`` is "all", "occupied" or "free"; ``expand`` splits pruned leaves into
-        voxels of the finest resolution.
+        voxels of the finest resolution. Expanding counts the voxels first and raises
+        ValueError (with the count) above ``max_voxels`` (default 10 million, ~360 MB):
+        one pruned leaf near the root stands for up to 2.8e14 voxels.
         """
         filters = {"all": _core.LeafFilter.ALL, "occupied": _core.LeafFilter.OCCUPIED,
                    "free": _core.LeafFilter.FREE}
         if which not in filters:
             raise ValueError(f"which must be one of {list(filters)}, got {which!r}")
-        return self._map.leaves(filters[which], bool(expand))
+        return self._map.leaves(filters[which], bool(expand), _max_count(max_voxels))
 
-    def occupied_voxels(self, expand: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Centres (N,3) and sizes (N,) of occupied leaves."""
-        centers, sizes, _ = self.leaves("occupied", expand)
+    def leaf_count(self, which: str = "all", expand: bool = False) -> int:
+        """How many voxels ``leaves(which, expand)`` returns, without building them."""
+        filters = {"all": _core.LeafFilter.ALL, "occupied": _core.LeafFilter.OCCUPIED,
+                   "free": _core.LeafFilter.FREE}
+        if which not in filters:
+            raise ValueError(f"which must be one of {list(filters)}, got {which!r}")
+        return int(self._map.leaf_count(filters[which], bool(expand)))
+
+    def occupied_voxels(self, expand: bool = False,
+                        max_voxels: int = DEFAULT_MAX_VOXELS) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (N,3) and sizes (N,) of occupied leaves (``max_voxels``: see leaves)."""
+        centers, sizes, _ = self.leaves("occupied", expand, max_voxels)
         return centers, sizes
 
-    def free_voxels(self, expand: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Centres (N,3) and sizes (N,) of free leaves."""
-        centers, sizes, _ = self.leaves("free", expand)
+    def free_voxels(self, expand: bool = False,
+                    max_voxels: int = DEFAULT_MAX_VOXELS) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (N,3) and sizes (N,) of free leaves (``max_voxels``: see leaves)."""
+        centers, sizes, _ = self.leaves("free", expand, max_voxels)
         return centers, sizes
 
     @property
@@ -439,11 +473,21 @@ class OccupancyMap:
         """Reads a ``.bt`` or ``.ot`` file; raises MapFileError naming the file if it is
         missing, a folder, truncated, corrupt or not an OctoMap tree."""
         p = Path(path)
-        if not p.exists():
-            raise MapFileError(f"{p}: no such map file")
-        if p.is_dir():
+        try:
+            st = p.stat()
+        except FileNotFoundError:
+            raise MapFileNotFoundError(errno.ENOENT, f"{p}: no such map file") from None
+        except OSError as e:
+            raise MapFileError(f"{p}: cannot read the map file ({e.strerror})") from None
+        if stat.S_ISDIR(st.st_mode):
             raise MapFileError(f"{p}: is a folder, not a map file")
-        data = p.read_bytes()
+        if not stat.S_ISREG(st.st_mode):  # a device (/dev/zero), a FIFO, a socket: no end
+            raise MapFileError(f"{p}: is not a regular file")
+        try:
+            with open(p, "rb") as f:
+                data = f.read()
+        except OSError as e:
+            raise MapFileError(f"{p}: cannot read the map file ({e.strerror})") from None
         try:
             return cls.from_bytes(data, threads=threads, **model)
         except MapFileError as e:
@@ -457,9 +501,29 @@ class OccupancyMap:
 
 
 def _check_threads(threads: int) -> int:
-    if int(threads) != threads or threads < 0:
+    try:
+        whole = int(threads) == threads
+    except (TypeError, ValueError, OverflowError):
+        whole = False
+    if not whole or threads < 0:
         raise ValueError(f"threads must be an integer >= 0 (0: all cores), got {threads}")
-    return int(threads)
+    return min(int(threads), MAX_THREADS)
+
+
+def _log_odds(log_odds, n: int) -> np.ndarray:
+    """float32 log-odds, one per point: finite values beyond float32's range are clipped
+    (the map clamps them anyway), non-finite ones stay so (their points are skipped)."""
+    lo = np.asarray(log_odds, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        lo = np.where(np.isfinite(lo), np.clip(lo, -1e38, 1e38), lo).astype(np.float32)
+    return np.ascontiguousarray(np.broadcast_to(lo, (n,)))
+
+
+def _max_count(value) -> float:
+    v = float(value)
+    if not v >= 0:
+        raise ValueError(f"max_voxels must be >= 0, got {value}")
+    return v
 
 
 def _optional_range(name: str, value: Optional[float]) -> float:

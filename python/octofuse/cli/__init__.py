@@ -18,6 +18,7 @@ from octofuse._extras import MissingExtraError
 from octofuse.captures import CaptureError
 from octofuse.cli import convert, datasets, demo, evaluate, export, info, project, simulate, view
 from octofuse.cli.common import Parser, UsageError, fail, one_line, os_error_words
+from octofuse.io.files import OutputError
 from octofuse.map import MapFileError
 
 COMMANDS = (convert, datasets, info, export, view, simulate, project, evaluate, demo)
@@ -39,7 +40,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (UsageError, CaptureError, MapFileError, MissingExtraError, ValueError) as e:
+    except (UsageError, CaptureError, MapFileError, MissingExtraError, ValueError,
+            OutputError) as e:
         return fail(str(e))
     except BrokenPipeError:  # e.g. piped into head
         sys.stderr.close()

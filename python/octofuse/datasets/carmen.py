@@ -93,15 +93,22 @@ class CarmenLog:
         step = math.pi / (n - 1) if n % 2 == 1 and n > 1 else math.pi / n
         scanner = self.scanner.replace(name=f"{self.scanner.name}_flaser_{n}", beams=n,
                                        angle_min=-math.pi / 2, angle_increment=step)
-        return LaserScan(ranges, scanner, self._pose(x, y, theta), float(f[8 + n]))
+        stamp = float(f[8 + n])
+        if not math.isfinite(stamp):
+            raise ValueError(f"timestamp {f[8 + n]!r} is not finite")
+        return LaserScan(ranges, scanner, self._pose(x, y, theta), stamp)
 
     def _robotlaser(self, f: list[str]) -> LaserScan:
         start, _fov, resolution, max_range = (float(v) for v in f[2:6])
         n = int(f[8])
+        if n < 1 or len(f) < 10 + n:
+            raise ValueError(f"{n} readings announced, {len(f) - 9} fields follow")
         ranges = np.array(f[9:9 + n], dtype=float)
         if len(ranges) != n:
             raise ValueError(f"{n} readings announced, {len(ranges)} follow")
         m = int(f[9 + n])
+        if m < 0 or len(f) < 13 + n + m:
+            raise ValueError(f"{m} remission values announced, {len(f) - 10 - n} fields follow")
         rest = f[10 + n + m:]
         x, y, theta = (float(v) for v in rest[0:3])
         scanner = self.scanner.replace(
@@ -109,6 +116,8 @@ class CarmenLog:
             angle_increment=resolution, max_range=max_range,
             min_range=min(self.scanner.min_range, max_range / 2))
         stamp = float(rest[11]) if len(rest) > 11 else None
+        if stamp is not None and not math.isfinite(stamp):
+            raise ValueError(f"timestamp {rest[11]!r} is not finite")
         return LaserScan(ranges, scanner, self._pose(x, y, theta), stamp)
 
     def __len__(self) -> int:

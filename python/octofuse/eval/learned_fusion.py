@@ -22,13 +22,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-import numpy as np
 
 from octofuse.eval.fusion import fuse
 from octofuse.eval.metrics import occupancy_scores, project_on
 from octofuse.eval.point_grids import fuse_points, points_with_sigma, posterior_grid
 from octofuse.eval.scenes import GroundTruth, Scene, project_ground_truth, voxelize
-from octofuse.eval.sensor_models import (FitReport, fit_both, simulated_camera_samples,
+from octofuse.eval.sensor_models import (fit_both, simulated_camera_samples,
                                          simulated_laser_samples)
 from octofuse.eval.simulator import Simulator, rig_by_name
 from octofuse.grid2d import Grid
