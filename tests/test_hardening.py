@@ -226,7 +226,7 @@ def test_cast_ray_normalises_in_double_and_prints_nothing(capfd):
 
 def test_insert_scan_beam_count_must_match_the_scanner():
     m = OccupancyMap(0.1)
-    with pytest.raises(ValueError, match=r"the scan has 10 beams, but scanner 'urg_04lx' has 682"):
+    with pytest.raises(ValueError, match=r"scan has 10 beams, but scanner 'urg_04lx' has 682"):
         m.insert_scan(np.ones(10), scanner=URG_04LX, pose=np.eye(4))
     assert m.insert_scan(np.ones(682), scanner=URG_04LX, pose=np.eye(4)).hits == 682
 

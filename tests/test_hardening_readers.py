@@ -18,7 +18,6 @@ from octofuse.io.files import OutputError, write_atomic
 from octofuse.io.npz import capture_arrays, load_npz, read_arrays
 from octofuse.io.ply import read_points
 from octofuse.poses import planar_pose
-from octofuse.sensors import TUM_FREIBURG1
 
 EXAMPLES = ROOT / "data" / "examples"
 ROOT_WITH_8_FREE_LEAVES = (b"# Octomap OcTree binary file\nid OcTree\nsize 9\nres 0.1\ndata\n"

@@ -12,7 +12,8 @@ from typing import Optional
 import numpy as np
 
 from octofuse import _core
-from octofuse._validate import as_points, as_vector3, check_positive, check_probability
+from octofuse._validate import (as_points, as_vector3, check_positive, check_probability,
+                                check_sensor_model)
 from octofuse.io.files import write_bytes_atomic
 from octofuse.noise import NoiseModel, pixel_radius
 from octofuse.poses import as_pose
@@ -70,6 +71,9 @@ class OccupancyMap:
         occupancy_threshold: a voxel with a probability at or above it is occupied.
         threads: threads used to trace rays (0: all cores; capped to ``MAX_THREADS``, 256).
             The tree does not depend on it.
+        allow_uninformative_model: accept hit/miss models that cannot mark anything
+            (prob_hit <= 0.5, prob_miss >= 0.5, or prob_hit < prob_miss), here and in every
+            insert; refused (ValueError) otherwise.
 
     Every method is safe to call from several Python threads; long calls release the GIL.
     """
@@ -79,12 +83,14 @@ class OccupancyMap:
                  clamp_min: float = OCTOMAP_MODEL["clamp_min"],
                  clamp_max: float = OCTOMAP_MODEL["clamp_max"],
                  occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"],
-                 threads: int = 0) -> None:
+                 threads: int = 0, allow_uninformative_model: bool = False) -> None:
         check_positive("resolution", resolution)
         for name, value in (("prob_hit", prob_hit), ("prob_miss", prob_miss),
                             ("clamp_min", clamp_min), ("clamp_max", clamp_max),
                             ("occupancy_threshold", occupancy_threshold)):
             check_probability(name, value)
+        check_sensor_model(float(prob_hit), float(prob_miss), allow_uninformative_model)
+        self._allow_uninformative = bool(allow_uninformative_model)
         self._model = dict(prob_hit=float(prob_hit), prob_miss=float(prob_miss),
                            clamp_min=float(clamp_min), clamp_max=float(clamp_max),
                            occupancy_threshold=float(occupancy_threshold))
@@ -152,7 +158,7 @@ class OccupancyMap:
         pts = as_points(points, "points", keep_float32=True)
         o = as_vector3(origin, "origin")
         max_range = _optional_range("max_range", max_range)
-        hit, miss = _optional_model(prob_hit, prob_miss)
+        hit, miss = self._insert_model(prob_hit, prob_miss)
         return self._map.insert_point_cloud(pts, o, max_range, bool(discretize), hit, miss)
 
     def insert_depth_image(self, depth, fx: Optional[float] = None, fy: Optional[float] = None,
@@ -230,7 +236,7 @@ class OccupancyMap:
             raise ValueError(f"method must be one of {DEPTH_METHODS}, got {method!r}")
         if range_mode not in RANGE_MODES:
             raise ValueError(f"range_mode must be one of {RANGE_MODES}, got {range_mode!r}")
-        hit, miss = _optional_model(prob_hit, prob_miss)
+        hit, miss = self._insert_model(prob_hit, prob_miss)
         if model is not None:
             if method != "exact":
                 raise ValueError("model= (the range-dependent inverse sensor model) needs "
@@ -275,6 +281,9 @@ class OccupancyMap:
         if scanner is not None:
             r = scanner.no_return(r)
             if angles is None and angle_min is None:
+                if r.shape[0] != scanner.beams:
+                    raise ValueError(f"scan has {r.shape[0]} beams, but scanner "
+                                     f"{scanner.name!r} has {scanner.beams}")
                 angle_min, angle_increment = scanner.angle_min, scanner.angle_increment
             min_range = scanner.min_range if min_range is None else min_range
             max_range = scanner.max_range if max_range is None else max_range
@@ -299,7 +308,7 @@ class OccupancyMap:
         for name, value in (("min_range", min_range), ("max_range", max_range)):
             if value is None:
                 raise ValueError(f"{name} is required (or pass scanner=)")
-        hit, miss = _optional_model(prob_hit, prob_miss)
+        hit, miss = self._insert_model(prob_hit, prob_miss)
         r = np.ascontiguousarray(r, dtype=np.float32 if r.dtype == np.float32 else np.float64)
         if model is not None:
             sigma = _check_model(model).sigma_of(range=np.where(np.isfinite(r), r, 0.0),
@@ -321,6 +330,13 @@ class OccupancyMap:
         OctoMap's ``setNodeValue``; returns how many points were inside the key range."""
         pts = as_points(points)
         return self._map.update_voxels(pts, _log_odds(log_odds, pts.shape[0]), True)
+
+    def _insert_model(self, prob_hit: Optional[float], prob_miss: Optional[float]):
+        """One insert's hit/miss overrides (None: the map's), checked."""
+        hit, miss = _optional_model(prob_hit, prob_miss)
+        check_sensor_model(self.prob_hit if hit is None else hit,
+                           self.prob_miss if miss is None else miss, self._allow_uninformative)
+        return hit, miss
 
     def clear(self) -> None:
         """Removes every node."""
@@ -404,6 +420,13 @@ class OccupancyMap:
         """Node and leaf counts, memory (OctoMap's ``memoryUsage``) and known volumes."""
         return self._map.stats()
 
+    def voxel_counts(self) -> dict:
+        """``{"occupied": N, "free": M}``: voxels of the finest resolution the tree holds
+        occupied and free (a pruned leaf counts as the voxels it covers). Unlike node and
+        leaf counts, these do not depend on pruning: a saved ``.bt``/``.ot`` has the same."""
+        st, cell = self._map.stats(), self.resolution ** 3
+        return {"occupied": round(st.occupied_volume / cell), "free": round(st.free_volume / cell)}
+
     def __len__(self) -> int:
         """Number of nodes of the tree."""
         return self._map.stats().nodes
@@ -437,6 +460,7 @@ class OccupancyMap:
         params.update({k: check_probability(k, v) for k, v in model.items()})
         self = cls.__new__(cls)
         self._model = params
+        self._allow_uninformative = False
         try:
             self._map = _core._OccupancyMap.from_bytes(bytes(data),
                                                        threads=_check_threads(threads), **params)
@@ -447,7 +471,7 @@ class OccupancyMap:
     @classmethod
     def load(cls, path: str | os.PathLike, *, threads: int = 0, **model) -> "OccupancyMap":
         """Reads a ``.bt`` or ``.ot`` file; raises MapFileError naming the file if it is
-        truncated, corrupt or not an OctoMap tree."""
+        missing, a folder, truncated, corrupt or not an OctoMap tree."""
         p = Path(path)
         try:
             st = p.stat()
@@ -471,7 +495,9 @@ class OccupancyMap:
 
     def copy(self) -> "OccupancyMap":
         """An independent copy with the same log-odds and model."""
-        return OccupancyMap.from_bytes(self.to_bytes("ot"), threads=self.threads, **self._model)
+        other = OccupancyMap.from_bytes(self.to_bytes("ot"), threads=self.threads, **self._model)
+        other._allow_uninformative = self._allow_uninformative
+        return other
 
 
 def _check_threads(threads: int) -> int:

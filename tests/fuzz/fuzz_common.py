@@ -103,7 +103,7 @@ def run_target(target: str, data: bytes, call, allowed: tuple):
         return call()
     except allowed:
         return None
-    except BaseException:
+    except Exception:  # not BaseException: hypothesis stops examples with its own
         failure(target, data)
         raise
 

@@ -257,6 +257,9 @@ def load_npz(path: str | os.PathLike) -> list[Capture]:
         raise FileNotFoundError(f"{p}: no such capture file")
     if not p.is_file():
         raise CaptureError(f"{p}: not a regular file")
+    with open(p, "rb") as f:
+        if f.read(4) not in (b"PK\x03\x04", b"PK\x05\x06"):  # numpy would suggest pickles
+            raise CaptureError(f"{p}: not an .npz (zip) file")
     try:
         return _read(read_arrays(p))
     except (ValueError, TypeError, KeyError, OSError, EOFError, OverflowError,
