@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import errno
 import math
 import os
 import stat
@@ -476,7 +475,7 @@ class OccupancyMap:
         try:
             st = p.stat()
         except FileNotFoundError:
-            raise MapFileNotFoundError(errno.ENOENT, f"{p}: no such map file") from None
+            raise MapFileNotFoundError(f"{p}: no such map file") from None
         except OSError as e:
             raise MapFileError(f"{p}: cannot read the map file ({e.strerror})") from None
         if stat.S_ISDIR(st.st_mode):
