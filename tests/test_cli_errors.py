@@ -130,7 +130,7 @@ def test_demo_on_a_mesh_without_trajectory(capsys, tmp_path):
 def test_scan_with_other_beam_count_names_both():
     from octofuse import OccupancyMap
     from octofuse.sensors import URG_04LX
-    with pytest.raises(ValueError, match="scan has 100 beams, but scanner 'urg_04lx' has 682"):
+    with pytest.raises(ValueError, match="the scan has 100 beams, but scanner 'urg_04lx' has 682"):
         OccupancyMap(0.1).insert_scan(np.ones(100), scanner=URG_04LX, pose=np.eye(4))
 
 

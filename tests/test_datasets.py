@@ -313,3 +313,21 @@ def test_convert_recognises_a_layout_and_writes_its_config(tmp_path, room):
     assert again.read_bytes() == out.read_bytes()
     p = subprocess.run([*OCTOFUSE, "datasets"], capture_output=True, text=True)
     assert p.returncode == 0 and "seven_scenes" in p.stdout and "needs:" in p.stdout
+
+
+def test_info_says_how_a_converted_map_was_made(tmp_path):
+    from octofuse.cli import main
+
+    scene = scenes.bundled("corridor")
+    log = carmen_log(tmp_path, Simulator(scene, seed=2), SICK_LMS200, [(1.0, 1.0, 0.0)], 0.3)
+    out = tmp_path / "m.bt"
+    assert main(["convert", str(log), "-o", str(out), "-r", "0.1"]) == 0
+    import contextlib
+    import io
+
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text):
+        assert main(["info", str(out)]) == 0
+    said = text.getvalue()
+    assert "made by" in said and "m.bt.yaml" in said
+    assert "no maximum range" in said and "sick_lms200" in said

@@ -28,7 +28,7 @@ def test_the_two_commands_and_ci():
     assert commands == ["bash scripts/setup.sh && .venv/bin/octofuse demo",
                         "bash scripts/setup.sh && .venv/bin/python3 -m pytest"]
     ci = (ROOT / ".ci" / "run").read_text()
-    assert ci.rstrip().splitlines()[-1] == commands[1]
+    assert commands[1] in ci.splitlines()  # the test command itself, on a line of its own
     assert "export PATH=/usr/sbin:/usr/bin:/sbin:/bin" in ci  # the stock system's PATH
 
 

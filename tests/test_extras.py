@@ -34,9 +34,9 @@ def test_ply_and_plots_and_bags_without_their_extras(without, tmp_path):
     from octofuse.datasets.registry import open_input
     from octofuse.eval import plots
     without("open3d")
-    with pytest.raises(MissingExtraError, match=r"reading \.ply clouds needs open3d-cpu: "
-                                                r"pip install 'octofuse\[sim\]'"):
-        open_input(ROOT / "data" / "examples" / "room_cloud.ply")
+    # .ply clouds are read by octofuse's own parser: no extra needed
+    (cloud,) = open_input(ROOT / "data" / "examples" / "room_cloud.ply")
+    assert cloud.points.shape[1] == 3 and len(cloud.points) > 1000
     without("matplotlib")
     with pytest.raises(MissingExtraError, match=r"plots needs matplotlib: pip install 'octofuse\[plots\]'"):
         plots.plot_recall_vs_distance(None, tmp_path / "r.png")

@@ -33,6 +33,9 @@ class MapFileError(ValueError):
 class MapFileNotFoundError(MapFileError, FileNotFoundError):
     """A map file that does not exist (both a MapFileError and a FileNotFoundError)."""
 
+    def __str__(self) -> str:  # the message, not OSError's "(errno, message)"
+        return str(self.args[-1]) if self.args else ""
+
 
 #: Resolutions accepted (metres): what OctoMap's float keys and rays handle (docs/limits.md).
 MIN_RESOLUTION, MAX_RESOLUTION = _core.MIN_RESOLUTION, _core.MAX_RESOLUTION
@@ -281,9 +284,6 @@ class OccupancyMap:
         if scanner is not None:
             r = scanner.no_return(r)
             if angles is None and angle_min is None:
-                if r.shape[0] != scanner.beams:
-                    raise ValueError(f"scan has {r.shape[0]} beams, but scanner "
-                                     f"{scanner.name!r} has {scanner.beams}")
                 angle_min, angle_increment = scanner.angle_min, scanner.angle_increment
             min_range = scanner.min_range if min_range is None else min_range
             max_range = scanner.max_range if max_range is None else max_range

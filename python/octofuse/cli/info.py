@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from octofuse.cli.common import COUNTS_NOTE, map_summary, print_table
 from octofuse.map import OccupancyMap
@@ -17,12 +18,34 @@ def add_parser(sub) -> None:
     i.set_defaults(run=run)
 
 
+def made_by(map_path: str) -> dict:
+    """What the map's config (``MAP.yaml``, written by convert) says of how it was made: the
+    config file, the inputs and the dataloaders' notes (defaults they fell back to)."""
+    import yaml
+
+    config = Path(f"{map_path}.yaml")
+    if not config.is_file():
+        return {}
+    try:
+        d = yaml.safe_load(config.read_text(errors="replace"))
+    except yaml.YAMLError:
+        return {"config": f"{config} (not readable YAML)"}
+    if not isinstance(d, dict):
+        return {}
+    return {"config": str(config), "inputs": d.get("inputs") or [], "notes": d.get("notes") or []}
+
+
 def run(args) -> int:
     m = OccupancyMap.load(args.map)
     summary = {"map": args.map, **map_summary(m)}
+    origin = made_by(args.map)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps({**summary, **({"made_by": origin} if origin else {})}, indent=2))
     else:
         print_table(summary)
         print(COUNTS_NOTE)
+        if origin:
+            print(f"made by {origin['config']}: {len(origin.get('inputs', []))} input(s)")
+            for note in origin.get("notes", []):
+                print(f"  note: {note}")
     return 0
