@@ -18,7 +18,12 @@ add_library(octofuse_core STATIC
   cpp/octofuse/occupancy_map.cpp
   cpp/octofuse/projective.cpp
   cpp/octofuse/sharded_update.cpp
-  cpp/octofuse/tree_io.cpp)
+  cpp/octofuse/tree_io.cpp
+  # issue 16 (OctoMap/octomap_server parity)
+  cpp/octofuse/regions.cpp
+  cpp/octofuse/combine.cpp
+  cpp/octofuse/unknown.cpp
+  cpp/octofuse/multires.cpp)
 target_include_directories(octofuse_core PUBLIC cpp ${OCTOMAP_INCLUDE_DIRS})
 target_link_libraries(octofuse_core PUBLIC ${OCTOMAP_LIBRARIES} Threads::Threads)
 set_target_properties(octofuse_core PROPERTIES POSITION_INDEPENDENT_CODE ON)

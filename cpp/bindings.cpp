@@ -127,6 +127,24 @@ py::array_t<T> vectorToArray(const std::vector<T>& v, std::size_t columns) {
   return out;
 }
 
+// ---- issue 16 helpers ----
+using Vec3 = std::array<double, 3>;
+
+octofuse::Box toBox(const Vec3& lo, const Vec3& hi) {
+  octofuse::Box box;
+  for (int i = 0; i < 3; ++i) {
+    box.min[i] = lo[i];
+    box.max[i] = hi[i];
+  }
+  return box;
+}
+
+py::tuple leavesTuple(const octofuse::Leaves& leaves) {
+  return py::make_tuple(vectorToArray(leaves.centers, 3), vectorToArray(leaves.sizes, 1),
+                        vectorToArray(leaves.log_odds, 1));
+}
+// ---- end issue 16 helpers ----
+
 py::dict insertStatsDict(const InsertStats& s) {
   py::dict d;
   d["hits"] = s.hits;
@@ -247,6 +265,44 @@ PYBIND11_MODULE(_core, m) {
       })
       .def("__repr__",
            [](const octofuse::TreeStats& s) { return reprOf("MapStats", treeStatsDict(s)); });
+
+  // ---- issue 16 types ----
+  py::enum_<octofuse::MergeMode>(m, "MergeMode")
+      .value("ADD", octofuse::MergeMode::kAdd)
+      .value("MAX", octofuse::MergeMode::kMax);
+  py::class_<octofuse::MergeStats>(m, "MergeResult", "What a merge did, in finest voxels.")
+      .def_readonly("voxels", &octofuse::MergeStats::voxels,
+                    "finest voxels of the other map applied")
+      .def_readonly("added", &octofuse::MergeStats::added, "of these, unknown in this map before")
+      .def("__repr__", [](const octofuse::MergeStats& s) {
+        return "MergeResult(voxels=" + std::to_string(s.voxels) +
+               ", added=" + std::to_string(s.added) + ")";
+      });
+  py::class_<octofuse::CompareStats>(m, "Comparison",
+                                     "Two maps compared voxel by voxel at the finest resolution.")
+      .def_readonly("both", &octofuse::CompareStats::both, "finest voxels known in both")
+      .def_readonly("only_first", &octofuse::CompareStats::only_first, "known in the first only")
+      .def_readonly("only_second", &octofuse::CompareStats::only_second,
+                    "known in the second only")
+      .def_readonly("agree", &octofuse::CompareStats::agree,
+                    "voxels known in both with the same state")
+      .def_readonly("occupied_free", &octofuse::CompareStats::occupied_free,
+                    "occupied in the first, free in the second")
+      .def_readonly("free_occupied", &octofuse::CompareStats::free_occupied,
+                    "free in the first, occupied in the second")
+      .def_readonly("kld", &octofuse::CompareStats::kld,
+                    "sum of KL(p_first || p_second) over voxels known in both (compare_octrees)")
+      .def_readonly("max_abs_log_odds", &octofuse::CompareStats::max_abs_log_odds,
+                    "largest |L_first - L_second| over voxels known in both")
+      .def_property_readonly("agreement", [](const octofuse::CompareStats& s) {
+        return s.both ? static_cast<double>(s.agree) / static_cast<double>(s.both) : 1.0;
+      }, "agree / both (1.0 when no voxel is known in both)")
+      .def("__repr__", [](const octofuse::CompareStats& s) {
+        return "Comparison(both=" + std::to_string(s.both) + ", only_first=" +
+               std::to_string(s.only_first) + ", only_second=" + std::to_string(s.only_second) +
+               ", agree=" + std::to_string(s.agree) + ", kld=" + std::to_string(s.kld) + ")";
+      });
+  // ---- end issue 16 types ----
 
   py::class_<OccupancyMap>(m, "_OccupancyMap")
       .def(py::init([](double resolution, double hit, double miss, double cmin, double cmax,
@@ -442,5 +498,117 @@ PYBIND11_MODULE(_core, m) {
             return OccupancyMap::fromBytes(s, {hit, miss, cmin, cmax, thres}, threads);
           },
           py::arg("data"), py::arg("prob_hit"), py::arg("prob_miss"), py::arg("clamp_min"),
-          py::arg("clamp_max"), py::arg("occupancy_threshold"), py::arg("threads"));
+          py::arg("clamp_max"), py::arg("occupancy_threshold"), py::arg("threads"))
+      // ---- issue 16 (OctoMap/octomap_server parity) ----------------------------------------
+      .def(
+          "clear_box",
+          [](OccupancyMap& self, const Vec3& lo, const Vec3& hi) {
+            auto box = toBox(lo, hi);
+            py::gil_scoped_release release;
+            return self.clearBox(box);
+          },
+          py::arg("min"), py::arg("max"))
+      .def(
+          "crop",
+          [](const OccupancyMap& self, const Vec3& lo, const Vec3& hi) {
+            auto box = toBox(lo, hi);
+            py::gil_scoped_release release;
+            return self.crop(box);
+          },
+          py::arg("min"), py::arg("max"))
+      .def(
+          "leaves_in_box",
+          [](const OccupancyMap& self, const Vec3& lo, const Vec3& hi, octofuse::LeafFilter f) {
+            auto box = toBox(lo, hi);
+            octofuse::Leaves leaves;
+            {
+              py::gil_scoped_release release;
+              leaves = self.leavesInBox(box, f);
+            }
+            return leavesTuple(leaves);
+          },
+          py::arg("min"), py::arg("max"), py::arg("filter"))
+      .def(
+          "merge",
+          [](OccupancyMap& self, const OccupancyMap& other, octofuse::MergeMode mode) {
+            py::gil_scoped_release release;
+            return self.merge(other, mode);
+          },
+          py::arg("other"), py::arg("mode"))
+      .def(
+          "compare",
+          [](const OccupancyMap& self, const OccupancyMap& other) {
+            py::gil_scoped_release release;
+            return self.compare(other);
+          },
+          py::arg("other"))
+      .def(
+          "unknown_centers",
+          [](const OccupancyMap& self, const Vec3& lo, const Vec3& hi, int depth) {
+            auto box = toBox(lo, hi);
+            std::vector<double> c;
+            {
+              py::gil_scoped_release release;
+              c = self.unknownCenters(box, depth);
+            }
+            return vectorToArray(c, 3);
+          },
+          py::arg("min"), py::arg("max"), py::arg("depth"))
+      .def(
+          "frontiers",
+          [](const OccupancyMap& self, std::optional<Vec3> lo, std::optional<Vec3> hi) {
+            std::optional<octofuse::Box> box;
+            if (lo && hi) box = toBox(*lo, *hi);
+            std::vector<double> c;
+            {
+              py::gil_scoped_release release;
+              c = self.frontiers(box ? &*box : nullptr);
+            }
+            return vectorToArray(c, 3);
+          },
+          py::arg("min"), py::arg("max"))
+      .def(
+          "speckles",
+          [](const OccupancyMap& self) {
+            std::vector<double> c;
+            {
+              py::gil_scoped_release release;
+              c = self.speckles();
+            }
+            return vectorToArray(c, 3);
+          })
+      .def(
+          "log_odds_at_depth",
+          [](const OccupancyMap& self, const py::handle& points, int depth) {
+            auto a = points3(points, "points");
+            py::array_t<float> out(a.shape(0));
+            const double* p = a.data();
+            float* o = out.mutable_data();
+            const auto n = static_cast<std::size_t>(a.shape(0));
+            {
+              py::gil_scoped_release release;
+              self.logOddsAtDepth(p, n, depth, o);
+            }
+            return out;
+          },
+          py::arg("points"), py::arg("depth"))
+      .def(
+          "leaves_at_depth",
+          [](const OccupancyMap& self, int depth, octofuse::LeafFilter f) {
+            octofuse::Leaves leaves;
+            {
+              py::gil_scoped_release release;
+              leaves = self.leavesAtDepth(depth, f);
+            }
+            return leavesTuple(leaves);
+          },
+          py::arg("depth"), py::arg("filter"))
+      .def(
+          "coarsen",
+          [](const OccupancyMap& self, int levels) {
+            py::gil_scoped_release release;
+            return self.coarsen(levels);
+          },
+          py::arg("levels"));
+  // ---- end issue 16 ---------------------------------------------------------------------
 }

@@ -83,6 +83,37 @@ struct TreeStats {
   double free_volume = 0.0;      ///< m^3
 };
 
+/// ---- issue 16 (OctoMap/octomap_server parity): types ----------------------------------
+/// An axis-aligned box in metres. A voxel belongs to it when its key lies between the keys
+/// of min and max, both included (OctoMap's bbx rule: the voxels holding the corners count).
+struct Box {
+  double min[3];
+  double max[3];
+};
+
+/// How merge() combines a voxel known in both maps.
+enum class MergeMode { kAdd = 0, kMax = 1 };
+
+/// What merge() did, in finest voxels of the other map.
+struct MergeStats {
+  std::size_t voxels = 0;  ///< finest voxels of the other map applied
+  std::size_t added = 0;   ///< of these, unknown in this map before
+};
+
+/// compare(): two maps voxel by voxel at the finest resolution (OctoMap's compare_octrees,
+/// without its requirement that both trees have the same leaves).
+struct CompareStats {
+  std::size_t both = 0;         ///< finest voxels known in both
+  std::size_t only_first = 0;   ///< known in this map only
+  std::size_t only_second = 0;  ///< known in the other only
+  std::size_t agree = 0;        ///< of `both`, same state (occupied / free)
+  std::size_t occupied_free = 0;  ///< occupied here, free in the other
+  std::size_t free_occupied = 0;  ///< free here, occupied in the other
+  double kld = 0.0;             ///< sum of KL(p_this || p_other) over `both` (compare_octrees' KLD)
+  double max_abs_log_odds = 0.0;  ///< largest |L_this - L_other| over `both`
+};
+/// ---- end issue 16 types --------------------------------------------------------------
+
 /// One OctoMap OcTree with thread-safe, validated insertion and vectorised queries.
 /// Insertions take an exclusive lock, queries a shared one; none touches Python.
 class OccupancyMap {
@@ -154,6 +185,38 @@ class OccupancyMap {
   static std::unique_ptr<OccupancyMap> fromBytes(const std::string& data, const MapModel& model,
                                                  int threads);
 
+  // ---- issue 16 (OctoMap/octomap_server parity): regions.cpp, combine.cpp, unknown.cpp,
+  // multires.cpp. Every box is validated (finite, min <= max, inside the key range).
+  /// Sets every known finest voxel in the box to clamp_min (octomap_server's clear_bbx,
+  /// limited to the box: pruned leaves reaching out of it are split); returns how many.
+  std::size_t clearBox(const Box& box);
+  /// A new map (same model) holding only this map's finest voxels in the box.
+  std::unique_ptr<OccupancyMap> crop(const Box& box) const;
+  /// Leaves that overlap the box (OctoMap's begin_leafs_bbx), whole (not cut at the box).
+  Leaves leavesInBox(const Box& box, LeafFilter filter) const;
+  /// Adds (log-odds summed, clamped: OctoMap's updateNode) or takes the larger log-odds of
+  /// every finest voxel of `other` into this map. Same resolution required.
+  MergeStats merge(const OccupancyMap& other, MergeMode mode);
+  CompareStats compare(const OccupancyMap& other) const;
+  /// Centres (3 per voxel) of the unknown voxels of size resolution * 2^(16 - depth) in the
+  /// box (OctoMap's getUnknownLeafCenters, which skips the box's min-side layer; this does not).
+  std::vector<double> unknownCenters(const Box& box, int depth) const;
+  /// Free finest voxels with at least one unknown face neighbour (in the box if given).
+  std::vector<double> frontiers(const Box* box) const;
+  /// Log-odds at each point of the node at `depth` (OctoMap's search(key, depth): the node
+  /// at that depth, an inner node holding its children's maximum, or a pruned leaf above);
+  /// NaN where unknown. depth 0 means the finest (16).
+  void logOddsAtDepth(const double* xyz, std::size_t n, int depth, float* out) const;
+  /// Leaves of the tree cut at `depth` (OctoMap's begin_leafs(depth)).
+  Leaves leavesAtDepth(int depth, LeafFilter filter) const;
+  /// A map of resolution * 2^levels whose voxels are this map's nodes at depth 16 - levels.
+  std::unique_ptr<OccupancyMap> coarsen(int levels) const;
+  /// Centres of the occupied finest voxels with no occupied voxel among their 26 neighbours
+  /// (octomap_server's speckles, which it leaves out of what it publishes). Not deleted:
+  /// OctoMap 1.9.7's deleteNode aborts when a branch empties.
+  std::vector<double> speckles() const;
+  // ---- end issue 16 members ------------------------------------------------------------
+
  private:
   struct Ray {
     octomap::point3d end;
@@ -173,6 +236,9 @@ class OccupancyMap {
   /// Traces the rays, updates their voxels; fills stats.free_voxels/occupied_voxels.
   void integrate(const octomap::point3d& origin, const std::vector<Ray>& rays,
                  UpdateModel update, InsertStats& stats);
+
+  // issue 16 helpers (regions.cpp)
+  void checkBox(const Box& box, octomap::OcTreeKey& lo, octomap::OcTreeKey& hi) const;
 
   std::unique_ptr<octomap::OcTree> tree_;
   MapModel model_;

@@ -28,6 +28,10 @@ class MapFileError(ValueError):
 # What one insertion did, and the tree's counts: types of the core (see their docstrings).
 InsertResult = _core.InsertResult
 MapStats = _core.MapStats
+# issue 16: what merge() did and what compare() found (types of the core)
+MergeResult = _core.MergeResult
+Comparison = _core.Comparison
+MERGE_MODES = {"add": _core.MergeMode.ADD, "max": _core.MergeMode.MAX}
 
 #: OctoMap's default model: the constructor's defaults, and those of maps read from files.
 OCTOMAP_MODEL = dict(prob_hit=_core.DEFAULT_PROB_HIT, prob_miss=_core.DEFAULT_PROB_MISS,
@@ -401,6 +405,111 @@ class OccupancyMap:
         """An independent copy with the same log-odds and model."""
         return OccupancyMap.from_bytes(self.to_bytes("ot"), threads=self.threads, **self._model)
 
+    # -- issue 16: regions, maps combined, unknown space, multi-resolution ---------------
+    # A box is (min, max), two 3-vectors in metres; a voxel is in it when its key lies
+    # between the keys of min and max, both included (OctoMap's bbx rule).
+    def clear_box(self, min, max) -> int:
+        """Sets every known voxel in the box to free at ``clamp_min`` (octomap_server's
+        ``clear_bbx`` service; unknown voxels stay unknown, pruned leaves reaching out of the
+        box are split so nothing outside changes). Returns how many finest voxels."""
+        return self._map.clear_box(*_box(min, max))
+
+    def crop(self, min, max) -> "OccupancyMap":
+        """A new map (same resolution and model) with only this map's voxels in the box."""
+        return self._wrap(self._map.crop(*_box(min, max)))
+
+    def leaves_in_box(self, min, max, which: str = "all"):
+        """Leaves overlapping the box, whole (OctoMap's ``begin_leafs_bbx``): ``(centers,
+        sizes, log_odds)`` as :meth:`leaves`."""
+        return self._map.leaves_in_box(*_box(min, max), _leaf_filter(which))
+
+    def merge(self, other: "OccupancyMap", mode: str = "add") -> MergeResult:
+        """Merges ``other`` (same frame and resolution) into this map, voxel by voxel at
+        the finest resolution. ``mode="add"``: log-odds added and clamped to this map's
+        bounds (OctoMap's ``updateNode``; two independent maps fused by the Bayes rule);
+        ``"max"``: the larger log-odds (conservative). Voxels unknown here take the other's
+        value (clamped)."""
+        if not isinstance(other, OccupancyMap):
+            raise TypeError(f"other must be an OccupancyMap, got {type(other).__name__}")
+        if mode not in MERGE_MODES:
+            raise ValueError(f"mode must be one of {MERGE_MODES}, got {mode!r}")
+        _same_resolution(self, other)
+        return self._map.merge(other._map, MERGE_MODES[mode])
+
+    def compare(self, other: "OccupancyMap") -> Comparison:
+        """Compares with ``other`` voxel by voxel at the finest resolution: voxels known in
+        both / only one, agreement of states, and OctoMap's ``compare_octrees`` KLD (the sum
+        of KL(p_self || p_other) over voxels known in both)."""
+        if not isinstance(other, OccupancyMap):
+            raise TypeError(f"other must be an OccupancyMap, got {type(other).__name__}")
+        _same_resolution(self, other)
+        return self._map.compare(other._map)
+
+    def unknown_voxels(self, min, max, depth: int = 0) -> np.ndarray:
+        """Centres (N, 3) of the unknown voxels in the box, voxels of the tree depth
+        ``depth`` (0: the finest; depth 15 is twice the resolution, ...). OctoMap's
+        ``getUnknownLeafCenters``, except that it skips the box's min-side layer of voxels
+        and this does not."""
+        return self._map.unknown_centers(*_box(min, max), _depth(depth))
+
+    def frontiers(self, box=None) -> np.ndarray:
+        """Centres (N, 3) of the frontier voxels: free finest voxels with at least one
+        unknown face neighbour (in ``box=(min, max)`` if given) — where exploring pays."""
+        if box is None:
+            return self._map.frontiers(None, None)
+        lo, hi = box
+        return self._map.frontiers(*_box(lo, hi))
+
+    def speckles(self) -> np.ndarray:
+        """Centres (N, 3) of occupied finest voxels without an occupied voxel among their 26
+        neighbours (octomap_server's speckle filter, which leaves them out of what it
+        publishes; the map keeps them)."""
+        return self._map.speckles()
+
+    def log_odds_at_depth(self, points, depth: int) -> np.ndarray:
+        """Log-odds (N,) of the node at tree depth ``depth`` holding each point (OctoMap's
+        ``search(key, depth)``: inner nodes hold their children's maximum), NaN where
+        unknown. Depth 16 (or 0) is the finest; each level up doubles the voxel edge."""
+        return self._map.log_odds_at_depth(as_points(points), _depth(depth))
+
+    def occupancy_at_depth(self, points, depth: int) -> np.ndarray:
+        """Occupancy probability (N,) at tree depth ``depth``, NaN where unknown."""
+        lo = self.log_odds_at_depth(points, depth).astype(np.float64)
+        return 1.0 - 1.0 / (1.0 + np.exp(lo))
+
+    def classify_at_depth(self, points, depth: int) -> np.ndarray:
+        """State (N,) int8 at tree depth ``depth``: -1 unknown, 0 free, 1 occupied
+        (OctoMap's ``isNodeOccupied`` on the node ``search(key, depth)`` finds)."""
+        lo = self.log_odds_at_depth(points, depth)
+        threshold = np.float32(np.log(self.occupancy_threshold / (1 - self.occupancy_threshold)))
+        out = np.where(lo >= threshold, 1, 0).astype(np.int8)
+        out[np.isnan(lo)] = -1
+        return out
+
+    def leaves_at_depth(self, depth: int, which: str = "all"):
+        """Leaves of the tree cut at ``depth`` (OctoMap's ``begin_leafs(depth)``): nodes at
+        that depth (an inner node holds its children's maximum log-odds) and pruned leaves
+        above it: ``(centers, sizes, log_odds)``."""
+        return self._map.leaves_at_depth(_depth(depth), _leaf_filter(which))
+
+    def coarsen(self, resolution: float) -> "OccupancyMap":
+        """A map at ``resolution`` = this resolution × 2^k whose voxels are this map's nodes
+        at depth 16 - k (the maximum of their children: occupied wins, as OctoMap's inner
+        nodes), e.g. a 0.2 m map of a 0.05 m one for a planner."""
+        check_positive("resolution", resolution)
+        ratio = float(resolution) / self.resolution
+        k = int(round(np.log2(ratio))) if ratio >= 1 else -1
+        if k < 0 or k > 15 or abs(ratio - 2.0 ** k) > 1e-9 * ratio:
+            raise ValueError(f"resolution must be this map's ({self.resolution} m) times a "
+                             f"power of two (2^0..2^15), got {resolution}")
+        return self._wrap(self._map.coarsen(k))
+
+    def _wrap(self, core_map) -> "OccupancyMap":
+        out = OccupancyMap.__new__(OccupancyMap)
+        out._model = dict(self._model)
+        out._map = core_map
+        return out
+
 
 def _check_threads(threads: int) -> int:
     if int(threads) != threads or threads < 0:
@@ -418,3 +527,31 @@ def _optional_model(prob_hit: Optional[float], prob_miss: Optional[float]):
     hit = None if prob_hit is None else check_probability("prob_hit", prob_hit)
     miss = None if prob_miss is None else check_probability("prob_miss", prob_miss)
     return hit, miss
+
+
+# -- issue 16 helpers --------------------------------------------------------------------
+def _box(lo, hi):
+    a, b = as_vector3(lo, "box min"), as_vector3(hi, "box max")
+    if np.any(a > b):
+        raise ValueError(f"box min {a.tolist()} exceeds box max {b.tolist()} on some axis")
+    return a, b
+
+
+def _depth(depth) -> int:
+    if int(depth) != depth or not 0 <= depth <= 16:
+        raise ValueError(f"depth must be an integer in 0..16 (0 or 16: the finest), got {depth}")
+    return int(depth)
+
+
+def _leaf_filter(which: str):
+    filters = {"all": _core.LeafFilter.ALL, "occupied": _core.LeafFilter.OCCUPIED,
+               "free": _core.LeafFilter.FREE}
+    if which not in filters:
+        raise ValueError(f"which must be one of {list(filters)}, got {which!r}")
+    return filters[which]
+
+
+def _same_resolution(a: OccupancyMap, b: OccupancyMap) -> None:
+    if abs(a.resolution - b.resolution) > 1e-9 * max(a.resolution, b.resolution):
+        raise ValueError(f"the maps have different resolutions ({a.resolution} and "
+                         f"{b.resolution} m)")

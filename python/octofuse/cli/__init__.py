@@ -13,10 +13,12 @@ from typing import Optional, Sequence
 from octofuse import __version__
 from octofuse.captures import CaptureError
 from octofuse.cli import convert, datasets, demo, evaluate, export, info, project, simulate
+from octofuse.cli import compare, crop, frontiers, merge  # issue 16
 from octofuse.cli.common import EXIT_USAGE, UsageError
 from octofuse.map import MapFileError
 
-COMMANDS = (convert, datasets, info, export, simulate, project, evaluate, demo)
+COMMANDS = (convert, datasets, info, export, simulate, project, evaluate, demo,
+            merge, compare, crop, frontiers)
 
 
 def build_parser() -> argparse.ArgumentParser:

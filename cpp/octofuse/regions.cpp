@@ -1,0 +1,68 @@
+// Issue 16, regions: boxes, clear_box (octomap_server's clear_bbx), crop, leaves in a box.
+#include "octofuse/occupancy_map.hpp"
+#include "octofuse/parity_detail.hpp"
+
+#include <cmath>
+#include <mutex>
+
+namespace octofuse {
+
+using octomap::OcTreeKey;
+
+void OccupancyMap::checkBox(const Box& box, OcTreeKey& lo, OcTreeKey& hi) const {
+  for (int i = 0; i < 3; ++i) {
+    if (!std::isfinite(box.min[i]) || !std::isfinite(box.max[i]))
+      throw InvalidArgument("box corners must be finite");
+    if (box.min[i] > box.max[i])
+      throw InvalidArgument("box min must not exceed box max on any axis");
+  }
+  if (!tree_->coordToKeyChecked(box.min[0], box.min[1], box.min[2], lo) ||
+      !tree_->coordToKeyChecked(box.max[0], box.max[1], box.max[2], hi))
+    throw InvalidArgument("box corners must lie inside the map's key range");
+}
+
+std::size_t OccupancyMap::clearBox(const Box& box) {
+  std::unique_lock lock(mutex_);
+  OcTreeKey lo, hi;
+  checkBox(box, lo, hi);
+  std::vector<OcTreeKey> keys;
+  for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it)
+    detail::forEachFinestKey(it.getKey(), it.getDepth(), lo, hi,
+                             [&](const OcTreeKey& k) { keys.push_back(k); });
+  const float free_log = tree_->getClampingThresMinLog();
+  for (const OcTreeKey& k : keys) tree_->setNodeValue(k, free_log, false);
+  return keys.size();
+}
+
+std::unique_ptr<OccupancyMap> OccupancyMap::crop(const Box& box) const {
+  std::shared_lock lock(mutex_);
+  OcTreeKey lo, hi;
+  checkBox(box, lo, hi);
+  std::unique_ptr<OccupancyMap> out(new OccupancyMap(tree_->getResolution(), model_, threads_));
+  octomap::OcTree& dst = *out->tree_;
+  for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it) {
+    const float value = it->getLogOdds();
+    detail::forEachFinestKey(it.getKey(), it.getDepth(), lo, hi,
+                             [&](const OcTreeKey& k) { dst.setNodeValue(k, value, false); });
+  }
+  return out;
+}
+
+Leaves OccupancyMap::leavesInBox(const Box& box, LeafFilter filter) const {
+  std::shared_lock lock(mutex_);
+  OcTreeKey lo, hi;
+  checkBox(box, lo, hi);
+  Leaves out;
+  for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it) {
+    const bool occupied = tree_->isNodeOccupied(*it);
+    if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
+      continue;
+    const octomap::point3d c = it.getCoordinate();
+    out.centers.insert(out.centers.end(), {c.x(), c.y(), c.z()});
+    out.sizes.push_back(it.getSize());
+    out.log_odds.push_back(it->getLogOdds());
+  }
+  return out;
+}
+
+}  // namespace octofuse

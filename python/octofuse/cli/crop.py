@@ -1,0 +1,34 @@
+"""octofuse crop: keep (or, with --clear, clear to free) the voxels of a box."""
+
+from __future__ import annotations
+
+from octofuse.cli.common import UsageError, check_output
+from octofuse.map import OccupancyMap
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("crop", help="keep only a box of a map, or clear a box (--clear)")
+    p.add_argument("map")
+    p.add_argument("--min", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"))
+    p.add_argument("--max", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"))
+    p.add_argument("-o", "--output", required=True, help="the .bt or .ot to write")
+    p.add_argument("--clear", action="store_true",
+                   help="set the box's known voxels free (octomap_server's clear_bbx) and "
+                        "keep the rest, instead of keeping only the box")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    out = check_output(args.output, (".bt", ".ot"), [args.map])
+    if any(lo > hi for lo, hi in zip(args.min, args.max)):
+        raise UsageError(f"--min {args.min} exceeds --max {args.max} on some axis")
+    m = OccupancyMap.load(args.map)
+    if args.clear:
+        n = m.clear_box(args.min, args.max)
+        m.save(out)
+        print(f"wrote {out}: {n} voxels in the box set free")
+    else:
+        cropped = m.crop(args.min, args.max)
+        cropped.save(out)
+        print(f"wrote {out}: {cropped.stats.leaves} leaves in the box")
+    return 0

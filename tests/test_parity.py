@@ -1,0 +1,331 @@
+"""Issue 16 (OctoMap/octomap_server parity): regions, maps combined, unknown space, frontiers,
+multi-resolution, speckles — against native OctoMap (tests/native/octomap_ops.cpp and
+OctoMap's own compare_octrees tool) where OctoMap has the feature, hand-computed otherwise."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, room_cloud
+from octofuse import OccupancyMap
+from octofuse.map import Comparison, MergeResult
+
+RES = 0.1
+
+
+@pytest.fixture(scope="module")
+def native_ops(tmp_path_factory):
+    """Runs tests/native/octomap_ops.cpp (built against Debian's liboctomap)."""
+    cxx = shutil.which("g++") or shutil.which("c++")
+    if cxx is None:
+        pytest.skip("no C++ compiler to build the native OctoMap reference")
+    out = tmp_path_factory.mktemp("ops")
+    exe = out / "octomap_ops"
+    subprocess.run([cxx, "-O2", "-std=c++17", str(ROOT / "tests/native/octomap_ops.cpp"), "-o",
+                    str(exe), "-loctomap", "-loctomath"], check=True)
+
+    def run(*args, stdin=None):
+        r = subprocess.run([str(exe), *map(str, args)], check=True, capture_output=True,
+                           text=True, input=stdin)
+        return r.stdout
+
+    run.dir = out
+    return run
+
+
+def room_map(seed=0, origin=(0.0, 0.0, 1.0), n=4000, prob_hit=None) -> OccupancyMap:
+    m = OccupancyMap(RES, threads=1)
+    m.insert_point_cloud(room_cloud(n, seed, origin=origin), origin, prob_hit=prob_hit)
+    return m
+
+
+def as_keys(centers, res=RES):
+    """Integer voxel indices of centres, as a set (order-free comparison)."""
+    return set(map(tuple, np.floor(np.asarray(centers) / res).astype(np.int64).tolist()))
+
+
+def parse_rows(text):
+    return np.array([[float(v) for v in line.split()] for line in text.strip().splitlines()])
+
+
+# ---- item 8: maps combined ----------------------------------------------------------------
+@pytest.mark.parametrize("mode", ["add", "max"])
+def test_merge_matches_native_updatenode_on_expanded_tree(native_ops, tmp_path, mode):
+    a, b = room_map(0), room_map(1, origin=(0.5, -0.4, 1.2))
+    a.save(tmp_path / "a.ot")
+    b.save(tmp_path / "b.ot")
+    result = a.merge(b, mode)
+    assert isinstance(result, MergeResult)
+    assert result.voxels == len(b.leaves(expand=True)[0])
+    native_ops("merge", tmp_path / "a.ot", tmp_path / "b.ot", mode, tmp_path / "n.ot")
+    assert a.to_bytes("ot") == (tmp_path / "n.ot").read_bytes()
+
+
+def test_merge_add_is_the_bayes_sum_clamped_and_max_is_conservative():
+    p = np.array([[0.05, 0.05, 0.05], [0.15, 0.05, 0.05], [0.25, 0.05, 0.05]])
+    a, b = OccupancyMap(RES), OccupancyMap(RES)
+    a.set_voxels(p[:2], [0.85, -0.4])
+    b.set_voxels(p[1:], [-1.0, 1.5])
+    added = a.copy()
+    r = added.merge(b)
+    assert (r.voxels, r.added) == (2, 1)
+    np.testing.assert_allclose(added.log_odds(p), [0.85, -1.4, 1.5], rtol=1e-6)
+    maxed = a.copy()
+    maxed.merge(b, "max")
+    np.testing.assert_allclose(maxed.log_odds(p), [0.85, -0.4, 1.5], rtol=1e-6)
+    # clamping at the map's bounds: logit(0.971) = 3.5115
+    c = OccupancyMap(RES)
+    c.set_voxels(p[:1], [3.0])
+    c.merge(c.copy())
+    assert c.log_odds(p[:1])[0] == pytest.approx(np.log(0.971 / 0.029), rel=1e-6)
+    c.merge(c)  # into itself: no deadlock, stays clamped
+    assert c.log_odds(p[:1])[0] == pytest.approx(np.log(0.971 / 0.029), rel=1e-6)
+
+
+def test_merge_and_compare_refuse_other_resolutions():
+    with pytest.raises(ValueError, match="different resolutions"):
+        OccupancyMap(0.1).merge(OccupancyMap(0.2))
+    with pytest.raises(ValueError, match="different resolutions"):
+        OccupancyMap(0.1).compare(OccupancyMap(0.2))
+    with pytest.raises(ValueError, match="mode"):
+        OccupancyMap(0.1).merge(OccupancyMap(0.1), "mean")
+
+
+def test_compare_kld_matches_native_compare_octrees(tmp_path):
+    tool = shutil.which("compare_octrees")
+    if tool is None:
+        pytest.skip("OctoMap's compare_octrees (octomap-tools) is not installed")
+    # the same rays with two sensor models: the same voxels, other values
+    a, b = room_map(0, prob_hit=0.7), room_map(0, prob_hit=0.9)
+    a.save(tmp_path / "a.ot")
+    b.save(tmp_path / "b.ot")
+    out = subprocess.run([tool, tmp_path / "a.ot", tmp_path / "b.ot"], capture_output=True,
+                         text=True, check=True).stdout
+    native_kld = float(re.search(r"KLD: (\S+)", out).group(1))
+    native_leaves = int(re.search(r"Expanded num. leafs: (\d+)", out).group(1))
+    c = a.compare(b)
+    assert isinstance(c, Comparison)
+    assert c.both == native_leaves and c.only_first == 0 and c.only_second == 0
+    assert c.kld == pytest.approx(native_kld, rel=1e-5)
+    assert c.kld > 0 and c.agreement == 1.0  # same states, other probabilities
+
+
+def test_compare_counts_by_hand():
+    p = np.array([[0.05, 0.05, 0.05], [0.15, 0.05, 0.05], [0.25, 0.05, 0.05], [0.35, 0.05, 0.05]])
+    a, b = OccupancyMap(RES), OccupancyMap(RES)
+    a.set_voxels(p[:3], [2.0, -2.0, 2.0])
+    b.set_voxels(p[1:], [-2.0, 1.0, -1.0])
+    c = a.compare(b)
+    assert (c.both, c.only_first, c.only_second) == (2, 1, 1)
+    assert (c.agree, c.occupied_free, c.free_occupied) == (2, 0, 0)
+    assert c.max_abs_log_odds == pytest.approx(1.0)
+    p1, p2 = 1 / (1 + np.exp(-2.0)), 1 / (1 + np.exp(-1.0))
+    kl = p1 * np.log(p1 / p2) + (1 - p1) * np.log((1 - p1) / (1 - p2))
+    assert c.kld == pytest.approx(kl, rel=1e-5)
+    same = a.compare(a)
+    assert same.kld == 0 and same.agreement == 1.0 and same.both == 3
+
+
+# ---- item 3: regions ------------------------------------------------------------------------
+BOX = ((-0.55, -0.75, 0.0), (0.85, 0.45, 0.95))
+
+
+def test_clear_box_matches_native_and_touches_nothing_outside(native_ops, tmp_path):
+    m = room_map(2)
+    m.save(tmp_path / "in.ot")
+    before_c, _, before_lo = m.leaves(expand=True)
+    n = m.clear_box(*BOX)
+    native_ops("clearbox", tmp_path / "in.ot", *BOX[0], *BOX[1], tmp_path / "n.ot")
+    assert m.to_bytes("ot") == (tmp_path / "n.ot").read_bytes()
+    lo_key = np.floor(np.array(BOX[0]) / RES)
+    hi_key = np.floor(np.array(BOX[1]) / RES)
+    keys = np.floor(before_c / RES)
+    inside = np.all((keys >= lo_key) & (keys <= hi_key), axis=1)
+    assert n == inside.sum() > 0
+    after = m.log_odds(before_c)
+    np.testing.assert_allclose(after[inside], np.log(0.1192 / 0.8808), rtol=1e-4)
+    np.testing.assert_array_equal(after[~inside], before_lo[~inside])
+    # unknown voxels stay unknown
+    assert len(m.leaves(expand=True)[0]) == len(before_c)
+
+
+def test_crop_matches_native_and_keeps_only_the_box(native_ops, tmp_path):
+    m = room_map(3)
+    m.save(tmp_path / "in.ot")
+    c = m.crop(*BOX)
+    native_ops("crop", tmp_path / "in.ot", *BOX[0], *BOX[1], tmp_path / "n.ot")
+    assert c.to_bytes("ot") == (tmp_path / "n.ot").read_bytes()
+    centers, _, lo = c.leaves(expand=True)
+    assert np.all(centers >= np.floor(np.array(BOX[0]) / RES) * RES)
+    assert np.all(centers <= (np.floor(np.array(BOX[1]) / RES) + 1) * RES)
+    np.testing.assert_array_equal(m.log_odds(centers), lo)
+    assert c.model == m.model and c.resolution == m.resolution
+
+
+def test_leaves_in_box_are_octomaps_bbx_leaves():
+    m = OccupancyMap(RES)
+    m.set_voxels([[0.05, 0.05, 0.05], [1.05, 0.05, 0.05], [0.15, 0.05, 0.05]], [1.0, 1.0, -1.0])
+    centers, sizes, lo = m.leaves_in_box((0, 0, 0), (0.5, 0.5, 0.5))
+    assert as_keys(centers) == {(0, 0, 0), (1, 0, 0)}
+    occ = m.leaves_in_box((0, 0, 0), (0.5, 0.5, 0.5), "occupied")[0]
+    assert as_keys(occ) == {(0, 0, 0)}
+    with pytest.raises(ValueError, match="exceeds"):
+        m.clear_box((1, 0, 0), (0, 1, 1))
+    with pytest.raises(ValueError, match="key range"):
+        m.crop((0, 0, 0), (1e6, 1, 1))
+
+
+# ---- item 5: unknown space and frontiers ---------------------------------------------------
+@pytest.mark.parametrize("depth", [0, 15])
+def test_unknown_voxels_are_native_getunknownleafcenters_plus_the_min_layer(native_ops, tmp_path,
+                                                                           depth):
+    m = room_map(4, n=1500)
+    m.save(tmp_path / "in.ot")
+    lo, hi = (1.65, -0.45, 0.25), (2.45, 0.35, 1.05)  # across the wall at x = 2
+    ours = m.unknown_voxels(lo, hi, depth=depth)
+    out = native_ops("unknown", tmp_path / "in.ot", *lo, *hi, depth)
+    size = RES * (2 if depth == 15 else 1)
+    native = as_keys(parse_rows(out), size) if out.strip() else set()
+    mine = as_keys(ours, size)
+    min_key = np.floor(np.array(lo) / size).astype(int)
+    max_key = np.floor(np.array(hi) / size).astype(int)
+    # OctoMap steps from the min corner's voxel (excluded) by floor(float diff / step) steps:
+    # it never visits the min-side layer and, by float rounding, may miss the max-side one
+    assert len(mine) > len(native) > 0
+    assert native <= mine
+    assert all(np.any((np.array(k) == min_key) | (np.array(k) == max_key)) for k in mine - native)
+    interior = {k for k in mine if np.all((np.array(k) > min_key) & (np.array(k) < max_key))}
+    assert interior <= native
+    assert np.all(m.classify(ours) == -1) if depth == 0 else True
+
+
+def test_unknown_voxels_and_frontiers_by_hand():
+    m = OccupancyMap(RES)
+    # a free 3x3x3 block with its centre voxel unknown... not possible to be unknown inside
+    # a pruned block, so: a free 3x1x1 row and one occupied voxel
+    row = np.array([[0.05, 0.05, 0.05], [0.15, 0.05, 0.05], [0.25, 0.05, 0.05]])
+    m.set_voxels(row, -1.0)
+    m.set_voxels([[0.35, 0.05, 0.05]], 2.0)
+    unknown = m.unknown_voxels((0, 0, 0), (0.39, 0.09, 0.09))
+    assert len(unknown) == 0
+    unknown = m.unknown_voxels((0, 0, 0), (0.49, 0.19, 0.09))
+    assert len(unknown) == 5 * 2 - 4
+    # every free voxel of a thin row touches unknown space: all three are frontiers
+    assert as_keys(m.frontiers()) == {(0, 0, 0), (1, 0, 0), (2, 0, 0)}
+    assert as_keys(m.frontiers(box=((0.1, 0, 0), (0.3, 0.1, 0.1)))) == {(1, 0, 0), (2, 0, 0)}
+
+
+def test_frontiers_of_a_pruned_free_cube_are_its_surface():
+    m = OccupancyMap(RES)
+    g = (np.arange(4) + 0.5) * RES  # a 4^3 cube aligned to a depth-14 node: one pruned leaf
+    cube = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    m.set_voxels(cube, -1.0)
+    assert m.stats.leaves == 1
+    f = as_keys(m.frontiers())
+    assert len(f) == 4 ** 3 - 2 ** 3  # all but the inner 2^3 voxels
+    assert all(0 in k or 3 in k for k in f)
+
+
+# ---- item 4: multi-resolution ---------------------------------------------------------------
+def test_queries_and_leaves_at_depth_match_native_search_and_begin_leafs(native_ops, tmp_path):
+    m = room_map(5, n=2000)
+    m.save(tmp_path / "in.ot")
+    rng = np.random.default_rng(0)
+    pts = rng.uniform((-2, -2.5, 0), (2, 2.5, 2.5), size=(300, 3))
+    for depth in (16, 14, 12):
+        ours = m.log_odds_at_depth(pts, depth)
+        text = native_ops("search", tmp_path / "in.ot", depth,
+                          stdin="\n".join(" ".join(repr(float(v)) for v in p) for p in pts))
+        native = np.array([float(v) for v in text.split()], dtype=np.float32)
+        np.testing.assert_array_equal(ours, native)
+        c, s, lo = m.leaves_at_depth(depth)
+        rows = parse_rows(native_ops("leaves", tmp_path / "in.ot", depth))
+        np.testing.assert_allclose(c, rows[:, :3], atol=1e-6)
+        np.testing.assert_allclose(s, rows[:, 3])
+        np.testing.assert_allclose(lo, rows[:, 4], rtol=1e-6)
+    np.testing.assert_array_equal(m.log_odds_at_depth(pts, 16), m.log_odds(pts))
+    np.testing.assert_array_equal(m.classify_at_depth(pts, 16), m.classify(pts))
+
+
+def test_inner_nodes_hold_the_max_and_coarsen_by_hand():
+    m = OccupancyMap(0.05)
+    # one occupied and one free voxel in the same 0.1 m cell, one free voxel in another
+    m.set_voxels([[0.025, 0.025, 0.025], [0.075, 0.025, 0.025], [0.125, 0.025, 0.025]],
+                 [1.5, -1.0, -1.0])
+    q = np.array([[0.07, 0.07, 0.07], [0.17, 0.07, 0.07], [0.3, 0.3, 0.3]])
+    np.testing.assert_allclose(m.log_odds_at_depth(q, 15), [1.5, -1.0, np.nan], rtol=1e-6)
+    np.testing.assert_array_equal(m.classify_at_depth(q, 15), [1, 0, -1])
+    np.testing.assert_allclose(m.occupancy_at_depth(q[:1], 15), [1 / (1 + np.exp(-1.5))])
+    c = m.coarsen(0.1)
+    assert c.resolution == pytest.approx(0.1)
+    np.testing.assert_allclose(c.log_odds(q), [1.5, -1.0, np.nan], rtol=1e-6)
+    assert c.stats.leaves == 2
+    with pytest.raises(ValueError, match="power of two"):
+        m.coarsen(0.15)
+
+
+def test_coarsened_map_leaves_are_native_leaves_at_depth(native_ops, tmp_path):
+    m = room_map(6, n=2000)
+    m.save(tmp_path / "in.ot")
+    rows = parse_rows(native_ops("leaves", tmp_path / "in.ot", 14))  # 0.4 m
+    coarse = m.coarsen(0.4)
+    c, s, lo = coarse.leaves(expand=True)
+    # every finest voxel of the coarse map lies in a native depth-14 leaf with its value
+    np.testing.assert_allclose(coarse.log_odds(rows[:, :3]), rows[:, 4], rtol=1e-6)
+    native_volume = np.sum(rows[:, 3] ** 3)
+    assert np.sum(s ** 3) == pytest.approx(native_volume)
+
+
+# ---- item 7: octomap_server's speckle filter -----------------------------------------------
+def test_speckles_are_occupied_voxels_without_an_occupied_neighbour():
+    m = OccupancyMap(RES)
+    lone = [0.55, 0.55, 0.55]
+    pair = [[1.05, 1.05, 1.05], [1.15, 1.15, 1.15]]  # diagonal neighbours: not speckles
+    m.set_voxels([lone, *pair], 2.0)
+    m.set_voxels([[0.65, 0.55, 0.55]], -2.0)  # a free neighbour does not count
+    assert as_keys(m.speckles()) == {(5, 5, 5)}
+    assert m.classify([lone])[0] == 1  # reported, not removed
+
+
+# ---- the commands ---------------------------------------------------------------------------
+def test_merge_compare_crop_frontiers_commands(tmp_path):
+    from test_cli import run
+
+    a, b = room_map(0), room_map(1, origin=(0.5, -0.4, 1.2))
+    a.save(tmp_path / "a.ot")
+    b.save(tmp_path / "b.bt")
+    run("merge", tmp_path / "a.ot", tmp_path / "b.bt", "-o", tmp_path / "ab.ot", "--mode", "max")
+    expected = a.copy()
+    expected.merge(OccupancyMap.load(tmp_path / "b.bt"), "max")
+    assert (tmp_path / "ab.ot").read_bytes() == expected.to_bytes("ot")
+
+    import json
+    c = json.loads(run("compare", tmp_path / "a.ot", tmp_path / "ab.ot", "--json").stdout)
+    ref = a.compare(expected)
+    assert c["known_in_both"] == ref.both and c["only_second"] == ref.only_second > 0
+    assert c["kld"] == pytest.approx(ref.kld)
+
+    run("crop", tmp_path / "a.ot", "--min", *BOX[0], "--max", *BOX[1], "-o", tmp_path / "c.ot")
+    assert (tmp_path / "c.ot").read_bytes() == a.crop(*BOX).to_bytes("ot")
+    run("crop", tmp_path / "a.ot", "--min", *BOX[0], "--max", *BOX[1], "--clear",
+        "-o", tmp_path / "cl.ot")
+    cleared = a.copy()
+    cleared.clear_box(*BOX)
+    assert (tmp_path / "cl.ot").read_bytes() == cleared.to_bytes("ot")
+
+    out = run("frontiers", tmp_path / "a.ot", "-o", tmp_path / "f.ply").stdout
+    assert f"{len(a.frontiers())} frontier voxels" in out
+
+    err = run("merge", tmp_path / "a.ot", "-o", tmp_path / "x.ot", check_exit=2).stderr
+    assert "at least two maps" in err and err.count("\n") == 1
+    OccupancyMap(0.2).save(tmp_path / "coarse.bt")
+    err = run("compare", tmp_path / "a.ot", tmp_path / "coarse.bt", check_exit=2).stderr
+    assert "different resolutions" in err
+    err = run("crop", tmp_path / "a.ot", "--min", 1, 1, 1, "--max", 0, 0, 0, "-o",
+              tmp_path / "x.ot", check_exit=2).stderr
+    assert "exceeds" in err
