@@ -23,7 +23,8 @@ add_library(octofuse_core STATIC
   cpp/octofuse/regions.cpp
   cpp/octofuse/combine.cpp
   cpp/octofuse/unknown.cpp
-  cpp/octofuse/multires.cpp)
+  cpp/octofuse/multires.cpp
+  cpp/octofuse/server_insert.cpp)
 target_include_directories(octofuse_core PUBLIC cpp ${OCTOMAP_INCLUDE_DIRS})
 target_link_libraries(octofuse_core PUBLIC ${OCTOMAP_LIBRARIES} Threads::Threads)
 set_target_properties(octofuse_core PROPERTIES POSITION_INDEPENDENT_CODE ON)

@@ -609,6 +609,38 @@ PYBIND11_MODULE(_core, m) {
             py::gil_scoped_release release;
             return self.coarsen(levels);
           },
-          py::arg("levels"));
+          py::arg("levels"))
+      .def(
+          "set_insert_box",
+          [](OccupancyMap& self, std::optional<Vec3> lo, std::optional<Vec3> hi) {
+            if (!lo || !hi) return self.setInsertBox(nullptr);
+            auto box = toBox(*lo, *hi);
+            self.setInsertBox(&box);
+          },
+          py::arg("min"), py::arg("max"))
+      .def("insert_box", [](const OccupancyMap& self) -> py::object {
+        octofuse::Box box;
+        if (!self.insertBox(box)) return py::none();
+        return py::make_tuple(Vec3{box.min[0], box.min[1], box.min[2]},
+                              Vec3{box.max[0], box.max[1], box.max[2]});
+      })
+      .def(
+          "insert_segmented_cloud",
+          [](OccupancyMap& self, const py::handle& ground, const py::handle& nonground,
+             const Vec3& origin, double min_range, double max_range, std::optional<double> hit,
+             std::optional<double> miss) {
+            auto g = points3(ground, "ground");
+            auto ng = points3(nonground, "nonground");
+            auto update = toUpdate(hit, miss);
+            const double* pg = g.data();
+            const double* png = ng.data();
+            const auto n_g = static_cast<std::size_t>(g.shape(0));
+            const auto n_ng = static_cast<std::size_t>(ng.shape(0));
+            py::gil_scoped_release release;
+            return self.insertSegmentedCloud(pg, n_g, png, n_ng, origin.data(), min_range,
+                                             max_range, update);
+          },
+          py::arg("ground"), py::arg("nonground"), py::arg("origin"), py::arg("min_range"),
+          py::arg("max_range"), py::arg("prob_hit"), py::arg("prob_miss"));
   // ---- end issue 16 ---------------------------------------------------------------------
 }

@@ -8,7 +8,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "python" / "octofuse"
 # Lowest first; a module may import from its own layer and the ones below it.
 LAYERS = [
     ("octofuse._core", "octofuse._validate", "octofuse.poses", "octofuse.io.files"),
-    ("octofuse.sensors", "octofuse.map"),
+    ("octofuse.sensors", "octofuse.map", "octofuse.filters"),
     ("octofuse.captures", "octofuse.grid2d", "octofuse.io", "octofuse.config"),
     ("octofuse.datasets", "octofuse.pipeline"),
     ("octofuse.eval", "octofuse.distributed"),

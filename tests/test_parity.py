@@ -329,3 +329,141 @@ def test_merge_compare_crop_frontiers_commands(tmp_path):
     err = run("crop", tmp_path / "a.ot", "--min", 1, 1, 1, "--max", 0, 0, 0, "-o",
               tmp_path / "x.ot", check_exit=2).stderr
     assert "exceeds" in err
+
+
+def test_box_limited_insertion_matches_native_computeupdate_filtered_by_inbbx(native_ops,
+                                                                              tmp_path):
+    from conftest import write_frames
+
+    box = ((-1.05, -0.95, 0.15), (1.25, 0.85, 1.55))  # above the floor voxels (z < 0.1)
+    frames = [(room_cloud(3000, s, origin=o).astype(np.float32), np.array(o, np.float32))
+              for s, o in ((7, (0.0, 0.0, 1.0)), (8, (0.6, -0.3, 1.3)))]
+    m = OccupancyMap(RES, threads=2)
+    m.insert_box = box
+    assert np.allclose(m.insert_box[0], box[0]) and np.allclose(m.insert_box[1], box[1])
+    for pts, o in frames:
+        r = m.insert_point_cloud(pts, o)
+        assert r.occupied_voxels == 0  # every wall lies outside the box...
+        assert r.free_voxels > 0       # ...but the rays to it clear the box
+    write_frames(tmp_path / "frames.bin", frames)
+    native_ops("bbxinsert", tmp_path / "frames.bin", RES, *box[0], *box[1], tmp_path / "n.ot")
+    assert m.to_bytes("ot") == (tmp_path / "n.ot").read_bytes()
+    # nothing outside the box is known
+    centers = m.leaves(expand=True)[0]
+    keys = np.floor(centers / RES)
+    assert np.all((keys >= np.floor(np.array(box[0]) / RES))
+                  & (keys <= np.floor(np.array(box[1]) / RES)))
+    # the limit removed, insertion is the plain one again
+    m.insert_box = None
+    assert m.insert_box is None
+    full = OccupancyMap(RES)
+    r = full.insert_point_cloud(*frames[0])
+    assert m.insert_point_cloud(*frames[0]).occupied_voxels == r.occupied_voxels > 0
+
+
+def test_box_limited_depth_image_keeps_the_box_only():
+    from octofuse.sensors import DepthCamera  # noqa: F401  (camera-free call below)
+
+    depth = np.full((24, 32), 2.0)
+    m = OccupancyMap(RES)
+    m.insert_box = ((-0.5, -0.5, 0.0), (0.5, 0.5, 1.0))
+    for method in ("exact", "projective"):
+        r = m.insert_depth_image(depth, 30.0, 30.0, 16.0, 12.0, pose=np.eye(4), min_range=0.1,
+                                 max_range=5.0, method=method)
+        assert r.occupied_voxels == 0 and r.free_voxels > 0
+    keys = np.floor(m.leaves(expand=True)[0] / RES)
+    assert np.all(keys.min(axis=0) >= [-5, -5, 0]) and np.all(keys.max(axis=0) <= [5, 5, 10])
+
+
+# ---- item 7: octomap_server's filters and insertScan ---------------------------------------
+def test_segmented_insert_matches_native_octomap_server_insertscan(native_ops, tmp_path):
+    from conftest import write_frames
+
+    frames, ours = [], OccupancyMap(RES, threads=2)
+    for seed, origin in ((9, (0.0, 0.0, 1.0)), (10, (0.4, 0.3, 1.1))):
+        pts = room_cloud(3000, seed, origin=origin).astype(np.float32)
+        ground = pts[:, 2] < 0.05
+        o = np.array(origin, np.float32)
+        frames += [(pts[ground], o), (pts[~ground], o)]
+        r = ours.insert_segmented_cloud(pts[ground], pts[~ground], o, min_range=0.3,
+                                        max_range=2.2)
+        assert r.hits + r.free_rays + r.no_information + r.dropped == len(pts)
+    write_frames(tmp_path / "frames.bin", frames)
+    native_ops("serverinsert", tmp_path / "frames.bin", RES, 0.3, 2.2, tmp_path / "n.ot")
+    assert ours.to_bytes("ot") == (tmp_path / "n.ot").read_bytes()
+
+
+def test_segmented_insert_by_hand():
+    m = OccupancyMap(RES)
+    origin = (0.05, 0.05, 1.05)
+    r = m.insert_segmented_cloud([[0.05, 0.05, 0.65]], [[1.05, 0.05, 1.05]], origin,
+                                 max_range=0.5)
+    assert (r.hits, r.free_rays) == (0, 2)
+    # the ground ray's end voxel is left alone, the voxels above it are free
+    assert m.classify([[0.05, 0.05, 0.65], [0.05, 0.05, 0.75]]).tolist() == [-1, 0]
+    # the non-ground ray is cut at 0.5 m and its end voxel (x = 0.55) is cleared too
+    assert m.classify([[0.55, 0.05, 1.05], [0.65, 0.05, 1.05]]).tolist() == [0, -1]
+
+
+def test_height_band_and_ground_mask():
+    from octofuse import filters
+
+    p = np.array([[0, 0, -0.5], [0, 0, 0.0], [0, 0, 2.0], [5, 0, 1.0]])
+    assert filters.height_band(p, (-np.inf, -np.inf, 0.0), (4, np.inf, 2.0)).tolist() == \
+        [False, True, True, False]
+    with pytest.raises(ValueError, match="exceed"):
+        filters.height_band(p, (0, 0, 1), (0, 0, 0))
+    rng = np.random.default_rng(1)
+    floor = np.c_[rng.uniform(-2, 2, (400, 2)), rng.normal(0, 0.01, 400)]
+    wall = np.c_[np.full(300, 2.0), rng.uniform(-2, 2, 300), rng.uniform(0.1, 2.5, 300)]
+    table = np.c_[rng.uniform(0, 1, (200, 2)), np.full(200, 0.75)]
+    cloud = np.vstack([table, wall, floor])
+    mask = filters.ground_mask(cloud)
+    assert mask[-400:].mean() > 0.97 and not mask[:500].any()
+    # the floor out of reach: the table is a horizontal plane but not the ground; the
+    # fallback keeps |z| <= plane_distance
+    assert not filters.ground_mask(np.vstack([table, wall])).any()
+    assert not filters.ground_mask(floor[:40]).any()  # under 50 points: no ground
+    np.testing.assert_array_equal(filters.ground_mask(cloud), mask)  # seeded
+
+
+def test_filtered_insert_keeps_the_floor_out_of_the_obstacles():
+    origin = (0.0, 0.0, 1.0)
+    pts = room_cloud(6000, 11, origin=origin)
+    plain, filtered = OccupancyMap(RES), OccupancyMap(RES)
+    plain.insert_point_cloud(pts, origin)
+    filtered.insert_filtered_cloud(pts, origin, filter_ground=True, band_max=(np.inf,) * 2 + (2.4,))
+    occ_plain = plain.occupied_voxels(expand=True)[0]
+    occ_filtered = filtered.occupied_voxels(expand=True)[0]
+    def floor(c):  # away from the walls (x = ±2, y = ±2.5)
+        return (c[:, 2] < 0.1) & (np.abs(c[:, 0]) < 1.8) & (np.abs(c[:, 1]) < 2.3)
+
+    assert np.sum(floor(occ_plain)) > 100
+    assert np.sum(floor(occ_filtered)) == 0               # the floor is not an obstacle
+    assert np.sum(occ_filtered[:, 2] > 2.4) == 0          # the ceiling is out of the band
+    assert np.sum(occ_filtered[:, 2] > 0.1) > 100         # the walls are
+
+
+# ---- item 5: where the rig should look next, in the bundled room -----------------------------
+def test_next_view_in_the_bundled_room_turns_away_from_what_the_rig_has_seen():
+    from octofuse.eval.experiments import view_pose
+    from octofuse.eval.exploration import next_view
+    from octofuse.eval.scenes import Scene
+    from octofuse.eval.simulator import Simulator, rig_by_name
+
+    scene = Scene.load("kinect_laser_room")
+    rig = rig_by_name(scene.rig)
+    body = scene.trajectories["start"][0]  # faces +x
+    m = OccupancyMap(0.1)
+    for items in Simulator(scene, seed=0, noise=False).trajectory(rig, [body]).values():
+        for c in items:
+            c.insert_into(m)
+    position = view_pose(rig, body)[:3, 3]
+    v = next_view(m, position, (scene.eval_box.lo, scene.eval_box.hi))
+    assert v.unknown == v.counts.max() > 0
+    # the rig has looked along +x: the most frontier voxels lie outside that view
+    seen_yaw = np.arctan2(body[1, 0], body[0, 0])
+    off = abs((v.yaw - seen_yaw + np.pi) % (2 * np.pi) - np.pi)
+    assert off > np.radians(57) / 2
+    ahead = int(np.argmin(np.abs((v.yaws - seen_yaw + np.pi) % (2 * np.pi) - np.pi)))
+    assert v.counts[ahead] < 0.8 * v.unknown

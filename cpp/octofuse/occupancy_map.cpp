@@ -269,6 +269,7 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   }
   stats.free_voxels = updates.size();
   for (const OcTreeKey& key : occupied) updates.push_back(KeyUpdate{key, hit_log});
+  limitToInsertBox(updates, stats);  // issue 16: bbx-limited insertion (regions.cpp)
   applyUpdates(*tree_, updates, threads_);
 }
 

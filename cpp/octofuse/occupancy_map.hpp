@@ -16,6 +16,8 @@
 
 namespace octofuse {
 
+struct KeyUpdate;  // sharded_update.hpp
+
 /// An input the core refuses; the message names the argument and the problem.
 class InvalidArgument : public std::invalid_argument {
  public:
@@ -215,6 +217,19 @@ class OccupancyMap {
   /// (octomap_server's speckles, which it leaves out of what it publishes). Not deleted:
   /// OctoMap 1.9.7's deleteNode aborts when a branch empties.
   std::vector<double> speckles() const;
+  /// Limits every later insertion to the box (OctoMap's bbx, done right: rays are traced
+  /// in full, only the voxels in the box are updated); nullptr removes the limit.
+  void setInsertBox(const Box* box);
+  /// The insertion box, if set (its corners as given).
+  bool insertBox(Box& out) const;
+  /// octomap_server's insertScan (server_insert.cpp): `ground` points clear their rays only
+  /// (the end voxel is left alone), the others clear their rays and mark their end voxels
+  /// occupied; a non-ground ray beyond max_range (if > 0) is cut there and clears its end
+  /// voxel; points nearer than min_range (if > 0) are skipped. One update, occupied wins.
+  InsertStats insertSegmentedCloud(const double* ground, std::size_t n_ground,
+                                   const double* nonground, std::size_t n_nonground,
+                                   const double origin[3], double min_range, double max_range,
+                                   UpdateModel update);
   // ---- end issue 16 members ------------------------------------------------------------
 
  private:
@@ -239,6 +254,12 @@ class OccupancyMap {
 
   // issue 16 helpers (regions.cpp)
   void checkBox(const Box& box, octomap::OcTreeKey& lo, octomap::OcTreeKey& hi) const;
+  /// Drops the updates outside the insertion box (if set) and recounts stats' voxels;
+  /// `updates` holds stats.free_voxels free updates, then the occupied ones.
+  void limitToInsertBox(std::vector<KeyUpdate>& updates, InsertStats& stats) const;
+  bool has_insert_box_ = false;
+  Box insert_box_{};
+  octomap::OcTreeKey insert_lo_, insert_hi_;
 
   std::unique_ptr<octomap::OcTree> tree_;
   MapModel model_;

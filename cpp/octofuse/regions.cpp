@@ -1,6 +1,7 @@
 // Issue 16, regions: boxes, clear_box (octomap_server's clear_bbx), crop, leaves in a box.
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/parity_detail.hpp"
+#include "octofuse/sharded_update.hpp"
 
 #include <cmath>
 #include <mutex>
@@ -63,6 +64,40 @@ Leaves OccupancyMap::leavesInBox(const Box& box, LeafFilter filter) const {
     out.log_odds.push_back(it->getLogOdds());
   }
   return out;
+}
+
+void OccupancyMap::setInsertBox(const Box* box) {
+  std::unique_lock lock(mutex_);
+  if (!box) {
+    has_insert_box_ = false;
+    return;
+  }
+  checkBox(*box, insert_lo_, insert_hi_);
+  insert_box_ = *box;
+  has_insert_box_ = true;
+}
+
+bool OccupancyMap::insertBox(Box& out) const {
+  std::shared_lock lock(mutex_);
+  if (has_insert_box_) out = insert_box_;
+  return has_insert_box_;
+}
+
+// Called with the map's unique lock held, by integrate() and the projective path.
+void OccupancyMap::limitToInsertBox(std::vector<KeyUpdate>& updates, InsertStats& stats) const {
+  if (!has_insert_box_) return;
+  std::size_t kept = 0, free_kept = 0;
+  for (std::size_t i = 0; i < updates.size(); ++i) {
+    const OcTreeKey& k = updates[i].key;
+    bool inside = true;
+    for (int a = 0; a < 3 && inside; ++a) inside = k[a] >= insert_lo_[a] && k[a] <= insert_hi_[a];
+    if (!inside) continue;
+    if (i < stats.free_voxels) ++free_kept;
+    updates[kept++] = updates[i];
+  }
+  updates.resize(kept);
+  stats.occupied_voxels = kept - free_kept;
+  stats.free_voxels = free_kept;
 }
 
 }  // namespace octofuse

@@ -504,6 +504,71 @@ class OccupancyMap:
                              f"power of two (2^0..2^15), got {resolution}")
         return self._wrap(self._map.coarsen(k))
 
+    @property
+    def insert_box(self):
+        """``(min, max)`` limiting every later insertion to a box, or None (the default).
+
+        OctoMap's bbx-limited insertion, done right: rays are traced in full (a point
+        outside the box still clears the part of its ray inside it) and only the voxels in
+        the box are updated. (OctoMap 1.9.7's ``useBBXLimit`` drops rays whose end lies
+        outside the box, clearing nothing along them.) Not saved with the map."""
+        b = self._map.insert_box()
+        return None if b is None else (np.array(b[0]), np.array(b[1]))
+
+    @insert_box.setter
+    def insert_box(self, box) -> None:
+        if box is None:
+            self._map.set_insert_box(None, None)
+            return
+        lo, hi = box
+        self._map.set_insert_box(*_box(lo, hi))
+
+    def insert_segmented_cloud(self, ground, nonground, origin, *,
+                               min_range: Optional[float] = None,
+                               max_range: Optional[float] = None,
+                               prob_hit: Optional[float] = None,
+                               prob_miss: Optional[float] = None) -> InsertResult:
+        """octomap_server's ``insertScan``: ``ground`` points (N, 3) only clear their rays
+        (their end voxels are left alone), ``nonground`` points clear their rays and mark
+        their end voxels occupied; a non-ground ray longer than ``max_range`` is cut there and
+        clears its end voxel too (unlike :meth:`insert_point_cloud`); points nearer than
+        ``min_range`` are skipped. One update: each voxel once, occupied wins."""
+        g = as_points(ground, "ground")
+        ng = as_points(nonground, "nonground")
+        o = as_vector3(origin, "origin")
+        lo = 0.0 if min_range is None else float(min_range)
+        if not (np.isfinite(lo) and lo >= 0):
+            raise ValueError(f"min_range must be finite and >= 0, got {min_range}")
+        hit, miss = _optional_model(prob_hit, prob_miss)
+        return self._map.insert_segmented_cloud(g, ng, o, lo,
+                                                _optional_range("max_range", max_range),
+                                                hit, miss)
+
+    def insert_filtered_cloud(self, points, origin, *, band_min=None, band_max=None,
+                              filter_ground: bool = False, ground_distance: float = 0.04,
+                              ground_angle: float = 0.15, ground_plane_distance: float = 0.07,
+                              min_range: Optional[float] = None,
+                              max_range: Optional[float] = None, seed: int = 0,
+                              prob_hit: Optional[float] = None,
+                              prob_miss: Optional[float] = None) -> InsertResult:
+        """octomap_server's cloud pipeline: the height band (``band_min``/``band_max``, its
+        ``pointcloud_min/max_x/y/z``), then, with ``filter_ground``, the ground plane
+        (``ground_filter/distance``, ``/angle``, ``/plane_distance``; points in a frame with
+        the ground at z = 0), then :meth:`insert_segmented_cloud`. Without ground filtering
+        every point is non-ground, as in octomap_server."""
+        from octofuse import filters
+
+        pts = as_points(points)
+        pts = pts[filters.height_band(pts, band_min, band_max)]
+        if filter_ground:
+            mask = filters.ground_mask(pts, distance=ground_distance, angle=ground_angle,
+                                       plane_distance=ground_plane_distance, seed=seed)
+        else:
+            mask = np.zeros(len(pts), dtype=bool)
+        return self.insert_segmented_cloud(pts[mask], pts[~mask], origin, min_range=min_range,
+                                           max_range=max_range, prob_hit=prob_hit,
+                                           prob_miss=prob_miss)
+
     def _wrap(self, core_map) -> "OccupancyMap":
         out = OccupancyMap.__new__(OccupancyMap)
         out._model = dict(self._model)

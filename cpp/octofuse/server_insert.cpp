@@ -1,0 +1,109 @@
+// Issue 16, octomap_server: its insertScan — a cloud split into ground (rays clear, the end
+// voxel is left alone) and the rest (rays clear, end voxels occupied; a ray beyond max_range
+// is cut there and clears its end voxel too), one update, occupied wins.
+#include "octofuse/occupancy_map.hpp"
+#include "octofuse/sharded_update.hpp"
+
+#include <cmath>
+#include <mutex>
+
+namespace octofuse {
+
+using octomap::KeyRay;
+using octomap::KeySet;
+using octomap::OcTreeKey;
+using octomap::point3d;
+
+InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t n_ground,
+                                               const double* nonground, std::size_t n_nonground,
+                                               const double origin_in[3], double min_range,
+                                               double max_range, UpdateModel update) {
+  if (std::isnan(min_range) || std::isnan(max_range))
+    throw InvalidArgument("min_range and max_range must not be NaN");
+  const point3d origin(static_cast<float>(origin_in[0]), static_cast<float>(origin_in[1]),
+                       static_cast<float>(origin_in[2]));
+  std::unique_lock lock(mutex_);
+  OcTreeKey origin_key;
+  if (!std::isfinite(origin.x()) || !std::isfinite(origin.y()) || !std::isfinite(origin.z()) ||
+      !tree_->coordToKeyChecked(origin, origin_key))
+    throw InvalidArgument("origin must be finite and inside the map's key range");
+  const float hit_log = std::isnan(update.prob_hit)
+                            ? tree_->getProbHitLog()
+                            : static_cast<float>(std::log(update.prob_hit / (1 - update.prob_hit)));
+  const float miss_log =
+      std::isnan(update.prob_miss)
+          ? tree_->getProbMissLog()
+          : static_cast<float>(std::log(update.prob_miss / (1 - update.prob_miss)));
+
+  InsertStats stats;
+  KeySet free_cells, occupied_cells;
+  KeyRay key_ray;
+  auto usable = [&](const point3d& p) {
+    OcTreeKey k;
+    if (!std::isfinite(p.x()) || !std::isfinite(p.y()) || !std::isfinite(p.z()) ||
+        !tree_->coordToKeyChecked(p, k)) {
+      ++stats.dropped;
+      return false;
+    }
+    return true;
+  };
+  auto at = [](const double* xyz, std::size_t i) {
+    return point3d(static_cast<float>(xyz[3 * i]), static_cast<float>(xyz[3 * i + 1]),
+                   static_cast<float>(xyz[3 * i + 2]));
+  };
+  for (std::size_t i = 0; i < n_ground; ++i) {
+    point3d p = at(ground, i);
+    if (!usable(p)) continue;
+    if (min_range > 0 && (p - origin).norm() < min_range) {
+      ++stats.no_information;
+      continue;
+    }
+    if (max_range > 0 && (p - origin).norm() > max_range)
+      p = origin + (p - origin).normalized() * static_cast<float>(max_range);
+    if (!rayFits(origin, p)) {
+      ++stats.dropped;
+      continue;
+    }
+    if (tree_->computeRayKeys(origin, p, key_ray)) free_cells.insert(key_ray.begin(), key_ray.end());
+    ++stats.free_rays;
+  }
+  for (std::size_t i = 0; i < n_nonground; ++i) {
+    const point3d p = at(nonground, i);
+    if (!usable(p)) continue;
+    if (min_range > 0 && (p - origin).norm() < min_range) {
+      ++stats.no_information;
+      continue;
+    }
+    const bool hit = max_range < 0 || (p - origin).norm() <= max_range;
+    if (!rayFits(origin, hit ? p : origin + (p - origin).normalized() *
+                                                static_cast<float>(max_range))) {
+      ++stats.dropped;
+      continue;
+    }
+    if (hit) {
+      if (tree_->computeRayKeys(origin, p, key_ray)) free_cells.insert(key_ray.begin(), key_ray.end());
+      OcTreeKey key;
+      if (tree_->coordToKeyChecked(p, key)) occupied_cells.insert(key);
+      ++stats.hits;
+    } else {
+      const point3d end = origin + (p - origin).normalized() * static_cast<float>(max_range);
+      if (tree_->computeRayKeys(origin, end, key_ray)) {
+        free_cells.insert(key_ray.begin(), key_ray.end());
+        OcTreeKey key;
+        if (tree_->coordToKeyChecked(end, key)) free_cells.insert(key);
+      }
+      ++stats.free_rays;
+    }
+  }
+  std::vector<KeyUpdate> updates;
+  for (const OcTreeKey& k : free_cells)
+    if (!occupied_cells.count(k)) updates.push_back(KeyUpdate{k, miss_log});
+  stats.free_voxels = updates.size();
+  stats.occupied_voxels = occupied_cells.size();
+  for (const OcTreeKey& k : occupied_cells) updates.push_back(KeyUpdate{k, hit_log});
+  limitToInsertBox(updates, stats);
+  applyUpdates(*tree_, updates, threads_);
+  return stats;
+}
+
+}  // namespace octofuse
