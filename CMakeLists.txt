@@ -26,6 +26,16 @@ add_library(octofuse_core STATIC
   cpp/octofuse/multires.cpp
   cpp/octofuse/server_insert.cpp)
 target_include_directories(octofuse_core PUBLIC cpp ${OCTOMAP_INCLUDE_DIRS})
+# issue 16: distance maps with OctoMap's DynamicEDT3D (Debian: libdynamicedt3d-dev), optional
+find_package(dynamicEDT3D CONFIG QUIET PATHS /usr/share/dynamicEDT3D)
+if(dynamicEDT3D_FOUND)
+  target_sources(octofuse_core PRIVATE cpp/octofuse/distance.cpp)
+  target_compile_definitions(octofuse_core PUBLIC OCTOFUSE_HAVE_EDT)
+  target_include_directories(octofuse_core PUBLIC ${DYNAMICEDT3D_INCLUDE_DIRS})
+  target_link_libraries(octofuse_core PUBLIC ${DYNAMICEDT3D_LIBRARIES})
+else()
+  message(STATUS "libdynamicedt3d not found: octofuse is built without distance maps")
+endif()
 target_link_libraries(octofuse_core PUBLIC ${OCTOMAP_LIBRARIES} Threads::Threads)
 set_target_properties(octofuse_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 # Back-projection must give the same floats as the same formula in numpy: no fused multiply-add.

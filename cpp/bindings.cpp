@@ -5,6 +5,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstring>
@@ -641,6 +642,42 @@ PYBIND11_MODULE(_core, m) {
                                              max_range, update);
           },
           py::arg("ground"), py::arg("nonground"), py::arg("origin"), py::arg("min_range"),
-          py::arg("max_range"), py::arg("prob_hit"), py::arg("prob_miss"));
+          py::arg("max_range"), py::arg("prob_hit"), py::arg("prob_miss"))
+#ifdef OCTOFUSE_HAVE_EDT
+      .def(
+          "distance_field",
+          [](const OccupancyMap& self, const Vec3& lo, const Vec3& hi, double max_distance,
+             bool unknown_occupied, const py::handle& points, bool grid) {
+            auto box = toBox(lo, hi);
+            auto a = points3(points, "points");
+            const double* p = a.data();
+            const auto n = static_cast<std::size_t>(a.shape(0));
+            octofuse::DistanceField f;
+            {
+              py::gil_scoped_release release;
+              f = self.distanceField(box, max_distance, unknown_occupied, p, n, grid);
+            }
+            py::array_t<float> d(static_cast<py::ssize_t>(n));
+            std::copy(f.distances.begin(), f.distances.end(), d.mutable_data());
+            py::object g = py::none();
+            if (grid) {
+              py::array_t<float> arr({static_cast<py::ssize_t>(f.shape[0]),
+                                      static_cast<py::ssize_t>(f.shape[1]),
+                                      static_cast<py::ssize_t>(f.shape[2])});
+              std::copy(f.grid.begin(), f.grid.end(), arr.mutable_data());
+              g = arr;
+            }
+            return py::make_tuple(d, g, Vec3{f.first_center[0], f.first_center[1],
+                                              f.first_center[2]}, f.max_distance);
+          },
+          py::arg("min"), py::arg("max"), py::arg("max_distance"), py::arg("unknown_occupied"),
+          py::arg("points"), py::arg("grid"))
+#endif
+      ;
+#ifdef OCTOFUSE_HAVE_EDT
+  m.attr("HAS_DISTANCE") = true;
+#else
+  m.attr("HAS_DISTANCE") = false;
+#endif
   // ---- end issue 16 ---------------------------------------------------------------------
 }

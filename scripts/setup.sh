@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 
 SUDO=""
 if [ "$(id -u)" -ne 0 ] && command -v sudo >/dev/null; then SUDO=sudo; fi
-PACKAGES="liboctomap-dev octomap-tools g++ libusb-1.0-0 libgl1 libegl1 libx11-6 libudev1 libgomp1"
+PACKAGES="liboctomap-dev libdynamicedt3d-dev octomap-tools g++ libusb-1.0-0 libgl1 libegl1 libx11-6 libudev1 libgomp1"
 missing=""
 for p in $PACKAGES; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"

@@ -320,6 +320,9 @@ def test_merge_compare_crop_frontiers_commands(tmp_path):
 
     out = run("frontiers", tmp_path / "a.ot", "-o", tmp_path / "f.ply").stdout
     assert f"{len(a.frontiers())} frontier voxels" in out
+    out = run("frontiers", tmp_path / "a.ot", "-o", tmp_path / "f.ply", "--min", -3, -3, 0,
+              "--max", 3, 3, 2.5, "--from", 0, 0, 1).stdout
+    assert "look next: yaw" in out
 
     err = run("merge", tmp_path / "a.ot", "-o", tmp_path / "x.ot", check_exit=2).stderr
     assert "at least two maps" in err and err.count("\n") == 1
@@ -467,3 +470,55 @@ def test_next_view_in_the_bundled_room_turns_away_from_what_the_rig_has_seen():
     assert off > np.radians(57) / 2
     ahead = int(np.argmin(np.abs((v.yaws - seen_yaw + np.pi) % (2 * np.pi) - np.pi)))
     assert v.counts[ahead] < 0.8 * v.unknown
+
+
+# ---- item 6: distance maps (OctoMap's DynamicEDT3D) ------------------------------------------
+needs_edt = pytest.mark.skipif(not __import__("octofuse._core")._core.HAS_DISTANCE,
+                               reason="octofuse built without libdynamicedt3d")
+
+
+@needs_edt
+def test_distances_are_brute_force_distances_between_voxel_centres():
+    m = room_map(12, n=1500)
+    box = ((-0.95, -1.15, 0.05), (0.95, 1.15, 1.55))  # voxel centres: no rounding doubt
+    grid, first, cap = m.distance_grid(box, max_distance=0.8)
+    assert cap >= 0.8 and cap == pytest.approx(round(cap / RES) * RES)
+    lo_key = np.floor(np.array(box[0]) / RES)
+    hi_key = np.floor(np.array(box[1]) / RES)
+    assert grid.shape == tuple((hi_key - lo_key + 1).astype(int))
+    np.testing.assert_allclose(first, (lo_key + 0.5) * RES, atol=1e-6)
+    occ = m.occupied_voxels(expand=True)[0]
+    ok = np.floor(occ / RES)
+    occ = occ[np.all((ok >= lo_key) & (ok <= hi_key), axis=1)]
+    assert len(occ) > 0
+    ijk = np.stack(np.meshgrid(*[np.arange(n) for n in grid.shape], indexing="ij"), -1)
+    centres = first + ijk.reshape(-1, 3) * RES
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(centres), 400, replace=False)
+    brute = np.min(np.linalg.norm(centres[pick, None, :] - occ[None], axis=2), axis=1)
+    got = grid.reshape(-1)[pick]
+    near = brute < 0.8
+    np.testing.assert_allclose(got[near], brute[near], rtol=1e-5, atol=1e-6)
+    assert np.all(got[~near] >= 0.8 - 1e-6)
+    # the point query gives the grid's values, NaN outside the box
+    d = m.distances(np.vstack([centres[pick], [[5.0, 5.0, 5.0]]]), box, max_distance=0.8)
+    np.testing.assert_array_equal(d[:-1], got)
+    assert np.isnan(d[-1])
+
+
+@needs_edt
+def test_unknown_as_occupied_by_hand():
+    m = OccupancyMap(RES)
+    g = (np.arange(5) + 0.5) * RES
+    block = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    m.set_voxels(block, -2.0)  # a free 5^3 block, unknown around it
+    box = ((0.0, 0.0, 0.0), (0.49, 0.49, 0.49))
+    centre = [[0.25, 0.25, 0.25]]
+    assert m.distances(centre, box, max_distance=1.0)[0] >= 1.0  # nothing occupied
+    # unknown counts only inside the box: the block fills it, so still nothing
+    assert m.distances(centre, box, max_distance=1.0, unknown="occupied")[0] >= 1.0
+    wider = ((-0.1, 0.0, 0.0), (0.49, 0.49, 0.49))  # one unknown layer at x = -0.05
+    assert m.distances(centre, wider, max_distance=1.0, unknown="occupied")[0] == \
+        pytest.approx(0.3)
+    m.set_voxels([[0.45, 0.25, 0.25]], 2.0)
+    assert m.distances(centre, box, max_distance=1.0)[0] == pytest.approx(0.2)

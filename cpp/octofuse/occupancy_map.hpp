@@ -114,6 +114,14 @@ struct CompareStats {
   double kld = 0.0;             ///< sum of KL(p_this || p_other) over `both` (compare_octrees' KLD)
   double max_abs_log_odds = 0.0;  ///< largest |L_this - L_other| over `both`
 };
+/// distanceField(): distances (metres) to the nearest occupied voxel in a box.
+struct DistanceField {
+  std::vector<float> distances;     ///< per query point; NaN outside the box
+  std::vector<float> grid;          ///< per voxel of the box (x slowest, z fastest), if asked
+  std::size_t shape[3] = {0, 0, 0};
+  double first_center[3] = {0, 0, 0};
+  double max_distance = 0;          ///< the cap DynamicEDT3D applies (>= the one asked for)
+};
 /// ---- end issue 16 types --------------------------------------------------------------
 
 /// One OctoMap OcTree with thread-safe, validated insertion and vectorised queries.
@@ -230,6 +238,13 @@ class OccupancyMap {
                                    const double* nonground, std::size_t n_nonground,
                                    const double origin[3], double min_range, double max_range,
                                    UpdateModel update);
+#ifdef OCTOFUSE_HAVE_EDT
+  /// Distances to the nearest occupied voxel of the box (distance.cpp: OctoMap's
+  /// DynamicEDT3D on a copy of the tree), capped near max_distance; unknown voxels count as
+  /// occupied or free by choice. Obstacles outside the box are not seen.
+  DistanceField distanceField(const Box& box, double max_distance, bool unknown_occupied,
+                              const double* xyz, std::size_t n, bool grid) const;
+#endif
   // ---- end issue 16 members ------------------------------------------------------------
 
  private:

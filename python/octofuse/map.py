@@ -569,6 +569,35 @@ class OccupancyMap:
                                            max_range=max_range, prob_hit=prob_hit,
                                            prob_miss=prob_miss)
 
+    def distances(self, points, box, *, max_distance: float = 2.0,
+                  unknown: str = "free") -> np.ndarray:
+        """Euclidean distance (N,) in metres from each point's voxel centre to the nearest
+        occupied voxel centre of ``box=(min, max)`` (OctoMap's DynamicEDT3D), capped at about
+        ``max_distance`` (the library's cap: a whole number of voxels, >= it); NaN for points
+        outside the box. ``unknown`` is "free" or "occupied": how unknown voxels count.
+        Obstacles outside the box are not seen: give a box with a margin of max_distance."""
+        d, _, _, _ = self._distance_field(box, max_distance, unknown, as_points(points), False)
+        return d
+
+    def distance_grid(self, box, *, max_distance: float = 2.0, unknown: str = "free"):
+        """The distance map of ``box=(min, max)`` as ``(grid (nx, ny, nz) float32,
+        first_center (3,), max_distance)``: ``grid[i, j, k]`` is the distance at the voxel
+        centre ``first_center + (i, j, k) * resolution``; see :meth:`distances`."""
+        _, g, first, cap = self._distance_field(box, max_distance, unknown, np.zeros((0, 3)),
+                                                True)
+        return g, np.array(first), cap
+
+    def _distance_field(self, box, max_distance, unknown, points, grid):
+        if not _core.HAS_DISTANCE:
+            raise RuntimeError("octofuse was built without libdynamicedt3d (Debian: "
+                               "libdynamicedt3d-dev): no distance maps")
+        if unknown not in ("free", "occupied"):
+            raise ValueError(f"unknown must be 'free' or 'occupied', got {unknown!r}")
+        check_positive("max_distance", max_distance)
+        lo, hi = box
+        return self._map.distance_field(*_box(lo, hi), float(max_distance),
+                                        unknown == "occupied", points, bool(grid))
+
     def _wrap(self, core_map) -> "OccupancyMap":
         out = OccupancyMap.__new__(OccupancyMap)
         out._model = dict(self._model)

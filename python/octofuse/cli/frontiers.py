@@ -12,6 +12,11 @@ def add_parser(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="the .ply to write")
     p.add_argument("--min", type=float, nargs=3, metavar=("X", "Y", "Z"))
     p.add_argument("--max", type=float, nargs=3, metavar=("X", "Y", "Z"))
+    p.add_argument("--from", dest="position", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="also print where a sensor at this position should look next "
+                        "(needs --min/--max)")
+    p.add_argument("--fov", type=float, default=57.0, help="horizontal field of view, degrees")
+    p.add_argument("--range", type=float, default=4.0, help="sensor range, metres")
     p.set_defaults(run=run)
 
 
@@ -26,4 +31,16 @@ def run(args) -> int:
     centers = m.frontiers(box=box)
     write_ply(out, centers)
     print(f"wrote {out}: {len(centers)} frontier voxels")
+    if args.position is not None:
+        import numpy as np
+
+        from octofuse.eval.exploration import next_view
+
+        if box is None:
+            raise UsageError("--from needs --min and --max (the region to explore)")
+        if not (0 < args.fov <= 360 and args.range > 0):
+            raise UsageError("--fov must lie in (0, 360] and --range be > 0")
+        v = next_view(m, args.position, box, fov=np.radians(args.fov), max_range=args.range)
+        print(f"look next: yaw {np.degrees(v.yaw):.0f} deg ({v.unknown} unknown cells and "
+              f"{v.frontiers} frontier voxels in view)")
     return 0
