@@ -17,6 +17,7 @@ find_package(pybind11 CONFIG REQUIRED)
 add_library(octofuse_core STATIC
   cpp/octofuse/occupancy_map.cpp
   cpp/octofuse/projective.cpp
+  cpp/octofuse/range_model.cpp
   cpp/octofuse/sharded_update.cpp
   cpp/octofuse/tree_io.cpp
   # issue 16 (OctoMap/octomap_server parity)

@@ -522,3 +522,17 @@ def test_unknown_as_occupied_by_hand():
         pytest.approx(0.3)
     m.set_voxels([[0.45, 0.25, 0.25]], 2.0)
     assert m.distances(centre, box, max_distance=1.0)[0] == pytest.approx(0.2)
+
+
+def test_box_limited_insertion_applies_to_the_range_dependent_model():
+    from octofuse.noise import NoiseModel
+
+    angles = np.linspace(-1.0, 1.0, 181)
+    ranges = np.full(181, 3.0)
+    m = OccupancyMap(RES)
+    m.insert_box = ((0.0, -1.0, -0.5), (1.5, 1.0, 0.5))
+    r = m.insert_scan(ranges, angles=angles, pose=np.eye(4), min_range=0.1, max_range=5.0,
+                      model=NoiseModel.rigid(0.03))
+    assert r.occupied_voxels == 0 and r.free_voxels > 0  # the wall at 3 m is outside
+    keys = np.floor(m.leaves(expand=True)[0] / RES)
+    assert np.all(keys.min(axis=0) >= [0, -10, -5]) and np.all(keys.max(axis=0) <= [15, 10, 5])

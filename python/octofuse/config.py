@@ -35,8 +35,8 @@ class MappingConfig:
     # inverse sensor models (probabilities): every sensor, then per kind
     prob_hit: Optional[float] = None
     prob_miss: Optional[float] = None
-    camera_model: Optional[list] = None  # [hit, miss] of depth cameras
-    laser_model: Optional[list] = None  # [hit, miss] of laser scanners
+    camera_model: Optional[list] = None  # [hit, miss] of depth cameras, or a noise-model .json
+    laser_model: Optional[list] = None  # [hit, miss] of laser scanners, or a noise-model .json
     # ranges and insertion
     max_range: Optional[float] = None  # caps every sensor's max range, metres
     range_mode: str = "depth"  # depth cameras' ranges: "depth" (z) or "ray" (Euclidean)
@@ -90,6 +90,9 @@ class MappingConfig:
             v = getattr(self, key)
             if v is None:
                 continue
+            if key.endswith("_model") and isinstance(v, str):
+                self.noise_model(key)  # a noise-model file (the range-dependent model)
+                continue
             if not isinstance(v, (list, tuple)) or len(v) != size or not all(
                     isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
                     for x in v):
@@ -120,6 +123,24 @@ class MappingConfig:
             raise ValueError(f"inputs must be a list of paths, got {self.inputs!r}")
 
     # -- the parts -------------------------------------------------------------------------
+    def noise_model(self, key: str):
+        """The NoiseModel of ``camera_model``/``laser_model`` when it names a .json file
+        (read once), else None; ValueError naming the key if the file is not one."""
+        from octofuse.noise import NoiseModel
+
+        v = getattr(self, key)
+        if not isinstance(v, str):
+            return None
+        cache = self.__dict__.setdefault("_noise_models", {})
+        if v not in cache:
+            if not v.lower().endswith(".json"):
+                raise ValueError(f"{key} must be [hit, miss] or a noise-model .json, got {v!r}")
+            try:
+                cache[v] = NoiseModel.load(v)
+            except (OSError, ValueError) as e:
+                raise ValueError(f"{key}: {e}") from None
+        return cache[v]
+
     def map_model(self) -> dict:
         """Keyword arguments of :class:`~octofuse.OccupancyMap` for the map's filter."""
         return dict(clamp_min=self.clamp_min, clamp_max=self.clamp_max,

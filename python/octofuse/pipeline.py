@@ -46,9 +46,12 @@ class MappingResult:
 
 def _sensor_model(config: MappingConfig, capture) -> dict:
     model = {}
-    kind_model = config.camera_model if isinstance(capture, DepthFrame) else \
-        config.laser_model if isinstance(capture, LaserScan) else None
-    if kind_model:
+    key = "camera_model" if isinstance(capture, DepthFrame) else \
+        "laser_model" if isinstance(capture, LaserScan) else None
+    kind_model = getattr(config, key) if key else None
+    if isinstance(kind_model, str):  # a noise-model file: the range-dependent model
+        model = {"model": config.noise_model(key)}
+    elif kind_model:
         model = {"prob_hit": kind_model[0], "prob_miss": kind_model[1]}
     if config.prob_hit is not None:
         model["prob_hit"] = config.prob_hit

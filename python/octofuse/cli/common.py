@@ -37,9 +37,19 @@ positive = checked(float, lambda v: bool(np.isfinite(v) and v > 0), "be > 0")
 count_type = checked(int, lambda v: v >= 1, "be >= 1", "whole number")
 
 
-def sensor_model(text: str) -> tuple[float, float]:
-    """``HIT,MISS`` probabilities, or the name of a preset model (``xtion_paper``)."""
+def sensor_model(text: str):
+    """``HIT,MISS`` probabilities, the name of a preset model (``xtion_paper``), or a noise
+    model file (``FILE.json``, octofuse.noise: the range-dependent model), returned as its
+    path once it has been read."""
     presets = {"xtion_paper": XTION_PAPER_MODEL, "octomap": {"prob_hit": 0.7, "prob_miss": 0.4}}
+    if text.lower().endswith(".json"):
+        from octofuse.noise import NoiseModel
+
+        try:
+            NoiseModel.load(text)
+        except (OSError, ValueError) as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+        return text
     if text in presets:
         return presets[text]["prob_hit"], presets[text]["prob_miss"]
     parts = text.split(",")
