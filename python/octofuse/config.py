@@ -32,6 +32,7 @@ class MappingConfig:
     clamp_min: float = OCTOMAP_MODEL["clamp_min"]
     clamp_max: float = OCTOMAP_MODEL["clamp_max"]
     occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"]
+    allow_uninformative_model: bool = False  # accept models that cannot mark anything
     # inverse sensor models (probabilities): every sensor, then per kind
     prob_hit: Optional[float] = None
     prob_miss: Optional[float] = None
@@ -112,6 +113,9 @@ class MappingConfig:
         if self.depth_method not in DEPTH_METHODS:
             raise ValueError(f"depth_method must be one of {DEPTH_METHODS}, got "
                              f"{self.depth_method!r}")
+        if not isinstance(self.allow_uninformative_model, bool):
+            raise ValueError("allow_uninformative_model must be true or false, got "
+                             f"{self.allow_uninformative_model!r}")
         if not isinstance(self.discretize, bool):
             raise ValueError(f"discretize must be true or false, got {self.discretize!r}")
         for key in ("dataloader", "camera", "laser", "depth_topic", "camera_info_topic",
@@ -144,7 +148,8 @@ class MappingConfig:
     def map_model(self) -> dict:
         """Keyword arguments of :class:`~octofuse.OccupancyMap` for the map's filter."""
         return dict(clamp_min=self.clamp_min, clamp_max=self.clamp_max,
-                    occupancy_threshold=self.occupancy_threshold)
+                    occupancy_threshold=self.occupancy_threshold,
+                    allow_uninformative_model=self.allow_uninformative_model)
 
     def dataloader_options(self) -> dict:
         """Options for :func:`octofuse.datasets.open_input`."""

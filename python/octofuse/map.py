@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import errno
+import math
 import os
+import stat
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
 from octofuse import _core
-from octofuse._validate import as_points, as_vector3, check_positive, check_probability
+from octofuse._validate import (as_points, as_vector3, check_positive, check_probability,
+                                check_sensor_model)
 from octofuse.io.files import write_bytes_atomic
 from octofuse.noise import NoiseModel, pixel_radius
 from octofuse.poses import as_pose
@@ -24,6 +28,18 @@ RANGE_MODES = ("depth", "ray")
 
 class MapFileError(ValueError):
     """A tree file that cannot be read: missing, truncated, corrupt or not an octree."""
+
+
+class MapFileNotFoundError(MapFileError, FileNotFoundError):
+    """A map file that does not exist (both a MapFileError and a FileNotFoundError)."""
+
+
+#: Resolutions accepted (metres): what OctoMap's float keys and rays handle (docs/limits.md).
+MIN_RESOLUTION, MAX_RESOLUTION = _core.MIN_RESOLUTION, _core.MAX_RESOLUTION
+#: Ray-tracing threads: a request above this is capped to it.
+MAX_THREADS = _core.MAX_THREADS
+#: Default limit on the voxels a query returns when it expands pruned leaves.
+DEFAULT_MAX_VOXELS = int(_core.DEFAULT_MAX_VOXELS)
 
 
 # What one insertion did, and the tree's counts: types of the core (see their docstrings).
@@ -57,7 +73,11 @@ class OccupancyMap:
             may override them with its sensor's own.
         clamp_min, clamp_max: clamping bounds (probabilities).
         occupancy_threshold: a voxel with a probability at or above it is occupied.
-        threads: threads used to trace rays (0: all cores). The tree does not depend on it.
+        threads: threads used to trace rays (0: all cores; capped to ``MAX_THREADS``, 256).
+            The tree does not depend on it.
+        allow_uninformative_model: accept hit/miss models that cannot mark anything
+            (prob_hit <= 0.5, prob_miss >= 0.5, or prob_hit < prob_miss), here and in every
+            insert; refused (ValueError) otherwise.
 
     Every method is safe to call from several Python threads; long calls release the GIL.
     """
@@ -67,12 +87,14 @@ class OccupancyMap:
                  clamp_min: float = OCTOMAP_MODEL["clamp_min"],
                  clamp_max: float = OCTOMAP_MODEL["clamp_max"],
                  occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"],
-                 threads: int = 0) -> None:
+                 threads: int = 0, allow_uninformative_model: bool = False) -> None:
         check_positive("resolution", resolution)
         for name, value in (("prob_hit", prob_hit), ("prob_miss", prob_miss),
                             ("clamp_min", clamp_min), ("clamp_max", clamp_max),
                             ("occupancy_threshold", occupancy_threshold)):
             check_probability(name, value)
+        check_sensor_model(float(prob_hit), float(prob_miss), allow_uninformative_model)
+        self._allow_uninformative = bool(allow_uninformative_model)
         self._model = dict(prob_hit=float(prob_hit), prob_miss=float(prob_miss),
                            clamp_min=float(clamp_min), clamp_max=float(clamp_max),
                            occupancy_threshold=float(occupancy_threshold))
@@ -140,7 +162,7 @@ class OccupancyMap:
         pts = as_points(points, "points", keep_float32=True)
         o = as_vector3(origin, "origin")
         max_range = _optional_range("max_range", max_range)
-        hit, miss = _optional_model(prob_hit, prob_miss)
+        hit, miss = self._insert_model(prob_hit, prob_miss)
         return self._map.insert_point_cloud(pts, o, max_range, bool(discretize), hit, miss)
 
     def insert_depth_image(self, depth, fx: Optional[float] = None, fy: Optional[float] = None,
@@ -218,7 +240,7 @@ class OccupancyMap:
             raise ValueError(f"method must be one of {DEPTH_METHODS}, got {method!r}")
         if range_mode not in RANGE_MODES:
             raise ValueError(f"range_mode must be one of {RANGE_MODES}, got {range_mode!r}")
-        hit, miss = _optional_model(prob_hit, prob_miss)
+        hit, miss = self._insert_model(prob_hit, prob_miss)
         if model is not None:
             if method != "exact":
                 raise ValueError("model= (the range-dependent inverse sensor model) needs "
@@ -263,6 +285,9 @@ class OccupancyMap:
         if scanner is not None:
             r = scanner.no_return(r)
             if angles is None and angle_min is None:
+                if r.shape[0] != scanner.beams:
+                    raise ValueError(f"scan has {r.shape[0]} beams, but scanner "
+                                     f"{scanner.name!r} has {scanner.beams}")
                 angle_min, angle_increment = scanner.angle_min, scanner.angle_increment
             min_range = scanner.min_range if min_range is None else min_range
             max_range = scanner.max_range if max_range is None else max_range
@@ -271,16 +296,23 @@ class OccupancyMap:
         if angles is None:
             if angle_min is None or angle_increment is None:
                 raise ValueError("give angle_min and angle_increment, angles, or scanner=")
-            angles = float(angle_min) + np.arange(r.shape[0]) * float(angle_increment)
+            if not (math.isfinite(float(angle_min)) and math.isfinite(float(angle_increment))):
+                raise ValueError(f"angle_min and angle_increment must be finite, got "
+                                 f"{angle_min}, {angle_increment}")
+            with np.errstate(all="ignore"):  # overflowing angles are refused below
+                angles = float(angle_min) + np.arange(r.shape[0]) * float(angle_increment)
         a = np.asarray(angles, dtype=np.float64)
         if a.shape != r.shape:
             raise ValueError(f"angles has shape {a.shape}, but ranges has {r.shape}")
+        if scanner is not None and r.shape[0] != scanner.beams:
+            raise ValueError(f"the scan has {r.shape[0]} beams, but scanner {scanner.name!r} "
+                             f"has {scanner.beams}")
         if not np.all(np.isfinite(a)):
             raise ValueError("angles must be finite")
         for name, value in (("min_range", min_range), ("max_range", max_range)):
             if value is None:
                 raise ValueError(f"{name} is required (or pass scanner=)")
-        hit, miss = _optional_model(prob_hit, prob_miss)
+        hit, miss = self._insert_model(prob_hit, prob_miss)
         r = np.ascontiguousarray(r, dtype=np.float32 if r.dtype == np.float32 else np.float64)
         if model is not None:
             sigma = _check_model(model).sigma_of(range=np.where(np.isfinite(r), r, 0.0),
@@ -295,15 +327,20 @@ class OccupancyMap:
         """Adds log-odds to the finest voxel holding each point (clamped), like OctoMap's
         ``updateNode``; returns how many points were inside the key range."""
         pts = as_points(points)
-        lo = np.broadcast_to(np.asarray(log_odds, dtype=np.float32), (pts.shape[0],))
-        return self._map.update_voxels(pts, np.ascontiguousarray(lo), False)
+        return self._map.update_voxels(pts, _log_odds(log_odds, pts.shape[0]), False)
 
     def set_voxels(self, points, log_odds) -> int:
         """Sets the log-odds of the finest voxel holding each point (clamped), like
         OctoMap's ``setNodeValue``; returns how many points were inside the key range."""
         pts = as_points(points)
-        lo = np.broadcast_to(np.asarray(log_odds, dtype=np.float32), (pts.shape[0],))
-        return self._map.update_voxels(pts, np.ascontiguousarray(lo), True)
+        return self._map.update_voxels(pts, _log_odds(log_odds, pts.shape[0]), True)
+
+    def _insert_model(self, prob_hit: Optional[float], prob_miss: Optional[float]):
+        """One insert's hit/miss overrides (None: the map's), checked."""
+        hit, miss = _optional_model(prob_hit, prob_miss)
+        check_sensor_model(self.prob_hit if hit is None else hit,
+                           self.prob_miss if miss is None else miss, self._allow_uninformative)
+        return hit, miss
 
     def clear(self) -> None:
         """Removes every node."""
@@ -341,26 +378,39 @@ class OccupancyMap:
         mr = -1.0 if max_range is None else check_positive("max_range", max_range)
         return self._map.cast_rays(o, d, mr, bool(ignore_unknown))
 
-    def leaves(self, which: str = "all", expand: bool = False):
+    def leaves(self, which: str = "all", expand: bool = False,
+               max_voxels: int = DEFAULT_MAX_VOXELS):
         """Leaf voxels: ``(centers (N,3), sizes (N,), log_odds (N,))``.
 
         ``which`` is "all", "occupied" or "free"; ``expand`` splits pruned leaves into
-        voxels of the finest resolution.
+        voxels of the finest resolution. Expanding counts the voxels first and raises
+        ValueError (with the count) above ``max_voxels`` (default 10 million, ~360 MB):
+        one pruned leaf near the root stands for up to 2.8e14 voxels.
         """
         filters = {"all": _core.LeafFilter.ALL, "occupied": _core.LeafFilter.OCCUPIED,
                    "free": _core.LeafFilter.FREE}
         if which not in filters:
             raise ValueError(f"which must be one of {list(filters)}, got {which!r}")
-        return self._map.leaves(filters[which], bool(expand))
+        return self._map.leaves(filters[which], bool(expand), _max_count(max_voxels))
 
-    def occupied_voxels(self, expand: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Centres (N,3) and sizes (N,) of occupied leaves."""
-        centers, sizes, _ = self.leaves("occupied", expand)
+    def leaf_count(self, which: str = "all", expand: bool = False) -> int:
+        """How many voxels ``leaves(which, expand)`` returns, without building them."""
+        filters = {"all": _core.LeafFilter.ALL, "occupied": _core.LeafFilter.OCCUPIED,
+                   "free": _core.LeafFilter.FREE}
+        if which not in filters:
+            raise ValueError(f"which must be one of {list(filters)}, got {which!r}")
+        return int(self._map.leaf_count(filters[which], bool(expand)))
+
+    def occupied_voxels(self, expand: bool = False,
+                        max_voxels: int = DEFAULT_MAX_VOXELS) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (N,3) and sizes (N,) of occupied leaves (``max_voxels``: see leaves)."""
+        centers, sizes, _ = self.leaves("occupied", expand, max_voxels)
         return centers, sizes
 
-    def free_voxels(self, expand: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Centres (N,3) and sizes (N,) of free leaves."""
-        centers, sizes, _ = self.leaves("free", expand)
+    def free_voxels(self, expand: bool = False,
+                    max_voxels: int = DEFAULT_MAX_VOXELS) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (N,3) and sizes (N,) of free leaves (``max_voxels``: see leaves)."""
+        centers, sizes, _ = self.leaves("free", expand, max_voxels)
         return centers, sizes
 
     @property
@@ -373,6 +423,13 @@ class OccupancyMap:
     def stats(self) -> MapStats:
         """Node and leaf counts, memory (OctoMap's ``memoryUsage``) and known volumes."""
         return self._map.stats()
+
+    def voxel_counts(self) -> dict:
+        """``{"occupied": N, "free": M}``: voxels of the finest resolution the tree holds
+        occupied and free (a pruned leaf counts as the voxels it covers). Unlike node and
+        leaf counts, these do not depend on pruning: a saved ``.bt``/``.ot`` has the same."""
+        st, cell = self._map.stats(), self.resolution ** 3
+        return {"occupied": round(st.occupied_volume / cell), "free": round(st.free_volume / cell)}
 
     def __len__(self) -> int:
         """Number of nodes of the tree."""
@@ -407,6 +464,7 @@ class OccupancyMap:
         params.update({k: check_probability(k, v) for k, v in model.items()})
         self = cls.__new__(cls)
         self._model = params
+        self._allow_uninformative = False
         try:
             self._map = _core._OccupancyMap.from_bytes(bytes(data),
                                                        threads=_check_threads(threads), **params)
@@ -417,13 +475,23 @@ class OccupancyMap:
     @classmethod
     def load(cls, path: str | os.PathLike, *, threads: int = 0, **model) -> "OccupancyMap":
         """Reads a ``.bt`` or ``.ot`` file; raises MapFileError naming the file if it is
-        truncated, corrupt or not an OctoMap tree."""
+        missing, a folder, truncated, corrupt or not an OctoMap tree."""
         p = Path(path)
-        if not p.exists():
-            raise FileNotFoundError(f"{p}: no such map file")
-        if p.is_dir():
+        try:
+            st = p.stat()
+        except FileNotFoundError:
+            raise MapFileNotFoundError(errno.ENOENT, f"{p}: no such map file") from None
+        except OSError as e:
+            raise MapFileError(f"{p}: cannot read the map file ({e.strerror})") from None
+        if stat.S_ISDIR(st.st_mode):
             raise MapFileError(f"{p}: is a folder, not a map file")
-        data = p.read_bytes()
+        if not stat.S_ISREG(st.st_mode):  # a device (/dev/zero), a FIFO, a socket: no end
+            raise MapFileError(f"{p}: is not a regular file")
+        try:
+            with open(p, "rb") as f:
+                data = f.read()
+        except OSError as e:
+            raise MapFileError(f"{p}: cannot read the map file ({e.strerror})") from None
         try:
             return cls.from_bytes(data, threads=threads, **model)
         except MapFileError as e:
@@ -431,7 +499,9 @@ class OccupancyMap:
 
     def copy(self) -> "OccupancyMap":
         """An independent copy with the same log-odds and model."""
-        return OccupancyMap.from_bytes(self.to_bytes("ot"), threads=self.threads, **self._model)
+        other = OccupancyMap.from_bytes(self.to_bytes("ot"), threads=self.threads, **self._model)
+        other._allow_uninformative = self._allow_uninformative
+        return other
 
     # -- issue 16: regions, maps combined, unknown space, multi-resolution ---------------
     # A box is (min, max), two 3-vectors in metres; a voxel is in it when its key lies
@@ -634,9 +704,29 @@ class OccupancyMap:
 
 
 def _check_threads(threads: int) -> int:
-    if int(threads) != threads or threads < 0:
+    try:
+        whole = int(threads) == threads
+    except (TypeError, ValueError, OverflowError):
+        whole = False
+    if not whole or threads < 0:
         raise ValueError(f"threads must be an integer >= 0 (0: all cores), got {threads}")
-    return int(threads)
+    return min(int(threads), MAX_THREADS)
+
+
+def _log_odds(log_odds, n: int) -> np.ndarray:
+    """float32 log-odds, one per point: finite values beyond float32's range are clipped
+    (the map clamps them anyway), non-finite ones stay so (their points are skipped)."""
+    lo = np.asarray(log_odds, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        lo = np.where(np.isfinite(lo), np.clip(lo, -1e38, 1e38), lo).astype(np.float32)
+    return np.ascontiguousarray(np.broadcast_to(lo, (n,)))
+
+
+def _max_count(value) -> float:
+    v = float(value)
+    if not v >= 0:
+        raise ValueError(f"max_voxels must be >= 0, got {value}")
+    return v
 
 
 def _optional_range(name: str, value: Optional[float]) -> float:

@@ -3,11 +3,9 @@ configs. Any input gives a result or a CaptureError/ValueError naming the file â
 another exception. A small fixed budget runs in the test suite; scripts/fuzz.sh runs more."""
 
 import os
-import string
 from pathlib import Path
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

@@ -8,8 +8,10 @@ import json
 import sys
 from pathlib import Path
 
-from octofuse.cli.common import (UsageError, check_output, count_type, map_summary, positive,
-                                 print_table, probability, sensor_model)
+from octofuse.cli.common import (ALLOW_HELP, COUNTS_NOTE, MODEL_HELP, UsageError,
+                                 check_model_options, check_output, count_type, map_summary,
+                                 positive, print_table, probability, sensor_model)
+from octofuse.map import OccupancyMap
 from octofuse.cli.progress import Progress
 from octofuse.config import MappingConfig
 from octofuse.map import DEPTH_METHODS, RANGE_MODES
@@ -50,13 +52,16 @@ def add_parser(sub) -> None:
     m.add_argument("--hit", type=probability, help="hit probability for every sensor")
     m.add_argument("--miss", type=probability, help="miss probability for every sensor")
     m.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS|FILE.json",
-                   help="depth cameras' model (or 'xtion_paper': 0.95,0.40; or a noise-model "
-                        ".json: the range-dependent model, docs/sensor_models.md)")
+                   help=f"depth cameras' model: {MODEL_HELP}; or a noise-model .json: the "
+                        "range-dependent model, docs/sensor_models.md (default: the camera's own)")
     m.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS|FILE.json",
-                   help="laser scanners' model (or a noise-model .json)")
+                   help=f"laser scanners' model: {MODEL_HELP}; or a noise-model .json "
+                        "(default: the laser's own)")
     m.add_argument("--clamp-min", type=probability, help="lower clamp (0.1192)")
     m.add_argument("--clamp-max", type=probability, help="upper clamp (0.971)")
     m.add_argument("--threshold", type=probability, help="occupancy threshold (0.5)")
+    m.add_argument("--allow-uninformative-model", action="store_true", default=None,
+                   help=ALLOW_HELP)
     d = c.add_argument_group("dataloaders")
     d.add_argument("--dataloader", help="read every input with this dataloader (default: "
                                         "recognised per input)")
@@ -101,6 +106,8 @@ def run(args) -> int:
     config = effective_config(args)
     if not config.inputs:
         raise UsageError("no inputs: name them, or give a --config that lists them")
+    check_model_options(config.prob_hit, config.prob_miss, config.camera_model,
+                        config.laser_model, config.allow_uninformative_model)
     out = check_output(args.output, (".bt", ".ot"), config.inputs)
     sources = open_inputs(config, config.inputs)
     progress = Progress(frame_total(config, sources), args.progress or sys.stderr.isatty())
@@ -113,13 +120,14 @@ def run(args) -> int:
     for note in result.notes:
         print(f"octofuse: note: {note}", file=sys.stderr)
     result.map.save(out)
+    saved = OccupancyMap.load(out)  # counts of the file, as `octofuse info` prints them
     config_path = config.save(Path(f"{out}.yaml"), result.notes)
     seconds = result.seconds
     summary = {"output": str(out), "config": str(config_path),
                "file_bytes": out.stat().st_size, **result.totals(),
                "seconds": round(seconds, 3),
                "frames_per_second": round(result.frames / seconds, 2) if seconds > 0 else None,
-               **map_summary(result.map), "notes": result.notes}
+               **map_summary(saved), "notes": result.notes}
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -127,5 +135,6 @@ def run(args) -> int:
         print(f"wrote {out} (and {config_path.name}): {t['frames']} frames, {t['hits']} hits, "
               f"{t['free_rays']} free rays, {t['no_information']} without information, "
               f"{t['dropped']} dropped, in {seconds:.2f} s")
-        print_table(map_summary(result.map))
+        print_table(map_summary(saved))
+        print(COUNTS_NOTE)
     return 0

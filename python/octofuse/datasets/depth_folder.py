@@ -8,6 +8,7 @@ Each layout module (``tum``, ``seven_scenes``, ``threedmatch``, ``redwood``, ``s
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import re
@@ -48,20 +49,41 @@ def image_size(path: Path) -> tuple[int, int]:
     from PIL import Image
 
     try:
-        with Image.open(path) as im:
+        with _bomb_check(), Image.open(path) as im:
             return im.size
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError,
+            Image.DecompressionBombWarning) as e:
         raise CaptureError(f"{path}: cannot read image ({e})") from None
 
 
-def read_depth_png(path: Path, invalid: Optional[int] = None) -> np.ndarray:
-    """A 16-bit single-channel depth image; ``invalid`` (e.g. 65535) reads as 0."""
+@contextlib.contextmanager
+def _bomb_check():
+    """Pillow warns past Image.MAX_IMAGE_PIXELS (and raises past twice that): an error here."""
+    import warnings
+
+    from PIL import Image
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", Image.DecompressionBombWarning)
+        yield
+
+
+def read_depth_png(path: Path, invalid: Optional[int] = None,
+                   size: Optional[tuple[int, int]] = None) -> np.ndarray:
+    """A 16-bit single-channel depth image; ``invalid`` (e.g. 65535) reads as 0. With
+    ``size`` (width, height), an image of another size is refused before it is decoded."""
     from PIL import Image
 
     try:
-        with Image.open(path) as im:
+        with _bomb_check(), Image.open(path) as im:
+            if size is not None and tuple(im.size) != tuple(size):
+                raise CaptureError(f"{path}: {im.size[0]}x{im.size[1]} image in a "
+                                   f"{size[0]}x{size[1]} sequence")
             depth = np.asarray(im)
-    except (OSError, ValueError) as e:
+    except CaptureError:
+        raise
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError,
+            Image.DecompressionBombWarning) as e:
         raise CaptureError(f"{path}: cannot read depth image ({e})") from None
     if depth.ndim != 2 or depth.dtype not in (np.uint16, np.int32, np.uint8):
         raise CaptureError(f"{path}: expected a 16-bit single-channel depth image, got "
@@ -313,7 +335,7 @@ class DepthFolder:
 
     def __iter__(self) -> Iterator[DepthFrame]:
         for path, pose, stamp in self._frames:
-            depth = read_depth_png(path, self.invalid)
+            depth = read_depth_png(path, self.invalid, (self.camera.width, self.camera.height))
             if depth.shape != (self.camera.height, self.camera.width):
                 raise CaptureError(f"{path}: {depth.shape[1]}x{depth.shape[0]} image in a "
                                    f"{self.camera.width}x{self.camera.height} sequence")

@@ -15,6 +15,7 @@ as the TUM-format exports of ICL-NUIM and ETH3D use it.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from pathlib import Path
@@ -74,9 +75,12 @@ def _depth_rows(path: Path) -> list[tuple[float, str]]:
         if not depth:
             raise CaptureError(f"{path}:{n}: expected 'timestamp filename', got {line.strip()!r}")
         try:
-            rows.append((float(depth[0][0]), depth[0][1]))
+            stamp = float(depth[0][0])
         except ValueError as e:
             raise CaptureError(f"{path}:{n}: {e}") from None
+        if not math.isfinite(stamp):
+            raise CaptureError(f"{path}:{n}: timestamp {depth[0][0]!r} is not finite")
+        rows.append((stamp, depth[0][1]))
     return rows
 
 

@@ -31,6 +31,21 @@ import numpy as np
 from octofuse.eval.scenes import GroundTruth
 from octofuse.grid2d import FREE, OCCUPIED, UNKNOWN, Grid, project
 from octofuse.map import OccupancyMap
+from octofuse.poses import as_pose
+
+#: The most bins an angular (field-of-view) or range coverage may have: every bin is a
+#: list entry of the report (and its JSON), so 0.01 degrees is the narrowest angular bin.
+MAX_COVERAGE_BINS = 36_000
+
+
+def check_bins(name: str, width: float, span: float, unit: str) -> None:
+    if not (math.isfinite(width) and width > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {width}")
+    bins = span / width
+    if bins > MAX_COVERAGE_BINS:
+        raise ValueError(f"{name} {width:g} gives {bins:.3g} bins over {span:g} {unit}, more than "
+                         f"the limit of {MAX_COVERAGE_BINS}; use {name} >= "
+                         f"{span / MAX_COVERAGE_BINS:g}")
 
 def grid_of(m: OccupancyMap, gt: GroundTruth, name: str = "map") -> Grid:
     """Samples a map at the centre of every ground-truth cell."""
@@ -135,6 +150,7 @@ class Coverage:
 
 
 def _angular_coverage(angles, detected, bin_deg, lo, hi) -> Coverage:
+    check_bins("bin_deg", bin_deg, hi - lo, "degrees")
     edges = np.arange(lo, hi + 1e-9, bin_deg)
     which = np.clip(np.digitize(angles, edges) - 1, 0, len(edges) - 2)
     has = np.bincount(which, minlength=len(edges) - 1) > 0
@@ -185,6 +201,7 @@ def range_coverage(grid: Grid, gt: GroundTruth, origin, bin_m: float = 0.1,
         idx, rel = idx[keep], rel[keep]
     dist = np.linalg.norm(rel, axis=1)
     detected = grid.state[tuple(idx.T)] == OCCUPIED
+    check_bins("bin_m", bin_m, max_distance, "m")
     edges = np.arange(0.0, max_distance + 1e-9, bin_m)
     which = np.digitize(dist, edges) - 1
     inside = (which >= 0) & (which < len(edges) - 1)
@@ -245,6 +262,11 @@ class MapReport:
     mahalanobis: dict = field(default_factory=dict)
 
 
+OCCUPIED_SCORED_NOTE = ("occupied_scored: voxels the map holds occupied among the scored cells "
+                        "(the evaluation box, outside solids); `octofuse info` counts the "
+                        "whole tree (docs/metrics.md)")
+
+
 @dataclass
 class ComparisonReport:
     """All metrics of several maps on one scene; prints as a table, serialises to JSON."""
@@ -253,13 +275,14 @@ class ComparisonReport:
     resolution: float
     maps: list
     reference: Optional[str] = None
+    notes: list = field(default_factory=list)  # printed under the table
 
     def row(self, r: MapReport) -> dict:
         s = r.scores
         h = r.fov.get("horizontal") if r.fov else None
         v = r.fov.get("vertical") if r.fov else None
         return {
-            "map": r.name, "occupied": s["map_occupied"], "precision": s["precision"],
+            "map": r.name, "occupied_scored": s["map_occupied"], "precision": s["precision"],
             "recall": s["recall"], "f1": s["f1"], "free_recall": s["free_recall"],
             "known": s["known_fraction"], "error": s["error_count"],
             "fov_h_deg": h.covered_degrees if h else None,
@@ -290,8 +313,12 @@ class ComparisonReport:
                     for r in self.maps if r.objects]
         if detected:
             names = list(detected[0][1])
-            lines.append("objects detected: " + "; ".join(
-                f"{n}: " + ", ".join(o for o in names if d[o]) for n, d in detected))
+            width = max(len(n) for n, _ in detected)
+            lines.append("objects detected (at least one voxel occupied):")
+            lines += [f"{n:>{width}}: " + (", ".join(o for o in names if d[o]) or "none")
+                      for n, d in detected]
+        lines.append(OCCUPIED_SCORED_NOTE)
+        lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
@@ -307,7 +334,8 @@ class ComparisonReport:
             return o
 
         return {"scene": self.scene, "resolution": self.resolution, "reference": self.reference,
-                "maps": [plain(asdict(r)) | {"fov": plain(r.fov)} for r in self.maps]}
+                "maps": [plain(asdict(r)) | {"fov": plain(r.fov)} for r in self.maps],
+                "notes": list(self.notes)}
 
     def to_json(self, **kw) -> str:
         return json.dumps(self.to_dict(), **kw)
@@ -324,8 +352,12 @@ def compare(grids: Sequence[Grid], gt: GroundTruth, scene_name: str, pose: np.nd
     range coverage from ``origin`` (default the pose's position), object detection and,
     with ``reference`` (a grid's name), Mahalanobis distances of each map's occupied cells
     to the reference map's."""
-    pose = np.asarray(pose, float)
+    pose = as_pose(pose, "the viewpoint pose")
+    check_bins("bin_deg", bin_deg, 360.0, "degrees")
+    check_bins("range_bin", range_bin, 5.0, "m")
     origin = pose[:3, 3] if origin is None else np.asarray(origin, float)
+    if not (origin.shape == (3,) and np.all(np.isfinite(origin))):
+        raise ValueError(f"origin must be 3 finite numbers, got {origin.tolist()}")
     ref = next((g for g in grids if g.name == reference), None) if reference else None
     if reference and ref is None:
         raise ValueError(f"no map called {reference!r} to compare against")
