@@ -10,9 +10,9 @@ from octofuse.map import OccupancyMap
 
 def add_parser(sub) -> None:
     p = sub.add_parser("compare", help="compare two .bt/.ot maps voxel by voxel")
-    p.add_argument("first")
-    p.add_argument("second")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("first", help="the first .bt/.ot map (KL divergence from it)")
+    p.add_argument("second", help="the second map, same resolution")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(run=run)
 
 

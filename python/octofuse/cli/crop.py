@@ -8,9 +8,11 @@ from octofuse.map import OccupancyMap
 
 def add_parser(sub) -> None:
     p = sub.add_parser("crop", help="keep only a box of a map, or clear a box (--clear)")
-    p.add_argument("map")
-    p.add_argument("--min", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"))
-    p.add_argument("--max", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"))
+    p.add_argument("map", help="the .bt/.ot map")
+    p.add_argument("--min", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"),
+                   help="the box's min corner, metres")
+    p.add_argument("--max", type=float, nargs=3, required=True, metavar=("X", "Y", "Z"),
+                   help="the box's max corner, metres")
     p.add_argument("-o", "--output", required=True, help="the .bt or .ot to write")
     p.add_argument("--clear", action="store_true",
                    help="set the box's known voxels free (octomap_server's clear_bbx) and "

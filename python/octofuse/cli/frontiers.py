@@ -8,15 +8,17 @@ from octofuse.map import OccupancyMap
 
 def add_parser(sub) -> None:
     p = sub.add_parser("frontiers", help="frontier voxels (free, next to unknown) -> .ply")
-    p.add_argument("map")
+    p.add_argument("map", help="the .bt/.ot map")
     p.add_argument("-o", "--output", required=True, help="the .ply to write")
-    p.add_argument("--min", type=float, nargs=3, metavar=("X", "Y", "Z"))
-    p.add_argument("--max", type=float, nargs=3, metavar=("X", "Y", "Z"))
+    p.add_argument("--min", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="limit to a box: its min corner, metres (default: the whole map)")
+    p.add_argument("--max", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="the box's max corner, metres")
     p.add_argument("--from", dest="position", type=float, nargs=3, metavar=("X", "Y", "Z"),
                    help="also print where a sensor at this position should look next "
                         "(needs --min/--max)")
-    p.add_argument("--fov", type=float, default=57.0, help="horizontal field of view, degrees")
-    p.add_argument("--range", type=float, default=4.0, help="sensor range, metres")
+    p.add_argument("--fov", type=float, default=57.0, help="horizontal field of view, degrees (default: 57)")
+    p.add_argument("--range", type=float, default=4.0, help="sensor range, metres (default: 4)")
     p.set_defaults(run=run)
 
 
