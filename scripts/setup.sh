@@ -16,7 +16,7 @@ say() { echo "setup: $*"; }
 die() { echo "setup: error: $*" >&2; exit 1; }
 
 # -- 1. Debian packages ---------------------------------------------------------------------
-PACKAGES="python3 python3-venv python3-pip python3-dev liboctomap-dev octomap-tools g++ make
+PACKAGES="python3 python3-venv python3-pip python3-dev liboctomap-dev libdynamicedt3d-dev octomap-tools g++ make
   cmake libusb-1.0-0 libgl1 libegl1 libx11-6 libudev1 libgomp1"
 command -v dpkg-query >/dev/null || die "no dpkg-query: this script sets up Debian or Ubuntu"
 missing=""

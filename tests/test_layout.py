@@ -9,7 +9,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "python" / "octofuse"
 LAYERS = [
     ("octofuse._core", "octofuse._validate", "octofuse._extras", "octofuse.poses",
      "octofuse.io.files"),
-    ("octofuse.sensors", "octofuse.map", "octofuse.noise"),
+    ("octofuse.sensors", "octofuse.map", "octofuse.noise", "octofuse.filters"),
     ("octofuse.captures", "octofuse.grid2d", "octofuse.io", "octofuse.config"),
     ("octofuse.datasets", "octofuse.pipeline"),
     ("octofuse.eval", "octofuse.distributed", "octofuse.viewer"),

@@ -17,11 +17,13 @@ from octofuse import __version__
 from octofuse._extras import MissingExtraError
 from octofuse.captures import CaptureError
 from octofuse.cli import convert, datasets, demo, evaluate, export, info, project, simulate, view
+from octofuse.cli import compare, crop, frontiers, merge  # issue 16
 from octofuse.cli.common import Parser, UsageError, fail, one_line, os_error_words
 from octofuse.io.files import OutputError
 from octofuse.map import MapFileError
 
-COMMANDS = (convert, datasets, info, export, view, simulate, project, evaluate, demo)
+COMMANDS = (convert, datasets, info, export, view, simulate, project, evaluate, demo,
+            merge, compare, crop, frontiers)
 
 
 def build_parser() -> Parser:
