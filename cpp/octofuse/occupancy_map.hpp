@@ -16,6 +16,8 @@
 
 namespace octofuse {
 
+struct KeyUpdate;  // sharded_update.hpp
+
 /// An input the core refuses; the message names the argument and the problem.
 class InvalidArgument : public std::invalid_argument {
  public:
@@ -82,6 +84,45 @@ struct TreeStats {
   double occupied_volume = 0.0;  ///< m^3
   double free_volume = 0.0;      ///< m^3
 };
+
+/// ---- issue 16 (OctoMap/octomap_server parity): types ----------------------------------
+/// An axis-aligned box in metres. A voxel belongs to it when its key lies between the keys
+/// of min and max, both included (OctoMap's bbx rule: the voxels holding the corners count).
+struct Box {
+  double min[3];
+  double max[3];
+};
+
+/// How merge() combines a voxel known in both maps.
+enum class MergeMode { kAdd = 0, kMax = 1 };
+
+/// What merge() did, in finest voxels of the other map.
+struct MergeStats {
+  std::size_t voxels = 0;  ///< finest voxels of the other map applied
+  std::size_t added = 0;   ///< of these, unknown in this map before
+};
+
+/// compare(): two maps voxel by voxel at the finest resolution (OctoMap's compare_octrees,
+/// without its requirement that both trees have the same leaves).
+struct CompareStats {
+  std::size_t both = 0;         ///< finest voxels known in both
+  std::size_t only_first = 0;   ///< known in this map only
+  std::size_t only_second = 0;  ///< known in the other only
+  std::size_t agree = 0;        ///< of `both`, same state (occupied / free)
+  std::size_t occupied_free = 0;  ///< occupied here, free in the other
+  std::size_t free_occupied = 0;  ///< free here, occupied in the other
+  double kld = 0.0;             ///< sum of KL(p_this || p_other) over `both` (compare_octrees' KLD)
+  double max_abs_log_odds = 0.0;  ///< largest |L_this - L_other| over `both`
+};
+/// distanceField(): distances (metres) to the nearest occupied voxel in a box.
+struct DistanceField {
+  std::vector<float> distances;     ///< per query point; NaN outside the box
+  std::vector<float> grid;          ///< per voxel of the box (x slowest, z fastest), if asked
+  std::size_t shape[3] = {0, 0, 0};
+  double first_center[3] = {0, 0, 0};
+  double max_distance = 0;          ///< the cap DynamicEDT3D applies (>= the one asked for)
+};
+/// ---- end issue 16 types --------------------------------------------------------------
 
 /// One OctoMap OcTree with thread-safe, validated insertion and vectorised queries.
 /// Insertions take an exclusive lock, queries a shared one; none touches Python.
@@ -174,6 +215,58 @@ class OccupancyMap {
   static std::unique_ptr<OccupancyMap> fromBytes(const std::string& data, const MapModel& model,
                                                  int threads);
 
+  // ---- issue 16 (OctoMap/octomap_server parity): regions.cpp, combine.cpp, unknown.cpp,
+  // multires.cpp. Every box is validated (finite, min <= max, inside the key range).
+  /// Sets every known finest voxel in the box to clamp_min (octomap_server's clear_bbx,
+  /// limited to the box: pruned leaves reaching out of it are split); returns how many.
+  std::size_t clearBox(const Box& box);
+  /// A new map (same model) holding only this map's finest voxels in the box.
+  std::unique_ptr<OccupancyMap> crop(const Box& box) const;
+  /// Leaves that overlap the box (OctoMap's begin_leafs_bbx), whole (not cut at the box).
+  Leaves leavesInBox(const Box& box, LeafFilter filter) const;
+  /// Adds (log-odds summed, clamped: OctoMap's updateNode) or takes the larger log-odds of
+  /// every finest voxel of `other` into this map. Same resolution required.
+  MergeStats merge(const OccupancyMap& other, MergeMode mode);
+  CompareStats compare(const OccupancyMap& other) const;
+  /// Centres (3 per voxel) of the unknown voxels of size resolution * 2^(16 - depth) in the
+  /// box (OctoMap's getUnknownLeafCenters, which skips the box's min-side layer; this does not).
+  std::vector<double> unknownCenters(const Box& box, int depth) const;
+  /// Free finest voxels with at least one unknown face neighbour (in the box if given).
+  std::vector<double> frontiers(const Box* box) const;
+  /// Log-odds at each point of the node at `depth` (OctoMap's search(key, depth): the node
+  /// at that depth, an inner node holding its children's maximum, or a pruned leaf above);
+  /// NaN where unknown. depth 0 means the finest (16).
+  void logOddsAtDepth(const double* xyz, std::size_t n, int depth, float* out) const;
+  /// Leaves of the tree cut at `depth` (OctoMap's begin_leafs(depth)).
+  Leaves leavesAtDepth(int depth, LeafFilter filter) const;
+  /// A map of resolution * 2^levels whose voxels are this map's nodes at depth 16 - levels.
+  std::unique_ptr<OccupancyMap> coarsen(int levels) const;
+  /// Centres of the occupied finest voxels with no occupied voxel among their 26 neighbours
+  /// (octomap_server's speckles, which it leaves out of what it publishes). Not deleted:
+  /// OctoMap 1.9.7's deleteNode aborts when a branch empties.
+  std::vector<double> speckles() const;
+  /// Limits every later insertion to the box (OctoMap's bbx, done right: rays are traced
+  /// in full, only the voxels in the box are updated); nullptr removes the limit.
+  void setInsertBox(const Box* box);
+  /// The insertion box, if set (its corners as given).
+  bool insertBox(Box& out) const;
+  /// octomap_server's insertScan (server_insert.cpp): `ground` points clear their rays only
+  /// (the end voxel is left alone), the others clear their rays and mark their end voxels
+  /// occupied; a non-ground ray beyond max_range (if > 0) is cut there and clears its end
+  /// voxel; points nearer than min_range (if > 0) are skipped. One update, occupied wins.
+  InsertStats insertSegmentedCloud(const double* ground, std::size_t n_ground,
+                                   const double* nonground, std::size_t n_nonground,
+                                   const double origin[3], double min_range, double max_range,
+                                   UpdateModel update);
+#ifdef OCTOFUSE_HAVE_EDT
+  /// Distances to the nearest occupied voxel of the box (distance.cpp: OctoMap's
+  /// DynamicEDT3D on a copy of the tree), capped near max_distance; unknown voxels count as
+  /// occupied or free by choice. Obstacles outside the box are not seen.
+  DistanceField distanceField(const Box& box, double max_distance, bool unknown_occupied,
+                              const double* xyz, std::size_t n, bool grid) const;
+#endif
+  // ---- end issue 16 members ------------------------------------------------------------
+
  private:
   struct Ray {
     octomap::point3d end;
@@ -215,6 +308,14 @@ class OccupancyMap {
   void integrateRanged(const octomap::point3d& origin, const std::vector<RangedRay>& rays,
                        UpdateModel update, InsertStats& stats);
   bool rangedRayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
+  // issue 16 helpers (regions.cpp)
+  void checkBox(const Box& box, octomap::OcTreeKey& lo, octomap::OcTreeKey& hi) const;
+  /// Drops the updates outside the insertion box (if set) and recounts stats' voxels;
+  /// `updates` holds stats.free_voxels free updates, then the occupied ones.
+  void limitToInsertBox(std::vector<KeyUpdate>& updates, InsertStats& stats) const;
+  bool has_insert_box_ = false;
+  Box insert_box_{};
+  octomap::OcTreeKey insert_lo_, insert_hi_;
 
   std::unique_ptr<octomap::OcTree> tree_;
   MapModel model_;
