@@ -38,13 +38,7 @@ Leaves OccupancyMap::leavesAtDepth(int depth_in, LeafFilter filter) const {
   std::shared_lock lock(mutex_);
   Leaves out;
   for (auto it = tree_->begin_leafs(depth), end = tree_->end_leafs(); it != end; ++it) {
-    const bool occupied = tree_->isNodeOccupied(*it);
-    if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
-      continue;
-    const octomap::point3d c = it.getCoordinate();
-    out.centers.insert(out.centers.end(), {c.x(), c.y(), c.z()});
-    out.sizes.push_back(it.getSize());
-    out.log_odds.push_back(it->getLogOdds());
+    detail::appendLeaf(*tree_, it, filter, out);
   }
   return out;
 }

@@ -4,12 +4,26 @@
 
 #include <octomap/OcTree.h>
 
+#include "octofuse/occupancy_map.hpp"
+
 #include <algorithm>
 #include <cstdint>
 
 namespace octofuse::detail {
 
 constexpr unsigned kTreeDepth = 16;
+
+/// Appends the leaf at `it` (any of OctoMap's leaf iterators) to `out` if `filter` keeps it.
+template <typename Iterator>
+void appendLeaf(const octomap::OcTree& tree, const Iterator& it, LeafFilter filter, Leaves& out) {
+  const bool occupied = tree.isNodeOccupied(*it);
+  if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
+    return;
+  const octomap::point3d c = it.getCoordinate();
+  out.centers.insert(out.centers.end(), {c.x(), c.y(), c.z()});
+  out.sizes.push_back(it.getSize());
+  out.log_odds.push_back(it->getLogOdds());
+}
 
 /// The finest keys a node at `depth` with key `key` covers: [first, first + count) per axis.
 inline void leafKeyRange(const octomap::OcTreeKey& key, unsigned depth, unsigned first[3],

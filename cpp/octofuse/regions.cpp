@@ -55,13 +55,7 @@ Leaves OccupancyMap::leavesInBox(const Box& box, LeafFilter filter) const {
   checkBox(box, lo, hi);
   Leaves out;
   for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it) {
-    const bool occupied = tree_->isNodeOccupied(*it);
-    if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
-      continue;
-    const octomap::point3d c = it.getCoordinate();
-    out.centers.insert(out.centers.end(), {c.x(), c.y(), c.z()});
-    out.sizes.push_back(it.getSize());
-    out.log_odds.push_back(it->getLogOdds());
+    detail::appendLeaf(*tree_, it, filter, out);
   }
   return out;
 }
