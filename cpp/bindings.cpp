@@ -77,6 +77,15 @@ InsertStats insertCloud(OccupancyMap& self, const py::array& points, const doubl
   return stats;
 }
 
+// Calls f with a value of the depth image's element type: uint16, float, or double (any
+// other type is converted to double).
+template <typename F>
+auto byDepthType(const py::array& depth, F f) {
+  if (depth.dtype().is(py::dtype::of<std::uint16_t>())) return f(std::uint16_t{});
+  if (depth.dtype().is(py::dtype::of<float>())) return f(float{});
+  return f(double{});
+}
+
 template <typename T>
 InsertStats insertDepth(OccupancyMap& self, const py::array& depth, double scale, double fx,
                      double fy, double cx, double cy, const octofuse::Pose& pose, double min_range,
@@ -376,16 +385,11 @@ PYBIND11_MODULE(_core, m) {
              std::optional<double> hit, std::optional<double> miss) {
             auto p = toPose(pose);
             auto update = toUpdate(hit, miss);
-            if (depth.dtype().is(py::dtype::of<std::uint16_t>()))
-              return insertDepth<std::uint16_t>(self, depth, scale, fx, fy, cx, cy, p, min_range,
-                                                max_range, stride, discretize, projective,
-                                                ray_range, update);
-            if (depth.dtype().is(py::dtype::of<float>()))
-              return insertDepth<float>(self, depth, scale, fx, fy, cx, cy, p, min_range,
-                                        max_range, stride, discretize, projective, ray_range,
-                                        update);
-            return insertDepth<double>(self, depth, scale, fx, fy, cx, cy, p, min_range, max_range,
-                                       stride, discretize, projective, ray_range, update);
+            return byDepthType(depth, [&](auto t) {
+              return insertDepth<decltype(t)>(self, depth, scale, fx, fy, cx, cy, p, min_range,
+                                              max_range, stride, discretize, projective,
+                                              ray_range, update);
+            });
           },
           py::arg("depth"), py::arg("depth_scale"), py::arg("fx"), py::arg("fy"), py::arg("cx"),
           py::arg("cy"), py::arg("pose"), py::arg("min_range"), py::arg("max_range"),
@@ -742,16 +746,11 @@ PYBIND11_MODULE(_core, m) {
          std::optional<double> hit, std::optional<double> miss) {
         auto p = toPose(pose);
         auto update = toUpdate(hit, miss);
-        if (depth.dtype().is(py::dtype::of<std::uint16_t>()))
-          return insertDepthRanged<std::uint16_t>(self, depth, sigma, scale, fx, fy, cx, cy, p,
-                                                  min_range, max_range, stride, discretize,
-                                                  ray_range, update);
-        if (depth.dtype().is(py::dtype::of<float>()))
-          return insertDepthRanged<float>(self, depth, sigma, scale, fx, fy, cx, cy, p,
-                                          min_range, max_range, stride, discretize, ray_range,
-                                          update);
-        return insertDepthRanged<double>(self, depth, sigma, scale, fx, fy, cx, cy, p, min_range,
-                                         max_range, stride, discretize, ray_range, update);
+        return byDepthType(depth, [&](auto t) {
+          return insertDepthRanged<decltype(t)>(self, depth, sigma, scale, fx, fy, cx, cy, p,
+                                                min_range, max_range, stride, discretize,
+                                                ray_range, update);
+        });
       },
       py::arg("map"), py::arg("depth"), py::arg("sigma"), py::arg("depth_scale"), py::arg("fx"),
       py::arg("fy"), py::arg("cx"), py::arg("cy"), py::arg("pose"), py::arg("min_range"),
