@@ -321,8 +321,7 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   }
   stats.free_voxels = updates.size();
   for (const OcTreeKey& key : occupied) updates.push_back(KeyUpdate{key, hit_log});
-  limitToInsertBox(updates, stats);  // issue 16: bbx-limited insertion (regions.cpp)
-  applyUpdates(*tree_, updates, threads_);
+  commit(updates, stats);
 }
 
 // insertPointCloud's maxrange rule (a ray longer than max_range, Euclidean, is cut there and
@@ -736,6 +735,26 @@ TreeStats OccupancyMap::stats() const {
     }
   }
   return s;
+}
+
+void OccupancyMap::commit(std::vector<KeyUpdate>& updates, InsertStats& stats) {
+  limitToInsertBox(updates, stats);  // issue 16: bbx-limited insertion (regions.cpp)
+  if (recorder_ != nullptr) {
+    recorder_->push_back(std::move(updates));
+    return;
+  }
+  applyUpdates(*tree_, updates, threads_);
+}
+
+void OccupancyMap::setRecorder(std::vector<std::vector<KeyUpdate>>* sink) {
+  std::unique_lock lock(mutex_);
+  recorder_ = sink;
+}
+
+std::size_t OccupancyMap::applyUpdateSet(std::vector<KeyUpdate>& updates) {
+  std::unique_lock lock(mutex_);
+  applyUpdates(*tree_, updates, threads_);
+  return updates.size();
 }
 
 void OccupancyMap::clear() {

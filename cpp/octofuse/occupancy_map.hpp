@@ -208,6 +208,13 @@ class OccupancyMap {
   TreeStats stats() const;
   void clear();
 
+  /// While `sink` is set, each insertion appends its update set to it instead of changing
+  /// the tree: what a distributed run's workers compute. nullptr stops recording.
+  void setRecorder(std::vector<std::vector<KeyUpdate>>* sink);
+  /// Applies one recorded update set (each key once) as the insertion that made it would
+  /// have: the early aborts are decided against this tree. Returns the number of updates.
+  std::size_t applyUpdateSet(std::vector<KeyUpdate>& updates);
+
   // -- files: the exact bytes OctoMap writes, without changing this map
   std::string binaryBytes() const;  ///< .bt: writeBinary on a copy (max-likelihood, pruned)
   std::string fullBytes() const;    ///< .ot: write() with log-odds
@@ -310,6 +317,11 @@ class OccupancyMap {
   bool rangedRayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
   // issue 16 helpers (regions.cpp)
   void checkBox(const Box& box, octomap::OcTreeKey& lo, octomap::OcTreeKey& hi) const;
+  /// The one place an insertion changes the tree: its update set (each key once, free
+  /// updates first: stats.free_voxels of them) is limited to the insertion box, then applied
+  /// by the sharded update — or, while recording (setRecorder), appended to the recorder.
+  void commit(std::vector<KeyUpdate>& updates, InsertStats& stats);
+  std::vector<std::vector<KeyUpdate>>* recorder_ = nullptr;
   /// Drops the updates outside the insertion box (if set) and recounts stats' voxels;
   /// `updates` holds stats.free_voxels free updates, then the occupied ones.
   void limitToInsertBox(std::vector<KeyUpdate>& updates, InsertStats& stats) const;

@@ -293,8 +293,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   stats.free_voxels = updates.size();
   for (const OcTreeKey& key : occupied) updates.push_back(KeyUpdate{key, hit_log});
   stats.occupied_voxels = occupied.size();
-  limitToInsertBox(updates, stats);  // issue 16: bbx-limited insertion (regions.cpp)
-  applyUpdates(*tree_, updates, threads_);
+  commit(updates, stats);
   return stats;
 }
 

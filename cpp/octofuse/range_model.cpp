@@ -159,9 +159,7 @@ void OccupancyMap::integrateRanged(const point3d& origin, const std::vector<Rang
     if (!occupied.count(key)) updates.push_back(KeyUpdate{key, v});
   stats.free_voxels = updates.size();
   for (const auto& [key, v] : occupied) updates.push_back(KeyUpdate{key, v});
-  limitToInsertBox(updates, stats);  // issue 16: bbx-limited insertion (regions.cpp)
-  // the same tree as serial updateNode calls, on several threads (sharded_update.hpp)
-  applyUpdates(*tree_, updates, threads_);
+  commit(updates, stats);
 }
 
 bool OccupancyMap::rangedRayFits(const point3d& origin, const point3d& end) const {

@@ -101,8 +101,7 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
   stats.free_voxels = updates.size();
   stats.occupied_voxels = occupied_cells.size();
   for (const OcTreeKey& k : occupied_cells) updates.push_back(KeyUpdate{k, hit_log});
-  limitToInsertBox(updates, stats);
-  applyUpdates(*tree_, updates, threads_);
+  commit(updates, stats);
   return stats;
 }
 
