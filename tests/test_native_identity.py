@@ -73,3 +73,35 @@ def test_depth_image_in_ray_range_mode_matches_native_insert_point_cloud(native_
     d = OccupancyMap(0.05)
     d.insert_depth_image(depth, range_mode="depth", **args)
     assert d.to_bytes("ot") != ot
+
+
+@pytest.mark.parametrize("resolution", [0.1, 0.037])
+@pytest.mark.parametrize("discretize", [False, True])
+def test_points_near_the_key_range_border_match_native(native_reference, resolution, discretize):
+    # The core's per-point key checks take a fast path for |c| < (2^15 - 1) resolutions and
+    # an exact slow one beyond: points on both sides of that bound, and up to the key
+    # range's border (2^15 resolutions), get native OctoMap's keys. Each point is one short
+    # ray from an origin a few voxels nearer the centre.
+    offsets = [32766.5, 32766.999, 32767.0 - 1e-6, 32767.0, 32767.0 + 1e-6, 32767.3, 32767.5,
+               32767.99]
+    frames = []
+    for sign in (1.0, -1.0):
+        for k in offsets:
+            for axis in range(3):
+                p = np.array([0.31, -0.27, 0.5]) * resolution
+                p[axis] = sign * k * resolution
+                origin = p.copy()
+                origin[axis] -= sign * 3.3 * resolution
+                q = p.copy()
+                q[(axis + 1) % 3] += 0.6 * resolution
+                pts = np.array([p, q], np.float32)
+                frames.append((pts, origin.astype(np.float32)))
+    bt, ot = native_reference(frames, resolution, discretize=discretize)
+    m = OccupancyMap(resolution, threads=1)
+    dropped = 0
+    for points, origin in frames:
+        dropped += m.insert_point_cloud(points, origin.astype(np.float64),
+                                        discretize=discretize).dropped
+    assert dropped == 0
+    assert m.to_bytes("ot") == ot
+    assert m.to_bytes("bt") == bt

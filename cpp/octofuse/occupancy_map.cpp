@@ -188,6 +188,7 @@ OccupancyMap::OccupancyMap(double resolution, const MapModel& model, int threads
   validateResolution(resolution);
   validateModel(model);
   tree_ = std::make_unique<octomap::OcTree>(resolution);
+  setKeyLimits();
   applyModel();
 }
 
@@ -195,6 +196,7 @@ OccupancyMap::OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel
                            int threads)
     : tree_(std::move(tree)), model_(model), threads_(resolveThreads(threads)) {
   validateResolution(tree_->getResolution());
+  setKeyLimits();
 }
 
 void OccupancyMap::setThreads(int threads) {
@@ -210,19 +212,27 @@ void OccupancyMap::applyModel() {
   tree_->setOccupancyThres(model_.occupancy_threshold);
 }
 
-bool OccupancyMap::toKey(double x, double y, double z, OcTreeKey& key) const {
+void OccupancyMap::setKeyLimits() {
+  // A coordinate c with |c| < (2^15 - 1) res has floor(c / res) in [-2^15 + 1, 2^15 - 2], and
+  // so has its float (which moves it by at most 2^-24 |c|, far below a voxel): its key and
+  // its float's key lie inside the key range, and OctoMap's int conversion is defined.
+  key_factor_ = 1.0 / tree_->getResolution();
+  key_safe_ = (kKeyOffset - 1) * tree_->getResolution();
+}
+
+bool OccupancyMap::toKeySlow(double x, double y, double z, OcTreeKey& key) const {
   // OctoMap computes (int) floor(c / resolution): keep |c / resolution| far below INT_MAX.
   const double limit = 2.0 * kKeyOffset * tree_->getResolution();
   if (!(std::abs(x) < limit && std::abs(y) < limit && std::abs(z) < limit)) return false;
   return tree_->coordToKeyChecked(x, y, z, key);
 }
 
-bool OccupancyMap::inKeyRange(const point3d& p) const {
+bool OccupancyMap::inKeyRangeSlow(const point3d& p) const {
   OcTreeKey key;
-  return toKey(p.x(), p.y(), p.z(), key);
+  return toKeySlow(p.x(), p.y(), p.z(), key);
 }
 
-bool OccupancyMap::floatPoint(double x, double y, double z, point3d& out) const {
+bool OccupancyMap::floatPointSlow(double x, double y, double z, point3d& out) const {
   out = point3d(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
   if (inKeyRange(out)) return true;
   const double limit = 2.0 * kKeyOffset * tree_->getResolution();
@@ -380,6 +390,7 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
       // local containers: the shared vectors' elements sit on one cache line
       KeySet local;
       std::vector<OcTreeKey> order;
+      RecentKeys recent;  // neighbouring points share voxels: most never reach the set
       std::size_t local_dropped = 0;
       const std::size_t begin = n * part / parts, end = n * (part + 1) / parts;
       for (std::size_t i = begin; i < end; ++i) {
@@ -388,7 +399,7 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
         if (!floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p) ||
             !toKey(p.x(), p.y(), p.z(), key))
           ++local_dropped;
-        else if (local.insert(key).second)
+        else if (!recent.seen(key) && local.insert(key).second)
           order.push_back(key);
       }
       keys[part] = std::move(local);

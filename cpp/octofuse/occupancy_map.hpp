@@ -6,6 +6,7 @@
 
 #include "octofuse/constants.hpp"
 
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -289,14 +290,45 @@ class OccupancyMap {
   explicit OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
                         int threads);
   void applyModel();
-  bool inKeyRange(const octomap::point3d& p) const;
+  // The per-point key checks. Each takes one comparison per axis against key_safe_ (one
+  // voxel inside the key range, so that no rounding of a point inside it can leave the key
+  // range) and computes the key with OctoMap's formula; only a point outside it (near the
+  // key range's border, far away or not finite) takes the slow path (*Slow, below), which
+  // decides exactly. Both give the same answer for every point.
+  bool inKeyRange(const octomap::point3d& p) const {
+    return nearOrigin(p.x(), p.y(), p.z()) || inKeyRangeSlow(p);
+  }
   /// coordToKeyChecked, after a check in double that keeps OctoMap's int conversion of
   /// far-away coordinates (undefined behaviour) from ever running.
-  bool toKey(double x, double y, double z, octomap::OcTreeKey& key) const;
+  bool toKey(double x, double y, double z, octomap::OcTreeKey& key) const {
+    if (!nearOrigin(x, y, z)) return toKeySlow(x, y, z, key);
+    key = octomap::OcTreeKey(keyOf(x), keyOf(y), keyOf(z));
+    return true;
+  }
   /// The float point OctoMap sees for a double one; false if outside the key range. A
   /// point inside the key range in double that float rounding moves out of it (-2^15 res
   /// exactly, say) is moved back by one float step towards the origin.
-  bool floatPoint(double x, double y, double z, octomap::point3d& out) const;
+  bool floatPoint(double x, double y, double z, octomap::point3d& out) const {
+    if (!nearOrigin(x, y, z)) return floatPointSlow(x, y, z, out);
+    out = octomap::point3d(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
+    return true;
+  }
+  /// |x|, |y|, |z| < key_safe_ (false for NaN).
+  bool nearOrigin(double x, double y, double z) const {
+    return std::abs(x) < key_safe_ && std::abs(y) < key_safe_ && std::abs(z) < key_safe_;
+  }
+  /// OctoMap's coordToKey, (int) floor(c / res) + 2^15, for |c| < key_safe_: the product
+  /// is OctoMap's (resolution_factor * c, in double) and floor is taken without a libm call.
+  octomap::key_type keyOf(double c) const {
+    const double s = key_factor_ * c;
+    int i = static_cast<int>(s);
+    i -= s < static_cast<double>(i);
+    return static_cast<octomap::key_type>(i + kKeyOffset);
+  }
+  void setKeyLimits();
+  bool inKeyRangeSlow(const octomap::point3d& p) const;
+  bool toKeySlow(double x, double y, double z, octomap::OcTreeKey& key) const;
+  bool floatPointSlow(double x, double y, double z, octomap::point3d& out) const;
   /// OctoMap's castRay, step for step, without its messages on stderr.
   bool castRayQuiet(const octomap::point3d& origin, const octomap::point3d& direction,
                     octomap::point3d& end, bool ignore_unknown, double max_range) const;
@@ -330,6 +362,8 @@ class OccupancyMap {
   octomap::OcTreeKey insert_lo_, insert_hi_;
 
   std::unique_ptr<octomap::OcTree> tree_;
+  double key_factor_ = 0.0;  ///< OctoMap's resolution_factor, 1 / resolution
+  double key_safe_ = 0.0;    ///< (2^15 - 1) resolutions: the fast key checks' bound
   MapModel model_;
   int threads_;
   mutable std::shared_mutex mutex_;
