@@ -282,6 +282,27 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("free_voxels", &InsertStats::free_voxels, "distinct voxels updated as free")
       .def_readonly("occupied_voxels", &InsertStats::occupied_voxels,
                     "distinct voxels updated as occupied")
+      .def_readonly("trace_ms", &InsertStats::trace_ms,
+                    "milliseconds: the rays' keys into key sets (exact paths), or the image's "
+                    "pixels and the frustum's voxels classified (projective)")
+      .def_readonly("partition_ms", &InsertStats::partition_ms,
+                    "milliseconds: the key sets merged into one update set (each key once, "
+                    "occupied wins), the early aborts, the updates bucketed by shard")
+      .def_readonly("update_ms", &InsertStats::update_ms,
+                    "milliseconds: the tree update (paths to the shards, the shards on the "
+                    "map's threads; or the serial update loop)")
+      .def_readonly("compose_ms", &InsertStats::compose_ms,
+                    "milliseconds: the tree nodes above the shards settled (pruned or set to "
+                    "their children's maximum)")
+      .def("times", [](const InsertStats& s) {
+             py::dict d;
+             d["trace_ms"] = s.trace_ms;
+             d["partition_ms"] = s.partition_ms;
+             d["update_ms"] = s.update_ms;
+             d["compose_ms"] = s.compose_ms;
+             return d;
+           }, "the four stage times (milliseconds) as a dict; as_dict, == and pickling "
+              "leave them out (they are measurements, not outcomes)")
       .def("as_dict", &insertStatsDict)
       .def("__eq__", [](const InsertStats& a, const InsertStats& b) {
         return insertStatsDict(a).equal(insertStatsDict(b));

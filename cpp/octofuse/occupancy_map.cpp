@@ -2,6 +2,7 @@
 #include "octofuse/parallel.hpp"
 #include "octofuse/recent_keys.hpp"
 #include "octofuse/sharded_update.hpp"
+#include "octofuse/stopwatch.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -288,6 +289,7 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   const std::size_t blocks = (rays.size() + kRayBlock - 1) / kRayBlock;
   const std::size_t n_threads = std::max<std::size_t>(1, std::min<std::size_t>(threads_, blocks));
 
+  Stopwatch clock;
   std::vector<KeySet> free_sets(n_threads), occupied_sets(n_threads);
   std::atomic<std::size_t> next_block{0};
   auto work = [&](std::size_t t) {
@@ -314,6 +316,7 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
     occupied_sets[t] = std::move(occupied_cells);
   };
   runParallel(n_threads, work);
+  stats.trace_ms += clock.lap();
 
   KeySet& occupied = occupied_sets[0];
   for (std::size_t t = 1; t < n_threads; ++t) occupied.insert(occupied_sets[t].begin(),
@@ -331,6 +334,7 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   }
   stats.free_voxels = updates.size();
   for (const OcTreeKey& key : occupied) updates.push_back(KeyUpdate{key, hit_log});
+  stats.partition_ms += clock.lap();
   commit(updates, stats);
 }
 
@@ -754,7 +758,11 @@ void OccupancyMap::commit(std::vector<KeyUpdate>& updates, InsertStats& stats) {
     recorder_->push_back(std::move(updates));
     return;
   }
-  applyUpdates(*tree_, updates, threads_);
+  UpdateTimes times;
+  applyUpdates(*tree_, updates, threads_, &times);
+  stats.partition_ms += times.partition_ms;
+  stats.update_ms += times.update_ms;
+  stats.compose_ms += times.compose_ms;
 }
 
 void OccupancyMap::setRecorder(std::vector<std::vector<KeyUpdate>>* sink) {

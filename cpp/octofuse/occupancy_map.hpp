@@ -57,6 +57,12 @@ struct InsertStats {
   std::size_t dropped = 0;         ///< non-finite, outside the key range, or a ray too long
   std::size_t free_voxels = 0;     ///< distinct voxels updated as free
   std::size_t occupied_voxels = 0; ///< distinct voxels updated as occupied
+  // Where the insertion's time went (milliseconds, steady_clock; not part of the counts'
+  // equality). The rest of an insertion's time is the input's conversion and checks.
+  double trace_ms = 0;      ///< rays' keys into the key sets (projective: the frustum's voxels)
+  double partition_ms = 0;  ///< key sets merged into the update set, aborts, shard buckets
+  double update_ms = 0;     ///< the tree update: paths to the shards and the shards
+  double compose_ms = 0;    ///< the nodes above the shards settled
 };
 
 /// One sensor's inverse sensor model for one insert (probabilities); NaN means "use the

@@ -27,6 +27,7 @@
 #include "octofuse/parallel.hpp"
 #include "octofuse/recent_keys.hpp"
 #include "octofuse/sharded_update.hpp"
+#include "octofuse/stopwatch.hpp"
 
 namespace octofuse {
 
@@ -87,6 +88,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   }
 
   std::unique_lock lock(mutex_);
+  Stopwatch clock;
   point3d origin;
   if (!floatPoint(t[0], t[1], t[2], origin))
     throw InvalidArgument("pose puts the camera outside the map's key range (+-" +
@@ -285,6 +287,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   };
   const int n_threads = std::max(1, std::min(threads_, slabs));
   runParallel(static_cast<std::size_t>(n_threads), work);
+  stats.trace_ms += clock.lap();
 
   std::vector<KeyUpdate> updates;
   for (const auto& slab : free_keys)
@@ -293,6 +296,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   stats.free_voxels = updates.size();
   for (const OcTreeKey& key : occupied) updates.push_back(KeyUpdate{key, hit_log});
   stats.occupied_voxels = occupied.size();
+  stats.partition_ms += clock.lap();
   commit(updates, stats);
   return stats;
 }

@@ -24,6 +24,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "octofuse/stopwatch.hpp"
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/parallel.hpp"
 #include "octofuse/sharded_update.hpp"
@@ -112,6 +113,7 @@ void OccupancyMap::integrateRanged(const point3d& origin, const std::vector<Rang
   const double res = tree_->getResolution();
   const std::size_t blocks = (rays.size() + kRayBlockRanged - 1) / kRayBlockRanged;
   const std::size_t n_threads = std::max<std::size_t>(1, std::min<std::size_t>(threads_, blocks));
+  Stopwatch clock;
   std::vector<KeyValues> free_sets(n_threads), occupied_sets(n_threads);
   std::atomic<std::size_t> next_block{0};
   auto work = [&](std::size_t t) {
@@ -146,6 +148,7 @@ void OccupancyMap::integrateRanged(const point3d& origin, const std::vector<Rang
     occupied_sets[t] = std::move(occupied_cells);
   };
   runParallel(n_threads, work);
+  stats.trace_ms += clock.lap();
   KeyValues& occupied = occupied_sets[0];
   KeyValues& free = free_sets[0];
   for (std::size_t t = 1; t < n_threads; ++t) {
@@ -159,6 +162,7 @@ void OccupancyMap::integrateRanged(const point3d& origin, const std::vector<Rang
     if (!occupied.count(key)) updates.push_back(KeyUpdate{key, v});
   stats.free_voxels = updates.size();
   for (const auto& [key, v] : occupied) updates.push_back(KeyUpdate{key, v});
+  stats.partition_ms += clock.lap();
   commit(updates, stats);
 }
 

@@ -1,5 +1,6 @@
 #include "octofuse/sharded_update.hpp"
 #include "octofuse/parallel.hpp"
+#include "octofuse/stopwatch.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -71,9 +72,14 @@ unsigned shardLevels(double resolution) {
   return static_cast<unsigned>(std::clamp(levels, 2, 14));
 }
 
-void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
+void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
+                  UpdateTimes* times) {
+  UpdateTimes unused;
+  UpdateTimes& time = times ? *times : unused;
+  Stopwatch clock;
   if (threads <= 1 || updates.size() < kMinParallelUpdates) {
     for (const KeyUpdate& u : updates) tree.updateNode(u.key, u.log_odds, false);
+    time.update_ms += clock.lap();
     return;
   }
   const unsigned depth_max = tree.getTreeDepth();
@@ -105,7 +111,10 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
     shard_of[i] = it->second;
     ++shards[it->second].end;  // a count for now
   }
-  if (shards.empty()) return;
+  if (shards.empty()) {
+    time.partition_ms += clock.lap();
+    return;
+  }
   std::size_t offset = 0;
   for (Shard& s : shards) {
     s.begin = offset;
@@ -120,6 +129,8 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
     if (s.end == s.begin) first_key[shard_of[i]] = updates[i].key;
     bucketed[s.end++] = updates[i];
   }
+
+  time.partition_ms += clock.lap();
 
   // 2. the paths from the root to every shard, made as updateNodeRecurs makes them
   std::vector<std::vector<OcTreeNode*>> above(shard_depth);
@@ -186,6 +197,7 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
   for (auto& s : scratch) delta += Access::size(*s);
   Access::size(tree) += delta;
   Access::sizeChanged(tree) = true;
+  time.update_ms += clock.lap();
 
   // 4. the nodes above the shards, deepest first, as the recursion leaves them
   for (unsigned depth = shard_depth; depth-- > 0;) {
@@ -195,6 +207,7 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
     for (OcTreeNode* node : nodes)
       if (!tree.pruneNode(node)) node->updateOccupancyChildren();
   }
+  time.compose_ms += clock.lap();
 }
 
 }  // namespace octofuse

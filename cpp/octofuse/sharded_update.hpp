@@ -27,7 +27,15 @@ struct KeyUpdate {
 /// made serially as updateNode makes them, the shards are updated in parallel with
 /// OctoMap's own updateNodeRecurs (each thread on scratch trees that hold its node counts,
 /// so no counter is shared), and the nodes above the shards are then settled bottom-up.
-void applyUpdates(octomap::OcTree& tree, std::vector<KeyUpdate>& updates, int threads);
+/// Milliseconds spent in applyUpdates' stages, added to: the early aborts and the shards'
+/// buckets; the paths to the shards and the shard updates (or the serial loop); the nodes
+/// above the shards.
+struct UpdateTimes {
+  double partition_ms = 0, update_ms = 0, compose_ms = 0;
+};
+
+void applyUpdates(octomap::OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
+                  UpdateTimes* times = nullptr);
 
 /// Levels below a shard's root: shards 2^levels voxels wide (~1 m).
 unsigned shardLevels(double resolution);
