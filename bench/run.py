@@ -2,20 +2,26 @@
 
     python bench/run.py [--bindings] [--repeat 3] [--quick]
 
-(a) one synthetic 640x480 Kinect frame (and one URG-04LX scan) into a fresh tree at
-    0.05/0.1/0.2 m, with and without discretize;
+(a) one synthetic 640x480 Kinect frame (and one URG-04LX scan) into a fresh tree: the room
+    at 0.05/0.1/0.2 m and the long-ray hall (rays 5-8 m) at 0.05 m, with and without
+    discretize; (a2) the exact path's stage times for each row, on 1 and 2 threads;
 (b) a 30-frame synthetic mapping run at 0.05 m (steady state: frames 5..29);
 (c) the 37 real TUM fr1/xyz frames in ../shared/data (skipped when absent).
 Each through native OctoMap C++ (tests/native/octomap_reference.cpp built at -O3 against
-Debian's liboctomap), octofuse exact on 1 thread and on all cores, octofuse's projective
-depth path, and, with --bindings, octomap-python and pyoctomap installed into
-build/bench-venv. Ratios are times divided by native's (lower is faster). Also tree memory,
-.bt sizes, peak RSS, and the projective path's state agreement with the exact one.
+Debian's liboctomap), octofuse exact on 1 and on 2 threads, octofuse's projective depth
+path, and, with --bindings, octomap-python and pyoctomap installed into build/bench-venv.
+Ratios are times divided by native's (lower is faster); scaling is the 1-thread time over
+the 2-thread one. Stage times are InsertResult's: trace (rays' keys into key sets;
+projective: the frustum's voxels), partition (key sets merged into the update set, early
+aborts, shard buckets), update (the shards' tree updates), compose (the nodes above the
+shards), other (the rest: input conversion and checks). Also tree memory, .bt sizes, peak
+RSS, and the projective path's state agreement with the exact one at 0.05 and 0.1 m.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import resource
@@ -32,12 +38,13 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT / "tests"))
-from synthetic import back_project, kinect_frame  # noqa: E402
+from synthetic import back_project, hall_frame, kinect_frame  # noqa: E402
 
 from octofuse import KINECT_V1, URG_04LX, OccupancyMap  # noqa: E402
 
 TUM = ROOT.parent / "shared" / "data" / "tum_fr1_xyz"
 CORES = os.cpu_count() or 1
+STAGES = ("trace_ms", "partition_ms", "update_ms", "compose_ms")
 
 
 def build_native(work: Path) -> Path:
@@ -57,24 +64,46 @@ def native_run(exe, work, frames, resolution, discretize):
     return [float(line.split()[2]) for line in out.splitlines()], (work / "n.bt").stat().st_size
 
 
+class Run(list):
+    """Per-frame milliseconds, with each frame's stage times (InsertResult.times() plus
+    other_ms, the rest of the call) in .stages and the map in .map."""
+
+    def __init__(self, m):
+        super().__init__()
+        self.map, self.stages = m, []
+
+    def add(self, ms, result):
+        self.append(ms)
+        st = result.times()
+        st["other_ms"] = max(0.0, ms - sum(st.values()))
+        self.stages.append(st)
+
+    def stage_means(self, frames=slice(None)):
+        chosen = self.stages[frames]
+        return {k: statistics.fmean(st[k] for st in chosen) for k in (*STAGES, "other_ms")}
+
+
 def octofuse_cloud_run(frames, resolution, discretize, threads):
-    m = OccupancyMap(resolution, threads=threads)
-    times = []
+    run = Run(OccupancyMap(resolution, threads=threads))
     for points, origin in frames:
         t = time.perf_counter()
-        m.insert_point_cloud(points, origin, discretize=discretize)
-        times.append((time.perf_counter() - t) * 1e3)
-    return times, m
+        r = run.map.insert_point_cloud(points, origin, discretize=discretize)
+        run.add((time.perf_counter() - t) * 1e3, r)
+    return run
 
 
 def octofuse_depth_run(depth_frames, resolution, camera, method, threads=0):
-    m = OccupancyMap(resolution, threads=threads)
-    times = []
+    run = Run(OccupancyMap(resolution, threads=threads))
     for depth, pose in depth_frames:
         t = time.perf_counter()
-        m.insert_depth_image(depth, camera=camera, pose=pose, method=method)
-        times.append((time.perf_counter() - t) * 1e3)
-    return times, m
+        r = run.map.insert_depth_image(depth, camera=camera, pose=pose, method=method)
+        run.add((time.perf_counter() - t) * 1e3, r)
+    return run
+
+
+def median_run(runs):
+    """The run whose (single-frame) time is the median of the repeats'."""
+    return sorted(runs, key=lambda r: r[0])[len(runs) // 2]
 
 
 def agreement(a, b):
@@ -123,48 +152,67 @@ def main() -> None:
 
     depth0, pose0 = kinect_frame(seed=0)
     cloud0 = (back_project(depth0, pose0).astype(np.float32), pose0[:3, 3])
+    hall_depth, hall_pose = hall_frame(seed=0)
+    hall_cloud = (back_project(hall_depth, hall_pose).astype(np.float32), hall_pose[:3, 3])
+    # the hall's depths reach 8 m: the projective path gets a camera that keeps them all
+    hall_camera = dataclasses.replace(KINECT_V1, max_range=12.0)
     seq = [kinect_frame(seed=i, yaw=0.02 * i, x=0.02 * i) for i in range(n_frames)]
     seq_clouds = [(back_project(d, p).astype(np.float32), p[:3, 3]) for d, p in seq]
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         exe = build_native(work)
         print(f"octofuse benchmark: {CORES} cores, one synthetic Kinect frame = {len(cloud0[0])} "
-              f"points; ratio = time / native OctoMap C++ (lower is faster)")
+              f"points (hall: {len(hall_cloud[0])}); ratio = time / native OctoMap C++ (lower is "
+              f"faster)")
 
         # (a) single frames
-        rows, configs = [], []
-        for res in (0.05, 0.1, 0.2):
-            for disc in (False, True):
-                nat = statistics.median(native_run(exe, work, [cloud0], res, disc)[0][0]
-                                        for _ in range(args.repeat))
-                one = statistics.median(octofuse_cloud_run([cloud0], res, disc, 1)[0][0]
-                                        for _ in range(args.repeat))
-                many = statistics.median(octofuse_cloud_run([cloud0], res, disc, 0)[0][0]
-                                         for _ in range(args.repeat))
-                proj = None if disc else statistics.median(
-                    octofuse_depth_run([(depth0, pose0)], res, KINECT_V1, "projective")[0][0]
-                    for _ in range(args.repeat))
-                name = f"frame {res} {'disc' if disc else 'full'}"
-                configs.append({"name": name, "resolution": res, "discretize": disc, "frames": [0]})
-                rows.append([res, "yes" if disc else "no", fmt(nat), fmt(one), fmt(one / nat, 2),
-                             fmt(many), fmt(many / nat, 2), fmt(proj),
-                             fmt(proj / nat, 2) if proj else "-"])
+        scenes = {"room": (0, cloud0, (depth0, pose0), KINECT_V1),
+                  "hall": (1, hall_cloud, (hall_depth, hall_pose), hall_camera)}
+        cases = [("room", res, disc) for res in (0.05, 0.1, 0.2) for disc in (False, True)]
+        cases += [("hall", 0.05, disc) for disc in (False, True)]
+        rows, configs, stage_rows = [], [], []
+        for scene, res, disc in cases:
+            index, cloud, depth_frame, camera = scenes[scene]
+            nat = statistics.median(native_run(exe, work, [cloud], res, disc)[0][0]
+                                    for _ in range(args.repeat))
+            one = median_run([octofuse_cloud_run([cloud], res, disc, 1)
+                              for _ in range(args.repeat)])
+            two = median_run([octofuse_cloud_run([cloud], res, disc, 2)
+                              for _ in range(args.repeat)])
+            proj = None if disc else statistics.median(
+                octofuse_depth_run([depth_frame], res, camera, "projective")[0]
+                for _ in range(args.repeat))
+            name = f"{scene} {res} {'disc' if disc else 'full'}"
+            configs.append({"name": name, "resolution": res, "discretize": disc,
+                            "frames": [index]})
+            rows.append([scene, res, "yes" if disc else "no", fmt(nat), fmt(one[0]),
+                         fmt(one[0] / nat, 2), fmt(two[0]), fmt(two[0] / nat, 2),
+                         fmt(one[0] / two[0], 2), fmt(proj), fmt(proj / nat, 2) if proj else "-"])
+            for threads, run in ((1, one), (2, two)):
+                st = run.stages[0]
+                stage_rows.append([scene, res, "yes" if disc else "no", threads, fmt(run[0]),
+                                   *(fmt(st[k]) for k in (*STAGES, "other_ms"))])
         native_rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss // 1024
         extra = {}
         if args.bindings:
-            extra = bindings(work, {0: cloud0}, configs)
-        header = ["res", "discretize", "native ms", "1 thread", "ratio", f"{CORES} threads",
-                  "ratio", "projective", "ratio"]
+            extra = bindings(work, {0: cloud0, 1: hall_cloud}, configs)
+        header = ["scene", "res", "discretize", "native ms", "1 thread", "ratio", "2 threads",
+                  "ratio", "scaling", "projective", "ratio"]
         if extra:
             header += ["octomap-python", "ratio", "pyoctomap", "ratio", "octofuse/best binding"]
             for r, c in zip(rows, configs):
-                nat = float(r[2])
+                nat = float(r[3])
                 op, po = extra["octomap"].get(c["name"]), extra["pyoctomap"].get(c["name"])
-                best = min(float(r[3]), float(r[5]))
+                best = min(float(r[4]), float(r[6]))
                 r += [fmt(op), fmt(op / nat, 2), fmt(po), fmt(po / nat, 2),
                       fmt(best / min(op, po), 2)]
         table("(a) one 640x480 Kinect frame into a fresh tree (ms, median of "
-              f"{args.repeat})", header, rows)
+              f"{args.repeat}; the hall's rays are 5-8 m long)", header, rows)
+        table("(a2) where the exact path's time goes (ms, the median run of (a)): trace = rays' "
+              "keys into key sets, partition = one update set + aborts + shard buckets, update "
+              "= the shards, compose = above the shards, other = input conversion and checks",
+              ["scene", "res", "discretize", "threads", "total", "trace", "partition", "update",
+               "compose", "other"], stage_rows)
 
         scan = np.random.default_rng(0).uniform(0.5, 3.9, URG_04LX.beams)
         t = time.perf_counter()
@@ -178,25 +226,40 @@ def main() -> None:
             steady = slice(5, None)
             nat, nat_bt = native_run(exe, work, clouds, res, False)
             natd, _ = native_run(exe, work, clouds, res, True)
-            one, m1 = octofuse_cloud_run(clouds, res, False, 1)
-            many, m2 = octofuse_cloud_run(clouds, res, False, 0)
-            ex_d, m_ex = octofuse_depth_run(depth_frames, res, camera, "exact")
-            proj, m_pr = octofuse_depth_run(depth_frames, res, camera, "projective")
+            one = octofuse_cloud_run(clouds, res, False, 1)
+            two = octofuse_cloud_run(clouds, res, False, 2)
+            ex_d = octofuse_depth_run(depth_frames, res, camera, "exact")
+            proj = octofuse_depth_run(depth_frames, res, camera, "projective")
             rows = []
-            for name, times, m in (("native OctoMap", nat, None), ("native, discretized", natd, None),
-                                   ("octofuse exact, 1 thread", one, m1),
-                                   (f"octofuse exact, {CORES} threads", many, m2),
-                                   ("octofuse depth image, exact", ex_d, m_ex),
-                                   ("octofuse depth image, projective", proj, m_pr)):
+            for name, times in (("native OctoMap", nat), ("native, discretized", natd),
+                                ("octofuse exact, 1 thread", one),
+                                ("octofuse exact, 2 threads", two),
+                                ("octofuse depth image, exact", ex_d),
+                                ("octofuse depth image, projective", proj)):
+                m = getattr(times, "map", None)
                 ms = statistics.median(times[steady])
                 rows.append([name, fmt(ms), fmt(1000 / ms), fmt(ms / statistics.median(nat[steady]), 2),
                              "-" if m is None else m.stats.memory_bytes // 1024,
                              "-" if m is None else len(m.to_bytes("bt")) // 1024])
             rows[0][5] = nat_bt // 1024
             table(title, ["run", "ms/frame", "fps", "ratio", "tree KiB", ".bt KiB"], rows)
-            print(f"projective vs exact: {agreement(m_ex, m_pr):.4f} state agreement over the "
-                  f"union of known voxels; exact depth path == cloud path: "
-                  f"{m_ex.to_bytes('ot') == m1.to_bytes('ot')}")
+            print(f"scaling of the exact path, 1 -> 2 threads: "
+                  f"{statistics.median(one[steady]) / statistics.median(two[steady]):.2f}x")
+            print("stages (ms/frame, mean over the steady state): trace / partition / update / "
+                  "compose / other")
+            for name, run in (("exact, 1 thread", one), ("exact, 2 threads", two),
+                              ("depth image, projective", proj)):
+                st = run.stage_means(steady)
+                print(f"  {name:>24}: " + " / ".join(fmt(st[k]) for k in (*STAGES, "other_ms")))
+            # the projective path's agreement with the exact one, at this and at 0.1 m
+            coarse = 0.1 if res != 0.1 else 0.05
+            ex_c = octofuse_depth_run(depth_frames, coarse, camera, "exact")
+            proj_c = octofuse_depth_run(depth_frames, coarse, camera, "projective")
+            print(f"projective vs exact, state agreement over the union of known voxels: "
+                  f"{agreement(ex_d.map, proj.map):.4f} at {res} m, "
+                  f"{agreement(ex_c.map, proj_c.map):.4f} at {coarse} m (projective "
+                  f"{statistics.median(proj_c[steady]):.1f} ms/frame there); exact depth path == "
+                  f"cloud path: {ex_d.map.to_bytes('ot') == one.map.to_bytes('ot')}")
 
         mapping(f"(b) {n_frames}-frame synthetic mapping run at 0.05 m (steady state, frames 5+)",
                 seq_clouds, seq, KINECT_V1)
