@@ -39,6 +39,14 @@ using octomap::point3d;
 constexpr float kNoInformation = -1.0f;
 
 float logOddsOf(double p) { return static_cast<float>(std::log(p / (1.0 - p))); }
+
+// std::lround (half away from zero) without the libm call, for |x| < 2^52.
+long roundHalfAway(double x) {
+  long r = static_cast<long>(x);
+  const double f = x - static_cast<double>(r);  // exact
+  r += (f >= 0.5) - (f <= -0.5);
+  return r;
+}
 }  // namespace
 
 template <typename T>
@@ -191,10 +199,10 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     const double uc = std::clamp(u, 0.0, static_cast<double>(w) - 1.0);
     const double vc = std::clamp(v, 0.0, static_cast<double>(h) - 1.0);
     if (std::abs(uc - u) > r_outside || std::abs(vc - v) > r_outside) return kNoInformation;
-    const long u0 = std::max(0L, std::lround(uc - r)),
-               u1 = std::min(static_cast<long>(w) - 1, std::lround(uc + r));
-    const long v0 = std::max(0L, std::lround(vc - r)),
-               v1 = std::min(static_cast<long>(h) - 1, std::lround(vc + r));
+    const long u0 = std::max(0L, roundHalfAway(uc - r)),
+               u1 = std::min(static_cast<long>(w) - 1, roundHalfAway(uc + r));
+    const long v0 = std::max(0L, roundHalfAway(vc - r)),
+               v1 = std::min(static_cast<long>(h) - 1, roundHalfAway(vc + r));
     const long sx = u1 - u0 + 1, sy = v1 - v0 + 1;
     int k = 0;
     while ((2L << k) <= std::min(sx, sy) && k + 1 < static_cast<int>(table.size())) ++k;
@@ -216,32 +224,96 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   const double inner = 0.3 * res * focal;  // rays of pixels this near the centre cross it
   const double border = 0.75 * res * focal;
   const double half_diagonal = 0.87 * res;
+  // how far a voxel's corners reach in camera z from its centre's
+  const double z_extent = 0.5 * res * (std::abs(R[2]) + std::abs(R[5]) + std::abs(R[8]));
 
+  // The world direction of pixel (pu, pv)'s ray (camera z = 1) along axis i is
+  // (col[i][pu] + row[i][pv]) + R[3i + 2]: R (dc) summed in the order R's rows give.
+  std::vector<double> col_dir[3], row_dir[3];
+  for (int i = 0; i < 3; ++i) {
+    col_dir[i].resize(w);
+    row_dir[i].resize(h);
+    for (std::size_t pu = 0; pu < w; ++pu)
+      col_dir[i][pu] = R[3 * i] * ((static_cast<double>(pu) - scx) / sfx);
+    for (std::size_t pv = 0; pv < h; ++pv)
+      row_dir[i][pv] = R[3 * i + 1] * ((static_cast<double>(pv) - scy) / sfy);
+  }
   // Whether the ray of some pixel of the window crosses the voxel [lo, hi] before its end:
   // the slab test on up to 16 x 16 pixels of the window (a ray's parameter is its depth).
-  auto crossed = [&](double u, double v, double r, const double lo_w[3], const double hi_w[3]) {
-    const long u0 = std::max(0L, std::lround(u - r)), u1 = std::min(static_cast<long>(w) - 1, std::lround(u + r));
-    const long v0 = std::max(0L, std::lround(v - r)), v1 = std::min(static_cast<long>(h) - 1, std::lround(v + r));
-    const long step = std::max(1L, std::max(u1 - u0, v1 - v0) / 16);
-    for (long pv = v0; pv <= v1; pv += step)
-      for (long pu = u0; pu <= u1; pu += step) {
-        const float d = image[pv * w + pu];
-        if (d == kNoInformation) continue;
-        const double dc[3] = {(pu - scx) / sfx, (pv - scy) / sfy, 1.0};
-        double t_in = 0.0, t_out = d;
-        for (int i = 0; i < 3 && t_in < t_out; ++i) {
-          const double dw = R[3 * i] * dc[0] + R[3 * i + 1] * dc[1] + R[3 * i + 2] * dc[2];
-          if (std::abs(dw) < 1e-12) {
-            if (t[i] < lo_w[i] || t[i] > hi_w[i]) t_in = t_out;
-            continue;
-          }
-          double a = (lo_w[i] - t[i]) / dw, b = (hi_w[i] - t[i]) / dw;
-          if (a > b) std::swap(a, b);
-          t_in = std::max(t_in, a);
-          t_out = std::min(t_out, b);
-        }
-        if (t_in < t_out) return true;
+  // A pixel whose depth does not reach the voxel's nearest depth `z_near` cannot.
+  // The pixels whose rays can cross the voxel centred at camera (x, y, z): those whose
+  // centres lie in the bounding box of its corners' projections (a cube's silhouette is the
+  // hull of its corners'), or, when a corner is not in front of the camera, within r of the
+  // centre's projection (u, v).
+  double corner[8][3];
+  for (int c = 0; c < 8; ++c) {
+    const double o[3] = {(c & 1 ? 0.5 : -0.5) * res, (c & 2 ? 0.5 : -0.5) * res,
+                         (c & 4 ? 0.5 : -0.5) * res};
+    for (int i = 0; i < 3; ++i) corner[c][i] = R[i] * o[0] + R[3 + i] * o[1] + R[6 + i] * o[2];
+  }
+  auto window = [&](double x, double y, double z, double u, double v, double r, long win[4]) {
+    if (z - z_extent * (1.0 + 1e-9) > 1e-9 * res) {
+      double u_lo = u, u_hi = u, v_lo = v, v_hi = v;
+      for (const auto& c : corner) {
+        const double cz = z + c[2];
+        const double cu = sfx * (x + c[0]) / cz + scx, cv = sfy * (y + c[1]) / cz + scy;
+        u_lo = std::min(u_lo, cu), u_hi = std::max(u_hi, cu);
+        v_lo = std::min(v_lo, cv), v_hi = std::max(v_hi, cv);
       }
+      win[0] = std::max(0L, static_cast<long>(std::ceil(std::max(u_lo - 1e-6, -1.0))));
+      win[1] = std::min(static_cast<long>(w) - 1, static_cast<long>(std::floor(std::min(u_hi + 1e-6, static_cast<double>(w)))));
+      win[2] = std::max(0L, static_cast<long>(std::ceil(std::max(v_lo - 1e-6, -1.0))));
+      win[3] = std::min(static_cast<long>(h) - 1, static_cast<long>(std::floor(std::min(v_hi + 1e-6, static_cast<double>(h)))));
+      return;
+    }
+    win[0] = std::max(0L, roundHalfAway(u - r));
+    win[1] = std::min(static_cast<long>(w) - 1, roundHalfAway(u + r));
+    win[2] = std::max(0L, roundHalfAway(v - r));
+    win[3] = std::min(static_cast<long>(h) - 1, roundHalfAway(v + r));
+  };
+  // Whether the ray of some pixel of the window crosses the voxel [lo, hi] before its end:
+  // the slab test (a ray's parameter is its depth) on every pixel of the window whose depth
+  // passes the voxel's nearest depth `z_near` (no other can cross it); blocks of pixels that
+  // all stop short of it are skipped by their maximum in the sparse table.
+  auto crossed = [&](const long win[4], const double lo_w[3], const double hi_w[3],
+                     double z_near) {
+    const long u0 = win[0], u1 = win[1], v0 = win[2], v1 = win[3];
+    if (u1 < u0 || v1 < v0) return false;
+    const double lo_t[3] = {lo_w[0] - t[0], lo_w[1] - t[1], lo_w[2] - t[2]};
+    const double hi_t[3] = {hi_w[0] - t[0], hi_w[1] - t[1], hi_w[2] - t[2]};
+    auto ray_crosses = [&](long pu, long pv) {
+      const float d = image[pv * w + pu];
+      if (d == kNoInformation || d <= z_near) return false;
+      double t_in = 0.0, t_out = d;
+      for (int i = 0; i < 3 && t_in < t_out; ++i) {
+        const double dw = (col_dir[i][pu] + row_dir[i][pv]) + R[3 * i + 2];
+        if (std::abs(dw) < 1e-12) {
+          if (t[i] < lo_w[i] || t[i] > hi_w[i]) t_in = t_out;
+          continue;
+        }
+        double a = lo_t[i] / dw, b = hi_t[i] / dw;
+        if (a > b) std::swap(a, b);
+        t_in = std::max(t_in, a);
+        t_out = std::min(t_out, b);
+      }
+      return t_in < t_out;
+    };
+    int k = 0;
+    while (k < 3 && (2L << k) <= std::min(u1 - u0 + 1, v1 - v0 + 1) &&
+           k + 1 < static_cast<int>(table.size()))
+      ++k;
+    const long size = 1L << k;
+    const std::vector<float>& blocks = table[k];
+    for (long bv = v0; bv <= v1; bv += size) {
+      const long row = std::min(bv, v1 - size + 1);  // the last block overlaps the one before
+      for (long bu = u0; bu <= u1; bu += size) {
+        const long col = std::min(bu, u1 - size + 1);
+        if (!(blocks[row * static_cast<long>(w) + col] > z_near)) continue;
+        for (long pv = row; pv < row + size; ++pv)
+          for (long pu = col; pu < col + size; ++pu)
+            if (ray_crosses(pu, pv)) return true;
+      }
+    }
     return false;
   };
 
@@ -273,10 +345,13 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
             // voxel's nearest depth (plus a pixel): no ray outside it crosses the voxel
             const double outer = half_diagonal * focal / std::max(z - half_diagonal, 0.01) + 1.0;
             const float d_out = max_depth(u, v, outer, outer);
-            if (d_out == kNoInformation || d_out <= z - half_diagonal) continue;
+            const double z_near = z - z_extent * (1.0 + 1e-9);  // the voxel's nearest depth
+            if (d_out == kNoInformation || d_out <= z_near) continue;
             const double lo_w[3] = {wx + t[0] - res / 2, wy + t[1] - res / 2, wz + t[2] - res / 2};
             const double hi_w[3] = {lo_w[0] + res, lo_w[1] + res, lo_w[2] + res};
-            if (!crossed(u, v, outer, lo_w, hi_w)) continue;
+            long win[4];
+            window(x, y, z, u, v, outer, win);
+            if (!crossed(win, lo_w, hi_w, z_near)) continue;
           }
           out.push_back(OcTreeKey(static_cast<octomap::key_type>(kx),
                                   static_cast<octomap::key_type>(ky),

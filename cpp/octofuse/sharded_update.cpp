@@ -104,12 +104,18 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
   std::unordered_map<std::uint64_t, std::size_t> index;
   std::vector<Shard> shards;
   std::vector<std::size_t> shard_of(n);
+  std::uint64_t last_code = ~std::uint64_t{0};  // no shard's: codes use 48 bits
+  std::size_t last_shard = 0;  // neighbouring updates mostly share a shard: one map lookup
   for (std::size_t i = 0; i < n; ++i) {
     if (!alive[i]) continue;
-    auto [it, inserted] = index.try_emplace(codes[i], shards.size());
-    if (inserted) shards.emplace_back();
-    shard_of[i] = it->second;
-    ++shards[it->second].end;  // a count for now
+    if (codes[i] != last_code) {
+      auto [it, inserted] = index.try_emplace(codes[i], shards.size());
+      if (inserted) shards.emplace_back();
+      last_code = codes[i];
+      last_shard = it->second;
+    }
+    shard_of[i] = last_shard;
+    ++shards[last_shard].end;  // a count for now
   }
   if (shards.empty()) {
     time.partition_ms += clock.lap();
