@@ -204,8 +204,9 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     const long v0 = std::max(0L, roundHalfAway(vc - r)),
                v1 = std::min(static_cast<long>(h) - 1, roundHalfAway(vc + r));
     const long sx = u1 - u0 + 1, sy = v1 - v0 + 1;
-    int k = 0;
-    while ((2L << k) <= std::min(sx, sy) && k + 1 < static_cast<int>(table.size())) ++k;
+    // the largest block that fits: 2^k <= min(sx, sy), k a level of the table
+    const int k = std::min(63 - __builtin_clzl(static_cast<unsigned long>(std::min(sx, sy))),
+                           static_cast<int>(table.size()) - 1);
     const long size = 1L << k;
     const std::vector<float>& t = table[k];
     float best = kNoInformation;
