@@ -245,6 +245,8 @@ PYBIND11_MODULE(_core, m) {
   m.attr("MIN_RESOLUTION") = octofuse::kMinResolution;
   m.attr("MAX_RESOLUTION") = octofuse::kMaxResolution;
   m.attr("MAX_THREADS") = octofuse::kMaxThreads;
+  m.def("shard_levels", &octofuse::shardLevels, py::arg("resolution"),
+        "Levels below a shard's root for a resolution: shards 2^levels voxels wide (~1 m).");
   m.attr("MAX_MODEL_LOG_ODDS") = octofuse::kMaxModelLogOdds;
   m.attr("DEFAULT_MAX_VOXELS") = octofuse::kDefaultMaxVoxels;
 
@@ -554,6 +556,59 @@ PYBIND11_MODULE(_core, m) {
           },
           py::arg("data"), py::arg("prob_hit"), py::arg("prob_miss"), py::arg("clamp_min"),
           py::arg("clamp_max"), py::arg("occupancy_threshold"), py::arg("threads"))
+      // ---- issue 14: distributed runs (octofuse.distributed) --------------------------------
+      .def("start_recording", &OccupancyMap::startRecording,
+           py::call_guard<py::gil_scoped_release>())
+      .def("take_recorded",
+           [](OccupancyMap& self) {
+             std::vector<std::vector<octofuse::KeyUpdate>> sets;
+             {
+               py::gil_scoped_release release;
+               sets = self.takeRecorded();
+             }
+             py::list out;
+             for (const auto& set : sets) {
+               const auto n = static_cast<py::ssize_t>(set.size());
+               py::array_t<std::uint16_t> keys({n, py::ssize_t(3)});
+               py::array_t<float> log_odds(n);
+               auto k = keys.mutable_unchecked<2>();
+               auto v = log_odds.mutable_unchecked<1>();
+               for (py::ssize_t i = 0; i < n; ++i) {
+                 for (int a = 0; a < 3; ++a) k(i, a) = set[i].key[a];
+                 v(i) = set[i].log_odds;
+               }
+               out.append(py::make_tuple(keys, log_odds));
+             }
+             return out;
+           })
+      .def(
+          "apply_update_set",
+          [](OccupancyMap& self, const CArray<std::uint16_t>& keys, const CArray<float>& log_odds) {
+            if (keys.ndim() != 2 || keys.shape(1) != 3)
+              throw py::value_error("keys must be an (N, 3) uint16 array");
+            if (log_odds.ndim() != 1 || log_odds.shape(0) != keys.shape(0))
+              throw py::value_error("log_odds must be a 1-D array as long as keys");
+            const auto n = static_cast<std::size_t>(keys.shape(0));
+            std::vector<octofuse::KeyUpdate> updates(n);
+            auto k = keys.unchecked<2>();
+            auto v = log_odds.unchecked<1>();
+            for (std::size_t i = 0; i < n; ++i) {
+              const auto ii = static_cast<py::ssize_t>(i);
+              updates[i] = {octomap::OcTreeKey(k(ii, 0), k(ii, 1), k(ii, 2)), v(ii)};
+              if (!std::isfinite(updates[i].log_odds))
+                throw py::value_error("log_odds must be finite");
+            }
+            py::gil_scoped_release release;
+            return self.applyUpdateSet(updates);
+          },
+          py::arg("keys"), py::arg("log_odds"))
+      .def_static(
+          "compose",
+          [](const std::vector<OccupancyMap*>& parts, unsigned shard_levels, int threads) {
+            py::gil_scoped_release release;
+            return OccupancyMap::compose(parts, shard_levels, threads);
+          },
+          py::arg("parts"), py::arg("shard_levels"), py::arg("threads"))
       // ---- issue 16 (OctoMap/octomap_server parity) ----------------------------------------
       .def(
           "clear_box",

@@ -739,22 +739,59 @@ TreeStats OccupancyMap::stats() const {
 
 void OccupancyMap::commit(std::vector<KeyUpdate>& updates, InsertStats& stats) {
   limitToInsertBox(updates, stats);  // issue 16: bbx-limited insertion (regions.cpp)
-  if (recorder_ != nullptr) {
-    recorder_->push_back(std::move(updates));
+  if (recording_) {
+    recorded_.push_back(std::move(updates));
     return;
   }
   applyUpdates(*tree_, updates, threads_);
 }
 
-void OccupancyMap::setRecorder(std::vector<std::vector<KeyUpdate>>* sink) {
+void OccupancyMap::startRecording() {
   std::unique_lock lock(mutex_);
-  recorder_ = sink;
+  recording_ = true;
+}
+
+std::vector<std::vector<KeyUpdate>> OccupancyMap::takeRecorded() {
+  std::unique_lock lock(mutex_);
+  recording_ = false;
+  return std::move(recorded_);
 }
 
 std::size_t OccupancyMap::applyUpdateSet(std::vector<KeyUpdate>& updates) {
   std::unique_lock lock(mutex_);
   applyUpdates(*tree_, updates, threads_);
   return updates.size();
+}
+
+std::unique_ptr<OccupancyMap> OccupancyMap::compose(const std::vector<OccupancyMap*>& parts,
+                                                    unsigned shard_levels, int threads) {
+  if (parts.empty()) throw InvalidArgument("compose: no maps given");
+  const OccupancyMap& first = *parts.front();
+  for (const OccupancyMap* part : parts) {
+    const MapModel& a = part->model_;
+    const MapModel& b = first.model_;
+    if (part->resolution() != first.resolution() || a.clamp_min != b.clamp_min ||
+        a.clamp_max != b.clamp_max || a.occupancy_threshold != b.occupancy_threshold ||
+        a.prob_hit != b.prob_hit || a.prob_miss != b.prob_miss)
+      throw InvalidArgument("compose: the maps differ in resolution or model");
+  }
+  for (std::size_t i = 0; i < parts.size(); ++i)
+    for (std::size_t j = 0; j < i; ++j)
+      if (parts[i] == parts[j]) throw InvalidArgument("compose: a map is given twice");
+  std::unique_ptr<OccupancyMap> out(new OccupancyMap(first.resolution(), first.model_, threads));
+  std::vector<std::unique_lock<std::shared_mutex>> locks;
+  std::vector<octomap::OcTree*> trees;
+  for (OccupancyMap* part : parts) {
+    locks.emplace_back(part->mutex_);
+    trees.push_back(part->tree_.get());
+  }
+  try {
+    composeShards(trees, shard_levels, *out->tree_);
+  } catch (const std::logic_error& e) {
+    throw InvalidArgument(std::string("compose: ") + e.what() +
+                          " (the maps must hold disjoint shards)");
+  }
+  return out;
 }
 
 void OccupancyMap::clear() {

@@ -5,6 +5,7 @@
 #include <octomap/OcTree.h>
 
 #include "octofuse/constants.hpp"
+#include "octofuse/sharded_update.hpp"
 
 #include <cstddef>
 #include <cstdint>
@@ -15,8 +16,6 @@
 #include <vector>
 
 namespace octofuse {
-
-struct KeyUpdate;  // sharded_update.hpp
 
 /// An input the core refuses; the message names the argument and the problem.
 class InvalidArgument : public std::invalid_argument {
@@ -208,12 +207,20 @@ class OccupancyMap {
   TreeStats stats() const;
   void clear();
 
-  /// While `sink` is set, each insertion appends its update set to it instead of changing
-  /// the tree: what a distributed run's workers compute. nullptr stops recording.
-  void setRecorder(std::vector<std::vector<KeyUpdate>>* sink);
-  /// Applies one recorded update set (each key once) as the insertion that made it would
+  // -- distributed runs (issue 14; octofuse.distributed): update sets and shard composition
+  /// From now on each insertion keeps its update set (the keys it changes, each once, with
+  /// their log-odds changes; free first) instead of changing the tree: what a distributed
+  /// run's workers compute. The tree does not matter to an update set.
+  void startRecording();
+  /// The update sets kept since startRecording, in insertion order; stops recording.
+  std::vector<std::vector<KeyUpdate>> takeRecorded();
+  /// Applies one update set (each key at most once) as the insertion that made it would
   /// have: the early aborts are decided against this tree. Returns the number of updates.
   std::size_t applyUpdateSet(std::vector<KeyUpdate>& updates);
+  /// One map from maps holding disjoint shards (composeShards in sharded_update.hpp), e.g.
+  /// maps each given its shards' slice of every update set; the parts are left empty.
+  static std::unique_ptr<OccupancyMap> compose(const std::vector<OccupancyMap*>& parts,
+                                               unsigned shard_levels, int threads);
 
   // -- files: the exact bytes OctoMap writes, without changing this map
   std::string binaryBytes() const;  ///< .bt: writeBinary on a copy (max-likelihood, pruned)
@@ -321,7 +328,8 @@ class OccupancyMap {
   /// updates first: stats.free_voxels of them) is limited to the insertion box, then applied
   /// by the sharded update — or, while recording (setRecorder), appended to the recorder.
   void commit(std::vector<KeyUpdate>& updates, InsertStats& stats);
-  std::vector<std::vector<KeyUpdate>>* recorder_ = nullptr;
+  bool recording_ = false;
+  std::vector<std::vector<KeyUpdate>> recorded_;
   /// Drops the updates outside the insertion box (if set) and recounts stats' voxels;
   /// `updates` holds stats.free_voxels free updates, then the occupied ones.
   void limitToInsertBox(std::vector<KeyUpdate>& updates, InsertStats& stats) const;

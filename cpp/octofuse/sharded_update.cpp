@@ -6,9 +6,11 @@
 #include <cmath>
 #include <cstdint>
 #include <memory>
+#include <stdexcept>
 #include <system_error>
 #include <thread>
 #include <unordered_map>
+#include <unordered_set>
 
 namespace octofuse {
 
@@ -29,6 +31,13 @@ struct Access : OcTree {
   static std::size_t& size(OcTree& t) { return t.*(&Access::tree_size); }
   static bool& sizeChanged(OcTree& t) { return t.*(&Access::size_changed); }
   static OcTreeNode*& rootOf(OcTree& t) { return t.*(&Access::root); }
+};
+
+// The same for a node's child array (protected; OcTreeBaseImpl, a friend, manages it).
+struct NodeAccess : OcTreeNode {
+  static octomap::AbstractOcTreeNode**& childrenOf(OcTreeNode& n) {
+    return n.*(&NodeAccess::children);
+  }
 };
 
 // Below this many updates the serial loop is as fast.
@@ -195,6 +204,114 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
     for (OcTreeNode* node : nodes)
       if (!tree.pruneNode(node)) node->updateOccupancyChildren();
   }
+}
+
+// Why composing is exact: a part's tree holds only the keys of its own shards, so below the
+// shard depth its subtrees are the serial tree's (each subtree's state depends only on the
+// updates to keys inside it, in order). A node of a part that is a leaf at or above the
+// shard depth covers only that part's shards (a node is pruned only when all eight children
+// exist, and a child exists only where an update of the part passed or a pruned node was
+// expanded), so it moves as a whole. Above the shards each node of the serial tree ends as
+// the last update through it left it: pruned when its children are equal leaves, else the
+// maximum of its children — the settling below.
+void composeShards(std::vector<OcTree*>& parts, unsigned shard_levels, OcTree& out) {
+  const unsigned depth_max = out.getTreeDepth();
+  const unsigned shard_depth = depth_max - std::min(shard_levels, depth_max);
+  if (out.getRoot() != nullptr) throw std::logic_error("the tree to compose into is not empty");
+  for (OcTree* part : parts)
+    if (part->getResolution() != out.getResolution() ||
+        part->getTreeDepth() != out.getTreeDepth())
+      throw std::logic_error("the maps have different resolutions");
+
+  // 1. what moves (read-only): each part's nodes at the shard depth, or leaves above it
+  struct Graft {
+    OcTree* owner;
+    OcTreeNode* node;
+    OcTreeNode* parent;  // in the part; nullptr for its root
+    unsigned pos, depth;
+    OcTreeKey key;
+  };
+  std::vector<Graft> grafts;
+  auto collect = [&](auto&& self, OcTree& part, OcTreeNode* node, OcTreeNode* parent,
+                     unsigned pos, unsigned depth, OcTreeKey key) -> void {
+    if (depth == shard_depth || !part.nodeHasChildren(node)) {
+      grafts.push_back(Graft{&part, node, parent, pos, depth, key});
+      return;
+    }
+    const unsigned bit = depth_max - 1 - depth;
+    for (unsigned child = 0; child < 8; ++child) {
+      if (!part.nodeChildExists(node, child)) continue;
+      OcTreeKey child_key = key;
+      for (unsigned a = 0; a < 3; ++a)
+        if (child & (1u << a)) child_key[a] |= static_cast<octomap::key_type>(1u << bit);
+      self(self, part, part.getNodeChild(node, child), node, child, depth + 1, child_key);
+    }
+  };
+  for (OcTree* part : parts)
+    if (part->getRoot() != nullptr)
+      collect(collect, *part, Access::rootOf(*part), nullptr, 0, 0, OcTreeKey(0, 0, 0));
+  // no two grafts may overlap: none at or below another
+  {
+    auto code = [&](const OcTreeKey& key, unsigned depth) {
+      const unsigned shift = depth_max - depth;
+      auto part = [&](unsigned a) {
+        return shift >= 16 ? 0ull : static_cast<std::uint64_t>(key[a] >> shift);
+      };
+      return (static_cast<std::uint64_t>(depth) << 48) | (part(0) << 32) | (part(1) << 16) |
+             part(2);
+    };
+    std::unordered_set<std::uint64_t> points, ancestors;
+    for (const Graft& g : grafts) {
+      if (ancestors.count(code(g.key, g.depth)))
+        throw std::logic_error("two maps hold nodes of the same shard");
+      for (unsigned d = 0; d <= g.depth; ++d)
+        if (points.count(code(g.key, d)))
+          throw std::logic_error("two maps hold nodes of the same shard");
+      points.insert(code(g.key, g.depth));
+      for (unsigned d = 0; d < g.depth; ++d) ancestors.insert(code(g.key, d));
+    }
+  }
+
+  // 2. the moves: detach from the part, attach at the same place in `out`
+  std::vector<std::vector<OcTreeNode*>> above(shard_depth + 1);
+  OcTreeNode*& root = Access::rootOf(out);
+  for (const Graft& g : grafts) {
+    if (g.parent != nullptr)
+      NodeAccess::childrenOf(*g.parent)[g.pos] = nullptr;
+    else
+      Access::rootOf(*g.owner) = nullptr;  // its root moves as a whole
+    if (g.depth == 0) {
+      root = g.node;
+      continue;
+    }
+    if (root == nullptr) root = new OcTreeNode();
+    OcTreeNode* at = root;
+    for (unsigned d = 0; d + 1 < g.depth; ++d) {
+      above[d].push_back(at);
+      const unsigned pos = octomap::computeChildIdx(g.key, depth_max - 1 - d);
+      if (!out.nodeChildExists(at, pos)) out.createNodeChild(at, pos);
+      at = out.getNodeChild(at, pos);
+    }
+    above[g.depth - 1].push_back(at);
+    auto& children = NodeAccess::childrenOf(*at);
+    if (children == nullptr) {
+      children = new octomap::AbstractOcTreeNode*[8];
+      for (unsigned i = 0; i < 8; ++i) children[i] = nullptr;
+    }
+    children[octomap::computeChildIdx(g.key, depth_max - g.depth)] = g.node;
+  }
+  for (OcTree* part : parts) part->clear();
+
+  // 3. the nodes above the shards, deepest first
+  for (unsigned depth = shard_depth + 1; depth-- > 0;) {
+    std::vector<OcTreeNode*>& nodes = above[depth];
+    std::sort(nodes.begin(), nodes.end());
+    nodes.erase(std::unique(nodes.begin(), nodes.end()), nodes.end());
+    for (OcTreeNode* node : nodes)
+      if (!out.pruneNode(node)) node->updateOccupancyChildren();
+  }
+  Access::size(out) = out.calcNumNodes();
+  Access::sizeChanged(out) = true;
 }
 
 }  // namespace octofuse

@@ -32,4 +32,13 @@ void applyUpdates(octomap::OcTree& tree, std::vector<KeyUpdate>& updates, int th
 /// Levels below a shard's root: shards 2^levels voxels wide (~1 m).
 unsigned shardLevels(double resolution);
 
+/// Moves the nodes of `parts` into the empty tree `out` (same resolution and clamping):
+/// each part must hold only keys of its own shards (subtrees at depth
+/// getTreeDepth() - shard_levels; no two parts share one), as trees updated with disjoint
+/// slices of the same update sets are. The nodes above the shards are then settled as the
+/// serial updates leave them, so `out` equals the tree that all the updates applied to one
+/// tree give, node for node (sharded_update.cpp says why). The parts are left empty.
+void composeShards(std::vector<octomap::OcTree*>& parts, unsigned shard_levels,
+                   octomap::OcTree& out);
+
 }  // namespace octofuse

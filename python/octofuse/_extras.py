@@ -11,6 +11,7 @@ EXTRAS = {
     "open3d": ("sim", "open3d-cpu"),
     "matplotlib": ("plots", "matplotlib"),
     "rosbags": ("ros", "rosbags"),
+    "distributed": ("distributed", "dask[distributed]"),
 }
 
 

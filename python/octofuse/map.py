@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+from contextlib import contextmanager
 import math
 import os
 import stat
@@ -503,6 +504,56 @@ class OccupancyMap:
         other._allow_uninformative = self._allow_uninformative
         return other
 
+    def __reduce__(self):
+        # pickled as its .ot bytes (exact log-odds and structure): maps travel between
+        # processes (multiprocessing, Dask workers) unchanged
+        return (_from_pickle, (self.to_bytes("ot"), self.threads, self._model,
+                               self._allow_uninformative, self.insert_box))
+
+    # -- issue 14: update sets and shard composition (octofuse.distributed) ---------------
+    @contextmanager
+    def recording(self):
+        """Within the block, inserts do not change the map: each one's update set (the
+        voxel keys it changes, each once, and their log-odds changes) is appended, in
+        order, to the list the block receives, as ``(keys (N, 3) uint16, log_odds (N,)
+        float32)``. An update set does not depend on the map's contents."""
+        sets: list = []
+        self._map.start_recording()
+        try:
+            yield sets
+        finally:
+            sets.extend(self._map.take_recorded())
+
+    def apply_update_set(self, keys, log_odds) -> int:
+        """Applies one recorded update set (or a slice of one) as the insert that made it
+        would have; returns the number of updates."""
+        return self._map.apply_update_set(np.ascontiguousarray(keys, np.uint16),
+                                          np.ascontiguousarray(log_odds, np.float32))
+
+    @classmethod
+    def compose(cls, parts: list, shard_levels: Optional[int] = None,
+                threads: int = 0) -> "OccupancyMap":
+        """One map from maps that hold disjoint shards (subtrees ``2**shard_levels`` voxels
+        wide; default :func:`shard_levels` of the resolution), e.g. each given its shards'
+        slice of every update set: the same tree, node for node, as all the updates applied
+        to one map. The parts are left empty."""
+        if not parts:
+            raise ValueError("compose: no maps given")
+        first = parts[0]
+        levels = shard_levels_of(first.resolution) if shard_levels is None else int(shard_levels)
+        if not 0 <= levels <= 16:
+            raise ValueError(f"shard_levels must lie in [0, 16], got {levels}")
+        try:
+            core = _core._OccupancyMap.compose([p._map for p in parts], levels,
+                                               _check_threads(threads))
+        except _core.InvalidArgument as e:
+            raise ValueError(str(e)) from None
+        out = cls.__new__(cls)
+        out._model = dict(first._model)
+        out._allow_uninformative = first._allow_uninformative
+        out._map = core
+        return out
+
     # -- issue 16: regions, maps combined, unknown space, multi-resolution ---------------
     # A box is (min, max), two 3-vectors in metres; a voxel is in it when its key lies
     # between the keys of min and max, both included (OctoMap's bbx rule).
@@ -784,3 +835,17 @@ def _same_resolution(a: OccupancyMap, b: OccupancyMap) -> None:
     if abs(a.resolution - b.resolution) > 1e-9 * max(a.resolution, b.resolution):
         raise ValueError(f"the maps have different resolutions ({a.resolution} and "
                          f"{b.resolution} m)")
+
+
+def shard_levels_of(resolution: float) -> int:
+    """Levels below a shard's root at ``resolution``: shards ``2**levels`` voxels, ~1 m wide
+    (the unit of the parallel tree update and of distributed runs)."""
+    return _core.shard_levels(float(resolution))
+
+
+def _from_pickle(data, threads, model, allow_uninformative, insert_box):
+    m = OccupancyMap.from_bytes(data, threads=threads, **model)
+    m._allow_uninformative = allow_uninformative
+    if insert_box is not None:
+        m.insert_box = insert_box
+    return m

@@ -18,7 +18,8 @@ from octofuse.map import DEPTH_METHODS, RANGE_MODES
 
 # flag destination -> config key, where they differ
 _RENAMED = {"hit": "prob_hit", "miss": "prob_miss", "threshold": "occupancy_threshold"}
-_NOT_CONFIG = {"inputs", "output", "config", "progress", "json", "run", "command"}
+_NOT_CONFIG = {"inputs", "output", "config", "progress", "json", "run", "command", "scheduler",
+               "batch"}
 
 
 def add_parser(sub) -> None:
@@ -32,8 +33,24 @@ def add_parser(sub) -> None:
     c.add_argument("inputs", nargs="*", metavar="INPUT",
                    help="files or folders (default: the config's inputs)")
     c.add_argument("-o", "--output", required=True, help="the tree to write (.bt or .ot)")
+    add_mapping_arguments(c)
+    s = c.add_argument_group("distributed (Dask; pip install 'octofuse[distributed]')")
+    s.add_argument("--scheduler", metavar="ADDRESS|local:N",
+                   help="build on a Dask cluster: a scheduler's address (tcp://host:8786) or "
+                        "local:N worker processes; the same bytes as without")
+    s.add_argument("--batch", type=count_type, default=None,
+                   help="frames per task with --scheduler (8)")
+    c.add_argument("--progress", action="store_true", help="show progress even when piped")
+    c.add_argument("--json", action="store_true", help="print the summary as JSON")
+    c.set_defaults(run=run)
+
+
+def add_mapping_arguments(c, sweep: bool = False) -> None:
+    """The MappingConfig's flags (convert's; sweep's take several resolutions and models)."""
     c.add_argument("--config", metavar="YAML", help="a MappingConfig (e.g. a map's .bt.yaml)")
-    c.add_argument("-r", "--resolution", type=positive, help="metres (default 0.05)")
+    many = dict(nargs="+") if sweep else {}
+    c.add_argument("-r", "--resolution", type=positive, **many,
+                   help="metres (default 0.05)" + ("; several: one map each" if sweep else ""))
     c.add_argument("--threads", type=int, help="ray-tracing threads (default 0: all cores)")
     i = c.add_argument_group("insertion")
     i.add_argument("--max-range", type=positive,
@@ -51,10 +68,10 @@ def add_parser(sub) -> None:
     m = c.add_argument_group("models (probabilities)")
     m.add_argument("--hit", type=probability, help="hit probability for every sensor")
     m.add_argument("--miss", type=probability, help="miss probability for every sensor")
-    m.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS|FILE.json",
+    m.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS|FILE.json", **many,
                    help=f"depth cameras' model: {MODEL_HELP}; or a noise-model .json: the "
                         "range-dependent model, docs/sensor_models.md (default: the camera's own)")
-    m.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS|FILE.json",
+    m.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS|FILE.json", **many,
                    help=f"laser scanners' model: {MODEL_HELP}; or a noise-model .json "
                         "(default: the laser's own)")
     m.add_argument("--clamp-min", type=probability, help="lower clamp (0.1192)")
@@ -83,16 +100,13 @@ def add_parser(sub) -> None:
     b.add_argument("--cloud-topic", help="sensor_msgs/PointCloud2 topic ('' to skip)")
     b.add_argument("--pose-topic", help="nav_msgs/Odometry or geometry_msgs/PoseStamped poses")
     b.add_argument("--fixed-frame", help="world frame (default map, else odom)")
-    c.add_argument("--progress", action="store_true", help="show progress even when piped")
-    c.add_argument("--json", action="store_true", help="print the summary as JSON")
-    c.set_defaults(run=run)
 
 
-def effective_config(args) -> MappingConfig:
-    """The config file's values, overridden by every flag given."""
+def effective_config(args, leave_out=()) -> MappingConfig:
+    """The config file's values, overridden by every flag given (but those left out)."""
     base = MappingConfig.load(args.config).to_dict() if args.config else {}
     for dest, value in vars(args).items():
-        if dest in _NOT_CONFIG or value is None:
+        if dest in _NOT_CONFIG or dest in leave_out or value is None:
             continue
         base[_RENAMED.get(dest, dest)] = list(value) if isinstance(value, tuple) else value
     if args.inputs:
@@ -109,14 +123,19 @@ def run(args) -> int:
     check_model_options(config.prob_hit, config.prob_miss, config.camera_model,
                         config.laser_model, config.allow_uninformative_model)
     out = check_output(args.output, (".bt", ".ot"), config.inputs)
-    sources = open_inputs(config, config.inputs)
-    progress = Progress(frame_total(config, sources), args.progress or sys.stderr.isatty())
-    try:
-        result = build_map(config, sources=sources, on_frame=progress.step)
-    except InputError as e:
-        raise UsageError(str(e)) from None
-    finally:
-        progress.close()
+    if args.batch is not None and not args.scheduler:
+        raise UsageError("--batch needs --scheduler")
+    if args.scheduler:
+        result = _distributed(config, args)
+    else:
+        sources = open_inputs(config, config.inputs)
+        progress = Progress(frame_total(config, sources), args.progress or sys.stderr.isatty())
+        try:
+            result = build_map(config, sources=sources, on_frame=progress.step)
+        except InputError as e:
+            raise UsageError(str(e)) from None
+        finally:
+            progress.close()
     for note in result.notes:
         print(f"octofuse: note: {note}", file=sys.stderr)
     result.map.save(out)
@@ -138,3 +157,20 @@ def run(args) -> int:
         print_table(map_summary(saved))
         print(COUNTS_NOTE)
     return 0
+
+
+def _distributed(config: MappingConfig, args):
+    from octofuse import distributed
+    from octofuse.pipeline import InputError
+
+    try:
+        with distributed.connect(args.scheduler) as client:
+            progress = Progress(None, args.progress or sys.stderr.isatty())
+            try:
+                return distributed.build_map(config, None, client,
+                                             batch=args.batch or distributed.DEFAULT_BATCH,
+                                             on_frame=progress.step)
+            finally:
+                progress.close()
+    except InputError as e:
+        raise UsageError(str(e)) from None

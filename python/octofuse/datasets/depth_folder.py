@@ -8,6 +8,8 @@ Each layout module (``tum``, ``seven_scenes``, ``threedmatch``, ``redwood``, ``s
 
 from __future__ import annotations
 
+import copy
+
 import contextlib
 import json
 import math
@@ -332,6 +334,12 @@ class DepthFolder:
 
     def __len__(self) -> int:
         return len(self._frames)
+
+    def window(self, start: int, stop: int) -> "DepthFolder":
+        """Frames start..stop-1 only: what a distributed run's task reads."""
+        part = copy.copy(self)
+        part._frames = self._frames[start:stop]
+        return part
 
     def __iter__(self) -> Iterator[DepthFrame]:
         for path, pose, stamp in self._frames:

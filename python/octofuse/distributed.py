@@ -1,0 +1,336 @@
+"""Maps on a Dask cluster (``dask.distributed``): one map from many captures, byte for byte
+the map one process builds; many maps at once; sweeps of models and resolutions.
+
+One map (:func:`build_map`), in four steps:
+
+1. **map** — workers read windows of frames from the inputs themselves (the client sends
+   paths and frame numbers, never data) and turn each frame into its *update set*: the
+   voxel keys its insertion changes, each once, with their log-odds changes. An update set
+   does not depend on the map, so frames are independent.
+2. **shuffle** — each update set is cut by shard (subtrees ~1 m wide,
+   :func:`octofuse.map.shard_levels_of`) into groups; shards go to groups by a hash.
+3. **reduce** — each group's map applies its slices in capture order; the early aborts
+   (a voxel already clamped) are decided there, against the group's own map, as one map
+   would decide them.
+4. **compose** — the group maps, which hold disjoint shards, are joined into one
+   (:meth:`OccupancyMap.compose`); the nodes above the shards are settled as serial
+   updates leave them. The result is the serial tree, node for node (docs/design.md).
+
+Frames are taken in waves of one window per worker thread; a wave's update sets are
+dropped once its reduces have run and at most two waves are in flight, so a worker's
+memory holds a group map and two waves' slices, however long the recording.
+
+    from octofuse.config import MappingConfig
+    from octofuse import distributed
+
+    with distributed.connect("local:2") as client:           # or "tcp://scheduler:8786"
+        result = distributed.build_map(MappingConfig(resolution=0.05), ["rgbd_dataset/"],
+                                       client)
+    result.map.save("map.bt")
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import time
+from collections import deque
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator, Optional, Sequence
+
+import numpy as np
+
+from octofuse._extras import require
+from octofuse.config import MappingConfig
+from octofuse.datasets.registry import count
+from octofuse.map import OccupancyMap, shard_levels_of
+from octofuse.pipeline import InputError, MappingResult, insert_capture, open_inputs
+
+#: frames per map task unless told
+DEFAULT_BATCH = 8
+_HASH = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing: neighbouring shards spread out
+
+
+@contextmanager
+def connect(scheduler: str) -> Iterator:
+    """A Dask client for ``scheduler``: ``local:N`` starts N worker processes on this
+    machine (one thread each), anything else is a scheduler address (``tcp://host:8786``).
+    Closed (and a local cluster stopped) when the block ends."""
+    require("distributed", "a Dask scheduler")
+    from distributed import Client, LocalCluster
+
+    if scheduler.startswith("local:"):
+        text = scheduler[len("local:"):]
+        if not text.isdigit() or not 1 <= int(text) <= 256:
+            raise ValueError(f"scheduler {scheduler!r}: local:N needs N workers, 1 to 256")
+        cluster = LocalCluster(n_workers=int(text), threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+            cluster.close()
+        return
+    try:
+        client = Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as e:
+        raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {e}") from None
+    try:
+        yield client
+    finally:
+        client.close()
+
+
+def shard_groups(keys: np.ndarray, levels: int, groups: int) -> np.ndarray:
+    """The group (0..groups-1) of each key's shard (the key's bits above ``levels``)."""
+    k = np.asarray(keys, np.uint64) >> np.uint64(levels)
+    code = (k[:, 0] << np.uint64(32)) | (k[:, 1] << np.uint64(16)) | k[:, 2]
+    return ((code * _HASH) >> np.uint64(32)) % np.uint64(groups)
+
+
+@dataclass(frozen=True)
+class Window:
+    """Frames ``start..stop-1`` of one input; ``first`` is the run's number (1-based, over
+    all inputs, as in error messages) of frame ``start``; the frames taken are those the
+    config's ``every``/``limit`` select, listed in ``take``."""
+
+    input: str
+    start: int
+    stop: int
+    first: int
+    take: tuple
+
+
+def _survey(config: MappingConfig, name: str) -> tuple:
+    """(frame count, dataloader notes) of one input, read where it lies."""
+    [(_, captures)] = open_inputs(config, [name])
+    n = count(captures)
+    if n is None:
+        n = sum(1 for _ in captures)
+    return n, list(getattr(captures, "notes", []))
+
+
+def plan(config: MappingConfig, counts: Sequence[tuple], batch: int) -> list:
+    """The windows of a run: ``counts`` is (input, frame count) in order; each window holds
+    up to ``batch`` of the frames that ``every`` and ``limit`` select, as build_map takes
+    them."""
+    windows, taken, first = [], 0, 1
+    for name, n in counts:
+        selected = []
+        for local in range(n):
+            g = first + local
+            if (g - 1) % config.every == 0 and not (config.limit and taken >= config.limit):
+                selected.append(local)
+                taken += 1
+        for i in range(0, len(selected), batch):
+            chunk = selected[i:i + batch]
+            windows.append(Window(name, chunk[0], chunk[-1] + 1, first + chunk[0], tuple(chunk)))
+        first += n
+    return windows
+
+
+def _frames(captures, start: int, stop: int):
+    """Frames start..stop-1: the source's own window when it has one (depth folders read
+    only those images), else by skipping."""
+    window = getattr(captures, "window", None)
+    if window is not None:
+        return iter(window(start, stop))
+    return itertools.islice(iter(captures), start, stop)
+
+
+def _recorder(config: MappingConfig) -> OccupancyMap:
+    return OccupancyMap(config.resolution, threads=1, **config.map_model())
+
+
+def map_window(config: MappingConfig, window: Window, levels: int, groups: int) -> tuple:
+    """The map step: (per group, the list of its slices of the window's update sets, in
+    order; the window's totals)."""
+    [(_, captures)] = open_inputs(config, [window.input])
+    m = _recorder(config)
+    totals = dict(frames=0, hits=0, free_rays=0, no_information=0, dropped=0)
+    take = set(window.take)
+    with m.recording() as sets:
+        for local, capture in zip(range(window.start, window.stop),
+                                  _frames(captures, window.start, window.stop)):
+            if local not in take:
+                continue
+            try:
+                r = insert_capture(m, capture, config)
+            except ValueError as e:
+                raise InputError(f"{window.input}: frame {window.first + local - window.start}: "
+                                 f"{e}") from None
+            totals["frames"] += 1
+            for key in ("hits", "free_rays", "no_information", "dropped"):
+                totals[key] += getattr(r, key)
+    out = [[] for _ in range(groups)]
+    for keys, log_odds in sets:
+        g = shard_groups(keys, levels, groups)
+        order = np.argsort(g, kind="stable")
+        bounds = np.searchsorted(g[order], np.arange(groups + 1, dtype=np.uint64))
+        for i in range(groups):
+            idx = order[bounds[i]:bounds[i + 1]]
+            if len(idx):
+                out[i].append((keys[idx], log_odds[idx]))
+    return out, totals
+
+
+def _group_slices(mapped: tuple, group: int) -> list:
+    return mapped[0][group]
+
+
+def _totals(mapped: tuple) -> dict:
+    return mapped[1]
+
+
+def reduce_group(state: Optional[OccupancyMap], config: MappingConfig, *slices) -> OccupancyMap:
+    """The reduce step: a group's map after its slices (each a list of per-frame update-set
+    slices), in capture order. Changes and returns ``state`` (a new map when None)."""
+    if state is None:
+        state = _recorder(config)
+    for frame_slices in slices:
+        for keys, log_odds in frame_slices:
+            state.apply_update_set(keys, log_odds)
+    return state
+
+
+def compose_groups(levels: int, *states) -> OccupancyMap:
+    """The compose step: one map from the group maps (emptied)."""
+    parts = [s for s in states if s is not None]
+    return OccupancyMap.compose(parts, levels)
+
+
+def _worker_threads(client) -> int:
+    return max(1, sum(client.nthreads().values()))
+
+
+def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
+              batch: int = DEFAULT_BATCH, groups: Optional[int] = None,
+              on_frame: Optional[Callable[[str], None]] = None) -> MappingResult:
+    """:func:`octofuse.pipeline.build_map` on a Dask cluster: the same map, byte for byte
+    (module docstring). Inputs must be readable by the workers at the same paths (a shared
+    file system). ``batch`` frames per map task; ``groups`` shard groups (default twice
+    the workers' threads). ``on_frame(input name)`` is called per inserted frame."""
+    if batch < 1:
+        raise ValueError(f"batch must be >= 1, got {batch}")
+    names = [str(n) for n in (config.inputs if inputs is None else inputs)]
+    threads = _worker_threads(client)
+    groups = 2 * threads if groups is None else int(groups)
+    if groups < 1:
+        raise ValueError(f"groups must be >= 1, got {groups}")
+    levels = shard_levels_of(config.resolution)
+    from distributed import wait
+
+    survey = client.gather([client.submit(_survey, config, n, pure=False) for n in names])
+    result = MappingResult(OccupancyMap(config.resolution, **config.map_model()))
+    for name, (_, notes) in zip(names, survey):
+        result.notes += [f"{name}: {note}" for note in notes]
+    windows = plan(config, [(n, c) for n, (c, _) in zip(names, survey)], batch)
+
+    start = time.perf_counter()
+    states: list = [None] * groups
+    in_flight: deque = deque()
+
+    def finish(wave) -> None:
+        totals_futures, reduces, wave_windows = wave
+        for w, totals in zip(wave_windows, client.gather(totals_futures)):
+            for key, value in totals.items():
+                setattr(result, key, getattr(result, key) + value)
+            if on_frame is not None:
+                for _ in range(totals["frames"]):
+                    on_frame(Path(w.input).name)
+        wait(reduces)
+        for f in reduces:  # the group maps stay on the workers; only errors come back
+            if f.status == "error":
+                f.result()
+
+    for i in range(0, len(windows), threads):
+        wave_windows = windows[i:i + threads]
+        mapped = [client.submit(map_window, config, w, levels, groups, pure=False)
+                  for w in wave_windows]
+        totals = [client.submit(_totals, m, pure=False) for m in mapped]
+        for g in range(groups):
+            slices = [client.submit(_group_slices, m, g, pure=False) for m in mapped]
+            states[g] = client.submit(reduce_group, states[g], config, *slices, pure=False)
+        in_flight.append((totals, list(states), wave_windows))
+        del mapped, slices
+        if len(in_flight) >= 2:
+            finish(in_flight.popleft())
+    while in_flight:
+        finish(in_flight.popleft())
+    composed = client.submit(compose_groups, levels, *states, pure=False)
+    del states
+    result.map = composed.result()
+    result.map.threads = config.threads
+    result.seconds = time.perf_counter() - start
+    return result
+
+
+# -- many maps, and sweeps ------------------------------------------------------------------
+def _one_map(config: MappingConfig, output: Optional[str], scene: Optional[str]) -> dict:
+    """Builds one map where the task runs, saves it (if ``output``), scores it (if
+    ``scene``): one row of a sweep."""
+    from octofuse.pipeline import build_map as serial_build_map
+
+    result = serial_build_map(config)
+    m = result.map
+    row = {"frames": result.frames, "seconds": round(result.seconds, 3),
+           "frames_per_second": round(result.frames / result.seconds, 2)
+           if result.seconds > 0 else None, **m.voxel_counts()}
+    if output:
+        m.save(output)
+        config.save(Path(f"{output}.yaml"), result.notes)
+        row["output"] = output
+    if scene:
+        from octofuse.eval.metrics import grid_of, occupancy_scores
+        from octofuse.eval.scenes import Scene, voxelize
+
+        gt = voxelize(Scene.load(scene), config.resolution)
+        scores = occupancy_scores(grid_of(m, gt), gt)
+        row.update({k: scores[k] for k in ("precision", "recall", "f1", "free_recall",
+                                            "known_fraction", "error_count")})
+    return row
+
+
+def _model_name(model) -> str:
+    if model is None:
+        return "sensor's own"
+    if isinstance(model, str):
+        return Path(model).name
+    return f"{model[0]:g},{model[1]:g}"
+
+
+def sweep(base: MappingConfig, inputs: Sequence[str], client,
+          resolutions: Sequence[float] = (), camera_models: Sequence = (),
+          laser_models: Sequence = (), scene: Optional[str] = None,
+          maps_dir: Optional[str] = None,
+          on_row: Optional[Callable[[dict], None]] = None) -> list:
+    """One map per (input, resolution, camera model, laser model), each built by one task
+    on the cluster (empty lists: the base config's value), scored against ``scene``'s
+    ground truth when given; returns the table's rows in order. A model is (hit, miss) or
+    a noise-model .json path. ``maps_dir``: the workers save every map there."""
+    combos = list(itertools.product(inputs, resolutions or [base.resolution],
+                                    camera_models or [base.camera_model],
+                                    laser_models or [base.laser_model]))
+    futures, rows = [], []
+    for n, (name, res, cam, laser) in enumerate(combos):
+        config = base.replace(inputs=[str(name)], resolution=float(res), camera_model=cam,
+                              laser_model=laser, threads=1)
+        output = None
+        if maps_dir:
+            output = str(Path(maps_dir) / f"{n:03d}_{Path(str(name)).stem}_{res:g}.bt")
+        row = {"input": str(name), "resolution": float(res), "camera_model": _model_name(cam),
+               "laser_model": _model_name(laser)}
+        rows.append(row)
+        futures.append(client.submit(_one_map, config, output, scene, pure=False))
+    from distributed import as_completed
+
+    index = {f.key: i for i, f in enumerate(futures)}
+    for future in as_completed(futures):
+        i = index[future.key]
+        rows[i].update(future.result())
+        if on_row is not None:
+            on_row(rows[i])
+    return rows
