@@ -32,9 +32,10 @@ memory holds a group map and two waves' slices, however long the recording.
 from __future__ import annotations
 
 import itertools
+import json
 import logging
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -104,9 +105,29 @@ class Window:
     take: tuple
 
 
+_OPENED: "OrderedDict[tuple, object]" = OrderedDict()
+
+
+def _open(config: MappingConfig, name: str):
+    """An input's captures, opened once per worker process (opening a layout reads its
+    index files: tenths of a second that every window of it would pay again)."""
+    try:
+        changed = Path(name).stat().st_mtime_ns  # a long-lived worker sees new recordings
+    except OSError:
+        changed = None  # open_input says what is wrong
+    key = (name, changed, config.dataloader,
+           json.dumps(config.dataloader_options(), sort_keys=True, default=str))
+    if key not in _OPENED:
+        [(_, _OPENED[key])] = open_inputs(config, [name])
+        while len(_OPENED) > 8:
+            _OPENED.popitem(last=False)
+    _OPENED.move_to_end(key)
+    return _OPENED[key]
+
+
 def _survey(config: MappingConfig, name: str) -> tuple:
     """(frame count, dataloader notes) of one input, read where it lies."""
-    [(_, captures)] = open_inputs(config, [name])
+    captures = _open(config, name)
     n = count(captures)
     if n is None:
         n = sum(1 for _ in captures)
@@ -148,7 +169,7 @@ def _recorder(config: MappingConfig) -> OccupancyMap:
 def map_window(config: MappingConfig, window: Window, levels: int, groups: int) -> tuple:
     """The map step: (per group, the list of its slices of the window's update sets, in
     order; the window's totals)."""
-    [(_, captures)] = open_inputs(config, [window.input])
+    captures = _open(config, window.input)
     m = _recorder(config)
     totals = dict(frames=0, hits=0, free_rays=0, no_information=0, dropped=0)
     take = set(window.take)
