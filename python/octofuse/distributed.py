@@ -244,11 +244,12 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
     levels = shard_levels_of(config.resolution)
     from distributed import wait
 
-    survey = client.gather([client.submit(_survey, config, n, pure=False) for n in names])
+    paths = [str(Path(n).resolve()) for n in names]  # the workers' working folders differ
+    survey = client.gather([client.submit(_survey, config, p, pure=False) for p in paths])
     result = MappingResult(OccupancyMap(config.resolution, **config.map_model()))
     for name, (_, notes) in zip(names, survey):
         result.notes += [f"{name}: {note}" for note in notes]
-    windows = plan(config, [(n, c) for n, (c, _) in zip(names, survey)], batch)
+    windows = plan(config, [(p, c) for p, (c, _) in zip(paths, survey)], batch)
 
     start = time.perf_counter()
     states: list = [None] * groups
