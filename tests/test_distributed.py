@@ -205,3 +205,27 @@ def test_sweep_table_rows_are_the_maps_and_scores_of_each_combination(tmp_path, 
         scores = occupancy_scores(grid_of(m, gt), gt)
         assert r["precision"] == scores["precision"] and r["recall"] == scores["recall"]
         assert r["frames"] == 3 and r["occupied"] == m.voxel_counts()["occupied"]
+
+
+def test_sweep_command_writes_the_table_and_refuses_bad_options(tmp_path):
+    import json
+
+    src = str(EXAMPLES / "urg_sequence.npz")
+    table = tmp_path / "t.json"
+    run = subprocess.run([*OCTOFUSE, "sweep", src, "-r", "0.1", "0.2", "--laser-model",
+                          "0.7,0.4", "-o", str(table), "--scheduler", "local:1"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    rows = json.loads(table.read_text())
+    assert [(r["resolution"], r["laser_model"], r["frames"]) for r in rows] == [
+        (0.1, "0.7,0.4", 3), (0.2, "0.7,0.4", 3)]
+    for r in rows:
+        m = build_map(MappingConfig(resolution=r["resolution"], inputs=[src],
+                                    laser_model=[0.7, 0.4])).map
+        assert (r["occupied"], r["free"]) == (m.voxel_counts()["occupied"],
+                                              m.voxel_counts()["free"])
+    assert run.stdout.splitlines()[0] == f"wrote {table}: 2 maps"
+    bad = subprocess.run([*OCTOFUSE, "sweep", src, "-o", str(tmp_path / "t.txt")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
+        f"octofuse: error: {tmp_path / 't.txt'}: unknown output format '.txt'; use .csv or .json"]

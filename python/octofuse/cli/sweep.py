@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from octofuse.cli.common import (UsageError, check_model_options, check_output,
-                                 check_output_folder, print_table)
+                                 check_output_folder)
 from octofuse.cli.convert import add_mapping_arguments, effective_config
 from octofuse.io.files import write_bytes_atomic
 
@@ -73,10 +73,30 @@ def run(args) -> int:
         raise UsageError(str(e)) from None
     write_bytes_atomic(out, _table_bytes(rows, out.suffix.lower()))
     print(f"wrote {out}: {len(rows)} maps")
-    for row in rows:
-        print_table({k: v for k, v in row.items() if k != "input"})
-        print()
+    print(_summary(rows))
     return 0
+
+
+_SUMMARY = ("input", "resolution", "camera_model", "laser_model", "frames", "occupied", "free",
+            "precision", "recall", "f1")
+
+
+def _summary(rows: list) -> str:
+    """The table's main columns, aligned (the file has them all)."""
+    columns = [c for c in _SUMMARY if any(c in r for r in rows)]
+
+    def cell(row, c):
+        v = row.get(c)
+        if c == "input":
+            return Path(str(v)).name
+        return "-" if v is None else f"{v:.4f}" if isinstance(v, float) and c != "resolution" \
+            else f"{v:g}" if isinstance(v, float) else str(v)
+
+    cells = [[cell(r, c) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(r[i]) for r in cells)) for i, c in enumerate(columns)]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths))]
+    lines += ["  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in cells]
+    return "\n".join(lines)
 
 
 def _model(m):
