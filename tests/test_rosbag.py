@@ -53,6 +53,25 @@ def test_bag_equals_direct_insertion(tmp_path, sim_run, kind):
     assert m.to_bytes("ot") == direct_tree(caps).to_bytes("ot")
 
 
+def test_windows_of_a_bag_are_its_captures_in_order(tmp_path, sim_run):
+    # the camera frame and the scan of each step share one bag time: windows starting
+    # between them must skip by count (what a distributed run's tasks read)
+    rig, bodies, caps, stamps = sim_run
+    path = tmp_path / "run.bag"
+    write_bag(path, "ros1", rig, bodies, caps, stamps)
+    bag = RosBag(path)
+    whole = [(type(c).__name__, c.timestamp, c.pose.tobytes()) for c in bag]
+    assert len(set(s for _, s, _ in whole)) == 3  # two captures per bag time
+    for start in range(7):
+        for stop in range(start, 8):
+            part = bag.window(start, stop)
+            got = [(type(c).__name__, c.timestamp, c.pose.tobytes()) for c in part]
+            assert got == whole[start:stop] and len(part) == len(got)
+    assert len(bag.window(2, 5).window(1, 2)) == 1
+    [c] = list(bag.window(2, 5).window(1, 2))
+    assert (type(c).__name__, c.timestamp) == whole[3][:2]
+
+
 def test_odometry_topic_and_float_depth_and_clouds(tmp_path, sim_run):
     rig, bodies, caps, stamps = sim_run
     path = tmp_path / "odom.bag"

@@ -16,6 +16,7 @@ one candidate (two depth-image topics, say, must be named).
 from __future__ import annotations
 
 import bisect
+import copy
 import math
 import os
 from dataclasses import dataclass
@@ -186,11 +187,15 @@ class RosBag:
                     raise CaptureError(f"{p}: no depth image, laser scan or point cloud topic")
                 self.tf = TransformBuffer(tf_tolerance)
                 self.camera_info = None
-                count = 0
+                stamps = []  # bag time of every data message, in bag order
                 wanted = [c for c in reader.connections
                           if c.msgtype == TF or c.topic in (pose_topic, self.info_topic)
                           or c.topic in (self.depth_topic, self.scan_topic, self.cloud_topic)]
-                for conn, _, raw in reader.messages(connections=wanted):
+                data_topics = (self.depth_topic, self.scan_topic, self.cloud_topic)
+                for conn, bag_time, raw in reader.messages(connections=wanted):
+                    if conn.topic in data_topics and conn.msgtype != TF:
+                        stamps.append(bag_time)
+                        continue
                     msg = reader.deserialize(raw, conn.msgtype)
                     if conn.msgtype == TF:
                         for tr in msg.transforms:
@@ -207,9 +212,8 @@ class RosBag:
                                     [v.x, v.y, v.z], [q.x, q.y, q.z, q.w], static=False)
                     elif conn.topic == self.info_topic and self.camera_info is None:
                         self.camera_info = msg
-                    elif conn.topic in (self.depth_topic, self.scan_topic, self.cloud_topic):
-                        count += 1
-                self._count = count
+                self._stamps = stamps
+                self._window = (0, len(stamps))
         except CaptureError:
             raise
         except Exception as e:  # rosbags' reader and deserializer errors
@@ -220,7 +224,15 @@ class RosBag:
         self.fixed_frame = fixed_frame or next((f for f in ("map", "odom") if f in frames), None)
 
     def __len__(self) -> int:
-        return self._count
+        return self._window[1] - self._window[0]
+
+    def window(self, start: int, stop: int) -> "RosBag":
+        """Captures start..stop-1 only, read from the bag's time of the first (what a
+        distributed run's task reads: a chunk of the bag, not all of it before)."""
+        part = copy.copy(self)
+        first, last = self._window
+        part._window = (min(first + max(start, 0), last), min(first + max(stop, 0), last))
+        return part
 
     def _pose(self, frame: str, stamp: float, topic: str) -> np.ndarray:
         fixed = self.fixed_frame or self.tf.chain(frame)[-1]
@@ -242,9 +254,22 @@ class RosBag:
         camera = self._depth_camera() if self.depth_topic else None
         topics = [t for t in (self.depth_topic, self.scan_topic, self.cloud_topic) if t]
         try:
+            first, last = self._window
+            if first >= last:
+                return
+            t0 = self._stamps[first]
+            # data messages of the same bag time before `first` are skipped by count
+            skip = first - bisect.bisect_left(self._stamps, t0)
+            left = last - first
             with AnyReader(self._reader_args[0], default_typestore=self._reader_args[1]) as reader:
                 conns = [c for c in reader.connections if c.topic in topics]
-                for conn, _, raw in reader.messages(connections=conns):
+                for conn, _, raw in reader.messages(connections=conns, start=t0):
+                    if skip:
+                        skip -= 1
+                        continue
+                    if left == 0:
+                        return
+                    left -= 1
                     msg = reader.deserialize(raw, conn.msgtype)
                     stamp = _stamp(msg.header)
                     pose = self._pose(msg.header.frame_id, stamp, conn.topic)
