@@ -15,6 +15,13 @@ struct KeyUpdate {
   float log_odds;
 };
 
+/// Milliseconds spent in applyUpdates' stages, added to: the early aborts and the shards'
+/// buckets; the paths to the shards and the shard updates (or the serial loop); the nodes
+/// above the shards.
+struct UpdateTimes {
+  double partition_ms = 0, update_ms = 0, compose_ms = 0;
+};
+
 /// Applies `updates` (each key at most once) to `tree` as serial
 /// `tree.updateNode(key, log_odds, false)` calls do, with the same resulting tree (values,
 /// structure, pruning and node count) whatever their order and the thread count.
@@ -27,17 +34,19 @@ struct KeyUpdate {
 /// made serially as updateNode makes them, the shards are updated in parallel with
 /// OctoMap's own updateNodeRecurs (each thread on scratch trees that hold its node counts,
 /// so no counter is shared), and the nodes above the shards are then settled bottom-up.
-/// Milliseconds spent in applyUpdates' stages, added to: the early aborts and the shards'
-/// buckets; the paths to the shards and the shard updates (or the serial loop); the nodes
-/// above the shards.
-struct UpdateTimes {
-  double partition_ms = 0, update_ms = 0, compose_ms = 0;
-};
-
 void applyUpdates(octomap::OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
                   UpdateTimes* times = nullptr);
 
 /// Levels below a shard's root: shards 2^levels voxels wide (~1 m).
 unsigned shardLevels(double resolution);
+
+/// Moves the nodes of `parts` into the empty tree `out` (same resolution and clamping):
+/// each part must hold only keys of its own shards (subtrees at depth
+/// getTreeDepth() - shard_levels; no two parts share one), as trees updated with disjoint
+/// slices of the same update sets are. The nodes above the shards are then settled as the
+/// serial updates leave them, so `out` equals the tree that all the updates applied to one
+/// tree give, node for node (sharded_update.cpp says why). The parts are left empty.
+void composeShards(std::vector<octomap::OcTree*>& parts, unsigned shard_levels,
+                   octomap::OcTree& out);
 
 }  // namespace octofuse
