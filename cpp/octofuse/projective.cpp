@@ -19,6 +19,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <limits>
 #include <mutex>
 #include <thread>
 #include <vector>
@@ -318,6 +319,63 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     return false;
   };
 
+  // The voxels of a column (kx, ky) that can be free: a superset of those the tests below
+  // let through, found from the column's line in camera coordinates instead of voxel by
+  // voxel. A voxel is skipped below when its centre is not in front of the camera or lies
+  // beyond the deepest depth, and when its centre projects more than `outer` pixels outside
+  // the image (both windows then find no pixel). For a centre at depth z >= 8 half
+  // diagonals, outer z <= (8/7) half_diagonal focal + z; in camera coordinates (x, y, z)
+  // the image's four sides are the planes sfx x + (scx - u) z = 0 (u = 0, w - 1) and
+  // likewise for y, and a centre within `outer` pixels of the image has each side's value
+  // >= -outer z, so value + z >= -slack. Nearer centres are all kept. Each condition is
+  // linear along the column; the kept range is the hull of the two, a voxel wider each side.
+  const double z_far = deepest + half_diagonal;
+  const double near_depth = 8.0 * half_diagonal;
+  const double slack = (8.0 / 7.0) * half_diagonal * focal * 1.01 + 1e-6;
+  auto columnRange = [&](double wx, double wy, int& lo, int& hi) {
+    // camera coordinates along the column: c(wz) = a + b wz
+    const double ax = R[0] * wx + R[3] * wy, bx = R[6];
+    const double ay = R[1] * wx + R[4] * wy, by = R[7];
+    const double az = R[2] * wx + R[5] * wy, bz = R[8];
+    double in_lo = -std::numeric_limits<double>::infinity(), in_hi = -in_lo;
+    bool empty = false;
+    auto keep = [&](double a, double b, double bound, double& l, double& h, bool& none) {
+      // a + b wz >= bound
+      if (b > 0) l = std::max(l, (bound - a) / b);
+      else if (b < 0) h = std::min(h, (bound - a) / b);
+      else if (a < bound) none = true;
+    };
+    // 0 < z < z_far
+    keep(az, bz, 0.0, in_lo, in_hi, empty);
+    keep(-az, -bz, -z_far, in_lo, in_hi, empty);
+    double near_lo = in_lo, near_hi = in_hi;
+    bool near_empty = empty;
+    keep(-az, -bz, -near_depth, near_lo, near_hi, near_empty);  // z <= near_depth
+    // the four sides of the image, `slack` outside
+    const double sides[4][3] = {{sfx, 0.0, scx}, {-sfx, 0.0, (w - 1.0) - scx},
+                                {0.0, sfy, scy}, {0.0, -sfy, (h - 1.0) - scy}};
+    for (const auto& n : sides)
+      keep(n[0] * ax + n[1] * ay + n[2] * az + az, n[0] * bx + n[1] * by + n[2] * bz + bz, -slack,
+           in_lo, in_hi, empty);
+    empty = empty || !(in_lo <= in_hi);
+    near_empty = near_empty || !(near_lo <= near_hi);
+    if (empty && near_empty) {
+      lo = 1, hi = 0;
+      return;
+    }
+    const double wz_lo = std::min(empty ? near_lo : in_lo, near_empty ? in_lo : near_lo);
+    const double wz_hi = std::max(empty ? near_hi : in_hi, near_empty ? in_hi : near_hi);
+    // wz = (kz - 2^15 + 0.5) res - t[2]
+    const double kz_lo = (wz_lo + t[2]) / res + kKeyOffset - 0.5;
+    const double kz_hi = (wz_hi + t[2]) / res + kKeyOffset - 0.5;
+    lo = kz_lo > k0[2] ? static_cast<int>(std::min(std::floor(kz_lo) - 1.0, double(k1[2]) + 1.0))
+                       : k0[2];
+    hi = kz_hi < k1[2] ? static_cast<int>(std::max(std::ceil(kz_hi) + 1.0, double(k0[2]) - 1.0))
+                       : k1[2];
+    lo = std::max(lo, k0[2]);
+    hi = std::min(hi, k1[2]);
+  };
+
   // Classify frustum voxels, x slabs shared among threads; each thread keeps its keys in
   // order, and slabs are applied in x order.
   const int slabs = std::max(0, k1[0] - k0[0] + 1);
@@ -330,7 +388,9 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
       const double wx = (kx - kKeyOffset + 0.5) * res - t[0];
       for (int ky = k0[1]; ky <= k1[1]; ++ky) {
         const double wy = (ky - kKeyOffset + 0.5) * res - t[1];
-        for (int kz = k0[2]; kz <= k1[2]; ++kz) {
+        int kz_lo, kz_hi;
+        columnRange(wx, wy, kz_lo, kz_hi);
+        for (int kz = kz_lo; kz <= kz_hi; ++kz) {
           const double wz = (kz - kKeyOffset + 0.5) * res - t[2];
           // camera coordinates: R^T (c - t)
           const double z = R[2] * wx + R[5] * wy + R[8] * wz;
