@@ -293,7 +293,8 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
           if (t[i] < lo_w[i] || t[i] > hi_w[i]) t_in = t_out;
           continue;
         }
-        double a = lo_t[i] / dw, b = hi_t[i] / dw;
+        const double inv = 1.0 / dw;
+        double a = lo_t[i] * inv, b = hi_t[i] * inv;
         if (a > b) std::swap(a, b);
         t_in = std::max(t_in, a);
         t_out = std::min(t_out, b);
