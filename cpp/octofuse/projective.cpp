@@ -38,6 +38,9 @@ using octomap::OcTreeKey;
 using octomap::point3d;
 
 constexpr float kNoInformation = -1.0f;
+// The slab test samples windows wider than 2 kSamples pixels on a grid of about
+// kSamples x kSamples.
+constexpr long kSamples = 32;
 
 float logOddsOf(double p) { return static_cast<float>(std::log(p / (1.0 - p))); }
 
@@ -301,6 +304,15 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
       }
       return t_in < t_out;
     };
+    // large windows (voxels near the camera, coarse resolutions) are sampled on a grid of
+    // about kSamples x kSamples pixels
+    const long step = std::max(1L, std::max(u1 - u0, v1 - v0) / kSamples);
+    if (step > 1) {
+      for (long pv = v0; pv <= v1; pv += step)
+        for (long pu = u0; pu <= u1; pu += step)
+          if (ray_crosses(pu, pv)) return true;
+      return false;
+    }
     int k = 0;
     while (k < 3 && (2L << k) <= std::min(u1 - u0 + 1, v1 - v0 + 1) &&
            k + 1 < static_cast<int>(table.size()))
