@@ -25,7 +25,10 @@ add_library(octofuse_core STATIC
   cpp/octofuse/combine.cpp
   cpp/octofuse/unknown.cpp
   cpp/octofuse/multires.cpp
-  cpp/octofuse/server_insert.cpp)
+  cpp/octofuse/server_insert.cpp
+  # issue 16 items 1, 2: colour (ColorOcTree), time stamps (OcTreeStamped), change detection
+  cpp/octofuse/color.cpp
+  cpp/octofuse/stamped.cpp)
 target_include_directories(octofuse_core PUBLIC cpp ${OCTOMAP_INCLUDE_DIRS})
 # issue 16: distance maps with OctoMap's DynamicEDT3D (Debian: libdynamicedt3d-dev), optional
 find_package(dynamicEDT3D CONFIG QUIET PATHS /usr/share/dynamicEDT3D)

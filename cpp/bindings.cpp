@@ -356,13 +356,20 @@ PYBIND11_MODULE(_core, m) {
       });
   // ---- end issue 16 types ----
 
+  py::enum_<octofuse::TreeKind>(m, "TreeKind", "Which OctoMap tree a map is.")
+      .value("PLAIN", octofuse::TreeKind::kPlain)
+      .value("COLOR", octofuse::TreeKind::kColor)
+      .value("STAMPED", octofuse::TreeKind::kStamped);
+
   py::class_<OccupancyMap>(m, "_OccupancyMap")
       .def(py::init([](double resolution, double hit, double miss, double cmin, double cmax,
-                       double thres, int threads) {
-             return new OccupancyMap(resolution, {hit, miss, cmin, cmax, thres}, threads);
+                       double thres, int threads, octofuse::TreeKind kind) {
+             return new OccupancyMap(resolution, {hit, miss, cmin, cmax, thres}, threads, kind);
            }),
            py::arg("resolution"), py::arg("prob_hit"), py::arg("prob_miss"), py::arg("clamp_min"),
-           py::arg("clamp_max"), py::arg("occupancy_threshold"), py::arg("threads"))
+           py::arg("clamp_max"), py::arg("occupancy_threshold"), py::arg("threads"),
+           py::arg("kind") = octofuse::TreeKind::kPlain)
+      .def_property_readonly("kind", &OccupancyMap::kind)
       .def_property_readonly("resolution", &OccupancyMap::resolution)
       .def_property("threads", &OccupancyMap::threads, &OccupancyMap::setThreads)
       .def(
@@ -697,6 +704,145 @@ PYBIND11_MODULE(_core, m) {
           },
           py::arg("ground"), py::arg("nonground"), py::arg("origin"), py::arg("min_range"),
           py::arg("max_range"), py::arg("prob_hit"), py::arg("prob_miss"))
+      // ---- issue 16 items 1, 2, 7: colour, time stamps, change detection, speckles --------
+      .def(
+          "insert_colored_point_cloud",
+          [](OccupancyMap& self, const py::array& points, const CArray<std::uint8_t>& rgb,
+             const std::array<double, 3>& origin, double max_range, bool discretize,
+             std::optional<double> hit, std::optional<double> miss) {
+            auto update = toUpdate(hit, miss);
+            auto run = [&](auto t) {
+              using T = decltype(t);
+              auto a = CArray<T>::ensure(points);
+              if (!a || a.ndim() != 2 || a.shape(1) != 3)
+                throw py::value_error("points must be an (N, 3) array");
+              if (rgb.ndim() != 2 || rgb.shape(0) != a.shape(0) || rgb.shape(1) != 3)
+                throw py::value_error("colors must be an (N, 3) uint8 array as long as points");
+              const T* p = a.data();
+              const std::uint8_t* c = rgb.data();
+              const auto n = static_cast<std::size_t>(a.shape(0));
+              py::gil_scoped_release release;
+              return self.insertColoredPointCloud(p, c, n, origin.data(), max_range, discretize,
+                                                  update);
+            };
+            if (points.dtype().is(py::dtype::of<float>())) return run(float{});
+            return run(double{});
+          },
+          py::arg("points"), py::arg("colors"), py::arg("origin"), py::arg("max_range"),
+          py::arg("discretize"), py::arg("prob_hit"), py::arg("prob_miss"))
+      .def(
+          "insert_colored_depth_image",
+          [](OccupancyMap& self, const py::array& depth, const CArray<std::uint8_t>& rgb,
+             double scale, double fx, double fy, double cx, double cy, const py::array& pose,
+             double min_range, double max_range, std::size_t stride, bool discretize,
+             bool projective, bool ray_range, std::optional<double> hit,
+             std::optional<double> miss) {
+            auto p = toPose(pose);
+            auto update = toUpdate(hit, miss);
+            return byDepthType(depth, [&](auto t) {
+              using T = decltype(t);
+              auto a = CArray<T>::ensure(depth);
+              if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
+              if (rgb.ndim() != 3 || rgb.shape(0) != a.shape(0) || rgb.shape(1) != a.shape(1) ||
+                  rgb.shape(2) != 3)
+                throw py::value_error("rgb must be an (H, W, 3) uint8 array of the depth's size");
+              const T* d = a.data();
+              const std::uint8_t* c = rgb.data();
+              const auto h = static_cast<std::size_t>(a.shape(0));
+              const auto w = static_cast<std::size_t>(a.shape(1));
+              py::gil_scoped_release release;
+              return self.insertColoredDepthImage(d, c, h, w, scale, fx, fy, cx, cy, p, min_range,
+                                                  max_range, stride, discretize, ray_range,
+                                                  projective, update);
+            });
+          },
+          py::arg("depth"), py::arg("rgb"), py::arg("depth_scale"), py::arg("fx"), py::arg("fy"),
+          py::arg("cx"), py::arg("cy"), py::arg("pose"), py::arg("min_range"),
+          py::arg("max_range"), py::arg("stride"), py::arg("discretize"), py::arg("projective"),
+          py::arg("ray_range"), py::arg("prob_hit"), py::arg("prob_miss"))
+      .def(
+          "colors",
+          [](const OccupancyMap& self, const py::handle& points) {
+            auto a = points3(points, "points");
+            py::array_t<std::uint8_t> out({a.shape(0), py::ssize_t(3)});
+            const double* p = a.data();
+            std::uint8_t* o = out.mutable_data();
+            const auto n = static_cast<std::size_t>(a.shape(0));
+            {
+              py::gil_scoped_release release;
+              self.colors(p, n, o);
+            }
+            return out;
+          },
+          py::arg("points"))
+      .def(
+          "colored_leaves",
+          [](const OccupancyMap& self, octofuse::LeafFilter filter, bool expand,
+             double max_voxels) {
+            octofuse::Leaves leaves;
+            {
+              py::gil_scoped_release release;
+              leaves = self.coloredLeaves(filter, expand, max_voxels);
+            }
+            return py::make_tuple(vectorToArray(leaves.centers, 3), vectorToArray(leaves.sizes, 1),
+                                  vectorToArray(leaves.log_odds, 1),
+                                  vectorToArray(leaves.colors, 3));
+          },
+          py::arg("filter"), py::arg("expand"), py::arg("max_voxels"))
+      .def(
+          "set_time",
+          [](OccupancyMap& self, std::optional<unsigned int> seconds) {
+            self.setTime(seconds.has_value(), seconds.value_or(0));
+          },
+          py::arg("seconds"))
+      .def("time",
+           [](const OccupancyMap& self) -> std::optional<unsigned int> {
+             unsigned int s = 0;
+             if (!self.time(s)) return std::nullopt;
+             return s;
+           })
+      .def_property("auto_decay", &OccupancyMap::autoDecay, &OccupancyMap::setAutoDecay)
+      .def("decay", &OccupancyMap::decay, py::arg("older_than"), py::arg("now"),
+           py::call_guard<py::gil_scoped_release>())
+      .def(
+          "stamps",
+          [](const OccupancyMap& self, const py::handle& points) {
+            auto a = points3(points, "points");
+            py::array_t<std::int64_t> out(a.shape(0));
+            const double* p = a.data();
+            std::int64_t* o = out.mutable_data();
+            const auto n = static_cast<std::size_t>(a.shape(0));
+            {
+              py::gil_scoped_release release;
+              self.stamps(p, n, o);
+            }
+            return out;
+          },
+          py::arg("points"))
+      .def_property("change_detection", &OccupancyMap::changeDetection,
+                    &OccupancyMap::setChangeDetection)
+      .def("changed_keys",
+           [](const OccupancyMap& self) {
+             std::vector<octofuse::ChangedKey> changed;
+             {
+               py::gil_scoped_release release;
+               changed = self.changedKeys();
+             }
+             const auto n = static_cast<py::ssize_t>(changed.size());
+             py::array_t<std::uint16_t> keys({n, py::ssize_t(3)});
+             py::array_t<bool> created(n);
+             auto k = keys.mutable_unchecked<2>();
+             auto c = created.mutable_unchecked<1>();
+             for (py::ssize_t i = 0; i < n; ++i) {
+               for (int a = 0; a < 3; ++a) k(i, a) = changed[i].key[a];
+               c(i) = changed[i].created;
+             }
+             return py::make_tuple(keys, created);
+           })
+      .def("reset_change_detection", &OccupancyMap::resetChangeDetection,
+           py::call_guard<py::gil_scoped_release>())
+      .def("delete_speckles", &OccupancyMap::deleteSpeckles,
+           py::call_guard<py::gil_scoped_release>())
 #ifdef OCTOFUSE_HAVE_EDT
       .def(
           "distance_field",

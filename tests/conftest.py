@@ -28,13 +28,16 @@ needs_urg = pytest.mark.skipif(not URG_LOG.is_file(),
 
 
 def write_frames(path: Path, frames) -> Path:
-    """Frames [(points (N,3), origin (3,))] in the reference program's binary format."""
+    """Frames [(points (N,3), origin (3,))] in the reference program's binary format; a
+    frame (points, origin, rgb (N,3) uint8) adds its colours after the points."""
     with open(path, "wb") as f:
-        for points, origin in frames:
+        for points, origin, *rgb in frames:
             pts = np.ascontiguousarray(points, dtype="<f4")
             f.write(np.uint64(len(pts)).tobytes())
             f.write(np.asarray(origin, dtype="<f4").tobytes())
             f.write(pts.tobytes())
+            if rgb:
+                f.write(np.ascontiguousarray(rgb[0], dtype=np.uint8).tobytes())
     return path
 
 
@@ -60,6 +63,26 @@ def native_reference(tmp_path_factory):
         subprocess.run(cmd, check=True, capture_output=True)
         return bt.read_bytes(), ot.read_bytes()
 
+    return run
+
+
+@pytest.fixture(scope="session")
+def native_ops(tmp_path_factory):
+    """Runs tests/native/octomap_ops.cpp (built against Debian's liboctomap)."""
+    cxx = shutil.which("g++") or shutil.which("c++")
+    if cxx is None:
+        pytest.skip("no C++ compiler to build the native OctoMap reference")
+    out = tmp_path_factory.mktemp("ops")
+    exe = out / "octomap_ops"
+    subprocess.run([cxx, "-O2", "-std=c++17", str(ROOT / "tests/native/octomap_ops.cpp"),
+                    "-o", str(exe), "-loctomap", "-loctomath"], check=True)
+
+    def run(*args, stdin=None):
+        r = subprocess.run([str(exe), *map(str, args)], check=True, capture_output=True,
+                           text=True, input=stdin)
+        return r.stdout
+
+    run.dir = out
     return run
 
 

@@ -5,7 +5,6 @@ OctoMap's own compare_octrees tool) where OctoMap has the feature, hand-computed
 from __future__ import annotations
 
 import re
-import shutil
 import subprocess
 
 import numpy as np
@@ -16,26 +15,6 @@ from octofuse import OccupancyMap
 from octofuse.map import Comparison, MergeResult
 
 RES = 0.1
-
-
-@pytest.fixture(scope="module")
-def native_ops(tmp_path_factory):
-    """Runs tests/native/octomap_ops.cpp (built against Debian's liboctomap)."""
-    cxx = shutil.which("g++") or shutil.which("c++")
-    if cxx is None:
-        pytest.skip("no C++ compiler to build the native OctoMap reference")
-    out = tmp_path_factory.mktemp("ops")
-    exe = out / "octomap_ops"
-    subprocess.run([cxx, "-O2", "-std=c++17", str(ROOT / "tests/native/octomap_ops.cpp"), "-o",
-                    str(exe), "-loctomap", "-loctomath"], check=True)
-
-    def run(*args, stdin=None):
-        r = subprocess.run([str(exe), *map(str, args)], check=True, capture_output=True,
-                           text=True, input=stdin)
-        return r.stdout
-
-    run.dir = out
-    return run
 
 
 def room_map(seed=0, origin=(0.0, 0.0, 1.0), n=4000, prob_hit=None) -> OccupancyMap:

@@ -46,14 +46,17 @@ MergeStats OccupancyMap::merge(const OccupancyMap& other, MergeMode mode) {
   checkSameResolution(tree_->getResolution(), other_resolution);
   MergeStats stats;
   stats.voxels = voxels.size();
+  if (stamped_) stamped_->stamp = currentStamp();
+  beginNativeTracking();
   for (const auto& [key, value] : voxels) {
     const octomap::OcTreeNode* node = tree_->search(key);
     if (!node) ++stats.added;
     if (mode == MergeMode::kAdd)
-      tree_->updateNode(key, value, false);
+      forEachTree([&](auto& tree) { tree.updateNode(key, value, false); });
     else if (!node || value > node->getLogOdds())
-      tree_->setNodeValue(key, value, false);
+      forEachTree([&](auto& tree) { tree.setNodeValue(key, value, false); });
   }
+  endNativeTracking();
   return stats;
 }
 

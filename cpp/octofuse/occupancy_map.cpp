@@ -183,13 +183,17 @@ int resolveThreads(int threads) {
   return std::min(threads, kMaxThreads);
 }
 
-OccupancyMap::OccupancyMap(double resolution, const MapModel& model, int threads)
-    : model_(model), threads_(resolveThreads(threads)) {
+OccupancyMap::OccupancyMap(double resolution, const MapModel& model, int threads, TreeKind kind)
+    : kind_(kind), model_(model), threads_(resolveThreads(threads)) {
   validateResolution(resolution);
   validateModel(model);
   tree_ = std::make_unique<octomap::OcTree>(resolution);
+  if (kind == TreeKind::kColor) color_ = std::make_unique<octomap::ColorOcTree>(resolution);
+  if (kind == TreeKind::kStamped) stamped_ = std::make_unique<StampedTree>(resolution);
   applyModel();
 }
+
+OccupancyMap::~OccupancyMap() = default;
 
 OccupancyMap::OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
                            int threads)
@@ -203,11 +207,13 @@ void OccupancyMap::setThreads(int threads) {
 }
 
 void OccupancyMap::applyModel() {
-  tree_->setProbHit(model_.prob_hit);
-  tree_->setProbMiss(model_.prob_miss);
-  tree_->setClampingThresMin(model_.clamp_min);
-  tree_->setClampingThresMax(model_.clamp_max);
-  tree_->setOccupancyThres(model_.occupancy_threshold);
+  forEachTree([&](auto& tree) {
+    tree.setProbHit(model_.prob_hit);
+    tree.setProbMiss(model_.prob_miss);
+    tree.setClampingThresMin(model_.clamp_min);
+    tree.setClampingThresMax(model_.clamp_max);
+    tree.setOccupancyThres(model_.occupancy_threshold);
+  });
 }
 
 bool OccupancyMap::toKey(double x, double y, double z, OcTreeKey& key) const {
@@ -520,16 +526,21 @@ std::size_t OccupancyMap::updateVoxels(const double* xyz, std::size_t n, const f
                                        bool set) {
   std::unique_lock lock(mutex_);
   std::size_t updated = 0;
+  if (stamped_) stamped_->stamp = currentStamp();
+  beginNativeTracking();
   for (std::size_t i = 0; i < n; ++i) {
     OcTreeKey key;
     if (!std::isfinite(log_odds[i]) || !toKey(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
       continue;
-    if (set)
-      tree_->setNodeValue(key, log_odds[i], false);
-    else
-      tree_->updateNode(key, log_odds[i], false);
+    forEachTree([&](auto& tree) {
+      if (set)
+        tree.setNodeValue(key, log_odds[i], false);
+      else
+        tree.updateNode(key, log_odds[i], false);
+    });
     ++updated;
   }
+  endNativeTracking();
   return updated;
 }
 
@@ -743,23 +754,29 @@ void OccupancyMap::commit(std::vector<KeyUpdate>& updates, InsertStats& stats) {
     recorder_->push_back(std::move(updates));
     return;
   }
+  if (kind_ != TreeKind::kPlain || track_changes_) return commitExtras(updates);
   applyUpdates(*tree_, updates, threads_);
 }
 
 void OccupancyMap::setRecorder(std::vector<std::vector<KeyUpdate>>* sink) {
   std::unique_lock lock(mutex_);
+  if (sink != nullptr && kind_ != TreeKind::kPlain)
+    throw InvalidArgument("update sets are recorded for plain maps only (not colour or stamped)");
   recorder_ = sink;
 }
 
 std::size_t OccupancyMap::applyUpdateSet(std::vector<KeyUpdate>& updates) {
   std::unique_lock lock(mutex_);
-  applyUpdates(*tree_, updates, threads_);
+  if (kind_ != TreeKind::kPlain || track_changes_)
+    commitExtras(updates);
+  else
+    applyUpdates(*tree_, updates, threads_);
   return updates.size();
 }
 
 void OccupancyMap::clear() {
   std::unique_lock lock(mutex_);
-  tree_->clear();
+  forEachTree([](auto& tree) { tree.clear(); });
 }
 
 std::string OccupancyMap::binaryBytes() const {
@@ -783,17 +800,36 @@ std::string OccupancyMap::binaryBytes() const {
 }
 
 std::string OccupancyMap::fullBytes() const {
-  std::shared_lock lock(mutex_);
   std::ostringstream out;
-  tree_->write(out);
+  if (color_) {
+    // What a ColorOcTree user writes: updateInnerOccupancy() first, which gives inner nodes
+    // their children's average colour. Done in place under the exclusive lock (OctoMap's copy
+    // constructor slices ColorOcTreeNode children): inner nodes' colours are read by nothing
+    // else, and their occupancy is already the max of their children.
+    std::unique_lock lock(mutex_);
+    color_->updateInnerOccupancy();
+    color_->write(out);
+    return out.str();
+  }
+  std::shared_lock lock(mutex_);
+  if (stamped_) {
+    stamped_->write(out);
+  } else {
+    tree_->write(out);
+  }
   return out.str();
 }
 
 std::unique_ptr<OccupancyMap> OccupancyMap::fromBytes(const std::string& data,
                                                       const MapModel& model, int threads) {
   validateModel(model);
-  std::unique_ptr<octomap::OcTree> tree = readTree(data, model);
-  return std::unique_ptr<OccupancyMap>(new OccupancyMap(std::move(tree), model, threads));
+  TreeFile file = readTreeFile(data, model);
+  std::unique_ptr<OccupancyMap> map(new OccupancyMap(std::move(file.plain), model, threads));
+  if (file.color) map->kind_ = TreeKind::kColor;
+  if (file.stamped) map->kind_ = TreeKind::kStamped;
+  map->color_ = std::move(file.color);
+  map->stamped_ = std::move(file.stamped);
+  return map;
 }
 
 #define OCTOFUSE_INSTANTIATE(T)                                                               \

@@ -5,6 +5,7 @@
 #include <octomap/OcTree.h>
 
 #include "octofuse/constants.hpp"
+#include "octofuse/tree_kinds.hpp"
 
 #include <cstddef>
 #include <cstdint>
@@ -12,6 +13,7 @@
 #include <shared_mutex>
 #include <stdexcept>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 namespace octofuse {
@@ -70,6 +72,7 @@ struct Leaves {
   std::vector<double> centers;  ///< 3 per leaf
   std::vector<double> sizes;    ///< edge length, metres
   std::vector<float> log_odds;
+  std::vector<std::uint8_t> colors;  ///< 3 per leaf, colour maps' coloredLeaves() only
 };
 
 enum class LeafFilter { kAll = 0, kOccupied = 1, kFree = 2 };
@@ -122,13 +125,31 @@ struct DistanceField {
   double first_center[3] = {0, 0, 0};
   double max_distance = 0;          ///< the cap DynamicEDT3D applies (>= the one asked for)
 };
+/// One change record of OctoMap's change detection: a finest voxel whose node was created
+/// (`created`) or whose state (occupied / not) flipped since the last reset.
+struct ChangedKey {
+  octomap::OcTreeKey key;
+  bool created;
+};
+
+/// What a colour insert (color.cpp) hands to commit(), on the inserting thread: the points
+/// whose colours are integrated after the occupancy update, as OctoMap sees them (float).
+struct ColorBatch {
+  std::vector<octomap::point3d> points;
+  std::vector<std::uint8_t> rgb;  ///< 3 per point
+};
 /// ---- end issue 16 types --------------------------------------------------------------
 
 /// One OctoMap OcTree with thread-safe, validated insertion and vectorised queries.
 /// Insertions take an exclusive lock, queries a shared one; none touches Python.
 class OccupancyMap {
  public:
-  OccupancyMap(double resolution, const MapModel& model, int threads);
+  /// A map of `kind` (OcTree, ColorOcTree or OcTreeStamped; tree_kinds.hpp).
+  OccupancyMap(double resolution, const MapModel& model, int threads,
+               TreeKind kind = TreeKind::kPlain);
+  ~OccupancyMap();
+
+  TreeKind kind() const { return kind_; }
 
   double resolution() const { return tree_->getResolution(); }
   const MapModel& model() const { return model_; }
@@ -272,6 +293,57 @@ class OccupancyMap {
   DistanceField distanceField(const Box& box, double max_distance, bool unknown_occupied,
                               const double* xyz, std::size_t n, bool grid) const;
 #endif
+
+  // ---- issue 16 items 1, 2, 7: colour (color.cpp), time stamps and change detection
+  // (stamped.cpp), speckle deletion (unknown.cpp)
+  /// insertPointCloud, then ColorOcTree::integrateNodeColor(point, rgb) for every point in
+  /// order that is inside the key range and not beyond max_range (if > 0: the float distance
+  /// insertPointCloud cuts rays at). Colour maps only.
+  template <typename T>
+  InsertStats insertColoredPointCloud(const T* xyz, const std::uint8_t* rgb, std::size_t n,
+                                      const double origin[3], double max_range, bool discretize,
+                                      UpdateModel update);
+  /// insertDepthImage (or, with projective, insertDepthImageProjective), then the colour of
+  /// every pixel that marks a hit (rgb: h x w x 3) integrated as insertColoredPointCloud does.
+  template <typename T>
+  InsertStats insertColoredDepthImage(const T* depth, const std::uint8_t* rgb, std::size_t height,
+                                      std::size_t width, double depth_scale, double fx, double fy,
+                                      double cx, double cy, const Pose& pose, double min_range,
+                                      double max_range, std::size_t stride, bool discretize,
+                                      bool ray_range, bool projective, UpdateModel update);
+  /// The colour (3 per point) of the node holding each point; OctoMap's "no colour", white,
+  /// where it has none or the point is unknown. Colour maps only.
+  void colors(const double* xyz, std::size_t n, std::uint8_t* out_rgb) const;
+  /// leaves() with each leaf's colour (Leaves::colors). Colour maps only.
+  Leaves coloredLeaves(LeafFilter filter, bool expand, double max_voxels) const;
+
+  /// The stamp (seconds) insertions write: a fixed value, or (has_time false) the wall clock
+  /// read when each insertion starts (OctoMap reads it at every node update).
+  void setTime(bool has_time, unsigned int seconds);
+  bool time(unsigned int& seconds) const;
+  /// After each insertion, decay(older_than) at the insertion's stamp; < 0: off.
+  void setAutoDecay(double older_than);
+  double autoDecay() const { return auto_decay_; }
+  /// OcTreeStamped::degradeOutdatedNodes(older_than) at time `now`: every occupied leaf with
+  /// now - stamp > older_than (unsigned seconds, OctoMap's arithmetic) gets one miss (the
+  /// map's prob_miss), without a new stamp. Returns how many leaves. Stamped maps only.
+  std::size_t decay(unsigned int older_than, unsigned int now);
+  /// The stamp of the node holding each point; -1 where unknown. Stamped maps only.
+  void stamps(const double* xyz, std::size_t n, std::int64_t* out) const;
+
+  /// OctoMap's enableChangeDetection: while on, every change of the tree records the finest
+  /// keys whose node was created or whose state flipped (changed_keys, with OctoMap's rule:
+  /// a key that flips back is dropped). Insertions, update_voxels, clear_box and merge
+  /// record as OctoMap does; decay and deleted speckles record too (OctoMap records neither).
+  void setChangeDetection(bool enable);
+  bool changeDetection() const;
+  std::vector<ChangedKey> changedKeys() const;
+  void resetChangeDetection();
+
+  /// Deletes the speckles (speckles()) from the tree, as OctoMap's deleteNode does in a
+  /// release build (inner nodes left without children go too; the surviving parent takes
+  /// the max of its children), without 1.9.7's leaked child arrays; returns how many.
+  std::size_t deleteSpeckles();
   // ---- end issue 16 members ------------------------------------------------------------
 
  private:
@@ -288,6 +360,29 @@ class OccupancyMap {
 
   explicit OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
                         int threads);
+  /// Calls f on the plain tree and on the colour or stamped one (same structure, same
+  /// updates): what every change of the tree outside commit() goes through.
+  template <typename F>
+  void forEachTree(F f) {
+    f(*tree_);
+    if (color_) f(*color_);
+    if (stamped_) f(*stamped_);
+  }
+  /// commit() for colour and stamped maps and while change detection is on (stamped.cpp).
+  void commitExtras(std::vector<KeyUpdate>& updates);
+  /// Around a change made by OctoMap's own calls (updateNode, setNodeValue) on tree_:
+  /// begin turns tree_'s change detection on, end moves its records into changed_.
+  void beginNativeTracking();
+  void endNativeTracking();
+  /// Records a change OctoMap does not record (decay, deletion): the key is added as a
+  /// state change unless already recorded.
+  void markChanged(const octomap::OcTreeKey& key);
+  unsigned int currentStamp() const;
+  /// The colours of the colour insert running on this thread, for commit() to integrate
+  /// after the occupancy update (the insert methods take the lock themselves).
+  static thread_local const ColorBatch* pending_colors_;
+  void integrateColors(const ColorBatch& batch);
+  std::size_t decayLocked(unsigned int older_than, unsigned int now);
   void applyModel();
   bool inKeyRange(const octomap::point3d& p) const;
   /// coordToKeyChecked, after a check in double that keeps OctoMap's int conversion of
@@ -330,6 +425,18 @@ class OccupancyMap {
   octomap::OcTreeKey insert_lo_, insert_hi_;
 
   std::unique_ptr<octomap::OcTree> tree_;
+  // Colour and stamped maps hold, beside tree_ (which answers every occupancy query), the
+  // OctoMap tree of their type, given every update tree_ gets. ColorOcTree prunes by
+  // occupancy only: it keeps tree_'s structure. OcTreeStamped prunes only children equal in
+  // value and stamp: its tree refines tree_'s, with the same value at every finest voxel.
+  TreeKind kind_ = TreeKind::kPlain;
+  std::unique_ptr<octomap::ColorOcTree> color_;
+  std::unique_ptr<StampedTree> stamped_;
+  bool has_time_ = false;
+  unsigned int time_ = 0;
+  double auto_decay_ = -1.0;
+  bool track_changes_ = false;
+  std::unordered_map<octomap::OcTreeKey, bool, octomap::OcTreeKey::KeyHash> changed_;
   MapModel model_;
   int threads_;
   mutable std::shared_mutex mutex_;
@@ -363,5 +470,14 @@ void validateCamera(double depth_scale, double fx, double fy, double cx, double 
 /// Parses and validates .bt or .ot bytes into a tree carrying `model`'s parameters (the
 /// clamping bounds give .bt leaves their values); throws InvalidTreeData on any defect.
 std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const MapModel& model);
+
+/// A tree file's trees: the plain tree and, for an .ot of id ColorOcTree or OcTreeStamped,
+/// the tree of that type (OcTreeStamped's .ot holds no stamps: they read as 0).
+struct TreeFile {
+  std::unique_ptr<octomap::OcTree> plain;
+  std::unique_ptr<octomap::ColorOcTree> color;
+  std::unique_ptr<StampedTree> stamped;
+};
+TreeFile readTreeFile(const std::string& data, const MapModel& model);
 
 }  // namespace octofuse

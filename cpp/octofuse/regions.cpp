@@ -31,7 +31,11 @@ std::size_t OccupancyMap::clearBox(const Box& box) {
     detail::forEachFinestKey(it.getKey(), it.getDepth(), lo, hi,
                              [&](const OcTreeKey& k) { keys.push_back(k); });
   const float free_log = tree_->getClampingThresMinLog();
-  for (const OcTreeKey& k : keys) tree_->setNodeValue(k, free_log, false);
+  if (stamped_) stamped_->stamp = currentStamp();
+  beginNativeTracking();
+  for (const OcTreeKey& k : keys)
+    forEachTree([&](auto& tree) { tree.setNodeValue(k, free_log, false); });
+  endNativeTracking();
   return keys.size();
 }
 

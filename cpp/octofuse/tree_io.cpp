@@ -107,8 +107,11 @@ Header parseHeader(const std::string& data) {
     }
   }
   if (h.binary && h.id.empty()) h.id = "OcTree";
-  if (h.id != "OcTree")
-    throw InvalidTreeData("tree type '" + printable(h.id) + "' is not supported (only OcTree)");
+  // .bt files of every type hold occupancy only; .ot files of ColorOcTree add a colour to
+  // every node, OcTreeStamped's hold the same bytes as OcTree's (its stamps are not written)
+  if (h.id != "OcTree" && h.id != "ColorOcTree" && h.id != "OcTreeStamped")
+    throw InvalidTreeData("tree type '" + printable(h.id) +
+                          "' is not supported (only OcTree, ColorOcTree, OcTreeStamped)");
   if (!h.has_resolution) throw InvalidTreeData("header has no 'res' line");
   if (!h.has_size) throw InvalidTreeData("header has no 'size' line");
   return h;
@@ -117,7 +120,11 @@ Header parseHeader(const std::string& data) {
 // Walks the node stream without building anything; counts nodes and checks bounds.
 class Walker {
  public:
-  Walker(const std::string& data, std::size_t offset) : data_(data), pos_(offset) {}
+  /// `extra` bytes follow each .ot node's log-odds (ColorOcTree: 3, its colour); with
+  /// `plain`, the stream without them is copied there (an OcTree's .ot data).
+  Walker(const std::string& data, std::size_t offset, std::size_t extra = 0,
+         std::string* plain = nullptr)
+      : data_(data), pos_(offset), extra_(extra), plain_(plain) {}
 
   std::size_t walkBinary() {
     std::size_t nodes = 1;
@@ -161,11 +168,17 @@ class Walker {
   // .ot: a float log-odds value, then one byte with a bit per existing child.
   void walkFullNode(unsigned depth, std::size_t& nodes) {
     float value;
-    std::memcpy(&value, take(sizeof(float)), sizeof(float));
+    const unsigned char* value_bytes = take(sizeof(float));
+    std::memcpy(&value, value_bytes, sizeof(float));
     if (!std::isfinite(value))
       throw InvalidTreeData("corrupt tree data: non-finite log-odds at byte " +
                             std::to_string(pos_ - sizeof(float)));
+    take(extra_);
     const unsigned char children = *take(1);
+    if (plain_) {
+      plain_->append(reinterpret_cast<const char*>(value_bytes), sizeof(float));
+      plain_->push_back(static_cast<char>(children));
+    }
     ++nodes;
     if (children != 0 && depth >= kTreeDepth)
       throw InvalidTreeData("corrupt tree data: a leaf at depth " + std::to_string(depth) +
@@ -176,16 +189,52 @@ class Walker {
 
   const std::string& data_;
   std::size_t pos_;
+  std::size_t extra_;
+  std::string* plain_;
 };
+
+template <typename Tree>
+void setModel(Tree& tree, const MapModel& model) {
+  tree.setProbHit(model.prob_hit);
+  tree.setProbMiss(model.prob_miss);
+  tree.setClampingThresMin(model.clamp_min);
+  tree.setClampingThresMax(model.clamp_max);
+  tree.setOccupancyThres(model.occupancy_threshold);
+}
+
+// OctoMap's reader on bytes walked (and so complete) already.
+template <typename Tree>
+std::unique_ptr<Tree> readChecked(const std::string& data, std::size_t offset, const Header& h,
+                                  bool binary, const MapModel& model) {
+  auto tree = std::make_unique<Tree>(h.resolution);
+  setModel(*tree, model);
+  if (h.size > 0) {
+    std::istringstream in(data.substr(offset));
+    if (binary)
+      tree->readBinaryData(in);
+    else
+      tree->readData(in);
+    if (!in || tree->size() != h.size)
+      throw InvalidTreeData("OctoMap read " + std::to_string(tree->size()) + " nodes of the " +
+                            std::to_string(h.size) + " checked");
+  }
+  return tree;
+}
 
 }  // namespace
 
 std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const MapModel& model) {
+  return std::move(readTreeFile(data, model).plain);
+}
+
+TreeFile readTreeFile(const std::string& data, const MapModel& model) {
   const Header h = parseHeader(data);
+  const bool color = !h.binary && h.id == "ColorOcTree";
+  std::string plain;  // a colour tree's data without the colours
   std::size_t nodes = 0;
   std::size_t end = h.data_offset;
   if (h.size > 0) {
-    Walker walker(data, h.data_offset);
+    Walker walker(data, h.data_offset, color ? 3 : 0, color ? &plain : nullptr);
     nodes = h.binary ? walker.walkBinary() : walker.walkFull();
     end = walker.position();
   }
@@ -199,23 +248,16 @@ std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const MapMode
   // value within 1e-3 of -200 for an inner node still to read: validateModel keeps the
   // clamps far from it, so the reader walks exactly the stream checked above.
   validateModel(model);
-  auto tree = std::make_unique<octomap::OcTree>(h.resolution);
-  tree->setProbHit(model.prob_hit);
-  tree->setProbMiss(model.prob_miss);
-  tree->setClampingThresMin(model.clamp_min);
-  tree->setClampingThresMax(model.clamp_max);
-  tree->setOccupancyThres(model.occupancy_threshold);
-  if (h.size > 0) {
-    std::istringstream in(data.substr(h.data_offset));
-    if (h.binary)
-      tree->readBinaryData(in);
-    else
-      tree->readData(in);
-    if (!in || tree->size() != h.size)
-      throw InvalidTreeData("OctoMap read " + std::to_string(tree->size()) + " nodes of the " +
-                            std::to_string(h.size) + " checked");
+  TreeFile file;
+  if (color) {
+    file.plain = readChecked<octomap::OcTree>(plain, 0, h, false, model);
+    file.color = readChecked<octomap::ColorOcTree>(data, h.data_offset, h, false, model);
+  } else {
+    file.plain = readChecked<octomap::OcTree>(data, h.data_offset, h, h.binary, model);
+    if (!h.binary && h.id == "OcTreeStamped")
+      file.stamped = readChecked<StampedTree>(data, h.data_offset, h, false, model);
   }
-  return tree;
+  return file;
 }
 
 }  // namespace octofuse

@@ -87,11 +87,13 @@ std::vector<double> OccupancyMap::frontiers(const Box* box) const {
   return out;
 }
 
-std::vector<double> OccupancyMap::speckles() const {
-  std::shared_lock lock(mutex_);
+namespace {
+
+// The occupied finest voxels with no occupied voxel among their 26 neighbours.
+std::vector<OcTreeKey> speckleKeys(const octomap::OcTree& tree) {
   std::vector<OcTreeKey> found;
-  for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it) {
-    if (it.getDepth() != detail::kTreeDepth || !tree_->isNodeOccupied(*it)) continue;
+  for (auto it = tree.begin_leafs(), end = tree.end_leafs(); it != end; ++it) {
+    if (it.getDepth() != detail::kTreeDepth || !tree.isNodeOccupied(*it)) continue;
     const OcTreeKey k = it.getKey();
     bool neighbour = false;
     for (int dx = -1; dx <= 1 && !neighbour; ++dx)
@@ -100,17 +102,74 @@ std::vector<double> OccupancyMap::speckles() const {
           if (!dx && !dy && !dz) continue;
           const int x = k[0] + dx, y = k[1] + dy, z = k[2] + dz;
           if (x < 0 || y < 0 || z < 0 || x > 65535 || y > 65535 || z > 65535) continue;
-          const octomap::OcTreeNode* n = tree_->search(OcTreeKey(x, y, z));
-          neighbour = n && tree_->isNodeOccupied(n);
+          const octomap::OcTreeNode* n = tree.search(OcTreeKey(x, y, z));
+          neighbour = n && tree.isNodeOccupied(n);
         }
     if (!neighbour) found.push_back(k);
   }
+  return found;
+}
+
+// A node's child array, which OctoMap's nodes keep to their tree classes.
+template <typename Node>
+struct NodeAccess : Node {
+  static octomap::AbstractOcTreeNode**& childArray(Node& node) {
+    return node.*(&NodeAccess::children);
+  }
+};
+
+// OctoMap's deleteNode(key) for a finest leaf, as its deleteNodeRecurs does it in a release
+// build: the leaf goes, then each ancestor left without children (its empty child array
+// freed first: 1.9.7 leaks it, and asserts on it in a debug build); the first ancestor that
+// keeps children takes the max of them (updateOccupancyChildren), the ones above are left as
+// they are. A root left without children is cleared (1.9.7 would keep it as a leaf with its
+// old value, standing for the whole key space).
+template <typename Tree>
+void deleteFinestLeaf(Tree& tree, const OcTreeKey& key) {
+  using Node = typename Tree::NodeType;
+  Node* path[detail::kTreeDepth + 1];
+  unsigned pos[detail::kTreeDepth];
+  path[0] = tree.getRoot();
+  for (unsigned d = 0; d < detail::kTreeDepth; ++d) {
+    pos[d] = octomap::computeChildIdx(key, detail::kTreeDepth - 1 - d);
+    path[d + 1] = tree.getNodeChild(path[d], pos[d]);
+  }
+  for (unsigned d = detail::kTreeDepth; d-- > 0;) {
+    Node* child = path[d + 1];
+    octomap::AbstractOcTreeNode**& grandchildren = NodeAccess<Node>::childArray(*child);
+    if (grandchildren != nullptr) {  // emptied below: all entries null
+      delete[] grandchildren;
+      grandchildren = nullptr;
+    }
+    tree.deleteNodeChild(path[d], pos[d]);
+    if (tree.nodeHasChildren(path[d])) {
+      path[d]->updateOccupancyChildren();
+      return;
+    }
+  }
+  tree.clear();
+}
+
+}  // namespace
+
+std::vector<double> OccupancyMap::speckles() const {
+  std::shared_lock lock(mutex_);
   std::vector<double> out;
-  for (const OcTreeKey& k : found) {
+  for (const OcTreeKey& k : speckleKeys(*tree_)) {
     const octomap::point3d c = tree_->keyToCoord(k);
     out.insert(out.end(), {c.x(), c.y(), c.z()});
   }
   return out;
+}
+
+std::size_t OccupancyMap::deleteSpeckles() {
+  std::unique_lock lock(mutex_);
+  const std::vector<OcTreeKey> keys = speckleKeys(*tree_);
+  for (const OcTreeKey& k : keys) {
+    forEachTree([&](auto& tree) { deleteFinestLeaf(tree, k); });
+    markChanged(k);
+  }
+  return keys.size();
 }
 
 }  // namespace octofuse

@@ -6,6 +6,7 @@ import errno
 import math
 import os
 import stat
+import time as _time
 from pathlib import Path
 from typing import Optional
 
@@ -81,6 +82,10 @@ class OccupancyMap:
         allow_uninformative_model: accept hit/miss models that cannot mark anything
             (prob_hit <= 0.5, prob_miss >= 0.5, or prob_hit < prob_miss), here and in every
             insert; refused (ValueError) otherwise.
+        color: a colour per voxel (OctoMap's ``ColorOcTree``): inserts take ``colors=`` /
+            ``rgb=``, ``.ot`` files have the id ``ColorOcTree`` (docs/parity.md).
+        stamped: a time stamp per voxel (OctoMap's ``OcTreeStamped``): :attr:`time`,
+            :meth:`decay`, :attr:`auto_decay`, :meth:`stamps`. OctoMap has no tree with both.
 
     Every method is safe to call from several Python threads; long calls release the GIL.
     """
@@ -90,7 +95,8 @@ class OccupancyMap:
                  clamp_min: float = OCTOMAP_MODEL["clamp_min"],
                  clamp_max: float = OCTOMAP_MODEL["clamp_max"],
                  occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"],
-                 threads: int = 0, allow_uninformative_model: bool = False) -> None:
+                 threads: int = 0, allow_uninformative_model: bool = False,
+                 color: bool = False, stamped: bool = False) -> None:
         check_positive("resolution", resolution)
         for name, value in (("prob_hit", prob_hit), ("prob_miss", prob_miss),
                             ("clamp_min", clamp_min), ("clamp_max", clamp_max),
@@ -101,8 +107,13 @@ class OccupancyMap:
         self._model = dict(prob_hit=float(prob_hit), prob_miss=float(prob_miss),
                            clamp_min=float(clamp_min), clamp_max=float(clamp_max),
                            occupancy_threshold=float(occupancy_threshold))
+        if color and stamped:
+            raise ValueError("a map is color=True or stamped=True, not both: OctoMap has no "
+                             "tree type with colours and time stamps")
+        kind = (_core.TreeKind.COLOR if color else
+                _core.TreeKind.STAMPED if stamped else _core.TreeKind.PLAIN)
         self._map = _core._OccupancyMap(float(resolution), threads=_check_threads(threads),
-                                        **self._model)
+                                        kind=kind, **self._model)
 
     # -- model -------------------------------------------------------------------------
     @property
@@ -142,17 +153,28 @@ class OccupancyMap:
     def threads(self, value: int) -> None:
         self._map.threads = _check_threads(value)
 
+    @property
+    def color(self) -> bool:
+        """True for a colour map (OctoMap's ``ColorOcTree``)."""
+        return self._map.kind == _core.TreeKind.COLOR
+
+    @property
+    def stamped(self) -> bool:
+        """True for a map with time stamps (OctoMap's ``OcTreeStamped``)."""
+        return self._map.kind == _core.TreeKind.STAMPED
+
     def __repr__(self) -> str:
         m = self._model
+        kind = ", color=True" if self.color else ", stamped=True" if self.stamped else ""
         return (f"OccupancyMap(resolution={self.resolution}, prob_hit={m['prob_hit']}, "
                 f"prob_miss={m['prob_miss']}, clamp_min={m['clamp_min']}, "
-                f"clamp_max={m['clamp_max']}, occupancy_threshold={m['occupancy_threshold']}, "
-                f"nodes={self._map.stats().nodes})")
+                f"clamp_max={m['clamp_max']}, occupancy_threshold={m['occupancy_threshold']}"
+                f"{kind}, nodes={self._map.stats().nodes})")
 
     # -- insertion -----------------------------------------------------------------------
     def insert_point_cloud(self, points, origin, *, max_range: Optional[float] = None,
                            discretize: bool = False, prob_hit: Optional[float] = None,
-                           prob_miss: Optional[float] = None) -> InsertResult:
+                           prob_miss: Optional[float] = None, colors=None) -> InsertResult:
         """Inserts world-frame points (N, 3) seen from ``origin`` as one scan, exactly like
         OctoMap's ``insertPointCloud(cloud, origin, max_range, false, discretize)``.
 
@@ -161,11 +183,19 @@ class OccupancyMap:
         than ``max_range`` (metres, Euclidean; None: unlimited) are cut there and only
         clear. Non-finite points and points outside the key range (±2^15·resolution) are
         dropped and counted in ``InsertResult.dropped``, never passed to OctoMap.
+
+        ``colors`` (N, 3) uint8, colour maps only: after the occupancy update, each point not
+        beyond ``max_range`` integrates its colour into the voxel holding it, in order
+        (OctoMap's ``ColorOcTree::integrateNodeColor``; docs/parity.md).
         """
         pts = as_points(points, "points", keep_float32=True)
         o = as_vector3(origin, "origin")
         max_range = _optional_range("max_range", max_range)
         hit, miss = self._insert_model(prob_hit, prob_miss)
+        if colors is not None:
+            rgb = self._colors(colors, (pts.shape[0], 3), "colors")
+            return self._map.insert_colored_point_cloud(pts, rgb, o, max_range, bool(discretize),
+                                                        hit, miss)
         return self._map.insert_point_cloud(pts, o, max_range, bool(discretize), hit, miss)
 
     def insert_depth_image(self, depth, fx: Optional[float] = None, fy: Optional[float] = None,
@@ -176,7 +206,7 @@ class OccupancyMap:
                            discretize: bool = False, method: str = "exact",
                            range_mode: str = "depth", prob_hit: Optional[float] = None,
                            prob_miss: Optional[float] = None,
-                           model: Optional[NoiseModel] = None) -> InsertResult:
+                           model: Optional[NoiseModel] = None, rgb=None) -> InsertResult:
         """Inserts one depth image (H, W) as one update.
 
         ``depth`` is float metres, or integers with ``depth_scale`` units per metre (uint16
@@ -204,6 +234,10 @@ class OccupancyMap:
         and miss log-odds by the chance its return lies in the voxel (docs/sensor_models.md);
         ``prob_hit``/``prob_miss`` are then the weights' full values. Default: the constant
         model, byte-identical to OctoMap.
+
+        ``rgb`` (H, W, 3) uint8, the colour image aligned with the depth (colour maps only):
+        every pixel that marks a hit integrates its colour after the occupancy update, as
+        :meth:`insert_point_cloud` does with ``colors``.
         """
         d = np.asarray(depth)
         if d.ndim != 2:
@@ -244,6 +278,14 @@ class OccupancyMap:
         if range_mode not in RANGE_MODES:
             raise ValueError(f"range_mode must be one of {RANGE_MODES}, got {range_mode!r}")
         hit, miss = self._insert_model(prob_hit, prob_miss)
+        if rgb is not None:
+            if model is not None:
+                raise ValueError("rgb= is not taken with model= (the range-dependent model)")
+            colors = self._colors(rgb, d.shape + (3,), "rgb")
+            return self._map.insert_colored_depth_image(
+                d, colors, float(depth_scale), float(fx), float(fy), float(cx), float(cy),
+                as_pose(pose), float(min_range), float(max_range), int(stride),
+                bool(discretize), method == "projective", range_mode == "ray", hit, miss)
         if model is not None:
             if method != "exact":
                 raise ValueError("model= (the range-dependent inverse sensor model) needs "
@@ -345,6 +387,113 @@ class OccupancyMap:
     def clear(self) -> None:
         """Removes every node."""
         self._map.clear()
+
+    def _colors(self, colors, shape: tuple, name: str) -> np.ndarray:
+        """Colours as a C-contiguous uint8 array of ``shape``, checked."""
+        if not self.color:
+            raise ValueError(f"{name}= needs a colour map: OccupancyMap(..., color=True)")
+        c = np.asarray(colors)
+        if c.shape != shape:
+            raise ValueError(f"{name} has shape {c.shape}, expected {shape}")
+        if c.dtype != np.uint8:
+            if c.dtype.kind not in "iu" or (c.size and (c.min() < 0 or c.max() > 255)):
+                raise ValueError(f"{name} has dtype {c.dtype}, expected uint8 (0..255)")
+        return np.ascontiguousarray(c, dtype=np.uint8)
+
+    # -- colour, time stamps, change detection (issue 16; docs/parity.md) ------------------
+    def colors(self, points) -> np.ndarray:
+        """The colour (N, 3) uint8 of the voxel holding each point; white (255, 255, 255),
+        OctoMap's "no colour", where it has none or is unknown. Colour maps only."""
+        self._need("color")
+        return self._map.colors(as_points(points))
+
+    def colored_voxels(self, which: str = "occupied", expand: bool = False,
+                       max_voxels: int = DEFAULT_MAX_VOXELS):
+        """Leaves with their colours: ``(centers (N,3), sizes (N,), colors (N,3) uint8)``
+        (``which``, ``expand``, ``max_voxels`` as in :meth:`leaves`). Colour maps only."""
+        self._need("color")
+        centers, sizes, _, colors = self._map.colored_leaves(_leaf_filter(which), bool(expand),
+                                                             _max_count(max_voxels))
+        return centers, sizes, colors
+
+    @property
+    def time(self) -> Optional[int]:
+        """The time stamp (whole seconds) insertions write, or None (the default): the wall
+        clock when each insertion starts. Stamped maps only; recorded data sets its times."""
+        self._need("stamped")
+        return self._map.time()
+
+    @time.setter
+    def time(self, seconds: Optional[float]) -> None:
+        self._need("stamped")
+        self._map.set_time(None if seconds is None else _seconds("time", seconds))
+
+    @property
+    def auto_decay(self) -> Optional[float]:
+        """Seconds, or None (the default): after every insertion, :meth:`decay` the voxels
+        older than this at the insertion's time, so what moved away fades. Stamped maps."""
+        self._need("stamped")
+        v = self._map.auto_decay
+        return None if v < 0 else v
+
+    @auto_decay.setter
+    def auto_decay(self, seconds: Optional[float]) -> None:
+        self._need("stamped")
+        self._map.auto_decay = -1.0 if seconds is None else float(_seconds("auto_decay", seconds))
+
+    def decay(self, older_than: float, now: Optional[float] = None) -> int:
+        """OctoMap's ``degradeOutdatedNodes(older_than)``: every occupied voxel whose stamp is
+        more than ``older_than`` seconds before ``now`` (default: :attr:`time`, else the wall
+        clock) gets one miss (the map's ``prob_miss``), keeping its stamp. Returns how many
+        leaves. Stamped maps only."""
+        self._need("stamped")
+        if now is None:
+            now = self.time if self.time is not None else int(_time.time())
+        return self._map.decay(_seconds("older_than", older_than), _seconds("now", now))
+
+    def stamps(self, points) -> np.ndarray:
+        """The time stamp (N,) int64 of the voxel holding each point, -1 where unknown
+        (0 for voxels read from a file: OctoMap's .ot holds no stamps). Stamped maps only."""
+        self._need("stamped")
+        return self._map.stamps(as_points(points))
+
+    @property
+    def change_detection(self) -> bool:
+        """OctoMap's ``enableChangeDetection``: while True, the map records which finest
+        voxels changed (:meth:`changed_keys`). Off by default."""
+        return self._map.change_detection
+
+    @change_detection.setter
+    def change_detection(self, enable: bool) -> None:
+        self._map.change_detection = bool(enable)
+
+    def changed_keys(self):
+        """The voxels changed since the last :meth:`reset_change_detection`: ``(keys (N, 3)
+        uint16, created (N,) bool)``, sorted by key. ``created``: the voxel was unknown;
+        otherwise its state (occupied or not) flipped — OctoMap's ``changedKeys``, which drops
+        a voxel that flips back. Decay and deleted speckles are recorded too."""
+        keys, created = self._map.changed_keys()
+        order = np.lexsort((keys[:, 2], keys[:, 1], keys[:, 0]))
+        return keys[order], created[order]
+
+    def changed_voxels(self) -> np.ndarray:
+        """Centres (N, 3) of the voxels :meth:`changed_keys` lists, in its order."""
+        keys, _ = self.changed_keys()
+        return (keys.astype(np.float64) - _core.KEY_OFFSET + 0.5) * self.resolution
+
+    def reset_change_detection(self) -> None:
+        """Forgets the recorded changes (OctoMap's ``resetChangeDetection``)."""
+        self._map.reset_change_detection()
+
+    def delete_speckles(self) -> int:
+        """Deletes the :meth:`speckles` (they become unknown), as OctoMap's ``deleteNode``
+        does; returns how many (docs/parity.md)."""
+        return self._map.delete_speckles()
+
+    def _need(self, kind: str) -> None:
+        if not getattr(self, kind):
+            what = "a colour map" if kind == "color" else "a stamped map"
+            raise ValueError(f"this needs {what}: OccupancyMap(..., {kind}=True)")
 
     # -- queries -------------------------------------------------------------------------
     def occupancy(self, points) -> np.ndarray:
@@ -561,7 +710,7 @@ class OccupancyMap:
     def speckles(self) -> np.ndarray:
         """Centres (N, 3) of occupied finest voxels without an occupied voxel among their 26
         neighbours (octomap_server's speckle filter, which leaves them out of what it
-        publishes; the map keeps them)."""
+        publishes; the map keeps them unless :meth:`delete_speckles`)."""
         return self._map.speckles()
 
     def log_odds_at_depth(self, points, depth: int) -> np.ndarray:
@@ -720,6 +869,17 @@ def _log_odds(log_odds, n: int) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         lo = np.where(np.isfinite(lo), np.clip(lo, -1e38, 1e38), lo).astype(np.float32)
     return np.ascontiguousarray(np.broadcast_to(lo, (n,)))
+
+
+def _seconds(name: str, value) -> int:
+    """Whole seconds for OctoMap's unsigned 32-bit stamps."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number of seconds, got {value!r}") from None
+    if not (math.isfinite(v) and 0 <= v < 2 ** 32):
+        raise ValueError(f"{name} must be seconds in [0, 2^32) (OctoMap's stamps), got {value}")
+    return int(v)
 
 
 def _max_count(value) -> float:

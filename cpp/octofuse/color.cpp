@@ -1,0 +1,191 @@
+// Colour maps (OctoMap's ColorOcTree): coloured point clouds and depth images, colour
+// queries and coloured leaves.
+//
+// The order is that of a ColorOcTree user: the occupancy update of the whole cloud or image
+// first (insertPointCloud), then ColorOcTree::integrateNodeColor(point, r, g, b) for each
+// point in the input's order, into the node holding it; updateInnerOccupancy() (inner nodes'
+// colours: the average of their children's) before the tree is written (fullBytes).
+#include <cmath>
+
+#include "octofuse/occupancy_map.hpp"
+
+namespace octofuse {
+
+namespace {
+
+using octomap::OcTreeKey;
+using octomap::point3d;
+
+struct Point {
+  double x, y, z;
+};
+
+// the same arithmetic as insertDepthImage's back-projection (occupancy_map.cpp)
+Point transform(const Pose& pose, double x, double y, double z) {
+  const double* r = pose.rotation;
+  const double* t = pose.translation;
+  return Point{r[0] * x + r[1] * y + r[2] * z + t[0], r[3] * x + r[4] * y + r[5] * z + t[1],
+               r[6] * x + r[7] * y + r[8] * z + t[2]};
+}
+
+// Hands a batch to commit() for the duration of one insert call on this thread.
+class ScopedColors {
+ public:
+  ScopedColors(const ColorBatch*& slot, const ColorBatch* batch) : slot_(slot) { slot_ = batch; }
+  ~ScopedColors() { slot_ = nullptr; }
+  ScopedColors(const ScopedColors&) = delete;
+  ScopedColors& operator=(const ScopedColors&) = delete;
+
+ private:
+  const ColorBatch*& slot_;
+};
+
+const octomap::ColorOcTreeNode::Color kNoColor(255, 255, 255);
+
+}  // namespace
+
+thread_local const ColorBatch* OccupancyMap::pending_colors_ = nullptr;
+
+template <typename T>
+InsertStats OccupancyMap::insertColoredPointCloud(const T* xyz, const std::uint8_t* rgb,
+                                                  std::size_t n, const double origin_in[3],
+                                                  double max_range, bool discretize,
+                                                  UpdateModel update) {
+  if (!color_) throw InvalidArgument("colours need a colour map (color=True)");
+  ColorBatch batch;
+  point3d origin;
+  // an origin outside the key range is refused by insertPointCloud
+  if (floatPoint(origin_in[0], origin_in[1], origin_in[2], origin)) {
+    for (std::size_t i = 0; i < n; ++i) {
+      point3d p;
+      if (!floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p)) continue;
+      // insertPointCloud's maxrange cut: such a ray only clears, and its point has no colour
+      if (max_range > 0.0 && (p - origin).norm() > max_range) continue;
+      batch.points.push_back(p);
+      batch.rgb.insert(batch.rgb.end(), rgb + 3 * i, rgb + 3 * i + 3);
+    }
+  }
+  ScopedColors scope(pending_colors_, &batch);
+  return insertPointCloud(xyz, n, origin_in, max_range, discretize, update);
+}
+
+template <typename T>
+InsertStats OccupancyMap::insertColoredDepthImage(const T* depth, const std::uint8_t* rgb,
+                                                  std::size_t height, std::size_t width,
+                                                  double depth_scale, double fx, double fy,
+                                                  double cx, double cy, const Pose& pose_in,
+                                                  double min_range, double max_range,
+                                                  std::size_t stride, bool discretize,
+                                                  bool ray_range, bool projective,
+                                                  UpdateModel update) {
+  if (!color_) throw InvalidArgument("colours need a colour map (color=True)");
+  validateCamera(depth_scale, fx, fy, cx, cy, stride);
+  validateRanges(min_range, max_range);
+  const Pose pose = rigidPose(pose_in);
+  ColorBatch batch;
+  point3d origin;
+  if (floatPoint(pose.translation[0], pose.translation[1], pose.translation[2], origin)) {
+    // the pixels that mark a hit, by the insert's range rules (insertDepthImage)
+    for (std::size_t v = 0; v < height; v += stride)
+      for (std::size_t u = 0; u < width; u += stride) {
+        const double z = static_cast<double>(depth[v * width + u]) / depth_scale;
+        if (!(z > 0.0)) continue;
+        const double x = (static_cast<double>(u) - cx) * z / fx;
+        const double y = (static_cast<double>(v) - cy) * z / fy;
+        if (ray_range ? std::sqrt(x * x + y * y + z * z) < min_range
+                      : (z < min_range || z > max_range))
+          continue;
+        const Point e = transform(pose, x, y, z);
+        point3d end;
+        if (!floatPoint(e.x, e.y, e.z, end)) continue;
+        if (ray_range && (end - origin).norm() > max_range) continue;
+        batch.points.push_back(end);
+        const std::uint8_t* c = rgb + 3 * (v * width + u);
+        batch.rgb.insert(batch.rgb.end(), c, c + 3);
+      }
+  }
+  ScopedColors scope(pending_colors_, &batch);
+  if (projective)
+    return insertDepthImageProjective(depth, height, width, depth_scale, fx, fy, cx, cy, pose_in,
+                                      min_range, max_range, stride, ray_range, update);
+  return insertDepthImage(depth, height, width, depth_scale, fx, fy, cx, cy, pose_in, min_range,
+                          max_range, stride, discretize, ray_range, update);
+}
+
+// Called by commit() under the exclusive lock, after the occupancy update.
+void OccupancyMap::integrateColors(const ColorBatch& batch) {
+  for (std::size_t i = 0; i < batch.points.size(); ++i) {
+    const point3d& p = batch.points[i];
+    OcTreeKey key;
+    if (!toKey(p.x(), p.y(), p.z(), key)) continue;
+    color_->integrateNodeColor(key, batch.rgb[3 * i], batch.rgb[3 * i + 1], batch.rgb[3 * i + 2]);
+  }
+}
+
+void OccupancyMap::colors(const double* xyz, std::size_t n, std::uint8_t* out) const {
+  std::shared_lock lock(mutex_);
+  if (!color_) throw InvalidArgument("colours need a colour map (color=True)");
+  for (std::size_t i = 0; i < n; ++i) {
+    OcTreeKey key;
+    const octomap::ColorOcTreeNode* node = nullptr;
+    if (toKey(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key)) node = color_->search(key);
+    const octomap::ColorOcTreeNode::Color c = node ? node->getColor() : kNoColor;
+    out[3 * i] = c.r;
+    out[3 * i + 1] = c.g;
+    out[3 * i + 2] = c.b;
+  }
+}
+
+// leaves() on the colour tree (the same leaves, in the same order), with their colours.
+Leaves OccupancyMap::coloredLeaves(LeafFilter filter, bool expand, double max_voxels) const {
+  if (!color_) throw InvalidArgument("colours need a colour map (color=True)");
+  // leaves() refuses, with the count, to expand beyond max_voxels
+  if (expand && !(leafCount(filter, true) <= max_voxels)) leaves(filter, true, max_voxels);
+  std::shared_lock lock(mutex_);
+  Leaves out;
+  const double res = color_->getResolution();
+  const unsigned depth = color_->getTreeDepth();
+  for (auto it = color_->begin_leafs(), end = color_->end_leafs(); it != end; ++it) {
+    const bool occupied = color_->isNodeOccupied(*it);
+    if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
+      continue;
+    const point3d c = it.getCoordinate();
+    const double size = it.getSize();
+    const octomap::ColorOcTreeNode::Color rgb = it->getColor();
+    const int cells = expand ? 1 << (depth - it.getDepth()) : 1;
+    const double step = cells == 1 ? size : res;
+    for (int i = 0; i < cells; ++i)
+      for (int j = 0; j < cells; ++j)
+        for (int k = 0; k < cells; ++k) {
+          if (cells == 1) {
+            out.centers.insert(out.centers.end(), {c.x(), c.y(), c.z()});
+          } else {
+            out.centers.insert(out.centers.end(), {c.x() - size / 2 + (i + 0.5) * res,
+                                                   c.y() - size / 2 + (j + 0.5) * res,
+                                                   c.z() - size / 2 + (k + 0.5) * res});
+          }
+          out.sizes.push_back(step);
+          out.log_odds.push_back(it->getLogOdds());
+          out.colors.insert(out.colors.end(), {rgb.r, rgb.g, rgb.b});
+        }
+  }
+  return out;
+}
+
+template InsertStats OccupancyMap::insertColoredPointCloud<float>(const float*, const std::uint8_t*,
+                                                                  std::size_t, const double*,
+                                                                  double, bool, UpdateModel);
+template InsertStats OccupancyMap::insertColoredPointCloud<double>(const double*,
+                                                                   const std::uint8_t*,
+                                                                   std::size_t, const double*,
+                                                                   double, bool, UpdateModel);
+#define OCTOFUSE_INSTANTIATE_COLOR_DEPTH(T)                                                  \
+  template InsertStats OccupancyMap::insertColoredDepthImage<T>(                             \
+      const T*, const std::uint8_t*, std::size_t, std::size_t, double, double, double, double, \
+      double, const Pose&, double, double, std::size_t, bool, bool, bool, UpdateModel);
+OCTOFUSE_INSTANTIATE_COLOR_DEPTH(float)
+OCTOFUSE_INSTANTIATE_COLOR_DEPTH(double)
+OCTOFUSE_INSTANTIATE_COLOR_DEPTH(std::uint16_t)
+#undef OCTOFUSE_INSTANTIATE_COLOR_DEPTH
+
+}  // namespace octofuse

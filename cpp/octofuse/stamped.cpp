@@ -1,0 +1,202 @@
+// Commits of colour and stamped maps and of maps with change detection on (commit()'s other
+// branch), time stamps (OcTreeStamped) and OctoMap's change detection.
+#include <algorithm>
+#include <atomic>
+#include <ctime>
+#include <mutex>
+#include <shared_mutex>
+
+#include "octofuse/occupancy_map.hpp"
+#include "octofuse/parallel.hpp"
+#include "octofuse/parity_detail.hpp"
+#include "octofuse/sharded_update.hpp"
+
+namespace octofuse {
+
+namespace {
+
+using octomap::OcTreeKey;
+
+constexpr std::int8_t kUnknown = -1;
+
+// OctoMap's record of a state flip (updateNodeRecurs with use_change_detection): a key not
+// recorded is added as changed, one recorded as changed (not created) is dropped: it flipped
+// back.
+using ChangeMap = std::unordered_map<OcTreeKey, bool, OcTreeKey::KeyHash>;
+
+void recordFlip(ChangeMap& changed, const OcTreeKey& key) {
+  auto it = changed.find(key);
+  if (it == changed.end())
+    changed.emplace(key, false);
+  else if (!it->second)
+    changed.erase(it);
+}
+
+template <typename Work>
+void forBlocks(std::size_t n, int threads, Work work) {
+  constexpr std::size_t kBlock = 8192;
+  const std::size_t blocks = (n + kBlock - 1) / kBlock;
+  const std::size_t workers = std::max<std::size_t>(1, std::min<std::size_t>(threads, blocks));
+  std::atomic<std::size_t> next{0};
+  runParallel(workers, [&](std::size_t) {
+    for (std::size_t b = next++; b < blocks; b = next++)
+      for (std::size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i) work(i);
+  });
+}
+
+}  // namespace
+
+void OccupancyMap::commitExtras(std::vector<KeyUpdate>& updates) {
+  const std::size_t n = updates.size();
+  // Change detection, as OctoMap's updateNodeRecurs does it per key: a key unknown before
+  // gets a node created for it (recorded as created); a known one is recorded when its state
+  // flips. Each key is updated once, so its state before and after the whole update set are
+  // its state before and after its own update.
+  std::vector<std::int8_t> before;
+  auto stateOf = [&](const OcTreeKey& key) -> std::int8_t {
+    const octomap::OcTreeNode* node = tree_->search(key);
+    return node ? (tree_->isNodeOccupied(node) ? 1 : 0) : kUnknown;
+  };
+  if (track_changes_) {
+    before.resize(n);
+    forBlocks(n, threads_, [&](std::size_t i) { before[i] = stateOf(updates[i].key); });
+  }
+  const unsigned int stamp = currentStamp();
+  // The colour or stamped tree gets OctoMap's own serial updateNode calls, in the update
+  // set's order (free keys first, as insertPointCloud does).
+  if (color_)
+    for (const KeyUpdate& u : updates) color_->updateNode(u.key, u.log_odds, false);
+  if (stamped_) {
+    stamped_->stamp = stamp;
+    for (const KeyUpdate& u : updates) stamped_->updateNode(u.key, u.log_odds, false);
+  }
+  applyUpdates(*tree_, updates, threads_);
+  if (track_changes_) {
+    for (std::size_t i = 0; i < n; ++i) {
+      if (before[i] == kUnknown)
+        changed_.emplace(updates[i].key, true);
+      else if (before[i] != stateOf(updates[i].key))
+        recordFlip(changed_, updates[i].key);
+    }
+  }
+  if (color_ && pending_colors_) integrateColors(*pending_colors_);
+  if (stamped_ && auto_decay_ >= 0)
+    decayLocked(static_cast<unsigned int>(std::min(auto_decay_, 4294967295.0)), stamp);
+}
+
+unsigned int OccupancyMap::currentStamp() const {
+  return has_time_ ? time_ : static_cast<unsigned int>(std::time(nullptr));
+}
+
+void OccupancyMap::setTime(bool has_time, unsigned int seconds) {
+  std::unique_lock lock(mutex_);
+  if (!stamped_) throw InvalidArgument("time stamps need a stamped map (stamped=True)");
+  has_time_ = has_time;
+  time_ = seconds;
+}
+
+bool OccupancyMap::time(unsigned int& seconds) const {
+  std::shared_lock lock(mutex_);
+  seconds = time_;
+  return has_time_;
+}
+
+void OccupancyMap::setAutoDecay(double older_than) {
+  std::unique_lock lock(mutex_);
+  if (!stamped_) throw InvalidArgument("decay needs a stamped map (stamped=True)");
+  auto_decay_ = older_than;
+}
+
+std::size_t OccupancyMap::decay(unsigned int older_than, unsigned int now) {
+  std::unique_lock lock(mutex_);
+  if (!stamped_) throw InvalidArgument("decay needs a stamped map (stamped=True)");
+  return decayLocked(older_than, now);
+}
+
+// OcTreeStamped::degradeOutdatedNodes with `now` for time(NULL): one miss without a new
+// stamp (integrateMissNoTime) for each occupied leaf older than older_than, leaves only (the
+// inner nodes keep their values, as in OctoMap). The plain tree, pruned where the stamped one
+// is not (OcTreeStamped prunes only children equal in value and stamp), gets the new value at
+// every finest voxel of those leaves.
+std::size_t OccupancyMap::decayLocked(unsigned int older_than, unsigned int now) {
+  struct Decayed {
+    OcTreeKey key;
+    unsigned depth;
+    float log_odds;
+  };
+  std::vector<Decayed> decayed;
+  for (auto it = stamped_->begin_leafs(), end = stamped_->end_leafs(); it != end; ++it) {
+    if (!stamped_->isNodeOccupied(*it) || !((now - it->getTimestamp()) > older_than)) continue;
+    stamped_->integrateMissNoTime(&*it);
+    decayed.push_back(Decayed{it.getKey(), it.getDepth(), it->getLogOdds()});
+  }
+  for (const Decayed& d : decayed) {
+    const bool flipped = d.log_odds < stamped_->getOccupancyThresLog();
+    detail::forEachFinestKey(d.key, d.depth, detail::kAllLo, detail::kAllHi,
+                             [&](const OcTreeKey& k) {
+                               tree_->setNodeValue(k, d.log_odds, false);
+                               if (track_changes_ && flipped) recordFlip(changed_, k);
+                             });
+  }
+  return decayed.size();
+}
+
+void OccupancyMap::stamps(const double* xyz, std::size_t n, std::int64_t* out) const {
+  std::shared_lock lock(mutex_);
+  if (!stamped_) throw InvalidArgument("time stamps need a stamped map (stamped=True)");
+  for (std::size_t i = 0; i < n; ++i) {
+    OcTreeKey key;
+    const octomap::OcTreeNodeStamped* node = nullptr;
+    if (toKey(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key)) node = stamped_->search(key);
+    out[i] = node ? static_cast<std::int64_t>(node->getTimestamp()) : -1;
+  }
+}
+
+void OccupancyMap::setChangeDetection(bool enable) {
+  std::unique_lock lock(mutex_);
+  track_changes_ = enable;
+}
+
+bool OccupancyMap::changeDetection() const {
+  std::shared_lock lock(mutex_);
+  return track_changes_;
+}
+
+std::vector<ChangedKey> OccupancyMap::changedKeys() const {
+  std::shared_lock lock(mutex_);
+  std::vector<ChangedKey> out;
+  out.reserve(changed_.size());
+  for (const auto& [key, created] : changed_) out.push_back(ChangedKey{key, created});
+  return out;
+}
+
+void OccupancyMap::resetChangeDetection() {
+  std::unique_lock lock(mutex_);
+  changed_.clear();
+}
+
+void OccupancyMap::beginNativeTracking() {
+  if (!track_changes_) return;
+  tree_->resetChangeDetection();
+  tree_->enableChangeDetection(true);
+}
+
+// The records OctoMap made on tree_ during one operation, added to changed_ by the same rule
+// (a created key is added unless recorded; a flip is recorded or drops a recorded flip).
+void OccupancyMap::endNativeTracking() {
+  if (!track_changes_) return;
+  for (auto it = tree_->changedKeysBegin(); it != tree_->changedKeysEnd(); ++it) {
+    if (it->second)
+      changed_.emplace(it->first, true);
+    else
+      recordFlip(changed_, it->first);
+  }
+  tree_->resetChangeDetection();
+  tree_->enableChangeDetection(false);
+}
+
+void OccupancyMap::markChanged(const OcTreeKey& key) {
+  if (track_changes_) changed_.emplace(key, false);
+}
+
+}  // namespace octofuse
