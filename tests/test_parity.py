@@ -5,6 +5,7 @@ OctoMap's own compare_octrees tool) where OctoMap has the feature, hand-computed
 from __future__ import annotations
 
 import re
+import shutil
 import subprocess
 
 import numpy as np
