@@ -18,14 +18,19 @@ class CaptureError(ValueError):
 
 @dataclass
 class DepthFrame:
-    """One depth image with its camera and world-from-camera pose."""
+    """One depth image with its camera and world-from-camera pose, and the aligned colour
+    image (H, W, 3) uint8 if the reader was asked for colour and the capture has one."""
 
     depth: np.ndarray
     camera: DepthCamera
     pose: np.ndarray
     timestamp: Optional[float] = None
+    rgb: Optional[np.ndarray] = None
 
     def insert_into(self, m: OccupancyMap, **options) -> InsertResult:
+        """Inserts the frame (with its colours, into a colour map)."""
+        if m.color and self.rgb is not None:
+            options.setdefault("rgb", self.rgb)
         return m.insert_depth_image(self.depth, camera=self.camera, pose=self.pose, **options)
 
 
@@ -44,13 +49,18 @@ class LaserScan:
 
 @dataclass
 class PointCloud:
-    """World-frame points seen from ``origin``."""
+    """World-frame points seen from ``origin``, with a colour (N, 3) uint8 per point if the
+    source has them."""
 
     points: np.ndarray
     origin: np.ndarray
     timestamp: Optional[float] = None
+    colors: Optional[np.ndarray] = None
 
     def insert_into(self, m: OccupancyMap, **options) -> InsertResult:
+        """Inserts the cloud (with its colours, into a colour map)."""
+        if m.color and self.colors is not None:
+            options.setdefault("colors", self.colors)
         return m.insert_point_cloud(self.points, self.origin, **options)
 
 

@@ -33,6 +33,7 @@ class MappingConfig:
     clamp_max: float = OCTOMAP_MODEL["clamp_max"]
     occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"]
     allow_uninformative_model: bool = False  # accept models that cannot mark anything
+    color: bool = False  # a colour map (ColorOcTree): colours of RGB-D frames and PLY clouds
     # inverse sensor models (probabilities): every sensor, then per kind
     prob_hit: Optional[float] = None
     prob_miss: Optional[float] = None
@@ -116,6 +117,8 @@ class MappingConfig:
         if not isinstance(self.allow_uninformative_model, bool):
             raise ValueError("allow_uninformative_model must be true or false, got "
                              f"{self.allow_uninformative_model!r}")
+        if not isinstance(self.color, bool):
+            raise ValueError(f"color must be true or false, got {self.color!r}")
         if not isinstance(self.discretize, bool):
             raise ValueError(f"discretize must be true or false, got {self.discretize!r}")
         for key in ("dataloader", "camera", "laser", "depth_topic", "camera_info_topic",
@@ -158,7 +161,8 @@ class MappingConfig:
                 "laser_pose": self.laser_pose, "origin": self.origin,
                 "depth_topic": self.depth_topic, "camera_info_topic": self.camera_info_topic,
                 "scan_topic": self.scan_topic, "cloud_topic": self.cloud_topic,
-                "pose_topic": self.pose_topic, "fixed_frame": self.fixed_frame}
+                "pose_topic": self.pose_topic, "fixed_frame": self.fixed_frame,
+                "color": self.color or None}
 
     def replace(self, **changes) -> "MappingConfig":
         return dataclasses.replace(self, **changes)

@@ -110,7 +110,8 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
     """
     if sources is None:
         sources = open_inputs(config, config.inputs if inputs is None else inputs)
-    m = OccupancyMap(config.resolution, threads=config.threads, **config.map_model())
+    m = OccupancyMap(config.resolution, threads=config.threads, color=config.color,
+                     **config.map_model())
     result = MappingResult(m)
     for name, captures in sources:
         result.notes += [f"{name}: {note}" for note in getattr(captures, "notes", [])]

@@ -116,8 +116,15 @@ def seed_trees() -> dict:
     m = OccupancyMap(0.2)
     rng = np.random.default_rng(0)
     d = rng.normal(size=(300, 3))
-    m.insert_point_cloud(d / np.linalg.norm(d, axis=1, keepdims=True) * 2.0, (0, 0, 0))
-    return {"bt": m.to_bytes("bt"), "ot": m.to_bytes("ot")}
+    points = d / np.linalg.norm(d, axis=1, keepdims=True) * 2.0
+    m.insert_point_cloud(points, (0, 0, 0))
+    colored = OccupancyMap(0.2, color=True)  # a ColorOcTree .ot: a colour after every value
+    colored.insert_point_cloud(points, (0, 0, 0),
+                               colors=rng.integers(0, 256, (300, 3)).astype(np.uint8))
+    stamped = OccupancyMap(0.2, stamped=True)
+    stamped.insert_point_cloud(points, (0, 0, 0))
+    return {"bt": m.to_bytes("bt"), "ot": m.to_bytes("ot"), "color_ot": colored.to_bytes("ot"),
+            "stamped_ot": stamped.to_bytes("ot")}
 
 
 def exercise_map(m) -> None:
@@ -133,3 +140,9 @@ def exercise_map(m) -> None:
         pass
     m.cast_ray([0.0, 0.0, 0.0], [[1.0, 0.0, 0.0]], max_range=10.0)
     m.insert_point_cloud([[1.0, 1.0, 1.0], [3e3, 0.0, 0.0]], (0.0, 0.0, 0.0), max_range=50.0)
+    if m.color:
+        m.colors([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]])
+        m.colored_voxels("all")
+    if m.stamped:
+        m.stamps([[0.0, 0.0, 0.0]])
+        m.decay(0, now=1)

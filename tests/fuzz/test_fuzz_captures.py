@@ -103,6 +103,16 @@ PLY_SEEDS = [
     + np.array([1, 2, 3, 4, 5, 6], ">f4").tobytes() + np.array([3], ">u4").tobytes()
     + np.array([0, 1, 1], ">i4").tobytes(),
     (EXAMPLES_DIR / "room_cloud.ply").read_bytes()[:2000],
+    # vertex colours: uchar (binary) and float 0..1 (ascii)
+    b"ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty float x\n"
+    b"property float y\nproperty float z\nproperty uchar red\nproperty uchar green\n"
+    b"property uchar blue\nend_header\n"
+    + np.array([(1.0, 2.0, 3.0, 7, 8, 9), (4.0, 5.0, 6.0, 250, 0, 1)],
+               dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"),
+                      ("b", "u1")]).tobytes(),
+    b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n"
+    b"property float z\nproperty float red\nproperty float green\nproperty float blue\n"
+    b"end_header\n0 0 0 1 0.5 0\n1 1 1 0 0.25 1\n",
 ]
 
 

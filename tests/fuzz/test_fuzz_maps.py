@@ -8,14 +8,14 @@ from fuzz_common import WORK, exercise_map, fuzz_settings, mutated, run_target, 
 from octofuse import MapFileError, OccupancyMap
 
 HEADERS = [b"# Octomap OcTree binary file\n", b"# Octomap OcTree file\n"]
-LINES = [b"id OcTree\n", b"id ColorOcTree\n", b"size 9\n", b"size 18446744073709551615\n",
+LINES = [b"id OcTree\n", b"id ColorOcTree\n", b"id OcTreeStamped\n", b"size 9\n", b"size 18446744073709551615\n",
          b"size -1\n", b"res 0.1\n", b"res 1e30\n", b"res 1e-30\n", b"res nan\n", b"res 1e9\n",
          b"res 1e-9\n", b"data\n", b"# comment\n", b"\xff\xfe\n", b"res\n", b"size\n"]
 
 
 @st.composite
 def tree_files(draw):
-    kind = draw(st.sampled_from(["bt", "ot", "built"]))
+    kind = draw(st.sampled_from(["bt", "ot", "color_ot", "stamped_ot", "built"]))
     if kind != "built":
         return draw(mutated(seed_trees()[kind]))
     # a header built from lines, then a node stream of random bytes

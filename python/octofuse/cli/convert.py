@@ -46,6 +46,9 @@ def add_parser(sub) -> None:
     i.add_argument("--discretize", action=argparse.BooleanOptionalAction, default=None,
                    help="one ray per end voxel (OctoMap's discretize)")
     i.add_argument("--pixel-stride", type=count_type, help="take every Nth pixel (1)")
+    i.add_argument("--color", action="store_true", default=None,
+                   help="a colour map (OctoMap's ColorOcTree; write .ot to keep the colours): "
+                        "RGB-D frames' colour images (TUM) and PLY clouds' colours")
     i.add_argument("--every", type=count_type, help="take every Nth frame (1)")
     i.add_argument("--limit", type=count_type, help="stop after N frames in all")
     m = c.add_argument_group("models (probabilities)")
@@ -117,6 +120,9 @@ def run(args) -> int:
         raise UsageError(str(e)) from None
     finally:
         progress.close()
+    if config.color and out.suffix.lower() == ".bt":
+        result.notes.append(f"{out.name}: a .bt holds occupancy only; write .ot to keep the "
+                            "colours (a ColorOcTree)")
     for note in result.notes:
         print(f"octofuse: note: {note}", file=sys.stderr)
     result.map.save(out)

@@ -97,6 +97,27 @@ def read_depth_png(path: Path, invalid: Optional[int] = None,
     return depth
 
 
+def read_rgb_image(path: Path, size: tuple[int, int]) -> np.ndarray:
+    """An 8-bit colour image (H, W, 3) uint8 of ``size`` (width, height), aligned with the
+    depth images; another size is refused before it is decoded."""
+    from PIL import Image
+
+    try:
+        with _bomb_check(), Image.open(path) as im:
+            if tuple(im.size) != tuple(size):
+                raise CaptureError(f"{path}: {im.size[0]}x{im.size[1]} colour image for "
+                                   f"{size[0]}x{size[1]} depth images")
+            if im.mode not in ("RGB", "RGBA", "L", "P"):
+                raise CaptureError(f"{path}: expected an 8-bit colour image, got mode {im.mode}")
+            rgb = np.asarray(im.convert("RGB"))
+    except CaptureError:
+        raise
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError,
+            Image.DecompressionBombWarning) as e:
+        raise CaptureError(f"{path}: cannot read colour image ({e})") from None
+    return np.ascontiguousarray(rgb, dtype=np.uint8)
+
+
 def _numbers(path: Path) -> list[float]:
     try:
         text = path.read_text(errors="replace")
@@ -311,7 +332,8 @@ class DepthFolder:
     """Depth frames (16-bit PNGs) with their poses, as a layout module found them.
 
     Args:
-        frames: (depth image path, world-from-camera pose, timestamp or None), in order.
+        frames: (depth image path, world-from-camera pose, timestamp or None[, colour image
+            path or None]), in order; frames with a colour image carry it (DepthFrame.rgb).
         camera: the frames' camera.
         invalid: a depth value meaning "no measurement" besides 0 (7-Scenes: 65535).
         notes: what the layout assumed (defaults it fell back to), for the user.
@@ -334,12 +356,14 @@ class DepthFolder:
         return len(self._frames)
 
     def __iter__(self) -> Iterator[DepthFrame]:
-        for path, pose, stamp in self._frames:
-            depth = read_depth_png(path, self.invalid, (self.camera.width, self.camera.height))
+        size = (self.camera.width, self.camera.height)
+        for path, pose, stamp, *rgb_path in self._frames:
+            depth = read_depth_png(path, self.invalid, size)
             if depth.shape != (self.camera.height, self.camera.width):
                 raise CaptureError(f"{path}: {depth.shape[1]}x{depth.shape[0]} image in a "
                                    f"{self.camera.width}x{self.camera.height} sequence")
-            yield DepthFrame(depth, self.camera, pose, stamp)
+            rgb = read_rgb_image(rgb_path[0], size) if rgb_path and rgb_path[0] else None
+            yield DepthFrame(depth, self.camera, pose, stamp, rgb=rgb)
 
 
 def first_image_size(paths: Sequence[Path], root: Path) -> tuple[int, int]:

@@ -8,6 +8,9 @@ as the TUM-format exports of ICL-NUIM and ETH3D use it.
 - Frames: ``depth.txt``, or an association file (``associations.txt``/``associated.txt``:
   ``t_rgb rgb_file t_depth depth_file`` as TUM's associate.py writes it, or ICL-NUIM's
   ``t_depth depth_file t_rgb rgb_file``).
+- Colour (``color=True``, ``convert --color``): each frame's RGB image, from the association
+  file's rgb column, else ``rgb.txt`` (the nearest image within ``max_difference``); frames
+  without one go in without colour, counted in a note.
 - Camera: ``calibration.txt`` (ETH3D: ``fx fy cx cy``) when present; else freiburg1/2/3 when
   the folder's name says it (``freiburg2``, ``fr3``, ...); ICL-NUIM's published intrinsics
   when the trajectory is a ``.gt.freiburg``; else freiburg1's, said in a note.
@@ -64,14 +67,16 @@ def detect(path: Path) -> bool:
     return path.is_dir() and _frames_file(path) is not None and _trajectory(path) is not None
 
 
-def _depth_rows(path: Path) -> list[tuple[float, str]]:
+def _depth_rows(path: Path, kind: str = "depth") -> list[tuple[float, str, Optional[str]]]:
+    """(timestamp, file of ``kind``, the row's rgb file or None) of a depth.txt, rgb.txt or
+    association file."""
     rows = []
     for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
         fields = line.split("#")[0].replace(",", " ").split()
         if not fields:
             continue
         pairs = [(fields[i], fields[i + 1]) for i in range(0, len(fields) - 1, 2)]
-        depth = [(t, f) for t, f in pairs if "depth" in f.lower()] or pairs[:1]
+        depth = [(t, f) for t, f in pairs if kind in f.lower()] or pairs[:1]
         if not depth:
             raise CaptureError(f"{path}:{n}: expected 'timestamp filename', got {line.strip()!r}")
         try:
@@ -80,8 +85,24 @@ def _depth_rows(path: Path) -> list[tuple[float, str]]:
             raise CaptureError(f"{path}:{n}: {e}") from None
         if not math.isfinite(stamp):
             raise CaptureError(f"{path}:{n}: timestamp {depth[0][0]!r} is not finite")
-        rows.append((stamp, depth[0][1]))
+        rgb = [f for _, f in pairs if "rgb" in f.lower()] if len(pairs) > 1 else []
+        rows.append((stamp, depth[0][1], rgb[0] if rgb else None))
     return rows
+
+
+def _rgb_files(folder: Path, rows: list, max_difference: float) -> list[Optional[Path]]:
+    """Each depth row's colour image: the association file's, else rgb.txt's nearest."""
+    if any(rgb for *_, rgb in rows):
+        return [folder / rgb if rgb else None for *_, rgb in rows]
+    listing = folder / "rgb.txt"
+    if not listing.is_file():
+        return [None] * len(rows)
+    images = _depth_rows(listing, "rgb")
+    if not images:
+        return [None] * len(rows)
+    match = associate(np.array([t for t, *_ in rows]), np.array([t for t, *_ in images]),
+                      max_difference)
+    return [folder / images[j][1] if j >= 0 else None for j in match]
 
 
 class TumRgbd(DepthFolder):
@@ -91,11 +112,14 @@ class TumRgbd(DepthFolder):
         folder: the dataset folder (see the module docstring for what it holds).
         camera: a DepthCamera or preset name; intrinsics: (fx, fy, cx, cy); depth_scale:
             units per metre (default 5000) — given ones win over the folder's own.
-        max_difference: largest allowed time between a frame and its pose, seconds.
+        max_difference: largest allowed time between a frame and its pose (and its colour
+            image), seconds.
+        color: read each frame's colour image (DepthFrame.rgb), where there is one.
     """
 
     def __init__(self, folder: str | os.PathLike, camera=None, intrinsics=None,
-                 depth_scale: Optional[float] = None, max_difference: float = 0.02) -> None:
+                 depth_scale: Optional[float] = None, max_difference: float = 0.02,
+                 color: bool = False) -> None:
         folder = Path(folder)
         if not folder.is_dir():
             raise FileNotFoundError(f"{folder}: no such TUM folder")
@@ -107,11 +131,18 @@ class TumRgbd(DepthFolder):
         if not rows:
             raise CaptureError(f"{frames_file}: no frames")
         pose_stamps, poses = read_tum_trajectory(trajectory)
-        stamps = np.array([t for t, _ in rows])
+        stamps = np.array([t for t, *_ in rows])
         match = associate(stamps, pose_stamps, max_difference)
-        frames = [(folder / rows[i][1], poses[j], float(stamps[i])) for i, j in enumerate(match)
-                  if j >= 0]
+        rgb = _rgb_files(folder, rows, max_difference) if color else [None] * len(rows)
+        frames = [(folder / rows[i][1], poses[j], float(stamps[i]), rgb[i])
+                  for i, j in enumerate(match) if j >= 0]
         notes: list = []
+        if color:
+            missing = sum(1 for f in frames if f[3] is None)
+            if missing:
+                notes.append(f"{missing} of {len(frames)} frame(s) have no colour image "
+                             "(rgb.txt or an association file's rgb column): inserted "
+                             "without colour")
         calibration = folder / "calibration.txt"
         default = None
         named = _folder_camera(folder)
@@ -136,4 +167,4 @@ DATALOADER = Dataloader(
     "tum", "TUM RGB-D folders (also the TUM-format exports of ICL-NUIM and ETH3D)",
     "depth.txt or associations.txt, depth/*.png (5000 per metre), groundtruth.txt or "
     "*.gt.freiburg; calibration.txt (fx fy cx cy) if not freiburg1/2/3 or ICL-NUIM",
-    detect, TumRgbd, DEPTH_OPTIONS)
+    detect, TumRgbd, DEPTH_OPTIONS + ("color",))

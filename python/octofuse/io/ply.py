@@ -25,6 +25,8 @@ _PLY_TYPES = {"char": "i1", "uchar": "u1", "int8": "i1", "uint8": "u1", "short":
               "ushort": "u2", "int16": "i2", "uint16": "u2", "int": "i4", "uint": "u4",
               "int32": "i4", "uint32": "u4", "float": "f4", "float32": "f4", "double": "f8",
               "float64": "f8"}
+#: Vertex colour properties read with the points (as PCL, Open3D and CloudCompare write them)
+COLOR_PROPERTIES = ("red", "green", "blue")
 _FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
 
 
@@ -92,6 +94,8 @@ def _parse_header(data: bytes, path: Path):
     props = dict(vertex[0].properties)
     if not {"x", "y", "z"} <= set(props) or any(isinstance(props[a], tuple) for a in "xyz"):
         raise CaptureError(f"{path}: vertices have no x, y, z properties")
+    if any(isinstance(props.get(c), tuple) for c in COLOR_PROPERTIES):
+        raise CaptureError(f"{path}: a vertex colour property is a list")
     return fmt, elements, body_start
 
 
@@ -217,6 +221,38 @@ def read_points(path: str | os.PathLike) -> np.ndarray:
     The whole file is parsed: every element's rows must be complete and well formed, and
     nothing may follow the last one; anything else is a CaptureError naming the file.
     """
+    return read_colored_points(path)[0]
+
+
+def _vertex_colors(columns: dict, count: int, path: Path) -> Optional[np.ndarray]:
+    """The vertices' ``red green blue`` as (N, 3) uint8, or None without them: integer
+    properties must hold 0..255, float ones 0..1 (scaled by 255 and rounded)."""
+    present = [c for c in COLOR_PROPERTIES if c in columns]
+    if not present:
+        return None
+    if len(present) != 3:
+        raise CaptureError(f"{path}: vertices have {', '.join(present)} but not all of "
+                           f"{', '.join(COLOR_PROPERTIES)}")
+    out = np.empty((count, 3), np.uint8)
+    for i, name in enumerate(COLOR_PROPERTIES):
+        values, kind = columns[name]
+        v = np.asarray(values, np.float64)
+        if kind in "iu":
+            bad = ~((v >= 0) & (v <= 255) & (v == np.round(v)))
+        else:
+            bad = ~((v >= 0) & (v <= 1))
+            v = np.round(v * 255)
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise CaptureError(f"{path}: vertex {j + 1} has {name} {float(values[j]):g}, outside "
+                               f"{'0..255' if kind in 'iu' else '0..1'}")
+        out[:, i] = v
+    return out
+
+
+def read_colored_points(path: str | os.PathLike) -> tuple[np.ndarray, Optional[np.ndarray]]:
+    """:func:`read_points` and the vertices' colours, (N, 3) uint8 or None when the file has
+    no ``red green blue`` properties."""
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such point cloud file")
@@ -227,7 +263,7 @@ def read_points(path: str | os.PathLike) -> np.ndarray:
     except OSError as e:
         raise CaptureError(f"{p}: cannot read ({e.strerror})") from None
     fmt, elements, body_start = _parse_header(data, p)
-    vertex = None
+    vertex, columns = None, {}
     if _FORMATS[fmt] is None:
         lines = [line.split() for line in data[body_start:].split(b"\n")]
         while lines and not lines[-1]:
@@ -240,6 +276,8 @@ def read_points(path: str | os.PathLike) -> np.ndarray:
             if e.name == "vertex":
                 names = [n for n, _ in e.properties]
                 vertex = rows[:, [names.index(a) for a in "xyz"]]
+                columns = {n: (rows[:, names.index(n)], np.dtype(t).kind)
+                           for n, t in e.properties if n in COLOR_PROPERTIES}
         if pos != len(lines):
             raise CaptureError(f"{p}: {len(lines) - pos} lines after the PLY data's last element")
     else:
@@ -248,18 +286,20 @@ def read_points(path: str | os.PathLike) -> np.ndarray:
             rows, pos = _binary_element(data, pos, e, _FORMATS[fmt], p)
             if e.name == "vertex":
                 vertex = np.stack([rows[a].astype(np.float64) for a in "xyz"], -1)
+                columns = {n: (rows[n], np.dtype(t).kind)
+                           for n, t in e.properties if n in COLOR_PROPERTIES}
         if pos != len(data):
             raise CaptureError(f"{p}: {len(data) - pos} bytes after the PLY data's last element")
     bad = ~np.all(np.isfinite(vertex), axis=1)
     if bad.any():
         raise CaptureError(f"{p}: vertex {int(np.argmax(bad)) + 1} has a non-finite coordinate")
-    return np.ascontiguousarray(vertex)
+    return np.ascontiguousarray(vertex), _vertex_colors(columns, len(vertex), p)
 
 
 def load_ply(path: str | os.PathLike, origin=None) -> PointCloud:
     """A world-frame cloud from ``path``, with its origin from ``origin`` or the sidecar."""
     p = Path(path)
-    points = read_points(p)
+    points, colors = read_colored_points(p)
     if origin is None:
         side = sidecar_path(p)
         if not side.is_file():
@@ -270,16 +310,19 @@ def load_ply(path: str | os.PathLike, origin=None) -> PointCloud:
         except (ValueError, OSError) as e:
             reason = e.strerror if isinstance(e, OSError) else e
             raise CaptureError(f"{side}: expected three numbers x y z ({reason})") from None
-    return PointCloud(points, as_vector3(origin, "origin"))
+    return PointCloud(points, as_vector3(origin, "origin"), colors=colors)
 
 
 def write_ply(path: str | os.PathLike, points, values: Optional[np.ndarray] = None,
-              value_name: str = "value") -> Path:
-    """Writes (N, 3) points (and an optional float property per point) atomically."""
+              value_name: str = "value", colors: Optional[np.ndarray] = None) -> Path:
+    """Writes (N, 3) points (and an optional float property per point, and colours (N, 3)
+    uint8 as ``uchar red green blue``) atomically."""
     pts = as_points(points).astype("<f4")
     dtype = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
     if values is not None:
         dtype.append((value_name, "<f4"))
+    if colors is not None:
+        dtype += [(c, "u1") for c in COLOR_PROPERTIES]
     rows = np.empty(len(pts), dtype=dtype)
     rows["x"], rows["y"], rows["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
     header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(pts)}",
@@ -287,6 +330,13 @@ def write_ply(path: str | os.PathLike, points, values: Optional[np.ndarray] = No
     if values is not None:
         rows[value_name] = np.asarray(values, dtype="<f4")
         header.append(f"property float {value_name}")
+    if colors is not None:
+        c = np.asarray(colors)
+        if c.shape != (len(pts), 3) or c.dtype != np.uint8:
+            raise ValueError(f"colors must be ({len(pts)}, 3) uint8, got {c.shape} {c.dtype}")
+        for i, name in enumerate(COLOR_PROPERTIES):
+            rows[name] = c[:, i]
+            header.append(f"property uchar {name}")
     header.append("end_header")
     data = ("\n".join(header) + "\n").encode() + rows.tobytes()
     return write_atomic(path, lambda tmp: tmp.write_bytes(data))
