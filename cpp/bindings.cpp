@@ -821,12 +821,13 @@ PYBIND11_MODULE(_core, m) {
           py::arg("points"))
       .def_property("change_detection", &OccupancyMap::changeDetection,
                     &OccupancyMap::setChangeDetection)
-      .def("changed_keys",
-           [](const OccupancyMap& self) {
+      .def(
+           "changed_keys",
+           [](OccupancyMap& self, bool reset) {
              std::vector<octofuse::ChangedKey> changed;
              {
                py::gil_scoped_release release;
-               changed = self.changedKeys();
+               changed = self.changedKeys(reset);
              }
              const auto n = static_cast<py::ssize_t>(changed.size());
              py::array_t<std::uint16_t> keys({n, py::ssize_t(3)});
@@ -838,9 +839,27 @@ PYBIND11_MODULE(_core, m) {
                c(i) = changed[i].created;
              }
              return py::make_tuple(keys, created);
-           })
+           },
+           py::arg("reset"))
       .def("reset_change_detection", &OccupancyMap::resetChangeDetection,
            py::call_guard<py::gil_scoped_release>())
+      .def_property("update_tracking", &OccupancyMap::updateTracking,
+                    &OccupancyMap::setUpdateTracking)
+      .def(
+          "updated_keys",
+          [](OccupancyMap& self, bool reset) {
+            std::vector<octomap::OcTreeKey> keys;
+            {
+              py::gil_scoped_release release;
+              keys = self.updatedKeys(reset);
+            }
+            py::array_t<std::uint16_t> out({static_cast<py::ssize_t>(keys.size()), py::ssize_t(3)});
+            auto k = out.mutable_unchecked<2>();
+            for (std::size_t i = 0; i < keys.size(); ++i)
+              for (int a = 0; a < 3; ++a) k(static_cast<py::ssize_t>(i), a) = keys[i][a];
+            return out;
+          },
+          py::arg("reset"))
       .def("delete_speckles", &OccupancyMap::deleteSpeckles,
            py::call_guard<py::gil_scoped_release>())
 #ifdef OCTOFUSE_HAVE_EDT

@@ -110,3 +110,38 @@ def test_two_grid_fusion_and_metrics_on_2d_grids():
     assert scores["fused"]["recall"] > scores["camera"]["recall"]
     assert scores["fused"]["recall"] >= scores["laser"]["recall"]
     assert scores["two_grid"]["map_occupied"] >= scores["laser"]["map_occupied"]
+
+
+# ---- issue 16 item 7: the incremental projection ------------------------------------------
+def test_incremental_projection_equals_full_projection_cell_for_cell():
+    from conftest import room_cloud
+    from octofuse.grid2d import IncrementalProjection, project
+
+    m = OccupancyMap(0.1, stamped=True)
+    m.time = 0
+    m.insert_point_cloud(room_cloud(1500, 0, origin=(0.0, 0.0, 1.0)), (0.0, 0.0, 1.0))
+    for resolution, bounds in ((None, None), (0.3, None), (None, (-1.0, -1.5, 1.2, 2.0))):
+        inc = IncrementalProjection(m, 0.3, 1.6, resolution=resolution, bounds=bounds,
+                                    min_free_fraction=0.25)
+        total = inc.grid.state.size
+        for i, origin in enumerate([(0.5, -0.5, 1.2), (-0.8, 0.9, 0.8), (3.0, 3.0, 1.0)]):
+            # a view from elsewhere (the last one outside the room: the tree grows), then decay
+            m.time = i + 1
+            m.insert_point_cloud(room_cloud(800, i + 1, origin=origin), origin)
+            m.decay(older_than=0)
+            grid = inc.update()
+            full = project(m, 0.3, 1.6, resolution=resolution, bounds=bounds,
+                           min_free_fraction=0.25)
+            assert grid.origin == full.origin and grid.resolution == full.resolution
+            np.testing.assert_array_equal(grid.state, full.state)
+            np.testing.assert_array_equal(grid.probability, full.probability)
+            assert 0 < inc.updated_cells < max(total, grid.state.size)
+        assert inc.update().state.shape == full.state.shape and inc.updated_cells == 0
+    # speckles deleted become unknown cells
+    m.update_voxels([[4.05, -4.05, 1.05]], [3.0])
+    inc = IncrementalProjection(m, 0.3, 1.6)
+    cell = tuple(np.floor((np.array([4.05, -4.05]) - inc.grid.origin) / 0.1).astype(int))
+    assert inc.grid.state[cell] == 1
+    assert m.delete_speckles() >= 1
+    grid = inc.update()
+    np.testing.assert_array_equal(grid.state, project(m, 0.3, 1.6).state)

@@ -51,6 +51,7 @@ MergeStats OccupancyMap::merge(const OccupancyMap& other, MergeMode mode) {
   for (const auto& [key, value] : voxels) {
     const octomap::OcTreeNode* node = tree_->search(key);
     if (!node) ++stats.added;
+    markUpdated(key);
     if (mode == MergeMode::kAdd)
       forEachTree([&](auto& tree) { tree.updateNode(key, value, false); });
     else if (!node || value > node->getLogOdds())

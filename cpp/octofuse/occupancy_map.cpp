@@ -538,6 +538,7 @@ std::size_t OccupancyMap::updateVoxels(const double* xyz, std::size_t n, const f
       else
         tree.updateNode(key, log_odds[i], false);
     });
+    markUpdated(key);
     ++updated;
   }
   endNativeTracking();
@@ -754,7 +755,7 @@ void OccupancyMap::commit(std::vector<KeyUpdate>& updates, InsertStats& stats) {
     recorder_->push_back(std::move(updates));
     return;
   }
-  if (kind_ != TreeKind::kPlain || track_changes_) return commitExtras(updates);
+  if (kind_ != TreeKind::kPlain || track_changes_ || track_updates_) return commitExtras(updates);
   applyUpdates(*tree_, updates, threads_);
 }
 
@@ -767,7 +768,7 @@ void OccupancyMap::setRecorder(std::vector<std::vector<KeyUpdate>>* sink) {
 
 std::size_t OccupancyMap::applyUpdateSet(std::vector<KeyUpdate>& updates) {
   std::unique_lock lock(mutex_);
-  if (kind_ != TreeKind::kPlain || track_changes_)
+  if (kind_ != TreeKind::kPlain || track_changes_ || track_updates_)
     commitExtras(updates);
   else
     applyUpdates(*tree_, updates, threads_);

@@ -337,8 +337,16 @@ class OccupancyMap {
   /// record as OctoMap does; decay and deleted speckles record too (OctoMap records neither).
   void setChangeDetection(bool enable);
   bool changeDetection() const;
-  std::vector<ChangedKey> changedKeys() const;
+  /// The records; with `reset`, taken and cleared at once (what an incremental consumer
+  /// needs: no change between the read and the reset is lost).
+  std::vector<ChangedKey> changedKeys(bool reset);
   void resetChangeDetection();
+  /// While on, every finest voxel an update reaches is recorded (updatedKeys): a superset of
+  /// the changed keys that also holds value changes keeping the state (an occupied voxel hit
+  /// again, a decayed one), for consumers of values (the incremental projection).
+  void setUpdateTracking(bool enable);
+  bool updateTracking() const;
+  std::vector<octomap::OcTreeKey> updatedKeys(bool reset);
 
   /// Deletes the speckles (speckles()) from the tree, as OctoMap's deleteNode does in a
   /// release build (inner nodes left without children go too; the surviving parent takes
@@ -377,6 +385,9 @@ class OccupancyMap {
   /// Records a change OctoMap does not record (decay, deletion): the key is added as a
   /// state change unless already recorded.
   void markChanged(const octomap::OcTreeKey& key);
+  void markUpdated(const octomap::OcTreeKey& key) {
+    if (track_updates_) updated_.insert(key);
+  }
   unsigned int currentStamp() const;
   /// The colours of the colour insert running on this thread, for commit() to integrate
   /// after the occupancy update (the insert methods take the lock themselves).
@@ -436,6 +447,8 @@ class OccupancyMap {
   unsigned int time_ = 0;
   double auto_decay_ = -1.0;
   bool track_changes_ = false;
+  bool track_updates_ = false;
+  octomap::KeySet updated_;
   std::unordered_map<octomap::OcTreeKey, bool, octomap::OcTreeKey::KeyHash> changed_;
   MapModel model_;
   int threads_;

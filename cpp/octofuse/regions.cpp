@@ -33,8 +33,10 @@ std::size_t OccupancyMap::clearBox(const Box& box) {
   const float free_log = tree_->getClampingThresMinLog();
   if (stamped_) stamped_->stamp = currentStamp();
   beginNativeTracking();
-  for (const OcTreeKey& k : keys)
+  for (const OcTreeKey& k : keys) {
     forEachTree([&](auto& tree) { tree.setNodeValue(k, free_log, false); });
+    markUpdated(k);
+  }
   endNativeTracking();
   return keys.size();
 }

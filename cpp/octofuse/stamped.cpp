@@ -71,6 +71,8 @@ void OccupancyMap::commitExtras(std::vector<KeyUpdate>& updates) {
     for (const KeyUpdate& u : updates) stamped_->updateNode(u.key, u.log_odds, false);
   }
   applyUpdates(*tree_, updates, threads_);
+  if (track_updates_)
+    for (const KeyUpdate& u : updates) updated_.insert(u.key);
   if (track_changes_) {
     for (std::size_t i = 0; i < n; ++i) {
       if (before[i] == kUnknown)
@@ -136,6 +138,7 @@ std::size_t OccupancyMap::decayLocked(unsigned int older_than, unsigned int now)
                              [&](const OcTreeKey& k) {
                                tree_->setNodeValue(k, d.log_odds, false);
                                if (track_changes_ && flipped) recordFlip(changed_, k);
+                               markUpdated(k);
                              });
   }
   return decayed.size();
@@ -162,17 +165,35 @@ bool OccupancyMap::changeDetection() const {
   return track_changes_;
 }
 
-std::vector<ChangedKey> OccupancyMap::changedKeys() const {
-  std::shared_lock lock(mutex_);
+std::vector<ChangedKey> OccupancyMap::changedKeys(bool reset) {
+  std::unique_lock lock(mutex_);
   std::vector<ChangedKey> out;
   out.reserve(changed_.size());
   for (const auto& [key, created] : changed_) out.push_back(ChangedKey{key, created});
+  if (reset) changed_.clear();
   return out;
 }
 
 void OccupancyMap::resetChangeDetection() {
   std::unique_lock lock(mutex_);
   changed_.clear();
+}
+
+void OccupancyMap::setUpdateTracking(bool enable) {
+  std::unique_lock lock(mutex_);
+  track_updates_ = enable;
+}
+
+bool OccupancyMap::updateTracking() const {
+  std::shared_lock lock(mutex_);
+  return track_updates_;
+}
+
+std::vector<OcTreeKey> OccupancyMap::updatedKeys(bool reset) {
+  std::unique_lock lock(mutex_);
+  std::vector<OcTreeKey> out(updated_.begin(), updated_.end());
+  if (reset) updated_.clear();
+  return out;
 }
 
 void OccupancyMap::beginNativeTracking() {

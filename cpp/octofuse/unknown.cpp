@@ -168,6 +168,7 @@ std::size_t OccupancyMap::deleteSpeckles() {
   for (const OcTreeKey& k : keys) {
     forEachTree([&](auto& tree) { deleteFinestLeaf(tree, k); });
     markChanged(k);
+    markUpdated(k);
   }
   return keys.size();
 }

@@ -9,6 +9,10 @@ otherwise. A coarser ``resolution`` (a whole multiple of the tree's) merges k x 
 the same rule over all their voxels. Cell probabilities are the maximum over the known
 voxels (NaN when none is known).
 
+:class:`IncrementalProjection` keeps such a projection up to date from the map's change
+detection, recomputing only the cells whose voxels changed (octomap_server's incremental 2D
+map): cell for cell the projection :func:`project` would give.
+
 ``map_server`` format: an 8-bit PGM (0 occupied, 254 free, 205 unknown; the first row is the
 largest y) and a YAML with ``image``, ``resolution``, ``origin [x, y, yaw]`` (the lower-left
 corner of the lower-left cell), ``negate: 0``, ``occupied_thresh: 0.65``,
@@ -126,15 +130,28 @@ def _merge(state3: np.ndarray, prob3: np.ndarray, min_free_fraction: float):
     return state, prob
 
 
-def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[float] = None,
-            bounds: Optional[tuple] = None, min_free_fraction: float = 0.0,
-            name: str = "map", max_samples: int = MAX_PROJECTION_SAMPLES) -> Grid:
-    """Projects a tree over the band [z_min, z_max] (see the module docstring).
+@dataclass
+class _Layout:
+    """Where a projection samples: cells of ``k`` x ``k`` finest columns, cell (0, 0) at
+    cell index (ix0, iy0), finest layers kz0..kz1 (voxel indices) of the band."""
 
-    ``bounds`` = (x_min, y_min, x_max, y_max) in metres (default: the tree's bounds).
-    Refuses (ValueError, with the estimate) a projection that would sample more than
-    ``max_samples`` voxels (finest columns times the band's layers).
-    """
+    r: float
+    k: int
+    ix0: int
+    iy0: int
+    nx: int
+    ny: int
+    kz0: int
+    kz1: int
+
+    @property
+    def cell(self) -> float:
+        return self.r * self.k
+
+
+def _layout(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[float],
+            bounds: Optional[tuple], min_free_fraction: float, max_samples: int) -> _Layout:
+    """Checks a projection's arguments and lays out its cells (see :func:`project`)."""
     for label, v in (("z_min", z_min), ("z_max", z_max)):
         if not math.isfinite(v):
             raise ValueError(f"{label} must be finite, got {v}")
@@ -166,7 +183,30 @@ def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[fl
         raise ValueError(f"projecting {nx}x{ny} cells of {cell:g} m over {kz1 - kz0 + 1} layers "
                          f"samples {samples:.3g} voxels, more than the limit of {max_samples}; "
                          "narrow the band or the bounds (or raise max_samples)")
-    zs = (np.arange(kz0, kz1 + 1) + 0.5) * r
+    return _Layout(r, k, ix0, iy0, nx, ny, kz0, kz1)
+
+
+def _band_warnings(m: OccupancyMap, state: np.ndarray, z_min: float, z_max: float) -> list:
+    b = m.bounds
+    if b is not None and not (state != UNKNOWN).any():
+        return [f"the band z {z_min:g}..{z_max:g} m holds no known voxel: the map's known "
+                f"space spans z {b[0][2]:g}..{b[1][2]:g} m (choose a band inside it)"]
+    return []
+
+
+def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[float] = None,
+            bounds: Optional[tuple] = None, min_free_fraction: float = 0.0,
+            name: str = "map", max_samples: int = MAX_PROJECTION_SAMPLES) -> Grid:
+    """Projects a tree over the band [z_min, z_max] (see the module docstring).
+
+    ``bounds`` = (x_min, y_min, x_max, y_max) in metres (default: the tree's bounds).
+    Refuses (ValueError, with the estimate) a projection that would sample more than
+    ``max_samples`` voxels (finest columns times the band's layers).
+    """
+    lay = _layout(m, z_min, z_max, resolution, bounds, min_free_fraction, max_samples)
+    r, k, nx, ny, cell = lay.r, lay.k, lay.nx, lay.ny, lay.cell
+    ix0, iy0, ix1, iy1 = lay.ix0, lay.iy0, lay.ix0 + nx, lay.iy0 + ny
+    zs = (np.arange(lay.kz0, lay.kz1 + 1) + 0.5) * r
     state = np.full((nx, ny), UNKNOWN, np.int8)
     prob = np.full((nx, ny), np.nan)
     fx = (np.arange(ix0 * k, ix1 * k) + 0.5) * r
@@ -184,9 +224,91 @@ def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[fl
         state[start:start + len(st)] = st
         prob[start:start + len(pr)] = pr
     grid = Grid(name, prob, state, cell, (ix0 * cell, iy0 * cell))
-    b = m.bounds
-    if b is not None and not (state != UNKNOWN).any():
-        grid.warnings.append(
-            f"the band z {z_min:g}..{z_max:g} m holds no known voxel: the map's known space "
-            f"spans z {b[0][2]:g}..{b[1][2]:g} m (choose a band inside it)")
+    grid.warnings += _band_warnings(m, state, z_min, z_max)
     return grid
+
+
+class IncrementalProjection:
+    """A :func:`project` projection kept up to date: :meth:`update` recomputes only the cells
+    holding a voxel of the band updated since the last update, and gives the grid
+    :func:`project` would give now, cell for cell (states and probabilities). It reads the
+    map's :meth:`~octofuse.OccupancyMap.updated_keys` (which it turns on and consumes: one
+    consumer per map); OctoMap's change detection alone, which records changes of state,
+    would keep the states exact but not the probabilities.
+
+    Without ``bounds`` the grid follows the tree's bounds as they grow (cells of new space
+    start unknown; only changed voxels can make them known). Arguments as :func:`project`.
+    """
+
+    def __init__(self, m: OccupancyMap, z_min: float, z_max: float,
+                 resolution: Optional[float] = None, bounds: Optional[tuple] = None,
+                 min_free_fraction: float = 0.0, name: str = "map",
+                 max_samples: int = MAX_PROJECTION_SAMPLES) -> None:
+        self.map = m
+        self._args = (z_min, z_max, resolution, bounds, min_free_fraction, max_samples)
+        self._name = name
+        m.update_tracking = True
+        m.updated_keys(reset=True)
+        self.grid = project(m, z_min, z_max, resolution, bounds, min_free_fraction, name,
+                            max_samples)
+        self._layout = _layout(m, *self._args)
+        #: cells recomputed by the last update
+        self.updated_cells = 0
+
+    def update(self) -> Grid:
+        """Brings the grid up to date with the map; returns it."""
+        z_min, z_max, resolution, bounds, min_free_fraction, max_samples = self._args
+        keys = self.map.updated_keys(reset=True)
+        old, grid = self._layout, self.grid
+        lay = _layout(self.map, *self._args)  # the tree's bounds may have moved
+        if (lay.ix0, lay.iy0, lay.nx, lay.ny) != (old.ix0, old.iy0, old.nx, old.ny):
+            state = np.full((lay.nx, lay.ny), UNKNOWN, np.int8)
+            prob = np.full((lay.nx, lay.ny), np.nan)
+            # the overlap of the old and the new cells keeps its values
+            x0, y0 = max(lay.ix0, old.ix0), max(lay.iy0, old.iy0)
+            x1 = min(lay.ix0 + lay.nx, old.ix0 + old.nx)
+            y1 = min(lay.iy0 + lay.ny, old.iy0 + old.ny)
+            if x1 > x0 and y1 > y0:
+                new_part = np.s_[x0 - lay.ix0:x1 - lay.ix0, y0 - lay.iy0:y1 - lay.iy0]
+                old_part = np.s_[x0 - old.ix0:x1 - old.ix0, y0 - old.iy0:y1 - old.iy0]
+                state[new_part] = grid.state[old_part]
+                prob[new_part] = grid.probability[old_part]
+            grid = Grid(self._name, prob, state, lay.cell, (lay.ix0 * lay.cell,
+                                                           lay.iy0 * lay.cell))
+        voxel = keys.astype(np.int64) - 32768
+        voxel = voxel[(voxel[:, 2] >= lay.kz0) & (voxel[:, 2] <= lay.kz1)]
+        cells = np.unique(np.stack([voxel[:, 0] // lay.k - lay.ix0,
+                                    voxel[:, 1] // lay.k - lay.iy0], -1), axis=0)
+        cells = cells[(cells[:, 0] >= 0) & (cells[:, 0] < lay.nx) & (cells[:, 1] >= 0)
+                      & (cells[:, 1] < lay.ny)]
+        if len(cells):
+            st, pr = self._recompute(lay, cells, min_free_fraction)
+            grid.state[cells[:, 0], cells[:, 1]] = st
+            grid.probability[cells[:, 0], cells[:, 1]] = pr
+        grid.warnings = _band_warnings(self.map, grid.state, z_min, z_max)
+        self._layout, self.grid, self.updated_cells = lay, grid, len(cells)
+        return grid
+
+    def _recompute(self, lay: _Layout, cells: np.ndarray, min_free_fraction: float):
+        """The projection rule on the given cells (grid indices (N, 2))."""
+        k, r = lay.k, lay.r
+        zs = (np.arange(lay.kz0, lay.kz1 + 1) + 0.5) * r
+        states, probs = [], []
+        per_cell = k * k * len(zs)
+        step = max(1, 2_000_000 // per_cell)
+        for start in range(0, len(cells), step):
+            c = cells[start:start + step]
+            # the finest columns' centres, by project()'s formula
+            fx = ((c[:, 0] + lay.ix0)[:, None] * k + np.arange(k)[None, :] + 0.5) * r
+            fy = ((c[:, 1] + lay.iy0)[:, None] * k + np.arange(k)[None, :] + 0.5) * r
+            shape = (len(c), k, k, len(zs))
+            X = np.broadcast_to(fx[:, :, None, None], shape)
+            Y = np.broadcast_to(fy[:, None, :, None], shape)
+            Z = np.broadcast_to(zs[None, None, None, :], shape)
+            pts = np.stack([X.ravel(), Y.ravel(), Z.ravel()], -1)
+            s3 = self.map.classify(pts).reshape(len(c), per_cell)
+            p3 = self.map.occupancy(pts).reshape(len(c), per_cell)
+            st, pr = _merge(s3, p3, min_free_fraction)
+            states.append(st)
+            probs.append(pr)
+        return np.concatenate(states), np.concatenate(probs)

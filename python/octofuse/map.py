@@ -467,23 +467,41 @@ class OccupancyMap:
     def change_detection(self, enable: bool) -> None:
         self._map.change_detection = bool(enable)
 
-    def changed_keys(self):
+    def changed_keys(self, reset: bool = False):
         """The voxels changed since the last :meth:`reset_change_detection`: ``(keys (N, 3)
         uint16, created (N,) bool)``, sorted by key. ``created``: the voxel was unknown;
         otherwise its state (occupied or not) flipped — OctoMap's ``changedKeys``, which drops
-        a voxel that flips back. Decay and deleted speckles are recorded too."""
-        keys, created = self._map.changed_keys()
+        a voxel that flips back. Decay and deleted speckles are recorded too. ``reset``:
+        clear the records in the same step (no change in between is lost)."""
+        keys, created = self._map.changed_keys(bool(reset))
         order = np.lexsort((keys[:, 2], keys[:, 1], keys[:, 0]))
         return keys[order], created[order]
 
-    def changed_voxels(self) -> np.ndarray:
+    def changed_voxels(self, reset: bool = False) -> np.ndarray:
         """Centres (N, 3) of the voxels :meth:`changed_keys` lists, in its order."""
-        keys, _ = self.changed_keys()
+        keys, _ = self.changed_keys(reset)
         return (keys.astype(np.float64) - _core.KEY_OFFSET + 0.5) * self.resolution
 
     def reset_change_detection(self) -> None:
         """Forgets the recorded changes (OctoMap's ``resetChangeDetection``)."""
         self._map.reset_change_detection()
+
+    @property
+    def update_tracking(self) -> bool:
+        """While True, the map records every finest voxel an update reaches
+        (:meth:`updated_keys`): the changed voxels and those whose value changed without a
+        change of state, for consumers of values. Off by default (octofuse's, not OctoMap's)."""
+        return self._map.update_tracking
+
+    @update_tracking.setter
+    def update_tracking(self, enable: bool) -> None:
+        self._map.update_tracking = bool(enable)
+
+    def updated_keys(self, reset: bool = False) -> np.ndarray:
+        """Keys (N, 3) uint16, sorted, of the voxels updated since the last reset (``reset``:
+        clear the record in the same step)."""
+        keys = self._map.updated_keys(bool(reset))
+        return keys[np.lexsort((keys[:, 2], keys[:, 1], keys[:, 0]))]
 
     def delete_speckles(self) -> int:
         """Deletes the :meth:`speckles` (they become unknown), as OctoMap's ``deleteNode``

@@ -70,6 +70,8 @@ def _parse_header(data: bytes, path: Path):
         elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
             elements.append(_Element(words[1], int(words[2])))
         elif words[0] == "property" and elements:
+            if len(words) < 3:
+                raise CaptureError(f"{path}: bad PLY property line {_shown(line)}")
             if words[1] == "list" and len(words) == 5 and words[2] in _PLY_TYPES \
                     and words[3] in _PLY_TYPES and _PLY_TYPES[words[2]][0] in "iu":
                 elements[-1].properties.append((words[4], (_PLY_TYPES[words[2]],
@@ -244,8 +246,8 @@ def _vertex_colors(columns: dict, count: int, path: Path) -> Optional[np.ndarray
             v = np.round(v * 255)
         if bad.any():
             j = int(np.argmax(bad))
-            raise CaptureError(f"{path}: vertex {j + 1} has {name} {float(values[j]):g}, outside "
-                               f"{'0..255' if kind in 'iu' else '0..1'}")
+            raise CaptureError(f"{path}: vertex {j + 1} has {name} {float(values[j]):g}, "
+                               f"outside {'0..255' if kind in 'iu' else '0..1'}")
         out[:, i] = v
     return out
 
