@@ -123,11 +123,14 @@ def test_incremental_projection_equals_full_projection_cell_for_cell():
     for resolution, bounds in ((None, None), (0.3, None), (None, (-1.0, -1.5, 1.2, 2.0))):
         inc = IncrementalProjection(m, 0.3, 1.6, resolution=resolution, bounds=bounds,
                                     min_free_fraction=0.25)
-        total = inc.grid.state.size
-        for i, origin in enumerate([(0.5, -0.5, 1.2), (-0.8, 0.9, 0.8), (3.0, 3.0, 1.0)]):
-            # a view from elsewhere (the last one outside the room: the tree grows), then decay
+        total, first_shape = inc.grid.state.size, inc.grid.state.shape
+        for i, origin in enumerate([(0.5, -0.5, 1.2), (-0.8, 0.9, 0.8), (1.5, 2.0, 1.0)]):
+            # a view from elsewhere (the last one also beyond the room: the tree grows), then
+            # decay
             m.time = i + 1
-            m.insert_point_cloud(room_cloud(800, i + 1, origin=origin), origin)
+            far = np.array([[3.5, 3.0 + 0.1 * j, 1.0] for j in range(5)]) if i == 2 else \
+                np.zeros((0, 3))
+            m.insert_point_cloud(np.vstack([room_cloud(800, i + 1, origin=origin), far]), origin)
             m.decay(older_than=0)
             grid = inc.update()
             full = project(m, 0.3, 1.6, resolution=resolution, bounds=bounds,
@@ -137,6 +140,8 @@ def test_incremental_projection_equals_full_projection_cell_for_cell():
             np.testing.assert_array_equal(grid.probability, full.probability)
             assert 0 < inc.updated_cells < max(total, grid.state.size)
         assert inc.update().state.shape == full.state.shape and inc.updated_cells == 0
+        if bounds is None:  # the far points grew the tree, and the grid with it
+            assert full.state.shape[0] > first_shape[0] and full.state.shape[1] > first_shape[1]
     # speckles deleted become unknown cells
     m.update_voxels([[4.05, -4.05, 1.05]], [3.0])
     inc = IncrementalProjection(m, 0.3, 1.6)
