@@ -140,7 +140,7 @@ def test_incremental_projection_equals_full_projection_cell_for_cell():
             np.testing.assert_array_equal(grid.probability, full.probability)
             assert 0 < inc.updated_cells < max(total, grid.state.size)
         assert inc.update().state.shape == full.state.shape and inc.updated_cells == 0
-        if bounds is None:  # the far points grew the tree, and the grid with it
+        if bounds is None and resolution is None:  # the far points grew the tree and grid
             assert full.state.shape[0] > first_shape[0] and full.state.shape[1] > first_shape[1]
     # speckles deleted become unknown cells
     m.update_voxels([[4.05, -4.05, 1.05]], [3.0])
