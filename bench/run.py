@@ -5,7 +5,10 @@
 (a) one synthetic 640x480 Kinect frame (and one URG-04LX scan) into a fresh tree at
     0.05/0.1/0.2 m, with and without discretize;
 (b) a 30-frame synthetic mapping run at 0.05 m (steady state: frames 5..29);
-(c) the 37 real TUM fr1/xyz frames in ../shared/data (skipped when absent).
+(c) the 37 real TUM fr1/xyz frames in ../shared/data (skipped when absent);
+(d) one frame into a plain, a colour (ColorOcTree, with its RGB image), a stamped
+    (OcTreeStamped) map and a plain one with change detection, exact and projective
+    (``--kinds`` runs only this part).
 Each through native OctoMap C++ (tests/native/octomap_reference.cpp built at -O3 against
 Debian's liboctomap), octofuse exact on 1 thread and on all cores, octofuse's projective
 depth path, and, with --bindings, octomap-python and pyoctomap installed into
@@ -77,6 +80,38 @@ def octofuse_depth_run(depth_frames, resolution, camera, method, threads=0):
     return times, m
 
 
+def kinds_run(depth, pose, resolution, kind, method, repeat):
+    """Median ms of one Kinect frame into a fresh map of a kind: plain, color, stamped,
+    changes (a plain map with change detection on)."""
+    rgb = np.stack([(depth * 60) % 256, (depth * 90) % 256, np.full_like(depth, 128)],
+                   -1).astype(np.uint8)
+    times = []
+    for _ in range(repeat):
+        m = OccupancyMap(resolution, color=kind == "color", stamped=kind == "stamped")
+        m.change_detection = kind == "changes"
+        extra = {"rgb": rgb} if kind == "color" else {}
+        t = time.perf_counter()
+        m.insert_depth_image(depth, camera=KINECT_V1, pose=pose, method=method, **extra)
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
+
+
+def kinds_table(depth, pose, repeat):
+    rows = []
+    for res in (0.05, 0.1):
+        for method in ("exact", "projective"):
+            plain = kinds_run(depth, pose, res, "plain", method, repeat)
+            row = [res, method, fmt(plain)]
+            for kind in ("color", "stamped", "changes"):
+                ms = kinds_run(depth, pose, res, kind, method, repeat)
+                row += [fmt(ms), fmt(ms / plain, 2)]
+            rows.append(row)
+    table(f"(d) one 640x480 Kinect frame into a fresh map of each kind, {CORES} threads (ms, "
+          f"median of {repeat}; ratio to the plain map)",
+          ["res", "method", "plain", "colour", "ratio", "stamped", "ratio", "change det.",
+           "ratio"], rows)
+
+
 def agreement(a, b):
     ca, _, _ = a.leaves("all", expand=True, max_voxels=10**9)
     cb, _, _ = b.leaves("all", expand=True, max_voxels=10**9)
@@ -118,10 +153,15 @@ def main() -> None:
                     help="also time octomap-python and pyoctomap (installed into build/bench-venv)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="fewer frames (a smoke run)")
+    ap.add_argument("--kinds", action="store_true",
+                    help="only (d): plain vs colour vs stamped vs change detection")
     args = ap.parse_args()
     n_frames = 8 if args.quick else 30
 
     depth0, pose0 = kinect_frame(seed=0)
+    if args.kinds:
+        kinds_table(depth0, pose0, args.repeat)
+        return
     cloud0 = (back_project(depth0, pose0).astype(np.float32), pose0[:3, 3])
     seq = [kinect_frame(seed=i, yaw=0.02 * i, x=0.02 * i) for i in range(n_frames)]
     seq_clouds = [(back_project(d, p).astype(np.float32), p[:3, 3]) for d, p in seq]
@@ -218,6 +258,7 @@ def main() -> None:
                     depths, ds.camera)
         else:
             print(f"\n(c) skipped: {TUM} not found")
+        kinds_table(depth0, pose0, args.repeat)
         print(f"\npeak RSS: native OctoMap inserting one frame {native_rss} MiB; this process "
               f"(octofuse, with all frames of (a)-(c) in memory) "
               f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024} MiB")
