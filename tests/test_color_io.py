@@ -52,7 +52,7 @@ def test_ply_bad_colors_are_refused_naming_the_file(tmp_path, props, rows, messa
     assert str(tmp_path / "bad.ply") in str(e.value)
 
 
-def write_tum_folder(folder, frames=3, rgb_listing=True):
+def write_tum_folder(folder, frames=3, rgb_listing=True, period=0.1, poses=None):
     """A small TUM folder (64x48, freiburg1's intrinsics scaled) with colour images."""
     (folder / "depth").mkdir(parents=True)
     (folder / "rgb").mkdir()
@@ -60,7 +60,7 @@ def write_tum_folder(folder, frames=3, rgb_listing=True):
     depth_txt, rgb_txt, gt = "", "", ""
     images = []
     for i in range(frames):
-        t = 100 + i * 0.1
+        t = 100 + i * period
         depth = np.round((1.4 + 0.2 * np.sin(u / 7.0 + i) + 0.1 * v / 48) * 5000).astype(np.uint16)
         depth[3, 4] = 0
         rgb = np.stack([(u * 4 + i * 30) % 256, v * 5, np.full_like(u, 40 * i)], -1).astype(np.uint8)
@@ -68,7 +68,7 @@ def write_tum_folder(folder, frames=3, rgb_listing=True):
         Image.fromarray(rgb).save(folder / "rgb" / f"{t + 0.005:.6f}.png")
         depth_txt += f"{t:.6f} depth/{t:.6f}.png\n"
         rgb_txt += f"{t + 0.005:.6f} rgb/{t + 0.005:.6f}.png\n"
-        pose = np.eye(4)
+        pose = np.eye(4) if poses is None else poses[i]
         pose[:3, 3] = (0.1 * i, 0.0, 1.0)
         gt += f"{t:.6f} {0.1 * i} 0 1 " + " ".join(map(str, quaternion_of(pose))) + "\n"
         images.append((depth, rgb, pose))
@@ -137,3 +137,43 @@ def test_colored_ply_converts_into_a_colour_map(tmp_path):
     direct = OccupancyMap(RES, color=True)
     direct.insert_point_cloud(pts.astype(np.float32).astype(np.float64), (0, 0, 1), colors=rgb)
     assert (tmp_path / "room.ot").read_bytes() == direct.to_bytes("ot")
+
+
+def test_ply_property_line_without_a_name_is_refused(tmp_path):
+    # found by fuzzing the colour seeds: a bare "property" line once raised IndexError
+    (tmp_path / "p.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty\n"
+                                     b"end_header\n0\n")
+    with pytest.raises(CaptureError, match="bad PLY property line 'property'"):
+        read_points(tmp_path / "p.ply")
+
+
+def test_convert_color_refuses_a_scheduler(tmp_path):
+    write_ply(tmp_path / "c.ply", room_cloud(10, 0))
+    r = subprocess.run([*OCTOFUSE, "convert", str(tmp_path / "c.ply"), "--origin", "0", "0", "1",
+                        "--color", "--scheduler", "local:1", "-o", str(tmp_path / "c.ot")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip() == ("octofuse: error: --color and --decay are not available with "
+                                "--scheduler (distributed runs compose plain trees)")
+
+
+def test_convert_decay_stamps_frames_with_their_timestamps(tmp_path):
+    # frames 2 s apart, the camera turning away: what the first frames saw decays
+    turn = [np.array([[np.cos(a), 0, np.sin(a), 0], [0, 1, 0, 0], [-np.sin(a), 0, np.cos(a), 0],
+                      [0, 0, 0, 1.0]]) for a in (0.0, 0.4, 0.8, 1.2)]
+    write_tum_folder(tmp_path / "tum", frames=4, period=2.0, poses=turn)
+    r = subprocess.run([*OCTOFUSE, "convert", str(tmp_path / "tum"), "--decay", "1", "-r",
+                        str(RES), "-o", str(tmp_path / "d.ot")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    m = OccupancyMap.load(tmp_path / "d.ot")
+    assert m.stamped
+    direct, plain = OccupancyMap(RES, stamped=True), OccupancyMap(RES)
+    direct.auto_decay = 1
+    for f in open_input(tmp_path / "tum"):
+        direct.time = int(f.timestamp)
+        f.insert_into(direct, max_range=f.camera.max_range)
+        f.insert_into(plain, max_range=f.camera.max_range)
+    assert m.to_bytes("ot") == direct.to_bytes("ot")
+    assert direct.voxel_counts()["occupied"] < plain.voxel_counts()["occupied"]
+    c, _, _ = direct.leaves("all", expand=True)
+    assert set(direct.stamps(c).tolist()) <= {100, 102, 104, 106}

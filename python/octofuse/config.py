@@ -34,6 +34,7 @@ class MappingConfig:
     occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"]
     allow_uninformative_model: bool = False  # accept models that cannot mark anything
     color: bool = False  # a colour map (ColorOcTree): colours of RGB-D frames and PLY clouds
+    decay: Optional[float] = None  # seconds: a stamped map (OcTreeStamped), auto_decay this
     # inverse sensor models (probabilities): every sensor, then per kind
     prob_hit: Optional[float] = None
     prob_miss: Optional[float] = None
@@ -87,6 +88,10 @@ class MappingConfig:
             number(key, 0, 1, optional=True)
         number("max_range", 0, optional=True)
         number("depth_scale", 0, optional=True)
+        number("decay", 0, 2.0 ** 32, open_lo=False, optional=True)
+        if self.color and self.decay is not None:
+            raise ValueError("color and decay exclude each other: OctoMap has no tree type "
+                             "with colours and time stamps")
         for key, size in (("camera_model", 2), ("laser_model", 2), ("intrinsics", 4),
                           ("laser_pose", 6), ("origin", 3)):
             v = getattr(self, key)

@@ -111,8 +111,11 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
     if sources is None:
         sources = open_inputs(config, config.inputs if inputs is None else inputs)
     m = OccupancyMap(config.resolution, threads=config.threads, color=config.color,
-                     **config.map_model())
+                     stamped=config.decay is not None, **config.map_model())
     result = MappingResult(m)
+    if m.stamped:
+        m.auto_decay = config.decay
+        unstamped = 0
     for name, captures in sources:
         result.notes += [f"{name}: {note}" for note in getattr(captures, "notes", [])]
     start = time.perf_counter()
@@ -124,6 +127,14 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
                 continue
             if config.limit and result.frames >= config.limit:
                 break
+            if m.stamped:
+                # the capture's own time (whole seconds, as OcTreeStamped keeps them), else
+                # its place in the run, one second apart
+                stamp = getattr(capture, "timestamp", None)
+                if stamp is None or not 0 <= stamp < 2 ** 32:
+                    unstamped += 1
+                    stamp = frame_index
+                m.time = stamp
             try:
                 r = insert_capture(m, capture, config)
             except ValueError as e:
@@ -136,4 +147,7 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
             if on_frame is not None:
                 on_frame(Path(name).name)
     result.seconds = time.perf_counter() - start
+    if m.stamped and unstamped:
+        result.notes.append(f"decay: {unstamped} frame(s) without a timestamp stamped by their "
+                            "number in the run (1 s apart)")
     return result

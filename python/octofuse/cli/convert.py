@@ -66,6 +66,10 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
     i.add_argument("--color", action="store_true", default=None,
                    help="a colour map (OctoMap's ColorOcTree; write .ot to keep the colours): "
                         "RGB-D frames' colour images (TUM) and PLY clouds' colours")
+    i.add_argument("--decay", type=positive, metavar="SECONDS",
+                   help="a stamped map (OcTreeStamped): each frame stamps its voxels with its "
+                        "timestamp, and occupied voxels not seen for SECONDS take a miss per "
+                        "later frame (what moved away fades)")
     i.add_argument("--every", type=count_type, help="take every Nth frame (1)")
     i.add_argument("--limit", type=count_type, help="stop after N frames in all")
     m = c.add_argument_group("models (probabilities)")
@@ -128,9 +132,9 @@ def run(args) -> int:
     out = check_output(args.output, (".bt", ".ot"), config.inputs)
     if args.batch is not None and not args.scheduler:
         raise UsageError("--batch needs --scheduler")
-    if args.scheduler and config.color:
-        raise UsageError("--color is not available with --scheduler (distributed runs compose "
-                         "plain trees)")
+    if args.scheduler and (config.color or config.decay is not None):
+        raise UsageError("--color and --decay are not available with --scheduler (distributed "
+                         "runs compose plain trees)")
     if args.scheduler:
         result = _distributed(config, args)
     else:
