@@ -33,6 +33,8 @@ class MappingConfig:
     clamp_max: float = OCTOMAP_MODEL["clamp_max"]
     occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"]
     allow_uninformative_model: bool = False  # accept models that cannot mark anything
+    color: bool = False  # a colour map (ColorOcTree): colours of RGB-D frames and PLY clouds
+    decay: Optional[float] = None  # seconds: a stamped map (OcTreeStamped), auto_decay this
     # inverse sensor models (probabilities): every sensor, then per kind
     prob_hit: Optional[float] = None
     prob_miss: Optional[float] = None
@@ -86,6 +88,10 @@ class MappingConfig:
             number(key, 0, 1, optional=True)
         number("max_range", 0, optional=True)
         number("depth_scale", 0, optional=True)
+        number("decay", 0, 2.0 ** 32, open_lo=False, optional=True)
+        if self.color and self.decay is not None:
+            raise ValueError("color and decay exclude each other: OctoMap has no tree type "
+                             "with colours and time stamps")
         for key, size in (("camera_model", 2), ("laser_model", 2), ("intrinsics", 4),
                           ("laser_pose", 6), ("origin", 3)):
             v = getattr(self, key)
@@ -116,6 +122,8 @@ class MappingConfig:
         if not isinstance(self.allow_uninformative_model, bool):
             raise ValueError("allow_uninformative_model must be true or false, got "
                              f"{self.allow_uninformative_model!r}")
+        if not isinstance(self.color, bool):
+            raise ValueError(f"color must be true or false, got {self.color!r}")
         if not isinstance(self.discretize, bool):
             raise ValueError(f"discretize must be true or false, got {self.discretize!r}")
         for key in ("dataloader", "camera", "laser", "depth_topic", "camera_info_topic",
@@ -158,7 +166,8 @@ class MappingConfig:
                 "laser_pose": self.laser_pose, "origin": self.origin,
                 "depth_topic": self.depth_topic, "camera_info_topic": self.camera_info_topic,
                 "scan_topic": self.scan_topic, "cloud_topic": self.cloud_topic,
-                "pose_topic": self.pose_topic, "fixed_frame": self.fixed_frame}
+                "pose_topic": self.pose_topic, "fixed_frame": self.fixed_frame,
+                "color": self.color or None}
 
     def replace(self, **changes) -> "MappingConfig":
         return dataclasses.replace(self, **changes)
