@@ -270,16 +270,64 @@ bool OccupancyMap::rayFits(const point3d& origin, const point3d& end) const {
                                    tree_->coordToKey(origin) == tree_->coordToKey(end));
 }
 
-// OctoMap's computeDiscreteUpdate: one ray per end voxel (first seen), ending at its centre.
-void OccupancyMap::discretizeRays(std::vector<Ray>& rays) const {
-  KeySet seen_hit, seen_free;
-  std::size_t kept = 0;
-  for (const Ray& ray : rays) {
-    OcTreeKey key = tree_->coordToKey(ray.end);
-    if ((ray.hit ? seen_hit : seen_free).insert(key).second)
-      rays[kept++] = Ray{tree_->keyToCoord(key), ray.hit};
+// OctoMap's computeDiscreteUpdate: one ray per end voxel (the first seen, hits and rays
+// without return apart), ending at the voxel's centre. Which ray of a voxel comes first does
+// not matter (it ends at the centre either way), so the de-duplication runs on several
+// threads; rays keep their order, so neighbouring rays stay neighbours (the key cache in
+// integrate() relies on it). The one discretize of every insertion.
+template <typename Source>
+std::vector<OccupancyMap::Ray> OccupancyMap::discretizedRays(std::size_t n, Source source,
+                                                             std::size_t& dropped) const {
+  struct First {
+    OcTreeKey key;
+    bool hit;
+  };
+  const std::size_t parts =
+      std::max<std::size_t>(1, std::min<std::size_t>(threads_, n / 65536 + 1));
+  std::vector<KeySet> hit_keys(parts), free_keys(parts);
+  std::vector<std::vector<First>> firsts(parts);
+  std::vector<std::size_t> part_dropped(parts, 0);
+  auto dedupe = [&](std::size_t part) {
+    // local containers: the shared vectors' elements sit on one cache line
+    KeySet hits, frees;
+    std::vector<First> order;
+    RecentKeys recent;  // neighbouring rays share voxels: most never reach a set
+    std::size_t local_dropped = 0;
+    const std::size_t begin = n * part / parts, end = n * (part + 1) / parts;
+    for (std::size_t i = begin; i < end; ++i) {
+      Ray ray;
+      if (!source(i, ray)) {
+        ++local_dropped;
+        continue;
+      }
+      OcTreeKey key;
+      if (!toKey(ray.end.x(), ray.end.y(), ray.end.z(), key)) {  // (sources check the range)
+        ++local_dropped;
+        continue;
+      }
+      // one cache for both kinds: a ray without return's key is cached with a bit flipped
+      OcTreeKey tagged = key;
+      if (!ray.hit) tagged[1] ^= 0x8000;
+      if (recent.seen(tagged)) continue;
+      if ((ray.hit ? hits : frees).insert(key).second) order.push_back(First{key, ray.hit});
+    }
+    hit_keys[part] = std::move(hits);
+    free_keys[part] = std::move(frees);
+    firsts[part] = std::move(order);
+    part_dropped[part] = local_dropped;
+  };
+  runParallel(parts, dedupe);
+  std::vector<Ray> rays;
+  for (std::size_t t = 0; t < parts; ++t) {
+    dropped += part_dropped[t];
+    for (const First& f : firsts[t]) {
+      bool earlier = false;
+      for (std::size_t s = 0; s < t && !earlier; ++s)
+        earlier = (f.hit ? hit_keys[s] : free_keys[s]).count(f.key) > 0;
+      if (!earlier) rays.push_back(Ray{tree_->keyToCoord(f.key), f.hit});
+    }
   }
-  rays.resize(kept);
+  return rays;
 }
 
 // OctoMap's computeUpdate + update loop, with the key sets built on several threads.
@@ -376,56 +424,22 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
 
   InsertStats stats;
   std::vector<Ray> rays;
-  rays.reserve(n);
-  if (!discretize) {
-    for (std::size_t i = 0; i < n; ++i) {
-      point3d p;
-      if (!floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p)) {
-        ++stats.dropped;
-        continue;
-      }
-      rays.push_back(Ray{p, true});
-    }
+  auto point = [&](std::size_t i, Ray& ray) {
+    ray.hit = true;
+    return floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], ray.end);
+  };
+  if (discretize) {
+    rays = discretizedRays(n, point, stats.dropped);
   } else {
-    // computeDiscreteUpdate: one ray per end voxel, ending at its centre. Which point of a
-    // voxel comes first does not matter (the ray ends at the centre either way), so the
-    // de-duplication runs on several threads; rays keep the points' order, so neighbouring
-    // rays stay neighbours (the key cache in integrate() relies on it).
-    const std::size_t parts =
-        std::max<std::size_t>(1, std::min<std::size_t>(threads_, n / 65536 + 1));
-    std::vector<KeySet> keys(parts);
-    std::vector<std::vector<OcTreeKey>> firsts(parts);
-    std::vector<std::size_t> dropped(parts, 0);
-    auto dedupe = [&](std::size_t part) {
-      // local containers: the shared vectors' elements sit on one cache line
-      KeySet local;
-      std::vector<OcTreeKey> order;
-      RecentKeys recent;  // neighbouring points share voxels: most never reach the set
-      std::size_t local_dropped = 0;
-      const std::size_t begin = n * part / parts, end = n * (part + 1) / parts;
-      for (std::size_t i = begin; i < end; ++i) {
-        point3d p;
-        OcTreeKey key;
-        if (!floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p) ||
-            !toKey(p.x(), p.y(), p.z(), key))
-          ++local_dropped;
-        else if (!recent.seen(key) && local.insert(key).second)
-          order.push_back(key);
-      }
-      keys[part] = std::move(local);
-      firsts[part] = std::move(order);
-      dropped[part] = local_dropped;
-    };
-    runParallel(parts, dedupe);
-    for (std::size_t d : dropped) stats.dropped += d;
-    for (std::size_t t = 0; t < parts; ++t)
-      for (const OcTreeKey& key : firsts[t]) {
-        bool earlier = false;
-        for (std::size_t s = 0; s < t && !earlier; ++s) earlier = keys[s].count(key) > 0;
-        if (!earlier) rays.push_back(Ray{tree_->keyToCoord(key), true});
-      }
+    rays.reserve(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      Ray ray;
+      if (point(i, ray))
+        rays.push_back(ray);
+      else
+        ++stats.dropped;
+    }
   }
-
   cutAtMaxRange(origin, max_range, rays, stats);
   integrate(origin, rays, update, stats);
   return stats;
@@ -492,7 +506,13 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
       rays.push_back(Ray{end, hit});
     }
   }
-  if (discretize) discretizeRays(rays);
+  if (discretize) {
+    std::size_t none = 0;  // every ray here is valid
+    rays = discretizedRays(rays.size(), [&](std::size_t i, Ray& ray) {
+      ray = rays[i];
+      return true;
+    }, none);
+  }
   // depth mode has cut its rays at depth max_range already: no Euclidean cut
   cutAtMaxRange(origin, ray_range ? max_range : -1.0, rays, stats);
   integrate(origin, rays, update, stats);

@@ -452,7 +452,11 @@ class OccupancyMap {
   bool castRayQuiet(const octomap::point3d& origin, const octomap::point3d& direction,
                     octomap::point3d& end, bool ignore_unknown, double max_range) const;
   bool rayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
-  void discretizeRays(std::vector<Ray>& rays) const;
+  /// OctoMap's computeDiscreteUpdate on the rays source(i, ray) gives for i < n (false:
+  /// dropped, counted): one ray per end voxel, hits and rays without return apart, ending
+  /// at the voxel's centre. The one discretize of every insertion.
+  template <typename Source>
+  std::vector<Ray> discretizedRays(std::size_t n, Source source, std::size_t& dropped) const;
   void cutAtMaxRange(const octomap::point3d& origin, double max_range, std::vector<Ray>& rays,
                      InsertStats& stats) const;
   template <typename Visit>
