@@ -157,6 +157,43 @@ def test_a_ply_parses_the_same_way_every_time(tmp_path):
         assert read_points(path).tolist() == [[1, 2, 3], [4, 5, 6], [7, 8, 9]]
 
 
+
+@pytest.mark.parametrize("order", ["<", ">"])
+@pytest.mark.parametrize("counts", [(2, 2), (0, 3)])  # read at once / walked row by row
+def test_ply_vertices_with_a_list_property(tmp_path, order, counts):
+    """A vertex element with a list property (found by reading the parser after the ply
+    fuzz run: read_points raised TypeError 'NoneType' object is not subscriptable)."""
+    fmt = "binary_little_endian" if order == "<" else "binary_big_endian"
+    header = (f"ply\nformat {fmt} 1.0\nelement vertex 2\nproperty float x\n"
+              "property list uchar int idx\nproperty double y\nproperty float z\n"
+              "end_header\n").encode()
+    body = b"".join(struct.pack(order + "f", x) + struct.pack("B", n)
+                    + struct.pack(order + f"{n}i", *range(n)) + struct.pack(order + "df", y, z)
+                    for (x, y, z), n in zip([(1, 2, 3), (4, 5, 6)], counts))
+    (tmp_path / "v.ply").write_bytes(header + body)
+    assert read_points(tmp_path / "v.ply").tolist() == [[1, 2, 3], [4, 5, 6]]
+    (tmp_path / "v.ply").write_bytes(header + body[:-1])
+    with pytest.raises(CaptureError, match="v.ply: (truncated PLY data|PLY list)"):
+        read_points(tmp_path / "v.ply")
+    (tmp_path / "a.ply").write_bytes(ascii_ply("1 2 3 2 7 8\n4 5 6 0\n", 2,
+                                               "property list uchar int idx\n"))
+    assert read_points(tmp_path / "a.ply").tolist() == [[1, 2, 3], [4, 5, 6]]
+    (tmp_path / "a.ply").write_bytes(ascii_ply("1 2 3 2 7 8\n4 x 6 0\n", 2,
+                                               "property list uchar int idx\n"))
+    with pytest.raises(CaptureError, match="a.ply: PLY vertex row 2 holds a value that is not"):
+        read_points(tmp_path / "a.ply")
+
+
+def test_ply_property_names_that_look_like_internal_fields(tmp_path):
+    """A scalar property 'n_a' beside a list 'a' (ValueError "field 'n_a' occurs more than
+    once" from the structured dtype before the fix)."""
+    header = (b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\n"
+              b"property float y\nproperty float z\nelement face 1\nproperty uchar n_a\n"
+              b"property list uchar int a\nend_header\n")
+    (tmp_path / "n.ply").write_bytes(header + struct.pack("<3f", 1, 2, 3) + bytes(2))
+    assert read_points(tmp_path / "n.ply").tolist() == [[1, 2, 3]]
+
+
 # -- logs and folders ------------------------------------------------------------------------
 
 def test_hokuyo_log_with_inf_ticks_or_overflowing_odometry(tmp_path):

@@ -95,26 +95,32 @@ def _parse_header(data: bytes, path: Path):
     return fmt, elements, body_start
 
 
-def _binary_element(data: bytes, pos: int, e: _Element, order: str, path: Path):
-    """Rows of one element from ``pos``: (a structured array of its scalar properties, the
-    position after it)."""
+def _binary_element(data: bytes, pos: int, e: _Element, order: str, path: Path, want=()):
+    """One element's rows from ``pos``: (an (N, len(want)) float64 array of the scalar
+    properties named in ``want``, or None if ``want`` is empty; the position after it)."""
     remaining = len(data) - pos
     if not e.has_lists:
-        dtype = np.dtype([(n, order + t) for n, t in e.properties])
+        # fields by index: property names only need to be unique among themselves
+        dtype = np.dtype([(f"p{i}", order + t) for i, (_, t) in enumerate(e.properties)])
         nbytes = e.count * dtype.itemsize
         if nbytes > remaining:
             raise CaptureError(f"{path}: truncated PLY data ({remaining} of {nbytes} bytes for "
                                f"{e.count} {e.name} rows)")
-        return np.frombuffer(data, dtype, e.count, pos), pos + nbytes
-    # elements with lists (faces): rows of varying size, walked one by one; every count is
-    # checked against the bytes left before anything is allocated
+        rows = np.frombuffer(data, dtype, e.count, pos)
+        return _columns(rows, e, want), pos + nbytes
+    # elements with lists (faces, or vertices with a list property): rows of varying size,
+    # walked one by one; every count is checked against the bytes left before anything is
+    # allocated
     if e.count > remaining:
         raise CaptureError(f"{path}: truncated PLY data ({e.count} {e.name} rows announced, "
                            f"{remaining} bytes left)")
     uniform = _uniform_rows(data, pos, e, order)
     if uniform is not None:
-        return None, uniform
-    for _ in range(e.count):
+        rows, end = uniform
+        return _columns(rows, e, want), end
+    wanted = {n: k for k, n in enumerate(want)}
+    values = np.empty((e.count, len(want))) if want else None
+    for r in range(e.count):
         for name, t in e.properties:
             if isinstance(t, tuple):
                 size = np.dtype(t[0]).itemsize
@@ -128,17 +134,30 @@ def _binary_element(data: bytes, pos: int, e: _Element, order: str, path: Path):
                                        f"more than the {len(data) - pos} bytes left")
                 pos += need
             else:
-                pos += np.dtype(t).itemsize
-                if pos > len(data):
+                size = np.dtype(t).itemsize
+                if pos + size > len(data):
                     raise CaptureError(f"{path}: truncated PLY data in element {e.name!r}")
-    return None, pos
+                if name in wanted:
+                    values[r, wanted[name]] = np.frombuffer(data, order + t, 1, pos)[0]
+                pos += size
+    return values, pos
+
+
+def _columns(rows: np.ndarray, e: _Element, want):
+    """The scalar properties named in ``want`` of structured ``rows`` (fields p0, p1, ...
+    by property index), as an (N, len(want)) float64 array; None if ``want`` is empty."""
+    if not want:
+        return None
+    index = {n: i for i, (n, _) in enumerate(e.properties)}
+    return np.stack([rows[f"p{index[n]}"].astype(np.float64) for n in want], -1)
 
 
 def _uniform_rows(data: bytes, pos: int, e: _Element, order: str):
-    """The end of a list element whose rows all have the first row's list lengths (faces
-    that are all triangles), read at once; None if they do not."""
+    """(The rows, the end) of a list element whose rows all have the first row's list
+    lengths (faces that are all triangles), read at once; None if they do not. Fields are
+    named by property index (p0, n1/l1 for a list's count and items)."""
     fields, at = [], pos
-    for name, t in e.properties:
+    for i, (name, t) in enumerate(e.properties):
         if isinstance(t, tuple):
             size = np.dtype(t[0]).itemsize
             if at + size > len(data):
@@ -146,25 +165,27 @@ def _uniform_rows(data: bytes, pos: int, e: _Element, order: str):
             n = int(np.frombuffer(data, order + t[0], 1, at)[0])
             if n < 0 or at + size + n * np.dtype(t[1]).itemsize > len(data):
                 return None  # the row-by-row walk says what is wrong
-            fields.append((f"n_{name}", order + t[0]))
+            fields.append((f"n{i}", order + t[0]))
             if n > 0:
-                fields.append((name, order + t[1], (n,)))
+                fields.append((f"l{i}", order + t[1], (n,)))
             at += size + n * np.dtype(t[1]).itemsize
         else:
-            fields.append((name, order + t))
+            fields.append((f"p{i}", order + t))
             at += np.dtype(t).itemsize
     dtype = np.dtype(fields)
     if pos + e.count * dtype.itemsize > len(data):
         return None
     rows = np.frombuffer(data, dtype, e.count, pos)
     first = rows[:1]
-    for name, t in e.properties:
-        if isinstance(t, tuple) and not np.all(rows[f"n_{name}"] == first[f"n_{name}"]):
+    for i, (name, t) in enumerate(e.properties):
+        if isinstance(t, tuple) and not np.all(rows[f"n{i}"] == first[f"n{i}"]):
             return None
-    return pos + e.count * dtype.itemsize
+    return rows, pos + e.count * dtype.itemsize
 
 
-def _ascii_element(lines: list, start: int, e: _Element, path: Path):
+def _ascii_element(lines: list, start: int, e: _Element, path: Path, want=()):
+    """One element's rows from line ``start``: (an (N, len(want)) float64 array of the
+    scalar properties named in ``want``, or None if ``want`` is empty; the next line)."""
     if start + e.count > len(lines):
         raise CaptureError(f"{path}: truncated PLY data ({e.count} {e.name} rows announced, "
                            f"{len(lines) - start} lines left)")
@@ -181,7 +202,12 @@ def _ascii_element(lines: list, start: int, e: _Element, path: Path):
             word = next(w for line in rows for w in line if not _is_number(w))
             raise CaptureError(f"{path}: PLY {e.name} data holds {_shown(word)}, not a "
                                "number") from None
-        return values.reshape(e.count, k), start + e.count
+        if not want:
+            return None, start + e.count
+        names = [n for n, _ in e.properties]
+        return values.reshape(e.count, k)[:, [names.index(a) for a in want]], start + e.count
+    wanted = {n: k for k, n in enumerate(want)}
+    values = np.empty((e.count, len(want))) if want else None
     for i, line in enumerate(rows):
         j = 0
         for name, t in e.properties:
@@ -193,6 +219,8 @@ def _ascii_element(lines: list, start: int, e: _Element, path: Path):
                                        f"{_shown(line[j])} is not a whole number")
                 j += 1 + int(line[j])
             else:
+                if name in wanted and _is_number(line[j]):
+                    values[i, wanted[name]] = float(line[j])
                 j += 1
         if j != len(line):
             raise CaptureError(f"{path}: PLY {e.name} row {i + 1} has {len(line)} values, "
@@ -200,7 +228,7 @@ def _ascii_element(lines: list, start: int, e: _Element, path: Path):
         if not all(_is_number(w) for w in line):
             raise CaptureError(f"{path}: PLY {e.name} row {i + 1} holds a value that is not "
                                "a number")
-    return None, start + e.count
+    return values, start + e.count
 
 
 def _is_number(word: bytes) -> bool:
@@ -236,18 +264,18 @@ def read_points(path: str | os.PathLike) -> np.ndarray:
             raise CaptureError(f"{p}: blank line inside the PLY data")
         pos = 0
         for e in elements:
-            rows, pos = _ascii_element(lines, pos, e, p)
+            xyz, pos = _ascii_element(lines, pos, e, p, tuple("xyz") if e.name == "vertex" else ())
             if e.name == "vertex":
-                names = [n for n, _ in e.properties]
-                vertex = rows[:, [names.index(a) for a in "xyz"]]
+                vertex = xyz
         if pos != len(lines):
             raise CaptureError(f"{p}: {len(lines) - pos} lines after the PLY data's last element")
     else:
         pos = body_start
         for e in elements:
-            rows, pos = _binary_element(data, pos, e, _FORMATS[fmt], p)
+            xyz, pos = _binary_element(data, pos, e, _FORMATS[fmt], p,
+                                       tuple("xyz") if e.name == "vertex" else ())
             if e.name == "vertex":
-                vertex = np.stack([rows[a].astype(np.float64) for a in "xyz"], -1)
+                vertex = xyz
         if pos != len(data):
             raise CaptureError(f"{p}: {len(data) - pos} bytes after the PLY data's last element")
     bad = ~np.all(np.isfinite(vertex), axis=1)
