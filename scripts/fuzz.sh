@@ -49,7 +49,7 @@ for target in "${targets[@]}"; do
     ulimit -v $((memory_mb * 1024))
     OCTOFUSE_FUZZ_EXAMPLES=$examples OCTOFUSE_FUZZ_CORPUS=$corpus \
       exec timeout --signal=KILL "$seconds" "$python" -m pytest -q -p no:cacheprovider \
-      -W ignore::DeprecationWarning "$test"
+      -W ignore::DeprecationWarning --hypothesis-show-statistics "$test"
   ) >"$corpus/$target.log" 2>&1
   rc=$?
   took=$(( $(date +%s) - start ))
@@ -65,6 +65,12 @@ for target in "${targets[@]}"; do
     result="FAILED (exit $rc): see $corpus/$target.log and $corpus/failures/"
     status=1
   fi
-  echo "$target: $examples examples, $took s: $result"
+  # what hypothesis really ran (a test can stop early: search space exhausted, too many
+  # invalid examples, a failure); datasets has several tests, one line each
+  ran=$(awk '/during [a-z]+ phase/ {gen = /generate phase/}
+    gen && /passing examples/ {p += $2; f += $5; i += $8}
+    END {printf "generate phase: %d passing, %d failing, %d invalid", p, f, i}' "$corpus/$target.log")
+  stops=$(grep -Eo 'Stopped because .*' "$corpus/$target.log" | sort | uniq -c | tr -s ' ' | paste -sd';' -)
+  echo "$target: $examples examples asked ($ran; ${stops:-no stop reason logged}), $took s: $result"
 done
 exit $status

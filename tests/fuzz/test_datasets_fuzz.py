@@ -16,9 +16,12 @@ from octofuse.datasets.depth_folder import (read_intrinsics, read_matrix, read_r
                                             read_tum_trajectory)
 
 BUDGET = int(os.environ.get("OCTOFUSE_FUZZ_EXAMPLES", "60"))
-FUZZ = settings(max_examples=BUDGET, deadline=None, derandomize=True,
-                suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                       HealthCheck.too_slow])
+LONG_RUN = "OCTOFUSE_FUZZ_EXAMPLES" in os.environ
+# as fuzz_common.fuzz_settings: reproducible in the test suite, random in long runs (a long
+# run that repeats the same derandomised examples each time finds nothing new)
+FUZZ = settings(max_examples=BUDGET, deadline=20_000 if LONG_RUN else None,
+                derandomize=not LONG_RUN, database=None,
+                suppress_health_check=list(HealthCheck))
 
 numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**20, 10**20))
 number_text = numbers.map(repr) | st.sampled_from(["nan", "inf", "-inf", "1e999", "0x10", "", "-"])
