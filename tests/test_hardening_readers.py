@@ -4,6 +4,8 @@ the file (CaptureError / MapFileError in the API, one line and exit 2 in the CLI
 import errno
 import io
 import struct
+import subprocess
+import sys
 import zipfile
 
 import numpy as np
@@ -69,6 +71,38 @@ def test_npz_array_header_claiming_1e12_elements_is_refused_before_reading(tmp_p
     with pytest.raises(CaptureError, match=r"huge.npz: 'ranges' claims shape \(1000000000000,\) "
                                            r"of float64 \(8000000000000 bytes\) but holds 80"):
         load_npz(path)
+
+
+def test_npz_member_whose_directory_and_header_claim_4_gib_allocates_nothing(tmp_path):
+    """A 200-byte deflated member whose zip directory entry and .npy header agree on 4 GiB
+    (found reading the reader after the npz fuzz run): the reader allocated the 4 GiB
+    before reading, a MemoryError traceback under an address-space limit such as
+    scripts/fuzz.sh's 4 GiB."""
+    n = (4 * 2**30 - 1024) // 8
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False,
+                                                  "shape": (n,)})
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("ranges.npy", header.getvalue() + bytes(1000))
+    data = bytearray(buf.getvalue())
+    struct.pack_into("<I", data, data.rfind(b"PK\x01\x02") + 24, len(header.getvalue()) + 8 * n)
+    (tmp_path / "claim.npz").write_bytes(bytes(data))
+    script = (
+        "import resource, sys\n"
+        "from octofuse.io.npz import load_npz\n"
+        "from octofuse.captures import CaptureError\n"
+        "vm = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmSize'))\n"
+        "limit = vm * 1024 + 2**30  # 1 GiB more than the interpreter holds now\n"
+        "resource.setrlimit(resource.RLIMIT_AS, (limit, limit))\n"
+        "try:\n"
+        "    load_npz(sys.argv[1])\n"
+        "except CaptureError as e:\n"
+        "    print(e)\n")
+    out = subprocess.run([sys.executable, "-c", script, str(tmp_path / "claim.npz")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "claim.npz: 'ranges' is truncated (1000 of 4294966272 bytes)" in out.stdout
 
 
 def test_npz_with_unsupported_zip_compression_or_objects(tmp_path):

@@ -91,13 +91,28 @@ def read_arrays(path: Path) -> dict:
                 if nbytes != held:
                     raise ValueError(f"'{key}' claims shape {tuple(shape)} of {dtype} "
                                      f"({nbytes} bytes) but holds {held} bytes")
-                arr = np.empty(count, dtype)
                 if nbytes:
-                    got = f.readinto(memoryview(arr.view(np.uint8)))
-                    if got != nbytes:
-                        raise ValueError(f"'{key}' is truncated ({got} of {nbytes} bytes)")
+                    data = _read_exactly(f, nbytes)
+                    if len(data) != nbytes:
+                        raise ValueError(f"'{key}' is truncated ({len(data)} of {nbytes} bytes)")
+                    arr = np.frombuffer(data, dtype, count)
+                else:
+                    arr = np.empty(count, dtype)
                 arrays[key] = arr.reshape(shape, order="F" if fortran else "C")
     return arrays
+
+
+def _read_exactly(f, nbytes: int, chunk: int = 1 << 24) -> bytearray:
+    """Up to ``nbytes`` from ``f``, in a buffer that grows only as the data arrives: a
+    200-byte member whose directory and header both claim 4 GiB (deflate cannot be checked
+    against the file's size) must not allocate 4 GiB before it turns out truncated."""
+    data = bytearray()
+    while len(data) < nbytes:
+        part = f.read(min(chunk, nbytes - len(data)))
+        if not part:
+            break
+        data += part
+    return data
 
 
 def _number(z, key: str) -> float:
