@@ -228,6 +228,34 @@ def test_ply_property_names_that_look_like_internal_fields(tmp_path):
     assert read_points(tmp_path / "n.ply").tolist() == [[1, 2, 3]]
 
 
+@pytest.mark.parametrize("name, text, match", [
+    ("k.yaml", "fx: 5\nfy: 5\ncx: 2\ncy: 2\nwidth: .inf\n", "cannot convert float infinity"),
+    ("k.yaml", "fx: 1" + "0" * 400 + "\nfy: 5\ncx: 2\ncy: 2\n", "int too large to convert"),
+    ("k.yaml", "K: [1" + "0" * 400 + ", 0, 2, 0, 5, 2, 0, 0, 1]\n", "int too large to convert"),
+    ("k.json", '{"fx": 5, "fy": 5, "cx": 2, "cy": 2, "depth_scale": 1' + "0" * 400 + "}",
+     "int too large to convert"),
+])
+def test_intrinsics_whose_numbers_overflow_are_an_error(tmp_path, name, text, match):
+    """YAML/JSON intrinsics with inf where an integer goes or an integer past float's range
+    (OverflowError tracebacks before; found reading the reader, not by the datasets target,
+    whose intrinsics files were never mappings: it now writes them too)."""
+    from octofuse.datasets.depth_folder import read_intrinsics
+
+    (tmp_path / name).write_text(text)
+    with pytest.raises(CaptureError, match=f"{name}: bad intrinsics \\({match}"):
+        read_intrinsics(tmp_path / name)
+
+
+def test_intrinsics_error_names_the_file_once(tmp_path):
+    from octofuse.datasets.depth_folder import read_intrinsics
+
+    (tmp_path / "k.yaml").write_text("K: {data: 5}\n")
+    with pytest.raises(CaptureError) as e:
+        read_intrinsics(tmp_path / "k.yaml")
+    assert str(e.value) == (f"{tmp_path / 'k.yaml'}: a camera matrix has 9 (3x3) or 16 (4x4) "
+                            "numbers, got 1")
+
+
 # -- logs and folders ------------------------------------------------------------------------
 
 def test_hokuyo_log_with_inf_ticks_or_overflowing_odometry(tmp_path):

@@ -44,10 +44,32 @@ def refused_cleanly(call, path: Path):
         assert str(path.name) in str(e) or "intrinsics" in str(e) or path.parent.name in str(e), e
 
 
+# mappings as JSON/YAML intrinsics hold them, with odd values (inf, 10**400, lists, text)
+odd_value = st.one_of(numbers, st.integers(-10**400, 10**400), st.text(max_size=5), st.none(),
+                      st.booleans(), st.lists(numbers, max_size=17))
+intrinsics_mapping = st.dictionaries(
+    st.sampled_from(["fx", "fy", "cx", "cy", "width", "height", "depth_scale", "K",
+                     "camera_matrix", "intrinsic_matrix", "data"]),
+    st.one_of(odd_value, st.fixed_dictionaries({"data": odd_value})), max_size=8)
+
+
+def dumped(mapping: dict, name: str) -> str:
+    import json
+
+    import yaml
+
+    if name.endswith(".json"):
+        return json.dumps(mapping)  # inf/nan as JSON's Infinity/NaN
+    return yaml.safe_dump(mapping)
+
+
 @FUZZ
-@given(text=junk, name=st.sampled_from(["calibration.txt", "K.txt", "camera_intrinsic.json",
-                                        "intrinsics.yaml", "camera-intrinsics.txt"]))
+@given(text=st.one_of(junk, intrinsics_mapping), name=st.sampled_from(
+    ["calibration.txt", "K.txt", "camera_intrinsic.json", "intrinsics.yaml",
+     "camera-intrinsics.txt"]))
 def test_intrinsics_files(tmp_path_factory, text, name):
+    if isinstance(text, dict):
+        text = dumped(text, name)
     path = write(tmp_path_factory.mktemp("k"), name, text)
     try:
         k = read_intrinsics(path)

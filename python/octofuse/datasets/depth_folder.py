@@ -186,7 +186,9 @@ def read_intrinsics(path: Path) -> dict:
                     out[key] = int(data[key])
             if "depth_scale" in data:
                 out["depth_scale"] = float(data["depth_scale"])
-        except (TypeError, ValueError) as e:
+        except CaptureError:
+            raise
+        except (TypeError, ValueError, OverflowError) as e:  # int(inf), float(10**400)
             raise CaptureError(f"{path}: bad intrinsics ({e})") from None
     for key in ("fx", "fy", "cx", "cy"):
         if not math.isfinite(out[key]):
