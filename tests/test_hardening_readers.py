@@ -307,6 +307,27 @@ def test_tum_png_of_another_size_or_a_decompression_bomb(tmp_path, monkeypatch):
         TumRgbd(folder)
 
 
+def test_tum_list_naming_an_image_that_is_not_there(tmp_path):
+    """The tum fuzz target's input (after 40,959 clean examples): depth.txt lists '/1.png',
+    an absolute path; the error named '/1.png' only, neither the list nor the folder."""
+    folder = tum_folder(tmp_path, Image.fromarray(np.full((48, 64), 1000, np.uint16)))
+    Image.fromarray(np.full((48, 64), 1000, np.uint16)).save(folder / "depth" / "2.png")
+    (folder / "depth.txt").write_bytes(b"# depth\n1.0 depth/1.png\n1.01 /1.png\n"
+                                       b"1.01 depth/2.png\n")
+    (folder / "groundtruth.txt").write_bytes(b"# truth\n1.0 0 0 1 0 0 0 1\n"
+                                             b"1.01 0.1 0 1 0 0 0.1 1\n")
+    with pytest.raises(CaptureError) as e:
+        TumRgbd(folder)
+    assert str(e.value) == (f"{folder / 'depth.txt'}:3: depth image '/1.png' is not a file "
+                            "(/1.png)")
+    (folder / "depth.txt").write_text("1.0 depth/1.png\n1.01 depth/3.png\n")
+    with pytest.raises(CaptureError, match=r"tum/depth.txt:2: depth image 'depth/3.png' is not "
+                                           r"a file \(.*tum/depth/3.png\)"):
+        TumRgbd(folder)
+    (folder / "depth.txt").write_text("1.0 depth/1.png\n5.0 depth/3.png\n")  # no pose: skipped
+    assert len(TumRgbd(folder)) == 1
+
+
 def test_tum_lists_with_inf_or_bad_quaternions(tmp_path):
     folder = tum_folder(tmp_path, Image.new("I;16", (640, 480)))
     (folder / "groundtruth.txt").write_text("1.0 0 0 inf 0 0 0 1\n")

@@ -64,7 +64,8 @@ def detect(path: Path) -> bool:
     return path.is_dir() and _frames_file(path) is not None and _trajectory(path) is not None
 
 
-def _depth_rows(path: Path) -> list[tuple[float, str]]:
+def _depth_rows(path: Path) -> list[tuple[float, str, int]]:
+    """(timestamp, depth image file, line number) of each frame of a frames file."""
     rows = []
     for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
         fields = line.split("#")[0].replace(",", " ").split()
@@ -80,7 +81,7 @@ def _depth_rows(path: Path) -> list[tuple[float, str]]:
             raise CaptureError(f"{path}:{n}: {e}") from None
         if not math.isfinite(stamp):
             raise CaptureError(f"{path}:{n}: timestamp {depth[0][0]!r} is not finite")
-        rows.append((stamp, depth[0][1]))
+        rows.append((stamp, depth[0][1], n))
     return rows
 
 
@@ -107,10 +108,16 @@ class TumRgbd(DepthFolder):
         if not rows:
             raise CaptureError(f"{frames_file}: no frames")
         pose_stamps, poses = read_tum_trajectory(trajectory)
-        stamps = np.array([t for t, _ in rows])
+        stamps = np.array([t for t, _, _ in rows])
         match = associate(stamps, pose_stamps, max_difference)
         frames = [(folder / rows[i][1], poses[j], float(stamps[i])) for i, j in enumerate(match)
                   if j >= 0]
+        # a listed image that is not there: the list's line says which, before any is read
+        # (an absolute or mistyped name would otherwise be an error about a file elsewhere)
+        for i, j in enumerate(match):
+            if j >= 0 and not (folder / rows[i][1]).is_file():
+                raise CaptureError(f"{frames_file}:{rows[i][2]}: depth image {rows[i][1]!r} "
+                                   f"is not a file ({folder / rows[i][1]})")
         notes: list = []
         calibration = folder / "calibration.txt"
         default = None
