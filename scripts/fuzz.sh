@@ -8,7 +8,9 @@
 # configs; it keeps no inputs of its own). Each runs in its own process with EXAMPLES random
 # (not derandomised) examples (default 100000), under a
 # memory limit (default 4096 MB: an unbounded allocation fails instead of swapping) and a
-# time limit (default 10800 s: a hang ends the run). Per target CORPUS (default
+# time limit (default 10800 s: a hang ends the run; a run whose examples were still starting
+# when the limit hit is reported as "time limit reached" with the examples counted so far,
+# every 100th in CORPUS/count-TARGET.txt). Per target CORPUS (default
 # fuzz-corpus/) gets TARGET.log; an example that raises anything but the documented errors
 # is kept in CORPUS/failures/ (input and traceback; hypothesis prints the shrunk example in
 # the log); when the process dies (a crash, exit >= 128) or hangs, the input it was running
@@ -45,6 +47,7 @@ for target in "${targets[@]}"; do
   test=${tests[$target]:-}
   if [ -z "$test" ]; then echo "unknown target $target (known: ${!tests[*]})"; exit 2; fi
   start=$(date +%s)
+  rm -f "$corpus/count-$target.txt"
   (
     ulimit -v $((memory_mb * 1024))
     OCTOFUSE_FUZZ_EXAMPLES=$examples OCTOFUSE_FUZZ_CORPUS=$corpus \
@@ -53,8 +56,17 @@ for target in "${targets[@]}"; do
   ) >"$corpus/$target.log" 2>&1
   rc=$?
   took=$(( $(date +%s) - start ))
+  counted=$(cat "$corpus/count-$target.txt" 2>/dev/null || echo 0)
+  # the newest sign of progress: the input being run, or the count (every 100 examples)
+  newest=$(stat -c %Y "$corpus/last-$target.bin" "$corpus/count-$target.txt" 2>/dev/null |
+           sort -n | tail -1)
   if [ $rc -eq 0 ]; then
     result="ok"
+  elif [ $rc -eq 137 ] && [ "$took" -ge $((seconds - 5)) ] &&
+       [ $(( $(date +%s) - ${newest:-0} )) -lt 120 ]; then
+    # the time limit, with examples still starting: a budget spent, not a hang
+    result="time limit reached, examples still running: ended, no failure (>= $counted examples counted)"
+    [ -n "$(ls "$corpus/failures/$target"-* 2>/dev/null)" ] && { result="$result, but see $corpus/failures/"; status=1; }
   elif [ $rc -ge 124 ]; then  # killed by a signal, or by timeout (124, 137)
     last="$corpus/last-$target.bin"
     keep="$corpus/crashes/$target-$(sha1sum "$last" 2>/dev/null | cut -c1-12).bin"
@@ -71,6 +83,7 @@ for target in "${targets[@]}"; do
     gen && /passing examples/ {p += $2; f += $5; i += $8}
     END {printf "generate phase: %d passing, %d failing, %d invalid", p, f, i}' "$corpus/$target.log")
   stops=$(grep -Eo 'Stopped because .*' "$corpus/$target.log" | sort | uniq -c | tr -s ' ' | paste -sd';' -)
-  echo "$target: $examples examples asked ($ran; ${stops:-no stop reason logged}), $took s: $result"
+  echo "$target: $examples examples asked ($ran; ${stops:-no stop reason logged}; counted" \
+    "by the harness: >= $counted), $took s: $result"
 done
 exit $status

@@ -78,11 +78,24 @@ def mutated(draw, seed: bytes, max_ops: int = 6):
     return bytes(data)
 
 
+_RUN = {}
+
+
+def count(target: str) -> None:
+    """Counts the examples run; every 100th count goes to ``CORPUS/count-TARGET.txt``, so
+    a run ended by fuzz.sh's time limit still says how many examples it ran."""
+    if CORPUS:
+        n = _RUN[target] = _RUN.get(target, 0) + 1
+        if n % 100 == 0:
+            (Path(CORPUS) / f"count-{target}.txt").write_text(f"{n}\n")
+
+
 def record(target: str, data: bytes) -> None:
     """Keeps the input about to run (fuzz.sh saves it if the process dies)."""
     if CORPUS:
         Path(CORPUS).mkdir(parents=True, exist_ok=True)
         (Path(CORPUS) / f"last-{target}.bin").write_bytes(data)
+        count(target)
 
 
 def failure(target: str, data: bytes) -> None:

@@ -9,6 +9,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from fuzz_common import count
 from octofuse.captures import CaptureError
 from octofuse.config import MappingConfig
 from octofuse.datasets import open_input
@@ -68,6 +69,7 @@ def dumped(mapping: dict, name: str) -> str:
     ["calibration.txt", "K.txt", "camera_intrinsic.json", "intrinsics.yaml",
      "camera-intrinsics.txt"]))
 def test_intrinsics_files(tmp_path_factory, text, name):
+    count("datasets")
     if isinstance(text, dict):
         text = dumped(text, name)
     path = write(tmp_path_factory.mktemp("k"), name, text)
@@ -81,6 +83,7 @@ def test_intrinsics_files(tmp_path_factory, text, name):
 @FUZZ
 @given(text=junk)
 def test_pose_files(tmp_path_factory, text):
+    count("datasets")
     path = write(tmp_path_factory.mktemp("p"), "frame-000000.pose.txt", text)
     try:
         pose = read_matrix(path)
@@ -93,6 +96,7 @@ def test_pose_files(tmp_path_factory, text):
 @FUZZ
 @given(text=junk)
 def test_trajectories(tmp_path_factory, text):
+    count("datasets")
     tmp = tmp_path_factory.mktemp("t")
     tum = write(tmp, "groundtruth.txt", text)
     log = write(tmp, "trajectory.log", text)
@@ -107,6 +111,7 @@ def test_trajectories(tmp_path_factory, text):
 @given(text=junk, layout=st.sampled_from(["generic", "tum", "seven_scenes", "redwood", "scannet"]))
 def test_dataset_folders_with_bad_metadata(tmp_path_factory, text, layout):
     """A valid depth image beside fuzzed pose/intrinsics/list files."""
+    count("datasets")
     from PIL import Image
 
     tmp = tmp_path_factory.mktemp("d")
@@ -146,6 +151,7 @@ config_keys = st.sampled_from([f for f in MappingConfig.__dataclass_fields__] + 
 @given(entries=st.dictionaries(config_keys, config_values, max_size=6), text=junk,
        use_text=st.booleans())
 def test_configs(tmp_path_factory, entries, text, use_text):
+    count("datasets")
     import yaml
 
     tmp = tmp_path_factory.mktemp("c")
