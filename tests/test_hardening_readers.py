@@ -167,6 +167,22 @@ def test_corrupt_ascii_ply_is_an_error(tmp_path, body, vertices, extra, match):
         read_points(path)
 
 
+def test_ply_property_line_without_a_type_is_an_error(tmp_path):
+    """The ply fuzz target's input (after ~5,400 clean examples; shrunk): a header line
+    'property' alone (IndexError: list index out of range before)."""
+    data = (b"ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty double x\n"
+            b"property\nendian 1.0\nelement vertex 2\nproperty double x\nproperty double y\n"
+            b"endian 1.0\nelement vertex 2\nproperty double x\nproperty double y\n"
+            b"property double z\nproperty uchar red\nend_header\n"
+            + struct.pack("<3dB", 1, 2, 3, 7) + struct.pack("<3dB", 4, 5, 6, 9))
+    (tmp_path / "p.ply").write_bytes(data)
+    with pytest.raises(CaptureError, match=r"p.ply: bad PLY property line 'property'$"):
+        read_points(tmp_path / "p.ply")
+    (tmp_path / "q.ply").write_bytes(ascii_ply("1 2 3\n", 1, "property\n"))
+    with pytest.raises(CaptureError, match=r"q.ply: bad PLY property line 'property'$"):
+        read_points(tmp_path / "q.ply")
+
+
 def test_binary_ply_list_with_a_huge_count_is_an_error(tmp_path):
     header = (b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\n"
               b"property float y\nproperty float z\nelement face 1\n"

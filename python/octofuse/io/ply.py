@@ -68,11 +68,11 @@ def _parse_header(data: bytes, path: Path):
         elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
             elements.append(_Element(words[1], int(words[2])))
         elif words[0] == "property" and elements:
-            if words[1] == "list" and len(words) == 5 and words[2] in _PLY_TYPES \
+            if len(words) == 5 and words[1] == "list" and words[2] in _PLY_TYPES \
                     and words[3] in _PLY_TYPES and _PLY_TYPES[words[2]][0] in "iu":
                 elements[-1].properties.append((words[4], (_PLY_TYPES[words[2]],
                                                            _PLY_TYPES[words[3]])))
-            elif words[1] != "list" and len(words) == 3 and words[1] in _PLY_TYPES:
+            elif len(words) == 3 and words[1] != "list" and words[1] in _PLY_TYPES:
                 elements[-1].properties.append((words[2], _PLY_TYPES[words[1]]))
             else:
                 raise CaptureError(f"{path}: bad PLY property line {_shown(line)}")
