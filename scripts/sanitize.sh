@@ -3,7 +3,7 @@
 # (build/sanitize-venv, build dir build/sanitize) and runs the tests under it, libasan
 # preloaded into Python. Any sanitizer report aborts the test process (non-zero exit).
 #
-#   scripts/sanitize.sh [PYTEST ARGS...]     (default: the core's tests, ~2-3 min)
+#   scripts/sanitize.sh [PYTEST ARGS...]     (default: the core's tests, ~5-10 min idle)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -20,7 +20,8 @@ preload="$asan $(g++ -print-file-name=libstdc++.so.6)"
 if [ $# -eq 0 ]; then
   set -- tests/test_bad_input.py tests/test_hardening.py tests/test_native_identity.py \
     tests/test_update_semantics.py tests/test_queries.py tests/test_threads.py \
-    tests/test_files.py tests/test_projective.py tests/fuzz/test_fuzz_maps.py \
+    tests/test_files.py tests/test_projective.py tests/test_sharded_update.py \
+    tests/test_parity.py tests/test_sensor_models.py tests/fuzz/test_fuzz_maps.py \
     tests/fuzz/test_fuzz_numbers.py
 fi
 # leaks: Python keeps most of its objects until exit, so leak reports would be noise
