@@ -2,6 +2,7 @@
 #include "octofuse/parallel.hpp"
 #include "octofuse/recent_keys.hpp"
 #include "octofuse/sharded_update.hpp"
+#include "octofuse/stopwatch.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -183,18 +184,24 @@ int resolveThreads(int threads) {
   return std::min(threads, kMaxThreads);
 }
 
-OccupancyMap::OccupancyMap(double resolution, const MapModel& model, int threads)
-    : model_(model), threads_(resolveThreads(threads)) {
+OccupancyMap::OccupancyMap(double resolution, const MapModel& model, int threads, TreeKind kind)
+    : kind_(kind), model_(model), threads_(resolveThreads(threads)) {
   validateResolution(resolution);
   validateModel(model);
   tree_ = std::make_unique<octomap::OcTree>(resolution);
+  setKeyLimits();
+  if (kind == TreeKind::kColor) color_ = std::make_unique<octomap::ColorOcTree>(resolution);
+  if (kind == TreeKind::kStamped) stamped_ = std::make_unique<StampedTree>(resolution);
   applyModel();
 }
+
+OccupancyMap::~OccupancyMap() = default;
 
 OccupancyMap::OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
                            int threads)
     : tree_(std::move(tree)), model_(model), threads_(resolveThreads(threads)) {
   validateResolution(tree_->getResolution());
+  setKeyLimits();
 }
 
 void OccupancyMap::setThreads(int threads) {
@@ -203,26 +210,36 @@ void OccupancyMap::setThreads(int threads) {
 }
 
 void OccupancyMap::applyModel() {
-  tree_->setProbHit(model_.prob_hit);
-  tree_->setProbMiss(model_.prob_miss);
-  tree_->setClampingThresMin(model_.clamp_min);
-  tree_->setClampingThresMax(model_.clamp_max);
-  tree_->setOccupancyThres(model_.occupancy_threshold);
+  forEachTree([&](auto& tree) {
+    tree.setProbHit(model_.prob_hit);
+    tree.setProbMiss(model_.prob_miss);
+    tree.setClampingThresMin(model_.clamp_min);
+    tree.setClampingThresMax(model_.clamp_max);
+    tree.setOccupancyThres(model_.occupancy_threshold);
+  });
 }
 
-bool OccupancyMap::toKey(double x, double y, double z, OcTreeKey& key) const {
+void OccupancyMap::setKeyLimits() {
+  // A coordinate c with |c| < (2^15 - 1) res has floor(c / res) in [-2^15 + 1, 2^15 - 2], and
+  // so has its float (which moves it by at most 2^-24 |c|, far below a voxel): its key and
+  // its float's key lie inside the key range, and OctoMap's int conversion is defined.
+  key_factor_ = 1.0 / tree_->getResolution();
+  key_safe_ = (kKeyOffset - 1) * tree_->getResolution();
+}
+
+bool OccupancyMap::toKeySlow(double x, double y, double z, OcTreeKey& key) const {
   // OctoMap computes (int) floor(c / resolution): keep |c / resolution| far below INT_MAX.
   const double limit = 2.0 * kKeyOffset * tree_->getResolution();
   if (!(std::abs(x) < limit && std::abs(y) < limit && std::abs(z) < limit)) return false;
   return tree_->coordToKeyChecked(x, y, z, key);
 }
 
-bool OccupancyMap::inKeyRange(const point3d& p) const {
+bool OccupancyMap::inKeyRangeSlow(const point3d& p) const {
   OcTreeKey key;
-  return toKey(p.x(), p.y(), p.z(), key);
+  return toKeySlow(p.x(), p.y(), p.z(), key);
 }
 
-bool OccupancyMap::floatPoint(double x, double y, double z, point3d& out) const {
+bool OccupancyMap::floatPointSlow(double x, double y, double z, point3d& out) const {
   out = point3d(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
   if (inKeyRange(out)) return true;
   const double limit = 2.0 * kKeyOffset * tree_->getResolution();
@@ -278,6 +295,7 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   const std::size_t blocks = (rays.size() + kRayBlock - 1) / kRayBlock;
   const std::size_t n_threads = std::max<std::size_t>(1, std::min<std::size_t>(threads_, blocks));
 
+  Stopwatch clock;
   std::vector<KeySet> free_sets(n_threads), occupied_sets(n_threads);
   std::atomic<std::size_t> next_block{0};
   auto work = [&](std::size_t t) {
@@ -304,6 +322,7 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
     occupied_sets[t] = std::move(occupied_cells);
   };
   runParallel(n_threads, work);
+  stats.trace_ms += clock.lap();
 
   KeySet& occupied = occupied_sets[0];
   for (std::size_t t = 1; t < n_threads; ++t) occupied.insert(occupied_sets[t].begin(),
@@ -321,6 +340,7 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   }
   stats.free_voxels = updates.size();
   for (const OcTreeKey& key : occupied) updates.push_back(KeyUpdate{key, hit_log});
+  stats.partition_ms += clock.lap();
   commit(updates, stats);
 }
 
@@ -380,6 +400,7 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
       // local containers: the shared vectors' elements sit on one cache line
       KeySet local;
       std::vector<OcTreeKey> order;
+      RecentKeys recent;  // neighbouring points share voxels: most never reach the set
       std::size_t local_dropped = 0;
       const std::size_t begin = n * part / parts, end = n * (part + 1) / parts;
       for (std::size_t i = begin; i < end; ++i) {
@@ -388,7 +409,7 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
         if (!floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p) ||
             !toKey(p.x(), p.y(), p.z(), key))
           ++local_dropped;
-        else if (local.insert(key).second)
+        else if (!recent.seen(key) && local.insert(key).second)
           order.push_back(key);
       }
       keys[part] = std::move(local);
@@ -520,16 +541,22 @@ std::size_t OccupancyMap::updateVoxels(const double* xyz, std::size_t n, const f
                                        bool set) {
   std::unique_lock lock(mutex_);
   std::size_t updated = 0;
+  if (stamped_) stamped_->stamp = currentStamp();
+  beginNativeTracking();
   for (std::size_t i = 0; i < n; ++i) {
     OcTreeKey key;
     if (!std::isfinite(log_odds[i]) || !toKey(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
       continue;
-    if (set)
-      tree_->setNodeValue(key, log_odds[i], false);
-    else
-      tree_->updateNode(key, log_odds[i], false);
+    forEachTree([&](auto& tree) {
+      if (set)
+        tree.setNodeValue(key, log_odds[i], false);
+      else
+        tree.updateNode(key, log_odds[i], false);
+    });
+    markUpdated(key);
     ++updated;
   }
+  endNativeTracking();
   return updated;
 }
 
@@ -743,11 +770,18 @@ void OccupancyMap::commit(std::vector<KeyUpdate>& updates, InsertStats& stats) {
     recorded_.push_back(std::move(updates));
     return;
   }
-  applyUpdates(*tree_, updates, threads_);
+  if (kind_ != TreeKind::kPlain || track_changes_ || track_updates_) return commitExtras(updates);
+  UpdateTimes times;
+  applyUpdates(*tree_, updates, threads_, &times);
+  stats.partition_ms += times.partition_ms;
+  stats.update_ms += times.update_ms;
+  stats.compose_ms += times.compose_ms;
 }
 
 void OccupancyMap::startRecording() {
   std::unique_lock lock(mutex_);
+  if (kind_ != TreeKind::kPlain)
+    throw InvalidArgument("update sets are recorded for plain maps only (not colour or stamped)");
   recording_ = true;
 }
 
@@ -759,7 +793,10 @@ std::vector<std::vector<KeyUpdate>> OccupancyMap::takeRecorded() {
 
 std::size_t OccupancyMap::applyUpdateSet(std::vector<KeyUpdate>& updates) {
   std::unique_lock lock(mutex_);
-  applyUpdates(*tree_, updates, threads_);
+  if (kind_ != TreeKind::kPlain || track_changes_ || track_updates_)
+    commitExtras(updates);
+  else
+    applyUpdates(*tree_, updates, threads_);
   return updates.size();
 }
 
@@ -768,6 +805,8 @@ std::unique_ptr<OccupancyMap> OccupancyMap::compose(const std::vector<OccupancyM
   if (parts.empty()) throw InvalidArgument("compose: no maps given");
   const OccupancyMap& first = *parts.front();
   for (const OccupancyMap* part : parts) {
+    if (part->kind_ != TreeKind::kPlain)
+      throw InvalidArgument("compose: plain maps only (not colour or stamped)");
     const MapModel& a = part->model_;
     const MapModel& b = first.model_;
     if (part->resolution() != first.resolution() || a.clamp_min != b.clamp_min ||
@@ -796,7 +835,7 @@ std::unique_ptr<OccupancyMap> OccupancyMap::compose(const std::vector<OccupancyM
 
 void OccupancyMap::clear() {
   std::unique_lock lock(mutex_);
-  tree_->clear();
+  forEachTree([](auto& tree) { tree.clear(); });
 }
 
 std::string OccupancyMap::binaryBytes() const {
@@ -820,17 +859,36 @@ std::string OccupancyMap::binaryBytes() const {
 }
 
 std::string OccupancyMap::fullBytes() const {
-  std::shared_lock lock(mutex_);
   std::ostringstream out;
-  tree_->write(out);
+  if (color_) {
+    // What a ColorOcTree user writes: updateInnerOccupancy() first, which gives inner nodes
+    // their children's average colour. Done in place under the exclusive lock (OctoMap's copy
+    // constructor slices ColorOcTreeNode children): inner nodes' colours are read by nothing
+    // else, and their occupancy is already the max of their children.
+    std::unique_lock lock(mutex_);
+    color_->updateInnerOccupancy();
+    color_->write(out);
+    return out.str();
+  }
+  std::shared_lock lock(mutex_);
+  if (stamped_) {
+    stamped_->write(out);
+  } else {
+    tree_->write(out);
+  }
   return out.str();
 }
 
 std::unique_ptr<OccupancyMap> OccupancyMap::fromBytes(const std::string& data,
                                                       const MapModel& model, int threads) {
   validateModel(model);
-  std::unique_ptr<octomap::OcTree> tree = readTree(data, model);
-  return std::unique_ptr<OccupancyMap>(new OccupancyMap(std::move(tree), model, threads));
+  TreeFile file = readTreeFile(data, model);
+  std::unique_ptr<OccupancyMap> map(new OccupancyMap(std::move(file.plain), model, threads));
+  if (file.color) map->kind_ = TreeKind::kColor;
+  if (file.stamped) map->kind_ = TreeKind::kStamped;
+  map->color_ = std::move(file.color);
+  map->stamped_ = std::move(file.stamped);
+  return map;
 }
 
 #define OCTOFUSE_INSTANTIATE(T)                                                               \

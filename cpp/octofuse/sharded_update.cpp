@@ -1,5 +1,6 @@
 #include "octofuse/sharded_update.hpp"
 #include "octofuse/parallel.hpp"
+#include "octofuse/stopwatch.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -80,9 +81,14 @@ unsigned shardLevels(double resolution) {
   return static_cast<unsigned>(std::clamp(levels, 2, 14));
 }
 
-void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
+void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
+                  UpdateTimes* times) {
+  UpdateTimes unused;
+  UpdateTimes& time = times ? *times : unused;
+  Stopwatch clock;
   if (threads <= 1 || updates.size() < kMinParallelUpdates) {
     for (const KeyUpdate& u : updates) tree.updateNode(u.key, u.log_odds, false);
+    time.update_ms += clock.lap();
     return;
   }
   const unsigned depth_max = tree.getTreeDepth();
@@ -107,14 +113,23 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
   std::unordered_map<std::uint64_t, std::size_t> index;
   std::vector<Shard> shards;
   std::vector<std::size_t> shard_of(n);
+  std::uint64_t last_code = ~std::uint64_t{0};  // no shard's: codes use 48 bits
+  std::size_t last_shard = 0;  // neighbouring updates mostly share a shard: one map lookup
   for (std::size_t i = 0; i < n; ++i) {
     if (!alive[i]) continue;
-    auto [it, inserted] = index.try_emplace(codes[i], shards.size());
-    if (inserted) shards.emplace_back();
-    shard_of[i] = it->second;
-    ++shards[it->second].end;  // a count for now
+    if (codes[i] != last_code) {
+      auto [it, inserted] = index.try_emplace(codes[i], shards.size());
+      if (inserted) shards.emplace_back();
+      last_code = codes[i];
+      last_shard = it->second;
+    }
+    shard_of[i] = last_shard;
+    ++shards[last_shard].end;  // a count for now
   }
-  if (shards.empty()) return;
+  if (shards.empty()) {
+    time.partition_ms += clock.lap();
+    return;
+  }
   std::size_t offset = 0;
   for (Shard& s : shards) {
     s.begin = offset;
@@ -129,6 +144,8 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
     if (s.end == s.begin) first_key[shard_of[i]] = updates[i].key;
     bucketed[s.end++] = updates[i];
   }
+
+  time.partition_ms += clock.lap();
 
   // 2. the paths from the root to every shard, made as updateNodeRecurs makes them
   std::vector<std::vector<OcTreeNode*>> above(shard_depth);
@@ -195,6 +212,7 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
   for (auto& s : scratch) delta += Access::size(*s);
   Access::size(tree) += delta;
   Access::sizeChanged(tree) = true;
+  time.update_ms += clock.lap();
 
   // 4. the nodes above the shards, deepest first, as the recursion leaves them
   for (unsigned depth = shard_depth; depth-- > 0;) {
@@ -204,6 +222,7 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads) {
     for (OcTreeNode* node : nodes)
       if (!tree.pruneNode(node)) node->updateOccupancyChildren();
   }
+  time.compose_ms += clock.lap();
 }
 
 // Why composing is exact: a part's tree holds only the keys of its own shards, so below the

@@ -15,6 +15,13 @@ struct KeyUpdate {
   float log_odds;
 };
 
+/// Milliseconds spent in applyUpdates' stages, added to: the early aborts and the shards'
+/// buckets; the paths to the shards and the shard updates (or the serial loop); the nodes
+/// above the shards.
+struct UpdateTimes {
+  double partition_ms = 0, update_ms = 0, compose_ms = 0;
+};
+
 /// Applies `updates` (each key at most once) to `tree` as serial
 /// `tree.updateNode(key, log_odds, false)` calls do, with the same resulting tree (values,
 /// structure, pruning and node count) whatever their order and the thread count.
@@ -27,7 +34,8 @@ struct KeyUpdate {
 /// made serially as updateNode makes them, the shards are updated in parallel with
 /// OctoMap's own updateNodeRecurs (each thread on scratch trees that hold its node counts,
 /// so no counter is shared), and the nodes above the shards are then settled bottom-up.
-void applyUpdates(octomap::OcTree& tree, std::vector<KeyUpdate>& updates, int threads);
+void applyUpdates(octomap::OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
+                  UpdateTimes* times = nullptr);
 
 /// Levels below a shard's root: shards 2^levels voxels wide (~1 m).
 unsigned shardLevels(double resolution);
