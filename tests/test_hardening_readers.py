@@ -4,6 +4,8 @@ the file (CaptureError / MapFileError in the API, one line and exit 2 in the CLI
 import errno
 import io
 import struct
+import subprocess
+import sys
 import zipfile
 
 import numpy as np
@@ -71,6 +73,38 @@ def test_npz_array_header_claiming_1e12_elements_is_refused_before_reading(tmp_p
         load_npz(path)
 
 
+def test_npz_member_whose_directory_and_header_claim_4_gib_allocates_nothing(tmp_path):
+    """A 200-byte deflated member whose zip directory entry and .npy header agree on 4 GiB
+    (found reading the reader after the npz fuzz run): the reader allocated the 4 GiB
+    before reading, a MemoryError traceback under an address-space limit such as
+    scripts/fuzz.sh's 4 GiB."""
+    n = (4 * 2**30 - 1024) // 8
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False,
+                                                  "shape": (n,)})
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("ranges.npy", header.getvalue() + bytes(1000))
+    data = bytearray(buf.getvalue())
+    struct.pack_into("<I", data, data.rfind(b"PK\x01\x02") + 24, len(header.getvalue()) + 8 * n)
+    (tmp_path / "claim.npz").write_bytes(bytes(data))
+    script = (
+        "import resource, sys\n"
+        "from octofuse.io.npz import load_npz\n"
+        "from octofuse.captures import CaptureError\n"
+        "vm = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmSize'))\n"
+        "limit = vm * 1024 + 2**30  # 1 GiB more than the interpreter holds now\n"
+        "resource.setrlimit(resource.RLIMIT_AS, (limit, limit))\n"
+        "try:\n"
+        "    load_npz(sys.argv[1])\n"
+        "except CaptureError as e:\n"
+        "    print(e)\n")
+    out = subprocess.run([sys.executable, "-c", script, str(tmp_path / "claim.npz")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "claim.npz: 'ranges' is truncated (1000 of 4294966272 bytes)" in out.stdout
+
+
 def test_npz_with_unsupported_zip_compression_or_objects(tmp_path):
     path = write_npz(tmp_path / "method.npz", scan_arrays())
     data = bytearray(path.read_bytes())
@@ -133,6 +167,22 @@ def test_corrupt_ascii_ply_is_an_error(tmp_path, body, vertices, extra, match):
         read_points(path)
 
 
+def test_ply_property_line_without_a_type_is_an_error(tmp_path):
+    """The ply fuzz target's input (after ~5,400 clean examples; shrunk): a header line
+    'property' alone (IndexError: list index out of range before)."""
+    data = (b"ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty double x\n"
+            b"property\nendian 1.0\nelement vertex 2\nproperty double x\nproperty double y\n"
+            b"endian 1.0\nelement vertex 2\nproperty double x\nproperty double y\n"
+            b"property double z\nproperty uchar red\nend_header\n"
+            + struct.pack("<3dB", 1, 2, 3, 7) + struct.pack("<3dB", 4, 5, 6, 9))
+    (tmp_path / "p.ply").write_bytes(data)
+    with pytest.raises(CaptureError, match=r"p.ply: bad PLY property line 'property'$"):
+        read_points(tmp_path / "p.ply")
+    (tmp_path / "q.ply").write_bytes(ascii_ply("1 2 3\n", 1, "property\n"))
+    with pytest.raises(CaptureError, match=r"q.ply: bad PLY property line 'property'$"):
+        read_points(tmp_path / "q.ply")
+
+
 def test_binary_ply_list_with_a_huge_count_is_an_error(tmp_path):
     header = (b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\n"
               b"property float y\nproperty float z\nelement face 1\n"
@@ -155,6 +205,71 @@ def test_a_ply_parses_the_same_way_every_time(tmp_path):
                      + b"3 0 1 2\n")
     for _ in range(3):
         assert read_points(path).tolist() == [[1, 2, 3], [4, 5, 6], [7, 8, 9]]
+
+
+
+@pytest.mark.parametrize("order", ["<", ">"])
+@pytest.mark.parametrize("counts", [(2, 2), (0, 3)])  # read at once / walked row by row
+def test_ply_vertices_with_a_list_property(tmp_path, order, counts):
+    """A vertex element with a list property (found by reading the parser after the ply
+    fuzz run: read_points raised TypeError 'NoneType' object is not subscriptable)."""
+    fmt = "binary_little_endian" if order == "<" else "binary_big_endian"
+    header = (f"ply\nformat {fmt} 1.0\nelement vertex 2\nproperty float x\n"
+              "property list uchar int idx\nproperty double y\nproperty float z\n"
+              "end_header\n").encode()
+    body = b"".join(struct.pack(order + "f", x) + struct.pack("B", n)
+                    + struct.pack(order + f"{n}i", *range(n)) + struct.pack(order + "df", y, z)
+                    for (x, y, z), n in zip([(1, 2, 3), (4, 5, 6)], counts))
+    (tmp_path / "v.ply").write_bytes(header + body)
+    assert read_points(tmp_path / "v.ply").tolist() == [[1, 2, 3], [4, 5, 6]]
+    (tmp_path / "v.ply").write_bytes(header + body[:-1])
+    with pytest.raises(CaptureError, match="v.ply: (truncated PLY data|PLY list)"):
+        read_points(tmp_path / "v.ply")
+    (tmp_path / "a.ply").write_bytes(ascii_ply("1 2 3 2 7 8\n4 5 6 0\n", 2,
+                                               "property list uchar int idx\n"))
+    assert read_points(tmp_path / "a.ply").tolist() == [[1, 2, 3], [4, 5, 6]]
+    (tmp_path / "a.ply").write_bytes(ascii_ply("1 2 3 2 7 8\n4 x 6 0\n", 2,
+                                               "property list uchar int idx\n"))
+    with pytest.raises(CaptureError, match="a.ply: PLY vertex row 2 holds a value that is not"):
+        read_points(tmp_path / "a.ply")
+
+
+def test_ply_property_names_that_look_like_internal_fields(tmp_path):
+    """A scalar property 'n_a' beside a list 'a' (ValueError "field 'n_a' occurs more than
+    once" from the structured dtype before the fix)."""
+    header = (b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\n"
+              b"property float y\nproperty float z\nelement face 1\nproperty uchar n_a\n"
+              b"property list uchar int a\nend_header\n")
+    (tmp_path / "n.ply").write_bytes(header + struct.pack("<3f", 1, 2, 3) + bytes(2))
+    assert read_points(tmp_path / "n.ply").tolist() == [[1, 2, 3]]
+
+
+@pytest.mark.parametrize("name, text, match", [
+    ("k.yaml", "fx: 5\nfy: 5\ncx: 2\ncy: 2\nwidth: .inf\n", "cannot convert float infinity"),
+    ("k.yaml", "fx: 1" + "0" * 400 + "\nfy: 5\ncx: 2\ncy: 2\n", "int too large to convert"),
+    ("k.yaml", "K: [1" + "0" * 400 + ", 0, 2, 0, 5, 2, 0, 0, 1]\n", "int too large to convert"),
+    ("k.json", '{"fx": 5, "fy": 5, "cx": 2, "cy": 2, "depth_scale": 1' + "0" * 400 + "}",
+     "int too large to convert"),
+])
+def test_intrinsics_whose_numbers_overflow_are_an_error(tmp_path, name, text, match):
+    """YAML/JSON intrinsics with inf where an integer goes or an integer past float's range
+    (OverflowError tracebacks before; found reading the reader, not by the datasets target,
+    whose intrinsics files were never mappings: it now writes them too)."""
+    from octofuse.datasets.depth_folder import read_intrinsics
+
+    (tmp_path / name).write_text(text)
+    with pytest.raises(CaptureError, match=f"{name}: bad intrinsics \\({match}"):
+        read_intrinsics(tmp_path / name)
+
+
+def test_intrinsics_error_names_the_file_once(tmp_path):
+    from octofuse.datasets.depth_folder import read_intrinsics
+
+    (tmp_path / "k.yaml").write_text("K: {data: 5}\n")
+    with pytest.raises(CaptureError) as e:
+        read_intrinsics(tmp_path / "k.yaml")
+    assert str(e.value) == (f"{tmp_path / 'k.yaml'}: a camera matrix has 9 (3x3) or 16 (4x4) "
+                            "numbers, got 1")
 
 
 # -- logs and folders ------------------------------------------------------------------------
@@ -206,6 +321,27 @@ def test_tum_png_of_another_size_or_a_decompression_bomb(tmp_path, monkeypatch):
     monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)  # a 640x480 PNG is then a "bomb"
     with pytest.raises(CaptureError, match=r"1.png: cannot read image \(Image size"):
         TumRgbd(folder)
+
+
+def test_tum_list_naming_an_image_that_is_not_there(tmp_path):
+    """The tum fuzz target's input (after 40,959 clean examples): depth.txt lists '/1.png',
+    an absolute path; the error named '/1.png' only, neither the list nor the folder."""
+    folder = tum_folder(tmp_path, Image.fromarray(np.full((48, 64), 1000, np.uint16)))
+    Image.fromarray(np.full((48, 64), 1000, np.uint16)).save(folder / "depth" / "2.png")
+    (folder / "depth.txt").write_bytes(b"# depth\n1.0 depth/1.png\n1.01 /1.png\n"
+                                       b"1.01 depth/2.png\n")
+    (folder / "groundtruth.txt").write_bytes(b"# truth\n1.0 0 0 1 0 0 0 1\n"
+                                             b"1.01 0.1 0 1 0 0 0.1 1\n")
+    with pytest.raises(CaptureError) as e:
+        TumRgbd(folder)
+    assert str(e.value) == (f"{folder / 'depth.txt'}:3: depth image '/1.png' is not a file "
+                            "(/1.png)")
+    (folder / "depth.txt").write_text("1.0 depth/1.png\n1.01 depth/3.png\n")
+    with pytest.raises(CaptureError, match=r"tum/depth.txt:2: depth image 'depth/3.png' is not "
+                                           r"a file \(.*tum/depth/3.png\)"):
+        TumRgbd(folder)
+    (folder / "depth.txt").write_text("1.0 depth/1.png\n5.0 depth/3.png\n")  # no pose: skipped
+    assert len(TumRgbd(folder)) == 1
 
 
 def test_tum_lists_with_inf_or_bad_quaternions(tmp_path):

@@ -9,6 +9,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from fuzz_common import count
 from octofuse.captures import CaptureError
 from octofuse.config import MappingConfig
 from octofuse.datasets import open_input
@@ -16,9 +17,12 @@ from octofuse.datasets.depth_folder import (read_intrinsics, read_matrix, read_r
                                             read_tum_trajectory)
 
 BUDGET = int(os.environ.get("OCTOFUSE_FUZZ_EXAMPLES", "60"))
-FUZZ = settings(max_examples=BUDGET, deadline=None, derandomize=True,
-                suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                       HealthCheck.too_slow])
+LONG_RUN = "OCTOFUSE_FUZZ_EXAMPLES" in os.environ
+# as fuzz_common.fuzz_settings: reproducible in the test suite, random in long runs (a long
+# run that repeats the same derandomised examples each time finds nothing new)
+FUZZ = settings(max_examples=BUDGET, deadline=20_000 if LONG_RUN else None,
+                derandomize=not LONG_RUN, database=None,
+                suppress_health_check=list(HealthCheck))
 
 numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**20, 10**20))
 number_text = numbers.map(repr) | st.sampled_from(["nan", "inf", "-inf", "1e999", "0x10", "", "-"])
@@ -41,10 +45,33 @@ def refused_cleanly(call, path: Path):
         assert str(path.name) in str(e) or "intrinsics" in str(e) or path.parent.name in str(e), e
 
 
+# mappings as JSON/YAML intrinsics hold them, with odd values (inf, 10**400, lists, text)
+odd_value = st.one_of(numbers, st.integers(-10**400, 10**400), st.text(max_size=5), st.none(),
+                      st.booleans(), st.lists(numbers, max_size=17))
+intrinsics_mapping = st.dictionaries(
+    st.sampled_from(["fx", "fy", "cx", "cy", "width", "height", "depth_scale", "K",
+                     "camera_matrix", "intrinsic_matrix", "data"]),
+    st.one_of(odd_value, st.fixed_dictionaries({"data": odd_value})), max_size=8)
+
+
+def dumped(mapping: dict, name: str) -> str:
+    import json
+
+    import yaml
+
+    if name.endswith(".json"):
+        return json.dumps(mapping)  # inf/nan as JSON's Infinity/NaN
+    return yaml.safe_dump(mapping)
+
+
 @FUZZ
-@given(text=junk, name=st.sampled_from(["calibration.txt", "K.txt", "camera_intrinsic.json",
-                                        "intrinsics.yaml", "camera-intrinsics.txt"]))
+@given(text=st.one_of(junk, intrinsics_mapping), name=st.sampled_from(
+    ["calibration.txt", "K.txt", "camera_intrinsic.json", "intrinsics.yaml",
+     "camera-intrinsics.txt"]))
 def test_intrinsics_files(tmp_path_factory, text, name):
+    count("datasets")
+    if isinstance(text, dict):
+        text = dumped(text, name)
     path = write(tmp_path_factory.mktemp("k"), name, text)
     try:
         k = read_intrinsics(path)
@@ -56,6 +83,7 @@ def test_intrinsics_files(tmp_path_factory, text, name):
 @FUZZ
 @given(text=junk)
 def test_pose_files(tmp_path_factory, text):
+    count("datasets")
     path = write(tmp_path_factory.mktemp("p"), "frame-000000.pose.txt", text)
     try:
         pose = read_matrix(path)
@@ -68,6 +96,7 @@ def test_pose_files(tmp_path_factory, text):
 @FUZZ
 @given(text=junk)
 def test_trajectories(tmp_path_factory, text):
+    count("datasets")
     tmp = tmp_path_factory.mktemp("t")
     tum = write(tmp, "groundtruth.txt", text)
     log = write(tmp, "trajectory.log", text)
@@ -82,6 +111,7 @@ def test_trajectories(tmp_path_factory, text):
 @given(text=junk, layout=st.sampled_from(["generic", "tum", "seven_scenes", "redwood", "scannet"]))
 def test_dataset_folders_with_bad_metadata(tmp_path_factory, text, layout):
     """A valid depth image beside fuzzed pose/intrinsics/list files."""
+    count("datasets")
     from PIL import Image
 
     tmp = tmp_path_factory.mktemp("d")
@@ -121,6 +151,7 @@ config_keys = st.sampled_from([f for f in MappingConfig.__dataclass_fields__] + 
 @given(entries=st.dictionaries(config_keys, config_values, max_size=6), text=junk,
        use_text=st.booleans())
 def test_configs(tmp_path_factory, entries, text, use_text):
+    count("datasets")
     import yaml
 
     tmp = tmp_path_factory.mktemp("c")

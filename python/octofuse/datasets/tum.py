@@ -67,9 +67,9 @@ def detect(path: Path) -> bool:
     return path.is_dir() and _frames_file(path) is not None and _trajectory(path) is not None
 
 
-def _depth_rows(path: Path, kind: str = "depth") -> list[tuple[float, str, Optional[str]]]:
-    """(timestamp, file of ``kind``, the row's rgb file or None) of a depth.txt, rgb.txt or
-    association file."""
+def _depth_rows(path: Path, kind: str = "depth") -> list[tuple[float, str, int, Optional[str]]]:
+    """(timestamp, file of ``kind``, line number, the row's rgb file or None) of a
+    depth.txt, rgb.txt or association file."""
     rows = []
     for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
         fields = line.split("#")[0].replace(",", " ").split()
@@ -86,7 +86,7 @@ def _depth_rows(path: Path, kind: str = "depth") -> list[tuple[float, str, Optio
         if not math.isfinite(stamp):
             raise CaptureError(f"{path}:{n}: timestamp {depth[0][0]!r} is not finite")
         rgb = [f for _, f in pairs if "rgb" in f.lower()] if len(pairs) > 1 else []
-        rows.append((stamp, depth[0][1], rgb[0] if rgb else None))
+        rows.append((stamp, depth[0][1], n, rgb[0] if rgb else None))
     return rows
 
 
@@ -133,6 +133,12 @@ class TumRgbd(DepthFolder):
         pose_stamps, poses = read_tum_trajectory(trajectory)
         stamps = np.array([t for t, *_ in rows])
         match = associate(stamps, pose_stamps, max_difference)
+        # a listed image that is not there: the list's line says which, before any is read
+        # (an absolute or mistyped name would otherwise be an error about a file elsewhere)
+        for i, j in enumerate(match):
+            if j >= 0 and not (folder / rows[i][1]).is_file():
+                raise CaptureError(f"{frames_file}:{rows[i][2]}: depth image {rows[i][1]!r} "
+                                   f"is not a file ({folder / rows[i][1]})")
         rgb = _rgb_files(folder, rows, max_difference) if color else [None] * len(rows)
         frames = [(folder / rows[i][1], poses[j], float(stamps[i]), rgb[i])
                   for i, j in enumerate(match) if j >= 0]
