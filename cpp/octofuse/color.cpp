@@ -8,6 +8,7 @@
 #include <cmath>
 
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/transform.hpp"
 
 namespace octofuse {
 
@@ -15,18 +16,6 @@ namespace {
 
 using octomap::OcTreeKey;
 using octomap::point3d;
-
-struct Point {
-  double x, y, z;
-};
-
-// the same arithmetic as insertDepthImage's back-projection (occupancy_map.cpp)
-Point transform(const Pose& pose, double x, double y, double z) {
-  const double* r = pose.rotation;
-  const double* t = pose.translation;
-  return Point{r[0] * x + r[1] * y + r[2] * z + t[0], r[3] * x + r[4] * y + r[5] * z + t[1],
-               r[6] * x + r[7] * y + r[8] * z + t[2]};
-}
 
 // Hands a batch to commit() for the duration of one insert call on this thread.
 class ScopedColors {

@@ -1,4 +1,5 @@
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/transform.hpp"
 #include "octofuse/parallel.hpp"
 #include "octofuse/recent_keys.hpp"
 #include "octofuse/sharded_update.hpp"
@@ -40,17 +41,6 @@ std::string number(double v) {
   std::ostringstream s;
   s << v;
   return s.str();
-}
-
-struct Point {
-  double x, y, z;
-};
-
-Point transform(const Pose& pose, double x, double y, double z) {
-  const double* r = pose.rotation;
-  const double* t = pose.translation;
-  return Point{r[0] * x + r[1] * y + r[2] * z + t[0], r[3] * x + r[4] * y + r[5] * z + t[1],
-               r[6] * x + r[7] * y + r[8] * z + t[2]};
 }
 
 bool finite(const point3d& p) {
