@@ -30,6 +30,21 @@ CArray<double> points3(const py::handle& obj, const char* name) {
   return a;
 }
 
+// A per-point query: an (N, 3) array in, one value per point out, the GIL released.
+template <typename Out, typename Query>
+py::array_t<Out> perPoint(const py::handle& points, Query query) {
+  auto a = points3(points, "points");
+  py::array_t<Out> out(a.shape(0));
+  const double* p = a.data();
+  Out* o = out.mutable_data();
+  const auto n = static_cast<std::size_t>(a.shape(0));
+  {
+    py::gil_scoped_release release;
+    query(p, n, o);
+  }
+  return out;
+}
+
 octofuse::Pose toPose(const py::handle& obj) {
   auto a = CArray<double>::ensure(obj);
   if (!a || a.ndim() != 2 || a.shape(0) != 4 || a.shape(1) != 4)
@@ -455,46 +470,25 @@ PYBIND11_MODULE(_core, m) {
       .def(
           "occupancy",
           [](const OccupancyMap& self, const py::handle& points) {
-            auto a = points3(points, "points");
-            py::array_t<double> out(a.shape(0));
-            const double* p = a.data();
-            double* o = out.mutable_data();
-            const auto n = static_cast<std::size_t>(a.shape(0));
-            {
-              py::gil_scoped_release release;
+            return perPoint<double>(points, [&](const double* p, std::size_t n, double* o) {
               self.occupancy(p, n, o);
-            }
-            return out;
+            });
           },
           py::arg("points"))
       .def(
           "log_odds",
           [](const OccupancyMap& self, const py::handle& points) {
-            auto a = points3(points, "points");
-            py::array_t<float> out(a.shape(0));
-            const double* p = a.data();
-            float* o = out.mutable_data();
-            const auto n = static_cast<std::size_t>(a.shape(0));
-            {
-              py::gil_scoped_release release;
+            return perPoint<float>(points, [&](const double* p, std::size_t n, float* o) {
               self.logOdds(p, n, o);
-            }
-            return out;
+            });
           },
           py::arg("points"))
       .def(
           "classify",
           [](const OccupancyMap& self, const py::handle& points) {
-            auto a = points3(points, "points");
-            py::array_t<std::int8_t> out(a.shape(0));
-            const double* p = a.data();
-            std::int8_t* o = out.mutable_data();
-            const auto n = static_cast<std::size_t>(a.shape(0));
-            {
-              py::gil_scoped_release release;
+            return perPoint<std::int8_t>(points, [&](const double* p, std::size_t n, std::int8_t* o) {
               self.classify(p, n, o);
-            }
-            return out;
+            });
           },
           py::arg("points"))
       .def(
@@ -718,16 +712,9 @@ PYBIND11_MODULE(_core, m) {
       .def(
           "log_odds_at_depth",
           [](const OccupancyMap& self, const py::handle& points, int depth) {
-            auto a = points3(points, "points");
-            py::array_t<float> out(a.shape(0));
-            const double* p = a.data();
-            float* o = out.mutable_data();
-            const auto n = static_cast<std::size_t>(a.shape(0));
-            {
-              py::gil_scoped_release release;
+            return perPoint<float>(points, [&](const double* p, std::size_t n, float* o) {
               self.logOddsAtDepth(p, n, depth, o);
-            }
-            return out;
+            });
           },
           py::arg("points"), py::arg("depth"))
       .def(
@@ -883,16 +870,9 @@ PYBIND11_MODULE(_core, m) {
       .def(
           "stamps",
           [](const OccupancyMap& self, const py::handle& points) {
-            auto a = points3(points, "points");
-            py::array_t<std::int64_t> out(a.shape(0));
-            const double* p = a.data();
-            std::int64_t* o = out.mutable_data();
-            const auto n = static_cast<std::size_t>(a.shape(0));
-            {
-              py::gil_scoped_release release;
+            return perPoint<std::int64_t>(points, [&](const double* p, std::size_t n, std::int64_t* o) {
               self.stamps(p, n, o);
-            }
-            return out;
+            });
           },
           py::arg("points"))
       .def_property("change_detection", &OccupancyMap::changeDetection,
