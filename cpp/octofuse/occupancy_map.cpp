@@ -1,4 +1,5 @@
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/flat_table.hpp"
 #include "octofuse/transform.hpp"
 #include "octofuse/parallel.hpp"
 #include "octofuse/recent_keys.hpp"
@@ -22,7 +23,6 @@ namespace octofuse {
 namespace {
 
 using octomap::KeyRay;
-using octomap::KeySet;
 using octomap::OcTreeKey;
 using octomap::point3d;
 
@@ -274,12 +274,12 @@ std::vector<OccupancyMap::Ray> OccupancyMap::discretizedRays(std::size_t n, Sour
   };
   const std::size_t parts =
       std::max<std::size_t>(1, std::min<std::size_t>(threads_, n / 65536 + 1));
-  std::vector<KeySet> hit_keys(parts), free_keys(parts);
+  std::vector<FlatKeySet> hit_keys(parts), free_keys(parts);
   std::vector<std::vector<First>> firsts(parts);
   std::vector<std::size_t> part_dropped(parts, 0);
   auto dedupe = [&](std::size_t part) {
     // local containers: the shared vectors' elements sit on one cache line
-    KeySet hits, frees;
+    FlatKeySet hits, frees;
     std::vector<First> order;
     RecentKeys recent;  // neighbouring rays share voxels: most never reach a set
     std::size_t local_dropped = 0;
@@ -299,7 +299,7 @@ std::vector<OccupancyMap::Ray> OccupancyMap::discretizedRays(std::size_t n, Sour
       OcTreeKey tagged = key;
       if (!ray.hit) tagged[1] ^= 0x8000;
       if (recent.seen(tagged)) continue;
-      if ((ray.hit ? hits : frees).insert(key).second) order.push_back(First{key, ray.hit});
+      if ((ray.hit ? hits : frees).insert(key)) order.push_back(First{key, ray.hit});
     }
     hit_keys[part] = std::move(hits);
     free_keys[part] = std::move(frees);
@@ -313,7 +313,7 @@ std::vector<OccupancyMap::Ray> OccupancyMap::discretizedRays(std::size_t n, Sour
     for (const First& f : firsts[t]) {
       bool earlier = false;
       for (std::size_t s = 0; s < t && !earlier; ++s)
-        earlier = (f.hit ? hit_keys[s] : free_keys[s]).count(f.key) > 0;
+        earlier = (f.hit ? hit_keys[s] : free_keys[s]).contains(f.key);
       if (!earlier) rays.push_back(Ray{tree_->keyToCoord(f.key), f.hit});
     }
   }
@@ -334,13 +334,13 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   const std::size_t n_threads = std::max<std::size_t>(1, std::min<std::size_t>(threads_, blocks));
 
   Stopwatch clock;
-  std::vector<KeySet> free_sets(n_threads), occupied_sets(n_threads);
+  std::vector<FlatKeySet> free_sets(n_threads), occupied_sets(n_threads);
   std::atomic<std::size_t> next_block{0};
   auto work = [&](std::size_t t) {
     // Thread-local sets, moved out at the end: the vectors' neighbouring set objects share
     // cache lines, and every insert writes to its set object.
     KeyRay key_ray;
-    KeySet free_cells, occupied_cells;
+    FlatKeySet free_cells, occupied_cells;
     RecentKeys recent;
     for (std::size_t b = next_block++; b < blocks; b = next_block++) {
       const std::size_t end = std::min(rays.size(), (b + 1) * kRayBlock);
@@ -362,22 +362,13 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   runParallel(n_threads, work);
   stats.trace_ms += clock.lap();
 
-  KeySet& occupied = occupied_sets[0];
-  for (std::size_t t = 1; t < n_threads; ++t) occupied.insert(occupied_sets[t].begin(),
-                                                             occupied_sets[t].end());
+  FlatKeySet& occupied = occupied_sets[0];
+  for (std::size_t t = 1; t < n_threads; ++t)
+    occupied_sets[t].forEach([&](const OcTreeKey& key) { occupied.insert(key); });
   stats.occupied_voxels = occupied.size();
-  std::vector<KeyUpdate> updates;
-  for (std::size_t t = 0; t < n_threads; ++t) {
-    for (const OcTreeKey& key : free_sets[t]) {
-      if (occupied.count(key)) continue;
-      bool seen_before = false;
-      for (std::size_t s = 0; s < t && !seen_before; ++s) seen_before = free_sets[s].count(key) > 0;
-      if (seen_before) continue;
-      updates.push_back(KeyUpdate{key, miss_log});
-    }
-  }
+  std::vector<KeyUpdate> updates = freeUpdates(free_sets, occupied, miss_log, threads_);
   stats.free_voxels = updates.size();
-  for (const OcTreeKey& key : occupied) updates.push_back(KeyUpdate{key, hit_log});
+  occupied.forEach([&](const OcTreeKey& key) { updates.push_back(KeyUpdate{key, hit_log}); });
   stats.partition_ms += clock.lap();
   commit(updates, stats);
 }

@@ -33,7 +33,6 @@
 namespace octofuse {
 
 namespace {
-using octomap::KeySet;
 using octomap::OcTreeKey;
 using octomap::point3d;
 
@@ -114,7 +113,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   const double sfx = fx / stride, sfy = fy / stride, scx = cx / stride, scy = cy / stride;
   std::vector<float> image(h * w, kNoInformation);
   InsertStats stats;
-  KeySet occupied;
+  FlatKeySet occupied;
   RecentKeys recent;
   double deepest = 0.0;  // the largest depth in the image: no voxel beyond it is free
   for (std::size_t v = 0; v < h; ++v) {
@@ -441,9 +440,9 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   std::vector<KeyUpdate> updates;
   for (const auto& slab : free_keys)
     for (const OcTreeKey& key : slab)
-      if (!occupied.count(key)) updates.push_back(KeyUpdate{key, miss_log});
+      if (!occupied.contains(key)) updates.push_back(KeyUpdate{key, miss_log});
   stats.free_voxels = updates.size();
-  for (const OcTreeKey& key : occupied) updates.push_back(KeyUpdate{key, hit_log});
+  occupied.forEach([&](const OcTreeKey& key) { updates.push_back(KeyUpdate{key, hit_log}); });
   stats.occupied_voxels = occupied.size();
   stats.partition_ms += clock.lap();
   commit(updates, stats);

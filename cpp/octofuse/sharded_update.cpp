@@ -10,7 +10,6 @@
 #include <stdexcept>
 #include <system_error>
 #include <thread>
-#include <unordered_map>
 #include <unordered_set>
 
 namespace octofuse {
@@ -41,7 +40,8 @@ struct NodeAccess : OcTreeNode {
   }
 };
 
-// Below this many updates the serial loop is as fast.
+// Below this many updates the serial loop is as fast (above, the shards are faster even on one
+// thread: each update starts at its shard, and the shards' nodes stay in cache).
 constexpr std::size_t kMinParallelUpdates = 4096;
 
 std::uint64_t shardCode(const OcTreeKey& key, unsigned levels) {
@@ -74,6 +74,45 @@ void runOnThreads(int threads, Work work) {
 
 }  // namespace
 
+std::vector<KeyUpdate> freeUpdates(const std::vector<FlatKeySet>& sets, const FlatKeySet& occupied,
+                                   float log_odds, int threads) {
+  // chunks of the sets' slot arrays; a key of set t is kept unless occupied or in a set
+  // before t (read-only lookups, so chunks run in parallel)
+  constexpr std::size_t kChunk = std::size_t{1} << 16;
+  struct Chunk {
+    std::size_t set, begin, end;
+  };
+  std::vector<Chunk> chunks;
+  for (std::size_t t = 0; t < sets.size(); ++t)
+    for (std::size_t b = 0; b < sets[t].slots().size(); b += kChunk)
+      chunks.push_back(Chunk{t, b, std::min(sets[t].slots().size(), b + kChunk)});
+  std::vector<std::vector<KeyUpdate>> parts(chunks.size());
+  std::atomic<std::size_t> next{0};
+  const std::size_t workers = std::max<std::size_t>(
+      1, std::min<std::size_t>(static_cast<std::size_t>(std::max(threads, 1)), chunks.size()));
+  runParallel(workers, [&](std::size_t) {
+    for (std::size_t c = next++; c < chunks.size(); c = next++) {
+      const Chunk& chunk = chunks[c];
+      const auto& slots = sets[chunk.set].slots();
+      std::vector<KeyUpdate>& out = parts[c];
+      for (std::size_t i = chunk.begin; i < chunk.end; ++i) {
+        const std::uint64_t packed = slots[i].packed;
+        if (packed == FlatKeySet::Table::kEmpty || occupied.containsPacked(packed)) continue;
+        bool earlier = false;
+        for (std::size_t s = 0; s < chunk.set && !earlier; ++s)
+          earlier = sets[s].containsPacked(packed);
+        if (!earlier) out.push_back(KeyUpdate{unpackKey(packed), log_odds});
+      }
+    }
+  });
+  std::size_t total = 0;
+  for (const auto& part : parts) total += part.size();
+  std::vector<KeyUpdate> updates;
+  updates.reserve(total + occupied.size());
+  for (const auto& part : parts) updates.insert(updates.end(), part.begin(), part.end());
+  return updates;
+}
+
 unsigned shardLevels(double resolution) {
   // shards about 1 m wide: 2^levels voxels; at least 2 levels, and below the root's children
   const double voxels = 1.0 / resolution;
@@ -86,7 +125,7 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
   UpdateTimes unused;
   UpdateTimes& time = times ? *times : unused;
   Stopwatch clock;
-  if (threads <= 1 || updates.size() < kMinParallelUpdates) {
+  if (updates.size() < kMinParallelUpdates) {
     for (const KeyUpdate& u : updates) tree.updateNode(u.key, u.log_odds, false);
     time.update_ms += clock.lap();
     return;
@@ -110,18 +149,24 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
         }
     });
   }
-  std::unordered_map<std::uint64_t, std::size_t> index;
+  struct ShardId {
+    std::size_t id;
+  };
+  FlatTable<ShardId> index;
   std::vector<Shard> shards;
   std::vector<std::size_t> shard_of(n);
   std::uint64_t last_code = ~std::uint64_t{0};  // no shard's: codes use 48 bits
-  std::size_t last_shard = 0;  // neighbouring updates mostly share a shard: one map lookup
+  std::size_t last_shard = 0;  // neighbouring updates often share a shard: no lookup
   for (std::size_t i = 0; i < n; ++i) {
     if (!alive[i]) continue;
     if (codes[i] != last_code) {
-      auto [it, inserted] = index.try_emplace(codes[i], shards.size());
-      if (inserted) shards.emplace_back();
+      auto [shard, inserted] = index.emplace(codes[i]);
+      if (inserted) {
+        shard->id = shards.size();
+        shards.emplace_back();
+      }
       last_code = codes[i];
-      last_shard = it->second;
+      last_shard = shard->id;
     }
     shard_of[i] = last_shard;
     ++shards[last_shard].end;  // a count for now

@@ -4,6 +4,8 @@
 
 #include <octomap/OcTree.h>
 
+#include "octofuse/flat_table.hpp"
+
 #include <cstddef>
 #include <vector>
 
@@ -14,6 +16,12 @@ struct KeyUpdate {
   octomap::OcTreeKey key;
   float log_odds;
 };
+
+/// The update set's free part: every key of `sets` once (the sets may share keys), except
+/// those in `occupied` (occupied wins), each with `log_odds`; built on `threads` threads, in
+/// an order fixed by the sets' contents.
+std::vector<KeyUpdate> freeUpdates(const std::vector<FlatKeySet>& sets, const FlatKeySet& occupied,
+                                   float log_odds, int threads);
 
 /// Milliseconds spent in applyUpdates' stages, added to: the early aborts and the shards'
 /// buckets; the paths to the shards and the shard updates (or the serial loop); the nodes
