@@ -29,6 +29,7 @@
 #include "octofuse/recent_keys.hpp"
 #include "octofuse/sharded_update.hpp"
 #include "octofuse/stopwatch.hpp"
+#include "octofuse/transform.hpp"
 
 namespace octofuse {
 
@@ -50,6 +51,12 @@ long roundHalfAway(double x) {
   r += (f >= 0.5) - (f <= -0.5);
   return r;
 }
+// The image and its sparse table (below) live in buffers the calling thread keeps for its
+// next frame (~12 MB at 640 x 480): fresh ones each frame cost a page fault per 4 kB.
+std::vector<std::vector<float>>& scratchTable() {
+  static thread_local std::vector<std::vector<float>> table;
+  return table;
+}
 }  // namespace
 
 template <typename T>
@@ -65,39 +72,6 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   const double* R = pose.rotation;
   const double* t = pose.translation;
   const double res = tree_->getResolution();  // fixed for the map's life: no lock needed
-
-  {
-    // The cost of both ways: the frustum's bounding box (in voxels) and the rays' steps.
-    // Camera-frame extent of the image at depth 1: the corners' |x| and |y| over z.
-    const double ax = std::max(std::abs(-0.5 - cx), std::abs(width - 0.5 - cx)) / fx;
-    const double ay = std::max(std::abs(-0.5 - cy), std::abs(height - 0.5 - cy)) / fy;
-    double deepest = 0.0, steps = 0.0;
-    for (std::size_t v = 0; v < height; v += stride)
-      for (std::size_t u = 0; u < width; u += stride) {
-        const double z = static_cast<double>(depth[v * width + u]) / depth_scale;
-        if (!(z > 0.0)) continue;
-        const double x = (static_cast<double>(u) - cx) * z / fx;
-        const double y = (static_cast<double>(v) - cy) * z / fy;
-        const double range = ray_range ? std::sqrt(x * x + y * y + z * z) : z;
-        if (!(range >= min_range)) continue;
-        const double used =
-            range <= max_range ? z : ray_range ? z * max_range / range : max_range;
-        if (!std::isfinite(used)) continue;  // dropped below
-        deepest = std::max(deepest, used);
-        steps += used * (1.0 + ax + ay) / res + 1.0;
-      }
-    double box = 1.0;
-    for (int i = 0; i < 3; ++i) {
-      // the box's extent along world axis i: the camera axes' contributions at `deepest`
-      const double extent = deepest * (std::abs(R[3 * i]) * 2 * ax + std::abs(R[3 * i + 1]) * 2 * ay +
-                                       std::abs(R[3 * i + 2]));
-      box *= std::min(extent / res + 3.0, 2.0 * kKeyOffset);
-    }
-    if (box > 8.0 * steps + 1e6)
-      return insertDepthImage(depth, height, width, depth_scale, fx, fy, cx, cy, pose, min_range,
-                              max_range, stride, false, ray_range, update);
-  }
-
   std::unique_lock lock(mutex_);
   Stopwatch clock;
   point3d origin;
@@ -108,53 +82,118 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   const float miss_log =
       std::isnan(update.prob_miss) ? tree_->getProbMissLog() : logOddsOf(update.prob_miss);
 
-  // The strided image, in metres: measured depth, max_range where beyond it, or -1.
+  // The strided image, in metres: measured depth, max_range where beyond it, or -1; the
+  // end points' keys; and the cost of both ways (the frustum's bounding box, in voxels, and
+  // the rays' steps). One pass over the pixels, in bands of rows on several threads.
   const std::size_t h = (height + stride - 1) / stride, w = (width + stride - 1) / stride;
   const double sfx = fx / stride, sfy = fy / stride, scx = cx / stride, scy = cy / stride;
-  std::vector<float> image(h * w, kNoInformation);
+  // camera-frame extent of the image at depth 1: the corners' |x| and |y| over z
+  const double ax = std::max(std::abs(-0.5 - cx), std::abs(width - 0.5 - cx)) / fx;
+  const double ay = std::max(std::abs(-0.5 - cy), std::abs(height - 0.5 - cy)) / fy;
+  std::vector<std::vector<float>>& table = scratchTable();
+  std::size_t levels = 1;
+  while ((std::size_t{1} << levels) <= std::min(w, h)) ++levels;
+  if (table.size() < levels) table.resize(levels);
+  for (std::size_t k = 0; k < levels; ++k)
+    if (table[k].size() != w * h) {
+      table[k].assign(w * h, kNoInformation);
+      table[k].shrink_to_fit();
+    }
+  std::vector<float>& image = table[0];
+  std::fill(image.begin(), image.end(), kNoInformation);
+  struct Band {
+    InsertStats stats;
+    FlatKeySet occupied;
+    double deepest = 0.0, steps = 0.0, reach = 0.0;
+  };
+  const std::size_t n_bands =
+      std::max<std::size_t>(1, std::min<std::size_t>(threads_, h * w / 16384));
+  std::vector<Band> bands(n_bands);
+  runParallel(n_bands, [&](std::size_t b) {
+    Band& band = bands[b];
+    InsertStats st;
+    FlatKeySet occupied_here;
+    RecentKeys recent;
+    double deepest_here = 0.0, reach = 0.0, depth_sum = 0.0, rays = 0.0;  // (in registers)
+    for (std::size_t v = h * b / n_bands; v < h * (b + 1) / n_bands; ++v) {
+      for (std::size_t u = 0; u < w; ++u) {
+        const double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
+        const double x = (static_cast<double>(u * stride) - cx) * z / fx;
+        const double y = (static_cast<double>(v * stride) - cy) * z / fy;
+        // the measured range in the chosen convention
+        const double range = ray_range ? std::sqrt(x * x + y * y + z * z) : z;
+        if (!(z > 0.0) || range < min_range) {
+          ++st.no_information;
+          continue;
+        }
+        const bool hit = range <= max_range;
+        // the depth at which the pixel's ray ends: measured, or where it reaches max_range
+        const double depth_used = hit ? z : ray_range ? z * max_range / range : max_range;
+        if (std::isfinite(depth_used)) {
+          reach = std::max(reach, depth_used);
+          depth_sum += depth_used;
+          rays += 1.0;
+        }
+        // as in the exact path, a pixel whose ray ends outside the key range is dropped: the
+        // measured end with ray ranges (cut at max_range afterwards), the end at max_range
+        // with depth ranges
+        double ex = x, ey = y, ez = z;
+        if (!hit && !ray_range) {  // the exact path's end at depth max_range, computed alike
+          ez = max_range;
+          ex = (static_cast<double>(u * stride) - cx) * ez / fx;
+          ey = (static_cast<double>(v * stride) - cy) * ez / fy;
+        }
+        const Point e = transform(pose, ex, ey, ez);
+        point3d end;
+        OcTreeKey key;
+        if (!floatPoint(e.x, e.y, e.z, end) || !toKey(end.x(), end.y(), end.z(), key)) {
+          ++st.dropped;
+          continue;
+        }
+        image[v * w + u] = static_cast<float>(depth_used);
+        deepest_here = std::max(deepest_here, depth_used);
+        if (!hit) {
+          ++st.free_rays;
+          continue;
+        }
+        if (!recent.seen(key)) occupied_here.insert(key);
+        ++st.hits;
+      }
+    }
+    band.stats = st;
+    band.occupied = std::move(occupied_here);
+    band.deepest = deepest_here;
+    band.reach = reach;
+    // a ray to depth d takes about d (1 + ax + ay) / res + 1 steps
+    band.steps = depth_sum * (1.0 + ax + ay) / res + rays;
+  });
   InsertStats stats;
-  FlatKeySet occupied;
-  RecentKeys recent;
+  FlatKeySet occupied = std::move(bands[0].occupied);
   double deepest = 0.0;  // the largest depth in the image: no voxel beyond it is free
-  for (std::size_t v = 0; v < h; ++v) {
-    for (std::size_t u = 0; u < w; ++u) {
-      double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
-      const double x = (static_cast<double>(u * stride) - cx) * z / fx;
-      const double y = (static_cast<double>(v * stride) - cy) * z / fy;
-      // the measured range in the chosen convention, and the depth at which the pixel's ray
-      // reaches max_range
-      const double range = ray_range ? std::sqrt(x * x + y * y + z * z) : z;
-      if (!(z > 0.0) || range < min_range) {
-        ++stats.no_information;
-        continue;
-      }
-      // as in the exact path, a pixel whose ray ends outside the key range is dropped: the
-      // measured end with ray ranges (cut at max_range afterwards), the end at max_range
-      // with depth ranges
-      const bool hit = range <= max_range;
-      double ex = x, ey = y, ez = z;
-      if (!hit && !ray_range) {  // the exact path's end at depth max_range, computed alike
-        ez = max_range;
-        ex = (static_cast<double>(u * stride) - cx) * ez / fx;
-        ey = (static_cast<double>(v * stride) - cy) * ez / fy;
-      }
-      point3d end;
-      OcTreeKey key;
-      if (!floatPoint(R[0] * ex + R[1] * ey + R[2] * ez + t[0], R[3] * ex + R[4] * ey + R[5] * ez + t[1],
-                      R[6] * ex + R[7] * ey + R[8] * ez + t[2], end) ||
-          !toKey(end.x(), end.y(), end.z(), key)) {
-        ++stats.dropped;
-        continue;
-      }
-      const double depth_used = hit ? z : ray_range ? z * max_range / range : max_range;
-      image[v * w + u] = static_cast<float>(depth_used);
-      deepest = std::max(deepest, depth_used);
-      if (!hit) {
-        ++stats.free_rays;
-        continue;
-      }
-      if (!recent.seen(key)) occupied.insert(key);
-      ++stats.hits;
+  double reach = 0.0, steps = 0.0;
+  for (Band& band : bands) {
+    stats.no_information += band.stats.no_information;
+    stats.dropped += band.stats.dropped;
+    stats.free_rays += band.stats.free_rays;
+    stats.hits += band.stats.hits;
+    deepest = std::max(deepest, band.deepest);
+    reach = std::max(reach, band.reach);
+    steps += band.steps;
+    if (&band != &bands[0])
+      band.occupied.forEach([&](const OcTreeKey& key) { occupied.insert(key); });
+  }
+  {
+    double box = 1.0;
+    for (int i = 0; i < 3; ++i) {
+      // the box's extent along world axis i: the camera axes' contributions at `reach`
+      const double extent = reach * (std::abs(R[3 * i]) * 2 * ax + std::abs(R[3 * i + 1]) * 2 * ay +
+                                     std::abs(R[3 * i + 2]));
+      box *= std::min(extent / res + 3.0, 2.0 * kKeyOffset);
+    }
+    if (box > 8.0 * steps + 1e6) {
+      lock.unlock();
+      return insertDepthImage(depth, height, width, depth_scale, fx, fy, cx, cy, pose, min_range,
+                              max_range, stride, false, ray_range, update);
     }
   }
 
@@ -185,31 +224,27 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   // A square sparse table of the image (table[k] holds the max over 2^k x 2^k blocks), so
   // that the largest depth in any window takes a few overlapping block lookups. Holes (-1)
   // never free anything.
-  std::vector<std::vector<float>> table{image};
-  for (std::size_t k = 1; (std::size_t{1} << k) <= std::min(w, h); ++k) {
+  // (level k is read only where its blocks fit in the image, all written here)
+  for (std::size_t k = 1; k < levels; ++k) {
     const std::size_t half = std::size_t{1} << (k - 1), size = std::size_t{1} << k;
-    const std::vector<float>& prev = table.back();
-    std::vector<float> next(w * h, kNoInformation);
-    for (std::size_t v = 0; v + size <= h; ++v)
-      for (std::size_t u = 0; u + size <= w; ++u)
-        next[v * w + u] = std::max(std::max(prev[v * w + u], prev[v * w + u + half]),
-                                   std::max(prev[(v + half) * w + u], prev[(v + half) * w + u + half]));
-    table.push_back(std::move(next));
+    const std::vector<float>& prev = table[k - 1];
+    std::vector<float>& next = table[k];
+    const std::size_t n_rows = h - size + 1;
+    const std::size_t parts = std::max<std::size_t>(
+        1, std::min<std::size_t>(threads_, n_rows * w / 32768));
+    runParallel(parts, [&](std::size_t part) {
+      for (std::size_t v = n_rows * part / parts; v < n_rows * (part + 1) / parts; ++v)
+        for (std::size_t u = 0; u + size <= w; ++u)
+          next[v * w + u] = std::max(std::max(prev[v * w + u], prev[v * w + u + half]),
+                                     std::max(prev[(v + half) * w + u], prev[(v + half) * w + u + half]));
+    });
   }
-  // Voxels whose centre projects just outside the image are still crossed by the border
-  // pixels' rays: a centre within `r_outside` of the image is moved onto it first.
-  auto max_depth = [&](double u, double v, double r, double r_outside) -> float {
-    const double uc = std::clamp(u, 0.0, static_cast<double>(w) - 1.0);
-    const double vc = std::clamp(v, 0.0, static_cast<double>(h) - 1.0);
-    if (std::abs(uc - u) > r_outside || std::abs(vc - v) > r_outside) return kNoInformation;
-    const long u0 = std::max(0L, roundHalfAway(uc - r)),
-               u1 = std::min(static_cast<long>(w) - 1, roundHalfAway(uc + r));
-    const long v0 = std::max(0L, roundHalfAway(vc - r)),
-               v1 = std::min(static_cast<long>(h) - 1, roundHalfAway(vc + r));
+  // the largest depth in the pixel rectangle [u0, u1] x [v0, v1] (inside the image)
+  auto max_in = [&](long u0, long u1, long v0, long v1) -> float {
     const long sx = u1 - u0 + 1, sy = v1 - v0 + 1;
     // the largest block that fits: 2^k <= min(sx, sy), k a level of the table
     const int k = std::min(63 - __builtin_clzl(static_cast<unsigned long>(std::min(sx, sy))),
-                           static_cast<int>(table.size()) - 1);
+                           static_cast<int>(levels) - 1);
     const long size = 1L << k;
     const std::vector<float>& t = table[k];
     float best = kNoInformation;
@@ -223,6 +258,17 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
       if (row + size > v1) break;
     }
     return best;
+  };
+  // Voxels whose centre projects just outside the image are still crossed by the border
+  // pixels' rays: a centre within `r_outside` of the image is moved onto it first.
+  auto max_depth = [&](double u, double v, double r, double r_outside) -> float {
+    const double uc = std::clamp(u, 0.0, static_cast<double>(w) - 1.0);
+    const double vc = std::clamp(v, 0.0, static_cast<double>(h) - 1.0);
+    if (std::abs(uc - u) > r_outside || std::abs(vc - v) > r_outside) return kNoInformation;
+    return max_in(std::max(0L, roundHalfAway(uc - r)),
+                  std::min(static_cast<long>(w) - 1, roundHalfAway(uc + r)),
+                  std::max(0L, roundHalfAway(vc - r)),
+                  std::min(static_cast<long>(h) - 1, roundHalfAway(vc + r)));
   };
   const double focal = std::max(sfx, sfy);
   const double inner = 0.3 * res * focal;  // rays of pixels this near the centre cross it
@@ -314,7 +360,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     }
     int k = 0;
     while (k < 3 && (2L << k) <= std::min(u1 - u0 + 1, v1 - v0 + 1) &&
-           k + 1 < static_cast<int>(table.size()))
+           k + 1 < static_cast<int>(levels))
       ++k;
     const long size = 1L << k;
     const std::vector<float>& blocks = table[k];
@@ -388,47 +434,114 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     hi = std::min(hi, k1[2]);
   };
 
-  // Classify frustum voxels, x slabs shared among threads; each thread keeps its keys in
-  // order, and slabs are applied in x order.
-  const int slabs = std::max(0, k1[0] - k0[0] + 1);
-  std::vector<std::vector<OcTreeKey>> free_keys(slabs);
+  // Whether the voxel centred at (wx, wy, wz) (relative to the camera, world axes) is free.
+  auto isFree = [&](double wx, double wy, double wz) {
+    // camera coordinates: R^T (c - t)
+    const double z = R[2] * wx + R[5] * wy + R[8] * wz;
+    if (z <= 0.0 || z - half_diagonal >= deepest ||
+        (ray_range ? std::sqrt(wx * wx + wy * wy + wz * wz) : z) >= max_range)
+      return false;
+    const double x = R[0] * wx + R[3] * wy + R[6] * wz;
+    const double y = R[1] * wx + R[4] * wy + R[7] * wz;
+    const double u = sfx * x / z + scx, v = sfy * y / z + scy;
+    const float d_in = max_depth(u, v, inner / z, border / z);
+    if (d_in != kNoInformation && z < d_in) return true;
+    // the voxel's silhouette lies within its projected half-diagonal, taken at the voxel's
+    // nearest depth (plus a pixel): no ray outside it crosses the voxel
+    const double outer = half_diagonal * focal / std::max(z - half_diagonal, 0.01) + 1.0;
+    const float d_out = max_depth(u, v, outer, outer);
+    const double z_near = z - z_extent * (1.0 + 1e-9);  // the voxel's nearest depth
+    if (d_out == kNoInformation || d_out <= z_near) return false;
+    const double lo_w[3] = {wx + t[0] - res / 2, wy + t[1] - res / 2, wz + t[2] - res / 2};
+    const double hi_w[3] = {lo_w[0] + res, lo_w[1] + res, lo_w[2] + res};
+    long win[4];
+    window(x, y, z, u, v, outer, win);
+    return crossed(win, lo_w, hi_w, z_near);
+  };
+
+  // Whether no voxel of the brick of centres [c_lo, c_hi] (relative to the camera, world
+  // axes) can be free, decided for the brick at once: when every centre is in front of the
+  // camera and no pixel its voxels' silhouettes can reach measured beyond its nearest
+  // depth. Each voxel's own test below (d_out, its window's largest depth, no deeper than
+  // its nearest depth z_near) then fails too: the brick's window holds every voxel's, and
+  // its depth bound lies below every voxel's (by a margin for rounding).
+  auto brickHidden = [&](const double c_lo[3], const double c_hi[3]) {
+    double z_min = std::numeric_limits<double>::infinity(), z_max = -z_min;
+    double u_lo = z_min, u_hi = -z_min, v_lo = z_min, v_hi = -z_min;
+    double cam[8][3];
+    for (int c = 0; c < 8; ++c) {
+      const double wx = c & 1 ? c_hi[0] : c_lo[0], wy = c & 2 ? c_hi[1] : c_lo[1],
+                   wz = c & 4 ? c_hi[2] : c_lo[2];
+      cam[c][0] = R[0] * wx + R[3] * wy + R[6] * wz;
+      cam[c][1] = R[1] * wx + R[4] * wy + R[7] * wz;
+      cam[c][2] = R[2] * wx + R[5] * wy + R[8] * wz;
+      z_min = std::min(z_min, cam[c][2]);
+      z_max = std::max(z_max, cam[c][2]);
+    }
+    if (z_max <= 0.0 || z_min - half_diagonal >= deepest) return true;  // every voxel skipped
+    if (z_min - half_diagonal < 0.02) return false;  // next to the camera: voxel by voxel
+    for (const auto& c : cam) {
+      // the centres' projections lie in the hull of the corners' (all in front)
+      const double u = sfx * c[0] / c[2] + scx, v = sfy * c[1] / c[2] + scy;
+      u_lo = std::min(u_lo, u), u_hi = std::max(u_hi, u);
+      v_lo = std::min(v_lo, v), v_hi = std::max(v_hi, v);
+    }
+    const double outer = half_diagonal * focal / (z_min - half_diagonal) + 2.0;
+    if (u_lo > w - 1.0 + outer || u_hi < -outer || v_lo > h - 1.0 + outer || v_hi < -outer)
+      return true;  // every voxel's centre too far outside the image
+    const long u0 = std::max(0L, static_cast<long>(std::floor(std::max(u_lo, 0.0) - outer)));
+    const long u1 = std::min(static_cast<long>(w) - 1,
+                             static_cast<long>(std::ceil(std::min(u_hi, w - 1.0) + outer)));
+    const long v0 = std::max(0L, static_cast<long>(std::floor(std::max(v_lo, 0.0) - outer)));
+    const long v1 = std::min(static_cast<long>(h) - 1,
+                             static_cast<long>(std::ceil(std::min(v_hi, h - 1.0) + outer)));
+    const float reach = max_in(u0, u1, v0, v1);
+    return reach == kNoInformation || reach <= z_min - z_extent * (1.0 + 1e-9) - 1e-7;
+  };
+
+  // Classify frustum voxels in bricks of kBrick^3 (bricks that cannot hold a free voxel
+  // skipped at once), slabs of kBrick x layers shared among threads; each voxel's key goes
+  // to its x layer's list, and layers are applied in x order.
+  constexpr int kBrick = 4;
+  const int layers = std::max(0, k1[0] - k0[0] + 1);
+  const int slabs = (layers + kBrick - 1) / kBrick;
+  std::vector<std::vector<OcTreeKey>> free_keys(layers);
   std::atomic<int> next{0};
+  auto centre = [&](int k, int axis) { return (k - kKeyOffset + 0.5) * res - t[axis]; };
   auto work = [&](std::size_t) {
     for (int s = next++; s < slabs; s = next++) {
-      std::vector<OcTreeKey>& out = free_keys[s];
-      const int kx = k0[0] + s;
-      const double wx = (kx - kKeyOffset + 0.5) * res - t[0];
-      for (int ky = k0[1]; ky <= k1[1]; ++ky) {
-        const double wy = (ky - kKeyOffset + 0.5) * res - t[1];
-        int kz_lo, kz_hi;
-        columnRange(wx, wy, kz_lo, kz_hi);
-        for (int kz = kz_lo; kz <= kz_hi; ++kz) {
-          const double wz = (kz - kKeyOffset + 0.5) * res - t[2];
-          // camera coordinates: R^T (c - t)
-          const double z = R[2] * wx + R[5] * wy + R[8] * wz;
-          if (z <= 0.0 || z - half_diagonal >= deepest ||
-              (ray_range ? std::sqrt(wx * wx + wy * wy + wz * wz) : z) >= max_range)
-            continue;
-          const double x = R[0] * wx + R[3] * wy + R[6] * wz;
-          const double y = R[1] * wx + R[4] * wy + R[7] * wz;
-          const double u = sfx * x / z + scx, v = sfy * y / z + scy;
-          const float d_in = max_depth(u, v, inner / z, border / z);
-          if (!(d_in != kNoInformation && z < d_in)) {
-            // the voxel's silhouette lies within its projected half-diagonal, taken at the
-            // voxel's nearest depth (plus a pixel): no ray outside it crosses the voxel
-            const double outer = half_diagonal * focal / std::max(z - half_diagonal, 0.01) + 1.0;
-            const float d_out = max_depth(u, v, outer, outer);
-            const double z_near = z - z_extent * (1.0 + 1e-9);  // the voxel's nearest depth
-            if (d_out == kNoInformation || d_out <= z_near) continue;
-            const double lo_w[3] = {wx + t[0] - res / 2, wy + t[1] - res / 2, wz + t[2] - res / 2};
-            const double hi_w[3] = {lo_w[0] + res, lo_w[1] + res, lo_w[2] + res};
-            long win[4];
-            window(x, y, z, u, v, outer, win);
-            if (!crossed(win, lo_w, hi_w, z_near)) continue;
+      const int kx0 = k0[0] + s * kBrick, kx1 = std::min(kx0 + kBrick - 1, k1[0]);
+      for (int ky0 = k0[1]; ky0 <= k1[1]; ky0 += kBrick) {
+        const int ky1 = std::min(ky0 + kBrick - 1, k1[1]);
+        // the columns' ranges, and their hull
+        int range_lo[kBrick][kBrick], range_hi[kBrick][kBrick];
+        int z_lo = k1[2] + 1, z_hi = k0[2] - 1;
+        for (int kx = kx0; kx <= kx1; ++kx)
+          for (int ky = ky0; ky <= ky1; ++ky) {
+            int& lo = range_lo[kx - kx0][ky - ky0];
+            int& hi = range_hi[kx - kx0][ky - ky0];
+            columnRange(centre(kx, 0), centre(ky, 1), lo, hi);
+            if (lo <= hi) z_lo = std::min(z_lo, lo), z_hi = std::max(z_hi, hi);
           }
-          out.push_back(OcTreeKey(static_cast<octomap::key_type>(kx),
-                                  static_cast<octomap::key_type>(ky),
-                                  static_cast<octomap::key_type>(kz)));
+        for (int kz0 = z_lo; kz0 <= z_hi; kz0 += kBrick) {
+          const int kz1 = std::min(kz0 + kBrick - 1, z_hi);
+          const double c_lo[3] = {centre(kx0, 0), centre(ky0, 1), centre(kz0, 2)};
+          const double c_hi[3] = {centre(kx1, 0), centre(ky1, 1), centre(kz1, 2)};
+          if (brickHidden(c_lo, c_hi)) continue;
+          for (int kx = kx0; kx <= kx1; ++kx) {
+            std::vector<OcTreeKey>& out = free_keys[kx - k0[0]];
+            const double wx = centre(kx, 0);
+            for (int ky = ky0; ky <= ky1; ++ky) {
+              const double wy = centre(ky, 1);
+              const int lo = std::max(kz0, range_lo[kx - kx0][ky - ky0]);
+              const int hi = std::min(kz1, range_hi[kx - kx0][ky - ky0]);
+              for (int kz = lo; kz <= hi; ++kz)
+                if (isFree(wx, wy, centre(kz, 2)))
+                  out.push_back(OcTreeKey(static_cast<octomap::key_type>(kx),
+                                          static_cast<octomap::key_type>(ky),
+                                          static_cast<octomap::key_type>(kz)));
+            }
+          }
         }
       }
     }
