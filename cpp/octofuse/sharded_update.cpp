@@ -51,11 +51,11 @@ std::uint64_t shardCode(const OcTreeKey& key, unsigned levels) {
 }
 
 // The early abort of OccupancyOcTreeBase::updateNode: nothing changes when the key's node
-// (the deepest existing one) is already clamped in the update's direction.
-bool aborts(const OcTree& tree, const KeyUpdate& u) {
-  const OcTreeNode* leaf = tree.search(u.key);
-  return leaf && ((u.log_odds >= 0 && leaf->getLogOdds() >= tree.getClampingThresMaxLog()) ||
-                  (u.log_odds <= 0 && leaf->getLogOdds() <= tree.getClampingThresMinLog()));
+// (the deepest existing one, `leaf`, as search() finds it) is already clamped in the
+// update's direction.
+bool aborts(const OcTree& tree, const OcTreeNode* leaf, float log_odds) {
+  return leaf && ((log_odds >= 0 && leaf->getLogOdds() >= tree.getClampingThresMaxLog()) ||
+                  (log_odds <= 0 && leaf->getLogOdds() <= tree.getClampingThresMinLog()));
 }
 
 struct Shard {
@@ -135,18 +135,15 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
   const unsigned shard_depth = depth_max - levels;
   const std::size_t n = updates.size();
 
-  // 1. which updates change anything (read-only, in parallel), and their shards
-  std::vector<std::uint8_t> alive(n);
+  // 1. the updates' shards (in parallel), and every update into its shard's bucket
   std::vector<std::uint64_t> codes(n);
   {
     std::atomic<std::size_t> next{0};
-    constexpr std::size_t block = 4096;
+    constexpr std::size_t block = 16384;
     runOnThreads(threads, [&](int) {
       for (std::size_t b = next.fetch_add(block); b < n; b = next.fetch_add(block))
-        for (std::size_t i = b; i < std::min(n, b + block); ++i) {
-          alive[i] = !aborts(tree, updates[i]);
+        for (std::size_t i = b; i < std::min(n, b + block); ++i)
           codes[i] = shardCode(updates[i].key, levels);
-        }
     });
   }
   struct ShardId {
@@ -158,7 +155,6 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
   std::uint64_t last_code = ~std::uint64_t{0};  // no shard's: codes use 48 bits
   std::size_t last_shard = 0;  // neighbouring updates often share a shard: no lookup
   for (std::size_t i = 0; i < n; ++i) {
-    if (!alive[i]) continue;
     if (codes[i] != last_code) {
       auto [shard, inserted] = index.emplace(codes[i]);
       if (inserted) {
@@ -171,10 +167,6 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
     shard_of[i] = last_shard;
     ++shards[last_shard].end;  // a count for now
   }
-  if (shards.empty()) {
-    time.partition_ms += clock.lap();
-    return;
-  }
   std::size_t offset = 0;
   for (Shard& s : shards) {
     s.begin = offset;
@@ -182,14 +174,52 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
     s.end = s.begin;
   }
   std::vector<KeyUpdate> bucketed(offset);
-  std::vector<OcTreeKey> first_key(shards.size());
-  for (std::size_t i = 0; i < n; ++i) {
-    if (!alive[i]) continue;
-    Shard& s = shards[shard_of[i]];
-    if (s.end == s.begin) first_key[shard_of[i]] = updates[i].key;
-    bucketed[s.end++] = updates[i];
-  }
+  for (std::size_t i = 0; i < n; ++i) bucketed[shards[shard_of[i]].end++] = updates[i];
 
+  // 2. which updates change anything: updateNode's early abort, from the node search()
+  // finds for the key, before any update (read-only; shards in parallel, each searched
+  // from its own node down). The others leave their buckets.
+  {
+    const OcTreeNode* root = tree.getRoot();
+    std::atomic<std::size_t> next{0};
+    runOnThreads(threads, [&](int) {
+      for (std::size_t i = next++; i < shards.size(); i = next++) {
+        Shard& s = shards[i];
+        if (root == nullptr) continue;  // nothing aborts
+        // search()'s descent: the deepest node on the key's path, or none when the path
+        // ends at an inner node
+        auto descend = [&](const OcTreeNode* node, const OcTreeKey& key, unsigned from,
+                           unsigned to) -> const OcTreeNode* {
+          for (unsigned depth = from; depth < to; ++depth) {
+            const unsigned pos = octomap::computeChildIdx(key, depth_max - 1 - depth);
+            if (!tree.nodeChildExists(node, pos)) return tree.nodeHasChildren(node) ? nullptr : node;
+            node = tree.getNodeChild(node, pos);
+          }
+          return node;
+        };
+        // the shard's node, or a leaf above it (whose descent below stops at once), shared
+        // by the shard's keys
+        const OcTreeNode* base = descend(root, bucketed[s.begin].key, 0, shard_depth);
+        if (base == nullptr) continue;  // every key's path ends at an inner node: none aborts
+        std::size_t kept = s.begin;
+        for (std::size_t u = s.begin; u < s.end; ++u) {
+          const KeyUpdate& update = bucketed[u];
+          if (!aborts(tree, descend(base, update.key, shard_depth, depth_max), update.log_odds))
+            bucketed[kept++] = update;
+        }
+        s.end = kept;
+      }
+    });
+  }
+  shards.erase(std::remove_if(shards.begin(), shards.end(),
+                              [](const Shard& s) { return s.end == s.begin; }),
+               shards.end());
+  if (shards.empty()) {
+    time.partition_ms += clock.lap();
+    return;
+  }
+  std::vector<OcTreeKey> first_key(shards.size());
+  for (std::size_t i = 0; i < shards.size(); ++i) first_key[i] = bucketed[shards[i].begin].key;
   time.partition_ms += clock.lap();
 
   // 2. the paths from the root to every shard, made as updateNodeRecurs makes them
