@@ -234,6 +234,25 @@ def test_ply_vertices_with_a_list_property(tmp_path, order, counts):
         read_points(tmp_path / "a.ply")
 
 
+@pytest.mark.parametrize("order", ["<", ">"])
+@pytest.mark.parametrize("listed", [False, True])  # read at once / walked row by row
+def test_binary_ply_with_a_signalling_nan_warns_nothing(tmp_path, order, listed):
+    """A float32 signalling NaN (0xffa00000) among the coordinates: numpy's cast to float64
+    raised 'RuntimeWarning: invalid value encountered in cast' (found by the 100,000-case
+    ply fuzz run). It is the reader's documented error for a non-finite coordinate."""
+    fmt = "binary_little_endian" if order == "<" else "binary_big_endian"
+    extra = "property list uchar int idx\n" if listed else ""
+    header = (f"ply\nformat {fmt} 1.0\nelement vertex 2\nproperty float x\nproperty float y\n"
+              f"property float z\n{extra}end_header\n").encode()
+    snan = (0xFFA00000).to_bytes(4, "little" if order == "<" else "big")
+    tail = struct.pack("B", 0) if listed else b""
+    body = struct.pack(order + "3f", 1, 2, 3) + tail + struct.pack(order + "2f", 4, 5) + snan + tail
+    (tmp_path / "s.ply").write_bytes(header + body)
+    # filterwarnings = error: the warning would fail the test before the error is raised
+    with pytest.raises(CaptureError, match="s.ply: vertex 2 has a non-finite coordinate"):
+        read_points(tmp_path / "s.ply")
+
+
 def test_ply_property_names_that_look_like_internal_fields(tmp_path):
     """A scalar property 'n_a' beside a list 'a' (ValueError "field 'n_a' occurs more than
     once" from the structured dtype before the fix)."""

@@ -144,7 +144,8 @@ def _binary_element(data: bytes, pos: int, e: _Element, order: str, path: Path, 
                 if pos + size > len(data):
                     raise CaptureError(f"{path}: truncated PLY data in element {e.name!r}")
                 if name in wanted:
-                    values[r, wanted[name]] = np.frombuffer(data, order + t, 1, pos)[0]
+                    with np.errstate(invalid="ignore"):  # (as in _columns)
+                        values[r, wanted[name]] = np.frombuffer(data, order + t, 1, pos)[0]
                 pos += size
     return values, pos
 
@@ -155,7 +156,8 @@ def _columns(rows: np.ndarray, e: _Element, want):
     if not want:
         return None
     index = {n: i for i, (n, _) in enumerate(e.properties)}
-    return np.stack([rows[f"p{index[n]}"].astype(np.float64) for n in want], -1)
+    with np.errstate(invalid="ignore"):  # a signalling NaN becomes a quiet one, dropped later
+        return np.stack([rows[f"p{index[n]}"].astype(np.float64) for n in want], -1)
 
 
 def _uniform_rows(data: bytes, pos: int, e: _Element, order: str):
