@@ -53,10 +53,23 @@ long roundHalfAway(double x) {
 }
 // The image and its sparse table (below) live in buffers the calling thread keeps for its
 // next frame (~12 MB at 640 x 480): fresh ones each frame cost a page fault per 4 kB.
+// Tables above kKeptScratch floats (64 MB; images above ~2 Mpixels) are released after
+// their frame instead.
+constexpr std::size_t kKeptScratch = std::size_t{16} << 20;
+
 std::vector<std::vector<float>>& scratchTable() {
   static thread_local std::vector<std::vector<float>> table;
   return table;
 }
+
+struct ScratchRelease {
+  std::vector<std::vector<float>>& table;
+  ~ScratchRelease() {
+    std::size_t floats = 0;
+    for (const auto& level : table) floats += level.capacity();
+    if (floats > kKeptScratch) std::vector<std::vector<float>>().swap(table);
+  }
+};
 }  // namespace
 
 template <typename T>
@@ -91,6 +104,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   const double ax = std::max(std::abs(-0.5 - cx), std::abs(width - 0.5 - cx)) / fx;
   const double ay = std::max(std::abs(-0.5 - cy), std::abs(height - 0.5 - cy)) / fy;
   std::vector<std::vector<float>>& table = scratchTable();
+  const ScratchRelease release{table};
   std::size_t levels = 1;
   while ((std::size_t{1} << levels) <= std::min(w, h)) ++levels;
   if (table.size() < levels) table.resize(levels);
