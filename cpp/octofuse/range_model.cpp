@@ -21,7 +21,6 @@
 #include <limits>
 #include <sstream>
 #include <thread>
-#include <unordered_map>
 #include <vector>
 
 #include "octofuse/stopwatch.hpp"
@@ -36,7 +35,10 @@ namespace {
 using octomap::KeyRay;
 using octomap::OcTreeKey;
 using octomap::point3d;
-using KeyValues = std::unordered_map<OcTreeKey, float, OcTreeKey::KeyHash>;
+struct LogOdds {
+  float value;
+};
+using KeyValues = FlatTable<LogOdds>;
 
 constexpr std::size_t kRayBlockRanged = 2048;
 // log-odds updates smaller than this are skipped
@@ -68,14 +70,21 @@ void checkSigma(double sigma) {
                           text(sigma));
 }
 
-void keepMax(KeyValues& m, const OcTreeKey& key, float v) {
-  auto [it, inserted] = m.emplace(key, v);
-  if (!inserted && v > it->second) it->second = v;
+void keepMax(KeyValues& m, std::uint64_t packed, float v) {
+  auto [slot, inserted] = m.emplace(packed);
+  if (inserted || v > slot->value) slot->value = v;
 }
 
-void keepMin(KeyValues& m, const OcTreeKey& key, float v) {
-  auto [it, inserted] = m.emplace(key, v);
-  if (!inserted && v < it->second) it->second = v;
+void keepMin(KeyValues& m, std::uint64_t packed, float v) {
+  auto [slot, inserted] = m.emplace(packed);
+  if (inserted || v < slot->value) slot->value = v;
+}
+
+// Calls f(packed key, value) for every entry of m.
+template <typename F>
+void forEachValue(const KeyValues& m, F&& f) {
+  for (const auto& slot : m.slots())
+    if (slot.packed != KeyValues::kEmpty) f(slot.packed, slot.value);
 }
 
 }  // namespace
@@ -133,14 +142,14 @@ void OccupancyMap::integrateRanged(const point3d& origin, const std::vector<Rang
               const double exit = exitDistance(origin, dir, tree_->keyToCoord(key), res);
               lo = missWeight(ray.sigma, range, exit) * miss_log;
             }
-            if (lo <= -kNegligible) keepMin(free_cells, key, lo);
+            if (lo <= -kNegligible) keepMin(free_cells, packKey(key), lo);
           }
         }
         if (ray.hit) {
           OcTreeKey key;
           const float lo = hitWeight(ray.sigma, res) * hit_log;
           if (lo >= kNegligible && toKey(ray.end.x(), ray.end.y(), ray.end.z(), key))
-            keepMax(occupied_cells, key, lo);
+            keepMax(occupied_cells, packKey(key), lo);
         }
       }
     }
@@ -152,16 +161,17 @@ void OccupancyMap::integrateRanged(const point3d& origin, const std::vector<Rang
   KeyValues& occupied = occupied_sets[0];
   KeyValues& free = free_sets[0];
   for (std::size_t t = 1; t < n_threads; ++t) {
-    for (const auto& [key, v] : occupied_sets[t]) keepMax(occupied, key, v);
-    for (const auto& [key, v] : free_sets[t]) keepMin(free, key, v);
+    forEachValue(occupied_sets[t], [&](std::uint64_t k, float v) { keepMax(occupied, k, v); });
+    forEachValue(free_sets[t], [&](std::uint64_t k, float v) { keepMin(free, k, v); });
   }
   stats.occupied_voxels = occupied.size();
   std::vector<KeyUpdate> updates;
   updates.reserve(free.size() + occupied.size());
-  for (const auto& [key, v] : free)
-    if (!occupied.count(key)) updates.push_back(KeyUpdate{key, v});
+  forEachValue(free, [&](std::uint64_t k, float v) {
+    if (!occupied.contains(k)) updates.push_back(KeyUpdate{unpackKey(k), v});
+  });
   stats.free_voxels = updates.size();
-  for (const auto& [key, v] : occupied) updates.push_back(KeyUpdate{key, v});
+  forEachValue(occupied, [&](std::uint64_t k, float v) { updates.push_back(KeyUpdate{unpackKey(k), v}); });
   stats.partition_ms += clock.lap();
   commit(updates, stats);
 }
@@ -246,11 +256,11 @@ InsertStats OccupancyMap::insertDepthImageRanged(const T* depth, const float* si
   }
   if (discretize) {
     // computeDiscreteUpdate: one ray per end voxel (the first seen), ending at its centre
-    octomap::KeySet seen_hit, seen_free;
+    FlatKeySet seen_hit, seen_free;
     std::size_t kept = 0;
     for (const RangedRay& ray : rays) {
       OcTreeKey key = tree_->coordToKey(ray.end);
-      if ((ray.hit ? seen_hit : seen_free).insert(key).second)
+      if ((ray.hit ? seen_hit : seen_free).insert(key))
         rays[kept++] = RangedRay{tree_->keyToCoord(key), ray.sigma, ray.hit};
     }
     rays.resize(kept);

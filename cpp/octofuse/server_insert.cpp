@@ -10,7 +10,6 @@
 namespace octofuse {
 
 using octomap::KeyRay;
-using octomap::KeySet;
 using octomap::OcTreeKey;
 using octomap::point3d;
 
@@ -36,7 +35,10 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
           : static_cast<float>(std::log(update.prob_miss / (1 - update.prob_miss)));
 
   InsertStats stats;
-  KeySet free_cells, occupied_cells;
+  FlatKeySet free_cells, occupied_cells;
+  auto clear = [&](const KeyRay& ray) {
+    for (const OcTreeKey& key : ray) free_cells.insert(key);
+  };
   KeyRay key_ray;
   auto usable = [&](const point3d& p) {
     OcTreeKey k;
@@ -64,7 +66,7 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
       ++stats.dropped;
       continue;
     }
-    if (tree_->computeRayKeys(origin, p, key_ray)) free_cells.insert(key_ray.begin(), key_ray.end());
+    if (tree_->computeRayKeys(origin, p, key_ray)) clear(key_ray);
     ++stats.free_rays;
   }
   for (std::size_t i = 0; i < n_nonground; ++i) {
@@ -81,14 +83,14 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
       continue;
     }
     if (hit) {
-      if (tree_->computeRayKeys(origin, p, key_ray)) free_cells.insert(key_ray.begin(), key_ray.end());
+      if (tree_->computeRayKeys(origin, p, key_ray)) clear(key_ray);
       OcTreeKey key;
       if (tree_->coordToKeyChecked(p, key)) occupied_cells.insert(key);
       ++stats.hits;
     } else {
       const point3d end = origin + (p - origin).normalized() * static_cast<float>(max_range);
       if (tree_->computeRayKeys(origin, end, key_ray)) {
-        free_cells.insert(key_ray.begin(), key_ray.end());
+        clear(key_ray);
         OcTreeKey key;
         if (tree_->coordToKeyChecked(end, key)) free_cells.insert(key);
       }
@@ -96,11 +98,12 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
     }
   }
   std::vector<KeyUpdate> updates;
-  for (const OcTreeKey& k : free_cells)
-    if (!occupied_cells.count(k)) updates.push_back(KeyUpdate{k, miss_log});
+  free_cells.forEach([&](const OcTreeKey& k) {
+    if (!occupied_cells.contains(k)) updates.push_back(KeyUpdate{k, miss_log});
+  });
   stats.free_voxels = updates.size();
   stats.occupied_voxels = occupied_cells.size();
-  for (const OcTreeKey& k : occupied_cells) updates.push_back(KeyUpdate{k, hit_log});
+  occupied_cells.forEach([&](const OcTreeKey& k) { updates.push_back(KeyUpdate{k, hit_log}); });
   commit(updates, stats);
   return stats;
 }
