@@ -103,3 +103,23 @@ def test_ray_range_mode_agrees_with_exact(room_frames):
     for f in frames[:3]:
         f.insert_into(depth_mode, range_mode="depth", max_range=2.5)
     assert agreement(maps["exact"], depth_mode) < 0.8  # 0.78: the conventions differ
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_bricks_skip_no_voxel_that_projects_just_outside_the_image(threads):
+    """Voxels ~20 pixels wide whose centres project just left of a 39x23 image: each one's
+    window lies around its centre moved onto the image, and a brick of them was skipped by a
+    window clamped on one side only (review of the brick change). 191 free voxels is what
+    the voxel-by-voxel classification gives (measured with the code before bricks)."""
+    rotation = np.array([0.61772029033565212, 0.36049200763590061, -0.6989042533410964,
+                         0.75005004704078915, -0.0030066199682708683, 0.66137424138718659,
+                         0.23631878859233277, -0.93275745650571151, -0.272244297444865])
+    pose = np.eye(4)
+    pose[:3, :3] = rotation.reshape(3, 3)
+    pose[:3, 3] = (-0.072020297581763884, -0.023697793475320743, 0.061941981862177073)
+    depth = np.full((23, 39), 0.001)
+    depth[0:17, 14:17] = 7.21638775
+    m = OccupancyMap(0.11852544874937396, threads=threads)
+    r = m.insert_depth_image(depth, 2308.31, 2488.48, 4.9733, 37.5497, pose=pose, min_range=0.0,
+                             max_range=1e9, depth_scale=1.0, method="projective")
+    assert (r.free_voxels, r.occupied_voxels) == (191, 2)

@@ -7,12 +7,13 @@
 // threads can split by slot ranges.
 #pragma once
 
-#include <octomap/OcTreeKey.h>
-
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <utility>
 #include <vector>
+
+#include <octomap/OcTreeKey.h>
 
 namespace octofuse {
 
@@ -37,19 +38,30 @@ class FlatTable {
     std::uint64_t packed = kEmpty;
   };
 
+  /// An empty table; slots are allocated by the first insert (or for `expected` entries).
   explicit FlatTable(std::size_t expected = 0) {
-    std::size_t capacity = 64;
-    while (capacity < 2 * expected) capacity *= 2;
-    reset(capacity);
+    if (expected > 0) rehash(capacityFor(expected));
   }
+
+  // a moved-from table is empty (and valid)
+  FlatTable(FlatTable&& other) noexcept { swap(other); }
+  FlatTable& operator=(FlatTable&& other) noexcept {
+    FlatTable moved;
+    moved.swap(other);
+    swap(moved);
+    return *this;
+  }
+  FlatTable(const FlatTable&) = default;
+  FlatTable& operator=(const FlatTable&) = default;
 
   /// The value of `packed`, inserted (value-initialised) when absent; .second is whether
   /// it was. The reference lives until the next insert.
   std::pair<Value*, bool> emplace(std::uint64_t packed) {
+    if (slots_.empty()) rehash(capacityFor(0));
     std::size_t i = probe(packed);
     if (slots_[i].packed == packed) return {&slots_[i], false};
     if (2 * (size_ + 1) > slots_.size()) {
-      grow();
+      rehash(2 * slots_.size());
       i = probe(packed);
     }
     slots_[i].packed = packed;
@@ -57,14 +69,25 @@ class FlatTable {
     return {&slots_[i], true};
   }
 
+  /// Room for `n` entries without growing, and at least `slots` slots. Before inserting
+  /// another table's entries (in its slot order, so in its hash order) reserve its slot
+  /// count: a smaller table would take them in one long probe run.
+  void reserve(std::size_t n, std::size_t slots = 0) {
+    const std::size_t capacity = std::max(capacityFor(n), slots);
+    if (capacity > slots_.size()) rehash(capacity);
+  }
+
   bool insert(std::uint64_t packed) { return emplace(packed).second; }
 
   const Value* find(std::uint64_t packed) const {
+    if (slots_.empty()) return nullptr;
     const std::size_t i = probe(packed);
     return slots_[i].packed == packed ? &slots_[i] : nullptr;
   }
 
-  bool contains(std::uint64_t packed) const { return slots_[probe(packed)].packed == packed; }
+  bool contains(std::uint64_t packed) const {
+    return !slots_.empty() && slots_[probe(packed)].packed == packed;
+  }
 
   std::size_t size() const { return size_; }
 
@@ -79,23 +102,33 @@ class FlatTable {
     return i;
   }
 
-  void reset(std::size_t capacity) {
-    slots_.assign(capacity, Slot{});
-    mask_ = capacity - 1;
-    shift_ = 64;
-    for (std::size_t c = capacity; c > 1; c >>= 1) --shift_;
-    size_ = 0;
+  static std::size_t capacityFor(std::size_t n) {
+    std::size_t capacity = 64;  // a power of two, at most half full
+    while (capacity < 2 * n) capacity *= 2;
+    return capacity;
   }
 
-  void grow() {
-    std::vector<Slot> old = std::move(slots_);
-    reset(2 * old.size());
-    for (const Slot& s : old)
+  // Moves the entries into `capacity` (a power of two) slots; the table is unchanged when
+  // the allocation fails.
+  void rehash(std::size_t capacity) {
+    FlatTable bigger(capacity, 0);
+    for (const Slot& s : slots_)
       if (s.packed != kEmpty) {
-        const std::size_t i = probe(s.packed);
-        slots_[i] = s;
-        ++size_;
+        bigger.slots_[bigger.probe(s.packed)] = s;
+        ++bigger.size_;
       }
+    swap(bigger);
+  }
+
+  FlatTable(std::size_t capacity, int) : slots_(capacity, Slot{}), mask_(capacity - 1) {
+    for (std::size_t c = capacity; c > 1; c >>= 1) --shift_;
+  }
+
+  void swap(FlatTable& other) noexcept {
+    slots_.swap(other.slots_);
+    std::swap(mask_, other.mask_);
+    std::swap(size_, other.size_);
+    std::swap(shift_, other.shift_);
   }
 
   std::vector<Slot> slots_;
@@ -118,6 +151,13 @@ class FlatKeySet {
   bool containsPacked(std::uint64_t packed) const { return table_.contains(packed); }
   std::size_t size() const { return table_.size(); }
   const std::vector<Table::Slot>& slots() const { return table_.slots(); }
+
+  /// Adds every key of `other`.
+  void merge(const FlatKeySet& other) {
+    table_.reserve(size() + other.size(), other.slots().size());
+    for (const auto& s : other.slots())
+      if (s.packed != Table::kEmpty) table_.insert(s.packed);
+  }
 
   /// Calls f(key) for every key, in slot order.
   template <typename F>

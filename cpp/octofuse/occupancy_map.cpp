@@ -363,8 +363,7 @@ void OccupancyMap::integrate(const point3d& origin, const std::vector<Ray>& rays
   stats.trace_ms += clock.lap();
 
   FlatKeySet& occupied = occupied_sets[0];
-  for (std::size_t t = 1; t < n_threads; ++t)
-    occupied_sets[t].forEach([&](const OcTreeKey& key) { occupied.insert(key); });
+  for (std::size_t t = 1; t < n_threads; ++t) occupied.merge(occupied_sets[t]);
   stats.occupied_voxels = occupied.size();
   std::vector<KeyUpdate> updates = freeUpdates(free_sets, occupied, miss_log, threads_);
   stats.free_voxels = updates.size();

@@ -44,6 +44,11 @@ constexpr long kSamples = 32;
 
 float logOddsOf(double p) { return static_cast<float>(std::log(p / (1.0 - p))); }
 
+// x clamped to [-1, n] (NaN to -1): pixel bounds computed from huge or infinite projections
+// (voxel centres a hair in front of the camera) stay defined when cast to long, and give the
+// same clamped windows as the exact values.
+double pixelBound(double x, long n) { return !(x > -1.0) ? -1.0 : std::min(x, static_cast<double>(n)); }
+
 // std::lround (half away from zero) without the libm call, for |x| < 2^52.
 long roundHalfAway(double x) {
   long r = static_cast<long>(x);
@@ -99,6 +104,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   // end points' keys; and the cost of both ways (the frustum's bounding box, in voxels, and
   // the rays' steps). One pass over the pixels, in bands of rows on several threads.
   const std::size_t h = (height + stride - 1) / stride, w = (width + stride - 1) / stride;
+  const long wl = static_cast<long>(w), hl = static_cast<long>(h);
   const double sfx = fx / stride, sfy = fy / stride, scx = cx / stride, scy = cy / stride;
   // camera-frame extent of the image at depth 1: the corners' |x| and |y| over z
   const double ax = std::max(std::abs(-0.5 - cx), std::abs(width - 0.5 - cx)) / fx;
@@ -118,8 +124,9 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   struct Band {
     InsertStats stats;
     FlatKeySet occupied;
-    double deepest = 0.0, steps = 0.0, reach = 0.0;
+    double deepest = 0.0, reach = 0.0;
   };
+  std::vector<double> row_steps(h, 0.0);
   const std::size_t n_bands =
       std::max<std::size_t>(1, std::min<std::size_t>(threads_, h * w / 16384));
   std::vector<Band> bands(n_bands);
@@ -128,8 +135,9 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     InsertStats st;
     FlatKeySet occupied_here;
     RecentKeys recent;
-    double deepest_here = 0.0, reach = 0.0, depth_sum = 0.0, rays = 0.0;  // (in registers)
+    double deepest_here = 0.0, reach = 0.0;  // (in registers)
     for (std::size_t v = h * b / n_bands; v < h * (b + 1) / n_bands; ++v) {
+      double depth_sum = 0.0, rays = 0.0;
       for (std::size_t u = 0; u < w; ++u) {
         const double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
         const double x = (static_cast<double>(u * stride) - cx) * z / fx;
@@ -173,13 +181,14 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
         if (!recent.seen(key)) occupied_here.insert(key);
         ++st.hits;
       }
+      // a ray to depth d takes about d (1 + ax + ay) / res + 1 steps (summed by row, so
+      // that the total does not depend on the bands)
+      row_steps[v] = depth_sum * (1.0 + ax + ay) / res + rays;
     }
     band.stats = st;
     band.occupied = std::move(occupied_here);
     band.deepest = deepest_here;
     band.reach = reach;
-    // a ray to depth d takes about d (1 + ax + ay) / res + 1 steps
-    band.steps = depth_sum * (1.0 + ax + ay) / res + rays;
   });
   InsertStats stats;
   FlatKeySet occupied = std::move(bands[0].occupied);
@@ -192,10 +201,9 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     stats.hits += band.stats.hits;
     deepest = std::max(deepest, band.deepest);
     reach = std::max(reach, band.reach);
-    steps += band.steps;
-    if (&band != &bands[0])
-      band.occupied.forEach([&](const OcTreeKey& key) { occupied.insert(key); });
+    if (&band != &bands[0]) occupied.merge(band.occupied);
   }
+  for (double row : row_steps) steps += row;
   {
     double box = 1.0;
     for (int i = 0; i < 3; ++i) {
@@ -279,10 +287,10 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     const double uc = std::clamp(u, 0.0, static_cast<double>(w) - 1.0);
     const double vc = std::clamp(v, 0.0, static_cast<double>(h) - 1.0);
     if (std::abs(uc - u) > r_outside || std::abs(vc - v) > r_outside) return kNoInformation;
-    return max_in(std::max(0L, roundHalfAway(uc - r)),
-                  std::min(static_cast<long>(w) - 1, roundHalfAway(uc + r)),
-                  std::max(0L, roundHalfAway(vc - r)),
-                  std::min(static_cast<long>(h) - 1, roundHalfAway(vc + r)));
+    return max_in(std::max(0L, roundHalfAway(pixelBound(uc - r, wl))),
+                  std::min(wl - 1, roundHalfAway(pixelBound(uc + r, wl))),
+                  std::max(0L, roundHalfAway(pixelBound(vc - r, hl))),
+                  std::min(hl - 1, roundHalfAway(pixelBound(vc + r, hl))));
   };
   const double focal = std::max(sfx, sfy);
   const double inner = 0.3 * res * focal;  // rays of pixels this near the centre cross it
@@ -324,16 +332,16 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
         u_lo = std::min(u_lo, cu), u_hi = std::max(u_hi, cu);
         v_lo = std::min(v_lo, cv), v_hi = std::max(v_hi, cv);
       }
-      win[0] = std::max(0L, static_cast<long>(std::ceil(std::max(u_lo - 1e-6, -1.0))));
-      win[1] = std::min(static_cast<long>(w) - 1, static_cast<long>(std::floor(std::min(u_hi + 1e-6, static_cast<double>(w)))));
-      win[2] = std::max(0L, static_cast<long>(std::ceil(std::max(v_lo - 1e-6, -1.0))));
-      win[3] = std::min(static_cast<long>(h) - 1, static_cast<long>(std::floor(std::min(v_hi + 1e-6, static_cast<double>(h)))));
+      win[0] = std::max(0L, static_cast<long>(std::ceil(pixelBound(u_lo - 1e-6, wl))));
+      win[1] = std::min(wl - 1, static_cast<long>(std::floor(pixelBound(u_hi + 1e-6, wl))));
+      win[2] = std::max(0L, static_cast<long>(std::ceil(pixelBound(v_lo - 1e-6, hl))));
+      win[3] = std::min(hl - 1, static_cast<long>(std::floor(pixelBound(v_hi + 1e-6, hl))));
       return;
     }
-    win[0] = std::max(0L, roundHalfAway(u - r));
-    win[1] = std::min(static_cast<long>(w) - 1, roundHalfAway(u + r));
-    win[2] = std::max(0L, roundHalfAway(v - r));
-    win[3] = std::min(static_cast<long>(h) - 1, roundHalfAway(v + r));
+    win[0] = std::max(0L, roundHalfAway(pixelBound(u - r, wl)));
+    win[1] = std::min(wl - 1, roundHalfAway(pixelBound(u + r, wl)));
+    win[2] = std::max(0L, roundHalfAway(pixelBound(v - r, hl)));
+    win[3] = std::min(hl - 1, roundHalfAway(pixelBound(v + r, hl)));
   };
   // Whether the ray of some pixel of the window crosses the voxel [lo, hi] before its end:
   // the slab test (a ray's parameter is its depth) on every pixel of the window whose depth
@@ -503,12 +511,14 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     const double outer = half_diagonal * focal / (z_min - half_diagonal) + 2.0;
     if (u_lo > w - 1.0 + outer || u_hi < -outer || v_lo > h - 1.0 + outer || v_hi < -outer)
       return true;  // every voxel's centre too far outside the image
-    const long u0 = std::max(0L, static_cast<long>(std::floor(std::max(u_lo, 0.0) - outer)));
-    const long u1 = std::min(static_cast<long>(w) - 1,
-                             static_cast<long>(std::ceil(std::min(u_hi, w - 1.0) + outer)));
-    const long v0 = std::max(0L, static_cast<long>(std::floor(std::max(v_lo, 0.0) - outer)));
-    const long v1 = std::min(static_cast<long>(h) - 1,
-                             static_cast<long>(std::ceil(std::min(v_hi, h - 1.0) + outer)));
+    // each voxel's windows lie around its centre moved onto the image (clamped: monotone,
+    // so within the clamped hull), at most `outer` away
+    const double cu_lo = std::clamp(u_lo, 0.0, w - 1.0), cu_hi = std::clamp(u_hi, 0.0, w - 1.0);
+    const double cv_lo = std::clamp(v_lo, 0.0, h - 1.0), cv_hi = std::clamp(v_hi, 0.0, h - 1.0);
+    const long u0 = std::max(0L, static_cast<long>(std::floor(pixelBound(cu_lo - outer, wl))));
+    const long u1 = std::min(wl - 1, static_cast<long>(std::ceil(pixelBound(cu_hi + outer, wl))));
+    const long v0 = std::max(0L, static_cast<long>(std::floor(pixelBound(cv_lo - outer, hl))));
+    const long v1 = std::min(hl - 1, static_cast<long>(std::ceil(pixelBound(cv_hi + outer, hl))));
     const float reach = max_in(u0, u1, v0, v1);
     return reach == kNoInformation || reach <= z_min - z_extent * (1.0 + 1e-9) - 1e-7;
   };

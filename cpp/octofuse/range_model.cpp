@@ -161,7 +161,10 @@ void OccupancyMap::integrateRanged(const point3d& origin, const std::vector<Rang
   KeyValues& occupied = occupied_sets[0];
   KeyValues& free = free_sets[0];
   for (std::size_t t = 1; t < n_threads; ++t) {
+    // (reserved first: entries come in the other table's hash order)
+    occupied.reserve(occupied.size() + occupied_sets[t].size(), occupied_sets[t].slots().size());
     forEachValue(occupied_sets[t], [&](std::uint64_t k, float v) { keepMax(occupied, k, v); });
+    free.reserve(free.size() + free_sets[t].size(), free_sets[t].slots().size());
     forEachValue(free_sets[t], [&](std::uint64_t k, float v) { keepMin(free, k, v); });
   }
   stats.occupied_voxels = occupied.size();
