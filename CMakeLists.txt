@@ -16,6 +16,7 @@ find_package(pybind11 CONFIG REQUIRED)
 
 add_library(octofuse_core STATIC
   cpp/octofuse/occupancy_map.cpp
+  cpp/octofuse/parallel.cpp
   cpp/octofuse/projective.cpp
   cpp/octofuse/range_model.cpp
   cpp/octofuse/sharded_update.cpp

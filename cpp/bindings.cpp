@@ -13,6 +13,7 @@
 #include <optional>
 
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/parallel.hpp"
 
 namespace py = pybind11;
 using octofuse::InsertStats;
@@ -262,6 +263,10 @@ PYBIND11_MODULE(_core, m) {
   m.attr("MAX_THREADS") = octofuse::kMaxThreads;
   m.def("shard_levels", &octofuse::shardLevels, py::arg("resolution"),
         "Levels below a shard's root for a resolution: shards 2^levels voxels wide (~1 m).");
+  m.def(
+      "pool_threads", [] { return octofuse::ThreadPool::instance().size(); },
+      "Worker threads of the core's pool so far (started on first use, grown to the largest "
+      "request, kept for the process).");
   m.attr("MAX_MODEL_LOG_ODDS") = octofuse::kMaxModelLogOdds;
   m.attr("DEFAULT_MAX_VOXELS") = octofuse::kDefaultMaxVoxels;
 

@@ -5,10 +5,15 @@
 // first (insertPointCloud), then ColorOcTree::integrateNodeColor(point, r, g, b) for each
 // point in the input's order, into the node holding it; updateInnerOccupancy() (inner nodes'
 // colours: the average of their children's) before the tree is written (fullBytes).
+#include <algorithm>
+#include <atomic>
 #include <cmath>
 
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/transform.hpp"
+#include "octofuse/flat_table.hpp"
+#include "octofuse/parallel.hpp"
+#include "octofuse/sharded_update.hpp"
 
 namespace octofuse {
 
@@ -101,14 +106,77 @@ InsertStats OccupancyMap::insertColoredDepthImage(const T* depth, const std::uin
                           max_range, stride, discretize, ray_range, update);
 }
 
-// Called by commit() under the exclusive lock, after the occupancy update.
+// Called by commit() under the exclusive lock, after the occupancy update. Points are
+// integrated in the input's order wherever two of them can reach the same node: each shard
+// (the subtrees applyUpdates cuts the key space into) runs its points in order, the shards
+// in parallel; points whose shard is covered by a pruned leaf above it (a large uniform
+// region: its node is shared with neighbouring shards) run afterwards, serially, in order.
 void OccupancyMap::integrateColors(const ColorBatch& batch) {
-  for (std::size_t i = 0; i < batch.points.size(); ++i) {
+  const std::size_t n = batch.points.size();
+  std::vector<OcTreeKey> keys(n);
+  std::vector<std::uint8_t> valid(n);
+  for (std::size_t i = 0; i < n; ++i) {
     const point3d& p = batch.points[i];
-    OcTreeKey key;
-    if (!toKey(p.x(), p.y(), p.z(), key)) continue;
-    color_->integrateNodeColor(key, batch.rgb[3 * i], batch.rgb[3 * i + 1], batch.rgb[3 * i + 2]);
+    valid[i] = toKey(p.x(), p.y(), p.z(), keys[i]);
   }
+  auto integrate = [&](std::size_t i) {
+    color_->integrateNodeColor(keys[i], batch.rgb[3 * i], batch.rgb[3 * i + 1],
+                               batch.rgb[3 * i + 2]);
+  };
+  constexpr std::size_t kMinParallelPoints = 4096;
+  if (n < kMinParallelPoints || threads_ <= 1 || color_->getRoot() == nullptr) {
+    for (std::size_t i = 0; i < n; ++i)
+      if (valid[i]) integrate(i);
+    return;
+  }
+  const unsigned depth_max = color_->getTreeDepth();
+  const unsigned levels = shardLevels(color_->getResolution());
+  const unsigned shard_depth = depth_max - levels;
+  struct Bucket {
+    std::size_t id;
+  };
+  FlatTable<Bucket> index;
+  std::vector<std::vector<std::size_t>> buckets;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!valid[i]) continue;
+    const OcTreeKey& k = keys[i];
+    const std::uint64_t code = (std::uint64_t{k[0]} >> levels) |
+                               ((std::uint64_t{k[1]} >> levels) << 16) |
+                               ((std::uint64_t{k[2]} >> levels) << 32);
+    auto [bucket, inserted] = index.emplace(code);
+    if (inserted) {
+      bucket->id = buckets.size();
+      buckets.emplace_back();
+    }
+    buckets[bucket->id].push_back(i);
+  }
+  // a shard whose path from the root stops above the shard depth lies in a pruned leaf
+  std::vector<std::uint8_t> shared(buckets.size(), 0);
+  for (std::size_t b = 0; b < buckets.size(); ++b) {
+    const OcTreeKey& key = keys[buckets[b].front()];
+    const octomap::ColorOcTreeNode* node = color_->getRoot();
+    for (unsigned depth = 0; depth < shard_depth && node != nullptr; ++depth) {
+      const unsigned pos = octomap::computeChildIdx(key, depth_max - 1 - depth);
+      if (!color_->nodeChildExists(node, pos)) {
+        shared[b] = !color_->nodeHasChildren(node);
+        node = nullptr;
+      } else {
+        node = color_->getNodeChild(node, pos);
+      }
+    }
+  }
+  std::atomic<std::size_t> next{0};
+  runParallel(static_cast<std::size_t>(std::min<int>(threads_, static_cast<int>(buckets.size()))),
+              [&](std::size_t) {
+                for (std::size_t b = next++; b < buckets.size(); b = next++)
+                  if (!shared[b])
+                    for (std::size_t i : buckets[b]) integrate(i);
+              });
+  std::vector<std::size_t> rest;
+  for (std::size_t b = 0; b < buckets.size(); ++b)
+    if (shared[b]) rest.insert(rest.end(), buckets[b].begin(), buckets[b].end());
+  std::sort(rest.begin(), rest.end());
+  for (std::size_t i : rest) integrate(i);
 }
 
 void OccupancyMap::colors(const double* xyz, std::size_t n, std::uint8_t* out) const {

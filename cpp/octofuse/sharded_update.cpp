@@ -10,6 +10,7 @@
 #include <stdexcept>
 #include <system_error>
 #include <thread>
+#include <type_traits>
 #include <unordered_set>
 
 namespace octofuse {
@@ -21,17 +22,31 @@ using octomap::OcTreeKey;
 using octomap::OcTreeNode;
 
 // OctoMap's update recursion and node counter are protected members. Pointers to them,
-// formed in the scope of a derived class, may be applied to any OcTree (the access check is
-// on the name); nothing of the class below is ever instantiated.
-struct Access : OcTree {
-  static OcTreeNode* recurse(OcTree& t, OcTreeNode* node, bool just_created, const OcTreeKey& key,
-                             unsigned depth, float log_odds) {
-    return (t.*(&Access::updateNodeRecurs))(node, just_created, key, depth, log_odds, false);
+// formed in the scope of a derived class, may be applied to any tree of that type (the access
+// check is on the name); nothing of the classes below is ever instantiated.
+template <class Tree>
+struct AccessOf : Tree {
+  using Node = typename Tree::NodeType;
+  static Node* recurse(Tree& t, Node* node, bool just_created, const OcTreeKey& key,
+                       unsigned depth, float log_odds) {
+    return (t.*(&AccessOf::updateNodeRecurs))(node, just_created, key, depth, log_odds, false);
   }
-  static std::size_t& size(OcTree& t) { return t.*(&Access::tree_size); }
-  static bool& sizeChanged(OcTree& t) { return t.*(&Access::size_changed); }
-  static OcTreeNode*& rootOf(OcTree& t) { return t.*(&Access::root); }
+  static std::size_t& size(Tree& t) { return t.*(&AccessOf::tree_size); }
+  static bool& sizeChanged(Tree& t) { return t.*(&AccessOf::size_changed); }
+  static Node*& rootOf(Tree& t) { return t.*(&AccessOf::root); }
 };
+using Access = AccessOf<OcTree>;
+
+// A scratch tree for one thread of a shard update: the tree's type and clamping (and, for a
+// stamped tree, the stamp its updates write).
+template <class Tree>
+std::unique_ptr<Tree> scratchOf(const Tree& tree) {
+  auto own = std::make_unique<Tree>(tree.getResolution());
+  own->setClampingThresMin(tree.getClampingThresMin());
+  own->setClampingThresMax(tree.getClampingThresMax());
+  if constexpr (std::is_same_v<Tree, StampedTree>) own->stamp = tree.stamp;
+  return own;
+}
 
 // The same for a node's child array (protected; OcTreeBaseImpl, a friend, manages it).
 struct NodeAccess : OcTreeNode {
@@ -53,13 +68,15 @@ std::uint64_t shardCode(const OcTreeKey& key, unsigned levels) {
 // The early abort of OccupancyOcTreeBase::updateNode: nothing changes when the key's node
 // (the deepest existing one, `leaf`, as search() finds it) is already clamped in the
 // update's direction.
-bool aborts(const OcTree& tree, const OcTreeNode* leaf, float log_odds) {
+template <class Tree, class Node>
+bool aborts(const Tree& tree, const Node* leaf, float log_odds) {
   return leaf && ((log_odds >= 0 && leaf->getLogOdds() >= tree.getClampingThresMaxLog()) ||
                   (log_odds <= 0 && leaf->getLogOdds() <= tree.getClampingThresMinLog()));
 }
 
+template <class Node>
 struct Shard {
-  OcTreeNode* root = nullptr;
+  Node* root = nullptr;
   bool just_created = false;
   std::size_t begin = 0, end = 0;  // its updates in the bucketed array
 };
@@ -120,8 +137,13 @@ unsigned shardLevels(double resolution) {
   return static_cast<unsigned>(std::clamp(levels, 2, 14));
 }
 
-void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
-                  UpdateTimes* times) {
+namespace {
+
+template <class Tree>
+void applyUpdatesTo(Tree& tree, std::vector<KeyUpdate>& updates, int threads,
+                    UpdateTimes* times) {
+  using Node = typename Tree::NodeType;
+  using TreeAccess = AccessOf<Tree>;
   UpdateTimes unused;
   UpdateTimes& time = times ? *times : unused;
   Stopwatch clock;
@@ -150,7 +172,7 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
     std::size_t id;
   };
   FlatTable<ShardId> index;
-  std::vector<Shard> shards;
+  std::vector<Shard<Node>> shards;
   std::vector<std::size_t> shard_of(n);
   std::uint64_t last_code = ~std::uint64_t{0};  // no shard's: codes use 48 bits
   std::size_t last_shard = 0;  // neighbouring updates often share a shard: no lookup
@@ -168,7 +190,7 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
     ++shards[last_shard].end;  // a count for now
   }
   std::size_t offset = 0;
-  for (Shard& s : shards) {
+  for (Shard<Node>& s : shards) {
     s.begin = offset;
     offset += s.end;
     s.end = s.begin;
@@ -180,16 +202,16 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
   // finds for the key, before any update (read-only; shards in parallel, each searched
   // from its own node down). The others leave their buckets.
   {
-    const OcTreeNode* root = tree.getRoot();
+    const Node* root = tree.getRoot();
     std::atomic<std::size_t> next{0};
     runOnThreads(threads, [&](int) {
       for (std::size_t i = next++; i < shards.size(); i = next++) {
-        Shard& s = shards[i];
+        Shard<Node>& s = shards[i];
         if (root == nullptr) continue;  // nothing aborts
         // search()'s descent: the deepest node on the key's path, or none when the path
         // ends at an inner node
-        auto descend = [&](const OcTreeNode* node, const OcTreeKey& key, unsigned from,
-                           unsigned to) -> const OcTreeNode* {
+        auto descend = [&](const Node* node, const OcTreeKey& key, unsigned from,
+                           unsigned to) -> const Node* {
           for (unsigned depth = from; depth < to; ++depth) {
             const unsigned pos = octomap::computeChildIdx(key, depth_max - 1 - depth);
             if (!tree.nodeChildExists(node, pos)) return tree.nodeHasChildren(node) ? nullptr : node;
@@ -199,7 +221,7 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
         };
         // the shard's node, or a leaf above it (whose descent below stops at once), shared
         // by the shard's keys
-        const OcTreeNode* base = descend(root, bucketed[s.begin].key, 0, shard_depth);
+        const Node* base = descend(root, bucketed[s.begin].key, 0, shard_depth);
         if (base == nullptr) continue;  // every key's path ends at an inner node: none aborts
         std::size_t kept = s.begin;
         for (std::size_t u = s.begin; u < s.end; ++u) {
@@ -212,7 +234,7 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
     });
   }
   shards.erase(std::remove_if(shards.begin(), shards.end(),
-                              [](const Shard& s) { return s.end == s.begin; }),
+                              [](const Shard<Node>& s) { return s.end == s.begin; }),
                shards.end());
   if (shards.empty()) {
     time.partition_ms += clock.lap();
@@ -223,17 +245,17 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
   time.partition_ms += clock.lap();
 
   // 2. the paths from the root to every shard, made as updateNodeRecurs makes them
-  std::vector<std::vector<OcTreeNode*>> above(shard_depth);
-  OcTreeNode*& root = Access::rootOf(tree);
+  std::vector<std::vector<Node*>> above(shard_depth);
+  Node*& root = TreeAccess::rootOf(tree);
   bool root_created = false;
   if (root == nullptr) {
-    root = new OcTreeNode();
-    ++Access::size(tree);
+    root = new Node();
+    ++TreeAccess::size(tree);
     root_created = true;
   }
   for (std::size_t s = 0; s < shards.size(); ++s) {
     const OcTreeKey& key = first_key[s];
-    OcTreeNode* node = root;
+    Node* node = root;
     bool created = root_created && s == 0;
     for (unsigned depth = 0; depth < shard_depth; ++depth) {
       above[depth].push_back(node);
@@ -262,21 +284,17 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
     return shards[a].end - shards[a].begin > shards[b].end - shards[b].begin;
   });
   const int workers = static_cast<int>(std::min<std::size_t>(threads, shards.size()));
-  std::vector<std::unique_ptr<OcTree>> scratch;
-  for (int t = 0; t < workers; ++t) {
-    scratch.push_back(std::make_unique<OcTree>(tree.getResolution()));
-    scratch.back()->setClampingThresMin(tree.getClampingThresMin());
-    scratch.back()->setClampingThresMax(tree.getClampingThresMax());
-  }
+  std::vector<std::unique_ptr<Tree>> scratch;
+  for (int t = 0; t < workers; ++t) scratch.push_back(scratchOf(tree));
   {
     std::atomic<std::size_t> next{0};
     runOnThreads(workers, [&](int t) {
-      OcTree& own = *scratch[t];
+      Tree& own = *scratch[t];
       for (std::size_t i = next++; i < order.size(); i = next++) {
-        const Shard& s = shards[order[i]];
+        const Shard<Node>& s = shards[order[i]];
         bool just_created = s.just_created;
         for (std::size_t u = s.begin; u < s.end; ++u) {
-          Access::recurse(own, s.root, just_created, bucketed[u].key, shard_depth,
+          TreeAccess::recurse(own, s.root, just_created, bucketed[u].key, shard_depth,
                           bucketed[u].log_odds);
           just_created = false;
         }
@@ -284,20 +302,35 @@ void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
     });
   }
   std::size_t delta = 0;  // modulo 2^64: scratch counts go below zero when nodes are pruned
-  for (auto& s : scratch) delta += Access::size(*s);
-  Access::size(tree) += delta;
-  Access::sizeChanged(tree) = true;
+  for (auto& s : scratch) delta += TreeAccess::size(*s);
+  TreeAccess::size(tree) += delta;
+  TreeAccess::sizeChanged(tree) = true;
   time.update_ms += clock.lap();
 
   // 4. the nodes above the shards, deepest first, as the recursion leaves them
   for (unsigned depth = shard_depth; depth-- > 0;) {
-    std::vector<OcTreeNode*>& nodes = above[depth];
+    std::vector<Node*>& nodes = above[depth];
     std::sort(nodes.begin(), nodes.end());
     nodes.erase(std::unique(nodes.begin(), nodes.end()), nodes.end());
-    for (OcTreeNode* node : nodes)
+    for (Node* node : nodes)
       if (!tree.pruneNode(node)) node->updateOccupancyChildren();
   }
   time.compose_ms += clock.lap();
+}
+
+}  // namespace
+
+void applyUpdates(OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
+                  UpdateTimes* times) {
+  applyUpdatesTo(tree, updates, threads, times);
+}
+void applyUpdates(octomap::ColorOcTree& tree, std::vector<KeyUpdate>& updates, int threads,
+                  UpdateTimes* times) {
+  applyUpdatesTo(tree, updates, threads, times);
+}
+void applyUpdates(StampedTree& tree, std::vector<KeyUpdate>& updates, int threads,
+                  UpdateTimes* times) {
+  applyUpdatesTo(tree, updates, threads, times);
 }
 
 // Why composing is exact: a part's tree holds only the keys of its own shards, so below the

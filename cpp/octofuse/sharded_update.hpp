@@ -5,6 +5,7 @@
 #include <octomap/OcTree.h>
 
 #include "octofuse/flat_table.hpp"
+#include "octofuse/tree_kinds.hpp"
 
 #include <cstddef>
 #include <vector>
@@ -43,6 +44,13 @@ struct UpdateTimes {
 /// OctoMap's own updateNodeRecurs (each thread on scratch trees that hold its node counts,
 /// so no counter is shared), and the nodes above the shards are then settled bottom-up.
 void applyUpdates(octomap::OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
+                  UpdateTimes* times = nullptr);
+/// The same for a colour tree (ColorOcTree's pruning and node type) and a stamped one (each
+/// updated leaf stamped with the tree's `stamp`), whose serial updateNode calls it matches
+/// just as exactly.
+void applyUpdates(octomap::ColorOcTree& tree, std::vector<KeyUpdate>& updates, int threads,
+                  UpdateTimes* times = nullptr);
+void applyUpdates(StampedTree& tree, std::vector<KeyUpdate>& updates, int threads,
                   UpdateTimes* times = nullptr);
 
 /// Levels below a shard's root: shards 2^levels voxels wide (~1 m).

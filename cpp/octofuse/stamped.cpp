@@ -62,13 +62,12 @@ void OccupancyMap::commitExtras(std::vector<KeyUpdate>& updates) {
     forBlocks(n, threads_, [&](std::size_t i) { before[i] = stateOf(updates[i].key); });
   }
   const unsigned int stamp = currentStamp();
-  // The colour or stamped tree gets OctoMap's own serial updateNode calls, in the update
-  // set's order (free keys first, as insertPointCloud does).
-  if (color_)
-    for (const KeyUpdate& u : updates) color_->updateNode(u.key, u.log_odds, false);
+  // The colour or stamped tree gets the same sharded update as tree_ (exactly OctoMap's
+  // serial updateNode calls on that tree type).
+  if (color_) applyUpdates(*color_, updates, threads_);
   if (stamped_) {
     stamped_->stamp = stamp;
-    for (const KeyUpdate& u : updates) stamped_->updateNode(u.key, u.log_odds, false);
+    applyUpdates(*stamped_, updates, threads_);
   }
   applyUpdates(*tree_, updates, threads_);
   if (track_updates_)
