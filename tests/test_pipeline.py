@@ -125,3 +125,122 @@ def test_colour_points_inside_a_pruned_leaf_keep_their_order():
     big = s.ravel() >= 3.2
     assert big.sum() == 1 and tuple(rgb[big][0]) != (255, 255, 255)  # the face's colours
     assert one.to_bytes("ot") == two.to_bytes("ot")
+
+
+# ---- defects of the separate insertion paths, each a regression test -------------------
+CONVERT_OCTREE = shutil.which("convert_octree")
+
+
+def test_empty_colour_map_writes_a_valid_ot(tmp_path):
+    from conftest import OCTOFUSE
+    m = OccupancyMap(RES, color=True)
+    data = m.to_bytes("ot")  # was a segfault
+    assert b"\nid ColorOcTree\n" in data and b"\nsize 0\n" in data
+    m.save(tmp_path / "x.ot")
+    assert (tmp_path / "x.ot").read_bytes() == data
+    back = OccupancyMap.load(tmp_path / "x.ot")
+    assert back.color and back.to_bytes("ot") == data
+    m.insert_point_cloud(room_cloud(500, seed=1), (0, 0, 1),
+                         colors=np.zeros((500, 3), np.uint8))
+    m.clear()
+    assert m.to_bytes("ot") == data
+    if CONVERT_OCTREE:  # OctoMap's own tool reads it
+        out = subprocess.run([CONVERT_OCTREE, str(tmp_path / "x.ot"), str(tmp_path / "y.ot")],
+                             capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+    np.savez(tmp_path / "all_nan.npz", octofuse_format=1, kind="point_cloud",
+             points=np.full((10, 3), np.nan), origin=np.zeros(3))
+    r = subprocess.run([*OCTOFUSE, "convert", str(tmp_path / "all_nan.npz"), "--color", "-o",
+                        str(tmp_path / "out.ot")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert b"\nid ColorOcTree\n" in (tmp_path / "out.ot").read_bytes()
+
+
+def colour_and_stamped_maps():
+    rng = np.random.default_rng(5)
+    pts = room_cloud(6000, seed=2)
+    rgb = rng.integers(0, 256, (6000, 3), dtype=np.uint8)
+    c = OccupancyMap(RES, color=True)
+    c.insert_point_cloud(pts, (0, 0, 1), colors=rgb)
+    s = OccupancyMap(RES, stamped=True)
+    s.time = 1000
+    s.insert_point_cloud(pts[:3000], (0, 0, 1))
+    s.time = 1500
+    s.insert_point_cloud(pts[3000:], (0.3, 0, 1))
+    return c, s
+
+
+def test_crop_and_coarsen_keep_colours_and_stamps():
+    c, s = colour_and_stamped_maps()
+    lo, hi = (-1.0, -1.5, 0.0), (1.5, 1.0, 2.0)
+    for src in (c, s):
+        cropped = src.crop(lo, hi)
+        assert (cropped.color, cropped.stamped) == (src.color, src.stamped)
+        centres, _, _ = cropped.leaves(expand=True)
+        assert len(centres) > 1000
+        assert np.array_equal(cropped.classify(centres), src.classify(centres))
+        if src.color:
+            assert np.array_equal(cropped.colors(centres), src.colors(centres))
+            assert b"\nid ColorOcTree\n" in cropped.to_bytes("ot")
+        else:
+            assert np.array_equal(cropped.stamps(centres), src.stamps(centres))
+            assert set(np.unique(cropped.stamps(centres))) == {1000, 1500}
+            assert b"\nid OcTreeStamped\n" in cropped.to_bytes("ot")
+    coarse = c.coarsen(0.2)
+    assert coarse.color and coarse.resolution == 0.2
+    # a coarse voxel's colour is the source's node at that depth: the integer average of its
+    # coloured children (OctoMap's getAverageChildColor)
+    centres, sizes, _, rgb = c._map.colored_leaves(_core.LeafFilter.ALL, False, 1e7)
+    fine = sizes.ravel() < 0.15
+    parent = np.floor(centres[fine] / 0.2).astype(np.int64)
+    groups, inverse, counts = np.unique(parent, axis=0, return_inverse=True,
+                                        return_counts=True)
+    checked = 0
+    for g in np.flatnonzero(counts >= 2)[:200]:
+        members = rgb[fine][inverse.ravel() == g].astype(int)
+        members = members[~np.all(members == 255, axis=1)]
+        if len(members) == 0:
+            continue
+        expected = members.sum(axis=0) // len(members)
+        got = coarse.colors([(groups[g] + 0.5) * 0.2])[0]
+        assert tuple(got) == tuple(expected)
+        checked += 1
+    assert checked > 50
+    sc = s.coarsen(0.4)
+    assert sc.stamped
+    cc, _, _ = sc.leaves(expand=True)
+    assert set(np.unique(sc.stamps(cc))) <= {1000, 1500} and 1500 in set(sc.stamps(cc))
+
+
+def test_cli_crop_of_a_colour_map_writes_a_colour_tree(tmp_path):
+    from conftest import OCTOFUSE
+    c, _ = colour_and_stamped_maps()
+    c.save(tmp_path / "color.ot")
+    r = subprocess.run([*OCTOFUSE, "crop", str(tmp_path / "color.ot"), "--min", "-1", "-1", "0",
+                        "--max", "1", "1", "2", "-o", str(tmp_path / "out.ot")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert b"\nid ColorOcTree\n" in (tmp_path / "out.ot").read_bytes()
+
+
+def test_segmented_cloud_refuses_uninformative_models_and_drops_far_points():
+    m = OccupancyMap(RES)
+    with pytest.raises(ValueError, match="prob_hit"):
+        m.insert_segmented_cloud(np.zeros((0, 3)), [[1.0, 0, 0]], (0, 0, 0),
+                                 prob_hit=0.3, prob_miss=0.6)
+    r = m.insert_segmented_cloud([[1e30, 0, 0]], [[1e30, 1e30, 0], [2.0, 0, 0], [-1e38, 0, 0]],
+                                 (0, 0, 0))
+    assert (r.dropped, r.hits) == (3, 1)
+
+
+@pytest.mark.parametrize("threshold", [0.99, 0.972, 0.1192, 0.05])
+def test_threshold_outside_the_clamps_is_refused(threshold, tmp_path):
+    from conftest import OCTOFUSE
+    with pytest.raises(ValueError, match="occupancy_threshold"):
+        OccupancyMap(RES, occupancy_threshold=threshold)
+    r = subprocess.run([*OCTOFUSE, "convert", "data/examples/room_cloud.npz", "--threshold",
+                        str(threshold), "-o", str(tmp_path / "x.bt")], capture_output=True,
+                       text=True, cwd=os.path.dirname(os.path.dirname(__file__)))
+    assert r.returncode == 2 and "occupancy_threshold" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.bt").exists()
+    OccupancyMap(RES, occupancy_threshold=0.971)  # at clamp_max: clamped voxels are occupied

@@ -144,6 +144,16 @@ void validateModel(const MapModel& m) {
   if (m.clamp_min >= m.clamp_max)
     throw InvalidArgument("clamp_min (" + number(m.clamp_min) + ") must be smaller than clamp_max (" +
                           number(m.clamp_max) + ")");
+  // a threshold above clamp_max leaves nothing occupiable, one at or below clamp_min nothing
+  // free: every voxel's log-odds stays within the clamps
+  if (!(m.occupancy_threshold <= m.clamp_max))
+    throw InvalidArgument("occupancy_threshold (" + number(m.occupancy_threshold) +
+                          ") is above clamp_max (" + number(m.clamp_max) +
+                          "): no voxel could ever be occupied");
+  if (!(m.occupancy_threshold > m.clamp_min))
+    throw InvalidArgument("occupancy_threshold (" + number(m.occupancy_threshold) +
+                          ") is not above clamp_min (" + number(m.clamp_min) +
+                          "): no voxel could ever be free");
   const std::pair<const char*, double> probabilities[] = {
       {"prob_hit", m.prob_hit},   {"prob_miss", m.prob_miss},
       {"clamp_min", m.clamp_min}, {"clamp_max", m.clamp_max},
@@ -865,8 +875,9 @@ std::string OccupancyMap::fullBytes() const {
     // their children's average colour. Done in place under the exclusive lock (OctoMap's copy
     // constructor slices ColorOcTreeNode children): inner nodes' colours are read by nothing
     // else, and their occupancy is already the max of their children.
+    // (ColorOcTree's updateInnerOccupancy, unlike OcTree's, does not check for an empty tree)
     std::unique_lock lock(mutex_);
-    color_->updateInnerOccupancy();
+    if (color_->getRoot() != nullptr) color_->updateInnerOccupancy();
     color_->write(out);
     return out.str();
   }

@@ -390,6 +390,9 @@ class OccupancyMap {
     if (color_) f(*color_);
     if (stamped_) f(*stamped_);
   }
+  /// Fills the colour or stamped tree of a map made from `src` by crop (levels 0) or
+  /// coarsen (levels > 0) from its plain tree, with src's colours or stamps (multires.cpp).
+  void copyExtrasFrom(const OccupancyMap& src, unsigned levels);
   /// commit() for colour and stamped maps and while change detection is on (stamped.cpp).
   void commitExtras(std::vector<KeyUpdate>& updates);
   /// Around a change made by OctoMap's own calls (updateNode, setNodeValue) on tree_:

@@ -45,13 +45,15 @@ std::unique_ptr<OccupancyMap> OccupancyMap::crop(const Box& box) const {
   std::shared_lock lock(mutex_);
   OcTreeKey lo, hi;
   checkBox(box, lo, hi);
-  std::unique_ptr<OccupancyMap> out(new OccupancyMap(tree_->getResolution(), model_, threads_));
+  std::unique_ptr<OccupancyMap> out(
+      new OccupancyMap(tree_->getResolution(), model_, threads_, kind_));
   octomap::OcTree& dst = *out->tree_;
   for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it) {
     const float value = it->getLogOdds();
     detail::forEachFinestKey(it.getKey(), it.getDepth(), lo, hi,
                              [&](const OcTreeKey& k) { dst.setNodeValue(k, value, false); });
   }
+  out->copyExtrasFrom(*this, 0);
   return out;
 }
 

@@ -19,12 +19,9 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
                                                double max_range, UpdateModel update) {
   if (std::isnan(min_range) || std::isnan(max_range))
     throw InvalidArgument("min_range and max_range must not be NaN");
-  const point3d origin(static_cast<float>(origin_in[0]), static_cast<float>(origin_in[1]),
-                       static_cast<float>(origin_in[2]));
   std::unique_lock lock(mutex_);
-  OcTreeKey origin_key;
-  if (!std::isfinite(origin.x()) || !std::isfinite(origin.y()) || !std::isfinite(origin.z()) ||
-      !tree_->coordToKeyChecked(origin, origin_key))
+  point3d origin;
+  if (!floatPoint(origin_in[0], origin_in[1], origin_in[2], origin))
     throw InvalidArgument("origin must be finite and inside the map's key range");
   const float hit_log = std::isnan(update.prob_hit)
                             ? tree_->getProbHitLog()
@@ -40,22 +37,16 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
     for (const OcTreeKey& key : ray) free_cells.insert(key);
   };
   KeyRay key_ray;
-  auto usable = [&](const point3d& p) {
-    OcTreeKey k;
-    if (!std::isfinite(p.x()) || !std::isfinite(p.y()) || !std::isfinite(p.z()) ||
-        !tree_->coordToKeyChecked(p, k)) {
-      ++stats.dropped;
-      return false;
-    }
-    return true;
-  };
-  auto at = [](const double* xyz, std::size_t i) {
-    return point3d(static_cast<float>(xyz[3 * i]), static_cast<float>(xyz[3 * i + 1]),
-                   static_cast<float>(xyz[3 * i + 2]));
+  // the point OctoMap sees, or dropped (non-finite or outside the key range: decided in
+  // double, so OctoMap's int conversion never sees a far-away coordinate)
+  auto usable = [&](const double* xyz, std::size_t i, point3d& p) {
+    if (floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p)) return true;
+    ++stats.dropped;
+    return false;
   };
   for (std::size_t i = 0; i < n_ground; ++i) {
-    point3d p = at(ground, i);
-    if (!usable(p)) continue;
+    point3d p;
+    if (!usable(ground, i, p)) continue;
     if (min_range > 0 && (p - origin).norm() < min_range) {
       ++stats.no_information;
       continue;
@@ -70,8 +61,8 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
     ++stats.free_rays;
   }
   for (std::size_t i = 0; i < n_nonground; ++i) {
-    const point3d p = at(nonground, i);
-    if (!usable(p)) continue;
+    point3d p;
+    if (!usable(nonground, i, p)) continue;
     if (min_range > 0 && (p - origin).norm() < min_range) {
       ++stats.no_information;
       continue;
@@ -85,14 +76,14 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
     if (hit) {
       if (tree_->computeRayKeys(origin, p, key_ray)) clear(key_ray);
       OcTreeKey key;
-      if (tree_->coordToKeyChecked(p, key)) occupied_cells.insert(key);
+      if (toKey(p.x(), p.y(), p.z(), key)) occupied_cells.insert(key);
       ++stats.hits;
     } else {
       const point3d end = origin + (p - origin).normalized() * static_cast<float>(max_range);
       if (tree_->computeRayKeys(origin, end, key_ray)) {
         clear(key_ray);
         OcTreeKey key;
-        if (tree_->coordToKeyChecked(end, key)) free_cells.insert(key);
+        if (toKey(end.x(), end.y(), end.z(), key)) free_cells.insert(key);
       }
       ++stats.free_rays;
     }

@@ -855,7 +855,7 @@ class OccupancyMap:
         lo = 0.0 if min_range is None else float(min_range)
         if not (np.isfinite(lo) and lo >= 0):
             raise ValueError(f"min_range must be finite and >= 0, got {min_range}")
-        hit, miss = _optional_model(prob_hit, prob_miss)
+        hit, miss = self._insert_model(prob_hit, prob_miss)
         return self._map.insert_segmented_cloud(g, ng, o, lo,
                                                 _optional_range("max_range", max_range),
                                                 hit, miss)
