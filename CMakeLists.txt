@@ -15,23 +15,33 @@ find_package(Python REQUIRED COMPONENTS Interpreter Development.Module)
 find_package(pybind11 CONFIG REQUIRED)
 
 add_library(octofuse_core STATIC
+  # the map's façade and its inserts
   cpp/octofuse/occupancy_map.cpp
+  cpp/octofuse/insert.cpp
   cpp/octofuse/parallel.cpp
-  cpp/octofuse/projective.cpp
-  cpp/octofuse/range_model.cpp
+  # stage 1: measurements -> rays (one ray source per sensor kind)
+  cpp/octofuse/rays/key_space.cpp
+  cpp/octofuse/rays/cloud.cpp
+  cpp/octofuse/rays/depth_image.cpp
+  cpp/octofuse/rays/scan.cpp
+  cpp/octofuse/rays/finish.cpp
+  # stage 2: rays -> update set (one integrator per measurement model, and projective)
+  cpp/octofuse/integrate/constant.cpp
+  cpp/octofuse/integrate/range_model.cpp
+  cpp/octofuse/integrate/projective.cpp
+  # stage 3: update set -> tree (sharded commit), tree kinds and files
   cpp/octofuse/sharded_update.cpp
+  cpp/octofuse/color.cpp
+  cpp/octofuse/stamped.cpp
   cpp/octofuse/tree_io.cpp
-  # issue 16 (OctoMap/octomap_server parity)
+  # operations on trees: regions, combining, multi-resolution, unknown space, server insert
   cpp/octofuse/regions.cpp
   cpp/octofuse/combine.cpp
   cpp/octofuse/unknown.cpp
   cpp/octofuse/multires.cpp
-  cpp/octofuse/server_insert.cpp
-  # issue 16 items 1, 2: colour (ColorOcTree), time stamps (OcTreeStamped), change detection
-  cpp/octofuse/color.cpp
-  cpp/octofuse/stamped.cpp)
+  cpp/octofuse/server_insert.cpp)
 target_include_directories(octofuse_core PUBLIC cpp ${OCTOMAP_INCLUDE_DIRS})
-# issue 16: distance maps with OctoMap's DynamicEDT3D (Debian: libdynamicedt3d-dev), optional
+# distance maps with OctoMap's DynamicEDT3D (Debian: libdynamicedt3d-dev), optional
 find_package(dynamicEDT3D CONFIG QUIET PATHS /usr/share/dynamicEDT3D)
 if(dynamicEDT3D_FOUND)
   target_sources(octofuse_core PRIVATE cpp/octofuse/distance.cpp)

@@ -73,24 +73,29 @@ py::array_t<double> fromPose(const octofuse::Pose& pose) {
   return out;
 }
 
-octofuse::UpdateModel toUpdate(std::optional<double> hit, std::optional<double> miss) {
-  return {hit.value_or(std::nan("")), miss.value_or(std::nan(""))};
+// An optional per-element float array (the range model's σ) of `n` elements, or none.
+std::optional<CArray<float>> perElement(const py::object& obj, std::size_t n, const char* what) {
+  if (obj.is_none()) return std::nullopt;
+  auto a = CArray<float>::ensure(obj);
+  if (!a || static_cast<std::size_t>(a.size()) != n)
+    throw py::value_error(std::string("sigma must hold one value per ") + what);
+  return a;
 }
 
-template <typename T>
-InsertStats insertCloud(OccupancyMap& self, const py::array& points, const double origin[3],
-                     double max_range, bool discretize, octofuse::UpdateModel update) {
-  auto a = CArray<T>::ensure(points);
-  if (!a || a.ndim() != 2 || a.shape(1) != 3)
-    throw py::value_error("points must be an (N, 3) array");
-  const T* data = a.data();
-  const std::size_t n = static_cast<std::size_t>(a.shape(0));
-  InsertStats stats;
-  {
-    py::gil_scoped_release release;
-    stats = self.insertPointCloud(data, n, origin, max_range, discretize, update);
-  }
-  return stats;
+// Optional colours (3 uint8 per element, shaped as `shape` says), or none.
+std::optional<CArray<std::uint8_t>> colorsOf(const py::object& obj, std::size_t n,
+                                             const char* what) {
+  if (obj.is_none()) return std::nullopt;
+  auto a = CArray<std::uint8_t>::ensure(obj);
+  if (!a || static_cast<std::size_t>(a.size()) != 3 * n ||
+      a.shape(a.ndim() - 1) != 3)
+    throw py::value_error(std::string(what));
+  return a;
+}
+
+template <typename A>
+const typename A::value_type* dataOf(const std::optional<A>& a) {
+  return a ? a->data() : nullptr;
 }
 
 // Calls f with a value of the depth image's element type: uint16, float, or double (any
@@ -102,46 +107,11 @@ auto byDepthType(const py::array& depth, F f) {
   return f(double{});
 }
 
-template <typename T>
-InsertStats insertDepth(OccupancyMap& self, const py::array& depth, double scale, double fx,
-                     double fy, double cx, double cy, const octofuse::Pose& pose, double min_range,
-                     double max_range, std::size_t stride, bool discretize, bool projective,
-                     bool ray_range,
-                     octofuse::UpdateModel update) {
-  auto a = CArray<T>::ensure(depth);
-  if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
-  const T* data = a.data();
-  const auto h = static_cast<std::size_t>(a.shape(0));
-  const auto w = static_cast<std::size_t>(a.shape(1));
-  InsertStats stats;
-  {
-    py::gil_scoped_release release;
-    stats = projective ? self.insertDepthImageProjective(data, h, w, scale, fx, fy, cx, cy, pose,
-                                                         min_range, max_range, stride, ray_range,
-                                                         update)
-                       : self.insertDepthImage(data, h, w, scale, fx, fy, cx, cy, pose, min_range,
-                                               max_range, stride, discretize, ray_range, update);
-  }
-  return stats;
-}
-
-template <typename T>
-InsertStats insertScan(OccupancyMap& self, const py::array& ranges, const CArray<double>& angles,
-                    const octofuse::Pose& pose, double min_range, double max_range,
-                    octofuse::UpdateModel update) {
-  auto a = CArray<T>::ensure(ranges);
-  if (!a || a.ndim() != 1) throw py::value_error("ranges must be a 1-D array");
-  if (angles.ndim() != 1 || angles.shape(0) != a.shape(0))
-    throw py::value_error("angles must be a 1-D array as long as ranges");
-  const T* r = a.data();
-  const double* ang = angles.data();
-  const auto n = static_cast<std::size_t>(a.shape(0));
-  InsertStats stats;
-  {
-    py::gil_scoped_release release;
-    stats = self.insertScan(r, ang, n, pose, min_range, max_range, update);
-  }
-  return stats;
+// Calls f with float for float32 arrays, double otherwise (converted).
+template <typename F>
+auto byFloatType(const py::array& a, F f) {
+  if (a.dtype().is(py::dtype::of<float>())) return f(float{});
+  return f(double{});
 }
 
 template <typename T>
@@ -204,43 +174,6 @@ std::string reprOf(const char* name, const py::dict& fields) {
     out += py::str(item.first).cast<std::string>() + "=" + py::repr(item.second).cast<std::string>();
   }
   return out + ")";
-}
-
-template <typename T>
-InsertStats insertDepthRanged(OccupancyMap& self, const py::array& depth,
-                              const CArray<float>& sigma, double scale, double fx, double fy,
-                              double cx, double cy, const octofuse::Pose& pose, double min_range,
-                              double max_range, std::size_t stride, bool discretize,
-                              bool ray_range, octofuse::UpdateModel update) {
-  auto a = CArray<T>::ensure(depth);
-  if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
-  if (sigma.ndim() != 2 || sigma.shape(0) != a.shape(0) || sigma.shape(1) != a.shape(1))
-    throw py::value_error("sigma must be an (H, W) array of the depth image's shape");
-  const T* data = a.data();
-  const float* s = sigma.data();
-  const auto h = static_cast<std::size_t>(a.shape(0));
-  const auto w = static_cast<std::size_t>(a.shape(1));
-  py::gil_scoped_release release;
-  return self.insertDepthImageRanged(data, s, h, w, scale, fx, fy, cx, cy, pose, min_range,
-                                     max_range, stride, discretize, ray_range, update);
-}
-
-template <typename T>
-InsertStats insertScanRanged(OccupancyMap& self, const py::array& ranges,
-                             const CArray<float>& sigma, const CArray<double>& angles,
-                             const octofuse::Pose& pose, double min_range, double max_range,
-                             octofuse::UpdateModel update) {
-  auto a = CArray<T>::ensure(ranges);
-  if (!a || a.ndim() != 1) throw py::value_error("ranges must be a 1-D array");
-  if (angles.ndim() != 1 || angles.shape(0) != a.shape(0) || sigma.ndim() != 1 ||
-      sigma.shape(0) != a.shape(0))
-    throw py::value_error("angles and sigma must be 1-D arrays as long as ranges");
-  const T* r = a.data();
-  const float* s = sigma.data();
-  const double* ang = angles.data();
-  const auto n = static_cast<std::size_t>(a.shape(0));
-  py::gil_scoped_release release;
-  return self.insertScanRanged(r, s, ang, n, pose, min_range, max_range, update);
 }
 
 }  // namespace
@@ -399,6 +332,60 @@ PYBIND11_MODULE(_core, m) {
       });
   // ---- end issue 16 types ----
 
+  // -- what an insert is given (cpp/octofuse/measurement.hpp): typed, no sentinels
+  py::enum_<octofuse::Method>(m, "Method", "How a depth image's free space is found.")
+      .value("EXACT", octofuse::Method::kExact)
+      .value("PROJECTIVE", octofuse::Method::kProjective);
+  py::enum_<octofuse::RangeMode>(m, "RangeMode",
+                                 "What a depth image's min/max range measure.")
+      .value("DEPTH", octofuse::RangeMode::kDepth)
+      .value("RAY", octofuse::RangeMode::kRay);
+  py::class_<octofuse::PinholeCamera>(m, "PinholeCamera",
+                                      "A pinhole depth camera: intrinsics (pixels), depth units.")
+      .def(py::init([](double fx, double fy, double cx, double cy, double depth_scale) {
+             return octofuse::PinholeCamera{fx, fy, cx, cy, depth_scale};
+           }),
+           py::arg("fx"), py::arg("fy"), py::arg("cx"), py::arg("cy"),
+           py::arg("depth_scale") = 1.0)
+      .def_readwrite("fx", &octofuse::PinholeCamera::fx)
+      .def_readwrite("fy", &octofuse::PinholeCamera::fy)
+      .def_readwrite("cx", &octofuse::PinholeCamera::cx)
+      .def_readwrite("cy", &octofuse::PinholeCamera::cy)
+      .def_readwrite("depth_scale", &octofuse::PinholeCamera::depth_scale);
+  py::class_<octofuse::BeamLayout>(m, "BeamLayout",
+                                   "A scanner's beams: rings (elevations) x columns (azimuths), "
+                                   "radians, or a direction per beam.")
+      .def(py::init([](std::vector<double> azimuth, std::vector<double> elevation,
+                       std::vector<double> directions) {
+             return octofuse::BeamLayout{std::move(azimuth), std::move(elevation),
+                                         std::move(directions)};
+           }),
+           py::arg("azimuth") = std::vector<double>{},
+           py::arg("elevation") = std::vector<double>{0.0},
+           py::arg("directions") = std::vector<double>{})
+      .def_readonly("azimuth", &octofuse::BeamLayout::azimuth)
+      .def_readonly("elevation", &octofuse::BeamLayout::elevation)
+      .def_property_readonly("beams", &octofuse::BeamLayout::beams);
+  py::class_<octofuse::InsertOptions>(m, "InsertOptions", "One insert's options.")
+      .def(py::init([](std::optional<double> prob_hit, std::optional<double> prob_miss,
+                       double min_range, std::optional<double> max_range, bool discretize,
+                       octofuse::Method method, std::size_t stride, octofuse::RangeMode mode) {
+             return octofuse::InsertOptions{prob_hit, prob_miss, min_range, max_range,
+                                            discretize, method, stride, mode};
+           }),
+           py::kw_only(), py::arg("prob_hit") = py::none(), py::arg("prob_miss") = py::none(),
+           py::arg("min_range") = 0.0, py::arg("max_range") = py::none(),
+           py::arg("discretize") = false, py::arg("method") = octofuse::Method::kExact,
+           py::arg("stride") = 1, py::arg("range_mode") = octofuse::RangeMode::kDepth)
+      .def_readwrite("prob_hit", &octofuse::InsertOptions::prob_hit)
+      .def_readwrite("prob_miss", &octofuse::InsertOptions::prob_miss)
+      .def_readwrite("min_range", &octofuse::InsertOptions::min_range)
+      .def_readwrite("max_range", &octofuse::InsertOptions::max_range)
+      .def_readwrite("discretize", &octofuse::InsertOptions::discretize)
+      .def_readwrite("method", &octofuse::InsertOptions::method)
+      .def_readwrite("stride", &octofuse::InsertOptions::stride)
+      .def_readwrite("range_mode", &octofuse::InsertOptions::range_mode);
+
   py::enum_<octofuse::TreeKind>(m, "TreeKind", "Which OctoMap tree a map is.")
       .value("PLAIN", octofuse::TreeKind::kPlain)
       .value("COLOR", octofuse::TreeKind::kColor)
@@ -417,47 +404,89 @@ PYBIND11_MODULE(_core, m) {
       .def_property("threads", &OccupancyMap::threads, &OccupancyMap::setThreads)
       .def(
           "insert_point_cloud",
-          [](OccupancyMap& self, const py::array& points, const std::array<double, 3>& origin,
-             double max_range, bool discretize, std::optional<double> hit,
-             std::optional<double> miss) {
-            auto update = toUpdate(hit, miss);
-            if (points.dtype().is(py::dtype::of<float>()))
-              return insertCloud<float>(self, points, origin.data(), max_range, discretize, update);
-            return insertCloud<double>(self, points, origin.data(), max_range, discretize, update);
-          },
-          py::arg("points"), py::arg("origin"), py::arg("max_range"), py::arg("discretize"),
-          py::arg("prob_hit"), py::arg("prob_miss"))
-      .def(
-          "insert_depth_image",
-          [](OccupancyMap& self, const py::array& depth, double scale, double fx, double fy,
-             double cx, double cy, const py::array& pose, double min_range, double max_range,
-             std::size_t stride, bool discretize, bool projective, bool ray_range,
-             std::optional<double> hit, std::optional<double> miss) {
-            auto p = toPose(pose);
-            auto update = toUpdate(hit, miss);
-            return byDepthType(depth, [&](auto t) {
-              return insertDepth<decltype(t)>(self, depth, scale, fx, fy, cx, cy, p, min_range,
-                                              max_range, stride, discretize, projective,
-                                              ray_range, update);
+          [](OccupancyMap& self, const py::array& points, const Vec3& origin,
+             const octofuse::InsertOptions& options, const py::object& sigma,
+             const py::object& colors) {
+            return byFloatType(points, [&](auto t) {
+              using T = decltype(t);
+              auto a = CArray<T>::ensure(points);
+              if (!a || a.ndim() != 2 || a.shape(1) != 3)
+                throw py::value_error("points must be an (N, 3) array");
+              const auto n = static_cast<std::size_t>(a.shape(0));
+              auto s = perElement(sigma, n, "point");
+              auto c = colorsOf(colors, n, "colors must be an (N, 3) uint8 array as long as points");
+              const octofuse::InsertExtras extras{dataOf(s), dataOf(c)};
+              py::gil_scoped_release release;
+              return self.insertPointCloud(a.data(), n, origin.data(), options, extras);
             });
           },
-          py::arg("depth"), py::arg("depth_scale"), py::arg("fx"), py::arg("fy"), py::arg("cx"),
-          py::arg("cy"), py::arg("pose"), py::arg("min_range"), py::arg("max_range"),
-          py::arg("stride"), py::arg("discretize"), py::arg("projective"), py::arg("ray_range"),
-          py::arg("prob_hit"), py::arg("prob_miss"))
+          py::arg("points"), py::arg("origin"), py::arg("options"), py::arg("sigma") = py::none(),
+          py::arg("colors") = py::none())
+      .def(
+          "insert_depth_image",
+          [](OccupancyMap& self, const py::array& depth, const octofuse::PinholeCamera& camera,
+             const py::array& pose, const octofuse::InsertOptions& options,
+             const py::object& sigma, const py::object& rgb) {
+            auto p = toPose(pose);
+            return byDepthType(depth, [&](auto t) {
+              using T = decltype(t);
+              auto a = CArray<T>::ensure(depth);
+              if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
+              const auto h = static_cast<std::size_t>(a.shape(0));
+              const auto w = static_cast<std::size_t>(a.shape(1));
+              auto s = perElement(sigma, h * w, "pixel of the depth image");
+              auto c = colorsOf(rgb, h * w, "rgb must be an (H, W, 3) uint8 array of the depth's size");
+              if (c && (c->ndim() != 3 || c->shape(0) != a.shape(0) || c->shape(1) != a.shape(1)))
+                throw py::value_error("rgb must be an (H, W, 3) uint8 array of the depth's size");
+              const octofuse::InsertExtras extras{dataOf(s), dataOf(c)};
+              py::gil_scoped_release release;
+              return self.insertDepthImage(a.data(), h, w, camera, p, options, extras);
+            });
+          },
+          py::arg("depth"), py::arg("camera"), py::arg("pose"), py::arg("options"),
+          py::arg("sigma") = py::none(), py::arg("rgb") = py::none())
       .def(
           "insert_scan",
-          [](OccupancyMap& self, const py::array& ranges, const CArray<double>& angles,
-             const py::array& pose, double min_range, double max_range, std::optional<double> hit,
-             std::optional<double> miss) {
+          [](OccupancyMap& self, const py::array& ranges, const octofuse::BeamLayout& layout,
+             const py::array& pose, const octofuse::InsertOptions& options,
+             const py::object& sigma) {
             auto p = toPose(pose);
-            auto update = toUpdate(hit, miss);
-            if (ranges.dtype().is(py::dtype::of<float>()))
-              return insertScan<float>(self, ranges, angles, p, min_range, max_range, update);
-            return insertScan<double>(self, ranges, angles, p, min_range, max_range, update);
+            return byFloatType(ranges, [&](auto t) {
+              using T = decltype(t);
+              auto a = CArray<T>::ensure(ranges);
+              if (!a || static_cast<std::size_t>(a.size()) != layout.beams())
+                throw py::value_error("ranges must hold one value per beam of the layout (" +
+                                      std::to_string(layout.beams()) + ")");
+              auto s = perElement(sigma, layout.beams(), "beam");
+              const octofuse::InsertExtras extras{dataOf(s), nullptr};
+              py::gil_scoped_release release;
+              return self.insertScan(a.data(), layout, p, options, extras);
+            });
           },
-          py::arg("ranges"), py::arg("angles"), py::arg("pose"), py::arg("min_range"),
-          py::arg("max_range"), py::arg("prob_hit"), py::arg("prob_miss"))
+          py::arg("ranges"), py::arg("layout"), py::arg("pose"), py::arg("options"),
+          py::arg("sigma") = py::none())
+      .def(
+          "scan_ends",
+          [](const OccupancyMap& self, const py::array& ranges, const octofuse::BeamLayout& layout,
+             const py::array& pose, const octofuse::InsertOptions& options) {
+            auto p = toPose(pose);
+            return byFloatType(ranges, [&](auto t) {
+              using T = decltype(t);
+              auto a = CArray<T>::ensure(ranges);
+              if (!a || static_cast<std::size_t>(a.size()) != layout.beams())
+                throw py::value_error("ranges must hold one value per beam of the layout");
+              std::vector<std::uint8_t> hits;
+              std::vector<float> ends;
+              {
+                py::gil_scoped_release release;
+                ends = self.scanEnds(a.data(), layout, p, options, hits);
+              }
+              py::array_t<bool> hit(static_cast<py::ssize_t>(hits.size()));
+              std::copy(hits.begin(), hits.end(), hit.mutable_data());
+              return py::make_tuple(vectorToArray(ends, 3), hit);
+            });
+          },
+          py::arg("ranges"), py::arg("layout"), py::arg("pose"), py::arg("options"))
       .def(
           "update_voxels",
           [](OccupancyMap& self, const py::handle& points, const CArray<float>& log_odds,
@@ -757,77 +786,18 @@ PYBIND11_MODULE(_core, m) {
       .def(
           "insert_segmented_cloud",
           [](OccupancyMap& self, const py::handle& ground, const py::handle& nonground,
-             const Vec3& origin, double min_range, double max_range, std::optional<double> hit,
-             std::optional<double> miss) {
+             const Vec3& origin, const octofuse::InsertOptions& options) {
             auto g = points3(ground, "ground");
             auto ng = points3(nonground, "nonground");
-            auto update = toUpdate(hit, miss);
             const double* pg = g.data();
             const double* png = ng.data();
             const auto n_g = static_cast<std::size_t>(g.shape(0));
             const auto n_ng = static_cast<std::size_t>(ng.shape(0));
             py::gil_scoped_release release;
-            return self.insertSegmentedCloud(pg, n_g, png, n_ng, origin.data(), min_range,
-                                             max_range, update);
+            return self.insertSegmentedCloud(pg, n_g, png, n_ng, origin.data(), options);
           },
-          py::arg("ground"), py::arg("nonground"), py::arg("origin"), py::arg("min_range"),
-          py::arg("max_range"), py::arg("prob_hit"), py::arg("prob_miss"))
+          py::arg("ground"), py::arg("nonground"), py::arg("origin"), py::arg("options"))
       // ---- issue 16 items 1, 2, 7: colour, time stamps, change detection, speckles --------
-      .def(
-          "insert_colored_point_cloud",
-          [](OccupancyMap& self, const py::array& points, const CArray<std::uint8_t>& rgb,
-             const std::array<double, 3>& origin, double max_range, bool discretize,
-             std::optional<double> hit, std::optional<double> miss) {
-            auto update = toUpdate(hit, miss);
-            auto run = [&](auto t) {
-              using T = decltype(t);
-              auto a = CArray<T>::ensure(points);
-              if (!a || a.ndim() != 2 || a.shape(1) != 3)
-                throw py::value_error("points must be an (N, 3) array");
-              if (rgb.ndim() != 2 || rgb.shape(0) != a.shape(0) || rgb.shape(1) != 3)
-                throw py::value_error("colors must be an (N, 3) uint8 array as long as points");
-              const T* p = a.data();
-              const std::uint8_t* c = rgb.data();
-              const auto n = static_cast<std::size_t>(a.shape(0));
-              py::gil_scoped_release release;
-              return self.insertColoredPointCloud(p, c, n, origin.data(), max_range, discretize,
-                                                  update);
-            };
-            if (points.dtype().is(py::dtype::of<float>())) return run(float{});
-            return run(double{});
-          },
-          py::arg("points"), py::arg("colors"), py::arg("origin"), py::arg("max_range"),
-          py::arg("discretize"), py::arg("prob_hit"), py::arg("prob_miss"))
-      .def(
-          "insert_colored_depth_image",
-          [](OccupancyMap& self, const py::array& depth, const CArray<std::uint8_t>& rgb,
-             double scale, double fx, double fy, double cx, double cy, const py::array& pose,
-             double min_range, double max_range, std::size_t stride, bool discretize,
-             bool projective, bool ray_range, std::optional<double> hit,
-             std::optional<double> miss) {
-            auto p = toPose(pose);
-            auto update = toUpdate(hit, miss);
-            return byDepthType(depth, [&](auto t) {
-              using T = decltype(t);
-              auto a = CArray<T>::ensure(depth);
-              if (!a || a.ndim() != 2) throw py::value_error("depth must be an (H, W) array");
-              if (rgb.ndim() != 3 || rgb.shape(0) != a.shape(0) || rgb.shape(1) != a.shape(1) ||
-                  rgb.shape(2) != 3)
-                throw py::value_error("rgb must be an (H, W, 3) uint8 array of the depth's size");
-              const T* d = a.data();
-              const std::uint8_t* c = rgb.data();
-              const auto h = static_cast<std::size_t>(a.shape(0));
-              const auto w = static_cast<std::size_t>(a.shape(1));
-              py::gil_scoped_release release;
-              return self.insertColoredDepthImage(d, c, h, w, scale, fx, fy, cx, cy, p, min_range,
-                                                  max_range, stride, discretize, ray_range,
-                                                  projective, update);
-            });
-          },
-          py::arg("depth"), py::arg("rgb"), py::arg("depth_scale"), py::arg("fx"), py::arg("fy"),
-          py::arg("cx"), py::arg("cy"), py::arg("pose"), py::arg("min_range"),
-          py::arg("max_range"), py::arg("stride"), py::arg("discretize"), py::arg("projective"),
-          py::arg("ray_range"), py::arg("prob_hit"), py::arg("prob_miss"))
       .def(
           "colors",
           [](const OccupancyMap& self, const py::handle& points) {
@@ -962,41 +932,6 @@ PYBIND11_MODULE(_core, m) {
   // ---- end issue 16 ---------------------------------------------------------------------
 
 
-  // The range-dependent inverse sensor model (cpp/octofuse/range_model.cpp): module-level
-  // functions taking the map first.
-  m.def(
-      "insert_depth_image_ranged",
-      [](OccupancyMap& self, const py::array& depth, const CArray<float>& sigma, double scale,
-         double fx, double fy, double cx, double cy, const py::array& pose, double min_range,
-         double max_range, std::size_t stride, bool discretize, bool ray_range,
-         std::optional<double> hit, std::optional<double> miss) {
-        auto p = toPose(pose);
-        auto update = toUpdate(hit, miss);
-        return byDepthType(depth, [&](auto t) {
-          return insertDepthRanged<decltype(t)>(self, depth, sigma, scale, fx, fy, cx, cy, p,
-                                                min_range, max_range, stride, discretize,
-                                                ray_range, update);
-        });
-      },
-      py::arg("map"), py::arg("depth"), py::arg("sigma"), py::arg("depth_scale"), py::arg("fx"),
-      py::arg("fy"), py::arg("cx"), py::arg("cy"), py::arg("pose"), py::arg("min_range"),
-      py::arg("max_range"), py::arg("stride"), py::arg("discretize"), py::arg("ray_range"),
-      py::arg("prob_hit"), py::arg("prob_miss"));
-  m.def(
-      "insert_scan_ranged",
-      [](OccupancyMap& self, const py::array& ranges, const CArray<float>& sigma,
-         const CArray<double>& angles, const py::array& pose, double min_range,
-         double max_range, std::optional<double> hit, std::optional<double> miss) {
-        auto p = toPose(pose);
-        auto update = toUpdate(hit, miss);
-        if (ranges.dtype().is(py::dtype::of<float>()))
-          return insertScanRanged<float>(self, ranges, sigma, angles, p, min_range, max_range,
-                                         update);
-        return insertScanRanged<double>(self, ranges, sigma, angles, p, min_range, max_range,
-                                        update);
-      },
-      py::arg("map"), py::arg("ranges"), py::arg("sigma"), py::arg("angles"), py::arg("pose"),
-      py::arg("min_range"), py::arg("max_range"), py::arg("prob_hit"), py::arg("prob_miss"));
   m.def("hit_weight", &octofuse::hitWeight, py::arg("sigma"), py::arg("resolution"),
         "The range-dependent model's weight of a hit's log-odds.");
   m.def("miss_weight", &octofuse::missWeight, py::arg("sigma"), py::arg("range"),

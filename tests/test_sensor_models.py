@@ -292,12 +292,16 @@ def test_an_occupied_key_takes_its_strongest_ray():
                                                     rel=1e-5)
 
 
-def test_model_needs_the_exact_path_and_finite_sigma():
+def test_model_with_the_projective_method_traces_the_rays_and_needs_finite_sigma():
     depth, cam, cpose, *_ = _camera_frame()
+    model = NoiseModel.rigid(0.05, ("depth",))
+    trees = []
+    for method in ("exact", "projective"):
+        m = OccupancyMap(0.1)
+        m.insert_depth_image(depth, camera=cam, pose=cpose, method=method, model=model)
+        trees.append(m.to_bytes("ot"))
+    assert trees[0] == trees[1]
     m = OccupancyMap(0.1)
-    with pytest.raises(ValueError, match="method='exact'"):
-        m.insert_depth_image(depth, camera=cam, pose=cpose, method="projective",
-                             model=NoiseModel.rigid(0.01, ("depth",)))
     with pytest.raises(ValueError, match="needs range"):
         m.insert_depth_image(depth, camera=cam, pose=cpose, model=NoiseModel.rigid(0.01))
     with pytest.raises(TypeError, match="NoiseModel"):

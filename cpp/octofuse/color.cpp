@@ -10,7 +10,6 @@
 #include <cmath>
 
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/transform.hpp"
 #include "octofuse/flat_table.hpp"
 #include "octofuse/parallel.hpp"
 #include "octofuse/sharded_update.hpp"
@@ -22,89 +21,11 @@ namespace {
 using octomap::OcTreeKey;
 using octomap::point3d;
 
-// Hands a batch to commit() for the duration of one insert call on this thread.
-class ScopedColors {
- public:
-  ScopedColors(const ColorBatch*& slot, const ColorBatch* batch) : slot_(slot) { slot_ = batch; }
-  ~ScopedColors() { slot_ = nullptr; }
-  ScopedColors(const ScopedColors&) = delete;
-  ScopedColors& operator=(const ScopedColors&) = delete;
-
- private:
-  const ColorBatch*& slot_;
-};
-
 const octomap::ColorOcTreeNode::Color kNoColor(255, 255, 255);
 
 }  // namespace
 
 thread_local const ColorBatch* OccupancyMap::pending_colors_ = nullptr;
-
-template <typename T>
-InsertStats OccupancyMap::insertColoredPointCloud(const T* xyz, const std::uint8_t* rgb,
-                                                  std::size_t n, const double origin_in[3],
-                                                  double max_range, bool discretize,
-                                                  UpdateModel update) {
-  if (!color_) throw InvalidArgument("colours need a colour map (color=True)");
-  ColorBatch batch;
-  point3d origin;
-  // an origin outside the key range is refused by insertPointCloud
-  if (floatPoint(origin_in[0], origin_in[1], origin_in[2], origin)) {
-    for (std::size_t i = 0; i < n; ++i) {
-      point3d p;
-      if (!floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p)) continue;
-      // insertPointCloud's maxrange cut: such a ray only clears, and its point has no colour
-      if (max_range > 0.0 && (p - origin).norm() > max_range) continue;
-      batch.points.push_back(p);
-      batch.rgb.insert(batch.rgb.end(), rgb + 3 * i, rgb + 3 * i + 3);
-    }
-  }
-  ScopedColors scope(pending_colors_, &batch);
-  return insertPointCloud(xyz, n, origin_in, max_range, discretize, update);
-}
-
-template <typename T>
-InsertStats OccupancyMap::insertColoredDepthImage(const T* depth, const std::uint8_t* rgb,
-                                                  std::size_t height, std::size_t width,
-                                                  double depth_scale, double fx, double fy,
-                                                  double cx, double cy, const Pose& pose_in,
-                                                  double min_range, double max_range,
-                                                  std::size_t stride, bool discretize,
-                                                  bool ray_range, bool projective,
-                                                  UpdateModel update) {
-  if (!color_) throw InvalidArgument("colours need a colour map (color=True)");
-  validateCamera(depth_scale, fx, fy, cx, cy, stride);
-  validateRanges(min_range, max_range);
-  const Pose pose = rigidPose(pose_in);
-  ColorBatch batch;
-  point3d origin;
-  if (floatPoint(pose.translation[0], pose.translation[1], pose.translation[2], origin)) {
-    // the pixels that mark a hit, by the insert's range rules (insertDepthImage)
-    for (std::size_t v = 0; v < height; v += stride)
-      for (std::size_t u = 0; u < width; u += stride) {
-        const double z = static_cast<double>(depth[v * width + u]) / depth_scale;
-        if (!(z > 0.0)) continue;
-        const double x = (static_cast<double>(u) - cx) * z / fx;
-        const double y = (static_cast<double>(v) - cy) * z / fy;
-        if (ray_range ? std::sqrt(x * x + y * y + z * z) < min_range
-                      : (z < min_range || z > max_range))
-          continue;
-        const Point e = transform(pose, x, y, z);
-        point3d end;
-        if (!floatPoint(e.x, e.y, e.z, end)) continue;
-        if (ray_range && (end - origin).norm() > max_range) continue;
-        batch.points.push_back(end);
-        const std::uint8_t* c = rgb + 3 * (v * width + u);
-        batch.rgb.insert(batch.rgb.end(), c, c + 3);
-      }
-  }
-  ScopedColors scope(pending_colors_, &batch);
-  if (projective)
-    return insertDepthImageProjective(depth, height, width, depth_scale, fx, fy, cx, cy, pose_in,
-                                      min_range, max_range, stride, ray_range, update);
-  return insertDepthImage(depth, height, width, depth_scale, fx, fy, cx, cy, pose_in, min_range,
-                          max_range, stride, discretize, ray_range, update);
-}
 
 // Called by commit() under the exclusive lock, after the occupancy update. Points are
 // integrated in the input's order wherever two of them can reach the same node: each shard
@@ -228,21 +149,5 @@ Leaves OccupancyMap::coloredLeaves(LeafFilter filter, bool expand, double max_vo
   }
   return out;
 }
-
-template InsertStats OccupancyMap::insertColoredPointCloud<float>(const float*, const std::uint8_t*,
-                                                                  std::size_t, const double*,
-                                                                  double, bool, UpdateModel);
-template InsertStats OccupancyMap::insertColoredPointCloud<double>(const double*,
-                                                                   const std::uint8_t*,
-                                                                   std::size_t, const double*,
-                                                                   double, bool, UpdateModel);
-#define OCTOFUSE_INSTANTIATE_COLOR_DEPTH(T)                                                  \
-  template InsertStats OccupancyMap::insertColoredDepthImage<T>(                             \
-      const T*, const std::uint8_t*, std::size_t, std::size_t, double, double, double, double, \
-      double, const Pose&, double, double, std::size_t, bool, bool, bool, UpdateModel);
-OCTOFUSE_INSTANTIATE_COLOR_DEPTH(float)
-OCTOFUSE_INSTANTIATE_COLOR_DEPTH(double)
-OCTOFUSE_INSTANTIATE_COLOR_DEPTH(std::uint16_t)
-#undef OCTOFUSE_INSTANTIATE_COLOR_DEPTH
 
 }  // namespace octofuse

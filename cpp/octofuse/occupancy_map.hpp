@@ -5,6 +5,10 @@
 #include <octomap/OcTree.h>
 
 #include "octofuse/constants.hpp"
+#include "octofuse/measurement.hpp"
+#include "octofuse/integrate/integrate.hpp"
+#include "octofuse/rays/key_space.hpp"
+#include "octofuse/rays/rays.hpp"
 #include "octofuse/sharded_update.hpp"
 #include "octofuse/tree_kinds.hpp"
 
@@ -20,12 +24,6 @@
 
 namespace octofuse {
 
-/// An input the core refuses; the message names the argument and the problem.
-class InvalidArgument : public std::invalid_argument {
- public:
-  using std::invalid_argument::invalid_argument;
-};
-
 /// A tree file or byte string that is not a valid OctoMap tree.
 class InvalidTreeData : public std::runtime_error {
  public:
@@ -33,7 +31,7 @@ class InvalidTreeData : public std::runtime_error {
 };
 
 /// The map's binary Bayes filter: its default inverse sensor model (each insert may bring
-/// its sensor's own, an UpdateModel), the clamping bounds and the occupancy threshold.
+/// its sensor's own, InsertOptions::prob_hit/prob_miss), the clamping bounds and the occupancy threshold.
 /// Probabilities; OctoMap's defaults.
 struct MapModel {
   double prob_hit = kDefaultProbHit;
@@ -41,36 +39,6 @@ struct MapModel {
   double clamp_min = kDefaultClampMin;
   double clamp_max = kDefaultClampMax;
   double occupancy_threshold = kDefaultOccupancyThreshold;
-};
-
-/// A rigid sensor-to-world transform: world = rotation (row-major) * p + translation.
-struct Pose {
-  double rotation[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-  double translation[3] = {0, 0, 0};
-};
-
-/// What one insertion did. Every input element is counted in exactly one of
-/// hits, free_rays, no_information, dropped.
-struct InsertStats {
-  std::size_t hits = 0;            ///< rays ending in an occupied voxel
-  std::size_t free_rays = 0;       ///< rays beyond max range / without return: clear only
-  std::size_t no_information = 0;  ///< pixels/beams ignored by the range rules (0, NaN, < min)
-  std::size_t dropped = 0;         ///< non-finite, outside the key range, or a ray too long
-  std::size_t free_voxels = 0;     ///< distinct voxels updated as free
-  std::size_t occupied_voxels = 0; ///< distinct voxels updated as occupied
-  // Where the insertion's time went (milliseconds, steady_clock; not part of the counts'
-  // equality). The rest of an insertion's time is the input's conversion and checks.
-  double trace_ms = 0;      ///< rays' keys into the key sets (projective: the frustum's voxels)
-  double partition_ms = 0;  ///< key sets merged into the update set, aborts, shard buckets
-  double update_ms = 0;     ///< the tree update: paths to the shards and the shards
-  double compose_ms = 0;    ///< the nodes above the shards settled
-};
-
-/// One sensor's inverse sensor model for one insert (probabilities); NaN means "use the
-/// map's default".
-struct UpdateModel {
-  double prob_hit;
-  double prob_miss;
 };
 
 /// Leaf nodes of the tree as flat arrays.
@@ -162,60 +130,41 @@ class OccupancyMap {
   int threads() const { return threads_; }
   void setThreads(int threads);
 
+  // -- insertion: the three stages of the pipeline (rays/ -> integrate/ -> commit), the same
+  // for every sensor kind, measurement model and tree kind (docs/design.md). Each insert is
+  // one update: every voxel at most once, occupied wins. `extras` carries the range model's
+  // σ per input element (integrate/range_model.cpp) and a colour map's colours.
+
   /// World-frame points (n x 3, row-major) seen from `origin`, OctoMap's insertPointCloud
-  /// semantics: free keys along each ray (end excluded), the end key occupied, a key in
-  /// both occupied, each key updated once; rays longer than max_range (if > 0) are cut
-  /// there and only clear. Non-finite points and points outside the key range are dropped.
+  /// semantics: free keys along each ray (end excluded), the end key occupied; rays longer
+  /// than options.max_range (Euclidean, if given) are cut there and only clear. Non-finite
+  /// points and points outside the key range are dropped. Colours: after the occupancy
+  /// update, ColorOcTree::integrateNodeColor for every point not beyond max_range, in order.
   template <typename T>
   InsertStats insertPointCloud(const T* xyz, std::size_t n, const double origin[3],
-                               double max_range, bool discretize, UpdateModel update);
+                               const InsertOptions& options, const InsertExtras& extras = {});
 
-  /// A depth image (h x w, row-major) in the optical frame (z forward, x right, y down);
-  /// depth = value / depth_scale metres. 0, NaN and a range < min_range give no
-  /// information; a range > max_range clears the pixel's ray up to max_range. The ranges
-  /// are depths (z) or, with ray_range, Euclidean along the ray (insertPointCloud's maxrange
-  /// on the back-projected cloud, byte for byte).
+  /// A depth image (h x w, row-major) in the camera's optical frame; 0, NaN and a range below
+  /// min_range give no information, a range beyond max_range clears the pixel's ray up to
+  /// max_range. options.method: every pixel's ray traced, or the projective integrator.
   template <typename T>
   InsertStats insertDepthImage(const T* depth, std::size_t height, std::size_t width,
-                               double depth_scale, double fx, double fy, double cx, double cy,
-                               const Pose& pose, double min_range, double max_range,
-                               std::size_t stride, bool discretize, bool ray_range,
-                               UpdateModel update);
+                               const PinholeCamera& camera, const Pose& pose,
+                               const InsertOptions& options, const InsertExtras& extras = {});
 
-  /// The fast depth-image path: free space by projecting every voxel of the camera's
-  /// frustum into the image (free when its centre lies in front of the measured depth, or of
-  /// max_range where the depth is beyond it) instead of tracing every pixel's ray; occupied
-  /// voxels are the end points' keys as in insertDepthImage. The same log-odds rule, each
-  /// voxel updated once, occupied wins. Range rules as insertDepthImage.
+  /// A scan or range image (layout.beams() ranges, ring-major, metres) from a scanner at
+  /// `pose`: NaN, 0, negative and below min_range give no information; +inf and >= max_range
+  /// are beams without return that clear up to max_range.
   template <typename T>
-  InsertStats insertDepthImageProjective(const T* depth, std::size_t height, std::size_t width,
-                                         double depth_scale, double fx, double fy, double cx,
-                                         double cy, const Pose& pose, double min_range,
-                                         double max_range, std::size_t stride, bool ray_range,
-                                         UpdateModel update);
+  InsertStats insertScan(const T* ranges, const BeamLayout& layout, const Pose& pose,
+                         const InsertOptions& options, const InsertExtras& extras = {});
 
-  /// A 2D laser scan in the laser frame (x forward, y left, beams in the x-y plane).
-  /// NaN, 0, negative and < min_range give no information; >= max_range (and +inf) is
-  /// a beam without return that clears up to max_range.
+  /// The rays a scan gives (stage 1 only): each beam's end in the world, as OctoMap's float
+  /// points, and whether it is a hit (the rest clear only). Beams without information are
+  /// left out.
   template <typename T>
-  InsertStats insertScan(const T* ranges, const double* angles, std::size_t n, const Pose& pose,
-                         double min_range, double max_range, UpdateModel update);
-
-  // -- the range-dependent inverse sensor model (range_model.cpp, docs/sensor_models.md):
-  // as insertDepthImage / insertScan, with each pixel's or beam's measurement σ (metres;
-  // for depth images σ of the depth z, one per pixel of the full image) weighting its hit
-  // and miss log-odds. Only measured pixels/beams read their σ, which must be finite, > 0.
-  // ray_range: insertDepthImage's range mode.
-  template <typename T>
-  InsertStats insertDepthImageRanged(const T* depth, const float* sigma, std::size_t height,
-                                     std::size_t width, double depth_scale, double fx, double fy,
-                                     double cx, double cy, const Pose& pose, double min_range,
-                                     double max_range, std::size_t stride, bool discretize,
-                                     bool ray_range, UpdateModel update);
-  template <typename T>
-  InsertStats insertScanRanged(const T* ranges, const float* sigma, const double* angles,
-                               std::size_t n, const Pose& pose, double min_range,
-                               double max_range, UpdateModel update);
+  std::vector<float> scanEnds(const T* ranges, const BeamLayout& layout, const Pose& pose,
+                              const InsertOptions& options, std::vector<std::uint8_t>& hits) const;
 
   /// Adds `log_odds` to (or with `set`, sets) the finest voxel at each point, clamped.
   std::size_t updateVoxels(const double* xyz, std::size_t n, const float* log_odds, bool set);
@@ -298,8 +247,7 @@ class OccupancyMap {
   /// voxel; points nearer than min_range (if > 0) are skipped. One update, occupied wins.
   InsertStats insertSegmentedCloud(const double* ground, std::size_t n_ground,
                                    const double* nonground, std::size_t n_nonground,
-                                   const double origin[3], double min_range, double max_range,
-                                   UpdateModel update);
+                                   const double origin[3], const InsertOptions& options);
 #ifdef OCTOFUSE_HAVE_EDT
   /// Distances to the nearest occupied voxel of the box (distance.cpp: OctoMap's
   /// DynamicEDT3D on a copy of the tree), capped near max_distance; unknown voxels count as
@@ -310,21 +258,6 @@ class OccupancyMap {
 
   // ---- issue 16 items 1, 2, 7: colour (color.cpp), time stamps and change detection
   // (stamped.cpp), speckle deletion (unknown.cpp)
-  /// insertPointCloud, then ColorOcTree::integrateNodeColor(point, rgb) for every point in
-  /// order that is inside the key range and not beyond max_range (if > 0: the float distance
-  /// insertPointCloud cuts rays at). Colour maps only.
-  template <typename T>
-  InsertStats insertColoredPointCloud(const T* xyz, const std::uint8_t* rgb, std::size_t n,
-                                      const double origin[3], double max_range, bool discretize,
-                                      UpdateModel update);
-  /// insertDepthImage (or, with projective, insertDepthImageProjective), then the colour of
-  /// every pixel that marks a hit (rgb: h x w x 3) integrated as insertColoredPointCloud does.
-  template <typename T>
-  InsertStats insertColoredDepthImage(const T* depth, const std::uint8_t* rgb, std::size_t height,
-                                      std::size_t width, double depth_scale, double fx, double fy,
-                                      double cx, double cy, const Pose& pose, double min_range,
-                                      double max_range, std::size_t stride, bool discretize,
-                                      bool ray_range, bool projective, UpdateModel update);
   /// The colour (3 per point) of the node holding each point; OctoMap's "no colour", white,
   /// where it has none or the point is unknown. Colour maps only.
   void colors(const double* xyz, std::size_t n, std::uint8_t* out_rgb) const;
@@ -369,17 +302,6 @@ class OccupancyMap {
   // ---- end issue 16 members ------------------------------------------------------------
 
  private:
-  struct Ray {
-    octomap::point3d end;
-    bool hit;
-  };
-
-  struct RangedRay {
-    octomap::point3d end;
-    float sigma;  ///< along the ray, metres; 0: weights 1 (rays without return)
-    bool hit;
-  };
-
   explicit OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
                         int threads);
   /// Calls f on the plain tree and on the colour or stamped one (same structure, same
@@ -412,68 +334,33 @@ class OccupancyMap {
   void integrateColors(const ColorBatch& batch);
   std::size_t decayLocked(unsigned int older_than, unsigned int now);
   void applyModel();
-  // The per-point key checks. Each takes one comparison per axis against key_safe_ (one
-  // voxel inside the key range, so that no rounding of a point inside it can leave the key
-  // range) and computes the key with OctoMap's formula; only a point outside it (near the
-  // key range's border, far away or not finite) takes the slow path (*Slow, below), which
-  // decides exactly. Both give the same answer for every point.
-  bool inKeyRange(const octomap::point3d& p) const {
-    return nearOrigin(p.x(), p.y(), p.z()) || inKeyRangeSlow(p);
-  }
-  /// coordToKeyChecked, after a check in double that keeps OctoMap's int conversion of
-  /// far-away coordinates (undefined behaviour) from ever running.
+  // The key checks of KeySpace (rays/key_space.hpp), for this map's tree.
+  bool inKeyRange(const octomap::point3d& p) const { return space_.inKeyRange(p); }
   bool toKey(double x, double y, double z, octomap::OcTreeKey& key) const {
-    if (!nearOrigin(x, y, z)) return toKeySlow(x, y, z, key);
-    key = octomap::OcTreeKey(keyOf(x), keyOf(y), keyOf(z));
-    return true;
+    return space_.toKey(x, y, z, key);
   }
-  /// The float point OctoMap sees for a double one; false if outside the key range. A
-  /// point inside the key range in double that float rounding moves out of it (-2^15 res
-  /// exactly, say) is moved back by one float step towards the origin.
   bool floatPoint(double x, double y, double z, octomap::point3d& out) const {
-    if (!nearOrigin(x, y, z)) return floatPointSlow(x, y, z, out);
-    out = octomap::point3d(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
-    return true;
+    return space_.floatPoint(x, y, z, out);
   }
-  /// |x|, |y|, |z| < key_safe_ (false for NaN).
-  bool nearOrigin(double x, double y, double z) const {
-    return std::abs(x) < key_safe_ && std::abs(y) < key_safe_ && std::abs(z) < key_safe_;
+  bool rayFits(const octomap::point3d& origin, const octomap::point3d& end) const {
+    return space_.rayFits(origin, end);
   }
-  /// OctoMap's coordToKey, (int) floor(c / res) + 2^15, for |c| < key_safe_: the product
-  /// is OctoMap's (resolution_factor * c, in double) and floor is taken without a libm call.
-  octomap::key_type keyOf(double c) const {
-    const double s = key_factor_ * c;
-    int i = static_cast<int>(s);
-    i -= s < static_cast<double>(i);
-    return static_cast<octomap::key_type>(i + kKeyOffset);
-  }
-  void setKeyLimits();
-  bool inKeyRangeSlow(const octomap::point3d& p) const;
-  bool toKeySlow(double x, double y, double z, octomap::OcTreeKey& key) const;
-  bool floatPointSlow(double x, double y, double z, octomap::point3d& out) const;
+  void setKeyLimits() { space_ = KeySpace(*tree_); }
+  /// Stages 2 and 3 of an insert of `rays` (stage 1's output, not yet finished): the colour
+  /// batch, finishRays, the model's integrator, commit().
+  InsertStats integrateAndCommit(RaySet& rays, const InsertOptions& options,
+                                 const InsertExtras& extras);
+  /// One insert's hit and miss log-odds: the sensor's, or the map's.
+  LogOddsModel logOddsOf(const InsertOptions& options) const;
+  /// Checks an insert's options (ranges, stride, model) once, for every sensor kind.
+  void validateOptions(const InsertOptions& options, bool needs_max_range) const;
   /// OctoMap's castRay, step for step, without its messages on stderr.
   bool castRayQuiet(const octomap::point3d& origin, const octomap::point3d& direction,
                     octomap::point3d& end, bool ignore_unknown, double max_range) const;
-  bool rayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
-  /// OctoMap's computeDiscreteUpdate on the rays source(i, ray) gives for i < n (false:
-  /// dropped, counted): one ray per end voxel, hits and rays without return apart, ending
-  /// at the voxel's centre. The one discretize of every insertion.
-  template <typename Source>
-  std::vector<Ray> discretizedRays(std::size_t n, Source source, std::size_t& dropped) const;
-  void cutAtMaxRange(const octomap::point3d& origin, double max_range, std::vector<Ray>& rays,
-                     InsertStats& stats) const;
   template <typename Visit>
   void forEachNode(const double* xyz, std::size_t n, Visit visit) const;
-  /// Traces the rays, updates their voxels; fills stats.free_voxels/occupied_voxels.
-  void integrate(const octomap::point3d& origin, const std::vector<Ray>& rays,
-                 UpdateModel update, InsertStats& stats);
+  // regions.cpp
 
-  /// integrate() for RangedRays: per-ray weighted log-odds, the key-set rule of
-  /// range_model.cpp.
-  void integrateRanged(const octomap::point3d& origin, const std::vector<RangedRay>& rays,
-                       UpdateModel update, InsertStats& stats);
-  bool rangedRayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
-  // issue 16 helpers (regions.cpp)
   void checkBox(const Box& box, octomap::OcTreeKey& lo, octomap::OcTreeKey& hi) const;
   /// The one place an insertion changes the tree: its update set (each key once, free
   /// updates first: stats.free_voxels of them) is limited to the insertion box, then applied
@@ -489,8 +376,7 @@ class OccupancyMap {
   octomap::OcTreeKey insert_lo_, insert_hi_;
 
   std::unique_ptr<octomap::OcTree> tree_;
-  double key_factor_ = 0.0;  ///< OctoMap's resolution_factor, 1 / resolution
-  double key_safe_ = 0.0;    ///< (2^15 - 1) resolutions: the fast key checks' bound
+  KeySpace space_;  ///< tree_'s keys and the per-point checks
   // Colour and stamped maps hold, beside tree_ (which answers every occupancy query), the
   // OctoMap tree of their type, given every update tree_ gets. ColorOcTree prunes by
   // occupancy only: it keeps tree_'s structure. OcTreeStamped prunes only children equal in

@@ -15,21 +15,17 @@ using octomap::point3d;
 
 InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t n_ground,
                                                const double* nonground, std::size_t n_nonground,
-                                               const double origin_in[3], double min_range,
-                                               double max_range, UpdateModel update) {
-  if (std::isnan(min_range) || std::isnan(max_range))
-    throw InvalidArgument("min_range and max_range must not be NaN");
+                                               const double origin_in[3],
+                                               const InsertOptions& options) {
+  validateOptions(options, false);
+  const double min_range = options.min_range;
+  const double max_range = options.max_range ? *options.max_range : -1.0;
   std::unique_lock lock(mutex_);
   point3d origin;
   if (!floatPoint(origin_in[0], origin_in[1], origin_in[2], origin))
     throw InvalidArgument("origin must be finite and inside the map's key range");
-  const float hit_log = std::isnan(update.prob_hit)
-                            ? tree_->getProbHitLog()
-                            : static_cast<float>(std::log(update.prob_hit / (1 - update.prob_hit)));
-  const float miss_log =
-      std::isnan(update.prob_miss)
-          ? tree_->getProbMissLog()
-          : static_cast<float>(std::log(update.prob_miss / (1 - update.prob_miss)));
+  const LogOddsModel model = logOddsOf(options);
+  const float hit_log = model.hit, miss_log = model.miss;
 
   InsertStats stats;
   FlatKeySet free_cells, occupied_cells;

@@ -175,7 +175,8 @@ class OccupancyMap:
     # -- insertion -----------------------------------------------------------------------
     def insert_point_cloud(self, points, origin, *, max_range: Optional[float] = None,
                            discretize: bool = False, prob_hit: Optional[float] = None,
-                           prob_miss: Optional[float] = None, colors=None) -> InsertResult:
+                           prob_miss: Optional[float] = None,
+                           model: Optional[NoiseModel] = None, colors=None) -> InsertResult:
         """Inserts world-frame points (N, 3) seen from ``origin`` as one scan, exactly like
         OctoMap's ``insertPointCloud(cloud, origin, max_range, false, discretize)``.
 
@@ -185,19 +186,26 @@ class OccupancyMap:
         clear. Non-finite points and points outside the key range (±2^15·resolution) are
         dropped and counted in ``InsertResult.dropped``, never passed to OctoMap.
 
+        ``model`` (a :class:`~octofuse.noise.NoiseModel` of the range, evaluated at each
+        point's distance from the origin) switches to the range-dependent inverse sensor
+        model, as in :meth:`insert_depth_image`.
+
         ``colors`` (N, 3) uint8, colour maps only: after the occupancy update, each point not
         beyond ``max_range`` integrates its colour into the voxel holding it, in order
         (OctoMap's ``ColorOcTree::integrateNodeColor``; docs/parity.md).
         """
         pts = as_points(points, "points", keep_float32=True)
         o = as_vector3(origin, "origin")
-        max_range = _optional_range("max_range", max_range)
-        hit, miss = self._insert_model(prob_hit, prob_miss)
-        if colors is not None:
-            rgb = self._colors(colors, (pts.shape[0], 3), "colors")
-            return self._map.insert_colored_point_cloud(pts, rgb, o, max_range, bool(discretize),
-                                                        hit, miss)
-        return self._map.insert_point_cloud(pts, o, max_range, bool(discretize), hit, miss)
+        options = self._options(prob_hit, prob_miss, max_range=_optional_range("max_range",
+                                                                              max_range),
+                                discretize=discretize)
+        sigma = None
+        if model is not None:
+            with np.errstate(invalid="ignore", over="ignore"):
+                r = np.linalg.norm(pts.astype(np.float64) - o, axis=1)
+            sigma = _sigma(model, range=np.where(np.isfinite(r), r, 0.0))
+        rgb = None if colors is None else self._colors(colors, (pts.shape[0], 3), "colors")
+        return self._map.insert_point_cloud(pts, o, options, sigma, rgb)
 
     def insert_depth_image(self, depth, fx: Optional[float] = None, fy: Optional[float] = None,
                            cx: Optional[float] = None, cy: Optional[float] = None, *, pose,
@@ -230,11 +238,12 @@ class OccupancyMap:
         rays — with it the exact path gives native OctoMap's tree of the back-projected cloud,
         byte for byte. The two differ at the image's edges, where rays are longest.
 
-        ``model`` (a :class:`~octofuse.noise.NoiseModel` of the depth, exact method only)
-        switches to the range-dependent inverse sensor model: each pixel's σ weights its hit
-        and miss log-odds by the chance its return lies in the voxel (docs/sensor_models.md);
+        ``model`` (a :class:`~octofuse.noise.NoiseModel` of the depth) switches to the
+        range-dependent inverse sensor model: each pixel's σ weights its hit and miss
+        log-odds by the chance its return lies in the voxel (docs/sensor_models.md);
         ``prob_hit``/``prob_miss`` are then the weights' full values. Default: the constant
-        model, byte-identical to OctoMap.
+        model, byte-identical to OctoMap. The model weighs each ray's evidence, so with
+        ``method="projective"`` the rays are traced (the exact integration) for that frame.
 
         ``rgb`` (H, W, 3) uint8, the colour image aligned with the depth (colour maps only):
         every pixel that marks a hit integrates its colour after the occupancy update, as
@@ -278,93 +287,92 @@ class OccupancyMap:
             raise ValueError(f"method must be one of {DEPTH_METHODS}, got {method!r}")
         if range_mode not in RANGE_MODES:
             raise ValueError(f"range_mode must be one of {RANGE_MODES}, got {range_mode!r}")
-        hit, miss = self._insert_model(prob_hit, prob_miss)
-        if rgb is not None:
-            if model is not None:
-                raise ValueError("rgb= is not taken with model= (the range-dependent model)")
-            colors = self._colors(rgb, d.shape + (3,), "rgb")
-            return self._map.insert_colored_depth_image(
-                d, colors, float(depth_scale), float(fx), float(fy), float(cx), float(cy),
-                as_pose(pose), float(min_range), float(max_range), int(stride),
-                bool(discretize), method == "projective", range_mode == "ray", hit, miss)
+        cam = _core.PinholeCamera(float(fx), float(fy), float(cx), float(cy), float(depth_scale))
+        options = self._options(
+            prob_hit, prob_miss, min_range=float(min_range), max_range=float(max_range),
+            discretize=discretize, stride=int(stride),
+            method=_core.Method.PROJECTIVE if method == "projective" else _core.Method.EXACT,
+            range_mode=_core.RangeMode.RAY if range_mode == "ray" else _core.RangeMode.DEPTH)
+        sigma = None
         if model is not None:
-            if method != "exact":
-                raise ValueError("model= (the range-dependent inverse sensor model) needs "
-                                 "method='exact'")
             sigma = _depth_sigma(model, d, float(depth_scale), float(fx), float(fy), float(cx),
                                  float(cy))
-            return _core.insert_depth_image_ranged(
-                self._map, d, sigma, float(depth_scale), float(fx), float(fy), float(cx),
-                float(cy), as_pose(pose), float(min_range), float(max_range), int(stride),
-                bool(discretize), range_mode == "ray", hit, miss)
-        return self._map.insert_depth_image(
-            d, float(depth_scale), float(fx), float(fy), float(cx), float(cy), as_pose(pose),
-            float(min_range), float(max_range), int(stride), bool(discretize),
-            method == "projective", range_mode == "ray", hit, miss)
+        colors = None if rgb is None else self._colors(rgb, d.shape + (3,), "rgb")
+        return self._map.insert_depth_image(d, cam, as_pose(pose), options, sigma, colors)
 
     def insert_scan(self, ranges, angle_min: Optional[float] = None,
                     angle_increment: Optional[float] = None, *, pose,
-                    scanner: Optional[LaserScanner] = None, angles=None,
+                    scanner=None, angles=None,
                     min_range: Optional[float] = None, max_range: Optional[float] = None,
                     prob_hit: Optional[float] = None,
                     prob_miss: Optional[float] = None,
                     model: Optional[NoiseModel] = None) -> InsertResult:
-        """Inserts one 2D laser scan (ranges in metres) as one update.
+        """Inserts one scan (ranges in metres) as one update: a 2D laser's scan (N,) or a
+        spinning LiDAR's range image (rings, columns).
 
-        Beam ``i`` points at ``angles[i]`` or ``angle_min + i * angle_increment`` radians,
-        counter-clockwise from +x in the laser frame (x forward, y left, z up); ``pose`` is
-        the 4x4 world-from-laser transform. Geometry, ranges and the hit/miss model come
-        from ``scanner`` unless given explicitly. NaN, 0, negative values and ranges below
-        ``min_range`` give no information; +inf, ranges >= ``max_range`` and the scanner's
-        ``no_return_codes`` (saturation values) are beams without return, which clear up to
-        ``max_range`` and mark nothing.
+        A 2D laser's beam ``i`` points at ``angles[i]`` or ``angle_min + i *
+        angle_increment`` radians, counter-clockwise from +x in the laser frame (x forward,
+        y left, z up); a :class:`~octofuse.sensors.LidarScanner`'s ring ``r`` and column
+        ``c`` at its elevation ``r`` and azimuth ``c``. ``pose`` is the 4x4 world-from-sensor
+        transform. Geometry, ranges and the hit/miss model come from ``scanner`` unless given
+        explicitly. NaN, 0, negative values and ranges below ``min_range`` give no
+        information; +inf, ranges >= ``max_range`` and the scanner's ``no_return_codes``
+        (saturation values) are beams without return, which clear up to ``max_range`` and
+        mark nothing.
 
         ``model`` (a :class:`~octofuse.noise.NoiseModel` of the range) switches to the
         range-dependent inverse sensor model, as in :meth:`insert_depth_image`.
         """
         r = np.asarray(ranges)
-        if r.ndim != 1:
-            raise ValueError(f"ranges has shape {r.shape}, expected (N,)")
         if r.dtype.kind != "f":
             raise ValueError(f"ranges has dtype {r.dtype}, expected float metres "
                              "(convert integer millimetres first)")
+        layout = None
         if scanner is not None:
             r = scanner.no_return(r)
             if angles is None and angle_min is None:
-                angle_min, angle_increment = scanner.angle_min, scanner.angle_increment
+                layout = scanner.layout(r.shape)
             min_range = scanner.min_range if min_range is None else min_range
             max_range = scanner.max_range if max_range is None else max_range
             prob_hit = scanner.prob_hit if prob_hit is None else prob_hit
             prob_miss = scanner.prob_miss if prob_miss is None else prob_miss
-        if angles is None:
-            if angle_min is None or angle_increment is None:
-                raise ValueError("give angle_min and angle_increment, angles, or scanner=")
-            if not (math.isfinite(float(angle_min)) and math.isfinite(float(angle_increment))):
-                raise ValueError(f"angle_min and angle_increment must be finite, got "
-                                 f"{angle_min}, {angle_increment}")
-            with np.errstate(all="ignore"):  # overflowing angles are refused below
-                angles = float(angle_min) + np.arange(r.shape[0]) * float(angle_increment)
-        a = np.asarray(angles, dtype=np.float64)
-        if a.shape != r.shape:
-            raise ValueError(f"angles has shape {a.shape}, but ranges has {r.shape}")
-        if scanner is not None and r.shape[0] != scanner.beams:
-            raise ValueError(f"the scan has {r.shape[0]} beams, but scanner {scanner.name!r} "
-                             f"has {scanner.beams}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError("angles must be finite")
+        if layout is None:
+            if r.ndim != 1:
+                raise ValueError(f"ranges has shape {r.shape}, expected (N,) (a range image "
+                                 "(rings, columns) needs scanner=)")
+            if angles is None:
+                if angle_min is None or angle_increment is None:
+                    raise ValueError("give angle_min and angle_increment, angles, or scanner=")
+                if not (math.isfinite(float(angle_min)) and
+                        math.isfinite(float(angle_increment))):
+                    raise ValueError(f"angle_min and angle_increment must be finite, got "
+                                     f"{angle_min}, {angle_increment}")
+                with np.errstate(all="ignore"):  # overflowing angles are refused below
+                    angles = float(angle_min) + np.arange(r.shape[0]) * float(angle_increment)
+            a = np.asarray(angles, dtype=np.float64)
+            if a.shape != r.shape:
+                raise ValueError(f"angles has shape {a.shape}, but ranges has {r.shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError("angles must be finite")
+            layout = _core.BeamLayout(azimuth=a)
         for name, value in (("min_range", min_range), ("max_range", max_range)):
             if value is None:
                 raise ValueError(f"{name} is required (or pass scanner=)")
-        hit, miss = self._insert_model(prob_hit, prob_miss)
+        options = self._options(prob_hit, prob_miss, min_range=float(min_range),
+                                max_range=float(max_range))
         r = np.ascontiguousarray(r, dtype=np.float32 if r.dtype == np.float32 else np.float64)
+        sigma = None
         if model is not None:
-            sigma = _check_model(model).sigma_of(range=np.where(np.isfinite(r), r, 0.0),
-                                                 bearing=a)
-            return _core.insert_scan_ranged(self._map, r, np.ascontiguousarray(sigma, np.float32),
-                                            a, as_pose(pose), float(min_range), float(max_range),
-                                            hit, miss)
-        return self._map.insert_scan(r, a, as_pose(pose), float(min_range), float(max_range),
-                                     hit, miss)
+            bearing = np.broadcast_to(np.asarray(layout.azimuth), r.shape) if len(
+                layout.azimuth) == r.shape[-1] else None
+            sigma = _sigma(model, range=np.where(np.isfinite(r), r, 0.0), bearing=bearing)
+        return self._map.insert_scan(r, layout, as_pose(pose), options, sigma)
+
+    def _options(self, prob_hit: Optional[float], prob_miss: Optional[float],
+                 **fields) -> "_core.InsertOptions":
+        """One insert's options, its hit/miss overrides (None: the map's) checked."""
+        hit, miss = self._insert_model(prob_hit, prob_miss)
+        return _core.InsertOptions(prob_hit=hit, prob_miss=miss, **fields)
 
     def update_voxels(self, points, log_odds) -> int:
         """Adds log-odds to the finest voxel holding each point (clamped), like OctoMap's
@@ -855,10 +863,9 @@ class OccupancyMap:
         lo = 0.0 if min_range is None else float(min_range)
         if not (np.isfinite(lo) and lo >= 0):
             raise ValueError(f"min_range must be finite and >= 0, got {min_range}")
-        hit, miss = self._insert_model(prob_hit, prob_miss)
-        return self._map.insert_segmented_cloud(g, ng, o, lo,
-                                                _optional_range("max_range", max_range),
-                                                hit, miss)
+        options = self._options(prob_hit, prob_miss, min_range=lo,
+                                max_range=_optional_range("max_range", max_range))
+        return self._map.insert_segmented_cloud(g, ng, o, options)
 
     def insert_filtered_cloud(self, points, origin, *, band_min=None, band_max=None,
                               filter_ground: bool = False, ground_distance: float = 0.04,
@@ -958,10 +965,16 @@ def _max_count(value) -> float:
     return v
 
 
-def _optional_range(name: str, value: Optional[float]) -> float:
+def _optional_range(name: str, value: Optional[float]) -> Optional[float]:
     if value is None:
-        return -1.0
+        return None
     return check_positive(name, value)
+
+
+def _sigma(model, **inputs) -> np.ndarray:
+    """σ (float32) of every element from the model's inputs."""
+    given = {k: v for k, v in inputs.items() if v is not None}
+    return np.ascontiguousarray(_check_model(model).sigma_of(**given), np.float32)
 
 
 def _check_model(model) -> NoiseModel:

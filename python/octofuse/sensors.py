@@ -13,6 +13,7 @@ from typing import Mapping, Optional, Union
 
 import numpy as np
 
+from octofuse._core import BeamLayout
 from octofuse._validate import check_probability
 from octofuse.noise import NoiseModel
 from octofuse.poses import as_pose, euler_pose, planar_pose
@@ -147,6 +148,16 @@ class LaserScanner:
         """Beam angles, radians."""
         return self.angle_min + np.arange(self.beams) * self.angle_increment
 
+    def layout(self, shape: tuple) -> "BeamLayout":
+        """The beam layout of a scan of ``shape`` (this scanner's beam count) for the core."""
+        if len(shape) != 1:
+            raise ValueError(f"ranges has shape {shape}, expected ({self.beams},) for "
+                             f"scanner {self.name!r}")
+        if shape[0] != self.beams:
+            raise ValueError(f"the scan has {shape[0]} beams, but scanner {self.name!r} "
+                             f"has {self.beams}")
+        return BeamLayout(azimuth=self.angles)
+
     @property
     def fov_deg(self) -> float:
         """Angle between the first and the last beam, degrees."""
@@ -179,7 +190,7 @@ class LaserScanner:
         return dataclasses.replace(self, **changes)
 
 
-Sensor = Union[DepthCamera, LaserScanner]
+Sensor = Union[DepthCamera, "LaserScanner", "LidarScanner"]
 
 
 def _camera_for_fov(name: str, hfov_deg: float, vfov_deg: float, **kw) -> DepthCamera:
@@ -231,10 +242,146 @@ PATROLBOT_LASER = LaserScanner("patrolbot_laser", 512, -math.pi / 2, math.pi / 5
                                min_range=0.06, max_range=5.6, noise_fraction=0.01,
                                noise_floor=0.01, mount=(0.0, 0.0, 0.30, 0.0, 0.0, 0.0))
 
+
+
+@dataclass(frozen=True)
+class LidarScanner:
+    """A spinning multi-beam LiDAR (Velodyne, Ouster) in its sensor frame (x forward, y left,
+    z up), whose sweep is a range image of shape ``(rings, columns)``.
+
+    Row ``r`` is the beam at ``elevations[r]`` (radians above the x-y plane; row 0 the
+    highest, as Ouster's destaggered images and most range-image tools order them); column
+    ``c`` is at azimuth ``azimuth_start + c * 2π / columns`` (counter-clockwise from +x
+    about +z). An unorganized cloud of such a scanner goes in as a point cloud with its
+    origin instead (:meth:`OccupancyMap.insert_point_cloud`). Range noise as
+    :class:`LaserScanner`'s. Readings of 0 (these scanners' "no return") give no
+    information; +inf and readings at or beyond ``max_range`` clear up to it.
+    """
+
+    name: str
+    elevations: tuple
+    columns: int
+    min_range: float
+    max_range: float
+    azimuth_start: float = 0.0
+    noise_fraction: float = 0.0
+    noise_floor: float = 0.0
+    prob_hit: float = 0.7
+    prob_miss: float = 0.4
+    no_return_codes: tuple = ()
+    mount: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    noise: Optional[NoiseModel] = None
+
+    def __post_init__(self) -> None:
+        if self.noise is not None and not isinstance(self.noise, NoiseModel):
+            raise ValueError(f"{self.name}: noise must be a NoiseModel, got {type(self.noise).__name__}")
+        e = np.asarray(self.elevations, dtype=float)
+        if e.ndim != 1 or len(e) < 1 or not np.all(np.isfinite(e)) or np.any(np.abs(e) > math.pi / 2):
+            raise ValueError(f"{self.name}: elevations must be finite angles within ±90° (radians)")
+        object.__setattr__(self, "elevations", tuple(float(v) for v in e))
+        if int(self.columns) != self.columns or self.columns < 1:
+            raise ValueError(f"{self.name}: columns must be an integer >= 1")
+        if not math.isfinite(self.azimuth_start):
+            raise ValueError(f"{self.name}: azimuth_start must be finite")
+        if not (0 <= self.min_range < self.max_range and math.isfinite(self.max_range)):
+            raise ValueError(
+                f"{self.name}: need 0 <= min_range < max_range, got {self.min_range}, {self.max_range}")
+        if len(self.mount) != 6 or not all(math.isfinite(float(v)) for v in self.mount):
+            raise ValueError(f"{self.name}: mount must be 6 finite numbers (x y z roll pitch "
+                             f"yaw), got {self.mount}")
+        check_probability("prob_hit", self.prob_hit)
+        check_probability("prob_miss", self.prob_miss)
+
+    @property
+    def rings(self) -> int:
+        """Rows of the range image: one per beam of the vertical fan."""
+        return len(self.elevations)
+
+    @property
+    def beams(self) -> int:
+        """Readings per sweep, rings x columns."""
+        return self.rings * self.columns
+
+    @property
+    def azimuths(self) -> np.ndarray:
+        """Column azimuths, radians."""
+        return self.azimuth_start + np.arange(self.columns) * (2 * math.pi / self.columns)
+
+    @property
+    def vertical_fov_deg(self) -> float:
+        """Angle between the lowest and the highest beam, degrees."""
+        return math.degrees(max(self.elevations) - min(self.elevations))
+
+    @property
+    def mount_pose(self) -> np.ndarray:
+        """The 4x4 robot-from-scanner transform of ``mount``."""
+        return euler_pose(*(float(v) for v in self.mount))
+
+    def layout(self, shape: tuple) -> BeamLayout:
+        """The beam layout of a range image of ``shape`` (rings, columns) for the core."""
+        if tuple(shape) != (self.rings, self.columns):
+            raise ValueError(f"the range image has shape {tuple(shape)}, but scanner "
+                             f"{self.name!r} gives ({self.rings}, {self.columns})")
+        return BeamLayout(azimuth=self.azimuths, elevation=self.elevations)
+
+    def directions(self) -> np.ndarray:
+        """Unit beam directions (rings, columns, 3) in the sensor frame."""
+        e = np.asarray(self.elevations)[:, None]
+        a = self.azimuths[None, :]
+        return np.stack(np.broadcast_arrays(np.cos(e) * np.cos(a), np.cos(e) * np.sin(a),
+                                            np.sin(e)), axis=-1)
+
+    def no_return(self, ranges: np.ndarray) -> np.ndarray:
+        """``ranges`` with the scanner's no-return codes (if any) replaced by +inf."""
+        r = np.asarray(ranges)
+        if not self.no_return_codes:
+            return r
+        codes = np.asarray(self.no_return_codes, dtype=float)
+        is_code = np.any(np.abs(r[..., None] - codes) < 5e-4, axis=-1)
+        return np.where(is_code, np.inf, r).astype(r.dtype, copy=False)
+
+    def range_sigma(self, ranges, bearing=None, incidence=None):
+        """Standard deviation of a range reading, metres (as :class:`LaserScanner`'s)."""
+        if self.noise is None:
+            return np.maximum(self.noise_floor, self.noise_fraction * np.asarray(ranges))
+        return self.noise.sigma_of(range=ranges, bearing=bearing, incidence=incidence)
+
+    def replace(self, **changes) -> "LidarScanner":
+        """A copy with the given fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+def _degrees(values) -> tuple:
+    return tuple(math.radians(v) for v in values)
+
+
+# Published beam layouts (the manufacturers' manuals; docs/conventions.md). Columns: the
+# firings per ring in one turn at 10 Hz. Accuracy figures read as 3 sigma, as the lasers'.
+# VLP-16 (Puck): 16 beams, -15° to +15° every 2°; 300,000 points/s: 1875 per ring; 100 m;
+# +-3 cm.
+VLP_16 = LidarScanner("vlp_16", _degrees(range(15, -16, -2)), 1875, min_range=0.5,
+                      max_range=100.0, noise_floor=0.01)
+# HDL-32E: 32 beams, +10.67° to -30.67° every 4/3°; 695,000 points/s: 2172 per ring; 100 m;
+# +-2 cm.
+HDL_32E = LidarScanner("hdl_32e", _degrees(10.67 - 4 / 3 * i for i in range(32)), 2172,
+                       min_range=1.0, max_range=100.0, noise_floor=0.007)
+# HDL-64E (S2, the KITTI scanner): an upper block of 32 beams from +2° to -8.33° every 1/3°
+# and a lower block of 32 from -8.83° to -24.33° every 1/2°; 1.33 M points/s: 2083 per ring;
+# 120 m; +-2 cm.
+HDL_64E = LidarScanner("hdl_64e", _degrees([2.0 - i / 3 for i in range(32)] +
+                                           [-8.83 - i / 2 for i in range(32)]), 2083,
+                       min_range=0.9, max_range=120.0, noise_floor=0.007)
+# Ouster OS1 (Rev 6/7): 45° of uniformly spaced beams (+22.5° to -22.5°), 1024 columns at
+# 10 Hz; 0.3 m to 120 m (the range at 80% reflectivity); +-3 cm.
+OS1_64 = LidarScanner("os1_64", tuple(np.radians(np.linspace(22.5, -22.5, 64))), 1024,
+                      min_range=0.3, max_range=120.0, noise_floor=0.01, azimuth_start=math.pi)
+OS1_128 = OS1_64.replace(name="os1_128", elevations=tuple(np.radians(np.linspace(22.5, -22.5, 128))))
+
 PRESETS: dict[str, Sensor] = {
     s.name: s
     for s in (KINECT_V1, XTION_PRO_LIVE, TUM_FREIBURG1, TUM_FREIBURG2, TUM_FREIBURG3, URG_04LX,
-              UTM_30LX, SICK_LMS200, SICK_LMS291, PATROLBOT_LASER)
+              UTM_30LX, SICK_LMS200, SICK_LMS291, PATROLBOT_LASER, VLP_16, HDL_32E, HDL_64E,
+              OS1_64, OS1_128)
 }
 
 
@@ -310,6 +457,11 @@ def camera_preset(camera: Union[DepthCamera, str]) -> DepthCamera:
 def laser_preset(scanner: Union[LaserScanner, str]) -> LaserScanner:
     """A LaserScanner, or the preset of that name."""
     return _preset(scanner, LaserScanner, "laser")
+
+
+def lidar_preset(scanner: Union[LidarScanner, str]) -> LidarScanner:
+    """A LidarScanner, or the preset of that name (vlp_16, hdl_32e, hdl_64e, os1_64, os1_128)."""
+    return _preset(scanner, LidarScanner, "LiDAR")
 
 
 def laser_mount(scanner: LaserScanner, laser_pose=None) -> tuple[np.ndarray, list]:

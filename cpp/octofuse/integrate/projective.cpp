@@ -20,16 +20,16 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
-#include <mutex>
-#include <thread>
+#include <optional>
 #include <vector>
 
-#include "octofuse/occupancy_map.hpp"
+#include "octofuse/flat_table.hpp"
+#include "octofuse/integrate/integrate.hpp"
+#include "octofuse/rays/sources.hpp"
 #include "octofuse/parallel.hpp"
 #include "octofuse/recent_keys.hpp"
 #include "octofuse/sharded_update.hpp"
 #include "octofuse/stopwatch.hpp"
-#include "octofuse/transform.hpp"
 
 namespace octofuse {
 
@@ -42,7 +42,6 @@ constexpr float kNoInformation = -1.0f;
 // kSamples x kSamples.
 constexpr long kSamples = 32;
 
-float logOddsOf(double p) { return static_cast<float>(std::log(p / (1.0 - p))); }
 
 // x clamped to [-1, n] (NaN to -1): pixel bounds computed from huge or infinite projections
 // (voxel centres a hair in front of the camera) stay defined when cast to long, and give the
@@ -78,27 +77,21 @@ struct ScratchRelease {
 }  // namespace
 
 template <typename T>
-InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t height,
-                                                     std::size_t width, double depth_scale,
-                                                     double fx, double fy, double cx, double cy,
-                                                     const Pose& pose_in, double min_range,
-                                                     double max_range, std::size_t stride,
-                                                     bool ray_range, UpdateModel update) {
-  validateCamera(depth_scale, fx, fy, cx, cy, stride);
-  validateRanges(min_range, max_range);
-  const Pose pose = rigidPose(pose_in);
+std::optional<std::vector<KeyUpdate>> integrateProjective(
+    const KeySpace& space, const T* depth, std::size_t height, std::size_t width,
+    const PinholeCamera& camera, const Pose& pose, const InsertOptions& options,
+    LogOddsModel model, int threads, InsertStats& stats) {
+  const double depth_scale = camera.depth_scale, fx = camera.fx, fy = camera.fy,
+               cx = camera.cx, cy = camera.cy;
+  const double min_range = options.min_range, max_range = *options.max_range;
+  const std::size_t stride = options.stride;
+  const bool ray_range = options.range_mode == RangeMode::kRay;
   const double* R = pose.rotation;
   const double* t = pose.translation;
-  const double res = tree_->getResolution();  // fixed for the map's life: no lock needed
-  std::unique_lock lock(mutex_);
+  const double res = space.resolution();
   Stopwatch clock;
-  point3d origin;
-  if (!floatPoint(t[0], t[1], t[2], origin))
-    throw InvalidArgument("pose puts the camera outside the map's key range (+-" +
-                          std::to_string(kKeyOffset * res) + " m)");
-  const float hit_log = std::isnan(update.prob_hit) ? tree_->getProbHitLog() : logOddsOf(update.prob_hit);
-  const float miss_log =
-      std::isnan(update.prob_miss) ? tree_->getProbMissLog() : logOddsOf(update.prob_miss);
+  sensorOrigin(space, t[0], t[1], t[2], "pose puts the camera");
+  const float hit_log = model.hit, miss_log = model.miss;
 
   // The strided image, in metres: measured depth, max_range where beyond it, or -1; the
   // end points' keys; and the cost of both ways (the frustum's bounding box, in voxels, and
@@ -128,7 +121,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   };
   std::vector<double> row_steps(h, 0.0);
   const std::size_t n_bands =
-      std::max<std::size_t>(1, std::min<std::size_t>(threads_, h * w / 16384));
+      std::max<std::size_t>(1, std::min<std::size_t>(threads, h * w / 16384));
   std::vector<Band> bands(n_bands);
   runParallel(n_bands, [&](std::size_t b) {
     Band& band = bands[b];
@@ -165,10 +158,10 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
           ex = (static_cast<double>(u * stride) - cx) * ez / fx;
           ey = (static_cast<double>(v * stride) - cy) * ez / fy;
         }
-        const Point e = transform(pose, ex, ey, ez);
+        const detail::WorldPoint e = detail::toWorld(pose, ex, ey, ez);
         point3d end;
         OcTreeKey key;
-        if (!floatPoint(e.x, e.y, e.z, end) || !toKey(end.x(), end.y(), end.z(), key)) {
+        if (!space.floatPoint(e.x, e.y, e.z, end) || !space.toKey(end.x(), end.y(), end.z(), key)) {
           ++st.dropped;
           continue;
         }
@@ -190,7 +183,6 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     band.deepest = deepest_here;
     band.reach = reach;
   });
-  InsertStats stats;
   FlatKeySet occupied = std::move(bands[0].occupied);
   double deepest = 0.0;  // the largest depth in the image: no voxel beyond it is free
   double reach = 0.0, steps = 0.0;
@@ -212,11 +204,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
                                      std::abs(R[3 * i + 2]));
       box *= std::min(extent / res + 3.0, 2.0 * kKeyOffset);
     }
-    if (box > 8.0 * steps + 1e6) {
-      lock.unlock();
-      return insertDepthImage(depth, height, width, depth_scale, fx, fy, cx, cy, pose, min_range,
-                              max_range, stride, false, ray_range, update);
-    }
+    if (box > 8.0 * steps + 1e6) return std::nullopt;  // tracing the rays is cheaper
   }
 
   // The frustum's bounding box in keys: the origin and the image corners at the deepest
@@ -253,7 +241,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
     std::vector<float>& next = table[k];
     const std::size_t n_rows = h - size + 1;
     const std::size_t parts = std::max<std::size_t>(
-        1, std::min<std::size_t>(threads_, n_rows * w / 32768));
+        1, std::min<std::size_t>(threads, n_rows * w / 32768));
     runParallel(parts, [&](std::size_t part) {
       for (std::size_t v = n_rows * part / parts; v < n_rows * (part + 1) / parts; ++v)
         for (std::size_t u = 0; u + size <= w; ++u)
@@ -570,7 +558,7 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
       }
     }
   };
-  const int n_threads = std::max(1, std::min(threads_, slabs));
+  const int n_threads = std::max(1, std::min(threads, slabs));
   runParallel(static_cast<std::size_t>(n_threads), work);
   stats.trace_ms += clock.lap();
 
@@ -582,14 +570,13 @@ InsertStats OccupancyMap::insertDepthImageProjective(const T* depth, std::size_t
   occupied.forEach([&](const OcTreeKey& key) { updates.push_back(KeyUpdate{key, hit_log}); });
   stats.occupied_voxels = occupied.size();
   stats.partition_ms += clock.lap();
-  commit(updates, stats);
-  return stats;
+  return updates;
 }
 
 #define OCTOFUSE_INSTANTIATE_PROJECTIVE(T)                                                     \
-  template InsertStats OccupancyMap::insertDepthImageProjective<T>(                            \
-      const T*, std::size_t, std::size_t, double, double, double, double, double, const Pose&, \
-      double, double, std::size_t, bool, UpdateModel);
+  template std::optional<std::vector<KeyUpdate>> integrateProjective<T>(                       \
+      const KeySpace&, const T*, std::size_t, std::size_t, const PinholeCamera&, const Pose&,  \
+      const InsertOptions&, LogOddsModel, int, InsertStats&);
 OCTOFUSE_INSTANTIATE_PROJECTIVE(float)
 OCTOFUSE_INSTANTIATE_PROJECTIVE(double)
 OCTOFUSE_INSTANTIATE_PROJECTIVE(std::uint16_t)

@@ -1,0 +1,51 @@
+// Stage 2 of every insertion: rays become an update set (each key once, with its log-odds
+// change; the free updates first). One integrator per measurement model: OctoMap's constant
+// hit/miss model (integrate/constant.cpp, byte-identical to insertPointCloud), the
+// range-dependent model (integrate/range_model.cpp, docs/sensor_models.md); and for depth
+// images the projective integrator (integrate/projective.cpp), which finds free space from
+// the image instead of the rays.
+#pragma once
+
+#include "octofuse/measurement.hpp"
+#include "octofuse/rays/rays.hpp"
+#include "octofuse/sharded_update.hpp"
+
+#include <optional>
+#include <vector>
+
+namespace octofuse {
+
+/// One insert's log-odds: a hit's and a miss's (the sensor's or the map's).
+struct LogOddsModel {
+  float hit;
+  float miss;
+};
+
+/// OctoMap's computeUpdate on several threads: free keys along each ray (end excluded), the
+/// hits' end keys occupied, a key in both occupied; each with the model's log-odds.
+/// Fills stats.free_voxels, occupied_voxels, trace_ms, partition_ms.
+std::vector<KeyUpdate> integrateConstant(const KeySpace& space, const RaySet& rays,
+                                         LogOddsModel model, int threads, InsertStats& stats);
+
+/// The range-dependent model: each ray's σ weights its hit (the chance its return lies in the
+/// end voxel) and its misses (the chance the surface lies beyond the voxel); a key takes its
+/// strongest evidence, occupied wins. Without σ (rays.sigma empty) every weight is 1.
+std::vector<KeyUpdate> integrateRanged(const KeySpace& space, const RaySet& rays,
+                                       LogOddsModel model, int threads, InsertStats& stats);
+
+/// The projective integrator of a depth image: free space by projecting every voxel of the
+/// camera's frustum into the image; occupied voxels the end points' keys. Returns nothing
+/// when tracing the rays is cheaper (a frame of far, sparse pixels): the caller integrates
+/// the exact way. Fills the counts and times of stats.
+template <typename T>
+std::optional<std::vector<KeyUpdate>> integrateProjective(
+    const KeySpace& space, const T* depth, std::size_t height, std::size_t width,
+    const PinholeCamera& camera, const Pose& pose, const InsertOptions& options,
+    LogOddsModel model, int threads, InsertStats& stats);
+
+/// The range model's weights: of a hit, erf(res / (2 sqrt(2) sigma)); of a voxel that a ray
+/// of `range` leaves at distance `exit`, Phi((range - exit) / sigma). 1 for sigma <= 0.
+float hitWeight(double sigma, double resolution);
+float missWeight(double sigma, double range, double exit);
+
+}  // namespace octofuse

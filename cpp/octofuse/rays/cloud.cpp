@@ -1,0 +1,53 @@
+// The point-cloud ray source: world-frame points seen from an origin (OctoMap's
+// insertPointCloud input), and what every source shares.
+#include "octofuse/rays/sources.hpp"
+
+#include <limits>
+
+namespace octofuse {
+
+void detail::checkCount(std::size_t n, const char* what) {
+  if (n > std::numeric_limits<std::uint32_t>::max())
+    throw InvalidArgument(std::string("too many ") + what + " for one insert (" +
+                          std::to_string(n) + "; at most 2^32 - 1)");
+}
+
+octomap::point3d sensorOrigin(const KeySpace& space, double x, double y, double z,
+                              const char* what) {
+  octomap::point3d origin;
+  if (!space.floatPoint(x, y, z, origin)) {
+    std::ostringstream msg;
+    msg << what << " outside the map's key range (+-" << space.extent()
+        << " m, or not finite)";
+    throw InvalidArgument(msg.str());
+  }
+  return origin;
+}
+
+template <typename T>
+RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const double origin[3],
+                 const InsertOptions& options, const float* sigma) {
+  detail::checkCount(n, "points");
+  RaySet set;
+  set.origin = sensorOrigin(space, origin[0], origin[1], origin[2], "origin is");
+  set.cut_range = options.max_range ? *options.max_range : -1.0;
+  set.rays.reserve(n);
+  if (sigma) set.sigma.reserve(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    octomap::point3d end;
+    if (!space.floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], end)) {
+      ++set.stats.dropped;  // non-finite or outside the key range
+      continue;
+    }
+    set.rays.push_back(Ray{end, true, static_cast<std::uint32_t>(i)});
+    if (sigma) set.sigma.push_back(detail::measuredSigma(sigma, i));
+  }
+  return set;
+}
+
+template RaySet cloudRays<float>(const KeySpace&, const float*, std::size_t, const double*,
+                                 const InsertOptions&, const float*);
+template RaySet cloudRays<double>(const KeySpace&, const double*, std::size_t, const double*,
+                                  const InsertOptions&, const float*);
+
+}  // namespace octofuse

@@ -1,0 +1,96 @@
+// The last step of stage 1, shared by every ray source: discretize, the Euclidean cut, the
+// rays OctoMap cannot trace.
+#include "octofuse/flat_table.hpp"
+#include "octofuse/parallel.hpp"
+#include "octofuse/rays/rays.hpp"
+#include "octofuse/recent_keys.hpp"
+
+#include <algorithm>
+
+namespace octofuse {
+
+namespace {
+
+using octomap::OcTreeKey;
+using octomap::point3d;
+
+// OctoMap's computeDiscreteUpdate: one ray per end voxel (the first seen, hits and rays
+// without return apart), ending at the voxel's centre. The de-duplication runs on several
+// threads over slices of the rays; a slice's first ray of a voxel is kept unless an earlier
+// slice has one, so the kept ray is the first overall. Rays keep their order, so
+// neighbouring rays stay neighbours (the integrators' key caches rely on it).
+void discretize(const KeySpace& space, RaySet& set, int threads) {
+  const std::size_t n = set.rays.size();
+  const std::size_t parts =
+      std::max<std::size_t>(1, std::min<std::size_t>(threads, n / 65536 + 1));
+  std::vector<FlatKeySet> hit_keys(parts), free_keys(parts);
+  std::vector<std::vector<std::size_t>> firsts(parts);
+  runParallel(parts, [&](std::size_t part) {
+    // local containers: the shared vectors' elements sit on one cache line
+    FlatKeySet hits, frees;
+    std::vector<std::size_t> order;
+    RecentKeys recent;  // neighbouring rays share voxels: most never reach a set
+    for (std::size_t i = n * part / parts; i < n * (part + 1) / parts; ++i) {
+      const Ray& ray = set.rays[i];
+      OcTreeKey key;
+      space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), key);  // (sources checked the range)
+      // one cache for both kinds: a ray without return's key is cached with a bit flipped
+      OcTreeKey tagged = key;
+      if (!ray.hit) tagged[1] ^= 0x8000;
+      if (recent.seen(tagged)) continue;
+      if ((ray.hit ? hits : frees).insert(key)) order.push_back(i);
+    }
+    hit_keys[part] = std::move(hits);
+    free_keys[part] = std::move(frees);
+    firsts[part] = std::move(order);
+  });
+  std::vector<Ray> rays;
+  std::vector<float> sigma;
+  for (std::size_t t = 0; t < parts; ++t) {
+    for (std::size_t i : firsts[t]) {
+      const Ray& ray = set.rays[i];
+      OcTreeKey key;
+      space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), key);
+      bool earlier = false;
+      for (std::size_t s = 0; s < t && !earlier; ++s)
+        earlier = (ray.hit ? hit_keys[s] : free_keys[s]).contains(key);
+      if (earlier) continue;
+      rays.push_back(Ray{space.tree().keyToCoord(key), ray.hit, ray.index});
+      if (!set.sigma.empty()) sigma.push_back(set.sigma[i]);
+    }
+  }
+  set.rays = std::move(rays);
+  set.sigma = std::move(sigma);
+}
+
+}  // namespace
+
+void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int threads) {
+  if (discretize_rays) discretize(space, set, threads);
+  const point3d origin = set.origin;
+  const double max_range = set.cut_range;
+  const bool weighted = !set.sigma.empty();
+  std::size_t kept = 0;
+  for (std::size_t i = 0; i < set.rays.size(); ++i) {
+    Ray ray = set.rays[i];
+    float sigma = weighted ? set.sigma[i] : 0.0f;
+    // insertPointCloud's maxrange rule: a ray longer than max_range is cut there, only clears
+    if (max_range > 0.0 && (ray.end - origin).norm() > max_range) {
+      ray.end = origin + (ray.end - origin).normalized() * static_cast<float>(max_range);
+      ray.hit = false;
+      sigma = 0.0f;
+    }
+    if (!space.rayFits(origin, ray.end)) {
+      ++set.stats.dropped;
+      continue;
+    }
+    ++(ray.hit ? set.stats.hits : set.stats.free_rays);
+    set.rays[kept] = ray;
+    if (weighted) set.sigma[kept] = sigma;
+    ++kept;
+  }
+  set.rays.resize(kept);
+  if (weighted) set.sigma.resize(kept);
+}
+
+}  // namespace octofuse

@@ -1,0 +1,71 @@
+// Stage 1 of every insertion: a measurement becomes rays. One ray source per sensor kind
+// (rays/cloud.cpp, rays/depth_image.cpp, rays/scan.cpp), each with the one range rule:
+// below min range no information; no return or beyond max range: a ray that only clears,
+// up to max range. Then finishRays (rays/finish.cpp): OctoMap's discretize, its Euclidean
+// max-range cut, and the rays OctoMap cannot trace dropped.
+#pragma once
+
+#include <octomap/OcTree.h>
+
+#include "octofuse/measurement.hpp"
+#include "octofuse/rays/key_space.hpp"
+
+#include <cstdint>
+#include <vector>
+
+namespace octofuse {
+
+/// One ray from the set's origin: it clears the voxels it crosses (its end voxel excluded)
+/// and, if `hit`, marks its end voxel occupied. `index` is the input element it came from
+/// (point, pixel or beam), for the colours of a colour map.
+struct Ray {
+  octomap::point3d end;
+  bool hit;
+  std::uint32_t index;
+};
+
+/// The rays of one measurement, from one origin (the sensor's position, in OctoMap's float).
+struct RaySet {
+  octomap::point3d origin;
+  std::vector<Ray> rays;
+  /// With a range model: one σ per ray (metres, along the ray; 0 for rays without return,
+  /// whose evidence is not weighted). Empty with OctoMap's constant model.
+  std::vector<float> sigma;
+  /// A Euclidean max range finishRays still applies (clouds and depth images in ray mode,
+  /// as OctoMap's insertPointCloud cuts rays), or < 0.
+  double cut_range = -1.0;
+  /// no_information and dropped counted by the source; hits and free_rays by finishRays.
+  InsertStats stats;
+};
+
+/// A sensor position in the key range, as OctoMap's float point; throws InvalidArgument
+/// naming `what` (a cloud's origin, a camera's or scanner's pose) otherwise.
+octomap::point3d sensorOrigin(const KeySpace& space, double x, double y, double z,
+                              const char* what);
+
+/// World-frame points (n x 3) seen from `origin`; max_range (Euclidean) is applied by
+/// finishRays. sigma: one per point (of the range) or null.
+template <typename T>
+RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const double origin[3],
+                 const InsertOptions& options, const float* sigma);
+
+/// A depth image (h x w, row-major) back-projected through the camera and the pose: the one
+/// back-projection of every depth-image insert (exact, projective's hits, colour).
+template <typename T>
+RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std::size_t width,
+                 const PinholeCamera& camera, const Pose& pose, const InsertOptions& options,
+                 const float* sigma);
+
+/// A scan or range image (rings x columns, ring-major; metres) of a scanner with `layout`.
+/// NaN, 0, negative and below min_range: no information; +inf and >= max_range: no return.
+template <typename T>
+RaySet scanRays(const KeySpace& space, const T* ranges, const BeamLayout& layout,
+                const Pose& pose, const InsertOptions& options, const float* sigma);
+
+/// OctoMap's computeDiscreteUpdate (with `discretize`: one ray per end voxel, the first seen,
+/// hits and rays without return apart, ending at the voxel's centre), then cut_range (a ray
+/// longer is cut there and only clears), then the rays computeRayKeys cannot trace dropped;
+/// hits and free rays counted.
+void finishRays(const KeySpace& space, RaySet& set, bool discretize, int threads);
+
+}  // namespace octofuse
