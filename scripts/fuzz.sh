@@ -3,7 +3,8 @@
 #
 #   scripts/fuzz.sh [-n EXAMPLES] [-c CORPUS] [-t SECONDS] [-m MEMORY_MB] [TARGET...]
 #
-# TARGETs: from_bytes load npz ply hokuyo carmen tum numbers datasets (default: all;
+# TARGETs: from_bytes load npz ply hokuyo carmen tum octomap_graph octomap_log numbers
+# datasets (default: all;
 # datasets is tests/fuzz/test_datasets_fuzz.py: intrinsics, poses, trajectories, folders,
 # configs; it keeps no inputs of its own). Each runs in its own process with EXAMPLES random
 # (not derandomised) examples (default 100000), under a
@@ -22,12 +23,13 @@ examples=100000 corpus=fuzz-corpus seconds=10800 memory_mb=4096
 while getopts "n:c:t:m:" opt; do
   case $opt in
     n) examples=$OPTARG ;; c) corpus=$OPTARG ;; t) seconds=$OPTARG ;; m) memory_mb=$OPTARG ;;
-    *) sed -n '2,15p' "$0"; exit 2 ;;
+    *) sed -n '2,18p' "$0"; exit 2 ;;
   esac
 done
 shift $((OPTIND - 1))
 targets=("$@")
-[ ${#targets[@]} -eq 0 ] && targets=(from_bytes load npz ply hokuyo carmen tum numbers datasets)
+[ ${#targets[@]} -eq 0 ] && targets=(from_bytes load npz ply hokuyo carmen tum octomap_graph
+                                     octomap_log numbers datasets)
 python=${PYTHON:-python3}
 declare -A tests=(
   [from_bytes]=tests/fuzz/test_fuzz_maps.py::test_from_bytes
@@ -37,6 +39,8 @@ declare -A tests=(
   [hokuyo]=tests/fuzz/test_fuzz_captures.py::test_hokuyo
   [carmen]=tests/fuzz/test_fuzz_captures.py::test_carmen
   [tum]=tests/fuzz/test_fuzz_captures.py::test_tum
+  [octomap_graph]=tests/fuzz/test_fuzz_octomap_scans.py::test_octomap_graph
+  [octomap_log]=tests/fuzz/test_fuzz_octomap_scans.py::test_octomap_log
   [numbers]=tests/fuzz/test_fuzz_numbers.py::test_numeric_entry_points
   [datasets]=tests/fuzz/test_datasets_fuzz.py
 )

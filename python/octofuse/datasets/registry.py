@@ -30,10 +30,11 @@ class Dataloader:
     options: tuple = ()  #: keyword options ``open`` takes
 
 
-#: Modules of octofuse.datasets in detection order: files by suffix first, then folder
+#: Modules of octofuse.datasets in detection order: files by suffix first (OctoMap's text
+#: logs by their content, before the laser logs that share their suffixes), then folder
 #: layouts from the most specific marker file to the generic layout.
-ORDER = ("npz_capture", "ply_cloud", "hokuyo", "carmen", "rosbag", "tum", "scannet",
-         "threedmatch", "seven_scenes", "redwood", "generic")
+ORDER = ("npz_capture", "ply_cloud", "octomap_graph", "octomap_log", "hokuyo", "carmen",
+         "rosbag", "tum", "scannet", "threedmatch", "seven_scenes", "redwood", "generic")
 
 
 def dataloaders() -> dict[str, Dataloader]:
