@@ -182,6 +182,11 @@ def test_text_log_with_rotations_as_log2graph_and_graph2tree(tmp_path):
     for source in (log, graph):
         assert octofuse_trees(source, 0.25) == (ref_bt, ref_ot), source
     assert double_rotation_tree(ours, 0.25) != ref_ot  # float64 arithmetic: another tree
+    # graph2tree's -sensor MISS HIT, -clamping MIN MAX, -discretize are convert's options
+    ref = graph2tree(graph, tmp_path / "ref.bt", "-res", 0.25, "-sensor", 0.45, 0.95,
+                     "-clamping", 0.2, 0.8, "-discretize")
+    assert octofuse_trees(log, 0.25, prob_hit=0.95, prob_miss=0.45, clamp_min=0.2,
+                          clamp_max=0.8, discretize=True) == ref != (ref_bt, ref_ot)
 
 
 @needs_tools
@@ -249,6 +254,46 @@ def test_line_rules_of_log2graph(tmp_path):
     assert ours.scans()[0][0].tolist() == [[1, 0, 0], [3, 0, 0], [4, 0, 0]]
     assert ours.notes == ["1 line(s) starting with a space skipped, as log2graph skips them",
                           "line 6 has no line end: read (log2graph would leave it out)"]
+
+
+def test_blocks_of_points_read_as_line_by_line(tmp_path, monkeypatch):
+    """Blocks of point lines only are read at numpy's pace: the same scans, notes and errors
+    as reading every line (small blocks here, so both ways alternate)."""
+    text = write_log(tmp_path / "a.log", np.random.default_rng(5)).read_bytes()
+    text += b"NODE 1 2 3 0.1 0.2 0.3\n" + b"".join(
+        b"%.6f %.6f %.6f\n" % tuple(p) for p in room_points(np.random.default_rng(6), 2000))
+    monkeypatch.setattr(octomap_log, "_CHUNK_BYTES", 512)
+    fast_blocks = []
+    point_block = OctomapLog._point_block
+
+    def counted(self, block, line_no):
+        fast_blocks.append(point_block(self, block, line_no))
+        return fast_blocks[-1]
+
+    monkeypatch.setattr(OctomapLog, "_point_block", counted)
+
+    class LineByLine(OctomapLog):
+        def _point_block(self, block, line_no):
+            return False
+
+    cases = {"mixed.log": text, "tail.log": text + b"0.5 0.5 0.5",
+             "bad.log": text + b"1 2 3\n" * 400 + b"1 2 3e\n" + b"1 2 3\n" * 50}
+    for name, data in cases.items():
+        path = tmp_path / name
+        path.write_bytes(data)
+        try:
+            fast = OctomapLog(path)
+        except CaptureError as e:
+            with pytest.raises(CaptureError) as slow_error:
+                LineByLine(path)
+            assert str(e) == str(slow_error.value) and ":%d: not a point" % (
+                data.count(b"\n") - 50) in str(e)
+            continue
+        slow = LineByLine(path)
+        assert fast.notes == slow.notes
+        for a, b in zip(fast.scans(), slow.scans(), strict=True):
+            assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b))
+    assert sum(fast_blocks) > 100 and not all(fast_blocks)  # both ways, in turn
 
 
 # -- recognition ----------------------------------------------------------------------------
@@ -321,7 +366,8 @@ def test_refused_bad_logs(tmp_path, monkeypatch):
         "nan.log": (b"NODE 0 0 0 0 0 0\nnan 1 2\n", "nan.log:2: not a point 'x y z'"),
         "sep.log": (b"NODE 0 0 0 0 0 0\n1_0 1 2\n", "sep.log:2: not a point"),
         "two.log": (b"NODE 0 0 0 0 0 0\n1 2\n", "two.log:2: not a point"),
-        "big.log": (b"NODE 0 0 0 0 0 0\n1 2 1e39\n", "big.log: scan 1's point 1 is \\[1.0, 2.0, inf\\]"),
+        "big.log": (b"NODE 0 0 0 0 0 0\n1 2 1e39\n",
+                    "big.log: scan 1's point 1 is \\[1.0, 2.0, inf\\]"),
         "bigpose.log": (b"NODE 1e39 0 0 0 0 0\n", "bigpose.log:1: the NODE pose"),
         "empty.dat": (b"# nothing\n", "empty.dat: no NODE lines and no points"),
         "cut.log.bz2": (bz2.compress(b"NODE 0 0 0 0 0 0\n1 2 3\n" * 100)[:-20],

@@ -64,9 +64,27 @@ def octomap_logs(draw):
     return draw(mutated(text, max_ops=2))
 
 
+class LineByLineLog(OctomapLog):
+    """The reader without its fast path for blocks of point lines."""
+
+    def _point_block(self, block, line_no):
+        return False
+
+
+def read_both_ways(path):
+    """The log read as usual; read line by line, it must give the same scans and notes."""
+    log = OctomapLog(path)
+    slow = LineByLineLog(path)
+    assert log.notes == slow.notes
+    for (p, t, q), (p2, t2, q2) in zip(log.scans(), slow.scans(), strict=True):
+        assert p.tobytes() == p2.tobytes() and t.tobytes() == t2.tobytes()
+        assert q.tobytes() == q2.tobytes()
+    return log
+
+
 @fuzz_settings
 @given(octomap_logs())
 def test_octomap_log(data):
     path = WORK / "fuzz_scans.log"
     path.write_bytes(data)
-    check("octomap_log", path, data, OctomapLog)
+    check("octomap_log", path, data, read_both_ways)

@@ -28,7 +28,8 @@ def add_parser(sub) -> None:
         description="Insert every input into one tree. Inputs are recognised by their "
                     "dataloader (see 'octofuse datasets'): .npz captures, .ply clouds, TUM "
                     "RGB-D, 7-Scenes, 3DMatch, Redwood, ScanNet and generic depth folders, "
-                    "Hokuyo .dat and CARMEN .log files, ROS bags. The effective config is "
+                    "OctoMap .graph scan graphs and text logs (graph2tree's tree), Hokuyo "
+                    ".dat and CARMEN .log files, ROS bags. The effective config is "
                     "written to OUT.yaml (e.g. map.bt.yaml); --config reads one (flags win).")
     c.add_argument("inputs", nargs="*", metavar="INPUT",
                    help="files or folders (default: the config's inputs)")

@@ -50,6 +50,7 @@ _POINT_LINE = re.compile(rb"[ \t\r\v\f]*(%s)[ \t\r\v\f]+(%s)[ \t\r\v\f]+(%s)(?:[
 _NODE_LINE = re.compile(rb"NODE\S*" + rb"[ \t\r\v\f]+(%s)" % _NUMBER * 6
                         + rb"(?:[ \t\r\v\f].*)?", re.DOTALL)
 _BATCH = 1 << 16  # point lines parsed at a time
+_CHUNK_BYTES = 1 << 20  # read at a time; also the longest line read
 
 
 def to_float32(tokens: list[bytes]) -> np.ndarray:
@@ -81,19 +82,48 @@ def open_text(path: Path) -> BinaryIO:
     return open(path, "rb")
 
 
-def _lines(path: Path, stream: BinaryIO) -> Iterator[bytes]:
-    total = 0
+def _blocks(path: Path, stream: BinaryIO) -> Iterator[bytes]:
+    """The log in blocks of whole lines (each block ending with its line end; the last may
+    be a line without one), at most MAX_DECOMPRESSED_BYTES in all."""
+    total, rest = 0, b""
     try:
-        for line in stream:
-            total += len(line)
+        while True:
+            chunk = stream.read(_CHUNK_BYTES)
+            total += len(chunk)
             if total > MAX_DECOMPRESSED_BYTES:
                 raise CaptureError(f"{path}: decompresses to more than "
                                    f"{MAX_DECOMPRESSED_BYTES >> 30} GiB of text")
-            yield line
-    except (OSError, EOFError, ValueError, zlib.error) as e:  # a corrupt, cut-off stream
-        if isinstance(e, CaptureError):
-            raise
+            if not chunk:
+                if rest:
+                    yield rest
+                return
+            data = rest + chunk
+            end = data.rfind(b"\n") + 1
+            rest = data[end:]
+            if len(rest) > _CHUNK_BYTES:
+                raise CaptureError(f"{path}: a line longer than {_CHUNK_BYTES >> 20} MiB: "
+                                   "not a scan log")
+            if end:
+                yield data[:end]
+    except (OSError, EOFError, zlib.error) as e:  # a corrupt or cut-off compressed stream
         raise CaptureError(f"{path}: cannot be decompressed ({e})") from None
+
+
+# bytes of a block of point lines only: digits, signs, points, exponents, blanks
+_POINT_BYTES = b"0123456789+-.eE \t\r\v\f\n"
+_BLANK = np.zeros(256, bool)
+_BLANK[list(b" \t\r\v\f\n")] = True
+
+
+def _fields_per_line(block: bytes) -> np.ndarray:
+    """How many whitespace-separated fields each line of ``block`` has."""
+    chars = np.frombuffer(block, np.uint8)
+    blank = _BLANK[chars]
+    starts = ~blank
+    starts[1:] &= blank[:-1]
+    ends = np.flatnonzero(chars == ord("\n"))
+    lines = len(ends) + (not block.endswith(b"\n"))
+    return np.bincount(np.searchsorted(ends, np.flatnonzero(starts)), minlength=lines)
 
 
 class OctomapLog:
@@ -105,72 +135,93 @@ class OctomapLog:
             raise FileNotFoundError(f"{self.path}: no such scan log")
         self.notes: list[str] = []
         self._scans: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # points, t, q
+        self._pose_now = None  # (translation, quaternion) of the scan being read
+        self._tokens: list[bytes] = []  # its point numbers not yet converted
+        self._parts: list[np.ndarray] = []  # its points converted
+        self._first_point_line = self._space_lines = 0
+        line_no, last = 0, b""
         with open_text(self.path) as stream:
-            self._read(stream)
-
-    def _read(self, stream: BinaryIO) -> None:
-        pose = None  # (translation, quaternion) of the scan being read
-        batch: list[bytes] = []
-        parts: list[np.ndarray] = []
-        first_point_line = space_lines = 0
-        line_no, last = 0, b"\n"
-
-        def flush() -> None:
-            if batch:
-                parts.append(to_float32(batch).reshape(-1, 3))
-                batch.clear()
-
-        def end_scan() -> None:
-            flush()
-            points = np.concatenate(parts) if parts else np.zeros((0, 3), np.float32)
-            parts.clear()
-            if not np.isfinite(points).all():
-                bad = np.flatnonzero(~np.isfinite(points).all(axis=1))[0]
-                raise CaptureError(f"{self.path}: scan {len(self._scans) + 1}'s point "
-                                   f"{bad + 1} is {points[bad].tolist()} in float32")
-            self._scans.append((points, *pose))
-
-        for line_no, line in enumerate(_lines(self.path, stream), 1):
-            last = line
-            if line.endswith(b"\n"):
-                line = line[:-1]
-            if line[:1] == b" " and line.strip():
-                space_lines += 1
-            if line[:1] in (b"", b"#", b" ") or not line.strip():
-                continue
-            if line.startswith(b"NODE"):
-                if first_point_line and pose is None:
-                    raise CaptureError(f"{self.path}:{first_point_line}: a point before the "
-                                       "first NODE line")
-                match = _NODE_LINE.fullmatch(line)
-                if not match:
-                    raise CaptureError(f"{self.path}:{line_no}: not a NODE line "
-                                       f"'NODE x y z roll pitch yaw': {_shown(line)}")
-                if pose is not None:
-                    end_scan()
-                pose = self._pose(to_float32(list(match.groups())), line_no)
-                continue
-            match = _POINT_LINE.fullmatch(line)
-            if not match:
-                raise CaptureError(f"{self.path}:{line_no}: not a point 'x y z': "
-                                   f"{_shown(line)}")
-            first_point_line = first_point_line or line_no
-            batch.extend(match.groups())
-            if len(batch) >= 3 * _BATCH:
-                flush()
-        if pose is None:
-            if not first_point_line:
+            for block in _blocks(self.path, stream):
+                if not self._point_block(block, line_no):
+                    for k, line in enumerate(block.split(b"\n")[:block.count(b"\n")] if
+                                             block.endswith(b"\n") else [block]):
+                        self._line(line, line_no + k + 1)
+                line_no += block.count(b"\n") + (not block.endswith(b"\n"))
+                last = block
+        if self._pose_now is None:
+            if not self._first_point_line:
                 raise CaptureError(f"{self.path}: no NODE lines and no points")
-            pose = self._pose(np.zeros(6, np.float32), 0)
+            self._pose_now = self._pose(np.zeros(6, np.float32), 0)
             self.notes.append("no NODE line: one point cloud seen from the origin (as after "
                               "a line 'NODE 0 0 0 0 0 0')")
-        end_scan()
-        if space_lines:
-            self.notes.append(f"{space_lines} line(s) starting with a space skipped, as "
-                              "log2graph skips them")
-        if not last.endswith(b"\n") and last.strip() and last[:1] not in (b"#", b" "):
+        self._end_scan()
+        if self._space_lines:
+            self.notes.append(f"{self._space_lines} line(s) starting with a space skipped, "
+                              "as log2graph skips them")
+        if last and not last.endswith(b"\n") and last.strip() and last[:1] not in b"# ":
             self.notes.append(f"line {line_no} has no line end: read (log2graph would "
                               "leave it out)")
+
+    def _point_block(self, block: bytes, line_no: int) -> bool:
+        """Reads a block of whole lines that are all points (three numbers) or blank, at
+        numpy's pace; False (nothing read) for any other block, which is read line by line."""
+        if (not block.endswith(b"\n") or block.translate(None, _POINT_BYTES)
+                or block.startswith(b" ") or b"\n " in block):
+            return False
+        fields = _fields_per_line(block)
+        if not ((fields == 3) | (fields == 0)).all():
+            return False
+        tokens = block.split()
+        try:
+            points = to_float32(tokens).reshape(-1, 3)
+        except ValueError:  # e.g. "1e" or "--1": the line by line reading names the line
+            return False
+        if points.size:
+            self._first_point_line = self._first_point_line or \
+                line_no + 1 + int(np.argmax(fields == 3))
+            self._flush()
+            self._parts.append(points)
+        return True
+
+    def _line(self, line: bytes, line_no: int) -> None:
+        if line[:1] == b" " and line.strip():
+            self._space_lines += 1
+        if line[:1] in (b"", b"#", b" ") or not line.strip():
+            return
+        if line.startswith(b"NODE"):
+            if self._first_point_line and self._pose_now is None:
+                raise CaptureError(f"{self.path}:{self._first_point_line}: a point before "
+                                   "the first NODE line")
+            match = _NODE_LINE.fullmatch(line)
+            if not match:
+                raise CaptureError(f"{self.path}:{line_no}: not a NODE line "
+                                   f"'NODE x y z roll pitch yaw': {_shown(line)}")
+            if self._pose_now is not None:
+                self._end_scan()
+            self._pose_now = self._pose(to_float32(list(match.groups())), line_no)
+            return
+        match = _POINT_LINE.fullmatch(line)
+        if not match:
+            raise CaptureError(f"{self.path}:{line_no}: not a point 'x y z': {_shown(line)}")
+        self._first_point_line = self._first_point_line or line_no
+        self._tokens.extend(match.groups())
+        if len(self._tokens) >= 3 * _BATCH:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._tokens:
+            self._parts.append(to_float32(self._tokens).reshape(-1, 3))
+            self._tokens.clear()
+
+    def _end_scan(self) -> None:
+        self._flush()
+        points = np.concatenate(self._parts) if self._parts else np.zeros((0, 3), np.float32)
+        self._parts.clear()
+        if not np.isfinite(points).all():
+            bad = np.flatnonzero(~np.isfinite(points).all(axis=1))[0]
+            raise CaptureError(f"{self.path}: scan {len(self._scans) + 1}'s point {bad + 1} "
+                               f"is {points[bad].tolist()} in float32")
+        self._scans.append((points, *self._pose_now))
 
     def _pose(self, values: np.ndarray, line_no: int) -> tuple[np.ndarray, np.ndarray]:
         if not np.isfinite(values).all():
@@ -216,12 +267,13 @@ def _first_data_line(path: Path) -> bytes:
 
 
 def detect(path: Path) -> bool:
-    """A file whose first data line is a NODE line (as log2graph: starts with NODE); or a .dat/.log (also .bz2/.gz) whose
-    first data line is three numbers (a laser log line has far more, or a word first)."""
+    """A file whose first data line starts with NODE (a bad NODE line is this reader's to
+    explain); or a .dat/.log (also .bz2/.gz) whose first data line is three numbers (a
+    laser log line has far more, or a word first)."""
     if not path.is_file():
         return False
     line = _first_data_line(path)
-    if line.startswith(b"NODE"):  # a bad NODE line is for this reader to explain
+    if line.startswith(b"NODE"):
         return True
     name = path.name.lower()
     for suffix in (".bz2", ".gz"):
