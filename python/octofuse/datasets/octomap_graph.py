@@ -91,8 +91,10 @@ def graph2tree_scan(points: np.ndarray, translation: np.ndarray,
                     rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A node's sensor-frame points (N, 3) and its pose (float32 translation, quaternion
     u x y z) as graph2tree places them: the world-frame float32 points and the sensor
-    origin (the translation, sent through the pose's inverse and back, as graph2tree
-    computes it)."""
+    origin. graph2tree sends the translation through the pose's inverse and back; that is
+    the translation itself (rotation is odd: rotate(-t) = -rotate(t), so the terms cancel
+    exactly) unless the rotation overflows, where it is not finite (refused by the
+    readers) as in graph2tree."""
     t = np.asarray(translation, dtype=F32)
     q = np.asarray(rotation, dtype=F32)
     with np.errstate(all="ignore"):
@@ -117,7 +119,6 @@ class OctomapGraph:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: no such scan graph")
-        self.notes: list[str] = []
         self._nodes: list[tuple[int, int, np.ndarray, np.ndarray]] = []  # offset, n, t, q
         with open(self.path, "rb") as f:
             size = os.fstat(f.fileno()).st_size

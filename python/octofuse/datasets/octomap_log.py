@@ -60,13 +60,13 @@ def to_float32(tokens: list[bytes]) -> np.ndarray:
     d = np.array([float(t) for t in tokens], dtype=np.float64)
     with np.errstate(over="ignore"):
         f = d.astype(np.float32)
-    ties = np.flatnonzero(np.isfinite(f) & (f.astype(np.float64) != d))
-    if ties.size:
-        towards = np.where(d[ties] > f[ties], np.float32(np.inf), np.float32(-np.inf))
-        other = np.nextafter(f[ties], towards)
-        middle = (f[ties].astype(np.float64) + other.astype(np.float64)) / 2
-        for k in np.flatnonzero(middle == d[ties]):
-            i, exact = ties[k], Fraction(tokens[ties[k]].decode())
+    inexact = np.flatnonzero(np.isfinite(f) & (f.astype(np.float64) != d))
+    if inexact.size:
+        towards = np.where(d[inexact] > f[inexact], np.float32(np.inf), np.float32(-np.inf))
+        other = np.nextafter(f[inexact], towards)
+        middle = (f[inexact].astype(np.float64) + other.astype(np.float64)) / 2
+        for k in np.flatnonzero(middle == d[inexact]):  # halfway: the exact decimal decides
+            i, exact = inexact[k], Fraction(tokens[inexact[k]].decode())
             if abs(exact - Fraction(float(other[k]))) < abs(exact - Fraction(float(f[i]))):
                 f[i] = other[k]
     return f
