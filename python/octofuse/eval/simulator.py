@@ -19,8 +19,9 @@ from octofuse.poses import as_pose
 from octofuse.captures import DepthFrame, LaserScan
 from octofuse.eval.scenes import Scene
 from octofuse._extras import require
-from octofuse.sensors import (KINECT_V1, PATROLBOT_LASER, URG_04LX, XTION_PRO_LIVE, DepthCamera,
-                              LaserScanner, Rig, kinect_laser_rig)
+from octofuse.sensors import (KINECT_V1, OS1_64, PATROLBOT_LASER, URG_04LX, VLP_16,
+                              XTION_PRO_LIVE, DepthCamera, LaserScanner, LidarScanner, Rig,
+                              kinect_laser_rig, mount)
 
 
 class Simulator:
@@ -92,14 +93,20 @@ class Simulator:
         image = np.where(valid, depth, 0.0).astype(np.float32)
         return (image, np.where(valid, truth, 0.0)) if return_truth else image
 
-    def scan(self, scanner: LaserScanner, pose: np.ndarray, return_truth: bool = False):
-        """Ranges (beams,) in metres: NaN below min range, +inf without a return.
+    def scan(self, scanner, pose: np.ndarray, return_truth: bool = False):
+        """Ranges in metres, (beams,) of a 2D :class:`LaserScanner` or the range image
+        (rings, columns) of a :class:`LidarScanner`: NaN below min range, +inf without a
+        return.
 
         With ``return_truth`` also the noiseless range of every beam (+inf without a hit).
         """
         pose = as_pose(pose)
-        a = scanner.angles
-        d = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], -1) @ pose[:3, :3].T
+        if isinstance(scanner, LidarScanner):
+            a = np.broadcast_to(scanner.azimuths, (scanner.rings, scanner.columns))
+            d = scanner.directions() @ pose[:3, :3].T
+        else:
+            a = scanner.angles
+            d = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], -1) @ pose[:3, :3].T
         truth, normals, _ = self.cast(pose[:3, 3], d)
         r = truth
         if self.noise:
@@ -137,6 +144,9 @@ RIGS = {
     "xtion+patrolbot": lambda: kinect_laser_rig(XTION_PRO_LIVE, PATROLBOT_LASER),
     "kinect": lambda: Rig({"camera": KINECT_V1}, {"camera": kinect_laser_rig().mounts["camera"]}),
     "urg04lx": lambda: Rig({"laser": URG_04LX}, {"laser": kinect_laser_rig().mounts["laser"]}),
+    # a spinning LiDAR on a robot's mast (1 m up), alone or beside the Kinect
+    "vlp16": lambda: Rig({"lidar": VLP_16}, {"lidar": mount(z=1.0)}),
+    "os1_64": lambda: Rig({"lidar": OS1_64}, {"lidar": mount(z=1.0)}),
 }
 
 
