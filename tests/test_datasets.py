@@ -84,8 +84,8 @@ def layout_map(folder, **config):
 
 def test_registry_lists_every_layout_with_what_it_needs():
     loaders = dataloaders()
-    assert list(loaders) == ["npz", "ply", "hokuyo", "carmen", "rosbag", "tum", "scannet",
-                             "threedmatch", "seven_scenes", "redwood", "generic"]
+    assert list(loaders) == ["npz", "ply", "pcd", "hokuyo", "carmen", "rosbag", "kitti", "tum",
+                             "scannet", "threedmatch", "seven_scenes", "redwood", "generic"]
     assert all(d.needs and d.summary for d in loaders.values())
 
 

@@ -8,6 +8,8 @@ name in ``registry.ORDER``.
 from octofuse.datasets.carmen import CarmenLog
 from octofuse.datasets.generic import GenericFolder
 from octofuse.datasets.hokuyo import HokuyoLog
+from octofuse.datasets.kitti import KittiScans
+from octofuse.datasets.pcd import PcdFile
 from octofuse.datasets.redwood import Redwood
 from octofuse.datasets.registry import Dataloader, dataloaders, detect, open_input
 from octofuse.datasets.scannet import ScanNet
@@ -16,7 +18,7 @@ from octofuse.datasets.threedmatch import ThreeDMatch
 from octofuse.datasets.tum import TumRgbd
 
 __all__ = ["TumRgbd", "SevenScenes", "ThreeDMatch", "Redwood", "ScanNet", "GenericFolder",
-           "HokuyoLog", "CarmenLog", "RosBag", "Dataloader", "dataloaders", "detect",
+           "HokuyoLog", "CarmenLog", "PcdFile", "KittiScans", "RosBag", "Dataloader", "dataloaders", "detect",
            "open_input"]
 
 

@@ -32,8 +32,8 @@ class Dataloader:
 
 #: Modules of octofuse.datasets in detection order: files by suffix first, then folder
 #: layouts from the most specific marker file to the generic layout.
-ORDER = ("npz_capture", "ply_cloud", "hokuyo", "carmen", "rosbag", "tum", "scannet",
-         "threedmatch", "seven_scenes", "redwood", "generic")
+ORDER = ("npz_capture", "ply_cloud", "pcd", "hokuyo", "carmen", "rosbag", "kitti", "tum",
+         "scannet", "threedmatch", "seven_scenes", "redwood", "generic")
 
 
 def dataloaders() -> dict[str, Dataloader]:
