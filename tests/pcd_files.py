@@ -1,7 +1,7 @@
 """PCD files as PCL writes them, for the tests: a small writer (ascii, binary and
-binary_compressed with PCL's layout and page padding), an all-literals LZF encoder, and
-liblzf's own compressor when the library is installed (a real encoder, back-references and
-all, independent of octofuse's decoder)."""
+binary_compressed with PCL's layout and page padding), LZF encoders (all literals, and a
+greedy one with back-references), and liblzf's own compressor when the library is installed
+(the encoder PCL's is taken from, independent of octofuse's decoder)."""
 
 from __future__ import annotations
 
@@ -20,6 +20,40 @@ def lzf_literals(data: bytes) -> bytes:
         run = data[i:i + 32]
         out.append(len(run) - 1)
         out += run
+    return bytes(out)
+
+
+def lzf_compress(data: bytes) -> bytes:
+    """LZF of ``data`` with back-references: greedy, the last place each 3 bytes were seen
+    within 8 KiB (liblzf's scheme, without its speed)."""
+    out, literal, last = bytearray(), bytearray(), {}
+    i, n = 0, len(data)
+
+    def flush():
+        for k in range(0, len(literal), 32):
+            out.append(len(literal[k:k + 32]) - 1)
+            out.extend(literal[k:k + 32])
+        literal.clear()
+
+    while i < n:
+        key = data[i:i + 3]
+        j = last.get(key) if len(key) == 3 else None
+        last[key] = i
+        if j is None or i - j > 8192:
+            literal.append(data[i])
+            i += 1
+            continue
+        length = 3  # the match may run into the bytes it writes (an overlapping copy)
+        while i + length < n and length < 264 and data[j + length] == data[i + length]:
+            length += 1
+        flush()
+        offset, code = i - j - 1, length - 2
+        if code < 7:
+            out += bytes([(code << 5) | (offset >> 8), offset & 255])
+        else:
+            out += bytes([(7 << 5) | (offset >> 8), code - 7, offset & 255])
+        i += length
+    flush()
     return bytes(out)
 
 

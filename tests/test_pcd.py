@@ -14,8 +14,8 @@ from octofuse.datasets import detect, open_input
 from octofuse.datasets.pcd import read_pcd
 from octofuse.io import lzf
 from octofuse.poses import euler_pose
-from pcd_files import (LIBLZF, liblzf_compress, liblzf_decompress, lzf_literals, pack_rgb,
-                       write_pcd)
+from pcd_files import (LIBLZF, liblzf_compress, liblzf_decompress, lzf_compress, lzf_literals,
+                       pack_rgb, write_pcd)
 
 VIEWPOINT = (0.4, -0.3, 1.2, 1, 0, 0, 0)
 needs_liblzf = pytest.mark.skipif(LIBLZF is None, reason="liblzf (Debian's liblzf1) not installed")
@@ -91,6 +91,18 @@ def test_lzf_back_references_by_hand(stream, expected):
 def test_lzf_refuses_bad_streams(stream, size, words):
     with pytest.raises(lzf.LzfError, match=words):
         lzf.decompress(stream, size)
+
+
+def test_lzf_decodes_what_a_greedy_encoder_writes():
+    rng = np.random.default_rng(1)
+    points, _ = frame(40, 30)
+    for data in (points.T.tobytes(), bytes(5000), rng.integers(0, 4, 9000, np.uint8).tobytes(),
+                 b"ab" * 4000 + rng.bytes(100), rng.bytes(10000)[::2] * 2):
+        packed = lzf_compress(data)
+        assert bytes(lzf.decompress(packed, len(data))) == data
+        if LIBLZF is not None:
+            assert liblzf_decompress(packed, len(data)) == data
+    assert len(lzf_compress(bytes(5000))) < 70  # long overlapping references
 
 
 @needs_liblzf
@@ -252,7 +264,8 @@ HOSTILE = {
     "COUNT x": (b"FIELDS x y z\nCOUNT 2 1 1\nPOINTS 1\nDATA ascii\n1 1 2 3\n", "COUNT 2"),
     "points mismatch": (b"FIELDS x y z\nWIDTH 2\nHEIGHT 2\nPOINTS 3\nDATA ascii\n",
                         "WIDTH 2 x HEIGHT 2 is not POINTS 3"),
-    "negative": (b"FIELDS x y z\nWIDTH -2\nDATA ascii\n", "must be whole numbers"),
+    "negative": (b"FIELDS x y z\nWIDTH -2\nDATA ascii\n", "PCD WIDTH: expected whole numbers"),
+    "long number": (b"FIELDS x y z\nPOINTS " + b"9" * 5000 + b"\nDATA ascii\n", "up to 20 digits"),
     "viewpoint": (b"FIELDS x y z\nPOINTS 1\nVIEWPOINT 0 0 0\nDATA ascii\n1 2 3\n",
                   "VIEWPOINT must be 7 finite numbers"),
     "DATA kind": (b"FIELDS x y z\nPOINTS 1\nDATA binary_lzma\n", "unknown PCD DATA"),

@@ -26,7 +26,8 @@ def add_parser(sub) -> None:
     c = sub.add_parser(
         "convert", help="captures and datasets -> one .bt/.ot tree",
         description="Insert every input into one tree. Inputs are recognised by their "
-                    "dataloader (see 'octofuse datasets'): .npz captures, .ply clouds, TUM "
+                    "dataloader (see 'octofuse datasets'): .npz captures, .ply and .pcd "
+                    "clouds, KITTI Velodyne scans and sequences, TUM "
                     "RGB-D, 7-Scenes, 3DMatch, Redwood, ScanNet and generic depth folders, "
                     "Hokuyo .dat and CARMEN .log files, ROS bags. The effective config is "
                     "written to OUT.yaml (e.g. map.bt.yaml); --config reads one (flags win).")
@@ -65,7 +66,7 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
     i.add_argument("--pixel-stride", type=count_type, help="take every Nth pixel (1)")
     i.add_argument("--color", action="store_true", default=None,
                    help="a colour map (OctoMap's ColorOcTree; write .ot to keep the colours): "
-                        "RGB-D frames' colour images (TUM) and PLY clouds' colours")
+                        "RGB-D frames' colour images (TUM) and PLY/PCD clouds' colours")
     i.add_argument("--decay", type=positive, metavar="SECONDS",
                    help="a stamped map (OcTreeStamped): each frame stamps its voxels with its "
                         "timestamp, and occupied voxels not seen for SECONDS take a miss per "
@@ -99,7 +100,8 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
                    metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
                    help="the laser on the robot, for logs with 2D poses (m, rad)")
     d.add_argument("--origin", type=float, nargs=3, metavar=("X", "Y", "Z"),
-                   help="sensor origin of .ply inputs without an .origin.txt sidecar")
+                   help="sensor origin of .ply inputs without an .origin.txt sidecar, and "
+                        "of .pcd inputs (over their VIEWPOINT)")
     b = c.add_argument_group("ROS bags (.bag, ROS 2 folders, .mcap, .db3)")
     b.add_argument("--depth-topic", help="sensor_msgs/Image depth topic ('' to skip)")
     b.add_argument("--camera-info-topic", help="its sensor_msgs/CameraInfo topic")

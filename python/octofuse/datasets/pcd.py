@@ -39,7 +39,7 @@ DATA_KINDS = ("ascii", "binary", "binary_compressed")
 COLOR_FIELDS = ("rgb", "rgba")  # the first present is the colour
 _KEYWORDS = ("VERSION", "FIELDS", "COLUMNS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT",
              "VIEWPOINT", "POINTS", "DATA")
-_WHOLE_NUMBER = re.compile(rb"\d+")
+_WHOLE_NUMBER = re.compile(rb"\d{1,20}")  # header numbers (no 5000-digit int() to fail)
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,8 @@ def _shown(text: bytes) -> str:
 
 def _whole_numbers(words: list, what: str, path: Path, line: bytes) -> list:
     if not all(_WHOLE_NUMBER.fullmatch(w) for w in words):
-        raise CaptureError(f"{path}: {what} must be whole numbers, got {_shown(line)}")
+        raise CaptureError(f"{path}: PCD {what}: expected whole numbers (up to 20 digits), "
+                           f"got {_shown(line)}")
     return [int(w) for w in words]
 
 
@@ -133,8 +134,8 @@ def parse_header(data: bytes, path: Path) -> PcdHeader:
         if len(words) != n:
             raise CaptureError(f"{path}: PCD {key} has {len(words)} entries for {n} FIELDS")
         columns[key] = words
-    sizes = _whole_numbers(columns["SIZE"], "SIZE entries", path, entries.get("SIZE", (0, b""))[1])
-    counts = _whole_numbers(columns["COUNT"], "COUNT entries", path,
+    sizes = _whole_numbers(columns["SIZE"], "SIZE", path, entries.get("SIZE", (0, b""))[1])
+    counts = _whole_numbers(columns["COUNT"], "COUNT", path,
                             entries.get("COUNT", (0, b""))[1])
     fields = []
     for name, size, word, count in zip(names, sizes, columns["TYPE"], counts):
@@ -246,38 +247,49 @@ def _ascii_columns(data: bytes, h: PcdHeader, path: Path, want: list) -> dict:
     """The same from ``DATA ascii``: one line per point, each field's COUNT values."""
     per_line = sum(f.count for f in h.fields)
     body = data[h.body_start:]
-    # every non-empty line is a point: more lines than POINTS say means the header lies,
-    # and the number of lines is bounded by the file's length before anything is split
-    lines = [line for line in body.split(b"\n") if line.strip()]
-    if len(lines) != h.points:
-        more = "more" if len(lines) > h.points else "fewer"
-        raise CaptureError(f"{path}: the PCD data has {len(lines)} point lines, {more} than "
+    # the lines' shapes are checked before anything is split: a header that lies about
+    # POINTS is an error, not a huge allocation
+    counts = _values_per_line(body)
+    if len(counts) != h.points:
+        more = "more" if len(counts) > h.points else "fewer"
+        raise CaptureError(f"{path}: the PCD data has {len(counts)} point lines, {more} than "
                            f"POINTS {h.points}")
-    words = [line.split() for line in lines]
-    bad = next((i for i, w in enumerate(words) if len(w) != per_line), None)
-    if bad is not None:
-        raise CaptureError(f"{path}: PCD point {bad + 1} has {len(words[bad])} values, its "
+    bad = np.flatnonzero(counts != per_line)
+    if bad.size:
+        raise CaptureError(f"{path}: PCD point {bad[0] + 1} has {counts[bad[0]]} values, its "
                            f"fields take {per_line}")
-    table = np.array(words, dtype=bytes).reshape(h.points, per_line)
+    words = body.split()  # as many as counted: the same whitespace
+    try:
+        values = np.array(list(map(float, words)), np.float64)
+    except ValueError:
+        word = next(w for w in words if not _is_number(w))
+        raise CaptureError(f"{path}: the PCD data holds {_shown(word)}, not a number") from None
+    table = values.reshape(h.points, per_line)
     out, column = {}, 0
     for f in h.fields:
-        if f.name in want:
-            text = table[:, column]
-            if f.name in COLOR_FIELDS:
-                out[f.name] = _ascii_color(text, f, path)
-            else:  # a float32 field's text is read as float32, as its binary twin
-                with np.errstate(over="ignore"):  # beyond float32: inf, left out
-                    out[f.name] = _numbers(text, path).astype(f.dtype if f.type == "F" else float)
+        if f.name in COLOR_FIELDS and f.name in want:
+            out[f.name] = _ascii_color(table[:, column], words[column::per_line], f, path)
+        elif f.name in want:  # a float32 field's text is read as float32, as its binary twin
+            with np.errstate(over="ignore"):  # beyond float32: inf, left out
+                out[f.name] = table[:, column].astype(f.dtype) if f.type == "F" else \
+                    table[:, column]
         column += f.count
     return out
 
 
-def _numbers(text: np.ndarray, path: Path) -> np.ndarray:
-    try:
-        return text.astype(np.float64)
-    except ValueError:
-        word = next(w for w in text.tolist() if not _is_number(w))
-        raise CaptureError(f"{path}: the PCD data holds {_shown(word)}, not a number") from None
+_WHITESPACE = np.zeros(256, bool)
+_WHITESPACE[list(b" \t\n\r\x0b\x0c")] = True  # what bytes.split() splits on
+
+
+def _values_per_line(body: bytes) -> np.ndarray:
+    """How many whitespace-separated values each non-empty line of ``body`` holds."""
+    b = np.frombuffer(body, np.uint8)
+    space = _WHITESPACE[b]
+    starts = ~space
+    starts[1:] &= space[:-1]
+    lines = np.searchsorted(np.flatnonzero(b == ord("\n")), np.flatnonzero(starts))
+    counts = np.bincount(lines)
+    return counts[counts > 0]
 
 
 def _is_number(word: bytes) -> bool:
@@ -288,14 +300,13 @@ def _is_number(word: bytes) -> bool:
         return False
 
 
-def _ascii_color(text: np.ndarray, f: PcdField, path: Path) -> np.ndarray:
+def _ascii_color(values: np.ndarray, words: list, f: PcdField, path: Path) -> np.ndarray:
     """Packed colours as text, as uint32: a whole number is the packed value itself (PCL
     writes rgb so, whatever its TYPE); other numbers are float32s whose bits pack it."""
-    whole = np.array([_WHOLE_NUMBER.fullmatch(w) is not None for w in text.tolist()], bool)
-    values = _numbers(text, path)
+    whole = np.array([w.isdigit() for w in words], bool)
     if np.any(values[whole] > 0xFFFFFFFF):
         raise CaptureError(f"{path}: PCD field {f.name} holds a value above 0xFFFFFFFF")
-    packed = np.zeros(len(text), np.uint32)
+    packed = np.zeros(len(values), np.uint32)
     packed[whole] = values[whole]
     with np.errstate(over="ignore", invalid="ignore"):  # out of float32's range: inf bits
         packed[~whole] = values[~whole].astype(np.float32).view(np.uint32)
