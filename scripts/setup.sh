@@ -2,8 +2,9 @@
 # Sets up octofuse on a Debian/Ubuntu machine, from the repository root:
 #   bash scripts/setup.sh
 # 1. apt: Python 3 with venv, pip and headers, Debian's OctoMap (headers, library, tools), a
-#    C++ compiler, CMake, and the libraries Open3D needs to import (as root, or with sudo;
-#    nothing is asked of apt when all are installed already).
+#    C++ compiler, CMake, the libraries Open3D needs to import, and liblzf (the tests' reference
+#    LZF encoder for PCD files) (as root, or with sudo; nothing is asked of apt when all are
+#    installed already).
 # 2. pip: builds octofuse with every extra and the test tools ".[all,test]" into the virtual
 #    environment .venv of the checkout, or into the active one when VIRTUAL_ENV is set.
 #    Nothing is rebuilt when the sources, pyproject.toml and the Python are unchanged.
@@ -17,7 +18,7 @@ die() { echo "setup: error: $*" >&2; exit 1; }
 
 # -- 1. Debian packages ---------------------------------------------------------------------
 PACKAGES="python3 python3-venv python3-pip python3-dev liboctomap-dev libdynamicedt3d-dev octomap-tools g++ make
-  cmake libusb-1.0-0 libgl1 libegl1 libx11-6 libudev1 libgomp1"
+  cmake libusb-1.0-0 libgl1 libegl1 libx11-6 libudev1 libgomp1 liblzf1"
 command -v dpkg-query >/dev/null || die "no dpkg-query: this script sets up Debian or Ubuntu"
 missing=""
 for p in $PACKAGES; do

@@ -213,6 +213,14 @@ def test_older_header_without_viewpoint_and_origin_option(tmp_path, capsys):
         "have no return (NaN) and are left out"] and np.array_equal(capture.origin, [9, 9, 9])
 
 
+def test_pcl_default_viewpoint_is_said_to_be_often_unset(tmp_path):
+    points, _ = frame(8, 6, seed=8)
+    path = write_pcd(tmp_path / "map.pcd", xyz_fields(points), 8, 6, "binary")
+    assert open_input(path).notes[0] == (
+        "sensor origin (0, 0, 0) from its VIEWPOINT (PCL's default, often left unset: --origin "
+        "X Y Z sets it); the points are taken as given (world frame)")
+
+
 def test_unpadded_files_and_empty_clouds(tmp_path):
     points, _ = frame(8, 6, seed=7)
     for data in ("binary", "binary_compressed"):

@@ -360,8 +360,11 @@ class PcdFile:
         elif viewpoint is not None:
             origin = viewpoint
             rotated = h.viewpoint[3:] != (1.0, 0.0, 0.0, 0.0)
-            self.notes.append(f"sensor origin {_xyz(origin)} from its VIEWPOINT; the points are "
-                              "taken as given (world frame)"
+            unset = not rotated and not origin.any()  # what PCL writes when nobody set it
+            self.notes.append(f"sensor origin {_xyz(origin)} from its VIEWPOINT"
+                              + (" (PCL's default, often left unset: --origin X Y Z sets it)"
+                                 if unset else "")
+                              + "; the points are taken as given (world frame)"
                               + (", the VIEWPOINT's rotation is not applied" if rotated else ""))
         else:
             origin = np.zeros(3)
