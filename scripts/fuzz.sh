@@ -3,11 +3,10 @@
 #
 #   scripts/fuzz.sh [-n EXAMPLES] [-c CORPUS] [-t SECONDS] [-m MEMORY_MB] [TARGET...]
 #
-# TARGETs: from_bytes load npz ply hokuyo carmen tum octomap_graph octomap_log numbers
-# datasets (default: all;
-# datasets is tests/fuzz/test_datasets_fuzz.py: intrinsics, poses, trajectories, folders,
-# configs; it keeps no inputs of its own). Each runs in its own process with EXAMPLES random
-# (not derandomised) examples (default 100000), under a
+# TARGETs: from_bytes load npz ply hokuyo carmen tum octomap_graph octomap_log pcd lzf kitti
+# numbers datasets (default: all; datasets is tests/fuzz/test_datasets_fuzz.py: intrinsics,
+# poses, trajectories, folders, configs; it keeps no inputs of its own). Each runs in its own
+# process with EXAMPLES random (not derandomised) examples (default 100000), under a
 # memory limit (default 4096 MB: an unbounded allocation fails instead of swapping) and a
 # time limit (default 10800 s: a hang ends the run; a run whose examples were still starting
 # when the limit hit is reported as "time limit reached" with the examples counted so far,
@@ -29,7 +28,7 @@ done
 shift $((OPTIND - 1))
 targets=("$@")
 [ ${#targets[@]} -eq 0 ] && targets=(from_bytes load npz ply hokuyo carmen tum octomap_graph
-                                     octomap_log numbers datasets)
+                                     octomap_log pcd lzf kitti numbers datasets)
 python=${PYTHON:-python3}
 declare -A tests=(
   [from_bytes]=tests/fuzz/test_fuzz_maps.py::test_from_bytes
@@ -41,6 +40,9 @@ declare -A tests=(
   [tum]=tests/fuzz/test_fuzz_captures.py::test_tum
   [octomap_graph]=tests/fuzz/test_fuzz_octomap_scans.py::test_octomap_graph
   [octomap_log]=tests/fuzz/test_fuzz_octomap_scans.py::test_octomap_log
+  [pcd]=tests/fuzz/test_fuzz_pointclouds.py::test_pcd
+  [lzf]=tests/fuzz/test_fuzz_pointclouds.py::test_lzf
+  [kitti]=tests/fuzz/test_fuzz_pointclouds.py::test_kitti
   [numbers]=tests/fuzz/test_fuzz_numbers.py::test_numeric_entry_points
   [datasets]=tests/fuzz/test_datasets_fuzz.py
 )

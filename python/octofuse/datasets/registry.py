@@ -33,8 +33,8 @@ class Dataloader:
 #: Modules of octofuse.datasets in detection order: files by suffix first (OctoMap's text
 #: logs by their content, before the laser logs that share their suffixes), then folder
 #: layouts from the most specific marker file to the generic layout.
-ORDER = ("npz_capture", "ply_cloud", "octomap_graph", "octomap_log", "hokuyo", "carmen",
-         "rosbag", "tum", "scannet", "threedmatch", "seven_scenes", "redwood", "generic")
+ORDER = ("npz_capture", "ply_cloud", "pcd", "octomap_graph", "octomap_log", "hokuyo", "carmen",
+         "rosbag", "kitti", "tum", "scannet", "threedmatch", "seven_scenes", "redwood", "generic")
 
 
 def dataloaders() -> dict[str, Dataloader]:
