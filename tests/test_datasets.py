@@ -85,7 +85,8 @@ def layout_map(folder, **config):
 def test_registry_lists_every_layout_with_what_it_needs():
     loaders = dataloaders()
     assert list(loaders) == ["npz", "ply", "hokuyo", "carmen", "rosbag", "tum", "scannet",
-                             "threedmatch", "seven_scenes", "redwood", "generic"]
+                             "threedmatch", "seven_scenes", "redwood", "slambook", "pcl_grabber",
+                             "generic"]
     assert all(d.needs and d.summary for d in loaders.values())
 
 
@@ -119,7 +120,8 @@ def test_threedmatch(tmp_path, room):
     m, notes = layout_map(tmp_path)
     written = [np.loadtxt(tmp_path / "seq-01" / f"frame-{i:06d}.pose.txt") for i in range(3)]
     assert m.to_bytes("ot") == npz_map(tmp_path, raws, cam, written).to_bytes("ot")
-    assert notes == []
+    assert notes == [f"{tmp_path}: read by threedmatch: 3 frame(s), camera {tmp_path.name}_camera "
+                     "(640x480, fx 570 fy 568 cx 318 cy 242, 0.3-4 m, 1000 units per metre)"]
 
 
 def test_redwood_with_open3d_intrinsics(tmp_path, room):
@@ -185,7 +187,8 @@ def test_tum_layout_of_another_camera_reads_its_calibration(tmp_path, room):
     (folder / "calibration.txt").write_text("726.2 726.2 354.6 186.5\n")
     assert detect(folder).name == "tum"
     m, notes = layout_map(folder)
-    assert notes == []
+    assert notes == [f"{folder}: read by tum: 3 frame(s), camera eth3d_table_3_camera (640x480, "
+                     "fx 726.2 fy 726.2 cx 354.6 cy 186.5, 0.5-4 m, 5000 units per metre)"]
     assert m.to_bytes("ot") == npz_map(tmp_path, raws, cam, written).to_bytes("ot")
     # without its calibration the folder falls back to freiburg1's, and says so
     (folder / "calibration.txt").unlink()
@@ -215,7 +218,8 @@ def test_generic_folder_with_tum_poses_and_yaml_intrinsics(tmp_path, room):
                                               "depth_scale: 4000\n")
     assert detect(tmp_path).name == "generic"
     m, notes = layout_map(tmp_path)
-    assert notes == []
+    assert len(notes) == 1 and "; " not in notes[0]  # what was read, and no fallback
+    assert notes[0].startswith(f"{tmp_path}: read by generic: 3 frame(s), camera ")
     assert m.to_bytes("ot") == npz_map(tmp_path, raws, cam, written).to_bytes("ot")
 
 

@@ -47,7 +47,8 @@ from octofuse._extras import require
 from octofuse.config import MappingConfig
 from octofuse.datasets.registry import count
 from octofuse.map import OccupancyMap, shard_levels_of
-from octofuse.pipeline import InputError, MappingResult, insert_capture, open_inputs
+from octofuse.pipeline import (InputError, MappingResult, input_line, insert_capture,
+                               open_inputs, survey)
 
 #: frames per map task unless told
 DEFAULT_BATCH = 8
@@ -126,12 +127,13 @@ def _open(config: MappingConfig, name: str):
 
 
 def _survey(config: MappingConfig, name: str) -> tuple:
-    """(frame count, dataloader notes) of one input, read where it lies."""
-    captures = _open(config, name)
-    n = count(captures)
+    """(frame count, what the input's line says of it: pipeline.survey) of one input, read
+    where it lies."""
+    opened = _open(config, name)
+    n = count(opened.captures)
     if n is None:
-        n = sum(1 for _ in captures)
-    return n, list(getattr(captures, "notes", []))
+        n = sum(1 for _ in opened.captures)
+    return n, survey(name, opened)
 
 
 def plan(config: MappingConfig, counts: Sequence[tuple], batch: int) -> list:
@@ -169,7 +171,7 @@ def _recorder(config: MappingConfig) -> OccupancyMap:
 def map_window(config: MappingConfig, window: Window, levels: int, groups: int) -> tuple:
     """The map step: (per group, the list of its slices of the window's update sets, in
     order; the window's totals)."""
-    captures = _open(config, window.input)
+    captures = _open(config, window.input).captures
     m = _recorder(config)
     totals = dict(frames=0, hits=0, free_rays=0, no_information=0, dropped=0)
     take = set(window.take)
@@ -245,11 +247,11 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
     from distributed import wait
 
     paths = [str(Path(n).resolve()) for n in names]  # the workers' working folders differ
-    survey = client.gather([client.submit(_survey, config, p, pure=False) for p in paths])
+    surveyed = client.gather([client.submit(_survey, config, p, pure=False) for p in paths])
     result = MappingResult(OccupancyMap(config.resolution, **config.map_model()))
-    for name, (_, notes) in zip(names, survey):
-        result.notes += [f"{name}: {note}" for note in notes]
-    windows = plan(config, [(p, c) for p, (c, _) in zip(paths, survey)], batch)
+    result.dataloaders = [said["dataloader"] for _, said in surveyed]
+    windows = plan(config, [(p, c) for p, (c, _) in zip(paths, surveyed)], batch)
+    inserted = dict.fromkeys(paths, 0)
 
     start = time.perf_counter()
     states: list = [None] * groups
@@ -260,6 +262,7 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
         for w, totals in zip(wave_windows, client.gather(totals_futures)):
             for key, value in totals.items():
                 setattr(result, key, getattr(result, key) + value)
+            inserted[w.input] += totals["frames"]
             if on_frame is not None:
                 for _ in range(totals["frames"]):
                     on_frame(Path(w.input).name)
@@ -287,6 +290,8 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
     result.map = composed.result()
     result.map.threads = config.threads
     result.seconds = time.perf_counter() - start
+    result.notes = [input_line(name, inserted[p], **said)
+                    for name, p, (_, said) in zip(names, paths, surveyed)]
     return result
 
 

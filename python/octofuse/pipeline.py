@@ -20,8 +20,9 @@ from typing import Callable, Optional, Sequence
 
 from octofuse.captures import DepthFrame, LaserScan, PointCloud
 from octofuse.config import MappingConfig
-from octofuse.datasets.registry import count, open_input
+from octofuse.datasets.registry import Opened, count, open_source
 from octofuse.map import InsertResult, OccupancyMap
+from octofuse.sensors import DepthCamera, LaserScanner
 
 
 class InputError(ValueError):
@@ -37,7 +38,14 @@ class MappingResult:
     no_information: int = 0
     dropped: int = 0
     seconds: float = 0.0
-    notes: list = field(default_factory=list)  #: what the dataloaders assumed, per input
+    #: per input one line: what read it (dataloader, sensor, frames) and every default it
+    #: fell back to; then notes of the run
+    notes: list = field(default_factory=list)
+    dataloaders: list = field(default_factory=list)  #: the dataloader of each input
+
+    def dataloader(self) -> Optional[str]:
+        """The dataloader that read every input, or None when they differ."""
+        return self.dataloaders[0] if len(set(self.dataloaders)) == 1 else None
 
     def totals(self) -> dict:
         return {"frames": self.frames, "hits": self.hits, "free_rays": self.free_rays,
@@ -86,14 +94,66 @@ def insert_capture(m: OccupancyMap, capture, config: MappingConfig) -> InsertRes
 
 
 def open_inputs(config: MappingConfig, inputs: Sequence[str]) -> list:
-    """(name, captures) of every input, opened by its dataloader."""
+    """(name, :class:`~octofuse.datasets.registry.Opened`) of every input, opened by its
+    dataloader."""
     options = config.dataloader_options()
-    return [(str(name), open_input(name, config.dataloader, **options)) for name in inputs]
+    return [(str(name), open_source(name, config.dataloader, **options)) for name in inputs]
+
+
+def describe_sensor(sensor) -> str:
+    """A camera's or scanner's name and the figures that shape its map."""
+    if isinstance(sensor, DepthCamera):
+        return (f"camera {sensor.name} ({sensor.width}x{sensor.height}, fx {sensor.fx:g} "
+                f"fy {sensor.fy:g} cx {sensor.cx:g} cy {sensor.cy:g}, "
+                f"{sensor.min_range:g}-{sensor.max_range:g} m, {sensor.depth_scale:g} "
+                "units per metre)")
+    if isinstance(sensor, LaserScanner):
+        codes = "/".join(f"{c:g}" for c in sensor.no_return_codes)
+        return (f"scanner {sensor.name} ({sensor.min_range:g}-{sensor.max_range:g} m"
+                + (f", no return at {codes} m and {sensor.no_return_tolerance:g} m below"
+                   if codes else "") + ")")
+    return str(sensor)
+
+
+def describe_captures(captures) -> str:
+    """What an input's captures come from: the source's camera or scanner, else the
+    sensors of the captures it holds (files of captures), else its kind."""
+    for attr in ("camera", "scanner"):
+        sensor = getattr(captures, attr, None)
+        if isinstance(sensor, (DepthCamera, LaserScanner)):
+            return describe_sensor(sensor)
+    if isinstance(captures, (list, tuple)):
+        seen: dict = {}
+        for c in captures:
+            sensor = getattr(c, "camera", None) or getattr(c, "scanner", None)
+            key = describe_sensor(sensor) if sensor is not None else "point cloud"
+            seen.setdefault(key, None)
+        return "; ".join(seen) or "no captures"
+    return type(captures).__name__
+
+
+def survey(name: str, opened: Opened) -> dict:
+    """What :func:`input_line` says of an opened input, but the frames inserted."""
+    return {"dataloader": opened.dataloader,
+            "read": opened.path.name if opened.path != Path(name) else None,
+            "total": count(opened.captures), "sensor": describe_captures(opened.captures),
+            "notes": [*opened.notes, *getattr(opened.captures, "notes", [])]}
+
+
+def input_line(name: str, inserted: int, dataloader: str, read: Optional[str],
+               total: Optional[int], sensor: str, notes: Sequence[str]) -> str:
+    """The one line that says how an input was read: its dataloader (and the file it read,
+    for a folder of one file), the frames inserted, the sensor, and every default the
+    dataloader fell back to (``notes``)."""
+    frames = f"{inserted} frame(s)" if total is None or total == inserted else \
+        f"{inserted} of {total} frame(s)"
+    what = f" ({read})" if read else ""
+    return "; ".join([f"{name}: read by {dataloader}{what}: {frames}, {sensor}", *notes])
 
 
 def frame_total(config: MappingConfig, sources: list) -> Optional[int]:
     """How many frames the run will insert, when the sources know their lengths."""
-    counts = [count(s) for _, s in sources]
+    counts = [count(s.captures) for _, s in sources]
     if any(c is None for c in counts):
         return None
     total = -(-sum(counts) // config.every)
@@ -116,12 +176,12 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
     if m.stamped:
         m.auto_decay = config.decay
         unstamped = 0
-    for name, captures in sources:
-        result.notes += [f"{name}: {note}" for note in getattr(captures, "notes", [])]
+    result.dataloaders = [opened.dataloader for _, opened in sources]
+    inserted = [0] * len(sources)
     start = time.perf_counter()
     frame_index = 0
-    for name, captures in sources:
-        for capture in captures:
+    for source, (name, opened) in enumerate(sources):
+        for capture in opened.captures:
             frame_index += 1
             if (frame_index - 1) % config.every:
                 continue
@@ -140,6 +200,7 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
             except ValueError as e:
                 raise InputError(f"{name}: frame {frame_index}: {e}") from None
             result.frames += 1
+            inserted[source] += 1
             result.hits += r.hits
             result.free_rays += r.free_rays
             result.no_information += r.no_information
@@ -147,6 +208,8 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
             if on_frame is not None:
                 on_frame(Path(name).name)
     result.seconds = time.perf_counter() - start
+    result.notes = [input_line(name, n, **survey(name, opened))
+                    for (name, opened), n in zip(sources, inserted)]
     if m.stamped and unstamped:
         result.notes.append(f"decay: {unstamped} frame(s) without a timestamp stamped by their "
                             "number in the run (1 s apart)")

@@ -118,6 +118,10 @@ class LaserScanner:
     #: readings (metres) the scanner reports for "no return" (saturation codes): cleared up
     #: to max_range, never marked; readings at or above max_range are no return too
     no_return_codes: tuple = ()
+    #: metres below a no-return code that are no return too: loggers that filter or average
+    #: write saturated beams a little under the code (SICK logs hold 32.700-32.766 for
+    #: 32.767); a real echo that close below a code is lost
+    no_return_tolerance: float = 0.1
     #: x, y, z, roll, pitch, yaw (metres, radians) of the scanner on its robot: where logs
     #: that carry only the robot's 2D pose put the scan plane
     mount: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -131,6 +135,9 @@ class LaserScanner:
                              f"yaw), got {self.mount}")
         if self.beams < 1:
             raise ValueError(f"{self.name}: beams must be >= 1")
+        if not (math.isfinite(self.no_return_tolerance) and self.no_return_tolerance >= 0):
+            raise ValueError(f"{self.name}: no_return_tolerance must be finite and >= 0, got "
+                             f"{self.no_return_tolerance}")
         if not (math.isfinite(self.angle_increment) and self.angle_increment > 0):
             raise ValueError(f"{self.name}: angle_increment must be finite and > 0")
         if not math.isfinite(self.angle_min):
@@ -158,12 +165,15 @@ class LaserScanner:
         return euler_pose(*(float(v) for v in self.mount))
 
     def no_return(self, ranges: np.ndarray) -> np.ndarray:
-        """``ranges`` with the scanner's no-return codes replaced by +inf."""
+        """``ranges`` with the scanner's no-return codes replaced by +inf: readings from
+        ``no_return_tolerance`` below a code to half a millimetre above it (text rounding)."""
         r = np.asarray(ranges)
         if not self.no_return_codes:
             return r
         codes = np.asarray(self.no_return_codes, dtype=float)
-        is_code = np.any(np.abs(r[..., None] - codes) < 5e-4, axis=-1)
+        with np.errstate(invalid="ignore"):
+            is_code = np.any((r[..., None] >= codes - self.no_return_tolerance)
+                             & (r[..., None] < codes + 5e-4), axis=-1)
         return np.where(is_code, np.inf, r).astype(r.dtype, copy=False)
 
     def range_sigma(self, ranges: np.ndarray | float, bearing=None,
@@ -218,7 +228,8 @@ UTM_30LX = LaserScanner("utm_30lx", 1081, math.radians(-135.0), math.radians(0.2
                         mount=(0.0, 0.0, 0.30, 0.0, 0.0, 0.0))
 # SICK LMS 200 / 291, the scanners of most CARMEN logs: 181 beams over 180 deg (the 0.5 deg
 # modes give 361, which logs carry as their own geometry). They report "no return" as
-# saturation values: 8.191 m (8 m mode), 32.767 m (0x7FFF mm) and 81.91 m (80 m mode).
+# saturation values: 8.191 m (8 m mode), 32.767 m (0x7FFF mm) and 81.91 m (80 m mode);
+# readings up to 0.1 m below a code (no_return_tolerance) are taken as the code.
 _SICK_CODES = (8.191, 32.767, 81.91)
 SICK_LMS200 = LaserScanner("sick_lms200", 181, -math.pi / 2, math.pi / 180, min_range=0.01,
                            max_range=80.0, noise_floor=0.01, no_return_codes=_SICK_CODES,

@@ -153,7 +153,10 @@ def run(args) -> int:
         print(f"octofuse: note: {note}", file=sys.stderr)
     result.map.save(out)
     saved = OccupancyMap.load(out)  # counts of the file, as `octofuse info` prints them
-    config_path = config.save(Path(f"{out}.yaml"), result.notes)
+    # the sidecar names the dataloader that read the inputs, when one read them all
+    recorded = config if config.dataloader or result.dataloader() is None else \
+        config.replace(dataloader=result.dataloader())
+    config_path = recorded.save(Path(f"{out}.yaml"), result.notes)
     seconds = result.seconds
     summary = {"output": str(out), "config": str(config_path),
                "file_bytes": out.stat().st_size, **result.totals(),

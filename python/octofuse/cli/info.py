@@ -20,7 +20,8 @@ def add_parser(sub) -> None:
 
 def made_by(map_path: str) -> dict:
     """What the map's config (``MAP.yaml``, written by convert) says of how it was made: the
-    config file, the inputs and the dataloaders' notes (defaults they fell back to)."""
+    config file, the inputs, the dataloader that read them all (None when they differ) and
+    the notes (per input what read it, its sensor, frames and defaults)."""
     import yaml
 
     config = Path(f"{map_path}.yaml")
@@ -32,7 +33,8 @@ def made_by(map_path: str) -> dict:
         return {"config": f"{config} (not readable YAML)"}
     if not isinstance(d, dict):
         return {}
-    return {"config": str(config), "inputs": d.get("inputs") or [], "notes": d.get("notes") or []}
+    return {"config": str(config), "inputs": d.get("inputs") or [],
+            "dataloader": d.get("dataloader"), "notes": d.get("notes") or []}
 
 
 def run(args) -> int:
@@ -45,7 +47,9 @@ def run(args) -> int:
         print_table(summary)
         print(COUNTS_NOTE)
         if origin:
-            print(f"made by {origin['config']}: {len(origin.get('inputs', []))} input(s)")
+            loader = origin.get("dataloader")
+            print(f"made by {origin['config']}: {len(origin.get('inputs', []))} input(s)"
+                  + (f", read by {loader}" if loader else ""))
             for note in origin.get("notes", []):
                 print(f"  note: {note}")
     return 0

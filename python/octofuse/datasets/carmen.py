@@ -10,7 +10,8 @@ m v1..vm laser_x laser_y laser_theta robot_x robot_y robot_theta ...``: the scan
 its own geometry, maximum range and the laser's 2D pose.
 
 Readings at or above the maximum range, and the scanner's saturation codes (SICK: 8.191,
-32.767, 81.91 m), are beams without return: they clear, never mark. The logged poses are
+32.767, 81.91 m, and up to its ``no_return_tolerance``, 0.1 m, below them), are beams
+without return: they clear, never mark. The logged poses are
 the laser's own in the plane; the scan plane's height (and roll, pitch) come from
 ``laser_pose`` (x y z roll pitch yaw; its x, y, yaw are in the logged pose already), by
 default the preset's mount (SICK: 0.30 m).
@@ -77,9 +78,8 @@ class CarmenLog:
             raise CaptureError(f"{self.path}: no FLASER or ROBOTLASER1 lines")
         if flaser:
             self.notes.append(f"FLASER lines carry no maximum range: using {self.scanner.name}'s "
-                              f"{self.scanner.max_range:g} m and its no-return codes "
-                              f"{list(self.scanner.no_return_codes)} (--laser to choose "
-                              "another scanner)")
+                              f"{self.scanner.max_range:g} m and its no-return codes (--laser "
+                              "to choose another scanner)")
 
     def _pose(self, x: float, y: float, theta: float) -> np.ndarray:
         return planar_pose(x, y, theta) @ self._lift

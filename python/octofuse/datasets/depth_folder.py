@@ -1,9 +1,10 @@
-"""What the depth-image dataset layouts share: 16-bit depth PNGs, intrinsics files, pose
-files, and the choice of camera (given preset > given intrinsics > the dataset's own file >
-the layout's documented default, said in a note).
+"""What the depth-image dataset layouts share: depth images (16-bit PNG, PGM and TIFF,
+float TIFF), intrinsics files, pose files, and the choice of camera (given preset > given
+intrinsics > the dataset's own file > the layout's documented default, said in a note).
 
 Each layout module (``tum``, ``seven_scenes``, ``threedmatch``, ``redwood``, ``scannet``,
-``generic``) finds its frames and poses and hands them to :class:`DepthFolder`.
+``slambook``, ``pcl_grabber``, ``generic``) finds its frames and poses and hands them to
+:class:`DepthFolder`.
 """
 
 from __future__ import annotations
@@ -46,10 +47,131 @@ def sorted_frames(paths) -> list[Path]:
     return sorted(paths, key=lambda p: (frame_number(p), p.name))
 
 
+#: suffixes of the depth images every layout reads (16-bit PNG, PGM and TIFF; float TIFF)
+DEPTH_SUFFIXES = (".png", ".pgm", ".tif", ".tiff")
+#: a uint16 depth of 65535 in millimetre images (depth scale 1000) is "no information": the
+#: sensor's saturation or invalid code (7-Scenes writes it for every pixel without depth);
+#: read as a depth it would be 65.5 m, a ray that clears the camera's whole range
+MILLIMETRE_INVALID = 65535
+#: the largest header a PGM file may have (magic, sizes, maxval and comments)
+PGM_HEADER_LIMIT = 4096
+
+
+def depth_files(folder: Path, pattern: str = "*") -> list[Path]:
+    """The depth images (any of :data:`DEPTH_SUFFIXES`, any case) of ``folder`` whose names
+    match ``pattern`` + suffix, in frame order."""
+    return sorted_frames(p for p in folder.glob(pattern + ".*")
+                         if p.suffix.lower() in DEPTH_SUFFIXES and p.is_file())
+
+
+def looked_for(where: str) -> str:
+    """What a layout looked for, for its "no depth images" error."""
+    return f"{where} with suffix {', '.join(DEPTH_SUFFIXES)}"
+
+
+def _max_pixels() -> int:
+    from PIL import Image
+
+    return int(Image.MAX_IMAGE_PIXELS or 2 ** 28)
+
+
+def _pgm_header(path: Path, head: bytes) -> tuple[str, int, int, int, int]:
+    """(magic, width, height, maxval, raster offset) of a PGM file's first bytes."""
+    if head[:2] not in (b"P5", b"P2"):
+        raise CaptureError(f"{path}: not a PGM file (expected P5 or P2, got {head[:2]!r})")
+    values, i, n = [], 2, len(head)
+    while len(values) < 3:
+        while i < n and head[i:i + 1] in b" \t\r\n\v\f":
+            i += 1
+        if i < n and head[i:i + 1] == b"#":  # a comment runs to the end of its line
+            end = head.find(b"\n", i)
+            if end < 0:
+                break
+            i = end + 1
+            continue
+        start = i
+        while i < n and head[i:i + 1].isdigit():
+            i += 1
+        if i == start or i >= n:
+            break
+        if i - start > 9:
+            raise CaptureError(f"{path}: PGM header number {head[start:i][:12].decode()!r}... "
+                               "is too large")
+        values.append(int(head[start:i]))
+    if len(values) < 3:
+        what = "too long" if n >= PGM_HEADER_LIMIT else "cut short or not numbers"
+        raise CaptureError(f"{path}: PGM header {what} (width, height and maxval within the "
+                           f"first {PGM_HEADER_LIMIT} bytes)")
+    width, height, maxval = values
+    if head[i:i + 1] not in (b" ", b"\t", b"\r", b"\n"):
+        raise CaptureError(f"{path}: PGM header: no whitespace after maxval")
+    if width < 1 or height < 1:
+        raise CaptureError(f"{path}: PGM image of {width}x{height} pixels")
+    if not 1 <= maxval <= 65535:
+        raise CaptureError(f"{path}: PGM maxval {maxval} outside 1..65535")
+    if width * height > _max_pixels():
+        raise CaptureError(f"{path}: PGM image of {width}x{height} pixels is larger than "
+                           f"{_max_pixels()} pixels")
+    return head[:2].decode(), width, height, maxval, i + 1
+
+
+def _read_head(path: Path, size: int) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read(size)
+    except OSError as e:
+        raise CaptureError(f"{path}: cannot read ({e.strerror})") from None
+
+
+def read_pgm(path: Path, size: Optional[tuple[int, int]] = None) -> np.ndarray:
+    """A PGM image as uint16: binary P5 (16-bit big-endian when maxval > 255, as OpenCV
+    and netpbm write depth, else 8-bit) or plain P2 (decimal text). Its size is checked
+    against ``size`` and the file's length before anything is allocated."""
+    magic, width, height, maxval, offset = _pgm_header(path, _read_head(path, PGM_HEADER_LIMIT))
+    if size is not None and (width, height) != tuple(size):
+        raise CaptureError(f"{path}: {width}x{height} image in a {size[0]}x{size[1]} sequence")
+    try:
+        length = path.stat().st_size
+    except OSError as e:
+        raise CaptureError(f"{path}: cannot read ({e.strerror})") from None
+    left = length - offset
+    pixels = width * height
+    if magic == "P5":
+        sample = 2 if maxval > 255 else 1
+        if left < pixels * sample:
+            raise CaptureError(f"{path}: PGM raster cut short ({left} bytes for {width}x{height} "
+                               f"{8 * sample}-bit pixels: {pixels * sample} needed)")
+        with open(path, "rb") as f:
+            f.seek(offset)
+            raw = f.read(pixels * sample)
+        values = np.frombuffer(raw, ">u2" if sample == 2 else np.uint8)
+    else:
+        if left < 2 * pixels - 1:  # each value is a digit and a separator at least
+            raise CaptureError(f"{path}: plain PGM raster cut short ({left} bytes for "
+                               f"{width}x{height} values)")
+        with open(path, "rb") as f:
+            f.seek(offset)
+            words = f.read().split()
+        if len(words) < pixels:
+            raise CaptureError(f"{path}: plain PGM holds {len(words)} values for "
+                               f"{width}x{height} pixels")
+        words = words[:pixels]
+        if not all(w.isdigit() and len(w) <= 5 for w in words):
+            bad = next(w for w in words if not (w.isdigit() and len(w) <= 5))
+            raise CaptureError(f"{path}: plain PGM value {bad[:12].decode('latin-1')!r} is not "
+                               "a whole number 0..65535")
+        values = np.array(words, dtype=np.int64)
+    if values.max(initial=0) > maxval:
+        raise CaptureError(f"{path}: PGM value {int(values.max())} above its maxval {maxval}")
+    return values.astype(np.uint16).reshape(height, width)
+
+
 def image_size(path: Path) -> tuple[int, int]:
     """(width, height) of an image, read from its header."""
     from PIL import Image
 
+    if path.suffix.lower() == ".pgm":
+        return tuple(_pgm_header(path, _read_head(path, PGM_HEADER_LIMIT))[1:3])
     try:
         with _bomb_check(), Image.open(path) as im:
             return im.size
@@ -70,33 +192,43 @@ def _bomb_check():
         yield
 
 
-def read_depth_png(path: Path, invalid: Optional[int] = None,
-                   size: Optional[tuple[int, int]] = None) -> np.ndarray:
-    """A 16-bit single-channel depth image; ``invalid`` (e.g. 65535) reads as 0. With
-    ``size`` (width, height), an image of another size is refused before it is decoded."""
+def read_depth_image(path: Path, invalid: Optional[int] = None,
+                     size: Optional[tuple[int, int]] = None) -> np.ndarray:
+    """A depth image of any layout: 16-bit PNG, PGM (P5 16-bit big-endian or P2 text) or
+    TIFF, as uint16 in the layout's units; a float TIFF (32-bit), as float32 metres (NaN:
+    no measurement). ``invalid`` (e.g. 65535) reads as 0 in integer images. With ``size``
+    (width, height), an image of another size is refused before it is decoded."""
     from PIL import Image
 
-    try:
-        with _bomb_check(), Image.open(path) as im:
-            if size is not None and tuple(im.size) != tuple(size):
-                raise CaptureError(f"{path}: {im.size[0]}x{im.size[1]} image in a "
-                                   f"{size[0]}x{size[1]} sequence")
-            depth = np.asarray(im)
-    except CaptureError:
-        raise
-    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError,
-            Image.DecompressionBombWarning) as e:
-        raise CaptureError(f"{path}: cannot read depth image ({e})") from None
-    if depth.ndim != 2 or depth.dtype not in (np.uint16, np.int32, np.uint8):
-        raise CaptureError(f"{path}: expected a 16-bit single-channel depth image, got "
+    if path.suffix.lower() == ".pgm":
+        depth = read_pgm(path, size)
+    else:
+        try:
+            with _bomb_check(), Image.open(path) as im:
+                if size is not None and tuple(im.size) != tuple(size):
+                    raise CaptureError(f"{path}: {im.size[0]}x{im.size[1]} image in a "
+                                       f"{size[0]}x{size[1]} sequence")
+                if im.mode not in ("I;16", "I;16B", "I;16L", "I", "L", "F"):
+                    raise CaptureError(f"{path}: expected a single-channel depth image "
+                                       f"(16-bit, or 32-bit float), got mode {im.mode}")
+                depth = np.asarray(im)
+        except CaptureError:
+            raise
+        except (OSError, ValueError, SyntaxError, TypeError, Image.DecompressionBombError,
+                Image.DecompressionBombWarning) as e:
+            raise CaptureError(f"{path}: cannot read depth image ({e})") from None
+    if depth.ndim != 2 or depth.dtype.kind not in "uif":
+        raise CaptureError(f"{path}: expected a single-channel depth image, got "
                            f"{depth.dtype} {depth.shape}")
-    if depth.dtype == np.int32:  # Pillow reads some 16-bit PNGs as 32-bit integers
+    if depth.dtype.kind == "f":
+        return np.ascontiguousarray(depth, dtype=np.float32)
+    if depth.dtype != np.uint16:  # Pillow reads some 16-bit PNGs as 32-bit integers
         if depth.min(initial=0) < 0 or depth.max(initial=0) > 65535:
             raise CaptureError(f"{path}: depth values outside 0..65535")
-    depth = depth.astype(np.uint16, copy=False)
+        depth = depth.astype(np.uint16)
     if invalid is not None:
         depth = np.where(depth == invalid, 0, depth).astype(np.uint16)
-    return depth
+    return np.ascontiguousarray(depth)
 
 
 def read_rgb_image(path: Path, size: tuple[int, int]) -> np.ndarray:
@@ -333,13 +465,15 @@ def choose_camera(width: int, height: int, name: str, notes: list, *,
 
 
 class DepthFolder:
-    """Depth frames (16-bit PNGs) with their poses, as a layout module found them.
+    """Depth frames (16-bit PNG, PGM or TIFF; float TIFF) with their poses, as a layout
+    module found them; every layout reads its images by :func:`read_depth_image`.
 
     Args:
         frames: (depth image path, world-from-camera pose, timestamp or None[, colour image
             path or None]), in order; frames with a colour image carry it (DepthFrame.rgb).
         camera: the frames' camera.
-        invalid: a depth value meaning "no measurement" besides 0 (7-Scenes: 65535).
+        invalid: a depth value meaning "no measurement" besides 0; default
+            :data:`MILLIMETRE_INVALID` (65535) when the camera's depth is in millimetres.
         notes: what the layout assumed (defaults it fell back to), for the user.
         skipped: frames left out (no pose, invalid pose), counted.
     """
@@ -350,6 +484,8 @@ class DepthFolder:
         self.root = root
         self._frames = frames
         self.camera = camera
+        if invalid is None and camera.depth_scale == 1000.0:
+            invalid = MILLIMETRE_INVALID
         self.invalid = invalid
         self.notes = list(notes or [])
         self.skipped = skipped
@@ -368,7 +504,7 @@ class DepthFolder:
     def __iter__(self) -> Iterator[DepthFrame]:
         size = (self.camera.width, self.camera.height)
         for path, pose, stamp, *rgb_path in self._frames:
-            depth = read_depth_png(path, self.invalid, size)
+            depth = read_depth_image(path, self.invalid, size)
             if depth.shape != (self.camera.height, self.camera.width):
                 raise CaptureError(f"{path}: {depth.shape[1]}x{depth.shape[0]} image in a "
                                    f"{self.camera.width}x{self.camera.height} sequence")
@@ -376,8 +512,11 @@ class DepthFolder:
             yield DepthFrame(depth, self.camera, pose, stamp, rgb=rgb)
 
 
-def first_image_size(paths: Sequence[Path], root: Path) -> tuple[int, int]:
-    """(width, height) of the first of a layout's depth images."""
+def first_image_size(paths: Sequence[Path], root: Path,
+                     where: str = "") -> tuple[int, int]:
+    """(width, height) of the first of a layout's depth images; with none, an error saying
+    where the layout looked (``where``, e.g. ``depth/*``) and for which suffixes."""
     if not paths:
-        raise CaptureError(f"{root}: no depth images")
+        looked = f" (looked for {looked_for(where)})" if where else ""
+        raise CaptureError(f"{root}: no depth images{looked}")
     return image_size(paths[0])

@@ -1,7 +1,8 @@
 """A generic folder of depth images, poses and intrinsics, for recordings of one's own.
 
-- Depth images: ``depth/*.png`` or the folder's own ``*.png`` (16-bit; names holding
-  ``rgb`` or ``color`` are left out), in the order of the numbers in their names.
+- Depth images: ``depth/*`` or the folder's own images, 16-bit PNG, PGM or TIFF (or float
+  TIFF, metres; names holding ``rgb`` or ``color`` are left out), in the order of the
+  numbers in their names.
 - Poses (world-from-camera, optical frame), the first found of:
   one 4x4 text file per frame (``pose/NAME.txt``, ``poses/NAME.txt`` or ``NAME.pose.txt``);
   or one trajectory file (``poses.txt``, ``trajectory.txt``, ``groundtruth.txt``,
@@ -25,8 +26,8 @@ import numpy as np
 
 from octofuse.captures import CaptureError
 from octofuse.datasets.depth_folder import (DEPTH_OPTIONS, RGBD_CAMERA, DepthFolder, associate,
-                                            choose_camera, first_image_size, read_intrinsics,
-                                            read_matrix, read_tum_trajectory, sorted_frames)
+                                            choose_camera, depth_files, first_image_size,
+                                            read_intrinsics, read_matrix, read_tum_trajectory)
 from octofuse.datasets.registry import Dataloader
 from octofuse.poses import as_pose
 
@@ -38,12 +39,17 @@ TRAJECTORIES = ("poses.txt", "trajectory.txt", "groundtruth.txt", "traj.txt")
 
 def depth_images(path: Path) -> list[Path]:
     folder = path / "depth" if (path / "depth").is_dir() else path
-    return sorted_frames(p for p in folder.glob("*.png")
-                         if not any(k in p.name.lower() for k in ("rgb", "color", "colour")))
+    return [p for p in depth_files(folder)
+            if not any(k in p.name.lower() for k in ("rgb", "color", "colour"))]
+
+
+def frame_stem(image: Path) -> str:
+    """A depth image's name without its suffix and ``.depth`` (``12.depth.png`` -> ``12``)."""
+    return image.name[:-len(image.suffix)].removesuffix(".depth")
 
 
 def _pose_file(path: Path, image: Path) -> Optional[Path]:
-    stem = image.name[:-len(".png")].removesuffix(".depth")
+    stem = frame_stem(image)
     for candidate in (path / "pose" / f"{stem}.txt", path / "poses" / f"{stem}.txt",
                       image.with_name(f"{stem}.pose.txt")):
         if candidate.is_file():
@@ -88,7 +94,7 @@ def _matrices(path: Path) -> Optional[np.ndarray]:
 
 def _stamp(image: Path) -> Optional[float]:
     try:
-        return float(image.name[:-len(".png")].removesuffix(".depth"))
+        return float(frame_stem(image))
     except ValueError:
         return None
 
@@ -96,11 +102,27 @@ def _stamp(image: Path) -> Optional[float]:
 class GenericFolder(DepthFolder):
     """Depth images + poses + intrinsics of a folder (see the module docstring)."""
 
+    looked_in = "depth/* or the folder's own images"  #: where the images are, for errors
+    unknown_depth_scale = True  #: the layout does not say its depth unit (1000 assumed)
+
+    def depth_images(self, root: Path) -> list[Path]:
+        """The folder's depth images, in frame order."""
+        return depth_images(root)
+
+    def stamp(self, image: Path) -> Optional[float]:
+        """A frame's timestamp from its image's name, or None."""
+        return _stamp(image)
+
+    def without_poses(self, root: Path, images: list, notes: list) -> list:
+        """The frames when the folder holds no poses: none, an error naming the sources."""
+        raise CaptureError(f"{root}: no poses (a pose/ folder, NAME.pose.txt files, or "
+                           f"one of {', '.join(TRAJECTORIES)})")
+
     def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
                  depth_scale=None) -> None:
         root = Path(path)
-        images = depth_images(root)
-        width, height = first_image_size(images, root)
+        images = self.depth_images(root)
+        width, height = first_image_size(images, root, self.looked_in)
         notes: list = []
         frames, skipped = [], 0
         trajectory = _trajectory(root)
@@ -110,7 +132,7 @@ class GenericFolder(DepthFolder):
                 if f is None:
                     skipped += 1
                     continue
-                frames.append((img, read_matrix(f), _stamp(img)))
+                frames.append((img, read_matrix(f), self.stamp(img)))
         elif trajectory is not None:
             matrices = _matrices(trajectory)
             if matrices is not None:
@@ -123,12 +145,12 @@ class GenericFolder(DepthFolder):
                         continue
                     try:
                         frames.append((img, as_pose(m, f"{trajectory}: pose {i + 1}"),
-                                       _stamp(img)))
+                                       self.stamp(img)))
                     except ValueError as e:
                         raise CaptureError(str(e)) from None
             else:
                 pose_stamps, poses = read_tum_trajectory(trajectory)
-                stamps = [_stamp(img) for img in images]
+                stamps = [self.stamp(img) for img in images]
                 if all(s is not None for s in stamps):
                     match = associate(np.array(stamps), pose_stamps, 0.02)
                     frames = [(img, poses[j], stamps[i]) for i, (img, j) in
@@ -142,12 +164,11 @@ class GenericFolder(DepthFolder):
                     raise CaptureError(f"{trajectory}: {len(poses)} poses for {len(images)} "
                                        "depth images whose names are not timestamps")
         else:
-            raise CaptureError(f"{root}: no poses (a pose/ folder, NAME.pose.txt files, or "
-                               f"one of {', '.join(TRAJECTORIES)})")
+            frames = self.without_poses(root, images, notes)
         found = _intrinsics(root)
         file_k = read_intrinsics(found) if found else None
         if depth_scale is None and (file_k is None or "depth_scale" not in file_k) \
-                and camera is None:
+                and camera is None and self.unknown_depth_scale:
             notes.append("no depth scale given: 1000 units per metre (millimetres); pass "
                          "--depth-scale or put depth_scale in the intrinsics file")
         cam = choose_camera(width, height, root.name, notes, camera=camera,
@@ -158,6 +179,6 @@ class GenericFolder(DepthFolder):
 
 DATALOADER = Dataloader(
     "generic", "a folder of depth images with poses and intrinsics (one's own recordings)",
-    "depth/*.png + poses (pose/NAME.txt, NAME.pose.txt, or poses.txt: TUM lines or 4x4s) + "
-    "intrinsics (intrinsics.json/yaml, Open3D's JSON, calibration.txt) or --intrinsics",
+    "depth/*.png|pgm|tiff + poses (pose/NAME.txt, NAME.pose.txt, or poses.txt: TUM lines or "
+    "4x4s) + intrinsics (intrinsics.json/yaml, Open3D's JSON, calibration.txt) or --intrinsics",
     detect, GenericFolder, DEPTH_OPTIONS)

@@ -1,4 +1,4 @@
-"""The Redwood / Open3D reconstruction-system layout: ``depth/*.png`` (millimetres) and a
+"""The Redwood / Open3D reconstruction-system layout: ``depth/*.png`` (millimetres; ``.pgm`` and ``.tiff`` too) and a
 ``.log`` trajectory (per frame a line starting with its index, then the 4x4
 camera-to-world matrix), as the Redwood indoor scenes and Open3D's pipelines write them.
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 from octofuse.captures import CaptureError
 from octofuse.datasets.depth_folder import (DEPTH_OPTIONS, RGBD_CAMERA, DepthFolder,
-                                            choose_camera, first_image_size, read_intrinsics,
-                                            read_redwood_log, sorted_frames)
+                                            choose_camera, depth_files, first_image_size,
+                                            read_intrinsics, read_redwood_log)
 from octofuse.datasets.registry import Dataloader
 
 INTRINSICS = ("camera_intrinsic.json", "intrinsic.json", "intrinsics.json")
@@ -41,9 +41,9 @@ class Redwood(DepthFolder):
             raise CaptureError(f"{root}: no .log trajectory (several .log files: name one "
                                "*traj*.log)")
         poses = read_redwood_log(log)
-        images = sorted_frames((root / "depth").glob("*.png"))
+        images = depth_files(root / "depth")
         frames = [(img, poses[i], None) for i, img in enumerate(images) if i in poses]
-        width, height = first_image_size(images, root)
+        width, height = first_image_size(images, root, "depth/*")
         notes: list = []
         found = next((root / n for n in INTRINSICS if (root / n).is_file()), None)
         cam = choose_camera(width, height, root.name, notes, camera=camera,

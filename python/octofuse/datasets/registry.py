@@ -4,7 +4,8 @@ call that opens any path as an iterable of captures.
 A dataloader is one module of :mod:`octofuse.datasets` holding a ``DATALOADER``: its name,
 what it reads, what the path must hold, ``detect(path)``, the class that opens it and the
 options that class takes. :func:`open_input` picks the first whose ``detect`` accepts the
-path (in :data:`ORDER`), unless one is named.
+path (in :data:`ORDER`), unless one is named. A folder that no layout recognises but that
+holds one file a dataloader reads (``orebro/orebro.gfs.log``) is that file.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import importlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Optional, Sized
+from typing import Callable, Iterable, NamedTuple, Optional, Sized
 
 from octofuse.captures import Capture, CaptureError
 
@@ -33,7 +34,16 @@ class Dataloader:
 #: Modules of octofuse.datasets in detection order: files by suffix first, then folder
 #: layouts from the most specific marker file to the generic layout.
 ORDER = ("npz_capture", "ply_cloud", "hokuyo", "carmen", "rosbag", "tum", "scannet",
-         "threedmatch", "seven_scenes", "redwood", "generic")
+         "threedmatch", "seven_scenes", "redwood", "slambook", "pcl_grabber", "generic")
+
+
+class Opened(NamedTuple):
+    """An input as its dataloader opened it."""
+
+    dataloader: str  #: the dataloader's name
+    path: Path  #: what it read: the input, or the one file of a folder input
+    captures: Iterable[Capture]
+    notes: list  #: how the input was taken (a folder as its one file), for the user
 
 
 def dataloaders() -> dict[str, Dataloader]:
@@ -42,19 +52,62 @@ def dataloaders() -> dict[str, Dataloader]:
     return {d.name: d for d in loaders}
 
 
-def detect(path: str | os.PathLike) -> Dataloader:
-    """The dataloader that recognises ``path``, or CaptureError saying what is known."""
+#: files of a folder looked at for "a folder holding one log or cloud" (more: not that)
+FOLDER_FILES_LIMIT = 1000
+
+
+def _only_file(folder: Path, loaders) -> Optional[tuple[Dataloader, Path]]:
+    """(its dataloader, the file) when ``folder`` holds exactly one file that one of
+    ``loaders`` reads; CaptureError naming them when it holds several; else None."""
+    found = []
+    try:
+        entries = sorted(folder.iterdir())[:FOLDER_FILES_LIMIT]
+    except OSError:
+        return None
+    for entry in entries:
+        if entry.name.startswith(".") or not entry.is_file():
+            continue
+        loader = next((d for d in loaders if d.detect(entry)), None)
+        if loader is not None:
+            found.append((loader, entry))
+    if len(found) > 1:
+        names = ", ".join(f.name for _, f in found[:5]) + (", ..." if len(found) > 5 else "")
+        raise CaptureError(f"{folder}: no layout of a folder, and {len(found)} files of "
+                           f"inputs ({names}): name the ones to read")
+    return found[0] if found else None
+
+
+def resolve(path: str | os.PathLike, dataloader: Optional[str] = None
+            ) -> tuple[Dataloader, Path, list]:
+    """(the dataloader, the path it reads, notes) of an input: the named dataloader or the
+    first that recognises ``path``; a folder none recognises (or the named one does not),
+    holding one file that it reads, is that file (said in the notes)."""
     p = Path(path)
+    loaders = dataloaders()
+    if dataloader is not None and dataloader not in loaders:
+        raise ValueError(f"unknown dataloader {dataloader!r}; known: {', '.join(loaders)}")
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file or folder")
-    loaders = dataloaders()
-    for loader in loaders.values():
+    candidates = [loaders[dataloader]] if dataloader else list(loaders.values())
+    for loader in candidates:
         if loader.detect(p):
-            return loader
+            return loader, p, []
+    if p.is_dir():
+        only = _only_file(p, candidates)
+        if only is not None:
+            loader, file = only
+            return loader, file, [f"a folder holding one {loader.name} input: read {file.name}"]
+    if dataloader:  # the named one reads the path as it is, and says what is wrong
+        return loaders[dataloader], p, []
     what = "folder" if p.is_dir() else f"file ({p.suffix or 'no suffix'})"
     raise CaptureError(f"{p}: no dataloader recognises this {what}; known: "
                        f"{', '.join(loaders)} ('octofuse datasets' says what each needs; "
                        "--dataloader NAME chooses one)")
+
+
+def detect(path: str | os.PathLike) -> Dataloader:
+    """The dataloader that recognises ``path``, or CaptureError saying what is known."""
+    return resolve(path)[0]
 
 
 def open_input(path: str | os.PathLike, dataloader: Optional[str] = None,
@@ -65,18 +118,16 @@ def open_input(path: str | os.PathLike, dataloader: Optional[str] = None,
     topics) go to the dataloader where it takes them; None values are left out. The result
     has ``.notes`` (what the dataloader assumed) when the dataloader keeps any.
     """
-    p = Path(path)
-    if dataloader is None:
-        loader = detect(p)
-    else:
-        loaders = dataloaders()
-        if dataloader not in loaders:
-            raise ValueError(f"unknown dataloader {dataloader!r}; known: {', '.join(loaders)}")
-        loader = loaders[dataloader]
-        if not p.exists():
-            raise FileNotFoundError(f"{p}: no such file or folder")
+    return open_source(path, dataloader, **options).captures
+
+
+def open_source(path: str | os.PathLike, dataloader: Optional[str] = None,
+                **options) -> Opened:
+    """:func:`open_input`, saying which dataloader read what (:class:`Opened`)."""
+    loader, p, notes = resolve(path, dataloader)
     given = {k: v for k, v in options.items() if v is not None}
-    return loader.open(p, **{k: v for k, v in given.items() if k in loader.options})
+    captures = loader.open(p, **{k: v for k, v in given.items() if k in loader.options})
+    return Opened(loader.name, p, captures, notes)
 
 
 def count(captures: Iterable[Capture]) -> Optional[int]:

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from octofuse.captures import CaptureError
 from octofuse.datasets.depth_folder import (DEPTH_OPTIONS, RGBD_CAMERA, DepthFolder,
-                                            choose_camera, first_image_size, read_intrinsics,
-                                            read_matrix, sorted_frames)
+                                            choose_camera, depth_files, first_image_size,
+                                            read_intrinsics, read_matrix)
 from octofuse.datasets.registry import Dataloader
 
 INTRINSICS = Path("intrinsic") / "intrinsic_depth.txt"
@@ -27,7 +27,7 @@ class ScanNet(DepthFolder):
     def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
                  depth_scale=None) -> None:
         root = Path(path)
-        images = sorted_frames((root / "depth").glob("*.png"))
+        images = depth_files(root / "depth")
         frames, skipped = [], 0
         for img in images:
             pose_file = root / "pose" / f"{img.stem}.txt"
@@ -37,7 +37,7 @@ class ScanNet(DepthFolder):
                 if pose_file.is_file() and "non-finite" not in str(e):
                     raise
                 skipped += 1  # no pose, or -inf (tracking lost)
-        width, height = first_image_size(images, root)
+        width, height = first_image_size(images, root, "depth/*")
         notes: list = []
         k = root / INTRINSICS
         cam = choose_camera(width, height, root.name, notes, camera=camera,

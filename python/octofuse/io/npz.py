@@ -183,7 +183,8 @@ def _scanner(z, beams: int) -> LaserScanner:
     name = _text(z, "sensor")
     base = PRESETS.get(name)
     extra = ({"noise_fraction": base.noise_fraction, "noise_floor": base.noise_floor,
-              "no_return_codes": base.no_return_codes, "mount": base.mount}
+              "no_return_codes": base.no_return_codes,
+              "no_return_tolerance": base.no_return_tolerance, "mount": base.mount}
              if isinstance(base, LaserScanner) else {})
     return LaserScanner(name, beams, _number(z, "angle_min"), _number(z, "angle_increment"),
                         min_range=_number(z, "min_range"), max_range=_number(z, "max_range"),
