@@ -20,6 +20,7 @@ from octofuse.sensors import KINECT_V1, URG_04LX, kinect_laser_rig
 OUT = Path(__file__).resolve().parents[1] / "data" / "examples"
 ROOM_LO, ROOM_HI = np.array([-2.0, -1.5, 0.0]), np.array([2.0, 1.5, 2.5])
 BOX_LO, BOX_HI = np.array([1.0, -0.4, 0.0]), np.array([1.4, 0.3, 0.8])
+CORRIDOR_END = 4.0  # x of the wall closing the corridor the CARMEN log's robot drives down
 CAMERA = KINECT_V1.replace(name="kinect_v1_160x120", width=160, height=120, fx=KINECT_V1.fx / 4,
                            fy=KINECT_V1.fy / 4, cx=79.5, cy=59.5)
 
@@ -77,13 +78,18 @@ def main() -> None:
     write_ply(OUT / "room_cloud.ply", world)
     np.savetxt(OUT / "room_cloud.origin.txt", f.pose[:3, 3][None], fmt="%.6f")
     with open(OUT / "corridor_scans.log", "w") as log:
-        log.write("# CARMEN log: a robot driving down a 2 m wide corridor\n")
+        log.write("# CARMEN log: a robot driving down a corridor 2 m wide, closed at x = "
+                  f"{CORRIDOR_END:g} m\n")
         for i in range(5):
             x = 0.5 * i
             ang = -np.pi / 2 + np.arange(181) * np.pi / 180
+            # every beam meets a wall: a side wall (y = +-1 m) or the end wall; an open
+            # corridor's beams along it would be 28.6 m, 57.3 m long, or no return (which
+            # clears the scanner's whole 80 m): a map reaching far past the corridor
             with np.errstate(divide="ignore"):
-                r = np.where(np.sin(ang) > 0, 1.0 / np.sin(ang), -1.0 / np.sin(ang))
-            r = np.minimum(np.abs(r), 81.9)
+                side = 1.0 / np.abs(np.sin(ang))
+                end = np.where(np.cos(ang) > 1e-12, (CORRIDOR_END - x) / np.cos(ang), np.inf)
+            r = np.minimum(side, end)
             ranges = " ".join(f"{v:.3f}" for v in r)
             log.write(f"FLASER 181 {ranges} {x:.3f} 0.000 0.000 {x:.3f} 0.000 0.000 "
                       f"{i:.3f} sim {i:.3f}\n")

@@ -413,7 +413,8 @@ def test_cli_disk_full_or_read_only_is_one_line(tmp_path, capsys, monkeypatch, c
     for args in (["convert", EXAMPLES / "urg_scan.npz", "-o", tmp_path / "o.bt"],
                  ["export", tmp_path / "m.bt", "-o", tmp_path / "o.ply"]):
         status, _, err = cli(capsys, *args)
-        assert status == 2 and err.count("\n") == 1, err
+        err = "".join(ln for ln in err.splitlines(True) if not ln.startswith("octofuse: note: "))
+        assert status == 2 and err.count("\n") == 1, err  # the note says what was read
         assert err.startswith("octofuse: error: ") and os_strerror(code) in err
 
 
@@ -439,8 +440,9 @@ def test_cli_bad_numbers_and_huge_outputs_are_one_line(tmp_path, capsys):
     import re
     for args, expected in cases:
         status, out, err = cli(capsys, *args)
-        if expected == 0:
-            assert (status, err) == (0, ""), (args, err)
+        if expected == 0:  # nothing on stderr but the note of what was read
+            assert status == 0 and err.startswith("octofuse: note: ") \
+                and err.count("\n") == 1 and "read by npz" in err, (args, err)
         else:
             assert status == 2 and err.count("\n") == 1 and re.search(expected, err), (args, err)
 
