@@ -3,10 +3,10 @@
 #
 #   scripts/fuzz.sh [-n EXAMPLES] [-c CORPUS] [-t SECONDS] [-m MEMORY_MB] [TARGET...]
 #
-# TARGETs: from_bytes load npz ply hokuyo carmen tum numbers datasets (default: all;
-# datasets is tests/fuzz/test_datasets_fuzz.py: intrinsics, poses, trajectories, folders,
-# configs; it keeps no inputs of its own). Each runs in its own process with EXAMPLES random
-# (not derandomised) examples (default 100000), under a
+# TARGETs: from_bytes load npz ply hokuyo carmen tum pgm tiff slambook numbers datasets
+# (default: all; datasets is tests/fuzz/test_datasets_fuzz.py: intrinsics, poses,
+# trajectories, folders, configs; it keeps no inputs of its own). Each runs in its own
+# process with EXAMPLES random (not derandomised) examples (default 100000), under a
 # memory limit (default 4096 MB: an unbounded allocation fails instead of swapping) and a
 # time limit (default 10800 s: a hang ends the run; a run whose examples were still starting
 # when the limit hit is reported as "time limit reached" with the examples counted so far,
@@ -27,7 +27,8 @@ while getopts "n:c:t:m:" opt; do
 done
 shift $((OPTIND - 1))
 targets=("$@")
-[ ${#targets[@]} -eq 0 ] && targets=(from_bytes load npz ply hokuyo carmen tum numbers datasets)
+[ ${#targets[@]} -eq 0 ] && targets=(from_bytes load npz ply hokuyo carmen tum pgm tiff slambook
+                                     numbers datasets)
 python=${PYTHON:-python3}
 declare -A tests=(
   [from_bytes]=tests/fuzz/test_fuzz_maps.py::test_from_bytes
@@ -37,6 +38,9 @@ declare -A tests=(
   [hokuyo]=tests/fuzz/test_fuzz_captures.py::test_hokuyo
   [carmen]=tests/fuzz/test_fuzz_captures.py::test_carmen
   [tum]=tests/fuzz/test_fuzz_captures.py::test_tum
+  [pgm]=tests/fuzz/test_fuzz_depth_images.py::test_pgm
+  [tiff]=tests/fuzz/test_fuzz_depth_images.py::test_tiff
+  [slambook]=tests/fuzz/test_fuzz_depth_images.py::test_slambook
   [numbers]=tests/fuzz/test_fuzz_numbers.py::test_numeric_entry_points
   [datasets]=tests/fuzz/test_datasets_fuzz.py
 )

@@ -182,12 +182,15 @@ def image_size(path: Path) -> tuple[int, int]:
 
 @contextlib.contextmanager
 def _bomb_check():
-    """Pillow warns past Image.MAX_IMAGE_PIXELS (and raises past twice that): an error here."""
+    """Pillow warns past Image.MAX_IMAGE_PIXELS (and raises past twice that): an error here.
+    Its warnings of odd TIFF metadata (a tag with too many entries, corrupt EXIF) are left
+    out: the pixels are read or refused on their own."""
     import warnings
 
     from PIL import Image
 
     with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
         warnings.simplefilter("error", Image.DecompressionBombWarning)
         yield
 
