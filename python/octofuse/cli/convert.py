@@ -27,8 +27,9 @@ def add_parser(sub) -> None:
         "convert", help="captures and datasets -> one .bt/.ot tree",
         description="Insert every input into one tree. Inputs are recognised by their "
                     "dataloader (see 'octofuse datasets'): .npz captures, .ply clouds, TUM "
-                    "RGB-D, 7-Scenes, 3DMatch, Redwood, ScanNet and generic depth folders, "
-                    "Hokuyo .dat and CARMEN .log files, ROS bags. The effective config is "
+                    "RGB-D, 7-Scenes, 3DMatch, Redwood, ScanNet, slambook, PCL-grabber and "
+                    "generic depth folders (PNG, PGM or TIFF depth images), Hokuyo .dat and "
+                    "CARMEN .log files, ROS bags; a folder holding one such file is that file. The effective config is "
                     "written to OUT.yaml (e.g. map.bt.yaml); --config reads one (flags win).")
     c.add_argument("inputs", nargs="*", metavar="INPUT",
                    help="files or folders (default: the config's inputs)")

@@ -8,15 +8,17 @@ name in ``registry.ORDER``.
 from octofuse.datasets.carmen import CarmenLog
 from octofuse.datasets.generic import GenericFolder
 from octofuse.datasets.hokuyo import HokuyoLog
+from octofuse.datasets.pcl_grabber import PclGrabber
 from octofuse.datasets.redwood import Redwood
 from octofuse.datasets.registry import Dataloader, dataloaders, detect, open_input
 from octofuse.datasets.scannet import ScanNet
 from octofuse.datasets.seven_scenes import SevenScenes
+from octofuse.datasets.slambook import Slambook
 from octofuse.datasets.threedmatch import ThreeDMatch
 from octofuse.datasets.tum import TumRgbd
 
-__all__ = ["TumRgbd", "SevenScenes", "ThreeDMatch", "Redwood", "ScanNet", "GenericFolder",
-           "HokuyoLog", "CarmenLog", "RosBag", "Dataloader", "dataloaders", "detect",
+__all__ = ["TumRgbd", "SevenScenes", "ThreeDMatch", "Redwood", "ScanNet", "Slambook",
+           "PclGrabber", "GenericFolder", "HokuyoLog", "CarmenLog", "RosBag", "Dataloader", "dataloaders", "detect",
            "open_input"]
 
 
