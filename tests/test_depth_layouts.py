@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from conftest import OCTOFUSE, ROOT
+from conftest import OCTOFUSE, ROOT, URG_LOG, needs_urg
 from octofuse import OccupancyMap
 from octofuse.captures import CaptureError, DepthFrame
 from octofuse.cli import main
@@ -435,3 +435,12 @@ def test_the_readme_example_map_spans_the_room_and_the_corridor_only(tmp_path):
     # the room: x -2..2, y -1.5..1.5; the corridor: y -1..1, closed at x = 4 m
     assert np.allclose(lo, [-2.0, -1.55, -0.05]) and np.allclose(hi, [4.05, 1.55, 1.65])
     assert MappingConfig.load(f"{out}.yaml").dataloader is None  # npz, ply and carmen
+
+
+@needs_urg
+def test_the_urg_readings_beyond_its_4_m_are_as_docs_datasets_says():
+    mm = open_input(URG_LOG).ranges_mm
+    read = mm[mm > 0]
+    beyond = read[(read >= 4000) & (read <= 5600)]
+    assert len(read) == 195539 and len(beyond) == 10438 and read.max() == 5580
+    assert round(len(beyond) / len(read), 3) == 0.053  # "5.3% of the non-zero readings"

@@ -117,7 +117,8 @@ def describe_sensor(sensor) -> str:
 
 def describe_captures(captures) -> str:
     """What an input's captures come from: the source's camera or scanner, else the
-    sensors of the captures it holds (files of captures), else its kind."""
+    sensors of the captures it holds (files of captures), else the topics it reads (bags),
+    else its kind."""
     for attr in ("camera", "scanner"):
         sensor = getattr(captures, attr, None)
         if isinstance(sensor, (DepthCamera, LaserScanner)):
@@ -128,8 +129,10 @@ def describe_captures(captures) -> str:
             sensor = getattr(c, "camera", None) or getattr(c, "scanner", None)
             key = describe_sensor(sensor) if sensor is not None else "point cloud"
             seen.setdefault(key, None)
-        return "; ".join(seen) or "no captures"
-    return type(captures).__name__
+        return " + ".join(seen) or "no captures"
+    topics = [f"{kind} {getattr(captures, f'{kind}_topic')}"  # a bag: the topics it reads
+              for kind in ("depth", "scan", "cloud") if getattr(captures, f"{kind}_topic", None)]
+    return "topics " + ", ".join(topics) if topics else type(captures).__name__
 
 
 def survey(name: str, opened: Opened) -> dict:

@@ -18,8 +18,8 @@ from octofuse.datasets.threedmatch import ThreeDMatch
 from octofuse.datasets.tum import TumRgbd
 
 __all__ = ["TumRgbd", "SevenScenes", "ThreeDMatch", "Redwood", "ScanNet", "Slambook",
-           "PclGrabber", "GenericFolder", "HokuyoLog", "CarmenLog", "RosBag", "Dataloader", "dataloaders", "detect",
-           "open_input"]
+           "PclGrabber", "GenericFolder", "HokuyoLog", "CarmenLog", "RosBag", "Dataloader",
+           "dataloaders", "detect", "open_input"]
 
 
 def __getattr__(name):

@@ -1,6 +1,7 @@
-"""The Redwood / Open3D reconstruction-system layout: ``depth/*.png`` (millimetres; ``.pgm`` and ``.tiff`` too) and a
-``.log`` trajectory (per frame a line starting with its index, then the 4x4
-camera-to-world matrix), as the Redwood indoor scenes and Open3D's pipelines write them.
+"""The Redwood / Open3D reconstruction-system layout: ``depth/*.png`` (millimetres; ``.pgm``
+and ``.tiff`` too) and a ``.log`` trajectory (per frame a line starting with its index, then
+the 4x4 camera-to-world matrix), as the Redwood indoor scenes and Open3D's pipelines write
+them.
 
 Intrinsics: an Open3D ``PinholeCameraIntrinsic`` JSON (``camera_intrinsic.json``,
 ``intrinsic.json`` or ``intrinsics.json``) when present, else Open3D's PrimeSense default
