@@ -151,16 +151,23 @@ def read_pgm(path: Path, size: Optional[tuple[int, int]] = None) -> np.ndarray:
                                f"{width}x{height} values)")
         with open(path, "rb") as f:
             f.seek(offset)
-            words = f.read().split()
-        if len(words) < pixels:
-            raise CaptureError(f"{path}: plain PGM holds {len(words)} values for "
+            text = f.read()
+        # digits and whitespace only, checked on the bytes (a list of words would take ~20
+        # times the file's size); then numpy parses the numbers
+        chars = np.frombuffer(text, np.uint8)
+        allowed = np.zeros(256, bool)
+        allowed[list(b"0123456789 \t\r\n\v\f")] = True
+        bad = np.flatnonzero(~allowed[chars])
+        if len(bad):
+            at = int(bad[0])
+            raise CaptureError(f"{path}: plain PGM raster holds {text[at:at + 1]!r} at byte "
+                               f"{offset + at}: not a whole number 0..65535")
+        values = np.fromstring(text, dtype=np.int64, sep=" ") if text.strip() else \
+            np.zeros(0, np.int64)  # numbers past int64 saturate: above maxval below
+        if len(values) < pixels:
+            raise CaptureError(f"{path}: plain PGM holds {len(values)} values for "
                                f"{width}x{height} pixels")
-        words = words[:pixels]
-        if not all(w.isdigit() and len(w) <= 5 for w in words):
-            bad = next(w for w in words if not (w.isdigit() and len(w) <= 5))
-            raise CaptureError(f"{path}: plain PGM value {bad[:12].decode('latin-1')!r} is not "
-                               "a whole number 0..65535")
-        values = np.array(words, dtype=np.int64)
+        values = values[:pixels]
     if values.max(initial=0) > maxval:
         raise CaptureError(f"{path}: PGM value {int(values.max())} above its maxval {maxval}")
     return values.astype(np.uint16).reshape(height, width)
