@@ -27,10 +27,11 @@ def add_parser(sub) -> None:
         "convert", help="captures and datasets -> one .bt/.ot tree",
         description="Insert every input into one tree. Inputs are recognised by their "
                     "dataloader (see 'octofuse datasets'): .npz captures, .ply and .pcd "
-                    "clouds, KITTI Velodyne scans and sequences, TUM "
-                    "RGB-D, 7-Scenes, 3DMatch, Redwood, ScanNet and generic depth folders, "
-                    "OctoMap .graph scan graphs and text logs (graph2tree's tree), Hokuyo "
-                    ".dat and CARMEN .log files, ROS bags. The effective config is "
+                    "clouds, KITTI Velodyne scans and sequences, TUM RGB-D, 7-Scenes, "
+                    "3DMatch, Redwood, ScanNet, slambook, PCL-grabber and generic depth "
+                    "folders (PNG, PGM or TIFF depth images), OctoMap .graph scan graphs and "
+                    "text logs (graph2tree's tree), Hokuyo .dat and CARMEN .log files, ROS "
+                    "bags; a folder holding one such file is that file. The effective config is "
                     "written to OUT.yaml (e.g. map.bt.yaml); --config reads one (flags win).")
     c.add_argument("inputs", nargs="*", metavar="INPUT",
                    help="files or folders (default: the config's inputs)")
@@ -156,7 +157,10 @@ def run(args) -> int:
         print(f"octofuse: note: {note}", file=sys.stderr)
     result.map.save(out)
     saved = OccupancyMap.load(out)  # counts of the file, as `octofuse info` prints them
-    config_path = config.save(Path(f"{out}.yaml"), result.notes)
+    # the sidecar names the dataloader that read the inputs, when one read them all
+    recorded = config if config.dataloader or result.dataloader() is None else \
+        config.replace(dataloader=result.dataloader())
+    config_path = recorded.save(Path(f"{out}.yaml"), result.notes)
     seconds = result.seconds
     summary = {"output": str(out), "config": str(config_path),
                "file_bytes": out.stat().st_size, **result.totals(),

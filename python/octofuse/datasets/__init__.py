@@ -12,17 +12,19 @@ from octofuse.datasets.kitti import KittiScans
 from octofuse.datasets.octomap_graph import OctomapGraph
 from octofuse.datasets.octomap_log import OctomapLog
 from octofuse.datasets.pcd import PcdFile
+from octofuse.datasets.pcl_grabber import PclGrabber
 from octofuse.datasets.redwood import Redwood
 from octofuse.datasets.registry import Dataloader, dataloaders, detect, open_input
 from octofuse.datasets.scannet import ScanNet
 from octofuse.datasets.seven_scenes import SevenScenes
+from octofuse.datasets.slambook import Slambook
 from octofuse.datasets.threedmatch import ThreeDMatch
 from octofuse.datasets.tum import TumRgbd
 
-__all__ = ["TumRgbd", "SevenScenes", "ThreeDMatch", "Redwood", "ScanNet", "GenericFolder",
-           "HokuyoLog", "CarmenLog", "OctomapGraph", "OctomapLog", "PcdFile", "KittiScans",
-           "RosBag", "Dataloader", "dataloaders", "detect",
-           "open_input"]
+__all__ = ["TumRgbd", "SevenScenes", "ThreeDMatch", "Redwood", "ScanNet", "Slambook",
+           "PclGrabber", "GenericFolder", "HokuyoLog", "CarmenLog", "OctomapGraph",
+           "OctomapLog", "PcdFile", "KittiScans", "RosBag", "Dataloader", "dataloaders",
+           "detect", "open_input"]
 
 
 def __getattr__(name):
