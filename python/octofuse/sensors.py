@@ -97,8 +97,42 @@ class DepthCamera:
         return dataclasses.replace(self, **changes)
 
 
+class _Scanner:
+    """What 2D laser scanners and spinning LiDARs share: no-return codes, range noise, the
+    mount on a robot."""
+
+    @property
+    def mount_pose(self) -> np.ndarray:
+        """The 4x4 robot-from-scanner transform of ``mount``."""
+        return euler_pose(*(float(v) for v in self.mount))
+
+    def no_return(self, ranges: np.ndarray) -> np.ndarray:
+        """``ranges`` with the scanner's no-return codes replaced by +inf: readings from
+        ``no_return_tolerance`` below a code to half a millimetre above it (text rounding)."""
+        r = np.asarray(ranges)
+        if not self.no_return_codes:
+            return r
+        codes = np.asarray(self.no_return_codes, dtype=float)
+        with np.errstate(invalid="ignore"):
+            is_code = np.any((r[..., None] >= codes - self.no_return_tolerance)
+                             & (r[..., None] < codes + 5e-4), axis=-1)
+        return np.where(is_code, np.inf, r).astype(r.dtype, copy=False)
+
+    def range_sigma(self, ranges: np.ndarray | float, bearing=None,
+                    incidence=None) -> np.ndarray | float:
+        """Standard deviation of a range reading, metres: ``max(floor, fraction·r)``, or the
+        noise model's σ (which may also use the beam's ``bearing`` and ``incidence``)."""
+        if self.noise is None:
+            return np.maximum(self.noise_floor, self.noise_fraction * np.asarray(ranges))
+        return self.noise.sigma_of(range=ranges, bearing=bearing, incidence=incidence)
+
+    def replace(self, **changes) -> "_Scanner":
+        """A copy with the given fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
 @dataclass(frozen=True)
-class LaserScanner:
+class LaserScanner(_Scanner):
     """A 2D laser range finder in the laser frame (x forward, y left, z up).
 
     Beam ``i`` points at ``angle_min + i * angle_increment``, counter-clockwise from +x.
@@ -170,34 +204,6 @@ class LaserScanner:
         """Angle between the first and the last beam, degrees."""
         return math.degrees((self.beams - 1) * self.angle_increment)
 
-    @property
-    def mount_pose(self) -> np.ndarray:
-        """The 4x4 robot-from-scanner transform of ``mount``."""
-        return euler_pose(*(float(v) for v in self.mount))
-
-    def no_return(self, ranges: np.ndarray) -> np.ndarray:
-        """``ranges`` with the scanner's no-return codes replaced by +inf: readings from
-        ``no_return_tolerance`` below a code to half a millimetre above it (text rounding)."""
-        r = np.asarray(ranges)
-        if not self.no_return_codes:
-            return r
-        codes = np.asarray(self.no_return_codes, dtype=float)
-        with np.errstate(invalid="ignore"):
-            is_code = np.any((r[..., None] >= codes - self.no_return_tolerance)
-                             & (r[..., None] < codes + 5e-4), axis=-1)
-        return np.where(is_code, np.inf, r).astype(r.dtype, copy=False)
-
-    def range_sigma(self, ranges: np.ndarray | float, bearing=None,
-                    incidence=None) -> np.ndarray | float:
-        """Standard deviation of a range reading, metres: ``max(floor, fraction·r)``, or the
-        noise model's σ (which may also use the beam's ``bearing`` and ``incidence``)."""
-        if self.noise is None:
-            return np.maximum(self.noise_floor, self.noise_fraction * np.asarray(ranges))
-        return self.noise.sigma_of(range=ranges, bearing=bearing, incidence=incidence)
-
-    def replace(self, **changes) -> "LaserScanner":
-        """A copy with the given fields changed."""
-        return dataclasses.replace(self, **changes)
 
 
 Sensor = Union[DepthCamera, "LaserScanner", "LidarScanner"]
@@ -256,7 +262,7 @@ PATROLBOT_LASER = LaserScanner("patrolbot_laser", 512, -math.pi / 2, math.pi / 5
 
 
 @dataclass(frozen=True)
-class LidarScanner:
+class LidarScanner(_Scanner):
     """A spinning multi-beam LiDAR (Velodyne, Ouster) in its sensor frame (x forward, y left,
     z up), whose sweep is a range image of shape ``(rings, columns)``.
 
@@ -280,6 +286,7 @@ class LidarScanner:
     prob_hit: float = 0.7
     prob_miss: float = 0.4
     no_return_codes: tuple = ()
+    no_return_tolerance: float = 0.1
     mount: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     noise: Optional[NoiseModel] = None
 
@@ -323,11 +330,6 @@ class LidarScanner:
         """Angle between the lowest and the highest beam, degrees."""
         return math.degrees(max(self.elevations) - min(self.elevations))
 
-    @property
-    def mount_pose(self) -> np.ndarray:
-        """The 4x4 robot-from-scanner transform of ``mount``."""
-        return euler_pose(*(float(v) for v in self.mount))
-
     def layout(self, shape: tuple) -> BeamLayout:
         """The beam layout of a range image of ``shape`` (rings, columns) for the core."""
         if tuple(shape) != (self.rings, self.columns):
@@ -342,24 +344,6 @@ class LidarScanner:
         return np.stack(np.broadcast_arrays(np.cos(e) * np.cos(a), np.cos(e) * np.sin(a),
                                             np.sin(e)), axis=-1)
 
-    def no_return(self, ranges: np.ndarray) -> np.ndarray:
-        """``ranges`` with the scanner's no-return codes (if any) replaced by +inf."""
-        r = np.asarray(ranges)
-        if not self.no_return_codes:
-            return r
-        codes = np.asarray(self.no_return_codes, dtype=float)
-        is_code = np.any(np.abs(r[..., None] - codes) < 5e-4, axis=-1)
-        return np.where(is_code, np.inf, r).astype(r.dtype, copy=False)
-
-    def range_sigma(self, ranges, bearing=None, incidence=None):
-        """Standard deviation of a range reading, metres (as :class:`LaserScanner`'s)."""
-        if self.noise is None:
-            return np.maximum(self.noise_floor, self.noise_fraction * np.asarray(ranges))
-        return self.noise.sigma_of(range=ranges, bearing=bearing, incidence=incidence)
-
-    def replace(self, **changes) -> "LidarScanner":
-        """A copy with the given fields changed."""
-        return dataclasses.replace(self, **changes)
 
 
 def _degrees(values) -> tuple:
