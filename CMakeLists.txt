@@ -18,7 +18,7 @@ add_library(octofuse_core STATIC
   # the map's façade and its inserts
   cpp/octofuse/occupancy_map.cpp
   cpp/octofuse/insert.cpp
-  cpp/octofuse/parallel.cpp
+  cpp/octofuse/util/parallel.cpp
   # stage 1: measurements -> rays (one ray source per sensor kind)
   cpp/octofuse/rays/key_space.cpp
   cpp/octofuse/rays/cloud.cpp
@@ -29,22 +29,22 @@ add_library(octofuse_core STATIC
   cpp/octofuse/integrate/constant.cpp
   cpp/octofuse/integrate/range_model.cpp
   cpp/octofuse/integrate/projective.cpp
+  cpp/octofuse/integrate/server_insert.cpp
   # stage 3: update set -> tree (sharded commit), tree kinds and files
-  cpp/octofuse/sharded_update.cpp
-  cpp/octofuse/color.cpp
-  cpp/octofuse/stamped.cpp
-  cpp/octofuse/tree_io.cpp
-  # operations on trees: regions, combining, multi-resolution, unknown space, server insert
-  cpp/octofuse/regions.cpp
-  cpp/octofuse/combine.cpp
-  cpp/octofuse/unknown.cpp
-  cpp/octofuse/multires.cpp
-  cpp/octofuse/server_insert.cpp)
+  cpp/octofuse/tree/sharded_update.cpp
+  cpp/octofuse/tree/color.cpp
+  cpp/octofuse/tree/stamped.cpp
+  cpp/octofuse/tree/tree_io.cpp
+  # operations on trees: regions, combining, multi-resolution, unknown space
+  cpp/octofuse/ops/regions.cpp
+  cpp/octofuse/ops/combine.cpp
+  cpp/octofuse/ops/unknown.cpp
+  cpp/octofuse/ops/multires.cpp)
 target_include_directories(octofuse_core PUBLIC cpp ${OCTOMAP_INCLUDE_DIRS})
 # distance maps with OctoMap's DynamicEDT3D (Debian: libdynamicedt3d-dev), optional
 find_package(dynamicEDT3D CONFIG QUIET PATHS /usr/share/dynamicEDT3D)
 if(dynamicEDT3D_FOUND)
-  target_sources(octofuse_core PRIVATE cpp/octofuse/distance.cpp)
+  target_sources(octofuse_core PRIVATE cpp/octofuse/ops/distance.cpp)
   target_compile_definitions(octofuse_core PUBLIC OCTOFUSE_HAVE_EDT)
   target_include_directories(octofuse_core PUBLIC ${DYNAMICEDT3D_INCLUDE_DIRS})
   target_link_libraries(octofuse_core PUBLIC ${DYNAMICEDT3D_LIBRARIES})

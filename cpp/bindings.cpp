@@ -13,7 +13,7 @@
 #include <optional>
 
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/parallel.hpp"
+#include "octofuse/util/parallel.hpp"
 
 namespace py = pybind11;
 using octofuse::InsertStats;
@@ -123,7 +123,7 @@ py::array_t<T> vectorToArray(const std::vector<T>& v, std::size_t columns) {
   return out;
 }
 
-// ---- issue 16 helpers ----
+// ---- boxes and leaves ----
 using Vec3 = std::array<double, 3>;
 
 octofuse::Box toBox(const Vec3& lo, const Vec3& hi) {
@@ -139,7 +139,7 @@ py::tuple leavesTuple(const octofuse::Leaves& leaves) {
   return py::make_tuple(vectorToArray(leaves.centers, 3), vectorToArray(leaves.sizes, 1),
                         vectorToArray(leaves.log_odds, 1));
 }
-// ---- end issue 16 helpers ----
+// ---- end boxes and leaves ----
 
 py::dict insertStatsDict(const InsertStats& s) {
   py::dict d;
@@ -294,7 +294,7 @@ PYBIND11_MODULE(_core, m) {
       .def("__repr__",
            [](const octofuse::TreeStats& s) { return reprOf("MapStats", treeStatsDict(s)); });
 
-  // ---- issue 16 types ----
+  // ---- results of the operations on trees ----
   py::enum_<octofuse::MergeMode>(m, "MergeMode")
       .value("ADD", octofuse::MergeMode::kAdd)
       .value("MAX", octofuse::MergeMode::kMax);
@@ -330,7 +330,7 @@ PYBIND11_MODULE(_core, m) {
                std::to_string(s.only_first) + ", only_second=" + std::to_string(s.only_second) +
                ", agree=" + std::to_string(s.agree) + ", kld=" + std::to_string(s.kld) + ")";
       });
-  // ---- end issue 16 types ----
+  // ---- end results ----
 
   // -- what an insert is given (cpp/octofuse/measurement.hpp): typed, no sentinels
   py::enum_<octofuse::Method>(m, "Method", "How a depth image's free space is found.")
@@ -612,7 +612,7 @@ PYBIND11_MODULE(_core, m) {
           },
           py::arg("data"), py::arg("prob_hit"), py::arg("prob_miss"), py::arg("clamp_min"),
           py::arg("clamp_max"), py::arg("occupancy_threshold"), py::arg("threads"))
-      // ---- issue 14: distributed runs (octofuse.distributed) --------------------------------
+      // ---- distributed runs (octofuse.distributed) ------------------------------------------
       .def("start_recording", &OccupancyMap::startRecording,
            py::call_guard<py::gil_scoped_release>())
       .def("take_recorded",
@@ -665,7 +665,7 @@ PYBIND11_MODULE(_core, m) {
             return OccupancyMap::compose(parts, shard_levels, threads);
           },
           py::arg("parts"), py::arg("shard_levels"), py::arg("threads"))
-      // ---- issue 16 (OctoMap/octomap_server parity) ----------------------------------------
+      // ---- operations on trees (OctoMap/octomap_server parity) -------------------------------
       .def(
           "clear_box",
           [](OccupancyMap& self, const Vec3& lo, const Vec3& hi) {
@@ -797,7 +797,7 @@ PYBIND11_MODULE(_core, m) {
             return self.insertSegmentedCloud(pg, n_g, png, n_ng, origin.data(), options);
           },
           py::arg("ground"), py::arg("nonground"), py::arg("origin"), py::arg("options"))
-      // ---- issue 16 items 1, 2, 7: colour, time stamps, change detection, speckles --------
+      // ---- tree kinds: colour, time stamps, change detection, speckles ----------------------
       .def(
           "colors",
           [](const OccupancyMap& self, const py::handle& points) {
@@ -929,7 +929,7 @@ PYBIND11_MODULE(_core, m) {
 #else
   m.attr("HAS_DISTANCE") = false;
 #endif
-  // ---- end issue 16 ---------------------------------------------------------------------
+  // ---- end of the operations on trees --------------------------------------------------
 
 
   m.def("hit_weight", &octofuse::hitWeight, py::arg("sigma"), py::arg("resolution"),

@@ -28,7 +28,7 @@ def test_inserts_start_no_thread_after_the_first():
     pts = room_cloud(20000, seed=1).astype(np.float32)
     m.insert_point_cloud(pts, (0, 0, 1))
     pool = _core.pool_threads()
-    assert pool == 3  # the caller is the fourth
+    assert pool >= 3  # the caller is the fourth (earlier tests of this process may ask more)
     before = threads_now()
     for i in range(20):
         m.insert_point_cloud(room_cloud(5000, seed=i), (0, 0, 1))

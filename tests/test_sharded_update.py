@@ -1,4 +1,4 @@
-"""The tree update on several threads (cpp/octofuse/sharded_update.cpp): the key space cut
+"""The tree update on several threads (cpp/octofuse/tree/sharded_update.cpp): the key space cut
 into ~1 m shards updated in parallel gives native OctoMap's serial tree, byte for byte."""
 
 import numpy as np

@@ -2,7 +2,7 @@
 // then the same stages 2 and 3 for every sensor kind: the integrator of the insert's
 // measurement model, and commit() into the map's trees (plain, colour or stamped).
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/stopwatch.hpp"
+#include "octofuse/util/stopwatch.hpp"
 
 #include <cmath>
 #include <mutex>

@@ -1,9 +1,9 @@
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/flat_table.hpp"
-#include "octofuse/parallel.hpp"
-#include "octofuse/recent_keys.hpp"
-#include "octofuse/sharded_update.hpp"
-#include "octofuse/stopwatch.hpp"
+#include "octofuse/util/flat_table.hpp"
+#include "octofuse/util/parallel.hpp"
+#include "octofuse/util/recent_keys.hpp"
+#include "octofuse/tree/sharded_update.hpp"
+#include "octofuse/util/stopwatch.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -436,7 +436,7 @@ TreeStats OccupancyMap::stats() const {
 }
 
 void OccupancyMap::commit(std::vector<KeyUpdate>& updates, InsertStats& stats) {
-  limitToInsertBox(updates, stats);  // issue 16: bbx-limited insertion (regions.cpp)
+  limitToInsertBox(updates, stats);  // bbx-limited insertion (ops/regions.cpp)
   if (recording_) {
     recorded_.push_back(std::move(updates));
     return;

@@ -4,13 +4,13 @@
 
 #include <octomap/OcTree.h>
 
-#include "octofuse/constants.hpp"
+#include "octofuse/util/constants.hpp"
 #include "octofuse/measurement.hpp"
 #include "octofuse/integrate/integrate.hpp"
 #include "octofuse/rays/key_space.hpp"
 #include "octofuse/rays/rays.hpp"
-#include "octofuse/sharded_update.hpp"
-#include "octofuse/tree_kinds.hpp"
+#include "octofuse/tree/sharded_update.hpp"
+#include "octofuse/tree/tree_kinds.hpp"
 
 #include <cmath>
 #include <cstddef>
@@ -62,7 +62,7 @@ struct TreeStats {
   double free_volume = 0.0;      ///< m^3
 };
 
-/// ---- issue 16 (OctoMap/octomap_server parity): types ----------------------------------
+/// ---- regions, combining, unknown space, colour: types ----------------------------------
 /// An axis-aligned box in metres. A voxel belongs to it when its key lies between the keys
 /// of min and max, both included (OctoMap's bbx rule: the voxels holding the corners count).
 struct Box {
@@ -112,7 +112,7 @@ struct ColorBatch {
   std::vector<octomap::point3d> points;
   std::vector<std::uint8_t> rgb;  ///< 3 per point
 };
-/// ---- end issue 16 types --------------------------------------------------------------
+/// ---- end of the operations' types ------------------------------------------------------
 
 /// One OctoMap OcTree with thread-safe, validated insertion and vectorised queries.
 /// Insertions take an exclusive lock, queries a shared one; none touches Python.
@@ -184,7 +184,7 @@ class OccupancyMap {
   TreeStats stats() const;
   void clear();
 
-  // -- distributed runs (issue 14; octofuse.distributed): update sets and shard composition
+  // -- distributed runs (octofuse.distributed): update sets and shard composition
   /// From now on each insertion keeps its update set (the keys it changes, each once, with
   /// their log-odds changes; free first) instead of changing the tree: what a distributed
   /// run's workers compute. The tree does not matter to an update set.
@@ -206,7 +206,7 @@ class OccupancyMap {
   static std::unique_ptr<OccupancyMap> fromBytes(const std::string& data, const MapModel& model,
                                                  int threads);
 
-  // ---- issue 16 (OctoMap/octomap_server parity): regions.cpp, combine.cpp, unknown.cpp,
+  // ---- operations on trees (ops/): regions.cpp, combine.cpp, unknown.cpp,
   // multires.cpp. Every box is validated (finite, min <= max, inside the key range).
   /// Sets every known finest voxel in the box to clamp_min (octomap_server's clear_bbx,
   /// limited to the box: pruned leaves reaching out of it are split); returns how many.
@@ -256,7 +256,7 @@ class OccupancyMap {
                               const double* xyz, std::size_t n, bool grid) const;
 #endif
 
-  // ---- issue 16 items 1, 2, 7: colour (color.cpp), time stamps and change detection
+  // ---- tree kinds (tree/): colour (color.cpp), time stamps and change detection
   // (stamped.cpp), speckle deletion (unknown.cpp)
   /// The colour (3 per point) of the node holding each point; OctoMap's "no colour", white,
   /// where it has none or the point is unknown. Colour maps only.
@@ -299,7 +299,7 @@ class OccupancyMap {
   /// release build (inner nodes left without children go too; the surviving parent takes
   /// the max of its children), without 1.9.7's leaked child arrays; returns how many.
   std::size_t deleteSpeckles();
-  // ---- end issue 16 members ------------------------------------------------------------
+  // ---- end of the tree kinds' members ---------------------------------------------------
 
  private:
   explicit OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,

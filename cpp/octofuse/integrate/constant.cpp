@@ -1,8 +1,8 @@
-#include "octofuse/flat_table.hpp"
+#include "octofuse/util/flat_table.hpp"
 #include "octofuse/integrate/integrate.hpp"
-#include "octofuse/parallel.hpp"
-#include "octofuse/recent_keys.hpp"
-#include "octofuse/stopwatch.hpp"
+#include "octofuse/util/parallel.hpp"
+#include "octofuse/util/recent_keys.hpp"
+#include "octofuse/util/stopwatch.hpp"
 
 #include <algorithm>
 #include <atomic>

@@ -8,7 +8,7 @@
 
 #include "octofuse/measurement.hpp"
 #include "octofuse/rays/rays.hpp"
-#include "octofuse/sharded_update.hpp"
+#include "octofuse/tree/sharded_update.hpp"
 
 #include <optional>
 #include <vector>

@@ -23,13 +23,13 @@
 #include <optional>
 #include <vector>
 
-#include "octofuse/flat_table.hpp"
+#include "octofuse/util/flat_table.hpp"
 #include "octofuse/integrate/integrate.hpp"
 #include "octofuse/rays/sources.hpp"
-#include "octofuse/parallel.hpp"
-#include "octofuse/recent_keys.hpp"
-#include "octofuse/sharded_update.hpp"
-#include "octofuse/stopwatch.hpp"
+#include "octofuse/util/parallel.hpp"
+#include "octofuse/util/recent_keys.hpp"
+#include "octofuse/tree/sharded_update.hpp"
+#include "octofuse/util/stopwatch.hpp"
 
 namespace octofuse {
 

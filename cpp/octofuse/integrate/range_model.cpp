@@ -23,11 +23,11 @@
 #include <thread>
 #include <vector>
 
-#include "octofuse/stopwatch.hpp"
+#include "octofuse/util/stopwatch.hpp"
 #include "octofuse/integrate/integrate.hpp"
-#include "octofuse/flat_table.hpp"
-#include "octofuse/parallel.hpp"
-#include "octofuse/sharded_update.hpp"
+#include "octofuse/util/flat_table.hpp"
+#include "octofuse/util/parallel.hpp"
+#include "octofuse/tree/sharded_update.hpp"
 
 namespace octofuse {
 

@@ -1,9 +1,9 @@
 // The last step of stage 1, shared by every ray source: discretize, the Euclidean cut, the
 // rays OctoMap cannot trace.
-#include "octofuse/flat_table.hpp"
-#include "octofuse/parallel.hpp"
+#include "octofuse/util/flat_table.hpp"
+#include "octofuse/util/parallel.hpp"
 #include "octofuse/rays/rays.hpp"
-#include "octofuse/recent_keys.hpp"
+#include "octofuse/util/recent_keys.hpp"
 
 #include <algorithm>
 

@@ -4,7 +4,7 @@
 
 #include <octomap/OcTree.h>
 
-#include "octofuse/constants.hpp"
+#include "octofuse/util/constants.hpp"
 
 #include <cmath>
 

@@ -10,9 +10,9 @@
 #include <cmath>
 
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/flat_table.hpp"
-#include "octofuse/parallel.hpp"
-#include "octofuse/sharded_update.hpp"
+#include "octofuse/util/flat_table.hpp"
+#include "octofuse/util/parallel.hpp"
+#include "octofuse/tree/sharded_update.hpp"
 
 namespace octofuse {
 

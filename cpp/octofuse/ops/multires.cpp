@@ -1,7 +1,7 @@
-// Issue 16, multi-resolution: queries and leaves at a tree depth (OctoMap's search(key,
+// Multi-resolution: queries and leaves at a tree depth (OctoMap's search(key,
 // depth), begin_leafs(depth)), and coarsened maps.
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/parity_detail.hpp"
+#include "octofuse/ops/parity_detail.hpp"
 
 #include <algorithm>
 #include <cmath>

@@ -1,6 +1,6 @@
-#include "octofuse/sharded_update.hpp"
-#include "octofuse/parallel.hpp"
-#include "octofuse/stopwatch.hpp"
+#include "octofuse/tree/sharded_update.hpp"
+#include "octofuse/util/parallel.hpp"
+#include "octofuse/util/stopwatch.hpp"
 
 #include <algorithm>
 #include <atomic>

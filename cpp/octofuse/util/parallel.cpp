@@ -1,6 +1,6 @@
-#include "octofuse/parallel.hpp"
+#include "octofuse/util/parallel.hpp"
 
-#include "octofuse/constants.hpp"
+#include "octofuse/util/constants.hpp"
 
 #include <pthread.h>
 

@@ -1,7 +1,7 @@
-// Issue 16, unknown space: unknown voxels in a box (OctoMap's getUnknownLeafCenters) and
+// Unknown space: unknown voxels in a box (OctoMap's getUnknownLeafCenters) and
 // frontiers (free voxels with an unknown face neighbour).
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/parity_detail.hpp"
+#include "octofuse/ops/parity_detail.hpp"
 
 #include <mutex>
 

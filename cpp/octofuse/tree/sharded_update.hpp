@@ -4,8 +4,8 @@
 
 #include <octomap/OcTree.h>
 
-#include "octofuse/flat_table.hpp"
-#include "octofuse/tree_kinds.hpp"
+#include "octofuse/util/flat_table.hpp"
+#include "octofuse/tree/tree_kinds.hpp"
 
 #include <cstddef>
 #include <vector>

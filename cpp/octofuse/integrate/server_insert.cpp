@@ -1,8 +1,8 @@
-// Issue 16, octomap_server: its insertScan — a cloud split into ground (rays clear, the end
+// octomap_server's insertScan — a cloud split into ground (rays clear, the end
 // voxel is left alone) and the rest (rays clear, end voxels occupied; a ray beyond max_range
 // is cut there and clears its end voxel too), one update, occupied wins.
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/sharded_update.hpp"
+#include "octofuse/tree/sharded_update.hpp"
 
 #include <cmath>
 #include <mutex>

@@ -1,7 +1,7 @@
-// Issue 16, maps combined: merge (log-odds added and clamped, or the larger) and compare
+// Maps combined: merge (log-odds added and clamped, or the larger) and compare
 // (OctoMap's compare_octrees KLD, agreement of states).
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/parity_detail.hpp"
+#include "octofuse/ops/parity_detail.hpp"
 
 #include <cmath>
 #include <mutex>

@@ -1,4 +1,4 @@
-// Issue 16, distance maps: the Euclidean distance to the nearest occupied voxel in a box, by
+// Distance maps: the Euclidean distance to the nearest occupied voxel in a box, by
 // OctoMap's own DynamicEDT3D (Debian's libdynamicedt3d-dev), built on a copy of the tree.
 #include "octofuse/occupancy_map.hpp"
 

@@ -1,7 +1,7 @@
-// Issue 16, regions: boxes, clear_box (octomap_server's clear_bbx), crop, leaves in a box.
+// Regions: boxes, clear_box (octomap_server's clear_bbx), crop, leaves in a box.
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/parity_detail.hpp"
-#include "octofuse/sharded_update.hpp"
+#include "octofuse/ops/parity_detail.hpp"
+#include "octofuse/tree/sharded_update.hpp"
 
 #include <cmath>
 #include <mutex>

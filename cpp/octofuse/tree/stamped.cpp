@@ -7,9 +7,9 @@
 #include <shared_mutex>
 
 #include "octofuse/occupancy_map.hpp"
-#include "octofuse/parallel.hpp"
-#include "octofuse/parity_detail.hpp"
-#include "octofuse/sharded_update.hpp"
+#include "octofuse/util/parallel.hpp"
+#include "octofuse/ops/parity_detail.hpp"
+#include "octofuse/tree/sharded_update.hpp"
 
 namespace octofuse {
 
