@@ -12,6 +12,7 @@ EXTRAS = {
     "matplotlib": ("plots", "matplotlib"),
     "rosbags": ("ros", "rosbags"),
     "distributed": ("distributed", "dask[distributed]"),
+    "rerun": ("viz", "rerun-sdk"),
 }
 
 

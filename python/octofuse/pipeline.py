@@ -102,11 +102,15 @@ def frame_total(config: MappingConfig, sources: list) -> Optional[int]:
 
 def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
               sources: Optional[list] = None,
-              on_frame: Optional[Callable[[str], None]] = None) -> MappingResult:
+              on_frame: Optional[Callable[[str], None]] = None,
+              on_capture: Optional[Callable[[str, object, OccupancyMap], None]] = None
+              ) -> MappingResult:
     """Builds one map from ``inputs`` (default: the config's) by the config.
 
     ``sources`` (from :func:`open_inputs`) may be given instead, ``on_frame(input name)`` is
-    called after each inserted frame. Bad frames raise InputError naming input and frame.
+    called after each inserted frame, ``on_capture(input, capture, map)`` too, with the
+    capture and the map it was inserted into (e.g. :class:`octofuse.rerun_log.RunLog`).
+    Bad frames raise InputError naming input and frame.
     """
     if sources is None:
         sources = open_inputs(config, config.inputs if inputs is None else inputs)
@@ -144,6 +148,8 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
             result.free_rays += r.free_rays
             result.no_information += r.no_information
             result.dropped += r.dropped
+            if on_capture is not None:
+                on_capture(name, capture, m)
             if on_frame is not None:
                 on_frame(Path(name).name)
     result.seconds = time.perf_counter() - start

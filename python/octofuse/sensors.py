@@ -153,6 +153,13 @@ class LaserScanner:
         return math.degrees((self.beams - 1) * self.angle_increment)
 
     @property
+    def horizontal_fov_deg(self) -> float:
+        """Field of view across every beam's whole step, degrees (as a camera's spans its
+        pixels): beams × angle_increment; the URG-04LX's 682 steps of 360/1024° give 239.8°,
+        its data sheet's 240°."""
+        return math.degrees(self.beams * self.angle_increment)
+
+    @property
     def mount_pose(self) -> np.ndarray:
         """The 4x4 robot-from-scanner transform of ``mount``."""
         return euler_pose(*(float(v) for v in self.mount))
@@ -180,6 +187,23 @@ class LaserScanner:
 
 
 Sensor = Union[DepthCamera, LaserScanner]
+
+
+def horizontal_fov_span(sensor: Sensor, pose: np.ndarray) -> tuple[float, float]:
+    """The azimuths (degrees, counter-clockwise from world +x) between which a sensor at
+    world-from-sensor ``pose`` sees, across its whole horizontal field of view: a camera's
+    image edges about its optical axis (z), a laser's beams about its x axis."""
+    pose = np.asarray(pose, float)
+    if isinstance(sensor, DepthCamera):  # optical frame: z forward, x right
+        forward = pose[:3, 2]
+        left = math.atan((sensor.cx + 0.5) / sensor.fx)
+        right = -math.atan((sensor.width - 0.5 - sensor.cx) / sensor.fx)
+    else:  # laser frame: x forward, beams counter-clockwise from angle_min
+        forward = pose[:3, 0]
+        right = sensor.angle_min - sensor.angle_increment / 2
+        left = right + sensor.beams * sensor.angle_increment
+    heading = math.atan2(forward[1], forward[0])
+    return math.degrees(heading + right), math.degrees(heading + left)
 
 
 def _camera_for_fov(name: str, hfov_deg: float, vfov_deg: float, **kw) -> DepthCamera:

@@ -32,6 +32,7 @@ class FusionExperiment:
     view_pose: np.ndarray  # heading of the rig, at the camera's position
     body_pose: np.ndarray  # the first body pose of the trajectory
     timings: dict = field(default_factory=dict)
+    body_poses: Optional[np.ndarray] = None  # (F, 4, 4): every body pose of the run
 
     def save_maps(self, folder) -> list:
         folder = Path(folder)
@@ -114,7 +115,8 @@ def run_fusion_experiment(scene: str | Scene = "kinect_laser_room", resolution: 
     report = compare(grids, gt, scene.name, view, reference="fused")
     report.notes += same_as_fused_notes(grids, gt, frames_per_sensor=len(bodies) * frames_per_pose)
     timings["evaluate_s"] = time.perf_counter() - t0
-    return FusionExperiment(scene, rig_obj, gt, maps, grids, report, view, bodies[0], timings)
+    return FusionExperiment(scene, rig_obj, gt, maps, grids, report, view, bodies[0], timings,
+                            np.asarray(bodies, float))
 
 
 def same_as_fused_notes(grids: list, gt: GroundTruth, frames_per_sensor: int) -> list:
@@ -141,29 +143,35 @@ def same_as_fused_notes(grids: list, gt: GroundTruth, frames_per_sensor: int) ->
 
 
 def write_plots(exp: FusionExperiment, folder, fmt: str = "png") -> list:
-    """The experiment's figures: slice at the laser's height with the rig and its fields of
-    view, azimuth coverage, recall against distance, occupied voxels in 3D, and a picture of
-    each tree (``view_NAME.png``, as ``octofuse view --png`` draws it)."""
+    """The experiment's figures: slice at the laser's height with the trajectory and its
+    sensors' fields of view at every pose, azimuth coverage, recall against distance,
+    occupied voxels (top-down and oblique), and a picture of each tree (``view_NAME.png``,
+    as ``octofuse view --png`` draws it, all on one extent and one height scale)."""
     from octofuse.eval import plots
-    from octofuse.viewer import render_png, view_of
+    from octofuse.viewer import render_png, shared_limits, shared_z_range, view_of
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     laser = next((n for n, s in exp.rig.sensors.items() if not isinstance(s, DepthCamera)), None)
     z = exp.rig.pose_of(laser, exp.body_pose)[2, 3] if laser else exp.view_pose[2, 3]
     trees = [g for g in exp.grids if g.name in exp.maps]
-    sensor_poses = np.stack([exp.rig.pose_of(n, exp.body_pose) for n in exp.rig.sensors])
-    pictures = [render_png(view_of(m, poses=sensor_poses), folder / f"view_{name}.png",
+    bodies = exp.body_pose[None] if exp.body_poses is None else exp.body_poses
+    sensor_poses = np.stack([exp.rig.pose_of(n, b) for b in bodies for n in exp.rig.sensors])
+    views = {name: view_of(m, poses=sensor_poses) for name, m in exp.maps.items()}
+    limits, z_range = shared_limits(list(views.values())), shared_z_range(list(views.values()))
+    pictures = [render_png(views[name], folder / f"view_{name}.png",
                            f"{exp.scene.name}: {name} ({m.voxel_counts()['occupied']} occupied "
-                           f"voxels)").path for name, m in exp.maps.items()]
+                           f"voxels)", limits=limits, z_range=z_range).path
+                for name, m in exp.maps.items()]
     return [
         plots.plot_slice(exp.grids, exp.ground_truth, z, folder / f"slice.{fmt}",
                          f"{exp.scene.name}: slice at the laser's height, z = {z:.2f} m",
-                         rig=exp.rig, body_pose=exp.body_pose),
+                         rig=exp.rig, body_pose=bodies),
         plots.plot_azimuth_coverage(exp.report, folder / f"azimuth_coverage.{fmt}",
                                     [g.name for g in trees]),
         plots.plot_recall_vs_distance(exp.report, folder / f"recall_vs_distance.{fmt}",
                                       [g.name for g in trees]),
-        plots.plot_occupied_3d(exp.maps, folder / f"occupied_3d.{fmt}", sensor_poses),
+        plots.plot_occupied_3d(exp.maps, folder / f"occupied_3d.{fmt}", sensor_poses,
+                               f"{exp.scene.name}: occupied voxels"),
         *pictures,
     ]

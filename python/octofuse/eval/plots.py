@@ -28,13 +28,18 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: str | os.PathLike) -> Path:
+def _save(fig, path: str | os.PathLike, tight: bool = True) -> Path:
+    """Writes the figure (closing it) as PNG or SVG by the suffix; ``tight`` crops it to
+    what is drawn, else it keeps its own size and resolution (a laid-out picture)."""
     p = Path(path)
     fmt = p.suffix.lstrip(".").lower() or "png"
-    if fmt not in ("png", "svg"):
-        raise ValueError(f"{p}: plots are written as .png or .svg")
-    write_atomic(p, lambda tmp: fig.savefig(tmp, format=fmt, dpi=110, bbox_inches="tight"))
-    _pyplot().close(fig)
+    try:
+        if fmt not in ("png", "svg"):
+            raise ValueError(f"{p}: plots are written as .png or .svg")
+        options = dict(dpi=110, bbox_inches="tight") if tight else dict(dpi=fig.dpi)
+        write_atomic(p, lambda tmp: fig.savefig(tmp, format=fmt, **options))
+    finally:
+        _pyplot().close(fig)
     return p
 
 
@@ -65,31 +70,55 @@ def slice_classes(grid: Grid, gt: GroundTruth, z: Optional[float]) -> np.ndarray
     return out
 
 
-def _sensor_wedges(ax, rig, body_pose) -> list:
-    """Each sensor of the rig on a top-down plot: its position, and its horizontal field of
-    view from min to max range (the camera's blind zone below min range stays outside)."""
-    from matplotlib.patches import Wedge
+def fov_coverage(sensor, poses, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Per point of the grid ``xs`` x ``ys`` (shape (len(ys), len(xs))): whether it lies in
+    the sensor's horizontal field of view, from min to max range, at any of the
+    world-from-sensor ``poses`` (the union of its wedges)."""
+    from octofuse.sensors import horizontal_fov_span
+
+    X, Y = np.meshgrid(xs, ys)
+    seen = np.zeros(X.shape, bool)
+    for pose in np.asarray(poses, float).reshape(-1, 4, 4):
+        a0, a1 = horizontal_fov_span(sensor, pose)
+        dx, dy = X - pose[0, 3], Y - pose[1, 3]
+        r = np.hypot(dx, dy)
+        turn = (np.degrees(np.arctan2(dy, dx)) - a0) % 360.0
+        seen |= (r >= sensor.min_range) & (r <= sensor.max_range) & (turn <= a1 - a0)
+    return seen
+
+
+def _sensor_fields(ax, rig, body_poses, lo, hi) -> list:
+    """Each sensor of the rig on a top-down plot: the outline of its horizontal field of
+    view (min to max range; the camera's blind zone below min range stays outside) at every
+    body pose, their union along a trajectory; the trajectory, its first pose marked.
+    Returns legend handles."""
+    from matplotlib.patches import Patch
 
     from octofuse.sensors import DepthCamera
 
+    bodies = np.asarray(body_poses, float).reshape(-1, 4, 4)
+    step = float(max(hi - lo)) / 900
+    xs, ys = np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step)
     handles = []
     for name, sensor in rig.sensors.items():
-        pose = rig.pose_of(name, body_pose)
-        if isinstance(sensor, DepthCamera):  # optical frame: z forward
-            forward, half, centre = pose[:3, 2], sensor.horizontal_fov_deg / 2, 0.0
-            colour, style = "#7b3294", "--"
-        else:  # laser frame: x forward, beams counter-clockwise from angle_min
-            forward, half = pose[:3, 0], sensor.fov_deg / 2
-            centre = np.degrees(sensor.angle_min) + half
-            colour, style = "#e66101", ":"
-        heading = np.degrees(np.arctan2(forward[1], forward[0])) + centre
-        w = Wedge(tuple(pose[:2, 3]), sensor.max_range, heading - half, heading + half,
-                  width=sensor.max_range - sensor.min_range, fill=False, edgecolor=colour,
-                  linestyle=style, linewidth=0.9, label=f"{name} field of view "
-                  f"({2 * half:.0f}°, {sensor.min_range:g}–{sensor.max_range:g} m)")
-        ax.add_patch(w)
-        handles.append(w)
-    ax.plot(*body_pose[:2, 3], marker="o", markersize=3.5, color="black", linestyle="none")
+        camera = isinstance(sensor, DepthCamera)
+        colour, style = ("#7b3294", "--") if camera else ("#e66101", ":")
+        poses = [rig.pose_of(name, b) for b in bodies]
+        seen = fov_coverage(sensor, poses, xs, ys)
+        if seen.any():
+            ax.contour(xs, ys, seen.astype(float), levels=[0.5], colors=[colour],
+                       linestyles=[style], linewidths=0.9)
+        along = " along the trajectory" if len(bodies) > 1 else ""
+        handles.append(Patch(fill=False, edgecolor=colour, linestyle=style,
+                             label=f"{name} field of view{along} "
+                                   f"({sensor.horizontal_fov_deg:.0f}°, "
+                                   f"{sensor.min_range:g}–{sensor.max_range:g} m)"))
+    xy = bodies[:, :2, 3]
+    if len(bodies) > 1:
+        (path,) = ax.plot(xy[:, 0], xy[:, 1], color="black", linewidth=0.8, marker="o",
+                          markersize=1.6, label=f"trajectory ({len(bodies)} poses)")
+        handles.append(path)
+    ax.plot(*xy[0], marker="o", markersize=3.5, color="black", linestyle="none")
     return handles
 
 
@@ -113,9 +142,10 @@ def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: Optional[float], path,
                rig=None, body_pose=None, label_objects: bool = True) -> Path:
     """Top-down slices at height z, one panel per map: free, unknown, true/false occupied,
     missed obstacles (of 2D grids, such as projections over a band: the grids themselves, z
-    ignored); with ``rig`` and ``body_pose``, the rig and its sensors' horizontal
-    fields of view (min to max range) on every panel; the named objects cut by the slice
-    labelled (walls and floor excepted)."""
+    ignored); with ``rig`` and ``body_pose`` (one (4, 4) world-from-body pose or a
+    trajectory (F, 4, 4)), the trajectory and the outline of its sensors' horizontal fields
+    of view (min to max range) at every pose on every panel; the named objects cut by the
+    slice labelled (walls and floor excepted)."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
@@ -132,15 +162,15 @@ def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: Optional[float], path,
         ax.tick_params(labelsize=7)
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
-        wedges = _sensor_wedges(ax, rig, body_pose) if rig is not None else []
+        fields = _sensor_fields(ax, rig, body_pose, lo, hi) if rig is not None else []
         if label_objects:
             _object_labels(ax, gt, _layer(gt, z))
     axes[0][0].set_ylabel("y (m)", fontsize=8)
     handles = [Patch(color=_COLOURS[n], label=n) for n in _COLOURS if n != "unknown"]
-    handles += [Patch(fill=False, edgecolor=w.get_edgecolor(), linestyle=w.get_linestyle(),
-                      label=w.get_label()) for w in wedges]
-    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 7), fontsize=7,
-               frameon=False, bbox_to_anchor=(0.5, -0.06))
+    handles += fields
+    rows = 1 if len(handles) <= 7 else 2
+    fig.legend(handles=handles, loc="lower center", ncol=-(-len(handles) // rows), fontsize=7,
+               frameon=False, bbox_to_anchor=(0.5, -0.06 * rows))
     fig.suptitle(title or ("2D grids" if z is None else f"slice at z = {z:.2f} m"), fontsize=10)
     return _save(fig, path)
 
@@ -191,28 +221,18 @@ def plot_recall_vs_distance(report: ComparisonReport, path, names: Sequence[str]
     return _save(fig, path)
 
 
-def plot_occupied_3d(maps: dict, path, poses=None) -> Path:
-    """Occupied voxels in 3D, one panel per map (name -> OccupancyMap), coloured by height on
-    one scale, with the same axis limits in every panel; ``poses`` (P, 4, 4), if given, are
-    drawn in each."""
-    from octofuse.viewer import draw_view, height_colour_bar, shared_limits, view_of
+def plot_occupied_3d(maps: dict, path, poses=None, title: str = "") -> Path:
+    """Occupied voxels, one column per map (name -> OccupancyMap): top-down above, oblique
+    below (:func:`octofuse.viewer.draw_maps`), on one extent (where the maps' occupied voxels
+    are) and one height scale; ``poses`` (P, 4, 4), if given, drawn in each."""
+    from octofuse.viewer import draw_maps, shared_limits, shared_z_range, view_of
 
-    plt = _pyplot()
     views = {name: view_of(m, poses=poses) for name, m in maps.items()}
-    z = [v.z_range for v in views.values()]
-    z_range = (min(a for a, _ in z), max(b for _, b in z))
-    views = {name: view_of(m, poses=poses, z_range=z_range) for name, m in maps.items()}
-    limits = shared_limits(list(views.values()))
-    fig = plt.figure(figsize=(4.2 * len(maps) + 0.8, 4.2))
-    axes = []
-    for i, (name, view) in enumerate(views.items(), 1):
-        ax = fig.add_subplot(1, len(maps), i, projection="3d")
-        draw_view(ax, view, limits)
-        n = maps[name].voxel_counts()["occupied"]
-        ax.set_title(f"{name}: {n} occupied voxels", fontsize=9)
-        axes.append(ax)
-    height_colour_bar(fig, axes, z_range)
-    return _save(fig, path)
+    titles = {name: f"{name}: {maps[name].voxel_counts()['occupied']} occupied voxels"
+              for name in maps}
+    fig, _ = draw_maps(views, title, shared_limits(list(views.values())),
+                       shared_z_range(list(views.values())), titles=titles)
+    return _save(fig, path, tight=False)  # the layout already holds every label
 
 
 def plot_sigma_curves(reports: Sequence, path: str | os.PathLike, truths: dict | None = None,
