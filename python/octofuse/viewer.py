@@ -1,19 +1,23 @@
-"""Looking at a map: an Open3D window, or a picture rendered off-screen.
+"""Looking at a map: an Open3D window, a picture rendered off-screen, or a Rerun recording.
 
 Occupied voxels are drawn as boxes (pruned leaves at their own size) coloured by the height
 of their centre (viridis: dark blue low, yellow high); free voxels, if asked for, as small
 light-blue points; sensor poses as small axes (x red, y green, z blue) joined by a line.
 
 :func:`show` opens the Open3D window (``[sim]`` extra, and a display). :func:`render_png`
-draws the same view off-screen with matplotlib (``[plots]`` extra): Open3D's
+draws the view off-screen with matplotlib (``[plots]`` extra; Open3D's
 ``OffscreenRenderer`` needs a GPU-backed EGL or Vulkan driver, which headless machines
-(CI, servers, containers) usually lack.
+(CI, servers, containers) usually lack): a top-down panel and an oblique one, on the extent
+where the bulk of the occupied voxels is (:meth:`View.limits`: a few far hits do not set
+it), equal scales, tick labels that never overlap. :func:`log_map`, :func:`log_grid`,
+:func:`log_poses` log the same things for the Rerun viewer (``[viz]`` extra; they live in
+:mod:`octofuse.rerun_log`).
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -41,7 +45,7 @@ def height_colours(z, z_min: float, z_max: float) -> np.ndarray:
     return _VIRIDIS[i] * (1 - f) + _VIRIDIS[i + 1] * f
 
 
-def robust_range(values, core: float = 0.01, gap: float = 0.1,
+def robust_range(values, core: float = 0.005, gap: float = 0.1,
                  min_gap: float = 0.0) -> tuple[float, float]:
     """Where the bulk of ``values`` lies: the ``core`` and 1 - ``core`` quantiles, widened
     outwards over every value closer than ``gap`` x (their span), or ``min_gap``, to the
@@ -84,7 +88,7 @@ class View:
     def limits(self) -> tuple[np.ndarray, np.ndarray]:
         """The box a picture shows: on each axis the :func:`robust_range` of the occupied
         voxels' centres (of the free ones' if none is occupied) and the poses, holding the
-        voxels at its ends whole, with a margin of 4 % of the largest side (at least a
+        voxels at its ends whole, with a margin of 4 % of its side on each axis (at least a
         voxel). Voxels outside it are not drawn."""
         parts = [self.occupied_centers] if len(self.occupied_centers) else \
             [self.free_centers] if self.free_centers is not None and len(self.free_centers) else []
@@ -97,7 +101,6 @@ class View:
         half = 0.5 * float(sizes.max()) if sizes is not None and len(sizes) else 0.0
         half = min(half, 0.1 * float((hi - lo).max()) + voxel / 2)
         margin = np.maximum((hi - lo) * 0.04, voxel)
-        margin[:2] = max(margin[:2].max(), voxel)  # the same on x and y
         return lo - half - margin, hi + half + margin
 
 
@@ -184,8 +187,13 @@ TICK_PT, LABEL_PT, TITLE_PT = 7, 8, 9
 #: Above this many voxels the oblique panel draws the voxels of a coarser grid (2, 4, ...
 #: times the finest voxel), so a large map draws in seconds; the top-down panel is exact.
 MAX_OBLIQUE_VOXELS = 60_000
-#: The top-down panel's cells are at least this many pixels wide (a thin wall stays visible).
+#: The top-down panel's cells are at least this many pixels wide, the oblique panel's
+#: squares this many points (a thin wall stays visible in a large map).
 MIN_CELL_PX = 2.0
+MIN_MARKER_PT = 1.3
+#: The longer horizontal side of a picture's extent is at most this many times the shorter
+#: (a corridor's is widened to it, so its top-down panel stays readable).
+MAX_ASPECT = 6.0
 ELEVATION, AZIMUTH = 30.0, -60.0
 
 
@@ -207,6 +215,8 @@ class Rendering:
     size_px: tuple  # (width, height)
     panels: list  # Panel: "top-down" and "oblique" (of several maps: "NAME top-down", ...)
     hidden: int = 0  # occupied voxels outside the picture's extent (not drawn)
+    #: (x0, y0, x1, y1) of every tick label drawn (pixels, y down): none overlaps another
+    tick_labels_px: list = field(default_factory=list)
 
     def panel(self, name: str) -> Panel:
         return next(p for p in self.panels if p.name == name)
@@ -261,6 +271,14 @@ def _layout(n: int, extent, elevation: float, azimuth: float, title: bool,
         size = (left + tw + gap + ow + right, bottom + body + top)
         tops = [(left, bottom + (body - th) / 2, tw, th)]
         obliques = [(left + tw + gap * 0.6, bottom + (body - oh) / 2, ow, oh)]
+    elif n == 1:  # a wide extent: the top-down panel across the figure, the oblique below
+        wide = 2 * w + gap
+        tw, th, ow = wide, wide / a, wide
+        oh = float(np.clip(0.84 * wide * oblique_shape(extent, elevation, azimuth) + 0.6,
+                           0.45 * w, 1.15 * w))
+        size = (left + wide + right, bottom + th + gap + oh * 0.9 + top)
+        tops = [(left, bottom + oh * 0.9 + gap, tw, th)]
+        obliques = [(left, bottom * 0.3, ow, oh)]
     else:
         size = (left + n * w + (n - 1) * gap + right, bottom + th + gap + oh * 0.9 + top)
         tops = [(left + i * (w + gap) + (w - tw) / 2, bottom + oh * 0.9 + gap, tw, th)
@@ -269,6 +287,19 @@ def _layout(n: int, extent, elevation: float, azimuth: float, title: bool,
     body = size[1] - bottom - top
     bar = (size[0] - right + 0.2, bottom + 0.15 * body, 0.12, 0.7 * body)
     return size, tops, obliques, bar
+
+
+def _readable(lo: np.ndarray, hi: np.ndarray):
+    """The extent widened about its centre where a picture needs it: the shorter horizontal
+    side to at least 1 / MAX_ASPECT of the longer."""
+    lo, hi = lo.copy(), hi.copy()
+    span = hi[:2] - lo[:2]
+    short = int(np.argmin(span))
+    need = span.max() / MAX_ASPECT
+    if span[short] < need:
+        mid = 0.5 * (lo[short] + hi[short])
+        lo[short], hi[short] = mid - need / 2, mid + need / 2
+    return lo, hi
 
 
 def _rect(fig, rect, size) -> list:
@@ -328,6 +359,20 @@ def _fit_box(ax, lo, hi, fill: float = 0.84) -> None:
     ax.set_box_aspect(tuple(hi - lo), zoom=float(np.clip(zoom, 0.5, 4.0)))
 
 
+def _label_long_axes(ax, lo, hi, shortest_px: float = 60.0) -> None:
+    """Leaves the label off a 3D axis drawn shorter than ``shortest_px`` (a corridor's
+    width): it would float away from its few ticks."""
+    from mpl_toolkits.mplot3d import proj3d
+
+    for i, axis in enumerate((ax.xaxis, ax.yaxis)):
+        ends = np.array([lo, lo])
+        ends[1, i] = hi[i]
+        x, y, _ = proj3d.proj_transform(ends[:, 0], ends[:, 1], ends[:, 2], ax.get_proj())
+        px = ax.transData.transform(np.column_stack([x, y]))
+        if np.linalg.norm(px[1] - px[0]) < shortest_px:
+            axis.set_label_text("")
+
+
 def _axes_of(ax) -> list:
     return [ax.xaxis, ax.yaxis] + ([ax.zaxis] if hasattr(ax, "zaxis") else [])
 
@@ -349,11 +394,11 @@ def _overlap(a, b, pad: float) -> bool:
             and b.y0 < a.y1 + pad)
 
 
-def space_tick_labels(fig, axes, pad_px: float = 2.0, rounds: int = 16) -> None:
+def space_tick_labels(fig, axes, pad_px: float = 2.0, rounds: int = 12) -> None:
     """Thins the ticks of ``axes`` until no two drawn tick labels of the figure overlap
     (boxes ``pad_px`` apart): of two that clash, the axis with more labels (the z axis on
     a tie) takes fewer ticks, and one whose labels cannot thin further loses the clashing
-    one."""
+    one. Every clash of a round is settled before the figure is drawn again."""
     from matplotlib.ticker import FixedLocator, MaxNLocator
 
     for _ in range(rounds):
@@ -361,20 +406,48 @@ def space_tick_labels(fig, axes, pad_px: float = 2.0, rounds: int = 16) -> None:
         renderer = fig.canvas.get_renderer()
         items = [(axis, v, t.get_window_extent(renderer)) for ax in axes
                  for axis in _axes_of(ax) for t, v in drawn_tick_labels(axis)]
-        clash = next(((i, j) for i in range(len(items)) for j in range(i + 1, len(items))
-                      if _overlap(items[i][2], items[j][2], pad_px)), None)
-        if clash is None:
+        count = {}
+        for axis, _, _ in items:
+            count[axis] = count.get(axis, 0) + 1
+        thin = {}  # axis -> a value whose label clashed
+        for i in range(len(items)):
+            for j in range(i + 1, len(items)):
+                (a1, v1, b1), (a2, v2, b2) = items[i], items[j]
+                if a1 in thin or a2 in thin or not _overlap(b1, b2, pad_px):
+                    continue
+                first = (count[a1], a1.axis_name == "z") > (count[a2], a2.axis_name == "z")
+                axis, value = (a1, v1) if first else (a2, v2)
+                thin[axis] = value
+        if not thin:
             return
-        (a1, v1, _), (a2, v2, _) = items[clash[0]], items[clash[1]]
-        count = {a: sum(1 for it in items if it[0] is a) for a in (a1, a2)}
-        axis, value = (a1, v1) if (count[a1], a1.axis_name == "z") > \
-            (count[a2], a2.axis_name == "z") else (a2, v2)
-        n = count[axis]
-        if n >= 4:
-            axis.set_major_locator(MaxNLocator(nbins=n - 2, steps=[1, 2, 2.5, 5, 10]))
-        else:
-            axis.set_major_locator(FixedLocator([v for _, v in drawn_tick_labels(axis)
-                                                 if v != value]))
+        for axis, value in thin.items():
+            n = count[axis]
+            if n >= 4:
+                axis.set_major_locator(MaxNLocator(nbins=n - 2, steps=[1, 2, 2.5, 5, 10]))
+            else:
+                axis.set_major_locator(FixedLocator([v for _, v in drawn_tick_labels(axis)
+                                                     if v != value]))
+
+
+def _first_ticks(fig, axes) -> None:
+    """Tick counts to start from: about one label per 3.5 label widths of the axis's drawn
+    length (space_tick_labels then settles what still clashes in fewer rounds)."""
+    from matplotlib.ticker import MaxNLocator
+
+    renderer = fig.canvas.get_renderer()
+    for ax in axes:
+        for axis in _axes_of(ax):
+            labels = drawn_tick_labels(axis)
+            if len(labels) < 2:
+                continue
+            boxes = [t.get_window_extent(renderer) for t, _ in labels]
+            centres = np.array([[b.x0 + b.x1, b.y0 + b.y1] for b in boxes]) / 2
+            length = float(np.linalg.norm(centres[-1] - centres[0])) * len(labels) \
+                / (len(labels) - 1)
+            step = np.array(centres[-1] - centres[0]) / max(np.linalg.norm(centres[-1] - centres[0]), 1e-9)
+            size = max(abs(b.width * step[0]) + abs(b.height * step[1]) for b in boxes)
+            bins = int(np.clip(length / (3.5 * size), 1, 6))
+            axis.set_major_locator(MaxNLocator(nbins=bins, steps=[1, 2, 2.5, 5, 10]))
 
 
 def _cells(centers, sizes, values, lo, cell: float, shape: tuple):
@@ -404,9 +477,7 @@ def _inside(points: np.ndarray, lo, hi) -> np.ndarray:
 def _height_cmap():
     from matplotlib.colors import ListedColormap
 
-    cmap = ListedColormap(height_colours(np.linspace(0, 1, 256), 0, 1))
-    cmap.set_bad(alpha=0.0)
-    return cmap
+    return ListedColormap(height_colours(np.linspace(0, 1, 256), 0, 1), bad=(0, 0, 0, 0))
 
 
 def draw_top_down(ax, view: View, lo, hi) -> tuple:
@@ -477,23 +548,39 @@ def _coarser(centers: np.ndarray, sizes: np.ndarray, voxel: float, most: int):
     return centers, sizes
 
 
+def _pixels_per_metre(ax, lo, hi) -> float:
+    """The scale of a 3D axes' orthographic projection: pixels per metre."""
+    from mpl_toolkits.mplot3d import proj3d
+
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    x, y, _ = proj3d.proj_transform(corners[:, 0], corners[:, 1], corners[:, 2], ax.get_proj())
+    px = ax.transData.transform(np.column_stack([x, y]))
+    phi = np.radians(ax.azim)
+    metres = abs((hi[0] - lo[0]) * np.sin(phi)) + abs((hi[1] - lo[1]) * np.cos(phi))
+    return float(np.ptp(px[:, 0])) / max(metres, 1e-9)
+
+
 def draw_oblique(ax, view: View, lo, hi) -> Optional[np.ndarray]:
-    """The oblique panel: voxels as squares sized by the voxel and coloured by height,
-    free voxels as light-blue points, poses as axes (x red, y green, z blue) joined by a
-    line. Returns the voxel centres drawn (for their pixel box)."""
-    bbox = ax.get_window_extent().transformed(ax.figure.dpi_scale_trans.inverted())
-    edge_pt = 72.0 * min(bbox.width, bbox.height) * 0.8 / float((hi - lo).max())
+    """The oblique panel: voxels as squares sized by the voxel (at least MIN_MARKER_PT) and
+    coloured by height, free voxels as light-blue points, poses as axes (x red, y green,
+    z blue) joined by a line. Returns the voxel centres drawn (for their pixel box).
+    Unclipped: mplot3d clips to a square inside the panel, and the box may be wider."""
+    points_per_metre = _pixels_per_metre(ax, lo, hi) * 72.0 / ax.figure.dpi
     if view.free_centers is not None and len(view.free_centers):
-        f = view.free_centers[_inside(view.free_centers, lo, hi)]
+        keep = _inside(view.free_centers, lo, hi)
+        f, _ = _coarser(view.free_centers[keep], view.free_sizes[keep], view.voxel,
+                        MAX_OBLIQUE_VOXELS)
         ax.scatter(f[:, 0], f[:, 1], f[:, 2], s=0.3, color=FREE_COLOUR, alpha=0.25,
-                   depthshade=False, linewidths=0)
+                   depthshade=False, linewidths=0, clip_on=False)
     keep = _inside(view.occupied_centers, lo, hi)
     c, sizes = view.occupied_centers[keep], view.occupied_sizes[keep]
     c, sizes = _coarser(c, sizes, view.voxel, MAX_OBLIQUE_VOXELS)
     if len(c):
-        ax.scatter(c[:, 0], c[:, 1], c[:, 2], s=(edge_pt * sizes) ** 2,
+        ax.scatter(c[:, 0], c[:, 1], c[:, 2],
+                   s=np.maximum(points_per_metre * sizes, MIN_MARKER_PT) ** 2,
                    c=height_colours(c[:, 2], *view.z_range), marker="s", linewidths=0,
-                   depthshade=True)
+                   depthshade=True, clip_on=False)
     p = view.poses[_inside(view.poses[:, :3, 3], lo, hi)] if len(view.poses) else view.poses
     scale = float((hi - lo).max()) * 0.06
     for pose in p:
@@ -501,9 +588,9 @@ def draw_oblique(ax, view: View, lo, hi) -> Optional[np.ndarray]:
         for axis, colour in zip(range(3), ("r", "g", "b")):
             d = pose[:3, axis] * scale
             ax.plot([o[0], o[0] + d[0]], [o[1], o[1] + d[1]], [o[2], o[2] + d[2]], colour,
-                    linewidth=1.0)
+                    linewidth=1.0, clip_on=False)
     if len(p) > 1:
-        ax.plot(p[:, 0, 3], p[:, 1, 3], p[:, 2, 3], color="0.25", linewidth=0.8)
+        ax.plot(p[:, 0, 3], p[:, 1, 3], p[:, 2, 3], color="0.25", linewidth=0.8, clip_on=False)
     return c if len(c) else None
 
 
@@ -523,13 +610,14 @@ def draw_maps(views: dict, title: str = "", limits=None, z_range=None, size_px=N
     """A figure of one or more views (name -> :class:`View`) on one extent (``limits``,
     default :func:`shared_limits`) and one height scale (``z_range``): per view a top-down
     panel and an oblique one, equal scales on every axis, one colour bar, tick labels that
-    do not overlap. ``titles`` (name -> text) head the columns. Returns the figure and a
-    function giving the :class:`Panel` list once the figure has been drawn."""
+    do not overlap. ``titles`` (name -> text) head the columns. Returns the figure and two
+    functions giving, once it has been drawn, its :class:`Panel` list and its tick labels'
+    pixel boxes."""
     from mpl_toolkits.mplot3d import proj3d
 
     plt = _pyplot()
     lo, hi = shared_limits(list(views.values())) if limits is None else limits
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    lo, hi = _readable(np.asarray(lo, float), np.asarray(hi, float))
     z_range = shared_z_range(list(views.values())) if z_range is None else z_range
     size, tops, obliques, bar = _layout(len(views), hi - lo, elevation, azimuth, bool(title),
                                         bool(titles))
@@ -549,10 +637,13 @@ def draw_maps(views: dict, title: str = "", limits=None, z_range=None, size_px=N
     if title:
         fig.suptitle(title, fontsize=TITLE_PT + 1, y=1 - 0.1 / fig.get_size_inches()[1],
                      va="top")
-    fig.canvas.draw()  # lays the 3D axes out, for their projections
+    fig.canvas.draw()  # lays the 3D axes out, for their projections; places the labels
     for _, _, _, oblique in panels:
         _fit_box(oblique, lo, hi)
-    space_tick_labels(fig, [a for _, _, t, o in panels for a in (t, o)] + [cax])
+        _label_long_axes(oblique, lo, hi)
+    ticked = [a for _, _, t, o in panels for a in (t, o)] + [cax]
+    _first_ticks(fig, ticked)
+    space_tick_labels(fig, ticked)
     drawn = []
     for name, view, top, oblique in panels:
         view = View(view.occupied_centers, view.occupied_sizes, view.free_centers, view.poses,
@@ -565,6 +656,11 @@ def draw_maps(views: dict, title: str = "", limits=None, z_range=None, size_px=N
         return (int(b[0][0]), int(height - b[1][1]), int(np.ceil(b[1][0])),
                 int(np.ceil(height - b[0][1])))
 
+    def tick_label_boxes() -> list:
+        renderer = fig.canvas.get_renderer()
+        return [boxes(((b.x0, b.y0), (b.x1, b.y1))) for ax in fig.axes for axis in _axes_of(ax)
+                for b in (t.get_window_extent(renderer) for t, _ in drawn_tick_labels(axis))]
+
     def panel_boxes() -> list:
         out = []
         for (name, *_), (top, found, oblique, centres) in zip(panels, drawn):
@@ -572,7 +668,8 @@ def draw_maps(views: dict, title: str = "", limits=None, z_range=None, size_px=N
             e = top.get_window_extent()
             out.append(Panel(prefix + "top-down", boxes(((e.x0, e.y0), (e.x1, e.y1))),
                              (0, 0, 0, 0) if found is None else boxes(found)))
-            e = oblique.get_window_extent()
+            # the rectangle given to the panel (mplot3d's own box is a square inside it)
+            e = oblique.get_position(original=True).transformed(oblique.figure.transFigure)
             data = (0, 0, 0, 0)
             if centres is not None:
                 x, y, _ = proj3d.proj_transform(centres[:, 0], centres[:, 1], centres[:, 2],
@@ -582,7 +679,7 @@ def draw_maps(views: dict, title: str = "", limits=None, z_range=None, size_px=N
             out.append(Panel(prefix + "oblique", boxes(((e.x0, e.y0), (e.x1, e.y1))), data))
         return out
 
-    return fig, panel_boxes
+    return fig, panel_boxes, tick_label_boxes
 
 
 def render_png(view: View, path: str | os.PathLike, title: str = "", size_px=None,
@@ -597,12 +694,17 @@ def render_png(view: View, path: str | os.PathLike, title: str = "", size_px=Non
         raise ValueError(f"{p}: pictures are written as .png")
     plt = _pyplot()
     lo, hi = view.limits() if limits is None else limits
-    fig, panel_boxes = draw_maps({"map": view}, title, (lo, hi), z_range or view.z_range,
-                                 size_px, elevation, azimuth)
+    fig, panel_boxes, tick_label_boxes = draw_maps({"map": view}, title, (lo, hi),
+                                                   z_range or view.z_range, size_px,
+                                                   elevation, azimuth)
     hidden = int((~_inside(view.occupied_centers, lo, hi)).sum())
     try:
         write_atomic(p, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI))
         size = fig.canvas.get_width_height()
-        return Rendering(p, "matplotlib", size, panel_boxes(), hidden)
+        return Rendering(p, "matplotlib", size, panel_boxes(), hidden, tick_label_boxes())
     finally:
         plt.close(fig)
+
+
+# Rerun: the map, a 2D grid, poses for the Rerun viewer (octofuse.rerun_log; [viz] extra)
+from octofuse.rerun_log import log_grid, log_map, log_poses  # noqa: E402,F401

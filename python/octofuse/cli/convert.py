@@ -19,7 +19,7 @@ from octofuse.map import DEPTH_METHODS, RANGE_MODES
 # flag destination -> config key, where they differ
 _RENAMED = {"hit": "prob_hit", "miss": "prob_miss", "threshold": "occupancy_threshold"}
 _NOT_CONFIG = {"inputs", "output", "config", "progress", "json", "run", "command", "scheduler",
-               "batch"}
+               "batch", "rerun"}
 
 
 def add_parser(sub) -> None:
@@ -40,6 +40,10 @@ def add_parser(sub) -> None:
                         "local:N worker processes; the same bytes as without")
     s.add_argument("--batch", type=count_type, default=None,
                    help="frames per task with --scheduler (8)")
+    c.add_argument("--rerun", metavar="FILE.rrd",
+                   help="also write the run as a Rerun recording: every frame's depth image "
+                        "and camera frustum, scan or cloud, the poses, and the map as it grows "
+                        "(at most 21 times)")
     c.add_argument("--progress", action="store_true", help="show progress even when piped")
     c.add_argument("--json", action="store_true", help="print the summary as JSON")
     c.set_defaults(run=run)
@@ -135,13 +139,25 @@ def run(args) -> int:
     if args.scheduler and (config.color or config.decay is not None):
         raise UsageError("--color and --decay are not available with --scheduler (distributed "
                          "runs compose plain trees)")
+    if args.rerun and args.scheduler:
+        raise UsageError("--rerun is not available with --scheduler (the frames are inserted "
+                         "on the workers)")
+    rrd = check_output(args.rerun, (".rrd",), config.inputs) if args.rerun else None
+    if rrd is not None:
+        from octofuse._extras import require
+
+        require("rerun", "--rerun")
     if args.scheduler:
         result = _distributed(config, args)
     else:
         sources = open_inputs(config, config.inputs)
-        progress = Progress(frame_total(config, sources), args.progress or sys.stderr.isatty())
+        total = frame_total(config, sources)
+        progress = Progress(total, args.progress or sys.stderr.isatty())
         try:
-            result = build_map(config, sources=sources, on_frame=progress.step)
+            if rrd is None:
+                result = build_map(config, sources=sources, on_frame=progress.step)
+            else:
+                result = _recorded(config, sources, progress, rrd, total)
         except InputError as e:
             raise UsageError(str(e)) from None
         finally:
@@ -170,6 +186,20 @@ def run(args) -> int:
         print_table(map_summary(saved))
         print(COUNTS_NOTE)
     return 0
+
+
+def _recorded(config: MappingConfig, sources, progress, rrd: Path, total):
+    """build_map with every frame and the growing map logged into the recording ``rrd``."""
+    from octofuse.pipeline import build_map
+    from octofuse.rerun_log import RunLog, write_recording
+
+    def run(rec):
+        log = RunLog(rec, total)
+        result = build_map(config, sources=sources, on_frame=progress.step, on_capture=log)
+        log.finish(result.map)
+        return result
+
+    return write_recording(rrd, run)
 
 
 def _distributed(config: MappingConfig, args):

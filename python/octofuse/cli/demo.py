@@ -11,6 +11,7 @@ from octofuse.cli.common import (
     MODEL_HELP,
     UsageError,
     check_model_options,
+    check_output,
     check_output_folder,
     count_type,
     positive,
@@ -51,6 +52,10 @@ def add_parser(sub) -> None:
                    help="print the comparison as JSON instead of a table")
     d.add_argument("--no-plots", action="store_true",
                    help="write no figures or pictures (no matplotlib needed)")
+    d.add_argument("--rerun", metavar="FILE.rrd",
+                   help="also write the experiment as a Rerun recording: the camera, laser "
+                        "and fused maps side by side, the fields of view at every pose, the "
+                        "trajectory and the scores")
     d.add_argument("--sensor-models", action="store_true",
                    help="also learn each sensor's σ (rigid and learned) and print the learned "
                         "vs rigid comparison (likelihood ratios, Table I); writes the models "
@@ -70,6 +75,10 @@ def run(args) -> int:
     poses = read_poses(args.poses) if args.poses else None
     if not args.no_plots:
         require("matplotlib", "the demo's figures (or pass --no-plots)")
+    rrd = None
+    if args.rerun:
+        rrd = check_output(args.rerun, (".rrd",))
+        require("rerun", "--rerun")
     try:
         exp = run_fusion_experiment(args.scene, args.resolution, args.trajectory,
                                     args.frames_per_pose, args.seed,
@@ -83,6 +92,12 @@ def run(args) -> int:
     text = exp.report.to_json(indent=2)
     write_atomic(report_path, lambda tmp: tmp.write_text(text))
     figures = [] if args.no_plots else write_plots(exp, out)
+    if rrd is not None:
+        from octofuse.rerun_log import experiment_blueprint, log_experiment, write_recording
+
+        write_recording(rrd, lambda rec: log_experiment(exp, rec),
+                        blueprint=experiment_blueprint(exp.maps))
+        figures.append(rrd)
     sm = None
     if args.sensor_models:
         sm, files = sensor_models_report(args.scene, args.resolution, args.seed, out)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,10 +12,11 @@ from octofuse.map import OccupancyMap
 
 
 def add_parser(sub) -> None:
-    v = sub.add_parser("view", help="look at a map: an Open3D window, or --png OUT",
+    v = sub.add_parser("view", help="look at a map: an Open3D window, --png OUT, --rerun",
                        description="Show a tree's occupied voxels coloured by height (and "
                                    "optionally its free voxels and sensor poses) in an Open3D "
-                                   "window, or render the same view into a PNG off-screen.")
+                                   "window, render it into a PNG off-screen (a top-down and an "
+                                   "oblique panel), or log it for the Rerun viewer (--rerun).")
     v.add_argument("map", metavar="MAP", help="a .bt or .ot tree")
     v.add_argument("--free", action="store_true", help="also show the free voxels (points)")
     v.add_argument("--poses", metavar="SOURCE",
@@ -24,6 +26,11 @@ def add_parser(sub) -> None:
                         "or .json: its first trajectory)")
     v.add_argument("--png", metavar="OUT", help="render off-screen into OUT.png instead of "
                                                  "opening a window (matplotlib)")
+    v.add_argument("--rerun", nargs="?", const="", metavar="FILE.rrd",
+                   help="log the map, its 2D projection and the poses for the Rerun viewer: "
+                        "into FILE.rrd, or (no FILE) into a viewer spawned for it")
+    v.add_argument("--colors", choices=("auto", "height", "map"), default="auto",
+                   help="--rerun boxes: the map's own colours (a colour map), or height")
     v.add_argument("--title", help="window or picture title (default: the map's file name)")
     v.set_defaults(run=run)
 
@@ -60,8 +67,17 @@ def run(args) -> int:
     from octofuse import viewer
 
     out = check_output(args.png, (".png",), [args.map]) if args.png else None
+    rrd = check_output(args.rerun, (".rrd",), [args.map]) if args.rerun else None
+    if args.rerun is not None:
+        from octofuse._extras import require
+
+        require("rerun", "--rerun")
     m = OccupancyMap.load(args.map)
     poses = load_poses(args.poses) if args.poses else None
+    if args.rerun is not None:
+        log_rerun(args, m, poses, rrd)
+    if args.rerun is not None and out is None:
+        return 0
     view = viewer.view_of(m, args.free, poses)
     title = args.title or Path(args.map).name
     if out is None:
@@ -71,5 +87,35 @@ def run(args) -> int:
     print(f"wrote {r.path} ({r.size_px[0]}x{r.size_px[1]}, {r.renderer}): "
           f"{len(view.occupied_centers)} occupied leaves"
           + (f", {len(view.free_centers)} free" if view.free_centers is not None else "")
-          + (f", {len(view.poses)} poses" if len(view.poses) else ""))
+          + (f", {len(view.poses)} poses" if len(view.poses) else "")
+          + (f"; {r.hidden} far from the rest not drawn" if r.hidden else ""))
     return 0
+
+
+def log_rerun(args, m: OccupancyMap, poses, rrd) -> None:
+    """view --rerun: the map, its projection and the poses into FILE.rrd or a viewer. The
+    config beside a map (MAP.yaml) says how it was made, not where its sensors were: the
+    trajectory comes from --poses only."""
+    from octofuse import rerun_log
+
+    sidecar = Path(f"{args.map}.yaml")
+    if poses is None:
+        print("octofuse: note: no trajectory logged: "
+              + (f"{sidecar.name} records the config and inputs, not the sensor poses"
+                 if sidecar.exists() else f"no {sidecar.name} beside the map")
+              + "; --poses SOURCE (e.g. one of the inputs) draws them", file=sys.stderr)
+
+    def log(rec):
+        return rerun_log.log_view(m, rec, free=args.free, colors=args.colors, poses=poses)
+
+    if rrd is None:
+        counts = log(rerun_log.spawn_viewer())
+    else:
+        counts = rerun_log.write_recording(rrd, log)
+    for note in counts["notes"]:
+        print(f"octofuse: note: {note}", file=sys.stderr)
+    where = f"wrote {rrd}" if rrd is not None else "sent to the Rerun viewer"
+    print(f"{where}: {counts['occupied']} occupied boxes"
+          + (f", {counts['free']} free" if "free" in counts else "")
+          + (f", a 2D projection of {counts['grid_cells']} cells" if counts["grid_cells"] else "")
+          + (f", {counts['poses']} poses" if counts["poses"] else ""))

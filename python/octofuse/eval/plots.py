@@ -87,24 +87,30 @@ def fov_coverage(sensor, poses, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     return seen
 
 
-def _sensor_fields(ax, rig, body_poses, lo, hi) -> list:
-    """Each sensor of the rig on a top-down plot: the outline of its horizontal field of
-    view (min to max range; the camera's blind zone below min range stays outside) at every
-    body pose, their union along a trajectory; the trajectory, its first pose marked.
-    Returns legend handles."""
+def sensor_fields(rig, body_poses, lo, hi, cells: int = 500) -> list:
+    """Per sensor of the rig: (name, sensor, xs, ys, coverage) of its horizontal field of
+    view at every body pose (:func:`fov_coverage` on a grid of about ``cells`` steps over
+    the box ``lo``..``hi``), to outline on top-down plots."""
+    bodies = np.asarray(body_poses, float).reshape(-1, 4, 4)
+    step = float(max(np.asarray(hi) - np.asarray(lo))) / cells
+    xs, ys = np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step)
+    return [(name, sensor, xs, ys,
+             fov_coverage(sensor, [rig.pose_of(name, b) for b in bodies], xs, ys))
+            for name, sensor in rig.sensors.items()]
+
+
+def _draw_sensor_fields(ax, fields, body_poses) -> list:
+    """The outline of each sensor's field of view (min to max range; the camera's blind
+    zone below min range stays outside) at every body pose, their union along a trajectory;
+    the trajectory, its first pose marked. Returns legend handles."""
     from matplotlib.patches import Patch
 
     from octofuse.sensors import DepthCamera
 
     bodies = np.asarray(body_poses, float).reshape(-1, 4, 4)
-    step = float(max(hi - lo)) / 900
-    xs, ys = np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step)
     handles = []
-    for name, sensor in rig.sensors.items():
-        camera = isinstance(sensor, DepthCamera)
-        colour, style = ("#7b3294", "--") if camera else ("#e66101", ":")
-        poses = [rig.pose_of(name, b) for b in bodies]
-        seen = fov_coverage(sensor, poses, xs, ys)
+    for name, sensor, xs, ys, seen in fields:
+        colour, style = ("#7b3294", "--") if isinstance(sensor, DepthCamera) else ("#e66101", ":")
         if seen.any():
             ax.contour(xs, ys, seen.astype(float), levels=[0.5], colors=[colour],
                        linestyles=[style], linewidths=0.9)
@@ -154,6 +160,7 @@ def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: Optional[float], path,
     fig, axes = plt.subplots(1, len(grids), figsize=(3.6 * len(grids), 3.6), squeeze=False)
     lo = gt.index_lo[:2] * gt.resolution
     hi = (gt.index_lo[:2] + np.array(gt.state.shape[:2])) * gt.resolution
+    fields = sensor_fields(rig, body_pose, lo, hi) if rig is not None else []
     for ax, g in zip(axes[0], grids):
         ax.imshow(slice_classes(g, gt, z).T, origin="lower", cmap=cmap, vmin=0, vmax=len(SLICE_CLASSES) - 1,
                   extent=(lo[0], hi[0], lo[1], hi[1]), interpolation="nearest")
@@ -162,12 +169,12 @@ def plot_slice(grids: Sequence[Grid], gt: GroundTruth, z: Optional[float], path,
         ax.tick_params(labelsize=7)
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
-        fields = _sensor_fields(ax, rig, body_pose, lo, hi) if rig is not None else []
+        legend = _draw_sensor_fields(ax, fields, body_pose) if rig is not None else []
         if label_objects:
             _object_labels(ax, gt, _layer(gt, z))
     axes[0][0].set_ylabel("y (m)", fontsize=8)
     handles = [Patch(color=_COLOURS[n], label=n) for n in _COLOURS if n != "unknown"]
-    handles += fields
+    handles += legend
     rows = 1 if len(handles) <= 7 else 2
     fig.legend(handles=handles, loc="lower center", ncol=-(-len(handles) // rows), fontsize=7,
                frameon=False, bbox_to_anchor=(0.5, -0.06 * rows))
@@ -230,7 +237,7 @@ def plot_occupied_3d(maps: dict, path, poses=None, title: str = "") -> Path:
     views = {name: view_of(m, poses=poses) for name, m in maps.items()}
     titles = {name: f"{name}: {maps[name].voxel_counts()['occupied']} occupied voxels"
               for name in maps}
-    fig, _ = draw_maps(views, title, shared_limits(list(views.values())),
+    fig, _, _ = draw_maps(views, title, shared_limits(list(views.values())),
                        shared_z_range(list(views.values())), titles=titles)
     return _save(fig, path, tight=False)  # the layout already holds every label
 
