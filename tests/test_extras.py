@@ -46,8 +46,21 @@ def test_ply_and_plots_and_bags_without_their_extras(without, tmp_path):
         open_input(tmp_path / "run.bag")
 
 
+def test_rerun_logging_without_its_extra(without, tmp_path):
+    from octofuse import OccupancyMap, viewer
+    from octofuse.rerun_log import write_recording
+    without("rerun")
+    m = OccupancyMap(0.1)
+    with pytest.raises(MissingExtraError) as e:
+        viewer.log_map(m)
+    assert str(e.value) == "Rerun logging needs rerun-sdk: pip install 'octofuse[viz]'"
+    with pytest.raises(MissingExtraError, match=r"octofuse\[viz\]"):
+        write_recording(tmp_path / "m.rrd", lambda rec: None)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_the_mapping_api_needs_no_extra(without):
-    for name in ("open3d", "matplotlib", "rosbags"):
+    for name in ("open3d", "matplotlib", "rosbags", "rerun"):
         without(name)
     from octofuse import KINECT_V1, OccupancyMap
     from octofuse.datasets.registry import open_input
@@ -61,6 +74,11 @@ def test_the_mapping_api_needs_no_extra(without):
     ("open3d", ["simulate", "corridor", "-o", "{tmp}/sim"], "sim"),
     ("matplotlib", ["demo", "-o", "{tmp}/demo"], "plots"),
     ("matplotlib", ["view", "{tmp}/m.bt", "--png", "{tmp}/m.png"], "plots"),
+    ("rerun", ["view", "{tmp}/m.bt", "--rerun", "{tmp}/m.rrd"], "viz"),
+    ("rerun", ["view", "{tmp}/m.bt", "--rerun"], "viz"),
+    ("rerun", ["convert", str(ROOT / "data" / "examples" / "kinect_frame.npz"), "-o", "{tmp}/k.bt",
+               "--rerun", "{tmp}/k.rrd"], "viz"),
+    ("rerun", ["demo", "-o", "{tmp}/demo", "--no-plots", "--rerun", "{tmp}/d.rrd"], "viz"),
 ])
 def test_cli_names_the_extra(without, capsys, tmp_path, module, args, extra):
     from octofuse import OccupancyMap

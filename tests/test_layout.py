@@ -12,7 +12,7 @@ LAYERS = [
     ("octofuse.sensors", "octofuse.map", "octofuse.noise", "octofuse.filters"),
     ("octofuse.captures", "octofuse.grid2d", "octofuse.io", "octofuse.config"),
     ("octofuse.datasets", "octofuse.pipeline"),
-    ("octofuse.eval", "octofuse.distributed", "octofuse.viewer"),
+    ("octofuse.eval", "octofuse.distributed", "octofuse.viewer", "octofuse.rerun_log"),
     ("octofuse.cli", "octofuse"),
 ]
 

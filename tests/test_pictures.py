@@ -73,14 +73,13 @@ def rendered(tmp_path, m: OccupancyMap, free=False, poses=None, name="m.png"):
 
 
 def voxel_pixels(img: np.ndarray, box) -> tuple:
-    """The pixel box (x0, y0, x1, y1) of viridis-coloured pixels inside ``box``, and their
-    count."""
+    """The pixel box (x0, y0, x1, y1) of voxel-coloured pixels inside ``box``, and their
+    count: viridis is saturated and never light (white background, black text, grey
+    panes, light-blue free space are none of them)."""
     x0, y0, x1, y1 = box
     part = img[y0:y1, x0:x1]
-    d = np.full(part.shape[:2], np.inf)
-    for colour in viewer.height_colours(np.linspace(0, 1, 64), 0, 1):
-        d = np.minimum(d, np.linalg.norm(part - colour, axis=2))
-    rows, cols = np.nonzero(d < 0.1)
+    voxel = (part.max(axis=2) - part.min(axis=2) > 0.15) & (part.min(axis=2) < 0.5)
+    rows, cols = np.nonzero(voxel)
     if len(rows) == 0:
         return None, 0
     return (x0 + cols.min(), y0 + rows.min(), x0 + cols.max() + 1, y0 + rows.max() + 1), len(rows)

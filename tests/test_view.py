@@ -26,35 +26,49 @@ def post_on_a_floor() -> OccupancyMap:
 def viridis_height(rgb: np.ndarray):
     """Per pixel (N, 3 in 0..1): the height fraction of the nearest viridis colour, and the
     distance to it."""
-    ramp = height_colours(np.linspace(0, 1, 256), 0, 1)
-    d = np.linalg.norm(rgb[:, None, :] - ramp[None], axis=2)
-    return d.argmin(axis=1) / 255.0, d.min(axis=1)
+    ramp = height_colours(np.linspace(0, 1, 64), 0, 1)
+    best, nearest = np.full(len(rgb), np.inf), np.zeros(len(rgb))
+    for i, colour in enumerate(ramp):
+        d = np.linalg.norm(rgb - colour, axis=1)
+        nearest = np.where(d < best, i / 63.0, nearest)
+        best = np.minimum(best, d)
+    return nearest, best
 
 
 def test_render_shows_the_map_coloured_by_height(tmp_path):
     m = post_on_a_floor()
-    r = render_png(view_of(m), tmp_path / "v.png", "post", size_px=(600, 500))
+    r = render_png(view_of(m), tmp_path / "v.png", "post")
     with Image.open(r.path) as picture:
         img = np.asarray(picture.convert("RGB"), float) / 255.0
-    assert img.shape == (500, 600, 3) and r.renderer == "matplotlib"
-    x0, y0, x1, y1 = r.voxel_box_px
-    assert 0 <= x0 < x1 <= 600 and 0 <= y0 < y1 <= 500 and (x1 - x0) * (y1 - y0) > 100 * 100
-    box = img[y0:y1, x0:x1].reshape(-1, 3)
-    rows = np.repeat(np.arange(y0, y1), x1 - x0)
+    assert img.shape == (r.size_px[1], r.size_px[0], 3) and r.renderer == "matplotlib"
+    # the oblique panel: colours vary with height, the post's top (high in the picture)
+    # yellow, the floor dark blue, a pixel's height fraction growing up the picture
+    x0, y0, x1, y1 = r.panel("oblique").data_px
+    assert 0 <= x0 < x1 <= r.size_px[0] and 0 <= y0 < y1 <= r.size_px[1]
+    assert (x1 - x0) * (y1 - y0) > 200 * 150
+    box = img[y0:y1, x0:x1].reshape(-1, 3)[::3]  # every third pixel is plenty
+    rows = np.repeat(np.arange(y0, y1), x1 - x0)[::3]
     t, dist = viridis_height(box)
     voxel = dist < 0.12  # drawn voxels, not the white background, grey panes or black text
     assert voxel.mean() > 0.15
-    # colours vary with height: the post's top (high in the picture) is yellow, the floor is
-    # dark blue, and a pixel's height fraction grows as it goes up the picture
     high, low = voxel & (t > 0.8), voxel & (t < 0.2)
-    assert high.sum() > 50 and low.sum() > 1000
+    assert high.sum() > 20 and low.sum() > 300
     assert rows[high].mean() < rows[low].mean() - 50
     assert np.corrcoef(t[voxel], -rows[voxel])[0, 1] > 0.3
-    # outside the voxels' box and the colour bar, hardly any voxel colours
+    # the top-down panel: the floor dark blue all over, the post's column yellow amid it
+    tx0, ty0, tx1, ty1 = r.panel("top-down").data_px
+    top = img[ty0:ty1, tx0:tx1]
+    t_top, d_top = viridis_height(top.reshape(-1, 3))
+    assert (d_top < 0.12).mean() > 0.95 and np.median(t_top) < 0.1
+    # the post's column, x = y = 1.0..1.1 m of the floor's 0..2 m
+    px, py = int((tx1 - tx0) * 1.05 / 2.0), int((ty1 - ty0) * (1 - 1.05 / 2.0))
+    assert viridis_height(top[py - 2:py + 2, px - 2:px + 2].reshape(-1, 3))[0].min() > 0.9
+    # outside the two panels' voxels and the colour bar, hardly any voxel colours
     outside = img.copy()
     outside[y0:y1, x0:x1] = 1.0
-    outside[:, int(0.8 * 600):] = 1.0  # the colour bar
-    _, d_out = viridis_height(outside.reshape(-1, 3)[::7])
+    outside[ty0:ty1, tx0:tx1] = 1.0
+    outside[:, int(0.88 * r.size_px[0]):] = 1.0  # the colour bar
+    _, d_out = viridis_height(outside.reshape(-1, 3)[::13])
     assert (d_out < 0.12).mean() < 0.01
 
 
@@ -76,7 +90,7 @@ def test_cli_view_png_with_free_voxels_and_poses(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "2 poses" in p.stdout and "free" in p.stdout
     with Image.open(tmp_path / "m.png") as img:
-        assert img.size == (900, 700)
+        assert 1200 <= img.size[0] <= 1500 and 500 <= img.size[1] <= 800
     p = subprocess.run(OCTOFUSE + ["view", str(tmp_path / "m.bt")], capture_output=True,
                        text=True, env={"PATH": "/usr/bin:/bin"})
     assert p.returncode == 2 and "no display" in p.stderr and "--png" in p.stderr

@@ -45,7 +45,7 @@ T = TypeVar("T")
 
 
 def _rr():
-    return require("rerun", "Rerun recordings")
+    return require("rerun", "Rerun logging")
 
 
 def _entity(*parts: str) -> str:
