@@ -26,11 +26,11 @@ def post_on_a_floor() -> OccupancyMap:
 def viridis_height(rgb: np.ndarray):
     """Per pixel (N, 3 in 0..1): the height fraction of the nearest viridis colour, and the
     distance to it."""
-    ramp = height_colours(np.linspace(0, 1, 64), 0, 1)
+    ramp = height_colours(np.linspace(0, 1, 32), 0, 1)
     best, nearest = np.full(len(rgb), np.inf), np.zeros(len(rgb))
     for i, colour in enumerate(ramp):
         d = np.linalg.norm(rgb - colour, axis=1)
-        nearest = np.where(d < best, i / 63.0, nearest)
+        nearest = np.where(d < best, i / 31.0, nearest)
         best = np.minimum(best, d)
     return nearest, best
 

@@ -60,8 +60,8 @@ def height_rgb(z, z_range) -> np.ndarray:
 
 
 def robust_z_range(z) -> tuple:
-    """The heights colours span: the 0.5 % and 99.5 % quantiles (a few stray voxels far up
-    or down do not wash the colours out)."""
+    """The heights colours span: :func:`octofuse.viewer.robust_range` of ``z`` (a few
+    stray voxels far up or down do not wash the colours out)."""
     from octofuse.viewer import robust_range
 
     return robust_range(np.asarray(z, float))
@@ -83,10 +83,12 @@ def write_recording(path: str | os.PathLike, log: Callable[["object"], T],
     def write(tmp: Path) -> None:
         rec = rr.RecordingStream(application_id)
         rec.save(tmp, default_blueprint=blueprint)
-        _set_up(rec)
-        out["value"] = log(rec)
-        rec.flush()
-        rec.disconnect()
+        try:
+            _set_up(rec)
+            out["value"] = log(rec)
+            rec.flush()
+        finally:  # the file closed before it is renamed, or removed on a failure
+            rec.disconnect()
 
     write_atomic(p, write)
     return out["value"]
