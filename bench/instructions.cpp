@@ -35,7 +35,8 @@ int main(int argc, char** argv) {
   const int first = std::atoi(argv[6]);
   octomap::OcTree native(res);
   octofuse::OccupancyMap map(res, octofuse::MapModel{}, threads);
-  const octofuse::UpdateModel model{std::nan(""), std::nan("")};
+  octofuse::InsertOptions cloud_options;  // OctoMap's defaults: no max range
+  cloud_options.discretize = discretize;
   for (int frame = 0;; ++frame) {
     if (mode == "native" || mode == "cloud") {
       std::uint64_t n = 0;
@@ -54,7 +55,7 @@ int main(int argc, char** argv) {
                                 false, discretize);
       } else {
         const double o[3] = {origin[0], origin[1], origin[2]};
-        map.insertPointCloud(xyz.data(), n, o, -1.0, discretize, model);
+        map.insertPointCloud(xyz.data(), n, o, cloud_options);
       }
     } else {
       std::uint32_t hw[2];
@@ -70,12 +71,14 @@ int main(int argc, char** argv) {
         pose.translation[i] = p[6 + 4 * i + 3];
       }
       if (frame == first) CALLGRIND_START_INSTRUMENTATION;
-      if (mode == "projective")
-        map.insertDepthImageProjective(depth.data(), hw[0], hw[1], 1.0, p[0], p[1], p[2], p[3],
-                                       pose, p[4], p[5], 1, false, model);
-      else
-        map.insertDepthImage(depth.data(), hw[0], hw[1], 1.0, p[0], p[1], p[2], p[3], pose, p[4],
-                             p[5], 1, discretize, false, model);
+      const octofuse::PinholeCamera camera{p[0], p[1], p[2], p[3], 1.0};
+      octofuse::InsertOptions options;
+      options.min_range = p[4];
+      options.max_range = p[5];
+      options.discretize = discretize && mode != "projective";
+      options.method = mode == "projective" ? octofuse::Method::kProjective
+                                            : octofuse::Method::kExact;
+      map.insertDepthImage(depth.data(), hw[0], hw[1], camera, pose, options);
     }
   }
   CALLGRIND_STOP_INSTRUMENTATION;

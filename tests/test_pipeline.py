@@ -244,3 +244,43 @@ def test_threshold_outside_the_clamps_is_refused(threshold, tmp_path):
     assert r.returncode == 2 and "occupancy_threshold" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.bt").exists()
     OccupancyMap(RES, occupancy_threshold=0.971)  # at clamp_max: clamped voxels are occupied
+
+
+def bound_signatures():
+    """(name, parameters) of every function and method the core binds, from pybind11's
+    signature lines (overloads each)."""
+    import inspect
+    import re
+    found = []
+    objects = [(n, o) for n, o in vars(_core).items() if not n.startswith("__")]
+    for cls_name, cls in list(objects):
+        if inspect.isclass(cls):
+            objects += [(f"{cls_name}.{n}", o) for n, o in vars(cls).items()
+                        if not n.startswith("__") or n == "__init__"]
+    for name, obj in objects:
+        doc = getattr(obj, "__doc__", None) or ""
+        if not callable(obj) or inspect.isclass(obj):
+            continue
+        for line in doc.splitlines():
+            m = re.match(r"^(?:\d+\. )?(\w+)\((.*)\) -> ", line)
+            if not m:
+                continue
+            params = [p for p in re.split(r", (?![^\[]*\])", m.group(2)) if p and p != "*"]
+            params = [p for p in params if not p.startswith("self")]
+            found.append((name, params))
+    return found
+
+
+def test_no_bound_function_takes_more_than_8_parameters_or_a_sentinel():
+    signatures = bound_signatures()
+    assert len(signatures) > 60
+    names = {n for n, _ in signatures}
+    assert {"_OccupancyMap.insert_depth_image", "_OccupancyMap.insert_scan",
+            "InsertOptions.__init__"} <= names
+    assert [(n, len(p)) for n, p in signatures if len(p) > 8] == []
+    # "not given" is None (std::optional), never NaN or -1
+    defaults = [p for _, ps in signatures for p in ps if "=" in p]
+    assert not [p for p in defaults if p.endswith(("= nan", "= -1", "= -1.0"))]
+    insert = dict(signatures)["_OccupancyMap.insert_depth_image"]
+    assert [p.split(":")[0] for p in insert] == ["depth", "camera", "pose", "options", "sigma",
+                                                 "rgb"]
