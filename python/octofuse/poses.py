@@ -107,3 +107,44 @@ def euler_pose(x: float, y: float, z: float, roll: float, pitch: float, yaw: flo
         [-sp, cp * sr, cp * cr, z],
         [0.0, 0.0, 0.0, 1.0],
     ])
+
+
+# -- the up axis -------------------------------------------------------------------------
+#: The axes a map's "up" may be: the world of a tracking system (7-Scenes, KinectFusion: the
+#: first camera's frame) often has its up along -y rather than +z.
+UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
+
+
+def up_rotation(up: str = "z") -> np.ndarray:
+    """The rotation (3, 3) from map coordinates to the frame whose +z is the map's axis
+    ``up``: its x is the axis after ``up``'s (y after x, z after y, x after z), its y the
+    one after that, negated with ``up`` when ``up`` is negative, so the frame stays
+    right-handed ("y": x, y, z = map z, x, y; "-y": map z, -x, -y). "z" is the identity."""
+    if up not in UP_AXES:
+        raise ValueError(f"up must be one of {', '.join(UP_AXES)}, got {up!r}")
+    a, s = "xyz".index(up[-1]), -1.0 if up.startswith("-") else 1.0
+    r = np.zeros((3, 3))
+    r[0, (a + 1) % 3], r[1, (a + 2) % 3], r[2, a] = 1.0, s, s
+    return r
+
+
+def world_up(poses, optical: bool) -> tuple[np.ndarray, float]:
+    """The world's up as the sensors' poses (P, 4, 4) suggest: the mean of their own up
+    vectors (an optical camera frame's -y, x right and y down; otherwise the frame's +z, a
+    laser's or a robot's), normalised. Returns (unit vector, agreement): the agreement is
+    the mean's length, 1 when every sensor was level the same way, near 0 when they
+    disagree (the estimate then means little)."""
+    p = np.asarray(poses, float).reshape(-1, 4, 4)
+    if not len(p):
+        raise ValueError("no poses to estimate the up axis from")
+    ups = -p[:, :3, 1] if optical else p[:, :3, 2]
+    mean = ups.mean(axis=0)
+    length = float(np.linalg.norm(mean))
+    return (mean / length if length > 0 else np.array([0.0, 0.0, 1.0])), length
+
+
+def nearest_axis(v) -> str:
+    """The signed axis ("x", ..., "-z") nearest to the direction ``v``."""
+    v = np.asarray(v, float)
+    a = int(np.argmax(np.abs(v)))
+    return ("-" if v[a] < 0 else "") + "xyz"[a]
