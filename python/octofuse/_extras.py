@@ -12,6 +12,7 @@ EXTRAS = {
     "matplotlib": ("plots", "matplotlib"),
     "rosbags": ("ros", "rosbags"),
     "distributed": ("distributed", "dask[distributed]"),
+    "scipy": ("sensor-models", "scipy"),
 }
 
 
@@ -34,3 +35,30 @@ def require(module: str, what: str) -> ModuleType:
                                     f"a library ({e}); scripts/setup.sh installs the Debian "
                                     "libraries it needs") from None
         raise MissingExtraError(f"{what} needs {dist}: pip install 'octofuse[{extra}]'") from None
+
+
+def missing(needs) -> list:
+    """Of ``needs`` [(module, what it is for)], the ones that cannot be imported, as
+    (module, what, distribution, extra); the import errors of an installed extra's own
+    broken dependencies propagate as :func:`require`'s do."""
+    out = []
+    for module, what in needs:
+        try:
+            require(module, what)
+        except MissingExtraError:
+            extra, dist = EXTRAS[module.split(".")[0]]
+            out.append((module, what, dist, extra))
+    return out
+
+
+def require_all(needs, who: str) -> None:
+    """Raises one :class:`MissingExtraError` naming every missing extra of ``needs``
+    [(module, what it is for)] at once: ``"{who} needs open3d-cpu (the simulator) and
+    matplotlib (the figures; or pass --no-plots): pip install 'octofuse[sim,plots]'"``."""
+    gone = missing(needs)
+    if not gone:
+        return
+    parts = [f"{dist} ({what})" for _, what, dist, _ in gone]
+    listed = parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
+    extras = ",".join(dict.fromkeys(extra for *_, extra in gone))
+    raise MissingExtraError(f"{who} needs {listed}: pip install 'octofuse[{extras}]'")

@@ -131,6 +131,11 @@ class MappingConfig:
             v = getattr(self, key)
             if v is not None and not isinstance(v, str):
                 raise ValueError(f"{key} must be a name, got {v!r}")
+        from octofuse.sensors import camera_preset, laser_preset
+
+        for key, lookup in (("camera", camera_preset), ("laser", laser_preset)):
+            if getattr(self, key) is not None:
+                lookup(getattr(self, key))  # names the known presets when it is none
         if not isinstance(self.inputs, list) or not all(isinstance(i, str) for i in self.inputs):
             raise ValueError(f"inputs must be a list of paths, got {self.inputs!r}")
 

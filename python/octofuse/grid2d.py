@@ -204,8 +204,8 @@ def _layout(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[fl
     if float(nx) * ny > max_cells:
         raise ValueError(f"the projection is a grid of {nx}x{ny} = {float(nx) * ny:.3g} cells "
                          f"of {cell:g} m, more than max_cells {max_cells} (about "
-                         f"{BYTES_PER_CELL} bytes a cell); choose bounds, a coarser "
-                         "resolution or a larger max_cells")
+                         f"{BYTES_PER_CELL} bytes a cell); choose a coarser resolution, "
+                         "bounds or a larger max_cells")
     axes = tuple(int(np.argmax(np.abs(row))) for row in rotation)
     signs = tuple(int(rotation[i, a]) for i, a in enumerate(axes))
     return _Layout(r, k, ix0, iy0, nx, ny, kz0, kz1, axes, signs)
@@ -352,6 +352,16 @@ def _band_warnings(m: OccupancyMap, state: np.ndarray, z_min: float, z_max: floa
                 f"space spans {axis} {rotated[0][2]:g}..{rotated[1][2]:g} m (choose a band "
                 "inside it)"]
     return []
+
+
+def projection_shape(m: OccupancyMap, z_min: float, z_max: float,
+                     resolution: Optional[float] = None, bounds: Optional[tuple] = None,
+                     min_free_fraction: float = 0.0, max_cells: int = DEFAULT_MAX_CELLS,
+                     up: str = "z") -> tuple[int, int]:
+    """The (nx, ny) cells :func:`project` would make with these arguments, which it checks
+    as project does (ValueError naming the problem), without projecting."""
+    lay = _layout(m, z_min, z_max, resolution, bounds, min_free_fraction, max_cells, up)
+    return lay.nx, lay.ny
 
 
 def project(m: OccupancyMap, z_min: float, z_max: float, resolution: Optional[float] = None,

@@ -128,16 +128,18 @@ def up_rotation(up: str = "z") -> np.ndarray:
     return r
 
 
-def world_up(poses, optical: bool) -> tuple[np.ndarray, float]:
+def world_up(poses, optical) -> tuple[np.ndarray, float]:
     """The world's up as the sensors' poses (P, 4, 4) suggest: the mean of their own up
-    vectors (an optical camera frame's -y, x right and y down; otherwise the frame's +z, a
-    laser's or a robot's), normalised. Returns (unit vector, agreement): the agreement is
-    the mean's length, 1 when every sensor was level the same way, near 0 when they
-    disagree (the estimate then means little)."""
+    vectors (an optical camera frame's -y, x right and y down, where ``optical``, a bool or
+    one per pose, says so; otherwise the frame's +z, a laser's or a robot's), normalised.
+    Returns (unit vector, agreement): the agreement is the mean's length, 1 when every
+    sensor was level the same way, near 0 when they disagree (the estimate then means
+    little)."""
     p = np.asarray(poses, float).reshape(-1, 4, 4)
     if not len(p):
         raise ValueError("no poses to estimate the up axis from")
-    ups = -p[:, :3, 1] if optical else p[:, :3, 2]
+    optical = np.broadcast_to(np.asarray(optical, bool), (len(p),))
+    ups = np.where(optical[:, None], -p[:, :3, 1], p[:, :3, 2])
     mean = ups.mean(axis=0)
     length = float(np.linalg.norm(mean))
     return (mean / length if length > 0 else np.array([0.0, 0.0, 1.0])), length

@@ -25,12 +25,14 @@ class UsageError(Exception):
 
 
 class HelpFormatter(argparse.HelpFormatter):
-    """argparse's help, with each option's default appended (except None and False)."""
+    """argparse's help, with each option's default appended (except None and False, and
+    where the help already says it: "default" or "(VALUE)")."""
 
     def _get_help_string(self, action):
         text = action.help or ""
         if ("%(default)" in text or not action.option_strings or action.default is None
-                or action.default is False or action.default == argparse.SUPPRESS):
+                or action.default is False or action.default == argparse.SUPPRESS
+                or "default" in text.lower() or f"({action.default})" in text):
             return text
         return f"{text} (default: %(default)s)"
 
@@ -47,6 +49,37 @@ class Parser(argparse.ArgumentParser):
         command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
         fail(f"{command}{message} (see '{self.prog} --help')")
         sys.exit(EXIT_USAGE)
+
+    def parse_args(self, args=None, namespace=None):
+        args = _join_dash_values(sys.argv[1:] if args is None else list(args))
+        # arguments a command does not take are left over by its own parser and reported by
+        # the top one: report them as the command's, pointing to the command's help
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            command = self._command_parser(parsed)
+            (command or self).error(f"unrecognized arguments: {' '.join(extras)}")
+        return parsed
+
+    def _command_parser(self, parsed):
+        for action in self._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                return action.choices.get(getattr(parsed, action.dest, None))
+        return None
+
+
+#: options whose values start with a dash (argparse would read "--up -y" as two options)
+DASH_VALUES = {"--up": ("-x", "-y", "-z")}
+
+
+def _join_dash_values(args: list) -> list:
+    """``--up -y`` as ``--up=-y``."""
+    out = []
+    for arg in map(str, args):
+        if out and out[-1] in DASH_VALUES and arg.lower() in DASH_VALUES[out[-1]]:
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
 
 
 def one_line(text: str) -> str:
@@ -122,6 +155,18 @@ def checked(convert, ok, what: str, kind: str = "number"):
 probability = checked(float, lambda v: 0.0 < v < 1.0, "lie in (0, 1)")
 positive = checked(float, lambda v: bool(np.isfinite(v) and v > 0), "be > 0")
 count_type = checked(int, lambda v: v >= 1, "be >= 1", "whole number")
+
+
+def preset(lookup):
+    """An argparse type: the name of a sensor preset, by ``lookup``
+    (:func:`octofuse.sensors.camera_preset` or ``laser_preset``), which names the known ones
+    when it is none of them; gives the preset's own name."""
+    def parse(text: str) -> str:
+        try:
+            return lookup(text).name
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+    return parse
 
 
 MODEL_PRESETS = {"xtion_paper": XTION_PAPER_MODEL, "octomap": {"prob_hit": 0.7, "prob_miss": 0.4}}

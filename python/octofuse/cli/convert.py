@@ -10,11 +10,12 @@ from pathlib import Path
 
 from octofuse.cli.common import (ALLOW_HELP, COUNTS_NOTE, MODEL_HELP, UsageError,
                                  check_model_options, check_output, count_type, map_summary,
-                                 positive, print_table, probability, sensor_model)
+                                 positive, preset, print_table, probability, sensor_model)
 from octofuse.map import OccupancyMap
 from octofuse.cli.progress import Progress
 from octofuse.config import MappingConfig
 from octofuse.map import DEPTH_METHODS, RANGE_MODES
+from octofuse.sensors import camera_preset, laser_preset
 
 # flag destination -> config key, where they differ
 _RENAMED = {"hit": "prob_hit", "miss": "prob_miss", "threshold": "occupancy_threshold"}
@@ -89,12 +90,14 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
     d = c.add_argument_group("dataloaders")
     d.add_argument("--dataloader", help="read every input with this dataloader (default: "
                                         "recognised per input)")
-    d.add_argument("--camera", help="a camera preset for depth layouts (e.g. kinect_v1)")
+    d.add_argument("--camera", type=preset(camera_preset),
+                   help="a camera preset for depth layouts (e.g. kinect_v1)")
     d.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
                    help="depth images' intrinsics (pixels), over the layout's own")
     d.add_argument("--depth-scale", type=positive, help="depth units per metre (e.g. 1000)")
-    d.add_argument("--laser", help="a laser preset for logs: max range, no-return codes, "
-                                   "mount (e.g. sick_lms200, urg_04lx)")
+    d.add_argument("--laser", type=preset(laser_preset),
+                   help="a laser preset for logs: max range, no-return codes, mount (e.g. "
+                        "sick_lms200, urg_04lx)")
     d.add_argument("--laser-pose", type=float, nargs=6,
                    metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
                    help="the laser on the robot, for logs with 2D poses (m, rad)")
@@ -129,12 +132,12 @@ def run(args) -> int:
         raise UsageError("no inputs: name them, or give a --config that lists them")
     check_model_options(config.prob_hit, config.prob_miss, config.camera_model,
                         config.laser_model, config.allow_uninformative_model)
-    out = check_output(args.output, (".bt", ".ot"), config.inputs)
     if args.batch is not None and not args.scheduler:
         raise UsageError("--batch needs --scheduler")
     if args.scheduler and (config.color or config.decay is not None):
         raise UsageError("--color and --decay are not available with --scheduler (distributed "
                          "runs compose plain trees)")
+    out = check_output(args.output, (".bt", ".ot"), config.inputs)
     if args.scheduler:
         result = _distributed(config, args)
     else:

@@ -21,9 +21,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    out = check_output(args.output, (".bt", ".ot"), [args.map])
     if any(lo > hi for lo, hi in zip(args.min, args.max)):
         raise UsageError(f"--min {args.min} exceeds --max {args.max} on some axis")
+    out = check_output(args.output, (".bt", ".ot"), [args.map])
     m = OccupancyMap.load(args.map)
     if args.clear:
         n = m.clear_box(args.min, args.max)

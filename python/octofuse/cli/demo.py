@@ -59,19 +59,28 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from octofuse._extras import require
+    from octofuse._extras import require_all
     from octofuse.eval.experiments import run_fusion_experiment, write_plots
+    from octofuse.eval.scenes import Scene
     from octofuse.io.files import write_atomic
 
     start = time.perf_counter()
     check_model_options(camera_model=args.camera_model, laser_model=args.laser_model,
                         allow=args.allow_uninformative_model)
-    out = check_output_folder(args.output)
-    poses = read_poses(args.poses) if args.poses else None
+    needs = [("open3d", "the simulator")]
     if not args.no_plots:
-        require("matplotlib", "the demo's figures (or pass --no-plots)")
+        needs.append(("matplotlib", "the figures; or pass --no-plots"))
+    if args.sensor_models:
+        needs.append(("scipy", "--sensor-models"))
+    require_all(needs, "the demo")  # every missing extra at once, before anything is written
+    poses = read_poses(args.poses) if args.poses else None
     try:
-        exp = run_fusion_experiment(args.scene, args.resolution, args.trajectory,
+        scene = Scene.load(args.scene)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    out = check_output_folder(args.output)
+    try:
+        exp = run_fusion_experiment(scene, args.resolution, args.trajectory,
                                     args.frames_per_pose, args.seed,
                                     camera_model=args.camera_model, laser_model=args.laser_model,
                                     poses=poses,
@@ -85,7 +94,7 @@ def run(args) -> int:
     figures = [] if args.no_plots else write_plots(exp, out)
     sm = None
     if args.sensor_models:
-        sm, files = sensor_models_report(args.scene, args.resolution, args.seed, out)
+        sm, files = sensor_models_report(scene, args.resolution, args.seed, out)
         written += files
     if args.json:
         print(text if sm is None else json.dumps({**exp.report.to_dict(),
@@ -104,11 +113,7 @@ def sensor_models_report(scene, resolution, seed, folder=None):
     the files written there: sensor_models.json and the learned models."""
     from octofuse.io.files import write_atomic
 
-    try:
-        from octofuse.eval.learned_fusion import run_sensor_model_experiment
-    except ImportError as e:
-        raise UsageError(f"--sensor-models needs scipy ({e}): pip install "
-                         "'octofuse[sensor-models]'") from None
+    from octofuse.eval.learned_fusion import run_sensor_model_experiment
 
     try:
         sm = run_sensor_model_experiment(scene, resolution, seed=seed)

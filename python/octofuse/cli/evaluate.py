@@ -41,6 +41,13 @@ def run(args) -> int:
     from octofuse.eval.simulator import rig_by_name
     from octofuse.poses import planar_pose
 
+    from octofuse._extras import require_all
+
+    require_all([need for need, wanted in ((("scipy", "--sensor-models"), args.sensor_models),
+                                           (("matplotlib", "--plots"), args.plots)) if wanted],
+                "evaluate")
+    if args.pose and not all(math.isfinite(v) for v in args.pose):
+        raise UsageError(f"--pose must be 4 finite numbers, got {' '.join(map(str, args.pose))}")
     try:
         check_bins("--bin-deg", args.bin_deg, 360.0, "degrees")
         scene = Scene.load(args.scene)
@@ -56,23 +63,16 @@ def run(args) -> int:
     if len(resolutions) != 1:
         raise UsageError(f"maps have different resolutions {sorted(resolutions)}: score them "
                          "separately")
-    folder = None
-    if args.plots:
-        from octofuse._extras import require
-
-        require("matplotlib", "--plots")
-        folder = check_output_folder(args.plots)
     if args.reference and args.reference not in maps:
         raise UsageError(f"--reference {args.reference!r} is none of the maps ({', '.join(maps)})")
     if args.pose:
         x, y, z, yaw = args.pose
-        if not all(math.isfinite(v) for v in args.pose):
-            raise UsageError(f"--pose must be 4 finite numbers, got {' '.join(map(str, args.pose))}")
         view = planar_pose(x, y, yaw, z)
     else:
         if not scene.trajectories:
             raise UsageError(f"scene {scene.name!r} has no trajectory: pass --pose")
         view = view_pose(rig_by_name(scene.rig), next(iter(scene.trajectories.values()))[0])
+    folder = check_output_folder(args.plots) if args.plots else None
     gt = voxelize(scene, resolutions.pop())
     grids = [grid_of(m, gt, name) for name, m in maps.items()]
     try:

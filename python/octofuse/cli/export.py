@@ -19,20 +19,20 @@ def add_parser(sub) -> None:
     e.add_argument("--expand", action="store_true",
                    help="split pruned leaves into voxels of the finest resolution")
     e.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS,
-                   help=f"refuse to expand into more voxels ({DEFAULT_MAX_VOXELS})")
+                   help="refuse to expand into more voxels")
     e.set_defaults(run=run)
 
 
 def run(args) -> int:
     from octofuse.io.ply import write_ply
 
-    out = check_output(args.output, (".ply",), [args.map])
     m = OccupancyMap.load(args.map)
     which = "free" if args.free else "occupied"
     if args.expand and m.leaf_count(which, expand=True) > args.max_voxels:
         raise UsageError(f"{args.map}: --expand gives {m.leaf_count(which, expand=True):.3g} "
                          f"{which} voxels, more than --max-voxels {args.max_voxels}; drop "
                          "--expand (pruned leaves, with their sizes) or raise --max-voxels")
+    out = check_output(args.output, (".ply",), [args.map])
     centers, _, log_odds = m.leaves(which, args.expand, max_voxels=args.max_voxels)
     colors = None
     if m.color:  # a ColorOcTree: the voxels' colours too (the same leaves, in order)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 from octofuse.cli.common import UsageError, check_output
+from octofuse.cli.up_axis import add_up_argument, warn_about_up
 from octofuse.map import OccupancyMap
 
 
@@ -17,32 +20,51 @@ def add_parser(sub) -> None:
     p.add_argument("--from", dest="position", type=float, nargs=3, metavar=("X", "Y", "Z"),
                    help="also print where a sensor at this position should look next "
                         "(needs --min/--max)")
-    p.add_argument("--fov", type=float, default=57.0, help="horizontal field of view, degrees (default: 57)")
-    p.add_argument("--range", type=float, default=4.0, help="sensor range, metres (default: 4)")
+    p.add_argument("--fov", type=float, default=57.0, help="horizontal field of view, degrees")
+    p.add_argument("--range", type=float, default=4.0, help="sensor range, metres")
+    add_up_argument(p, "--from's heading turns about it (the cloud stays in the map's frame)")
     p.set_defaults(run=run)
+
+
+def check_arguments(args) -> None:
+    """Every argument error, before anything is read or written."""
+    if (args.min is None) != (args.max is None):
+        raise UsageError("give both --min and --max, or neither")
+    if args.min is not None and any(lo > hi for lo, hi in zip(args.min, args.max)):
+        raise UsageError(f"--min {args.min} exceeds --max {args.max} on some axis")
+    if args.position is not None:
+        if args.min is None:
+            raise UsageError("--from needs --min and --max (the region to explore)")
+        if not all(math.isfinite(v) for v in args.position):
+            raise UsageError(f"--from must be 3 finite numbers, got {args.position}")
+        if not (0 < args.fov <= 360 and args.range > 0 and math.isfinite(args.range)):
+            raise UsageError("--fov must lie in (0, 360] and --range be a finite number > 0")
 
 
 def run(args) -> int:
     from octofuse.io.ply import write_ply
 
-    out = check_output(args.output, (".ply",), [args.map])
-    if (args.min is None) != (args.max is None):
-        raise UsageError("give both --min and --max, or neither")
+    check_arguments(args)
     m = OccupancyMap.load(args.map)
+    out = check_output(args.output, (".ply",), [args.map])
+    if args.position is not None:
+        warn_about_up(args.map, args.up)
     box = None if args.min is None else (args.min, args.max)
     centers = m.frontiers(box=box)
-    write_ply(out, centers)
-    print(f"wrote {out}: {len(centers)} frontier voxels")
+    view = None
     if args.position is not None:
         import numpy as np
 
         from octofuse.eval.exploration import next_view
 
-        if box is None:
-            raise UsageError("--from needs --min and --max (the region to explore)")
-        if not (0 < args.fov <= 360 and args.range > 0):
-            raise UsageError("--fov must lie in (0, 360] and --range be > 0")
-        v = next_view(m, args.position, box, fov=np.radians(args.fov), max_range=args.range)
-        print(f"look next: yaw {np.degrees(v.yaw):.0f} deg ({v.unknown} unknown cells and "
-              f"{v.frontiers} frontier voxels in view)")
+        view = next_view(m, args.position, box, fov=np.radians(args.fov), max_range=args.range,
+                         up=args.up)
+    write_ply(out, centers)
+    print(f"wrote {out}: {len(centers)} frontier voxels")
+    if view is not None:
+        import numpy as np
+
+        about = "" if args.up == "z" else f" about {args.up}"
+        print(f"look next: yaw {np.degrees(view.yaw):.0f} deg{about} ({view.unknown} unknown "
+              f"cells and {view.frontiers} frontier voxels in view)")
     return 0

@@ -34,6 +34,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from octofuse._extras import require_all
     from octofuse.eval.scenes import Scene
     from octofuse.eval.simulator import Simulator, rig_by_name
     from octofuse.io.npz import save_npz
@@ -53,6 +54,12 @@ def run(args) -> int:
         poses = scene.trajectories[name]
     if not 0 <= args.dropout < 1:
         raise UsageError(f"--dropout must lie in [0, 1), got {args.dropout}")
+    bag = Path(args.bag) if args.bag else None
+    kind = None if bag is None else {".bag": "ros1", ".mcap": "mcap"}.get(bag.suffix, "sqlite3")
+    if bag is not None and (bag.with_suffix("") if kind == "mcap" else bag).exists():
+        raise UsageError(f"{bag}: exists already")
+    require_all([("open3d", "the simulator")] + ([("rosbags", "--bag")] if bag else []),
+                "simulate")
     out = check_output_folder(args.output)
     sim = Simulator(scene, seed=args.seed, dropout=args.dropout, noise=not args.no_noise)
     start = time.perf_counter()
@@ -60,13 +67,9 @@ def run(args) -> int:
     seconds = time.perf_counter() - start
     for name, items in captures.items():
         save_npz(out / f"{name}.npz", items)
-    if args.bag:
+    if bag is not None:
         from octofuse.io.bag_writer import write_bag
 
-        bag = Path(args.bag)
-        kind = {".bag": "ros1", ".mcap": "mcap"}.get(bag.suffix, "sqlite3")
-        if bag.exists():
-            raise UsageError(f"{bag}: exists already")
         write_bag(bag.with_suffix("") if kind == "mcap" else bag, kind, rig, poses, captures,
                   [1.0 + i / 10.0 for i in range(len(poses))])
     print(f"simulated {len(poses)} poses of {scene.name} with {args.rig or scene.rig} in "

@@ -51,13 +51,13 @@ def run(args) -> int:
         for laser in (args.laser_model or [None]):
             check_model_options(base.prob_hit, base.prob_miss, model, laser,
                                 base.allow_uninformative_model)
-    out = check_output(args.output, _FORMATS, base.inputs)
-    resolved = [str(Path(p).resolve()) for p in base.inputs]  # the workers' paths
-    maps_dir = str(check_output_folder(args.maps)) if args.maps else None
     if args.scene:
         from octofuse.eval.scenes import Scene
 
         Scene.load(args.scene)  # a bad scene is an error now, not in every task
+    out = check_output(args.output, _FORMATS, base.inputs)
+    resolved = [str(Path(p).resolve()) for p in base.inputs]  # the workers' paths
+    maps_dir = str(check_output_folder(args.maps)) if args.maps else None
     scheduler = args.scheduler or f"local:{os.cpu_count() or 1}"
     try:
         with distributed.connect(scheduler) as client:

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from octofuse.cli.common import UsageError, check_output, read_poses
+from octofuse.cli.up_axis import add_up_argument, capture_poses, warn_about_up
 from octofuse.map import OccupancyMap
 
 
@@ -25,44 +26,59 @@ def add_parser(sub) -> None:
     v.add_argument("--png", metavar="OUT", help="render off-screen into OUT.png instead of "
                                                  "opening a window (matplotlib)")
     v.add_argument("--title", help="window or picture title (default: the map's file name)")
+    add_up_argument(v, "the view turns it upright (colours by height along it)")
     v.set_defaults(run=run)
 
 
-def load_poses(source: str) -> np.ndarray:
-    """(P, 4, 4) world-from-sensor poses from a capture or dataset, a poses file or a scene."""
+def load_poses(source: str):
+    """(P, 4, 4) world-from-sensor poses from a capture or dataset, a poses file or a scene,
+    and, for captures, what :func:`~octofuse.cli.up_axis.capture_poses` says of them."""
     p = Path(source)
     if p.suffix.lower() in (".npy", ".txt"):
-        return read_poses(source)
+        return read_poses(source), None
     if p.suffix.lower() == ".json" or (not p.exists() and not p.suffix):
         from octofuse.eval.scenes import Scene
 
         scene = Scene.load(source)
         if not scene.trajectories:
             raise UsageError(f"{source}: scene {scene.name!r} has no trajectory")
-        return np.asarray(next(iter(scene.trajectories.values())), float)
-    from octofuse.captures import PointCloud
+        return np.asarray(next(iter(scene.trajectories.values())), float), None
     from octofuse.datasets.registry import open_input
 
-    poses = []
-    for capture in open_input(source):
-        if isinstance(capture, PointCloud):
-            pose = np.eye(4)
-            pose[:3, 3] = capture.origin
-            poses.append(pose)
-        else:
-            poses.append(np.asarray(capture.pose, float))
-    if not poses:
+    found = capture_poses(open_input(source))
+    if not len(found[0]):
         raise UsageError(f"{source}: no captures, so no poses")
-    return np.stack(poses)
+    return found[0], found
+
+
+def upright(view, up: str):
+    """The view turned so that the map's axis ``up`` points up (+z of the picture)."""
+    import dataclasses
+
+    from octofuse.poses import up_rotation
+
+    if up == "z":
+        return view
+    r = up_rotation(up)
+    turn = np.eye(4)
+    turn[:3, :3] = r
+    centers = view.occupied_centers @ r.T
+    heights = centers[:, 2]
+    return dataclasses.replace(
+        view, occupied_centers=centers,
+        free_centers=None if view.free_centers is None else view.free_centers @ r.T,
+        poses=turn @ view.poses,
+        z_range=(float(heights.min()), float(heights.max())) if len(heights) else view.z_range)
 
 
 def run(args) -> int:
     from octofuse import viewer
 
-    out = check_output(args.png, (".png",), [args.map]) if args.png else None
     m = OccupancyMap.load(args.map)
-    poses = load_poses(args.poses) if args.poses else None
-    view = viewer.view_of(m, args.free, poses)
+    poses, found = load_poses(args.poses) if args.poses else (None, None)
+    out = check_output(args.png, (".png",), [args.map]) if args.png else None
+    warn_about_up(args.map, args.up, found, f"--poses {args.poses}")
+    view = upright(viewer.view_of(m, args.free, poses), args.up)
     title = args.title or Path(args.map).name
     if out is None:
         viewer.show(view, title)

@@ -359,6 +359,11 @@ class DepthFolder:
     def __len__(self) -> int:
         return len(self._frames)
 
+    def poses(self) -> np.ndarray:
+        """(F, 4, 4) world-from-camera poses (optical frame) of the frames, without reading
+        their images."""
+        return np.array([frame[1] for frame in self._frames], float).reshape(-1, 4, 4)
+
     def window(self, start: int, stop: int) -> "DepthFolder":
         """Frames start..stop-1 only: what a distributed run's task reads."""
         part = copy.copy(self)

@@ -36,6 +36,33 @@ ORDER = ("npz_capture", "ply_cloud", "hokuyo", "carmen", "rosbag", "tum", "scann
          "threedmatch", "seven_scenes", "redwood", "generic")
 
 
+class CaptureList(list):
+    """Captures a dataloader reads all at once (.npz, .ply): a list with what the other
+    dataloaders' results say of themselves: ``camera`` (the depth frames' camera; None
+    without depth frames or with several cameras), ``scanner`` (likewise, of the laser
+    scans) and ``notes`` (what the dataloader assumed: nothing, the files say it all)."""
+
+    def __init__(self, captures: Iterable[Capture] = (), notes: Iterable[str] = ()) -> None:
+        super().__init__(captures)
+        self.notes = list(notes)
+
+    def _one(self, kind, field: str):
+        found = [getattr(c, field) for c in self if isinstance(c, kind)]
+        return found[0] if found and all(f == found[0] for f in found) else None
+
+    @property
+    def camera(self):
+        from octofuse.captures import DepthFrame
+
+        return self._one(DepthFrame, "camera")
+
+    @property
+    def scanner(self):
+        from octofuse.captures import LaserScan
+
+        return self._one(LaserScan, "scanner")
+
+
 def dataloaders() -> dict[str, Dataloader]:
     """Every dataloader by name, in detection order."""
     loaders = (importlib.import_module(f"octofuse.datasets.{m}").DATALOADER for m in ORDER)
@@ -62,8 +89,9 @@ def open_input(path: str | os.PathLike, dataloader: Optional[str] = None,
     """The captures of ``path``, read by the named dataloader or the one that recognises it.
 
     ``options`` (e.g. ``intrinsics=``, ``camera=``, ``scanner=``, ``laser_pose=``, bag
-    topics) go to the dataloader where it takes them; None values are left out. The result
-    has ``.notes`` (what the dataloader assumed) when the dataloader keeps any.
+    topics) go to the dataloader where it takes them; None values are left out. Every
+    result has ``.notes`` (what the dataloader assumed); depth layouts and .npz/.ply files
+    (a :class:`CaptureList`) have ``.camera``, laser logs and .npz/.ply files ``.scanner``.
     """
     p = Path(path)
     if dataloader is None:
@@ -76,7 +104,8 @@ def open_input(path: str | os.PathLike, dataloader: Optional[str] = None,
         if not p.exists():
             raise FileNotFoundError(f"{p}: no such file or folder")
     given = {k: v for k, v in options.items() if v is not None}
-    return loader.open(p, **{k: v for k, v in given.items() if k in loader.options})
+    captures = loader.open(p, **{k: v for k, v in given.items() if k in loader.options})
+    return CaptureList(captures) if type(captures) is list else captures
 
 
 def count(captures: Iterable[Capture]) -> Optional[int]:

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-
+from octofuse._extras import require
 from octofuse.eval.fusion import fuse
 from octofuse.eval.metrics import occupancy_scores, project_on
 from octofuse.eval.point_grids import fuse_points, points_with_sigma, posterior_grid
@@ -112,6 +112,7 @@ def run_sensor_model_experiment(scene="kinect_laser_room", resolution: float = 0
     test captures ``seed + 1``; ``fits`` may bring FitReports already made (keys "camera",
     "laser"). ``stride`` subsamples the camera's pixels for the point grids,
     ``tree_stride`` for the trees."""
+    require("scipy", "the learned sensor models' experiment (octofuse.eval.learned_fusion)")
     scene_obj = Scene.load(scene) if isinstance(scene, str) else scene
     rig = rig_by_name(scene_obj.rig)
     cam_name = next(n for n, s in rig.sensors.items() if isinstance(s, DepthCamera))

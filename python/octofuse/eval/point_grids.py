@@ -20,8 +20,8 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
-from scipy.special import ndtr
 
+from octofuse._extras import require
 from octofuse.eval.fusion import gaussian_fusion
 from octofuse.eval.scenes import GroundTruth
 from octofuse.grid2d import FREE, OCCUPIED, UNKNOWN, Grid
@@ -42,6 +42,7 @@ def posterior_grid(points, sigma, like, name: str = "points", threshold: float =
                    reach: float = 3.0, chunk: int = 200000) -> Grid:
     """The grid of eqs. 13–15 from points (N, d) with σ (N, d) per axis or (N,) isotropic,
     on the cells of ``like`` (d = its dimension). See the module docstring."""
+    ndtr = require("scipy.special", "posterior grids (octofuse.eval.point_grids)").ndtr
     res, lo_index, shape = _layout(like)
     dim = len(shape)
     p = np.asarray(points, float).reshape(-1, dim) if np.size(points) else np.zeros((0, dim))
@@ -109,7 +110,7 @@ def fuse_points(p1, s1, p2, s2, gate: float = 3.0):
     distance is within ``gate`` combined σ (per axis, ``|z1 − z2| ≤ gate·sqrt(σ1² + σ2²)``);
     a pair becomes one point ``x = (σ2²z1 + σ1²z2)/(σ1² + σ2²)``, ``σ⁻² = σ1⁻² + σ2⁻²`` per
     axis. Returns (points, σ, pairs): the fused pairs, then the unpaired points of both."""
-    from scipy.spatial import cKDTree
+    cKDTree = require("scipy.spatial", "point fusion (octofuse.eval.point_grids)").cKDTree
 
     p1, s1, p2, s2 = (np.asarray(a, float) for a in (p1, s1, p2, s2))
     if len(p1) == 0 or len(p2) == 0:

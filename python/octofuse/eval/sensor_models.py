@@ -37,6 +37,7 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
+from octofuse._extras import require
 from octofuse.noise import NoiseModel, pixel_radius, softplus
 
 LOG_2PI = math.log(2 * math.pi)
@@ -233,7 +234,8 @@ def fit_learned(inputs, z, x, hidden: int = 5, names: Optional[Sequence[str]] = 
     ``max_samples`` training pairs are used (a seeded subset; None: all), which keeps a fit
     to seconds. The held-out share is :func:`split`'s (by ``groups``, or a Samples' groups).
     """
-    from scipy.optimize import minimize
+    minimize = require("scipy.optimize", "learned sensor models (octofuse.eval.sensor_models)"
+                       ).minimize
 
     z, x = _check_pairs(z, x)
     if isinstance(inputs, Samples):
@@ -480,7 +482,8 @@ def tum_samples(folder, method: str = "local", stride: int = 4, reference_stride
     method keeps the static distortion in z − x, but real desk tops carry objects a few mm to
     cm high, which it counts as noise.
     """
-    from scipy.spatial import cKDTree
+    cKDTree = require("scipy.spatial", "TUM training pairs (octofuse.eval.sensor_models)"
+                      ).cKDTree
 
     from octofuse.datasets.tum import TumRgbd
 
