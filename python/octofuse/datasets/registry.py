@@ -89,9 +89,10 @@ def open_input(path: str | os.PathLike, dataloader: Optional[str] = None,
     """The captures of ``path``, read by the named dataloader or the one that recognises it.
 
     ``options`` (e.g. ``intrinsics=``, ``camera=``, ``scanner=``, ``laser_pose=``, bag
-    topics) go to the dataloader where it takes them; None values are left out. Every
-    result has ``.notes`` (what the dataloader assumed); depth layouts and .npz/.ply files
-    (a :class:`CaptureList`) have ``.camera``, laser logs and .npz/.ply files ``.scanner``.
+    topics) go to the dataloader where it takes them; None values are left out. Depth
+    layouts, laser logs and .npz/.ply files (a :class:`CaptureList`) say what they assumed
+    in ``.notes``; depth layouts and .npz/.ply files have ``.camera``, laser logs and
+    .npz/.ply files ``.scanner``.
     """
     p = Path(path)
     if dataloader is None:
