@@ -277,3 +277,19 @@ def test_view_turns_the_up_axis_upright():
     np.testing.assert_allclose(view.z_range, (0.05, 0.95))
     np.testing.assert_allclose(view.occupied_centers[:, :2], np.tile([0.05, -0.05], (10, 1)))
     np.testing.assert_array_equal(view.poses[0][:3, :3], [[0, 0, 1], [-1, 0, 0], [0, -1, 0]])
+
+
+def test_z_up_inputs_and_unreadable_configs_give_no_warning(capsys, tmp_path):
+    inputs = [EXAMPLES / n for n in ("kinect_sequence.npz", "urg_sequence.npz", "room_cloud.ply")]
+    code, _, err = run_cli(capsys, ["convert", *inputs, "-o", tmp_path / "m.bt"])
+    assert code == 0, err
+    code, _, err = run_cli(capsys, ["project", tmp_path / "m.bt", "-o", tmp_path / "m.yaml"])
+    assert code == 0 and err == "", err
+    # a config naming inputs gone or corrupt says nothing
+    (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 not a zip")
+    (tmp_path / "m.bt.yaml").write_text(f"inputs: [{tmp_path}/bad.npz, {tmp_path}/gone.npz]\n")
+    code, _, err = run_cli(capsys, ["project", tmp_path / "m.bt", "-o", tmp_path / "m.yaml"])
+    assert code == 0 and err == "", err
+    (tmp_path / "m.bt.yaml").write_text("inputs: [: not yaml\n")
+    code, _, err = run_cli(capsys, ["view", tmp_path / "m.bt", "--png", tmp_path / "v.png"])
+    assert code == 0 and err == "", err

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Optional
 
@@ -64,6 +66,22 @@ def capture_poses(captures, cheap: bool = False):
             np.array(oriented, bool))
 
 
+def npz_poses(path: Path):
+    """:func:`capture_poses` of an octofuse ``.npz`` capture, reading its poses only (not its
+    images or ranges); None for a point cloud (no orientation) or an unknown kind."""
+    from octofuse.io.npz import read_arrays
+
+    arrays = read_arrays(path, keys={"kind", "pose", "poses"})
+    kind = str(arrays.get("kind", ""))
+    poses = arrays.get("poses", arrays.get("pose"))
+    if kind not in ("depth_frame", "depth_sequence", "laser_scan", "scan_sequence") or \
+            poses is None:
+        return None
+    poses = np.asarray(poses, float).reshape(-1, 4, 4)
+    flags = np.ones(len(poses), bool)
+    return poses, flags if kind.startswith("depth") else ~flags, flags
+
+
 def sidecar_poses(map_path: str):
     """The poses of the inputs the map's config (``MAP.yaml``, written by convert) lists,
     where they are cheap to read; None when there is no such config or it says nothing
@@ -80,9 +98,13 @@ def sidecar_poses(map_path: str):
         config = MappingConfig.load(config_path)
         for name in config.inputs:
             try:
-                captures = open_input(name, config.dataloader, **config.dataloader_options())
-                got = capture_poses(captures, cheap=True)
-            except (OSError, ValueError, CaptureError, ImportError):
+                if config.dataloader in (None, "npz") and Path(name).suffix.lower() == ".npz":
+                    got = npz_poses(Path(name))
+                else:
+                    captures = open_input(name, config.dataloader, **config.dataloader_options())
+                    got = capture_poses(captures, cheap=True)
+            except (OSError, ValueError, CaptureError, ImportError, zipfile.BadZipFile,
+                    zlib.error):
                 continue
             if got is not None:
                 parts.append(got)

@@ -47,11 +47,12 @@ _COMPRESSIONS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflate",
                  zipfile.ZIP_BZIP2: "bzip2", zipfile.ZIP_LZMA: "lzma"}
 
 
-def read_arrays(path: Path) -> dict:
-    """The arrays of an ``.npz`` file, read without numpy's loader: every member's size is
-    checked against the zip directory and its array header before it is read (a header may
-    claim 10^12 elements), object arrays and compression methods Python cannot read are
-    refused. Raises ValueError (or zipfile.BadZipFile, zlib.error, OSError)."""
+def read_arrays(path: Path, keys=None) -> dict:
+    """The arrays of an ``.npz`` file (only those named in ``keys``, if given), read without
+    numpy's loader: every member's size is checked against the zip directory and its array
+    header before it is read (a header may claim 10^12 elements), object arrays and
+    compression methods Python cannot read are refused. Raises ValueError (or
+    zipfile.BadZipFile, zlib.error, OSError)."""
     arrays = {}
     with zipfile.ZipFile(path) as zf:
         infos = zf.infolist()
@@ -71,6 +72,8 @@ def read_arrays(path: Path) -> dict:
                              f"of {MAX_CAPTURE_BYTES} (octofuse.io.npz.MAX_CAPTURE_BYTES)")
         for info in infos:
             key = info.filename[:-4]
+            if keys is not None and key not in keys:
+                continue
             if key in arrays:
                 raise ValueError(f"key {key!r} appears twice")
             with zf.open(info) as f:
