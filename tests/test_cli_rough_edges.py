@@ -69,7 +69,7 @@ CASES = [
     (["project", "{map}", "-o", "{out}/m.yaml", "--z-min", "1", "--z-max", "0.5"],
      "z_max (0.5) must be greater than z_min (1.0)"),
     (["project", "{map}", "-o", "{out}/m.yaml", "--max-cells", "10"],
-     "more than --max-cells 10 (about 16 bytes a cell); choose a coarser --resolution, "
+     "more than --max-cells 10 (about 20 bytes a cell); choose a coarser --resolution, "
      "--bounds or a larger --max-cells"),
     (["project", "{map}", "-o", "{out}/m.yaml", "--resolution", "0.15"], "whole multiple"),
     (["export", "{map}", "-o", "{out}/e.ply", "--expand", "--max-voxels", "1"],

@@ -172,7 +172,7 @@ def test_max_cells_bounds_the_grid_not_the_band():
     tall = project(m, -1000.0, 1000.0, max_cells=992)
     np.testing.assert_array_equal(tall.state, project(m, 0.4, 0.6).state)
     with pytest.raises(ValueError, match=r"32x31 = 992 cells of 0.1 m, more than max_cells "
-                                         r"991 \(about 16 bytes a cell\)"):
+                                         r"991 \(about 20 bytes a cell\)"):
         project(m, 0.4, 0.6, max_cells=991)
     far = OccupancyMap(0.1)  # two voxels at the ends of the key range: refused, not allocated
     far.set_voxels([[-3276.75, 0.05, 0.05], [3276.75, 0.05, 0.05]], 2.0)

@@ -45,7 +45,7 @@ UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 DEFAULT_MAX_CELLS = 50_000_000
 #: What a projection holds per cell at its peak (states, probabilities, the largest
 #: log-odds of a tile, the map_server image), rounded up.
-BYTES_PER_CELL = 16
+BYTES_PER_CELL = 20
 #: Finest columns a side of the tiles project() rasterises one at a time (the leaves of one
 #: tile are in memory at once).
 TILE_COLUMNS = 1024

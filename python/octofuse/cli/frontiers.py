@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from octofuse.cli.common import UsageError, check_output
 from octofuse.cli.up_axis import add_up_argument, warn_about_up
 from octofuse.map import OccupancyMap
@@ -53,8 +55,6 @@ def run(args) -> int:
     centers = m.frontiers(box=box)
     view = None
     if args.position is not None:
-        import numpy as np
-
         from octofuse.eval.exploration import next_view
 
         view = next_view(m, args.position, box, fov=np.radians(args.fov), max_range=args.range,
@@ -62,8 +62,6 @@ def run(args) -> int:
     write_ply(out, centers)
     print(f"wrote {out}: {len(centers)} frontier voxels")
     if view is not None:
-        import numpy as np
-
         about = "" if args.up == "z" else f" about {args.up}"
         print(f"look next: yaw {np.degrees(view.yaw):.0f} deg{about} ({view.unknown} unknown "
               f"cells and {view.frontiers} frontier voxels in view)")
