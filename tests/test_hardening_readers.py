@@ -426,7 +426,7 @@ def test_cli_bad_numbers_and_huge_outputs_are_one_line(tmp_path, capsys):
           "2147483648"], 0),
         (["export", tiny, "-o", tmp_path / "t.ply", "--free", "--expand"], "--max-voxels"),
         (["project", tiny, "-o", tmp_path / "t.yaml", "--z-min", "0", "--z-max", "1"],
-         "more than the limit"),
+         "more than --max-cells 50000000"),
         (["project", tiny, "-o", tmp_path / "t.yaml", "--z-min", "0", "--z-max", "inf"],
          "z_max must be finite"),
         (["info", "/dev/zero"], "/dev/zero: is not a regular file"),
