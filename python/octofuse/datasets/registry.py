@@ -48,6 +48,33 @@ class Opened(NamedTuple):
     notes: list  #: how the input was taken (a folder as its one file), for the user
 
 
+class CaptureList(list):
+    """Captures a dataloader reads all at once (.npz, .ply): a list with what the other
+    dataloaders' results say of themselves: ``camera`` (the depth frames' camera; None
+    without depth frames or with several cameras), ``scanner`` (likewise, of the laser
+    scans) and ``notes`` (what the dataloader assumed: nothing, the files say it all)."""
+
+    def __init__(self, captures: Iterable[Capture] = (), notes: Iterable[str] = ()) -> None:
+        super().__init__(captures)
+        self.notes = list(notes)
+
+    def _one(self, kind, field: str):
+        found = [getattr(c, field) for c in self if isinstance(c, kind)]
+        return found[0] if found and all(f == found[0] for f in found) else None
+
+    @property
+    def camera(self):
+        from octofuse.captures import DepthFrame
+
+        return self._one(DepthFrame, "camera")
+
+    @property
+    def scanner(self):
+        from octofuse.captures import LaserScan
+
+        return self._one(LaserScan, "scanner")
+
+
 def dataloaders() -> dict[str, Dataloader]:
     """Every dataloader by name, in detection order."""
     loaders = (importlib.import_module(f"octofuse.datasets.{m}").DATALOADER for m in ORDER)
@@ -117,8 +144,10 @@ def open_input(path: str | os.PathLike, dataloader: Optional[str] = None,
     """The captures of ``path``, read by the named dataloader or the one that recognises it.
 
     ``options`` (e.g. ``intrinsics=``, ``camera=``, ``scanner=``, ``laser_pose=``, bag
-    topics) go to the dataloader where it takes them; None values are left out. The result
-    has ``.notes`` (what the dataloader assumed) when the dataloader keeps any.
+    topics) go to the dataloader where it takes them; None values are left out. Depth
+    layouts, laser logs and .npz/.ply files (a :class:`CaptureList`) say what they assumed
+    in ``.notes``; depth layouts and .npz/.ply files have ``.camera``, laser logs and
+    .npz/.ply files ``.scanner``.
     """
     return open_source(path, dataloader, **options).captures
 
@@ -129,7 +158,8 @@ def open_source(path: str | os.PathLike, dataloader: Optional[str] = None,
     loader, p, notes = resolve(path, dataloader)
     given = {k: v for k, v in options.items() if v is not None}
     captures = loader.open(p, **{k: v for k, v in given.items() if k in loader.options})
-    return Opened(loader.name, p, captures, notes)
+    return Opened(loader.name, p, CaptureList(captures) if type(captures) is list else captures,
+                  notes)
 
 
 def count(captures: Iterable[Capture]) -> Optional[int]:
