@@ -81,14 +81,14 @@ def upright(view, up: str):
 def run(args) -> int:
     from octofuse import viewer
 
-    out = check_output(args.png, (".png",), [args.map]) if args.png else None
-    rrd = check_output(args.rerun, (".rrd",), [args.map]) if args.rerun else None
     if args.rerun is not None:
         from octofuse._extras import require
 
         require("rerun", "--rerun")
     m = OccupancyMap.load(args.map)
     poses, found = load_poses(args.poses) if args.poses else (None, None)
+    out = check_output(args.png, (".png",), [args.map]) if args.png else None
+    rrd = check_output(args.rerun, (".rrd",), [args.map]) if args.rerun else None
     warn_about_up(args.map, args.up, found, f"--poses {args.poses}")
     if args.rerun is not None:
         log_rerun(args, m, poses, rrd)
