@@ -9,7 +9,11 @@
 (c) the 37 real TUM fr1/xyz frames in ../shared/data (skipped when absent);
 (d) one frame into a plain, a colour (ColorOcTree, with its RGB image), a stamped
     (OcTreeStamped) map and a plain one with change detection, exact and projective
-    (``--kinds`` runs only this part).
+    (``--kinds`` runs only this part);
+(e) one 64-beam LiDAR sweep (HDL-64E and OS1-64 range images of a 100 m x 100 m yard with
+    a ground plane, ~130k / 65k points, rays to 50 m) at 0.1 m through the scanner ray source,
+    against native insertPointCloud of the same points (``--lidar`` runs only this part).
+The last lines print every speed goal with its status (the ratios measured in this run).
 Each through native OctoMap C++ (tests/native/octomap_reference.cpp built at -O3 against
 Debian's liboctomap), octofuse exact on 1 and on 2 threads, octofuse's projective depth
 path, and, with --bindings, octomap-python and pyoctomap installed into build/bench-venv.
@@ -43,7 +47,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT / "tests"))
 from synthetic import back_project, hall_frame, kinect_frame  # noqa: E402
 
-from octofuse import KINECT_V1, URG_04LX, OccupancyMap  # noqa: E402
+from octofuse import HDL_64E, KINECT_V1, OS1_64, URG_04LX, OccupancyMap, _core  # noqa: E402
 
 TUM = ROOT.parent / "shared" / "data" / "tum_fr1_xyz"
 CORES = os.cpu_count() or 1
@@ -126,7 +130,7 @@ def kinds_run(depth, pose, resolution, kind, method, repeat):
 
 
 def kinds_table(depth, pose, repeat):
-    rows = []
+    rows, worst = [], {"color": 0.0, "stamped": 0.0}
     for res in (0.05, 0.1):
         for method in ("exact", "projective"):
             plain = kinds_run(depth, pose, res, "plain", method, repeat)
@@ -134,11 +138,67 @@ def kinds_table(depth, pose, repeat):
             for kind in ("color", "stamped", "changes"):
                 ms = kinds_run(depth, pose, res, kind, method, repeat)
                 row += [fmt(ms), fmt(ms / plain, 2)]
+                if kind in worst:
+                    worst[kind] = max(worst[kind], ms / plain)
             rows.append(row)
     table(f"(d) one 640x480 Kinect frame into a fresh map of each kind, {CORES} threads (ms, "
           f"median of {repeat}; ratio to the plain map)",
           ["res", "method", "plain", "colour", "ratio", "stamped", "ratio", "change det.",
            "ratio"], rows)
+    return worst
+
+
+def goal(text, value, bound):
+    """One goal's status line: the measured value against its bound (lower is better)."""
+    status = "met" if value <= bound else "not met"
+    print(f"  goal {text}: {value:.3f} (<= {bound}) {status}")
+
+
+def yard_sweep(scanner, height=1.8):
+    """A sweep's range image of a scanner `height` m above flat ground in a 100 m x 100 m
+    yard walled 10 m high (ranges beyond max range: no return)."""
+    d = scanner.directions()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.full(d.shape[:2], np.inf)
+        t = np.where(d[..., 2] < 0, -height / d[..., 2], t)                       # ground
+        for axis in (0, 1):
+            for wall in (-50.0, 50.0):
+                tw = wall / d[..., axis]
+                z = height + tw * d[..., 2]
+                t = np.where((tw > 0) & (z < 10.0) & (tw < t), tw, t)
+    return np.where(t <= scanner.max_range, t, np.inf)
+
+
+def lidar_table(exe, work, repeat):
+    """(e): ms per sweep; returns {scanner name: exact 2-thread ratio to native}."""
+    rows, ratios = [], {}
+    for scanner in (HDL_64E.replace(max_range=50.0), OS1_64.replace(max_range=50.0)):
+        r = yard_sweep(scanner)
+        returns = np.where(np.isfinite(r), r, np.nan)  # native gets the returns only
+        layout = scanner.layout(r.shape)
+        pose = np.eye(4)
+        pose[2, 3] = 1.8
+        opts = _core.InsertOptions(min_range=scanner.min_range, max_range=scanner.max_range)
+        ends, _ = OccupancyMap(0.1)._map.scan_ends(np.ascontiguousarray(returns), layout, pose,
+                                                   opts)
+        nat = statistics.median(native_run(exe, work, [(ends, pose[:3, 3])], 0.1, False)[0][0]
+                                for _ in range(repeat))
+        times = {}
+        for threads in (1, 2):
+            runs = []
+            for _ in range(repeat):
+                m = OccupancyMap(0.1, threads=threads)
+                t = time.perf_counter()
+                m.insert_scan(returns, scanner=scanner, pose=pose)
+                runs.append((time.perf_counter() - t) * 1e3)
+            times[threads] = statistics.median(runs)
+        ratios[scanner.name] = times[2] / nat
+        rows.append([scanner.name, len(ends), fmt(nat), fmt(times[1]), fmt(times[1] / nat, 2),
+                     fmt(times[2]), fmt(times[2] / nat, 2)])
+    table(f"(e) one LiDAR sweep (returns only, rays to 50 m) into a fresh tree at 0.1 m (ms, "
+          f"median of {repeat})", ["scanner", "points", "native ms", "1 thread", "ratio",
+                                   "2 threads", "ratio"], rows)
+    return ratios
 
 
 def agreement(a, b):
@@ -184,12 +244,22 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer frames (a smoke run)")
     ap.add_argument("--kinds", action="store_true",
                     help="only (d): plain vs colour vs stamped vs change detection")
+    ap.add_argument("--lidar", action="store_true", help="only (e): one LiDAR sweep")
     args = ap.parse_args()
     n_frames = 8 if args.quick else 30
 
     depth0, pose0 = kinect_frame(seed=0)
     if args.kinds:
-        kinds_table(depth0, pose0, args.repeat)
+        worst = kinds_table(depth0, pose0, args.repeat)
+        print("\ngoals (bench/run.py --kinds)")
+        goal("colour map / plain, worst row", worst["color"], 1.2)
+        goal("stamped map / plain, worst row", worst["stamped"], 1.1)
+        return
+    if args.lidar:
+        with tempfile.TemporaryDirectory() as tmp:
+            ratios = lidar_table(build_native(Path(tmp)), Path(tmp), args.repeat)
+        print("\ngoals (bench/run.py --lidar)")
+        goal("64-beam sweep, exact / native insertPointCloud (2 threads)", ratios["hdl_64e"], 0.10)
         return
     cloud0 = (back_project(depth0, pose0).astype(np.float32), pose0[:3, 3])
     hall_depth, hall_pose = hall_frame(seed=0)
@@ -321,7 +391,18 @@ def main() -> None:
                     depths, ds.camera)
         else:
             print(f"\n(c) skipped: {TUM} not found")
-        kinds_table(depth0, pose0, args.repeat)
+        worst = kinds_table(depth0, pose0, args.repeat)
+        lidar = lidar_table(exe, work, args.repeat)
+        print("\ngoals (ratios of this run, 2 threads)")
+        room = next(r for r in rows if r[0] == "room" and r[1] == 0.05 and r[2] == "no")
+        hall = next(r for r in rows if r[0] == "hall" and r[2] == "no")
+        disc = next(r for r in rows if r[0] == "room" and r[1] == 0.05 and r[2] == "yes")
+        goal("exact / native, room 0.05 full frame", float(room[7]), 0.083)
+        goal("exact / native, hall 0.05", float(hall[7]), 0.10)
+        goal("discretized / native discretized, room 0.05", float(disc[7]), 0.10)
+        goal("colour map / plain, worst row", worst["color"], 1.2)
+        goal("stamped map / plain, worst row", worst["stamped"], 1.1)
+        goal("64-beam sweep, exact / native insertPointCloud", lidar["hdl_64e"], 0.10)
         print(f"\npeak RSS: native OctoMap inserting one frame {native_rss} MiB; this process "
               f"(octofuse, with all frames of (a)-(c) in memory) "
               f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024} MiB")
