@@ -126,3 +126,50 @@ def test_every_model_with_every_source_and_tree_kind(kind):
     assert min(x.occupied_voxels for x in (a, b, c, d)) > 90
     # the model weakens hits: no voxel reaches the constant model's single-hit log-odds
     assert 0 < m.log_odds([pts[0]])[0] < np.log(0.7 / 0.3)
+
+
+def test_lidar_captures_round_trip_through_npz(tmp_path):
+    from octofuse.captures import LaserScan
+    from octofuse.io.npz import load_npz, save_npz
+    scanner = of.OS1_64.replace(columns=64)
+    rng = np.random.default_rng(2)
+    scans = [LaserScan(rng.uniform(0.5, 30, (64, 64)), scanner, np.eye(4), float(i))
+             for i in range(3)]
+    save_npz(tmp_path / "one.npz", scans[0])
+    save_npz(tmp_path / "seq.npz", scans)
+    (one,), seq = load_npz(tmp_path / "one.npz"), load_npz(tmp_path / "seq.npz")
+    assert [s.timestamp for s in seq] == [0.0, 1.0, 2.0]
+    for got, want in zip([one, *seq], [scans[0], *scans]):
+        assert isinstance(got.scanner, of.LidarScanner)
+        assert got.scanner.elevations == scanner.elevations
+        assert got.scanner.azimuth_start == scanner.azimuth_start
+        assert np.array_equal(got.ranges, want.ranges)
+    a, b = OccupancyMap(RES), OccupancyMap(RES)
+    one.insert_into(a)
+    scans[0].insert_into(b)
+    assert a.to_bytes("ot") == b.to_bytes("ot")
+    bad = dict(np.load(tmp_path / "one.npz"))
+    bad["elevations"] = bad["elevations"][:10]
+    np.savez(tmp_path / "bad.npz", **bad)
+    from octofuse.captures import CaptureError
+    with pytest.raises(CaptureError, match="elevations"):
+        load_npz(tmp_path / "bad.npz")
+
+
+def test_simulate_and_convert_a_lidar_rig(tmp_path):
+    pytest.importorskip("open3d")
+    import subprocess
+    from conftest import OCTOFUSE
+    (tmp_path / "poses.txt").write_text("2 1 0\n3 1 0.1\n")
+    r = subprocess.run([*OCTOFUSE, "simulate", "corridor", "--rig", "vlp16", "--poses",
+                        str(tmp_path / "poses.txt"), "-o", str(tmp_path / "sim")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([*OCTOFUSE, "convert", str(tmp_path / "sim" / "lidar.npz"), "-r", "0.2",
+                        "--max-range", "8", "-o", str(tmp_path / "lidar.bt")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    m = OccupancyMap.load(tmp_path / "lidar.bt")
+    # the corridor's walls (y = 0 and y = 2) are seen by the sweep, 1 m up
+    assert m.classify([(3.0, 2.05, 1.0), (3.0, -0.05, 1.0)]).tolist() == [1, 1]
+    assert m.classify([(4.5, 1.0, 1.2)]).tolist() == [0]  # in the fan, 7.6° up

@@ -12,6 +12,11 @@ kind                      keys (``?``: optional)
 ``laser_scan``            ranges (N,) metres, angle_min, angle_increment, pose (4,4),
                           sensor, min_range, max_range, timestamp?, prob_hit?, prob_miss?
 ``scan_sequence``         as laser_scan with ranges (F,N), poses (F,4,4), timestamps? (F,)
+``lidar_scan``            a spinning LiDAR's range image: ranges (R,C) metres, elevations
+                          (R,) radians (row 0 the highest), azimuth_start (column 0's
+                          azimuth; the columns cover 360°), pose (4,4), sensor, min_range,
+                          max_range, timestamp?, prob_hit?, prob_miss?
+``lidar_sequence``        as lidar_scan with ranges (F,R,C), poses (F,4,4), timestamps? (F,)
 ``point_cloud``           points (N,3) and origin (3,) (points in the world frame), or
                           points in the sensor frame and pose (4,4); timestamp?
 ========================  ==========================================================
@@ -35,7 +40,7 @@ from octofuse._validate import as_points, as_vector3
 from octofuse.poses import as_pose
 from octofuse.captures import Capture, CaptureError, DepthFrame, LaserScan, PointCloud
 from octofuse.io.files import write_atomic
-from octofuse.sensors import PRESETS, DepthCamera, LaserScanner
+from octofuse.sensors import PRESETS, DepthCamera, LaserScanner, LidarScanner
 
 FORMAT_VERSION = 1
 
@@ -156,6 +161,10 @@ _KEYS = {
                     "max_range"}, {"timestamp", "prob_hit", "prob_miss"}),
     "scan_sequence": ({"ranges", "angle_min", "angle_increment", "poses", "sensor",
                        "min_range", "max_range"}, {"timestamps", "prob_hit", "prob_miss"}),
+    "lidar_scan": ({"ranges", "elevations", "azimuth_start", "pose", "sensor", "min_range",
+                    "max_range"}, {"timestamp", "prob_hit", "prob_miss"}),
+    "lidar_sequence": ({"ranges", "elevations", "azimuth_start", "poses", "sensor", "min_range",
+                        "max_range"}, {"timestamps", "prob_hit", "prob_miss"}),
     "point_cloud": ({"points"}, {"origin", "pose", "timestamp"}),
 }
 
@@ -192,6 +201,23 @@ def _scanner(z, beams: int) -> LaserScanner:
     return LaserScanner(name, beams, _number(z, "angle_min"), _number(z, "angle_increment"),
                         min_range=_number(z, "min_range"), max_range=_number(z, "max_range"),
                         **extra, **_sensor_model(name, z))
+
+
+def _lidar(z, shape) -> LidarScanner:
+    name = _text(z, "sensor")
+    base = PRESETS.get(name)
+    extra = ({"noise_fraction": base.noise_fraction, "noise_floor": base.noise_floor,
+              "no_return_codes": base.no_return_codes,
+              "no_return_tolerance": base.no_return_tolerance, "mount": base.mount}
+             if isinstance(base, LidarScanner) else {})
+    elevations = _array(z, "elevations").astype(float).reshape(-1)
+    if len(elevations) != shape[-2]:
+        raise ValueError(f"'elevations' has {len(elevations)} values, but the range image "
+                         f"has {shape[-2]} rows")
+    return LidarScanner(name, tuple(elevations), int(shape[-1]),
+                        min_range=_number(z, "min_range"), max_range=_number(z, "max_range"),
+                        azimuth_start=_number(z, "azimuth_start"), **extra,
+                        **_sensor_model(name, z))
 
 
 def _timestamps(z, key: str, n: int):
@@ -256,6 +282,18 @@ def _read(z: dict) -> list[Capture]:
         scanner, poses = _scanner(z, ranges.shape[1]), _poses(z, len(ranges))
         ts = _timestamps(z, "timestamps", len(ranges))
         return [LaserScan(ranges[i], scanner, poses[i], ts[i]) for i in range(len(ranges))]
+    if kind in ("lidar_scan", "lidar_sequence"):
+        ranges = _array(z, "ranges").astype(float)
+        rows = 2 if kind == "lidar_scan" else 3
+        if ranges.ndim != rows or 0 in ranges.shape:
+            raise ValueError(f"'ranges' has shape {ranges.shape}, expected "
+                             f"{'(R, C)' if rows == 2 else '(F, R, C)'}")
+        scanner = _lidar(z, ranges.shape)
+        if kind == "lidar_scan":
+            t = _number(z, "timestamp") if "timestamp" in z else None
+            return [LaserScan(ranges, scanner, as_pose(z["pose"]), t)]
+        poses, ts = _poses(z, len(ranges)), _timestamps(z, "timestamps", len(ranges))
+        return [LaserScan(ranges[i], scanner, poses[i], ts[i]) for i in range(len(ranges))]
     # point_cloud
     points = as_points(z["points"], "'points'")
     t = _number(z, "timestamp") if "timestamp" in z else None
@@ -294,10 +332,13 @@ def _camera_keys(camera: DepthCamera) -> dict:
                 prob_miss=camera.prob_miss)
 
 
-def _scanner_keys(scanner: LaserScanner) -> dict:
-    return dict(angle_min=scanner.angle_min, angle_increment=scanner.angle_increment,
-                sensor=scanner.name, min_range=scanner.min_range, max_range=scanner.max_range,
-                prob_hit=scanner.prob_hit, prob_miss=scanner.prob_miss)
+def _scanner_keys(scanner) -> dict:
+    common = dict(sensor=scanner.name, min_range=scanner.min_range, max_range=scanner.max_range,
+                  prob_hit=scanner.prob_hit, prob_miss=scanner.prob_miss)
+    if isinstance(scanner, LidarScanner):
+        return dict(elevations=np.asarray(scanner.elevations),
+                    azimuth_start=scanner.azimuth_start, **common)
+    return dict(angle_min=scanner.angle_min, angle_increment=scanner.angle_increment, **common)
 
 
 def capture_arrays(captures: Sequence[Capture]) -> dict:
@@ -315,7 +356,8 @@ def capture_arrays(captures: Sequence[Capture]) -> dict:
             return {**head, "kind": "depth_frame", "depth": first.depth, "pose": first.pose,
                     **_camera_keys(first.camera), **extra}
         if isinstance(first, LaserScan):
-            return {**head, "kind": "laser_scan", "ranges": first.ranges, "pose": first.pose,
+            kind = "lidar_scan" if isinstance(first.scanner, LidarScanner) else "laser_scan"
+            return {**head, "kind": kind, "ranges": first.ranges, "pose": first.pose,
                     **_scanner_keys(first.scanner), **extra}
         return {**head, "kind": "point_cloud", "points": first.points, "origin": first.origin,
                 **extra}
@@ -325,7 +367,8 @@ def capture_arrays(captures: Sequence[Capture]) -> dict:
         return {**head, "kind": "depth_sequence", "depth": np.stack([c.depth for c in captures]),
                 "poses": poses, **_camera_keys(first.camera), **extra}
     if isinstance(first, LaserScan):
-        return {**head, "kind": "scan_sequence",
+        kind = "lidar_sequence" if isinstance(first.scanner, LidarScanner) else "scan_sequence"
+        return {**head, "kind": kind,
                 "ranges": np.stack([c.ranges for c in captures]), "poses": poses,
                 **_scanner_keys(first.scanner), **extra}
     raise ValueError("point clouds are written one per file")
