@@ -634,20 +634,21 @@ PYBIND11_MODULE(_core, m) {
       // ---- issue 16 (OctoMap/octomap_server parity) ----------------------------------------
       .def(
           "clear_box",
-          [](OccupancyMap& self, const Vec3& lo, const Vec3& hi) {
+          [](OccupancyMap& self, const Vec3& lo, const Vec3& hi, double max_nodes,
+             double max_voxels) {
             auto box = toBox(lo, hi);
             py::gil_scoped_release release;
-            return self.clearBox(box);
+            return self.clearBox(box, max_nodes, max_voxels);
           },
-          py::arg("min"), py::arg("max"))
+          py::arg("min"), py::arg("max"), py::arg("max_nodes"), py::arg("max_voxels"))
       .def(
           "crop",
-          [](const OccupancyMap& self, const Vec3& lo, const Vec3& hi) {
+          [](const OccupancyMap& self, const Vec3& lo, const Vec3& hi, double max_nodes) {
             auto box = toBox(lo, hi);
             py::gil_scoped_release release;
-            return self.crop(box);
+            return self.crop(box, max_nodes);
           },
-          py::arg("min"), py::arg("max"))
+          py::arg("min"), py::arg("max"), py::arg("max_nodes"))
       .def(
           "leaves_in_box",
           [](const OccupancyMap& self, const Vec3& lo, const Vec3& hi, octofuse::LeafFilter f) {
@@ -662,11 +663,12 @@ PYBIND11_MODULE(_core, m) {
           py::arg("min"), py::arg("max"), py::arg("filter"))
       .def(
           "merge",
-          [](OccupancyMap& self, const OccupancyMap& other, octofuse::MergeMode mode) {
+          [](OccupancyMap& self, const OccupancyMap& other, octofuse::MergeMode mode,
+             double max_voxels) {
             py::gil_scoped_release release;
-            return self.merge(other, mode);
+            return self.merge(other, mode, max_voxels);
           },
-          py::arg("other"), py::arg("mode"))
+          py::arg("other"), py::arg("mode"), py::arg("max_voxels"))
       .def(
           "compare",
           [](const OccupancyMap& self, const OccupancyMap& other) {
@@ -676,29 +678,31 @@ PYBIND11_MODULE(_core, m) {
           py::arg("other"))
       .def(
           "unknown_centers",
-          [](const OccupancyMap& self, const Vec3& lo, const Vec3& hi, int depth) {
+          [](const OccupancyMap& self, const Vec3& lo, const Vec3& hi, int depth,
+             double max_voxels) {
             auto box = toBox(lo, hi);
             std::vector<double> c;
             {
               py::gil_scoped_release release;
-              c = self.unknownCenters(box, depth);
+              c = self.unknownCenters(box, depth, max_voxels);
             }
             return vectorToArray(c, 3);
           },
-          py::arg("min"), py::arg("max"), py::arg("depth"))
+          py::arg("min"), py::arg("max"), py::arg("depth"), py::arg("max_voxels"))
       .def(
           "frontiers",
-          [](const OccupancyMap& self, std::optional<Vec3> lo, std::optional<Vec3> hi) {
+          [](const OccupancyMap& self, std::optional<Vec3> lo, std::optional<Vec3> hi,
+             double max_voxels) {
             std::optional<octofuse::Box> box;
             if (lo && hi) box = toBox(*lo, *hi);
             std::vector<double> c;
             {
               py::gil_scoped_release release;
-              c = self.frontiers(box ? &*box : nullptr);
+              c = self.frontiers(box ? &*box : nullptr, max_voxels);
             }
             return vectorToArray(c, 3);
           },
-          py::arg("min"), py::arg("max"))
+          py::arg("min"), py::arg("max"), py::arg("max_voxels"))
       .def(
           "speckles",
           [](const OccupancyMap& self) {
@@ -922,7 +926,7 @@ PYBIND11_MODULE(_core, m) {
       .def(
           "distance_field",
           [](const OccupancyMap& self, const Vec3& lo, const Vec3& hi, double max_distance,
-             bool unknown_occupied, const py::handle& points, bool grid) {
+             bool unknown_occupied, const py::handle& points, bool grid, double max_voxels) {
             auto box = toBox(lo, hi);
             auto a = points3(points, "points");
             const double* p = a.data();
@@ -930,7 +934,8 @@ PYBIND11_MODULE(_core, m) {
             octofuse::DistanceField f;
             {
               py::gil_scoped_release release;
-              f = self.distanceField(box, max_distance, unknown_occupied, p, n, grid);
+              f = self.distanceField(box, max_distance, unknown_occupied, p, n, grid,
+                                     max_voxels);
             }
             py::array_t<float> d(static_cast<py::ssize_t>(n));
             std::copy(f.distances.begin(), f.distances.end(), d.mutable_data());
@@ -946,9 +951,10 @@ PYBIND11_MODULE(_core, m) {
                                               f.first_center[2]}, f.max_distance);
           },
           py::arg("min"), py::arg("max"), py::arg("max_distance"), py::arg("unknown_occupied"),
-          py::arg("points"), py::arg("grid"))
+          py::arg("points"), py::arg("grid"), py::arg("max_voxels"))
 #endif
       ;
+  m.attr("DEFAULT_MAX_NODES") = octofuse::kDefaultMaxSplitNodes;
 #ifdef OCTOFUSE_HAVE_EDT
   m.attr("HAS_DISTANCE") = true;
 #else

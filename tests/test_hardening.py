@@ -299,6 +299,6 @@ def test_scan_with_an_infinite_angle_increment_is_refused_without_a_warning():
 
 def test_huge_log_odds_updates_are_clamped_without_a_cast_warning():
     m = OccupancyMap(0.1)
-    assert m.update_voxels([[0.05, 0.05, 0.05], [1.05, 0, 0]], [3.4e38, np.nan]) == 1
+    assert m.update_voxels([[0.05, 0.05, 0.05], [1.05, 0, 0]], [3.4e38, 1e300]) == 2
     assert m.set_voxels([[0.05, 0.05, 0.05]], -1e300) == 1
     assert m.log_odds([[0.05, 0.05, 0.05]])[0] == pytest.approx(np.log(0.1192 / 0.8808), 1e-6)

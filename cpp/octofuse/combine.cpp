@@ -2,9 +2,14 @@
 // (OctoMap's compare_octrees KLD, agreement of states).
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/parity_detail.hpp"
+#include "octofuse/pruned_ops.hpp"
 
 #include <cmath>
+#include <cstdint>
+#include <iomanip>
+#include <sstream>
 #include <mutex>
+#include <type_traits>
 #include <utility>
 
 namespace octofuse {
@@ -26,29 +31,229 @@ double kld(double p1, double p2) {
   return std::log(p1 / p2) * p1 + std::log((1 - p1) / (1 - p2)) * (1 - p1);
 }
 
+// merge() on pruned leaves, into one of this map's trees (plain, colour or stamped): the tree
+// OctoMap's per-voxel calls give (ADD: updateNode(key, value, false), with its early abort at
+// the clamping bounds; MAX: setNodeValue where the voxel is unknown or lower), without
+// visiting a leaf's voxels. A source leaf over unknown space becomes one node; a pruned leaf
+// here is expanded (OctoMap's expandNode) only down to where the source's detail ends, and
+// only when a voxel below changes; every node on an update's path is settled as OctoMap
+// settles it (pruned if its children are equal leaves, else given their maximum).
+template <class Tree>
+class PrunedMerge {
+ public:
+  using Node = typename Tree::NodeType;
+
+  PrunedMerge(Tree& dst, const octomap::OcTree& src, MergeMode mode)
+      : dst_(dst), src_(src), add_(mode == MergeMode::kAdd),
+        min_(dst.getClampingThresMinLog()), max_(dst.getClampingThresMaxLog()) {}
+
+  /// Merges; returns the finest voxels unknown here before.
+  std::uint64_t run() {
+    const octomap::OcTreeNode* s = src_.getRoot();
+    if (!s) return 0;
+    if (Node* root = dst_.getRoot())
+      into(root, s, leaf(s), 0);
+    else
+      fill(detail::TreeAccess<Tree>::makeRoot(dst_), s, leaf(s), 0);
+    return added_;
+  }
+
+ private:
+  bool leaf(const octomap::OcTreeNode* s) const { return !src_.nodeHasChildren(s); }
+
+  // Does a voxel of value u change under a source voxel of value v (updateNode's early
+  // abort, or max's comparison)?
+  bool changes(float u, float v) const {
+    if (add_) return !((v >= 0 && u >= max_) || (v <= 0 && u <= min_));
+    return v > u;
+  }
+  void write(Node* node, float v) const {
+    if (add_)
+      dst_.updateNodeLogOdds(node, v);  // a new node holds 0: 0 + v, clamped
+    else
+      node->setLogOdds(std::min(std::max(v, min_), max_));  // setNodeValue's clamp
+  }
+  bool anyChanges(const octomap::OcTreeNode* s, float u) const {
+    if (leaf(s)) return changes(u, s->getLogOdds());
+    for (unsigned i = 0; i < 8; ++i)
+      if (src_.nodeChildExists(s, i) && anyChanges(src_.getNodeChild(s, i), u)) return true;
+    return false;
+  }
+  // The source node s (with s_leaf: the leaf, or the part of it, holding this place) into
+  // this tree's node d of depth `depth` at the same place. True if a voxel below changed.
+  bool into(Node* d, const octomap::OcTreeNode* s, bool s_leaf, unsigned depth) {
+    if (!dst_.nodeHasChildren(d)) {
+      const float u = d->getLogOdds();
+      if (s_leaf) {
+        if (!changes(u, s->getLogOdds())) return false;
+        write(d, s->getLogOdds());
+        return true;
+      }
+      if (!anyChanges(s, u)) return false;
+      dst_.expandNode(d);
+    }
+    bool touched = false;
+    for (unsigned i = 0; i < 8; ++i) {
+      const octomap::OcTreeNode* child = s;
+      bool child_leaf = true;
+      if (!s_leaf) {
+        if (!src_.nodeChildExists(s, i)) continue;
+        child = src_.getNodeChild(s, i);
+        child_leaf = leaf(child);
+      }
+      if (dst_.nodeChildExists(d, i)) {
+        touched |= into(dst_.getNodeChild(d, i), child, child_leaf, depth + 1);
+      } else {
+        fill(dst_.createNodeChild(d, i), child, child_leaf, depth + 1);
+        touched = true;
+      }
+    }
+    if (touched) detail::settle(dst_, d);
+    return touched;
+  }
+  // The source node s into the new node d of depth `depth` (unknown space here).
+  void fill(Node* d, const octomap::OcTreeNode* s, bool s_leaf, unsigned depth) {
+    if (s_leaf) {
+      write(d, s->getLogOdds());
+      added_ += detail::voxelsAt(depth);
+      return;
+    }
+    for (unsigned i = 0; i < 8; ++i)
+      if (src_.nodeChildExists(s, i)) {
+        const octomap::OcTreeNode* child = src_.getNodeChild(s, i);
+        fill(dst_.createNodeChild(d, i), child, leaf(child), depth + 1);
+      }
+    detail::settle(dst_, d);
+  }
+
+  Tree& dst_;
+  const octomap::OcTree& src_;
+  bool add_;
+  float min_, max_;
+  std::uint64_t added_ = 0;
+};
+
+// compare() on pruned leaves: both trees walked together, a pair of leaves (or of parts of
+// leaves) weighted by the finest voxels they share.
+class PrunedCompare {
+ public:
+  PrunedCompare(const octomap::OcTree& a, const octomap::OcTree& b, CompareStats& s)
+      : a_(a), b_(b), s_(s) {}
+
+  void run() { visit(side(a_, a_.getRoot()), side(b_, b_.getRoot()), 0); }
+
+ private:
+  struct Side {
+    const octomap::OcTreeNode* node;  ///< nullptr: unknown
+    bool leaf;                        ///< node is the leaf holding this place
+  };
+  static Side side(const octomap::OcTree& t, const octomap::OcTreeNode* n) {
+    return {n, n && !t.nodeHasChildren(n)};
+  }
+  static Side child(const octomap::OcTree& t, Side x, unsigned i) {
+    if (!x.node || x.leaf) return x;
+    return side(t, t.nodeChildExists(x.node, i) ? t.getNodeChild(x.node, i) : nullptr);
+  }
+  static std::uint64_t voxels(const octomap::OcTree& t, Side x, unsigned depth) {
+    if (x.leaf) return detail::voxelsAt(depth);
+    std::uint64_t n = 0;
+    for (unsigned i = 0; i < 8; ++i)
+      if (t.nodeChildExists(x.node, i)) n += voxels(t, child(t, x, i), depth + 1);
+    return n;
+  }
+  void visit(Side x, Side y, unsigned depth) {
+    if (!x.node && !y.node) return;
+    if (!y.node) {
+      s_.only_first += voxels(a_, x, depth);
+      return;
+    }
+    if (!x.node) {
+      s_.only_second += voxels(b_, y, depth);
+      return;
+    }
+    if (x.leaf && y.leaf) {
+      const std::uint64_t n = detail::voxelsAt(depth);
+      s_.both += n;
+      const bool occ_a = a_.isNodeOccupied(x.node), occ_b = b_.isNodeOccupied(y.node);
+      if (occ_a == occ_b) s_.agree += n;
+      else if (occ_a) s_.occupied_free += n;
+      else s_.free_occupied += n;
+      s_.kld += static_cast<double>(n) * kld(x.node->getOccupancy(), y.node->getOccupancy());
+      s_.max_abs_log_odds =
+          std::max(s_.max_abs_log_odds,
+                   static_cast<double>(std::abs(x.node->getLogOdds() - y.node->getLogOdds())));
+      return;
+    }
+    for (unsigned i = 0; i < 8; ++i) visit(child(a_, x, i), child(b_, y, i), depth + 1);
+  }
+
+  const octomap::OcTree& a_;
+  const octomap::OcTree& b_;
+  CompareStats& s_;
+};
+
+std::string count(double n) {
+  std::ostringstream s;
+  s << std::setprecision(3) << n;
+  return s.str();
+}
+
 }  // namespace
 
-MergeStats OccupancyMap::merge(const OccupancyMap& other, MergeMode mode) {
-  // The other's voxels are read first, under its own lock: merging a map into itself works
-  // and two merges in opposite directions cannot deadlock.
-  std::vector<std::pair<OcTreeKey, float>> voxels;
-  double other_resolution;
-  {
-    std::shared_lock lock(other.mutex_);
-    other_resolution = other.tree_->getResolution();
-    for (auto it = other.tree_->begin_leafs(), end = other.tree_->end_leafs(); it != end; ++it) {
-      const float value = it->getLogOdds();
-      detail::forEachFinestKey(it.getKey(), it.getDepth(), detail::kAllLo, detail::kAllHi,
-                               [&](const OcTreeKey& k) { voxels.emplace_back(k, value); });
-    }
+MergeStats OccupancyMap::merge(const OccupancyMap& other, MergeMode mode, double max_voxels) {
+  if (&other == this) {  // the source must not change under the walk: merge a copy
+    std::unique_lock lock(mutex_);
+    const octomap::OcTree copy(*tree_);
+    return mergeLocked(copy, mode, max_voxels);
   }
-  std::unique_lock lock(mutex_);
-  checkSameResolution(tree_->getResolution(), other_resolution);
+  // both locks at once, in a fixed order: two merges in opposite directions cannot deadlock
+  std::unique_lock lock(mutex_, std::defer_lock);
+  std::shared_lock other_lock(other.mutex_, std::defer_lock);
+  if (this < &other) {
+    lock.lock();
+    other_lock.lock();
+  } else {
+    other_lock.lock();
+    lock.lock();
+  }
+  return mergeLocked(*other.tree_, mode, max_voxels);
+}
+
+MergeStats OccupancyMap::mergeLocked(const octomap::OcTree& src, MergeMode mode,
+                                     double max_voxels) {
+  checkSameResolution(tree_->getResolution(), src.getResolution());
+  const octomap::OcTreeNode* root = src.getRoot();
+  const double voxels =
+      root ? detail::leafVoxels(src, root, detail::rootCube(), detail::kAllKeys) : 0.0;
   MergeStats stats;
-  stats.voxels = voxels.size();
+  stats.voxels = static_cast<std::size_t>(voxels);
   if (stamped_) stamped_->stamp = currentStamp();
+  if (!track_changes_ && !track_updates_) {
+    bool plain = true;
+    forEachTree([&](auto& tree) {
+      using Tree = std::remove_reference_t<decltype(tree)>;
+      const std::uint64_t added = PrunedMerge<Tree>(tree, src, mode).run();
+      if (plain) stats.added = static_cast<std::size_t>(added);
+      plain = false;
+    });
+    return stats;
+  }
+  // Recording changes or updates: every finest voxel is recorded, so OctoMap's per-voxel
+  // calls, after counting them.
+  if (!(voxels <= max_voxels))
+    throw InvalidArgument("the other map holds " + count(voxels) + " finest voxels, more than "
+                          "the limit of " + count(max_voxels) + " (max_voxels) for a map "
+                          "recording its changes or updates (each voxel is recorded): turn "
+                          "the recording off, or raise max_voxels");
+  std::vector<std::pair<OcTreeKey, float>> found;
+  found.reserve(stats.voxels);
+  for (auto it = src.begin_leafs(), end = src.end_leafs(); it != end; ++it) {
+    const float value = it->getLogOdds();
+    detail::forEachFinestKey(it.getKey(), it.getDepth(), detail::kAllLo, detail::kAllHi,
+                             [&](const OcTreeKey& k) { found.emplace_back(k, value); });
+  }
   beginNativeTracking();
-  for (const auto& [key, value] : voxels) {
+  for (const auto& [key, value] : found) {
     const octomap::OcTreeNode* node = tree_->search(key);
     if (!node) ++stats.added;
     markUpdated(key);
@@ -70,36 +275,8 @@ CompareStats OccupancyMap::compare(const OccupancyMap& other) const {
     else { other_lock.lock(); lock.lock(); }
   }
   checkSameResolution(tree_->getResolution(), other.tree_->getResolution());
-  const octomap::OcTree& a = *tree_;
-  const octomap::OcTree& b = *other.tree_;
   CompareStats s;
-  for (auto it = a.begin_leafs(), end = a.end_leafs(); it != end; ++it) {
-    const float la = it->getLogOdds();
-    const double pa = it->getOccupancy();
-    const bool occ_a = a.isNodeOccupied(*it);
-    detail::forEachFinestKey(it.getKey(), it.getDepth(), detail::kAllLo, detail::kAllHi,
-                             [&](const OcTreeKey& k) {
-                               const octomap::OcTreeNode* n = b.search(k);
-                               if (!n) {
-                                 ++s.only_first;
-                                 return;
-                               }
-                               ++s.both;
-                               const bool occ_b = b.isNodeOccupied(n);
-                               if (occ_a == occ_b) ++s.agree;
-                               else if (occ_a) ++s.occupied_free;
-                               else ++s.free_occupied;
-                               s.kld += kld(pa, n->getOccupancy());
-                               s.max_abs_log_odds = std::max(
-                                   s.max_abs_log_odds,
-                                   static_cast<double>(std::abs(la - n->getLogOdds())));
-                             });
-  }
-  for (auto it = b.begin_leafs(), end = b.end_leafs(); it != end; ++it)
-    detail::forEachFinestKey(it.getKey(), it.getDepth(), detail::kAllLo, detail::kAllHi,
-                             [&](const OcTreeKey& k) {
-                               if (!a.search(k)) ++s.only_second;
-                             });
+  PrunedCompare(*tree_, *other.tree_, s).run();
   return s;
 }
 

@@ -1,10 +1,14 @@
 // Issue 16, distance maps: the Euclidean distance to the nearest occupied voxel in a box, by
 // OctoMap's own DynamicEDT3D (Debian's libdynamicedt3d-dev), built on a copy of the tree.
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/pruned_ops.hpp"
 
 #include <dynamicEDT3D/dynamicEDTOctomap.h>
 
 #include <cmath>
+#include <iomanip>
+#include <limits>
+#include <sstream>
 #include <mutex>
 
 namespace octofuse {
@@ -13,20 +17,29 @@ using octomap::OcTreeKey;
 
 DistanceField OccupancyMap::distanceField(const Box& box, double max_distance,
                                           bool unknown_occupied, const double* xyz,
-                                          std::size_t n, bool grid) const {
+                                          std::size_t n, bool grid, double max_voxels) const {
   if (!std::isfinite(max_distance) || max_distance <= 0)
     throw InvalidArgument("max_distance must be finite and > 0");
   std::shared_lock lock(mutex_);
   OcTreeKey lo, hi;
   checkBox(box, lo, hi);
-  double cells = 1.0;
-  for (int i = 0; i < 3; ++i) cells *= hi[i] - lo[i] + 1.0;
-  if (cells > 2e8)
-    throw InvalidArgument("the box holds " + std::to_string(cells) +
-                          " voxels; a distance map needs 8 bytes and more per voxel: use a "
-                          "smaller box");
-  // DynamicEDT3D enables change detection on its tree: give it a copy.
-  octomap::OcTree copy(*tree_);
+  const detail::KeyBox keys = detail::keyBox(lo, hi);
+  const double cells = keys.voxels();
+  if (!(cells <= max_voxels)) {
+    std::ostringstream msg;
+    msg << std::setprecision(3) << "the box holds " << cells << " voxels (a distance map keeps "
+        << "about 30 bytes for each: " << cells * 30 / 1e9 << " GB), more than the limit of "
+        << max_voxels << " (max_voxels): use a smaller box, or raise max_voxels";
+    throw InvalidArgument(msg.str());
+  }
+  // DynamicEDT3D enables change detection on its tree, and walks every voxel of each
+  // occupied leaf overlapping the box: give it a copy of the box alone (leaves cut at its
+  // faces, values unchanged), whose leaves hold no voxel outside the box.
+  octomap::OcTree copy(tree_->getResolution());
+  copy.setOccupancyThres(tree_->getOccupancyThres());
+  copy.setClampingThresMin(tree_->getClampingThresMin());
+  copy.setClampingThresMax(tree_->getClampingThresMax());
+  detail::copyBox(*tree_, keys, false, std::numeric_limits<double>::infinity(), copy);
   lock.unlock();
   const octomap::point3d bmin = copy.keyToCoord(lo), bmax = copy.keyToCoord(hi);
   DynamicEDTOctomap edt(static_cast<float>(max_distance), &copy, bmin, bmax, unknown_occupied);

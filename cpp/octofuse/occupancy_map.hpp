@@ -102,6 +102,10 @@ struct Box {
   double max[3];
 };
 
+/// The most nodes cutting pruned leaves at a box's faces may create (crop, clear_box): ~24
+/// bytes each, about 240 MB.
+constexpr double kDefaultMaxSplitNodes = 1e7;
+
 /// How merge() combines a voxel known in both maps.
 enum class MergeMode { kAdd = 0, kMax = 1 };
 
@@ -259,22 +263,34 @@ class OccupancyMap {
 
   // ---- issue 16 (OctoMap/octomap_server parity): regions.cpp, combine.cpp, unknown.cpp,
   // multires.cpp. Every box is validated (finite, min <= max, inside the key range).
+  // They work on pruned leaves (pruned_ops.hpp), never on a leaf's voxels one by one; what
+  // can still grow with the finest voxels is counted first and refused (InvalidArgument, with
+  // the count) above its limit: nodes made by cutting pruned leaves at a box's faces
+  // (max_split_nodes), voxels returned or recorded one by one (max_voxels).
   /// Sets every known finest voxel in the box to clamp_min (octomap_server's clear_bbx,
   /// limited to the box: pruned leaves reaching out of it are split); returns how many.
-  std::size_t clearBox(const Box& box);
+  /// While recording changes or updates, each voxel is recorded: at most max_voxels.
+  std::size_t clearBox(const Box& box, double max_split_nodes = kDefaultMaxSplitNodes,
+                       double max_voxels = kDefaultMaxVoxels);
   /// A new map (same model) holding only this map's finest voxels in the box.
-  std::unique_ptr<OccupancyMap> crop(const Box& box) const;
+  std::unique_ptr<OccupancyMap> crop(const Box& box,
+                                     double max_split_nodes = kDefaultMaxSplitNodes) const;
   /// Leaves that overlap the box (OctoMap's begin_leafs_bbx), whole (not cut at the box).
   Leaves leavesInBox(const Box& box, LeafFilter filter) const;
   /// Adds (log-odds summed, clamped: OctoMap's updateNode) or takes the larger log-odds of
-  /// every finest voxel of `other` into this map. Same resolution required.
-  MergeStats merge(const OccupancyMap& other, MergeMode mode);
+  /// every finest voxel of `other` into this map. Same resolution required. While recording
+  /// changes or updates, each voxel is recorded: at most max_voxels.
+  MergeStats merge(const OccupancyMap& other, MergeMode mode,
+                   double max_voxels = kDefaultMaxVoxels);
   CompareStats compare(const OccupancyMap& other) const;
   /// Centres (3 per voxel) of the unknown voxels of size resolution * 2^(16 - depth) in the
   /// box (OctoMap's getUnknownLeafCenters, which skips the box's min-side layer; this does not).
-  std::vector<double> unknownCenters(const Box& box, int depth) const;
-  /// Free finest voxels with at least one unknown face neighbour (in the box if given).
-  std::vector<double> frontiers(const Box* box) const;
+  /// At most max_voxels of them.
+  std::vector<double> unknownCenters(const Box& box, int depth,
+                                     double max_voxels = kDefaultMaxVoxels) const;
+  /// Free finest voxels with at least one unknown face neighbour (in the box if given); at
+  /// most max_voxels of them.
+  std::vector<double> frontiers(const Box* box, double max_voxels = kDefaultMaxVoxels) const;
   /// Log-odds at each point of the node at `depth` (OctoMap's search(key, depth): the node
   /// at that depth, an inner node holding its children's maximum, or a pruned leaf above);
   /// NaN where unknown. depth 0 means the finest (16).
@@ -304,8 +320,10 @@ class OccupancyMap {
   /// Distances to the nearest occupied voxel of the box (distance.cpp: OctoMap's
   /// DynamicEDT3D on a copy of the tree), capped near max_distance; unknown voxels count as
   /// occupied or free by choice. Obstacles outside the box are not seen.
+  /// The box may hold at most max_voxels voxels (DynamicEDT3D keeps ~30 bytes for each).
   DistanceField distanceField(const Box& box, double max_distance, bool unknown_occupied,
-                              const double* xyz, std::size_t n, bool grid) const;
+                              const double* xyz, std::size_t n, bool grid,
+                              double max_voxels = kDefaultMaxVoxels) const;
 #endif
 
   // ---- issue 16 items 1, 2, 7: colour (color.cpp), time stamps and change detection
@@ -470,8 +488,10 @@ class OccupancyMap {
   void integrateRanged(const octomap::point3d& origin, const std::vector<RangedRay>& rays,
                        UpdateModel update, InsertStats& stats);
   bool rangedRayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
-  // issue 16 helpers (regions.cpp)
+  // issue 16 helpers (regions.cpp, combine.cpp)
   void checkBox(const Box& box, octomap::OcTreeKey& lo, octomap::OcTreeKey& hi) const;
+  /// merge() from `src` (another map's tree, or a copy of this one's), the locks held.
+  MergeStats mergeLocked(const octomap::OcTree& src, MergeMode mode, double max_voxels);
   /// The one place an insertion changes the tree: its update set (each key once, free
   /// updates first: stats.free_voxels of them) is limited to the insertion box, then applied
   /// by the sharded update — or, while recording (setRecorder), appended to the recorder.

@@ -1,57 +1,262 @@
 // Issue 16, regions: boxes, clear_box (octomap_server's clear_bbx), crop, leaves in a box.
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/parity_detail.hpp"
+#include "octofuse/pruned_ops.hpp"
 #include "octofuse/sharded_update.hpp"
 
 #include <cmath>
+#include <iomanip>
 #include <mutex>
+#include <sstream>
 
 namespace octofuse {
 
 using octomap::OcTreeKey;
 
+namespace {
+
+std::string vector3(const double v[3]) {
+  std::ostringstream s;
+  s << std::setprecision(10) << "(" << v[0] << ", " << v[1] << ", " << v[2] << ")";
+  return s.str();
+}
+
+// A count in a message: 3 significant digits (counts reach 1e14).
+std::string count(double n) {
+  std::ostringstream s;
+  s << std::setprecision(3) << n;
+  return s.str();
+}
+
+using detail::Cube;
+using detail::KeyBox;
+
+// The nodes cutting the box's leaves creates: a leaf the box's faces cut is split into its 8
+// children, and so is each child the faces cut, down to the finest voxels. Counted per leaf
+// in closed form: of the cubes of one size within the leaf, those the faces cut are those
+// overlapping the box less those inside it, each a product over the axes.
+struct SplitCount {
+  const octomap::OcTree& src;
+  const KeyBox& box;
+  double nodes = 0.0;
+
+  void leaf(const Cube& cube) {
+    for (unsigned size = cube.size; size > 1; size /= 2) {
+      const long long cubes = cube.size / size;
+      double overlapping = 1.0, inside = 1.0;
+      for (int a = 0; a < 3; ++a) {
+        const long long lo = static_cast<long long>(box.lo[a]) - cube.first[a];
+        const long long hi = static_cast<long long>(box.hi[a]) - cube.first[a];
+        // cube k covers [k size, (k + 1) size - 1] relative to the leaf's first key
+        const long long first_over = std::max(0LL, floorDiv(lo, size));
+        const long long last_over = std::min(cubes - 1, floorDiv(hi, size));
+        const long long first_in = std::max(0LL, -floorDiv(-lo, size));
+        const long long last_in = std::min(cubes - 1, floorDiv(hi + 1, size) - 1);
+        overlapping *= static_cast<double>(std::max(0LL, last_over - first_over + 1));
+        inside *= static_cast<double>(std::max(0LL, last_in - first_in + 1));
+      }
+      const double cut = overlapping - inside;
+      if (cut <= 0) break;  // no cube of this size is cut: none smaller is
+      nodes += 8 * cut;
+    }
+  }
+  static long long floorDiv(long long a, long long b) {
+    return a >= 0 ? a / b : -((-a + b - 1) / b);
+  }
+  void visit(const octomap::OcTreeNode* s, const Cube& cube) {
+    if (!src.nodeHasChildren(s)) {
+      leaf(cube);
+      return;
+    }
+    for (unsigned i = 0; i < 8; ++i) {
+      if (!src.nodeChildExists(s, i)) continue;
+      const Cube c = cube.child(i);
+      if (box.overlaps(c)) visit(src.getNodeChild(s, i), c);
+    }
+  }
+};
+
+// copyBox's walk: the source node s (or, with leaf, the part of a leaf) at cube, which
+// overlaps the box, copied into d (created for it). False if nothing of it lies in the box
+// (then d was given no children).
+struct BoxCopy {
+  const octomap::OcTree& src;
+  const KeyBox& box;
+  bool clamp;
+  octomap::OcTree& dst;
+
+  bool copy(const octomap::OcTreeNode* s, bool leaf, const Cube& cube, octomap::OcTreeNode* d) {
+    if (leaf && box.contains(cube)) {
+      const float value = s->getLogOdds();
+      d->setLogOdds(clamp ? detail::clampToTree(value, dst) : value);
+      return true;
+    }
+    bool any = false;
+    for (unsigned i = 0; i < 8; ++i) {
+      const octomap::OcTreeNode* child = s;  // a leaf cut by the box: its parts
+      bool child_leaf = true;
+      if (!leaf) {
+        if (!src.nodeChildExists(s, i)) continue;
+        child = src.getNodeChild(s, i);
+        child_leaf = !src.nodeHasChildren(child);
+      }
+      const Cube c = cube.child(i);
+      if (!box.overlaps(c)) continue;
+      octomap::OcTreeNode* made = dst.createNodeChild(d, i);
+      if (copy(child, child_leaf, c, made)) {
+        any = true;
+      } else {  // an inner node whose leaves all lie outside the box
+        detail::NodeChildren<octomap::OcTreeNode>::freeEmpty(*made);
+        dst.deleteNodeChild(d, i);
+      }
+    }
+    return any;
+  }
+};
+
+// clear_box on pruned leaves: every known finest voxel of the box set to `value` (clamped,
+// as setNodeValue does), a leaf the box's faces cut expanded (OctoMap's expandNode) down to
+// its parts inside the box; the nodes on the way settled as setNodeValue settles them.
+template <class Tree>
+struct ClearWalk {
+  Tree& tree;
+  const KeyBox& box;
+  float value;
+  std::uint64_t voxels = 0;
+
+  bool visit(typename Tree::NodeType* node, const Cube& cube) {
+    if (!tree.nodeHasChildren(node)) {
+      if (box.contains(cube)) {
+        node->setLogOdds(value);
+        voxels += std::uint64_t(cube.size) * cube.size * cube.size;
+        return true;
+      }
+      tree.expandNode(node);
+    }
+    bool touched = false;
+    for (unsigned i = 0; i < 8; ++i) {
+      if (!tree.nodeChildExists(node, i)) continue;
+      const Cube c = cube.child(i);
+      if (box.overlaps(c)) touched |= visit(tree.getNodeChild(node, i), c);
+    }
+    if (touched) detail::settle(tree, node);
+    return touched;
+  }
+};
+
+template <class Tree>
+std::uint64_t clearKnown(Tree& tree, const KeyBox& box, float value) {
+  auto* root = tree.getRoot();
+  if (!root) return 0;
+  ClearWalk<Tree> walk{tree, box, detail::clampToTree(value, tree)};
+  walk.visit(root, detail::rootCube());
+  return walk.voxels;
+}
+
+}  // namespace
+
+namespace detail {
+
+double splitNodes(const octomap::OcTree& src, const KeyBox& box) {
+  const octomap::OcTreeNode* root = src.getRoot();
+  if (!root) return 0.0;
+  SplitCount counter{src, box};
+  counter.visit(root, rootCube());
+  return counter.nodes;
+}
+
+void checkSplitNodes(const octomap::OcTree& src, const KeyBox& box, double max_split_nodes) {
+  const double split = splitNodes(src, box);
+  if (!(split <= max_split_nodes))
+    throw InvalidArgument("the box's faces cut pruned leaves into " + count(split) +
+                          " nodes, more than the limit of " + count(max_split_nodes) +
+                          " (max_nodes): use a box whose faces lie away from large pruned "
+                          "leaves (or on their borders), or raise max_nodes");
+}
+
+void copyBox(const octomap::OcTree& src, const KeyBox& box, bool clamp, double max_split_nodes,
+             octomap::OcTree& dst) {
+  checkSplitNodes(src, box, max_split_nodes);
+  const octomap::OcTreeNode* root = src.getRoot();
+  if (!root || !box.overlaps(rootCube())) return;
+  octomap::OcTreeNode* made = TreeAccess<octomap::OcTree>::makeRoot(dst);
+  BoxCopy walk{src, box, clamp, dst};
+  if (!walk.copy(root, !src.nodeHasChildren(root), rootCube(), made)) {
+    dst.clear();
+    return;
+  }
+  settleAll(dst, made);
+}
+
+}  // namespace detail
+
 void OccupancyMap::checkBox(const Box& box, OcTreeKey& lo, OcTreeKey& hi) const {
   for (int i = 0; i < 3; ++i) {
     if (!std::isfinite(box.min[i]) || !std::isfinite(box.max[i]))
-      throw InvalidArgument("box corners must be finite");
+      throw InvalidArgument("box corners must be finite, got min " + vector3(box.min) +
+                            " and max " + vector3(box.max));
     if (box.min[i] > box.max[i])
-      throw InvalidArgument("box min must not exceed box max on any axis");
+      throw InvalidArgument("box min " + vector3(box.min) + " exceeds box max " +
+                            vector3(box.max) + " on some axis");
   }
-  if (!tree_->coordToKeyChecked(box.min[0], box.min[1], box.min[2], lo) ||
-      !tree_->coordToKeyChecked(box.max[0], box.max[1], box.max[2], hi))
-    throw InvalidArgument("box corners must lie inside the map's key range");
+  const bool min_in = tree_->coordToKeyChecked(box.min[0], box.min[1], box.min[2], lo);
+  const bool max_in = tree_->coordToKeyChecked(box.max[0], box.max[1], box.max[2], hi);
+  if (!min_in || !max_in) {
+    const double edge = tree_->getResolution() * kKeyOffset;
+    std::ostringstream s;
+    s << std::setprecision(10) << "box " << (min_in ? "max " + vector3(box.max)
+                                                    : "min " + vector3(box.min))
+      << " lies outside the map's key range: coordinates must lie in [" << -edge << ", "
+      << edge << ") m at resolution " << tree_->getResolution() << " m";
+    throw InvalidArgument(s.str());
+  }
 }
 
-std::size_t OccupancyMap::clearBox(const Box& box) {
+std::size_t OccupancyMap::clearBox(const Box& box, double max_split_nodes, double max_voxels) {
   std::unique_lock lock(mutex_);
   OcTreeKey lo, hi;
   checkBox(box, lo, hi);
-  std::vector<OcTreeKey> keys;
-  for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it)
-    detail::forEachFinestKey(it.getKey(), it.getDepth(), lo, hi,
-                             [&](const OcTreeKey& k) { keys.push_back(k); });
+  const KeyBox keys = detail::keyBox(lo, hi);
   const float free_log = tree_->getClampingThresMinLog();
   if (stamped_) stamped_->stamp = currentStamp();
-  beginNativeTracking();
-  for (const OcTreeKey& k : keys) {
-    forEachTree([&](auto& tree) { tree.setNodeValue(k, free_log, false); });
-    markUpdated(k);
+  if (track_changes_ || track_updates_) {
+    // every finest voxel set is recorded: OctoMap's per-voxel calls, counted first
+    const octomap::OcTreeNode* root = tree_->getRoot();
+    const double known = root ? detail::leafVoxels(*tree_, root, detail::rootCube(), keys) : 0;
+    if (!(known <= max_voxels))
+      throw InvalidArgument("the box holds " + count(known) + " known finest voxels, more than "
+                            "the limit of " + count(max_voxels) + " (max_voxels) for a map "
+                            "recording its changes or updates (each voxel is recorded): use a "
+                            "smaller box, turn the recording off, or raise max_voxels");
+    std::vector<OcTreeKey> found;
+    for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it)
+      detail::forEachFinestKey(it.getKey(), it.getDepth(), lo, hi,
+                               [&](const OcTreeKey& k) { found.push_back(k); });
+    beginNativeTracking();
+    for (const OcTreeKey& k : found) {
+      forEachTree([&](auto& tree) { tree.setNodeValue(k, free_log, false); });
+      markUpdated(k);
+    }
+    endNativeTracking();
+    return found.size();
   }
-  endNativeTracking();
-  return keys.size();
+  detail::checkSplitNodes(*tree_, keys, max_split_nodes);
+  std::uint64_t voxels = 0;
+  bool plain = true;
+  forEachTree([&](auto& tree) {
+    const std::uint64_t n = clearKnown(tree, keys, free_log);
+    if (plain) voxels = n;
+    plain = false;
+  });
+  return static_cast<std::size_t>(voxels);
 }
 
-std::unique_ptr<OccupancyMap> OccupancyMap::crop(const Box& box) const {
+std::unique_ptr<OccupancyMap> OccupancyMap::crop(const Box& box, double max_split_nodes) const {
   std::shared_lock lock(mutex_);
   OcTreeKey lo, hi;
   checkBox(box, lo, hi);
   std::unique_ptr<OccupancyMap> out(new OccupancyMap(tree_->getResolution(), model_, threads_));
-  octomap::OcTree& dst = *out->tree_;
-  for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it) {
-    const float value = it->getLogOdds();
-    detail::forEachFinestKey(it.getKey(), it.getDepth(), lo, hi,
-                             [&](const OcTreeKey& k) { dst.setNodeValue(k, value, false); });
-  }
+  detail::copyBox(*tree_, detail::keyBox(lo, hi), true, max_split_nodes, *out->tree_);
   return out;
 }
 

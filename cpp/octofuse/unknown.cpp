@@ -2,8 +2,13 @@
 // frontiers (free voxels with an unknown face neighbour).
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/parity_detail.hpp"
+#include "octofuse/pruned_ops.hpp"
 
+#include <algorithm>
+#include <iomanip>
+#include <limits>
 #include <mutex>
+#include <sstream>
 
 namespace octofuse {
 
@@ -11,7 +16,8 @@ using octomap::OcTreeKey;
 
 namespace {
 
-constexpr double kMaxBoxCells = 2e8;  // refuse boxes whose cell count would exhaust memory
+using detail::Cube;
+using detail::KeyBox;
 
 unsigned checkDepth(int depth) {
   if (depth < 0 || depth > static_cast<int>(detail::kTreeDepth))
@@ -19,63 +25,147 @@ unsigned checkDepth(int depth) {
   return depth == 0 ? detail::kTreeDepth : static_cast<unsigned>(depth);
 }
 
+std::string count(double n) {
+  std::ostringstream s;
+  s << std::setprecision(3) << n;
+  return s.str();
+}
+
+// Calls unknown(part) for the parts of `query` no node of the tree covers down to `depth`
+// (a missing child on the way; a leaf, or a node at `depth`, is known): disjoint boxes,
+// found on the tree's nodes, never voxel by voxel.
+template <typename Unknown>
+void unknownParts(const octomap::OcTree& tree, const octomap::OcTreeNode* node, const Cube& cube,
+                  unsigned node_depth, unsigned depth, const KeyBox& query, Unknown unknown) {
+  if (node_depth >= depth || !tree.nodeHasChildren(node)) return;
+  for (unsigned i = 0; i < 8; ++i) {
+    const Cube c = cube.child(i);
+    if (!query.overlaps(c)) continue;
+    if (!tree.nodeChildExists(node, i)) {
+      KeyBox part;
+      for (int a = 0; a < 3; ++a) {
+        part.lo[a] = std::max(c.first[a], query.lo[a]);
+        part.hi[a] = std::min(c.last(a), query.hi[a]);
+      }
+      unknown(part);
+    } else {
+      unknownParts(tree, tree.getNodeChild(node, i), c, node_depth + 1, depth, query, unknown);
+    }
+  }
+}
+
+template <typename Unknown>
+void forUnknownParts(const octomap::OcTree& tree, unsigned depth, const KeyBox& query,
+                     Unknown unknown) {
+  if (const octomap::OcTreeNode* root = tree.getRoot())
+    unknownParts(tree, root, detail::rootCube(), 0, depth, query, unknown);
+  else
+    unknown(query);
+}
+
 }  // namespace
 
-std::vector<double> OccupancyMap::unknownCenters(const Box& box, int depth_in) const {
+std::vector<double> OccupancyMap::unknownCenters(const Box& box, int depth_in,
+                                                 double max_voxels) const {
   const unsigned depth = checkDepth(depth_in);
   std::shared_lock lock(mutex_);
   OcTreeKey lo, hi;
   checkBox(box, lo, hi);
-  lo = tree_->adjustKeyAtDepth(lo, depth);
-  hi = tree_->adjustKeyAtDepth(hi, depth);
-  const unsigned step = 1u << (detail::kTreeDepth - depth);
-  double cells = 1.0;
-  for (int i = 0; i < 3; ++i) cells *= (hi[i] - lo[i]) / step + 1.0;
-  if (cells > kMaxBoxCells)
-    throw InvalidArgument("the box holds " + std::to_string(cells) +
-                          " cells at this depth; query a smaller box or a coarser depth");
+  // the cells of this depth the box overlaps, in finest keys
+  const unsigned shift = detail::kTreeDepth - depth, step = 1u << shift;
+  KeyBox cells;
+  for (int a = 0; a < 3; ++a) {
+    cells.lo[a] = (static_cast<unsigned>(lo[a]) >> shift) << shift;
+    cells.hi[a] = ((static_cast<unsigned>(hi[a]) >> shift) << shift) + step - 1;
+  }
+  std::vector<KeyBox> parts;
+  double found = 0.0;
+  forUnknownParts(*tree_, depth, cells, [&](const KeyBox& part) {
+    parts.push_back(part);
+    found += part.voxels() / (static_cast<double>(step) * step * step);
+  });
+  if (!(found <= max_voxels))
+    throw InvalidArgument("the box holds " + count(found) + " unknown cells at depth " +
+                          std::to_string(depth) + ", more than the limit of " +
+                          count(max_voxels) + " (max_voxels): query a smaller box or a coarser "
+                          "depth, or raise max_voxels");
   std::vector<double> out;
+  out.reserve(static_cast<std::size_t>(3 * found));
+  const unsigned half = step / 2;  // a cell's key: its centre (OctoMap's adjustKeyAtDepth)
   OcTreeKey k;
-  for (unsigned x = lo[0]; x <= hi[0]; x += step)
-    for (unsigned y = lo[1]; y <= hi[1]; y += step)
-      for (unsigned z = lo[2]; z <= hi[2]; z += step) {
-        k[0] = static_cast<octomap::key_type>(x);
-        k[1] = static_cast<octomap::key_type>(y);
-        k[2] = static_cast<octomap::key_type>(z);
-        if (tree_->search(k, depth)) continue;
-        const octomap::point3d c = tree_->keyToCoord(k, depth);
-        out.insert(out.end(), {c.x(), c.y(), c.z()});
-      }
+  for (const KeyBox& part : parts)
+    for (unsigned x = part.lo[0]; x <= part.hi[0]; x += step)
+      for (unsigned y = part.lo[1]; y <= part.hi[1]; y += step)
+        for (unsigned z = part.lo[2]; z <= part.hi[2]; z += step) {
+          k[0] = static_cast<octomap::key_type>(x + half);
+          k[1] = static_cast<octomap::key_type>(y + half);
+          k[2] = static_cast<octomap::key_type>(z + half);
+          const octomap::point3d c = tree_->keyToCoord(k, depth);
+          out.insert(out.end(), {c.x(), c.y(), c.z()});
+        }
   return out;
 }
 
-std::vector<double> OccupancyMap::frontiers(const Box* box) const {
+namespace {
+
+// The frontier voxels on one face of a free leaf: the face's voxels (in the box) whose
+// neighbours across the face are unknown, as a box one voxel thick.
+struct FaceRun {
+  KeyBox voxels;
+  Cube leaf;
+  int face;  ///< 2 * axis + (0: the min side, 1: the max side)
+};
+
+}  // namespace
+
+std::vector<double> OccupancyMap::frontiers(const Box* box, double max_voxels) const {
   std::shared_lock lock(mutex_);
   OcTreeKey lo = detail::kAllLo, hi = detail::kAllHi;
   if (box) checkBox(*box, lo, hi);
-  std::vector<double> out;
+  const KeyBox keys = detail::keyBox(lo, hi);
+  auto unknownAt = [&](const OcTreeKey& k, int axis, int dir) {
+    const int v = static_cast<int>(k[axis]) + dir;
+    if (v < 0 || v > 65535) return false;  // beyond the key range: nothing to explore
+    OcTreeKey n = k;
+    n[axis] = static_cast<octomap::key_type>(v);
+    return tree_->search(n) == nullptr;
+  };
+  // Finest leaves: their six neighbours looked up. Larger leaves: only their faces can have
+  // unknown neighbours, found per face on the tree's nodes (a face of a leaf near the root
+  // holds 2^30 voxels).
+  std::vector<OcTreeKey> single;
+  std::vector<FaceRun> runs;
+  double found = 0.0;
   auto visitLeaf = [&](const OcTreeKey& key, unsigned depth) {
-    unsigned first[3], count;
-    detail::leafKeyRange(key, depth, first, count);
-    detail::forEachFinestKey(key, depth, lo, hi, [&](const OcTreeKey& k) {
-      // a key inside a pruned leaf has only known neighbours on the leaf's inner faces
-      bool boundary = false;
-      for (int i = 0; i < 3 && !boundary; ++i)
-        boundary = k[i] == first[i] || k[i] == first[i] + count - 1;
-      if (!boundary) return;
-      for (int axis = 0; axis < 3; ++axis)
-        for (int dir = -1; dir <= 1; dir += 2) {
-          const int v = static_cast<int>(k[axis]) + dir;
-          if (v < 0 || v > 65535) continue;
-          OcTreeKey n = k;
-          n[axis] = static_cast<octomap::key_type>(v);
-          if (!tree_->search(n)) {
-            const octomap::point3d c = tree_->keyToCoord(k);
-            out.insert(out.end(), {c.x(), c.y(), c.z()});
-            return;
-          }
+    if (depth == detail::kTreeDepth) {
+      for (int face = 0; face < 6; ++face)
+        if (unknownAt(key, face / 2, face % 2 ? 1 : -1)) {
+          single.push_back(key);
+          found += 1;
+          return;
         }
-    });
+      return;
+    }
+    const Cube leaf = detail::cubeOf(key, depth);
+    KeyBox inside;  // the leaf's voxels in the box
+    for (int a = 0; a < 3; ++a) {
+      inside.lo[a] = std::max(leaf.first[a], keys.lo[a]);
+      inside.hi[a] = std::min(leaf.last(a), keys.hi[a]);
+    }
+    for (int face = 0; face < 6; ++face) {
+      const int axis = face / 2, dir = face % 2 ? 1 : -1;
+      const unsigned plane = dir < 0 ? leaf.first[axis] : leaf.last(axis);
+      const int beyond = static_cast<int>(plane) + dir;
+      if (plane < inside.lo[axis] || plane > inside.hi[axis] || beyond < 0 || beyond > 65535)
+        continue;
+      KeyBox across = inside;
+      across.lo[axis] = across.hi[axis] = static_cast<unsigned>(beyond);
+      forUnknownParts(*tree_, detail::kTreeDepth, across, [&](KeyBox part) {
+        part.lo[axis] = part.hi[axis] = plane;
+        runs.push_back({part, leaf, face});
+        found += part.voxels();
+      });
+    }
   };
   if (box) {
     for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it)
@@ -84,6 +174,47 @@ std::vector<double> OccupancyMap::frontiers(const Box* box) const {
     for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it)
       if (!tree_->isNodeOccupied(*it)) visitLeaf(it.getKey(), it.getDepth());
   }
+  // A voxel on an edge or corner of a leaf lies on several faces: it is the frontier voxel
+  // of the first of them with an unknown neighbour.
+  auto firstFace = [&](const OcTreeKey& k, const FaceRun& run) {
+    for (int face = 0; face < run.face; ++face) {
+      const int axis = face / 2, dir = face % 2 ? 1 : -1;
+      const unsigned plane = dir < 0 ? run.leaf.first[axis] : run.leaf.last(axis);
+      if (k[axis] == plane && unknownAt(k, axis, dir)) return false;
+    }
+    return true;
+  };
+  // Visits the frontier voxels of the runs; stops (false) once `limit` are passed.
+  auto forEachRunVoxel = [&](double limit, auto visit) {
+    double n = static_cast<double>(single.size());
+    if (n > limit) return false;
+    OcTreeKey k;
+    for (const FaceRun& run : runs)
+      for (unsigned x = run.voxels.lo[0]; x <= run.voxels.hi[0]; ++x)
+        for (unsigned y = run.voxels.lo[1]; y <= run.voxels.hi[1]; ++y)
+          for (unsigned z = run.voxels.lo[2]; z <= run.voxels.hi[2]; ++z) {
+            k[0] = static_cast<octomap::key_type>(x);
+            k[1] = static_cast<octomap::key_type>(y);
+            k[2] = static_cast<octomap::key_type>(z);
+            if (!firstFace(k, run)) continue;
+            if (++n > limit) return false;
+            visit(k);
+          }
+    return true;
+  };
+  // `found` counts edge voxels once per face: when it is above the limit, count exactly
+  if (!(found <= max_voxels) && !forEachRunVoxel(max_voxels, [](const OcTreeKey&) {}))
+    throw InvalidArgument("the map has about " + count(found) + " frontier voxels" +
+                          (box ? " in the box" : "") + ", more than the limit of " +
+                          count(max_voxels) + " (max_voxels): query a box, or raise max_voxels");
+  std::vector<double> out;
+  out.reserve(static_cast<std::size_t>(3 * std::min(found, max_voxels)));
+  auto add = [&](const OcTreeKey& k) {
+    const octomap::point3d c = tree_->keyToCoord(k);
+    out.insert(out.end(), {c.x(), c.y(), c.z()});
+  };
+  for (const OcTreeKey& k : single) add(k);
+  forEachRunVoxel(std::numeric_limits<double>::infinity(), add);
   return out;
 }
 

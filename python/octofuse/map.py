@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 from contextlib import contextmanager
 import math
+import numbers
 import os
 import stat
 import time as _time
@@ -45,6 +46,9 @@ MIN_RESOLUTION, MAX_RESOLUTION = _core.MIN_RESOLUTION, _core.MAX_RESOLUTION
 MAX_THREADS = _core.MAX_THREADS
 #: Default limit on the voxels a query returns when it expands pruned leaves.
 DEFAULT_MAX_VOXELS = int(_core.DEFAULT_MAX_VOXELS)
+#: Default limit on the nodes ``crop``/``clear_box`` may create by cutting pruned leaves at
+#: the box's faces (docs/limits.md).
+DEFAULT_MAX_NODES = int(_core.DEFAULT_MAX_NODES)
 
 
 # What one insertion did, and the tree's counts: types of the core (see their docstrings).
@@ -98,6 +102,7 @@ class OccupancyMap:
                  occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"],
                  threads: int = 0, allow_uninformative_model: bool = False,
                  color: bool = False, stamped: bool = False) -> None:
+        _check_resolution_type(resolution)
         check_positive("resolution", resolution)
         for name, value in (("prob_hit", prob_hit), ("prob_miss", prob_miss),
                             ("clamp_min", clamp_min), ("clamp_max", clamp_max),
@@ -368,13 +373,15 @@ class OccupancyMap:
 
     def update_voxels(self, points, log_odds) -> int:
         """Adds log-odds to the finest voxel holding each point (clamped), like OctoMap's
-        ``updateNode``; returns how many points were inside the key range."""
+        ``updateNode``; returns how many points were inside the key range. Log-odds must be
+        finite (ValueError naming the first that is not)."""
         pts = as_points(points)
         return self._map.update_voxels(pts, _log_odds(log_odds, pts.shape[0]), False)
 
     def set_voxels(self, points, log_odds) -> int:
         """Sets the log-odds of the finest voxel holding each point (clamped), like
-        OctoMap's ``setNodeValue``; returns how many points were inside the key range."""
+        OctoMap's ``setNodeValue``; returns how many points were inside the key range.
+        Log-odds must be finite."""
         pts = as_points(points)
         return self._map.update_voxels(pts, _log_odds(log_odds, pts.shape[0]), True)
 
@@ -622,9 +629,11 @@ class OccupancyMap:
 
     @classmethod
     def from_bytes(cls, data: bytes, *, threads: int = 0, **model) -> "OccupancyMap":
-        """A map from ``.bt`` or ``.ot`` bytes (recognised by their first line); raises
-        MapFileError if they are not a valid tree. The bytes hold the resolution; the map's
+        """A map from ``.bt`` or ``.ot`` bytes (or any bytes-like object: bytearray,
+        memoryview; recognised by their first line); raises MapFileError if they are not a
+        valid tree, TypeError for what is not bytes. The bytes hold the resolution; the map's
         model (clamps, threshold, default hit/miss) is OctoMap's unless given."""
+        data = _tree_bytes(data)
         params = dict(OCTOMAP_MODEL)
         unknown = set(model) - set(params)
         if unknown:
@@ -634,7 +643,7 @@ class OccupancyMap:
         self._model = params
         self._allow_uninformative = False
         try:
-            self._map = _core._OccupancyMap.from_bytes(bytes(data),
+            self._map = _core._OccupancyMap.from_bytes(data,
                                                        threads=_check_threads(threads), **params)
         except _core.InvalidTreeData as e:
             raise MapFileError(str(e)) from None
@@ -643,7 +652,13 @@ class OccupancyMap:
     @classmethod
     def load(cls, path: str | os.PathLike, *, threads: int = 0, **model) -> "OccupancyMap":
         """Reads a ``.bt`` or ``.ot`` file; raises MapFileError naming the file if it is
-        missing, a folder, truncated, corrupt or not an OctoMap tree."""
+        missing, a folder, truncated, corrupt or not an OctoMap tree, TypeError if ``path``
+        is not a str or os.PathLike."""
+        if not isinstance(path, (str, os.PathLike)) or isinstance(os.fspath(path), bytes):
+            hint = " (the bytes of a map: OccupancyMap.from_bytes)" if isinstance(
+                path, (bytes, bytearray, memoryview)) else ""
+            raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}"
+                            f"{hint}")
         p = Path(path)
         try:
             st = p.stat()
@@ -724,57 +739,78 @@ class OccupancyMap:
     # -- issue 16: regions, maps combined, unknown space, multi-resolution ---------------
     # A box is (min, max), two 3-vectors in metres; a voxel is in it when its key lies
     # between the keys of min and max, both included (OctoMap's bbx rule).
-    def clear_box(self, min, max) -> int:
+    def clear_box(self, min, max, *, max_nodes: int = DEFAULT_MAX_NODES,
+                  max_voxels: int = DEFAULT_MAX_VOXELS) -> int:
         """Sets every known voxel in the box to free at ``clamp_min`` (octomap_server's
         ``clear_bbx`` service; unknown voxels stay unknown, pruned leaves reaching out of the
-        box are split so nothing outside changes). Returns how many finest voxels."""
-        return self._map.clear_box(*_box(min, max))
+        box are split so nothing outside changes). Returns how many finest voxels.
 
-    def crop(self, min, max) -> "OccupancyMap":
-        """A new map (same resolution and model) with only this map's voxels in the box."""
-        return self._wrap(self._map.crop(*_box(min, max)))
+        Works on pruned leaves; refuses (ValueError, with the count, before changing
+        anything) when cutting leaves at the box's faces would create more than
+        ``max_nodes`` nodes, and, while :attr:`change_detection` or :attr:`update_tracking`
+        records every voxel, when the box holds more than ``max_voxels`` known voxels."""
+        return self._map.clear_box(*_box(min, max), _max_count(max_nodes, "max_nodes"),
+                                   _max_count(max_voxels))
+
+    def crop(self, min, max, *, max_nodes: int = DEFAULT_MAX_NODES) -> "OccupancyMap":
+        """A new map (same resolution and model) with only this map's voxels in the box.
+        Pruned leaves inside the box are copied whole; refuses (ValueError, with the count)
+        when cutting leaves at the box's faces would create more than ``max_nodes`` nodes."""
+        return self._wrap(self._map.crop(*_box(min, max), _max_count(max_nodes, "max_nodes")))
 
     def leaves_in_box(self, min, max, which: str = "all"):
         """Leaves overlapping the box, whole (OctoMap's ``begin_leafs_bbx``): ``(centers,
         sizes, log_odds)`` as :meth:`leaves`."""
         return self._map.leaves_in_box(*_box(min, max), _leaf_filter(which))
 
-    def merge(self, other: "OccupancyMap", mode: str = "add") -> MergeResult:
+    def merge(self, other: "OccupancyMap", mode: str = "add", *,
+              max_voxels: int = DEFAULT_MAX_VOXELS) -> MergeResult:
         """Merges ``other`` (same frame and resolution) into this map, voxel by voxel at
         the finest resolution. ``mode="add"``: log-odds added and clamped to this map's
         bounds (OctoMap's ``updateNode``; two independent maps fused by the Bayes rule);
         ``"max"``: the larger log-odds (conservative). Voxels unknown here take the other's
-        value (clamped)."""
+        value (clamped).
+
+        The result is the tree OctoMap's per-voxel calls give, computed on pruned leaves (a
+        leaf over unknown space is set as one node). While :attr:`change_detection` or
+        :attr:`update_tracking` records every voxel, the other map may hold at most
+        ``max_voxels`` finest voxels (ValueError, with the count)."""
         if not isinstance(other, OccupancyMap):
             raise TypeError(f"other must be an OccupancyMap, got {type(other).__name__}")
         if mode not in MERGE_MODES:
             raise ValueError(f"mode must be one of {MERGE_MODES}, got {mode!r}")
         _same_resolution(self, other)
-        return self._map.merge(other._map, MERGE_MODES[mode])
+        return self._map.merge(other._map, MERGE_MODES[mode], _max_count(max_voxels))
 
     def compare(self, other: "OccupancyMap") -> Comparison:
         """Compares with ``other`` voxel by voxel at the finest resolution: voxels known in
         both / only one, agreement of states, and OctoMap's ``compare_octrees`` KLD (the sum
-        of KL(p_self || p_other) over voxels known in both)."""
+        of KL(p_self || p_other) over voxels known in both). Computed on pruned leaves: a
+        pair of leaves counts as the voxels they share."""
         if not isinstance(other, OccupancyMap):
             raise TypeError(f"other must be an OccupancyMap, got {type(other).__name__}")
         _same_resolution(self, other)
         return self._map.compare(other._map)
 
-    def unknown_voxels(self, min, max, depth: int = 0) -> np.ndarray:
+    def unknown_voxels(self, min, max, depth: int = 0, *,
+                       max_voxels: int = DEFAULT_MAX_VOXELS) -> np.ndarray:
         """Centres (N, 3) of the unknown voxels in the box, voxels of the tree depth
         ``depth`` (0: the finest; depth 15 is twice the resolution, ...). OctoMap's
         ``getUnknownLeafCenters``, except that it skips the box's min-side layer of voxels
-        and this does not."""
-        return self._map.unknown_centers(*_box(min, max), _depth(depth))
+        and this does not. Unknown space is found on the tree's nodes, then counted:
+        more than ``max_voxels`` voxels is a ValueError (with the count)."""
+        return self._map.unknown_centers(*_box(min, max), _depth(depth), _max_count(max_voxels))
 
-    def frontiers(self, box=None) -> np.ndarray:
+    def frontiers(self, box=None, *, max_voxels: int = DEFAULT_MAX_VOXELS) -> np.ndarray:
         """Centres (N, 3) of the frontier voxels: free finest voxels with at least one
-        unknown face neighbour (in ``box=(min, max)`` if given) — where exploring pays."""
+        unknown face neighbour (in ``box=(min, max)`` if given) — where exploring pays.
+        Found on the faces of pruned leaves, then counted: more than ``max_voxels`` is a
+        ValueError (with the count)."""
+        limit = _max_count(max_voxels)
         if box is None:
-            return self._map.frontiers(None, None)
+            return self._map.frontiers(None, None, limit)
         lo, hi = box
-        return self._map.frontiers(*_box(lo, hi))
+        return self._map.frontiers(*_box(lo, hi), limit)
 
     def speckles(self) -> np.ndarray:
         """Centres (N, 3) of occupied finest voxels without an occupied voxel among their 26
@@ -885,25 +921,28 @@ class OccupancyMap:
                                            max_range=max_range, prob_hit=prob_hit,
                                            prob_miss=prob_miss)
 
-    def distances(self, points, box, *, max_distance: float = 2.0,
-                  unknown: str = "free") -> np.ndarray:
+    def distances(self, points, box, *, max_distance: float = 2.0, unknown: str = "free",
+                  max_voxels: int = DEFAULT_MAX_VOXELS) -> np.ndarray:
         """Euclidean distance (N,) in metres from each point's voxel centre to the nearest
         occupied voxel centre of ``box=(min, max)`` (OctoMap's DynamicEDT3D), capped at about
         ``max_distance`` (the library's cap: a whole number of voxels, >= it); NaN for points
         outside the box. ``unknown`` is "free" or "occupied": how unknown voxels count.
-        Obstacles outside the box are not seen: give a box with a margin of max_distance."""
-        d, _, _, _ = self._distance_field(box, max_distance, unknown, as_points(points), False)
+        Obstacles outside the box are not seen: give a box with a margin of max_distance.
+        The box may hold at most ``max_voxels`` voxels (~30 bytes each; ValueError)."""
+        d, _, _, _ = self._distance_field(box, max_distance, unknown, as_points(points), False,
+                                          max_voxels)
         return d
 
-    def distance_grid(self, box, *, max_distance: float = 2.0, unknown: str = "free"):
+    def distance_grid(self, box, *, max_distance: float = 2.0, unknown: str = "free",
+                      max_voxels: int = DEFAULT_MAX_VOXELS):
         """The distance map of ``box=(min, max)`` as ``(grid (nx, ny, nz) float32,
         first_center (3,), max_distance)``: ``grid[i, j, k]`` is the distance at the voxel
         centre ``first_center + (i, j, k) * resolution``; see :meth:`distances`."""
         _, g, first, cap = self._distance_field(box, max_distance, unknown, np.zeros((0, 3)),
-                                                True)
+                                                True, max_voxels)
         return g, np.array(first), cap
 
-    def _distance_field(self, box, max_distance, unknown, points, grid):
+    def _distance_field(self, box, max_distance, unknown, points, grid, max_voxels):
         if not _core.HAS_DISTANCE:
             raise RuntimeError("octofuse was built without libdynamicedt3d (Debian: "
                                "libdynamicedt3d-dev): no distance maps")
@@ -912,7 +951,8 @@ class OccupancyMap:
         check_positive("max_distance", max_distance)
         lo, hi = box
         return self._map.distance_field(*_box(lo, hi), float(max_distance),
-                                        unknown == "occupied", points, bool(grid))
+                                        unknown == "occupied", points, bool(grid),
+                                        _max_count(max_voxels))
 
     def _wrap(self, core_map) -> "OccupancyMap":
         out = OccupancyMap.__new__(OccupancyMap)
@@ -933,11 +973,23 @@ def _check_threads(threads: int) -> int:
 
 def _log_odds(log_odds, n: int) -> np.ndarray:
     """float32 log-odds, one per point: finite values beyond float32's range are clipped
-    (the map clamps them anyway), non-finite ones stay so (their points are skipped)."""
-    lo = np.asarray(log_odds, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        lo = np.where(np.isfinite(lo), np.clip(lo, -1e38, 1e38), lo).astype(np.float32)
-    return np.ascontiguousarray(np.broadcast_to(lo, (n,)))
+    (the map clamps them anyway); a non-finite one is a ValueError naming it."""
+    try:
+        lo = np.asarray(log_odds, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"log_odds must be numbers, got {log_odds!r:.60}") from None
+    bad = ~np.isfinite(lo)
+    if bad.any():
+        where = np.argwhere(bad)[0]
+        index = tuple(int(i) for i in where)
+        at = f" at index {index[0] if len(index) == 1 else index}" if index else ""
+        raise ValueError(f"log_odds must be finite, got {lo[tuple(where)]}{at}")
+    lo = np.clip(lo, -1e38, 1e38).astype(np.float32)
+    try:
+        return np.ascontiguousarray(np.broadcast_to(lo, (n,)))
+    except ValueError:
+        raise ValueError(f"log_odds has shape {lo.shape}: give one value or one per point "
+                         f"({n})") from None
 
 
 def _seconds(name: str, value) -> int:
@@ -951,11 +1003,34 @@ def _seconds(name: str, value) -> int:
     return int(v)
 
 
-def _max_count(value) -> float:
-    v = float(value)
+def _max_count(value, name: str = "max_voxels") -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number >= 0, got {value!r}") from None
     if not v >= 0:
-        raise ValueError(f"max_voxels must be >= 0, got {value}")
+        raise ValueError(f"{name} must be >= 0, got {value}")
     return v
+
+
+def _check_resolution_type(resolution) -> None:
+    """A resolution is a real number of metres: not text ('0.1'), not a bool (True is 1)."""
+    if isinstance(resolution, (bool, np.bool_)) or not isinstance(resolution, numbers.Real):
+        raise TypeError(f"resolution must be a number of metres, got "
+                        f"{type(resolution).__name__} {resolution!r}")
+
+
+def _tree_bytes(data) -> bytes:
+    """The bytes of a tree file from any bytes-like object; TypeError for anything else
+    (text, a number, a path), naming it."""
+    if isinstance(data, (str, os.PathLike)):
+        raise TypeError(f"data must be the bytes of a .bt or .ot file, got "
+                        f"{type(data).__name__} (to read a file: OccupancyMap.load(path))")
+    try:
+        return memoryview(data).tobytes()
+    except TypeError:
+        raise TypeError(f"data must be the bytes of a .bt or .ot file (bytes-like), got "
+                        f"{type(data).__name__}") from None
 
 
 def _optional_range(name: str, value: Optional[float]) -> float:
