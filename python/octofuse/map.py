@@ -957,6 +957,7 @@ class OccupancyMap:
     def _wrap(self, core_map) -> "OccupancyMap":
         out = OccupancyMap.__new__(OccupancyMap)
         out._model = dict(self._model)
+        out._allow_uninformative = self._allow_uninformative
         out._map = core_map
         return out
 

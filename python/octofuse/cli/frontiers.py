@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from octofuse.cli.common import UsageError, check_output
-from octofuse.map import OccupancyMap
+from octofuse.map import DEFAULT_MAX_VOXELS, OccupancyMap
 
 
 def add_parser(sub) -> None:
@@ -19,6 +19,8 @@ def add_parser(sub) -> None:
                         "(needs --min/--max)")
     p.add_argument("--fov", type=float, default=57.0, help="horizontal field of view, degrees (default: 57)")
     p.add_argument("--range", type=float, default=4.0, help="sensor range, metres (default: 4)")
+    p.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS,
+                   help="refuse more frontier voxels than this (counted first)")
     p.set_defaults(run=run)
 
 
@@ -30,7 +32,10 @@ def run(args) -> int:
         raise UsageError("give both --min and --max, or neither")
     m = OccupancyMap.load(args.map)
     box = None if args.min is None else (args.min, args.max)
-    centers = m.frontiers(box=box)
+    try:
+        centers = m.frontiers(box=box, max_voxels=args.max_voxels)
+    except ValueError as e:
+        raise UsageError(f"{args.map}: {e}".replace("max_voxels", "--max-voxels")) from None
     write_ply(out, centers)
     print(f"wrote {out}: {len(centers)} frontier voxels")
     if args.position is not None:
