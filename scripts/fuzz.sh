@@ -3,10 +3,12 @@
 #
 #   scripts/fuzz.sh [-n EXAMPLES] [-c CORPUS] [-t SECONDS] [-m MEMORY_MB] [TARGET...]
 #
-# TARGETs: from_bytes load npz ply hokuyo carmen tum numbers datasets (default: all;
-# datasets is tests/fuzz/test_datasets_fuzz.py: intrinsics, poses, trajectories, folders,
-# configs; it keeps no inputs of its own). Each runs in its own process with EXAMPLES random
-# (not derandomised) examples (default 100000), under a
+# TARGETs: from_bytes load npz ply hokuyo carmen tum numbers datasets map_ops tree_kinds
+# (default: all; datasets is tests/fuzz/test_datasets_fuzz.py: intrinsics, poses,
+# trajectories, folders, configs; it keeps no inputs of its own; map_ops and tree_kinds run
+# every operation on whole maps on mutated trees, each case in a child process under its own
+# time and memory limit: tests/fuzz/test_fuzz_map_ops.py). Each runs in its own process
+# with EXAMPLES random (not derandomised) examples (default 100000), under a
 # memory limit (default 4096 MB: an unbounded allocation fails instead of swapping) and a
 # time limit (default 10800 s: a hang ends the run; a run whose examples were still starting
 # when the limit hit is reported as "time limit reached" with the examples counted so far,
@@ -22,12 +24,13 @@ examples=100000 corpus=fuzz-corpus seconds=10800 memory_mb=4096
 while getopts "n:c:t:m:" opt; do
   case $opt in
     n) examples=$OPTARG ;; c) corpus=$OPTARG ;; t) seconds=$OPTARG ;; m) memory_mb=$OPTARG ;;
-    *) sed -n '2,15p' "$0"; exit 2 ;;
+    *) sed -n '2,19p' "$0"; exit 2 ;;
   esac
 done
 shift $((OPTIND - 1))
 targets=("$@")
-[ ${#targets[@]} -eq 0 ] && targets=(from_bytes load npz ply hokuyo carmen tum numbers datasets)
+[ ${#targets[@]} -eq 0 ] && targets=(from_bytes load npz ply hokuyo carmen tum numbers datasets
+                                     map_ops tree_kinds)
 python=${PYTHON:-python3}
 declare -A tests=(
   [from_bytes]=tests/fuzz/test_fuzz_maps.py::test_from_bytes
@@ -39,6 +42,8 @@ declare -A tests=(
   [tum]=tests/fuzz/test_fuzz_captures.py::test_tum
   [numbers]=tests/fuzz/test_fuzz_numbers.py::test_numeric_entry_points
   [datasets]=tests/fuzz/test_datasets_fuzz.py
+  [map_ops]=tests/fuzz/test_fuzz_map_ops.py::test_map_ops
+  [tree_kinds]=tests/fuzz/test_fuzz_map_ops.py::test_tree_kinds
 )
 mkdir -p "$corpus/crashes"
 corpus=$(cd "$corpus" && pwd)

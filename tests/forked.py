@@ -50,7 +50,10 @@ def run_forked(call, seconds: float = 10.0, memory_mb: int = 1024):
         try:
             os.close(read_end)
             limit = _address_space() + memory_mb * 2 ** 20
-            resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+            hard = resource.getrlimit(resource.RLIMIT_AS)[1]
+            if hard != resource.RLIM_INFINITY:  # under a limit already (scripts/fuzz.sh)
+                limit = min(limit, hard)
+            resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
             signal.signal(signal.SIGALRM, signal.SIG_DFL)  # the alarm ends the process
             signal.setitimer(signal.ITIMER_REAL, seconds)
             try:
