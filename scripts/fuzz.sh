@@ -86,6 +86,7 @@ for target in "${targets[@]}"; do
   # invalid examples, a failure); datasets has several tests, one line each
   ran=$(awk '/during [a-z]+ phase/ {gen = /generate phase/}
     gen && /passing examples/ {p += $2; f += $5; i += $8}
+    gen && /passing, .* failing, and .* invalid/ {p += $2; f += $4; i += $7}
     END {printf "generate phase: %d passing, %d failing, %d invalid", p, f, i}' "$corpus/$target.log")
   stops=$(grep -Eo 'Stopped because .*' "$corpus/$target.log" | sort | uniq -c | tr -s ' ' | paste -sd';' -)
   echo "$target: $examples examples asked ($ran; ${stops:-no stop reason logged}; counted" \

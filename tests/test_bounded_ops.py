@@ -171,6 +171,21 @@ def test_maps_recording_every_voxel_refuse_huge_merges_and_clears_with_the_count
         assert recording.clear_box((-0.15,) * 3, (0.05,) * 3) == 27
 
 
+def test_decay_of_a_huge_stamped_leaf_sets_the_plain_tree_on_pruned_leaves():
+    # a stamped .ot whose root is one occupied leaf (the whole key range): stamps read as 0
+    data = (b"# Octomap OcTree file\nid OcTreeStamped\nsize 1\nres 0.1\ndata\n"
+            + np.float32(3.0).tobytes() + b"\x00")
+    m = OccupancyMap.from_bytes(data)
+    assert m.stamped and m.leaf_count("occupied", expand=True) == VOXELS
+
+    def decay():
+        return m.decay(0, now=1), m.log_odds([[0.0, 0.0, 0.0], [-3000.0, 5.0, 3000.0]])
+
+    n, lo = bounded(decay)
+    assert n == 1
+    np.testing.assert_allclose(lo, 3.0 + np.log(0.4 / 0.6), rtol=1e-6)  # one miss
+
+
 # ---- the same trees as OctoMap's per-voxel calls, on maps with pruned leaves ----------------
 def random_map(rng, kind=None, span=24, cubes=6, singles=20):
     """Pruned cubes of 1..16 voxels and single voxels, with values that sometimes repeat
@@ -221,6 +236,17 @@ def test_merge_and_clear_box_give_the_per_voxel_trees(kind):
         pruned, reference = a.copy(), per_voxel(a)
         assert pruned.clear_box(lo, hi) == reference.clear_box(lo, hi)
         assert pruned.to_bytes("ot") == reference.to_bytes("ot")
+
+
+def test_decay_gives_the_per_voxel_plain_tree():
+    rng = np.random.default_rng(4)
+    for _ in range(6):
+        m = random_map(rng, "stamped").copy()  # stamps read back as 0
+        pruned, reference = m.copy(), per_voxel(m)
+        assert pruned.decay(0, now=1) == reference.decay(0, now=1)
+        assert pruned.to_bytes("bt") == reference.to_bytes("bt")  # the plain tree
+        for ours, theirs in zip(pruned.leaves(), reference.leaves()):
+            np.testing.assert_array_equal(ours, theirs)
 
 
 def test_merge_crop_and_clear_box_of_pruned_maps_match_native_octomap(native_ops, tmp_path):

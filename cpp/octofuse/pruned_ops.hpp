@@ -145,6 +145,44 @@ double leafVoxels(const Tree& tree, const typename Tree::NodeType* node, const C
   return n;
 }
 
+/// Sets every known finest voxel of `box` to `value` (clamped) on pruned leaves, as
+/// setNodeValue(key, value, false) on each of them would: a leaf inside the box is set whole,
+/// a leaf the box's faces cut is expanded (OctoMap's expandNode) down to its parts inside,
+/// and the nodes on the way are settled. Returns how many finest voxels.
+template <class Tree>
+std::uint64_t setKnown(Tree& tree, const KeyBox& box, float value) {
+  struct Walk {
+    Tree& tree;
+    const KeyBox& box;
+    float value;
+    std::uint64_t voxels = 0;
+
+    bool visit(typename Tree::NodeType* node, const Cube& cube) {
+      if (!tree.nodeHasChildren(node)) {
+        if (box.contains(cube)) {
+          node->setLogOdds(value);
+          voxels += std::uint64_t(cube.size) * cube.size * cube.size;
+          return true;
+        }
+        tree.expandNode(node);
+      }
+      bool touched = false;
+      for (unsigned i = 0; i < 8; ++i) {
+        if (!tree.nodeChildExists(node, i)) continue;
+        const Cube c = cube.child(i);
+        if (box.overlaps(c)) touched |= visit(tree.getNodeChild(node, i), c);
+      }
+      if (touched) settle(tree, node);
+      return touched;
+    }
+  };
+  auto* root = tree.getRoot();
+  if (!root) return 0;
+  Walk walk{tree, box, clampToTree(value, tree)};
+  walk.visit(root, rootCube());
+  return walk.voxels;
+}
+
 /// Copies src's finest voxels in `box` into the empty tree dst without visiting them one by
 /// one: a leaf inside the box is copied whole, a leaf the box's faces cut is split into the
 /// children the box overlaps. With `clamp`, values are clamped to dst's bounds

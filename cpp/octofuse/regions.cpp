@@ -114,45 +114,6 @@ struct BoxCopy {
   }
 };
 
-// clear_box on pruned leaves: every known finest voxel of the box set to `value` (clamped,
-// as setNodeValue does), a leaf the box's faces cut expanded (OctoMap's expandNode) down to
-// its parts inside the box; the nodes on the way settled as setNodeValue settles them.
-template <class Tree>
-struct ClearWalk {
-  Tree& tree;
-  const KeyBox& box;
-  float value;
-  std::uint64_t voxels = 0;
-
-  bool visit(typename Tree::NodeType* node, const Cube& cube) {
-    if (!tree.nodeHasChildren(node)) {
-      if (box.contains(cube)) {
-        node->setLogOdds(value);
-        voxels += std::uint64_t(cube.size) * cube.size * cube.size;
-        return true;
-      }
-      tree.expandNode(node);
-    }
-    bool touched = false;
-    for (unsigned i = 0; i < 8; ++i) {
-      if (!tree.nodeChildExists(node, i)) continue;
-      const Cube c = cube.child(i);
-      if (box.overlaps(c)) touched |= visit(tree.getNodeChild(node, i), c);
-    }
-    if (touched) detail::settle(tree, node);
-    return touched;
-  }
-};
-
-template <class Tree>
-std::uint64_t clearKnown(Tree& tree, const KeyBox& box, float value) {
-  auto* root = tree.getRoot();
-  if (!root) return 0;
-  ClearWalk<Tree> walk{tree, box, detail::clampToTree(value, tree)};
-  walk.visit(root, detail::rootCube());
-  return walk.voxels;
-}
-
 }  // namespace
 
 namespace detail {
@@ -244,7 +205,7 @@ std::size_t OccupancyMap::clearBox(const Box& box, double max_split_nodes, doubl
   std::uint64_t voxels = 0;
   bool plain = true;
   forEachTree([&](auto& tree) {
-    const std::uint64_t n = clearKnown(tree, keys, free_log);
+    const std::uint64_t n = detail::setKnown(tree, keys, free_log);
     if (plain) voxels = n;
     plain = false;
   });

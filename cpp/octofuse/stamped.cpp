@@ -9,6 +9,7 @@
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/parallel.hpp"
 #include "octofuse/parity_detail.hpp"
+#include "octofuse/pruned_ops.hpp"
 #include "octofuse/sharded_update.hpp"
 
 namespace octofuse {
@@ -133,6 +134,13 @@ std::size_t OccupancyMap::decayLocked(unsigned int older_than, unsigned int now)
     decayed.push_back(Decayed{it.getKey(), it.getDepth(), it->getLogOdds()});
   }
   for (const Decayed& d : decayed) {
+    if (!track_changes_ && !track_updates_) {  // on pruned leaves: a leaf near the root holds
+      const detail::Cube c = detail::cubeOf(d.key, d.depth);  // 2^45 voxels
+      detail::setKnown(*tree_, detail::KeyBox{{c.first[0], c.first[1], c.first[2]},
+                                              {c.last(0), c.last(1), c.last(2)}},
+                       d.log_odds);
+      continue;
+    }
     const bool flipped = d.log_odds < stamped_->getOccupancyThresLog();
     detail::forEachFinestKey(d.key, d.depth, detail::kAllLo, detail::kAllHi,
                              [&](const OcTreeKey& k) {

@@ -30,7 +30,7 @@ OT_IDS = [b"OcTree", b"ColorOcTree", b"OcTreeStamped"]
 
 
 @st.composite
-def shallow_trees(draw):
+def shallow_trees(draw, res=None):
     """A valid .bt (or .ot) tree of a few nodes whose leaves lie near the root: random child
     bits (01 free, 10 occupied, 11 inner) down to a random depth."""
     max_depth = draw(st.integers(1, 16))
@@ -53,7 +53,7 @@ def shallow_trees(draw):
 
     stream, nodes = bytearray(), [1]
     node(0, stream, nodes)
-    res = draw(st.sampled_from([b"0.1", b"0.05", b"1", b"1e-9", b"1e9", b"0.3"]))
+    res = res or draw(st.sampled_from([b"0.1", b"0.05", b"1", b"1e-9", b"1e9", b"0.3"]))
     data = BT % (nodes[0], res) + bytes(stream)
     if draw(st.booleans()):  # as an .ot: the same tree with log-odds, of any kind
         m = OccupancyMap.from_bytes(data)
@@ -88,10 +88,15 @@ def _as_color_ot(data: bytes) -> bytes:
 
 @st.composite
 def tree_inputs(draw, kinds):
-    source = draw(st.sampled_from(["shallow", "mutated_shallow", "seed"]))
+    source = draw(st.sampled_from(["shallow", "mutated_shallow", "seed", "mixed"]))
+    kind = draw(st.sampled_from(kinds))
     if source == "seed":
-        return draw(mutated(seed_trees()[draw(st.sampled_from(kinds))]))
-    tree = draw(shallow_trees())
+        return draw(mutated(seed_trees()[kind]))
+    tree = draw(shallow_trees(res=b"0.2" if source == "mixed" else None))
+    if source == "mixed":  # a real-looking map (0.2 m) with leaves near the root merged in
+        m = OccupancyMap.from_bytes(seed_trees()[kind])
+        m.merge(OccupancyMap.from_bytes(tree), draw(st.sampled_from(["add", "max"])))
+        return m.to_bytes("bt" if kind == "bt" else "ot")
     return draw(mutated(tree, max_ops=3)) if source == "mutated_shallow" else tree
 
 
