@@ -4,8 +4,11 @@
 #   scripts/fuzz.sh [-n EXAMPLES] [-c CORPUS] [-t SECONDS] [-m MEMORY_MB] [TARGET...]
 #
 # TARGETs: from_bytes load npz ply hokuyo carmen tum octomap_graph octomap_log pcd lzf kitti
-# pgm tiff slambook numbers datasets (default: all; datasets is tests/fuzz/test_datasets_fuzz.py:
-# intrinsics, poses, trajectories, folders, configs; it keeps no inputs of its own). Each runs in its own
+# pgm tiff slambook numbers datasets map_ops tree_kinds (default: all; datasets is
+# tests/fuzz/test_datasets_fuzz.py: intrinsics, poses, trajectories, folders, configs; it
+# keeps no inputs of its own; map_ops and tree_kinds run every operation on whole maps on
+# mutated trees, each case in a child process under its own time and memory limit:
+# tests/fuzz/test_fuzz_map_ops.py). Each runs in its own
 # process with EXAMPLES random (not derandomised) examples (default 100000), under a
 # memory limit (default 4096 MB: an unbounded allocation fails instead of swapping) and a
 # time limit (default 10800 s: a hang ends the run; a run whose examples were still starting
@@ -22,13 +25,14 @@ examples=100000 corpus=fuzz-corpus seconds=10800 memory_mb=4096
 while getopts "n:c:t:m:" opt; do
   case $opt in
     n) examples=$OPTARG ;; c) corpus=$OPTARG ;; t) seconds=$OPTARG ;; m) memory_mb=$OPTARG ;;
-    *) sed -n '2,18p' "$0"; exit 2 ;;
+    *) sed -n '2,21p' "$0"; exit 2 ;;
   esac
 done
 shift $((OPTIND - 1))
 targets=("$@")
 [ ${#targets[@]} -eq 0 ] && targets=(from_bytes load npz ply hokuyo carmen tum octomap_graph
-                                     octomap_log pcd lzf kitti pgm tiff slambook numbers datasets)
+                                     octomap_log pcd lzf kitti pgm tiff slambook numbers datasets
+                                     map_ops tree_kinds)
 python=${PYTHON:-python3}
 declare -A tests=(
   [from_bytes]=tests/fuzz/test_fuzz_maps.py::test_from_bytes
@@ -48,6 +52,8 @@ declare -A tests=(
   [slambook]=tests/fuzz/test_fuzz_depth_images.py::test_slambook
   [numbers]=tests/fuzz/test_fuzz_numbers.py::test_numeric_entry_points
   [datasets]=tests/fuzz/test_datasets_fuzz.py
+  [map_ops]=tests/fuzz/test_fuzz_map_ops.py::test_map_ops
+  [tree_kinds]=tests/fuzz/test_fuzz_map_ops.py::test_tree_kinds
 )
 mkdir -p "$corpus/crashes"
 corpus=$(cd "$corpus" && pwd)
@@ -90,6 +96,7 @@ for target in "${targets[@]}"; do
   # invalid examples, a failure); datasets has several tests, one line each
   ran=$(awk '/during [a-z]+ phase/ {gen = /generate phase/}
     gen && /passing examples/ {p += $2; f += $5; i += $8}
+    gen && /passing, .* failing, and .* invalid/ {p += $2; f += $4; i += $7}
     END {printf "generate phase: %d passing, %d failing, %d invalid", p, f, i}' "$corpus/$target.log")
   stops=$(grep -Eo 'Stopped because .*' "$corpus/$target.log" | sort | uniq -c | tr -s ' ' | paste -sd';' -)
   echo "$target: $examples examples asked ($ran; ${stops:-no stop reason logged}; counted" \

@@ -2,9 +2,12 @@
 // depth), begin_leafs(depth)), and coarsened maps.
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/ops/parity_detail.hpp"
+#include "octofuse/ops/pruned_ops.hpp"
 
 #include <algorithm>
 #include <cmath>
+#include <sstream>
+#include <type_traits>
 #include <mutex>
 
 namespace octofuse {
@@ -54,21 +57,53 @@ std::unique_ptr<OccupancyMap> OccupancyMap::coarsen(int levels) const {
     exclusive.lock();
   else
     shared.lock();
-  const unsigned depth = detail::kTreeDepth - static_cast<unsigned>(levels);
+  const unsigned k = static_cast<unsigned>(levels), cut = detail::kTreeDepth - k;
   const double coarse = tree_->getResolution() * std::ldexp(1.0, levels);
   std::unique_ptr<OccupancyMap> out(new OccupancyMap(coarse, model_, threads_, kind_));
   octomap::OcTree& dst = *out->tree_;
-  // A node at depth d <= 16 - levels covers the same space as the coarse tree's node at depth
-  // d + levels: both grids are aligned on the key origin.
-  for (auto it = tree_->begin_leafs(depth), end = tree_->end_leafs(); it != end; ++it) {
-    const float value = it->getLogOdds();
-    const unsigned coarse_depth = it.getDepth() + static_cast<unsigned>(levels);
-    const octomap::point3d c = it.getCoordinate();
-    const OcTreeKey key = dst.coordToKey(c, coarse_depth);
-    detail::forEachFinestKey(key, coarse_depth, detail::kAllLo, detail::kAllHi,
-                             [&](const OcTreeKey& k) { dst.setNodeValue(k, value, false); });
+  const octomap::OcTreeNode* root = tree_->getRoot();
+  if (!root) return out;
+  // A node of depth d >= 1 covers the same space as the coarse tree's node of depth d + k:
+  // both grids are aligned on the key origin. So the tree is copied node by node, cut at
+  // depth 16 - k (an inner node there becomes a coarse voxel holding its value, the maximum
+  // of its children), values clamped as setNodeValue clamps them; then settled as setting
+  // every coarse voxel would settle it. The source's root spans 8 coarse nodes of depth k:
+  // its children are placed one by one.
+  auto copy = [&](auto& self, const octomap::OcTreeNode* s, bool leaf, unsigned depth,
+                  octomap::OcTreeNode* d) -> void {
+    if (leaf || depth == cut) {
+      d->setLogOdds(detail::clampToTree(s->getLogOdds(), dst));
+      return;
+    }
+    for (unsigned i = 0; i < 8; ++i)
+      if (tree_->nodeChildExists(s, i)) {
+        const octomap::OcTreeNode* child = tree_->getNodeChild(s, i);
+        self(self, child, !tree_->nodeHasChildren(child), depth + 1, dst.createNodeChild(d, i));
+      }
+  };
+  octomap::OcTreeNode* coarse_root = detail::TreeAccess<octomap::OcTree>::makeRoot(dst);
+  const bool root_leaf = !tree_->nodeHasChildren(root);
+  const unsigned edge = 1u << (15 - k);  // a depth-1 node's edge, in coarse voxels
+  for (unsigned i = 0; i < 8; ++i) {
+    const octomap::OcTreeNode* s = root;  // a root without children: a leaf, in 8 parts
+    bool leaf = true;
+    if (!root_leaf) {
+      if (!tree_->nodeChildExists(root, i)) continue;
+      s = tree_->getNodeChild(root, i);
+      leaf = !tree_->nodeHasChildren(s);
+    }
+    OcTreeKey first;  // the coarse key of the child's first voxel
+    for (int a = 0; a < 3; ++a)
+      first[a] = static_cast<octomap::key_type>(((i >> a) & 1) ? kKeyOffset : kKeyOffset - edge);
+    octomap::OcTreeNode* d = coarse_root;
+    for (unsigned depth = 0; depth <= k; ++depth) {
+      const unsigned pos = octomap::computeChildIdx(first, static_cast<int>(15 - depth));
+      d = dst.nodeChildExists(d, pos) ? dst.getNodeChild(d, pos) : dst.createNodeChild(d, pos);
+    }
+    copy(copy, s, leaf, 1, d);
   }
-  out->copyExtrasFrom(*this, static_cast<unsigned>(levels));
+  detail::settleAll(dst, coarse_root);
+  out->copyExtrasFrom(*this, k);
   return out;
 }
 
@@ -86,36 +121,76 @@ unsigned int newestStamp(const StampedTree& tree, const octomap::OcTreeNodeStamp
 }  // namespace
 
 // A map made from `src` (crop: levels 0; coarsen: levels > 0) has its plain tree; its colour
-// or stamped tree takes the same finest voxels, each with the colour of the source node
-// holding it at depth 16 - levels (inner nodes: the average of their children, as OctoMap's
-// updateInnerOccupancy gives it) or the newest stamp below that node; then pruned as OctoMap
-// prunes that tree type.
+// or stamped tree is built node for node on it (so the cost follows the nodes, not the
+// voxels a pruned leaf covers). A leaf takes the colour of the source node holding it at
+// its depth less `levels` (inner nodes: the average of their children, as OctoMap's
+// updateInnerOccupancy gives it). A stamped leaf whose source node is finer (children of one
+// value with different stamps: OcTreeStamped prunes only equal stamps) takes that subtree
+// as it is when cropping, the newest stamp below it when coarsening.
 void OccupancyMap::copyExtrasFrom(const OccupancyMap& src, unsigned levels) {
   if (!color_ && !stamped_) return;
-  const unsigned depth = detail::kTreeDepth - levels;
+  const octomap::OcTreeNode* root = tree_->getRoot();
+  if (root == nullptr) return;
   if (src.color_ && levels > 0 && src.color_->getRoot() != nullptr)
-    src.color_->updateInnerOccupancy();  // (the caller holds src's lock; colours only)
-  for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it) {
-    const float value = it->getLogOdds();
-    detail::forEachFinestKey(it.getKey(), it.getDepth(), detail::kAllLo, detail::kAllHi,
-                             [&](const OcTreeKey& k) {
-      const octomap::point3d c = tree_->keyToCoord(k);
-      if (color_) {
-        octomap::ColorOcTreeNode* node = color_->setNodeValue(k, value, true);
-        const octomap::ColorOcTreeNode* from = src.color_->search(c, depth);
-        if (node && from && from->isColorSet()) node->setColor(from->getColor());
-      } else {
-        octomap::OcTreeNodeStamped* node = stamped_->setNodeValue(k, value, true);
-        const octomap::OcTreeNodeStamped* from = src.stamped_->search(c, depth);
-        if (node && from) node->setTimestamp(newestStamp(*src.stamped_, from));
+    src.color_->updateInnerOccupancy();  // (the caller holds src's lock exclusively)
+  auto mirror = [&](auto& extra, auto&& leaf) {
+    using Tree = std::remove_reference_t<decltype(extra)>;
+    using Node = typename Tree::NodeType;
+    auto walk = [&](auto& self, const octomap::OcTreeNode* p, Node* e, unsigned depth,
+                    OcTreeKey key) -> void {
+      e->setLogOdds(p->getLogOdds());
+      if (!tree_->nodeHasChildren(p)) {
+        leaf(e, key, depth);
+        return;
       }
+      const unsigned bit = detail::kTreeDepth - 1 - depth;
+      for (unsigned i = 0; i < 8; ++i) {
+        if (!tree_->nodeChildExists(p, i)) continue;
+        OcTreeKey child = key;
+        for (unsigned axis = 0; axis < 3; ++axis)
+          if (i & (1u << axis)) child[axis] |= static_cast<octomap::key_type>(1u << bit);
+        self(self, tree_->getNodeChild(p, i), extra.createNodeChild(e, i), depth + 1, child);
+      }
+    };
+    walk(walk, root, detail::TreeAccess<Tree>::makeRoot(extra), 0, OcTreeKey(0, 0, 0));
+  };
+  // the source's depth of a node of this map (OctoMap's search takes 0 for the finest: a
+  // node above the source's root is searched at depth 1)
+  auto sourceDepth = [&](unsigned depth) { return depth > levels ? depth - levels : 1u; };
+  // the source point of a node of this map: its centre
+  auto centre = [&](const OcTreeKey& key, unsigned depth) {
+    const double size = tree_->getNodeSize(depth);
+    octomap::point3d c;
+    for (unsigned axis = 0; axis < 3; ++axis)
+      c(axis) = static_cast<float>((std::floor(static_cast<double>(key[axis]) - kKeyOffset) +
+                                    0.5 * size / tree_->getResolution()) * tree_->getResolution());
+    return c;
+  };
+  if (color_) {
+    mirror(*color_, [&](octomap::ColorOcTreeNode* e, const OcTreeKey& key, unsigned depth) {
+      const octomap::ColorOcTreeNode* from =
+          src.color_->search(centre(key, depth), sourceDepth(depth));
+      if (from && from->isColorSet()) e->setColor(from->getColor());
+    });
+  } else {
+    mirror(*stamped_, [&](octomap::OcTreeNodeStamped* e, const OcTreeKey& key, unsigned depth) {
+      const octomap::OcTreeNodeStamped* from =
+          src.stamped_->search(centre(key, depth), sourceDepth(depth));
+      if (!from) return;
+      if (levels == 0 && src.stamped_->nodeHasChildren(from)) {
+        auto copy = [&](auto& self, const octomap::OcTreeNodeStamped* s,
+                        octomap::OcTreeNodeStamped* d) -> void {
+          d->copyData(*s);
+          for (unsigned i = 0; i < 8; ++i)
+            if (src.stamped_->nodeChildExists(s, i))
+              self(self, src.stamped_->getNodeChild(s, i), stamped_->createNodeChild(d, i));
+        };
+        copy(copy, from, e);
+        return;
+      }
+      e->setTimestamp(newestStamp(*src.stamped_, from));
     });
   }
-  forEachTree([](auto& tree) {
-    if (tree.getRoot() != nullptr) tree.updateInnerOccupancy();
-  });
-  if (color_) color_->prune();
-  if (stamped_) stamped_->prune();
   time_ = src.time_;
   has_time_ = src.has_time_;
   auto_decay_ = src.auto_decay_;

@@ -10,6 +10,7 @@
 #include "octofuse/util/parallel.hpp"
 #include "octofuse/ops/parity_detail.hpp"
 #include "octofuse/tree/sharded_update.hpp"
+#include "octofuse/ops/pruned_ops.hpp"
 
 namespace octofuse {
 
@@ -132,6 +133,13 @@ std::size_t OccupancyMap::decayLocked(unsigned int older_than, unsigned int now)
     decayed.push_back(Decayed{it.getKey(), it.getDepth(), it->getLogOdds()});
   }
   for (const Decayed& d : decayed) {
+    if (!track_changes_ && !track_updates_) {  // on pruned leaves: a leaf near the root holds
+      const detail::Cube c = detail::cubeOf(d.key, d.depth);  // 2^45 voxels
+      detail::setKnown(*tree_, detail::KeyBox{{c.first[0], c.first[1], c.first[2]},
+                                              {c.last(0), c.last(1), c.last(2)}},
+                       d.log_odds);
+      continue;
+    }
     const bool flipped = d.log_odds < stamped_->getOccupancyThresLog();
     detail::forEachFinestKey(d.key, d.depth, detail::kAllLo, detail::kAllHi,
                              [&](const OcTreeKey& k) {

@@ -8,7 +8,7 @@ import numpy as np
 
 from octofuse.cli.common import UsageError, check_output
 from octofuse.cli.up_axis import add_up_argument, warn_about_up
-from octofuse.map import OccupancyMap
+from octofuse.map import DEFAULT_MAX_VOXELS, OccupancyMap
 
 
 def add_parser(sub) -> None:
@@ -25,6 +25,8 @@ def add_parser(sub) -> None:
     p.add_argument("--fov", type=float, default=57.0, help="horizontal field of view, degrees")
     p.add_argument("--range", type=float, default=4.0, help="sensor range, metres")
     add_up_argument(p, "--from's heading turns about it (the cloud stays in the map's frame)")
+    p.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS,
+                   help="refuse more frontier voxels than this (counted first)")
     p.set_defaults(run=run)
 
 
@@ -52,7 +54,10 @@ def run(args) -> int:
     if args.position is not None:
         warn_about_up(args.map, args.up)
     box = None if args.min is None else (args.min, args.max)
-    centers = m.frontiers(box=box)
+    try:
+        centers = m.frontiers(box=box, max_voxels=args.max_voxels)
+    except ValueError as e:
+        raise UsageError(f"{args.map}: {e}".replace("max_voxels", "--max-voxels")) from None
     view = None
     if args.position is not None:
         from octofuse.eval.exploration import next_view
