@@ -73,6 +73,8 @@ InsertStats OccupancyMap::integrateAndCommit(RaySet& set, const InsertOptions& o
   // every point or pixel that marks a hit (not beyond the Euclidean max range), in order.
   ColorBatch batch;
   if (extras.rgb) {
+    batch.points.reserve(set.rays.size());
+    batch.rgb.reserve(3 * set.rays.size());
     for (const Ray& ray : set.rays) {
       if (!ray.hit || (set.cut_range > 0.0 && (ray.end - set.origin).norm() > set.cut_range))
         continue;
@@ -122,6 +124,8 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
       ColorBatch batch;
       if (extras.rgb) {  // the hits' colours: the exact path's back-projection
         RaySet set = depthRays(space_, depth, height, width, camera, pose, options, nullptr);
+        batch.points.reserve(set.rays.size());
+        batch.rgb.reserve(3 * set.rays.size());
         for (const Ray& ray : set.rays) {
           if (!ray.hit ||
               (set.cut_range > 0.0 && (ray.end - set.origin).norm() > set.cut_range))

@@ -36,18 +36,48 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
   const std::size_t n = batch.points.size();
   std::vector<OcTreeKey> keys(n);
   std::vector<std::uint8_t> valid(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    const point3d& p = batch.points[i];
-    valid[i] = toKey(p.x(), p.y(), p.z(), keys[i]);
+  {
+    constexpr std::size_t kBlock = 16384;
+    const std::size_t blocks = (n + kBlock - 1) / kBlock;
+    std::atomic<std::size_t> next{0};
+    runParallel(std::max<std::size_t>(1, std::min<std::size_t>(threads_, blocks)),
+                [&](std::size_t) {
+                  for (std::size_t b = next++; b < blocks; b = next++)
+                    for (std::size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i) {
+                      const point3d& p = batch.points[i];
+                      valid[i] = toKey(p.x(), p.y(), p.z(), keys[i]);
+                    }
+                });
   }
-  auto integrate = [&](std::size_t i) {
-    color_->integrateNodeColor(keys[i], batch.rgb[3 * i], batch.rgb[3 * i + 1],
-                               batch.rgb[3 * i + 2]);
+  // ColorOcTree::integrateNodeColor(key, r, g, b), with each voxel's node found once per
+  // run of points (a table of the nodes found): the same arithmetic on the same node
+  struct NodeRef {
+    octomap::ColorOcTreeNode* node;
+  };
+  struct Cursor {
+    FlatTable<NodeRef> nodes;
+  };
+  auto integrateAt = [&](Cursor& at, std::size_t i) {
+    auto [ref, inserted] = at.nodes.emplace(packKey(keys[i]));
+    if (inserted) ref->node = color_->search(keys[i]);
+    octomap::ColorOcTreeNode* n = ref->node;
+    if (n == nullptr) return;
+    const std::uint8_t r = batch.rgb[3 * i], g = batch.rgb[3 * i + 1], b = batch.rgb[3 * i + 2];
+    if (!n->isColorSet()) {
+      n->setColor(r, g, b);
+      return;
+    }
+    const octomap::ColorOcTreeNode::Color prev = n->getColor();
+    const double p = n->getOccupancy();
+    n->setColor(static_cast<std::uint8_t>(static_cast<double>(prev.r) * p + static_cast<double>(r) * (0.99 - p)),
+                static_cast<std::uint8_t>(static_cast<double>(prev.g) * p + static_cast<double>(g) * (0.99 - p)),
+                static_cast<std::uint8_t>(static_cast<double>(prev.b) * p + static_cast<double>(b) * (0.99 - p)));
   };
   constexpr std::size_t kMinParallelPoints = 4096;
   if (n < kMinParallelPoints || threads_ <= 1 || color_->getRoot() == nullptr) {
+    Cursor at;
     for (std::size_t i = 0; i < n; ++i)
-      if (valid[i]) integrate(i);
+      if (valid[i]) integrateAt(at, i);
     return;
   }
   const unsigned depth_max = color_->getTreeDepth();
@@ -58,18 +88,24 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
   };
   FlatTable<Bucket> index;
   std::vector<std::vector<std::size_t>> buckets;
+  std::uint64_t last_code = ~std::uint64_t{0};  // no shard's: codes use 48 bits
+  std::size_t last_bucket = 0;  // neighbouring points (pixels) mostly share a shard
   for (std::size_t i = 0; i < n; ++i) {
     if (!valid[i]) continue;
     const OcTreeKey& k = keys[i];
     const std::uint64_t code = (std::uint64_t{k[0]} >> levels) |
                                ((std::uint64_t{k[1]} >> levels) << 16) |
                                ((std::uint64_t{k[2]} >> levels) << 32);
-    auto [bucket, inserted] = index.emplace(code);
-    if (inserted) {
-      bucket->id = buckets.size();
-      buckets.emplace_back();
+    if (code != last_code) {
+      auto [bucket, inserted] = index.emplace(code);
+      if (inserted) {
+        bucket->id = buckets.size();
+        buckets.emplace_back();
+      }
+      last_code = code;
+      last_bucket = bucket->id;
     }
-    buckets[bucket->id].push_back(i);
+    buckets[last_bucket].push_back(i);
   }
   // a shard whose path from the root stops above the shard depth lies in a pruned leaf
   std::vector<std::uint8_t> shared(buckets.size(), 0);
@@ -89,15 +125,18 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
   std::atomic<std::size_t> next{0};
   runParallel(static_cast<std::size_t>(std::min<int>(threads_, static_cast<int>(buckets.size()))),
               [&](std::size_t) {
-                for (std::size_t b = next++; b < buckets.size(); b = next++)
+                for (std::size_t b = next++; b < buckets.size(); b = next++) {
+                  Cursor at;
                   if (!shared[b])
-                    for (std::size_t i : buckets[b]) integrate(i);
+                    for (std::size_t i : buckets[b]) integrateAt(at, i);
+                }
               });
   std::vector<std::size_t> rest;
   for (std::size_t b = 0; b < buckets.size(); ++b)
     if (shared[b]) rest.insert(rest.end(), buckets[b].begin(), buckets[b].end());
   std::sort(rest.begin(), rest.end());
-  for (std::size_t i : rest) integrate(i);
+  Cursor at;
+  for (std::size_t i : rest) integrateAt(at, i);
 }
 
 void OccupancyMap::colors(const double* xyz, std::size_t n, std::uint8_t* out) const {
