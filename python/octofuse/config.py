@@ -11,16 +11,78 @@ file. Unknown keys are errors naming the key.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import os
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
-from octofuse.io.files import write_atomic
+from octofuse.io.files import write_atomic, write_together
+from octofuse.io.safe_yaml import YamlError, read_yaml
 from octofuse.map import DEPTH_METHODS, OCTOMAP_MODEL, RANGE_MODES
 
 CONFIG_VERSION = 1
+#: the key of a map's config that records the map file it was written with
+MAP_FILE_KEY = "map_file"
+
+
+def _brief(value) -> str:
+    """A value as errors show it: a long list or text is cut (a config may hold anything)."""
+    return _BRIEF.repr(value)
+
+
+_BRIEF = reprlib.Repr()
+_BRIEF.maxlist = _BRIEF.maxtuple = _BRIEF.maxdict = 8
+_BRIEF.maxstring = _BRIEF.maxother = 80
+_BRIEF.maxlevel = 3
+
+
+def map_file_record(data: bytes) -> dict:
+    """What a map's config records of the map file: its size and SHA-256."""
+    return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+
+def _file_record(path: Path) -> dict:
+    digest = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+            size += len(block)
+    return {"bytes": size, "sha256": digest.hexdigest()}
+
+
+def sidecar_mismatch(config_path: str | os.PathLike,
+                     map_path: Optional[str | os.PathLike] = None) -> Optional[str]:
+    """When a map's config (``MAP.bt.yaml``) records a map file other than the one beside
+    it (``map_path``, default the config's name less ``.yaml``), one line saying so; else
+    None (also when either file is missing, or the config records nothing: older ones)."""
+    config_path = Path(config_path)
+    if map_path is None:
+        if config_path.suffix.lower() not in (".yaml", ".yml"):
+            return None
+        map_path = config_path.with_suffix("")
+    map_path = Path(map_path)
+    try:
+        d = read_yaml(config_path, errors="replace")
+    except (OSError, YamlError):
+        return None
+    recorded = d.get(MAP_FILE_KEY) if isinstance(d, dict) else None
+    if not isinstance(recorded, dict) or not map_path.is_file():
+        return None
+    try:
+        actual = _file_record(map_path)
+    except OSError:
+        return None
+    if recorded.get("bytes") == actual["bytes"] and recorded.get("sha256") == actual["sha256"]:
+        return None
+    what = (f"{actual['bytes']} bytes, not {recorded.get('bytes')}"
+            if recorded.get("bytes") != actual["bytes"] else "another SHA-256")
+    return (f"{config_path.name} was written with another {map_path.name} (this one has "
+            f"{what}): it may not say how this map was made (a run was stopped between "
+            "writing the two, or one was replaced)")
 
 
 @dataclass
@@ -75,7 +137,7 @@ class MappingConfig:
             if v is None and optional:
                 return
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"{key} must be a finite number, got {v!r}")
+                raise ValueError(f"{key} must be a finite number, got {_brief(v)}")
             if lo is not None and (v <= lo if open_lo else v < lo):
                 raise ValueError(f"{key} must be {'>' if open_lo else '>='} {lo}, got {v}")
             if hi is not None and (v >= hi if open_hi else v > hi):
@@ -103,36 +165,37 @@ class MappingConfig:
             if not isinstance(v, (list, tuple)) or len(v) != size or not all(
                     isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
                     for x in v):
-                raise ValueError(f"{key} must be {size} finite numbers, got {v!r}")
+                raise ValueError(f"{key} must be {size} finite numbers, got {_brief(v)}")
             setattr(self, key, [float(x) for x in v])
             if key.endswith("_model") and not all(0 < x < 1 for x in getattr(self, key)):
                 raise ValueError(f"{key} must be probabilities in (0, 1), got {v}")
         for key, lo in (("pixel_stride", 1), ("every", 1), ("threads", 0)):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"{key} must be a whole number >= {lo}, got {v!r}")
+                raise ValueError(f"{key} must be a whole number >= {lo}, got {_brief(v)}")
         if self.limit is not None and (isinstance(self.limit, bool)
                                        or not isinstance(self.limit, int) or self.limit < 1):
-            raise ValueError(f"limit must be a whole number >= 1, got {self.limit!r}")
+            raise ValueError(f"limit must be a whole number >= 1, got {_brief(self.limit)}")
         if self.range_mode not in RANGE_MODES:
-            raise ValueError(f"range_mode must be one of {RANGE_MODES}, got {self.range_mode!r}")
+            raise ValueError(f"range_mode must be one of {RANGE_MODES}, got "
+                             f"{_brief(self.range_mode)}")
         if self.depth_method not in DEPTH_METHODS:
             raise ValueError(f"depth_method must be one of {DEPTH_METHODS}, got "
-                             f"{self.depth_method!r}")
+                             f"{_brief(self.depth_method)}")
         if not isinstance(self.allow_uninformative_model, bool):
             raise ValueError("allow_uninformative_model must be true or false, got "
-                             f"{self.allow_uninformative_model!r}")
+                             f"{_brief(self.allow_uninformative_model)}")
         if not isinstance(self.color, bool):
-            raise ValueError(f"color must be true or false, got {self.color!r}")
+            raise ValueError(f"color must be true or false, got {_brief(self.color)}")
         if not isinstance(self.discretize, bool):
-            raise ValueError(f"discretize must be true or false, got {self.discretize!r}")
+            raise ValueError(f"discretize must be true or false, got {_brief(self.discretize)}")
         for key in ("dataloader", "camera", "laser", "depth_topic", "camera_info_topic",
                     "scan_topic", "cloud_topic", "pose_topic", "fixed_frame"):
             v = getattr(self, key)
             if v is not None and not isinstance(v, str):
-                raise ValueError(f"{key} must be a name, got {v!r}")
+                raise ValueError(f"{key} must be a name, got {_brief(v)}")
         if not isinstance(self.inputs, list) or not all(isinstance(i, str) for i in self.inputs):
-            raise ValueError(f"inputs must be a list of paths, got {self.inputs!r}")
+            raise ValueError(f"inputs must be a list of paths, got {_brief(self.inputs)}")
 
     # -- the parts -------------------------------------------------------------------------
     def noise_model(self, key: str):
@@ -146,7 +209,8 @@ class MappingConfig:
         cache = self.__dict__.setdefault("_noise_models", {})
         if v not in cache:
             if not v.lower().endswith(".json"):
-                raise ValueError(f"{key} must be [hit, miss] or a noise-model .json, got {v!r}")
+                raise ValueError(f"{key} must be [hit, miss] or a noise-model .json, got "
+                                 f"{_brief(v)}")
             try:
                 cache[v] = NoiseModel.load(v)
             except (OSError, ValueError) as e:
@@ -176,21 +240,43 @@ class MappingConfig:
     def to_dict(self) -> dict:
         return {"octofuse_config": CONFIG_VERSION, **dataclasses.asdict(self)}
 
-    def to_yaml(self, notes: Optional[list] = None) -> str:
+    def to_yaml(self, notes: Optional[list] = None, map_file: Optional[dict] = None) -> str:
         import yaml
 
         d = self.to_dict()
         if notes:
             d["notes"] = list(notes)
+        if map_file:
+            d[MAP_FILE_KEY] = dict(map_file)
         return yaml.safe_dump(d, sort_keys=False, default_flow_style=None)
+
+    def _sidecar_text(self, path, notes, map_file=None) -> str:
+        # inputs relative to the file's folder, so that the pair can move together
+        folder = Path(path).resolve().parent
+        inputs = [os.path.relpath(Path(i).resolve(), folder) for i in self.inputs]
+        return self.replace(inputs=inputs).to_yaml(notes, map_file)
 
     def save(self, path: str | os.PathLike, notes: Optional[list] = None) -> Path:
         """Writes the config as YAML atomically (``notes``: what the dataloaders assumed).
         Inputs are written relative to the file's folder, so the pair can move together."""
-        folder = Path(path).resolve().parent
-        inputs = [os.path.relpath(Path(i).resolve(), folder) for i in self.inputs]
-        text = self.replace(inputs=inputs).to_yaml(notes)
+        text = self._sidecar_text(path, notes)
         return write_atomic(path, lambda tmp: tmp.write_text(text))
+
+    def save_with_map(self, map_path: str | os.PathLike, data: bytes,
+                      notes: Optional[list] = None) -> tuple[Path, Path]:
+        """Writes a map's file (``data``: its bytes) and this config beside it
+        (``MAP.yaml``, recording the map's size and SHA-256), together: an error leaves
+        both as they were (octofuse.io.files.write_together), and a run killed between the
+        two renames leaves a pair that :func:`sidecar_mismatch` tells apart. Returns
+        (map path, config path)."""
+        map_path = Path(map_path)
+        config_path = Path(f"{map_path}.yaml")
+        text = self._sidecar_text(config_path, notes, map_file_record(data))
+        # the config first: a run killed between the renames leaves the new config (which
+        # records the new map) beside the old map, a mismatch that is always told
+        write_together([(config_path, lambda tmp: tmp.write_text(text)),
+                        (map_path, lambda tmp: tmp.write_bytes(data))])
+        return map_path, config_path
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "config") -> "MappingConfig":
@@ -198,13 +284,14 @@ class MappingConfig:
             raise ValueError(f"{source}: a config is a mapping of keys to values")
         version = d.get("octofuse_config", CONFIG_VERSION)
         if version != CONFIG_VERSION:
-            raise ValueError(f"{source}: config version {version!r} is not supported (this "
+            raise ValueError(f"{source}: config version {_brief(version)} is not supported (this "
                              f"octofuse reads {CONFIG_VERSION})")
         known = {f.name for f in dataclasses.fields(cls)}
-        values = {k: v for k, v in d.items() if k not in ("octofuse_config", "notes")}
+        values = {k: v for k, v in d.items() if k not in ("octofuse_config", "notes",
+                                                           MAP_FILE_KEY)}
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ValueError(f"{source}: unknown key {unknown[0]!r}; known: "
+            raise ValueError(f"{source}: unknown key {_brief(unknown[0])}; known: "
                              f"{', '.join(sorted(known))}")
         if isinstance(values.get("inputs"), list):
             values["inputs"] = [str(i) for i in values["inputs"]]
@@ -215,20 +302,12 @@ class MappingConfig:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "MappingConfig":
-        """Reads a YAML config; ValueError naming the file and the problem."""
-        import yaml
-
+        """Reads a YAML config; ValueError naming the file and the problem (anchors and
+        aliases are refused: octofuse.io.safe_yaml)."""
         p = Path(path)
-        if not p.is_file():
+        if not p.exists():
             raise FileNotFoundError(f"{p}: no such config file")
-        try:
-            d = yaml.safe_load(p.read_text(errors="strict"))
-        except UnicodeDecodeError:
-            raise ValueError(f"{p}: not a text (YAML) file") from None
-        except yaml.YAMLError as e:
-            where = getattr(e, "problem_mark", None)
-            line = f" (line {where.line + 1})" if where is not None else ""
-            raise ValueError(f"{p}: not valid YAML{line}") from None
+        d = read_yaml(p)
         config = cls.from_dict({} if d is None else d, str(p))
         # inputs are relative to the config's folder (as save writes them)
         config.inputs = [i if Path(i).is_absolute() else os.path.relpath(p.parent / i)

@@ -302,8 +302,8 @@ def _one_map(config: MappingConfig, output: Optional[str], scene: Optional[str])
            "frames_per_second": round(result.frames / result.seconds, 2)
            if result.seconds > 0 else None, **m.voxel_counts()}
     if output:
-        m.save(output)
-        config.save(Path(f"{output}.yaml"), result.notes)
+        config.save_with_map(output, m.to_bytes(Path(output).suffix.lstrip(".") or "bt"),
+                             result.notes)
         row["output"] = output
     if scene:
         from octofuse.eval.metrics import grid_of, occupancy_scores

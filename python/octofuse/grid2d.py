@@ -100,11 +100,12 @@ class Grid:
     @classmethod
     def load(cls, yaml_path: str | os.PathLike) -> "Grid":
         """Reads a map_server map (trinary PGM thresholds as map_server applies them)."""
-        import yaml
         from PIL import Image
 
+        from octofuse.io.safe_yaml import read_yaml
+
         y = Path(yaml_path)
-        meta = yaml.safe_load(y.read_text())
+        meta = read_yaml(y)  # no aliases: a few bytes cannot expand
         with Image.open(y.parent / meta["image"]) as im:
             img = np.asarray(im.convert("L"), dtype=np.float64)
         p = img / 255.0 if meta.get("negate", 0) else (255.0 - img) / 255.0

@@ -19,7 +19,8 @@ from octofuse.captures import CaptureError
 from octofuse.cli import (convert, datasets, demo, evaluate, export, info, project, simulate,
                           sweep, view)
 from octofuse.cli import compare, crop, frontiers, merge  # issue 16
-from octofuse.cli.common import Parser, UsageError, fail, one_line, os_error_words
+from octofuse.cli.common import (MAX_LINE, Parser, UsageError, fail, one_line, os_error_words,
+                                 short_line)
 from octofuse.io.files import OutputError
 from octofuse.map import MapFileError
 
@@ -57,6 +58,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except Exception as e:  # a bug: one line, unless asked for the traceback
         if os.environ.get("OCTOFUSE_TRACEBACK"):
             raise
-        print(f"octofuse: internal error: {type(e).__name__}: {one_line(e)} (please report "
-              "it; OCTOFUSE_TRACEBACK=1 shows where)", file=sys.stderr)
+        print(short_line(f"octofuse: internal error: {type(e).__name__}: {one_line(e)}",
+                         MAX_LINE - 53) + " (please report it; OCTOFUSE_TRACEBACK=1 shows where)",
+              file=sys.stderr)
         return 1

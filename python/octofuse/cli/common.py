@@ -49,13 +49,28 @@ class Parser(argparse.ArgumentParser):
         sys.exit(EXIT_USAGE)
 
 
+#: the longest line an error, warning or note is printed as (characters)
+MAX_LINE = 300
+
+
 def one_line(text: str) -> str:
     return "; ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
+def short_line(text: str, limit: int = MAX_LINE) -> str:
+    """``text`` on one line of at most ``limit`` characters: a longer one keeps its start
+    (the file it names) and its end (the reason), with `` ... `` between."""
+    line = one_line(text)
+    if len(line) <= limit:
+        return line
+    tail = limit // 4
+    return line[:limit - tail - 5] + " ... " + line[-tail:]
+
+
 def fail(message: str) -> int:
-    """Prints ``octofuse: error: MESSAGE`` on one line; returns the exit code 2."""
-    print(f"octofuse: error: {one_line(message)}", file=sys.stderr)
+    """Prints ``octofuse: error: MESSAGE`` on one line (of at most MAX_LINE characters);
+    returns the exit code 2."""
+    print(short_line(f"octofuse: error: {message}"), file=sys.stderr)
     return EXIT_USAGE
 
 

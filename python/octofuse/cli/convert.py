@@ -6,14 +6,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from octofuse.cli.common import (ALLOW_HELP, COUNTS_NOTE, MODEL_HELP, UsageError,
                                  check_model_options, check_output, count_type, map_summary,
-                                 positive, print_table, probability, sensor_model)
+                                 positive, print_table, probability, sensor_model,
+                                 short_line)
 from octofuse.map import OccupancyMap
 from octofuse.cli.progress import Progress
-from octofuse.config import MappingConfig
+from octofuse.config import MappingConfig, sidecar_mismatch
 from octofuse.map import DEPTH_METHODS, RANGE_MODES
 
 # flag destination -> config key, where they differ
@@ -112,6 +112,9 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
 def effective_config(args, leave_out=()) -> MappingConfig:
     """The config file's values, overridden by every flag given (but those left out)."""
     base = MappingConfig.load(args.config).to_dict() if args.config else {}
+    mismatch = sidecar_mismatch(args.config) if args.config else None
+    if mismatch:
+        print(short_line(f"octofuse: warning: {mismatch}"), file=sys.stderr)
     for dest, value in vars(args).items():
         if dest in _NOT_CONFIG or dest in leave_out or value is None:
             continue
@@ -151,12 +154,12 @@ def run(args) -> int:
                             "colours (a ColorOcTree)")
     for note in result.notes:
         print(f"octofuse: note: {note}", file=sys.stderr)
-    result.map.save(out)
-    saved = OccupancyMap.load(out)  # counts of the file, as `octofuse info` prints them
-    config_path = config.save(Path(f"{out}.yaml"), result.notes)
+    data = result.map.to_bytes(out.suffix.lower().lstrip("."))
+    saved = OccupancyMap.from_bytes(data)  # counts of the file, as `octofuse info` prints them
+    out, config_path = config.save_with_map(out, data, result.notes)
     seconds = result.seconds
     summary = {"output": str(out), "config": str(config_path),
-               "file_bytes": out.stat().st_size, **result.totals(),
+               "file_bytes": len(data), **result.totals(),
                "seconds": round(seconds, 3),
                "frames_per_second": round(result.frames / seconds, 2) if seconds > 0 else None,
                **map_summary(saved), "notes": result.notes}

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
-from octofuse.cli.common import COUNTS_NOTE, map_summary, print_table
+from octofuse.cli.common import COUNTS_NOTE, map_summary, print_table, short_line
 from octofuse.map import OccupancyMap
 
 
@@ -21,18 +22,21 @@ def add_parser(sub) -> None:
 def made_by(map_path: str) -> dict:
     """What the map's config (``MAP.yaml``, written by convert) says of how it was made: the
     config file, the inputs and the dataloaders' notes (defaults they fell back to)."""
-    import yaml
+    from octofuse.config import sidecar_mismatch
+    from octofuse.io.safe_yaml import YamlError, read_yaml
 
     config = Path(f"{map_path}.yaml")
     if not config.is_file():
         return {}
     try:
-        d = yaml.safe_load(config.read_text(errors="replace"))
-    except yaml.YAMLError:
+        d = read_yaml(config, errors="replace")
+    except (OSError, YamlError):
         return {"config": f"{config} (not readable YAML)"}
     if not isinstance(d, dict):
         return {}
-    return {"config": str(config), "inputs": d.get("inputs") or [], "notes": d.get("notes") or []}
+    mismatch = sidecar_mismatch(config, map_path)
+    return {"config": str(config), "inputs": d.get("inputs") or [], "notes": d.get("notes") or [],
+            "matches_map": mismatch is None, **({"mismatch": mismatch} if mismatch else {})}
 
 
 def run(args) -> int:
@@ -44,8 +48,12 @@ def run(args) -> int:
     else:
         print_table(summary)
         print(COUNTS_NOTE)
-        if origin:
+        if origin and origin.get("mismatch"):
+            pass  # said below, on stderr
+        elif origin:
             print(f"made by {origin['config']}: {len(origin.get('inputs', []))} input(s)")
             for note in origin.get("notes", []):
                 print(f"  note: {note}")
+    if origin.get("mismatch"):
+        print(short_line(f"octofuse: warning: {origin['mismatch']}"), file=sys.stderr)
     return 0

@@ -176,18 +176,18 @@ def read_intrinsics(path: Path) -> dict:
         else:
             out = _intrinsics_from_matrix(values, path)
     else:
+        from octofuse.io.safe_yaml import YamlError, parse_yaml
+
         try:
             text = path.read_text(errors="replace")
             if suffix == ".json":
                 data = json.loads(text)
             else:
-                import yaml
-
-                data = yaml.safe_load(text)
-        except (OSError, ValueError) as e:
+                data = parse_yaml(text, path)  # no aliases: a few bytes cannot expand
+        except YamlError as e:  # names the file and the line
+            raise CaptureError(str(e)) from None
+        except (OSError, ValueError, RecursionError) as e:
             raise CaptureError(f"{path}: cannot read intrinsics ({e})") from None
-        except Exception as e:  # yaml.YAMLError
-            raise CaptureError(f"{path}: cannot read intrinsics ({type(e).__name__})") from None
         if not isinstance(data, dict):
             raise CaptureError(f"{path}: intrinsics must be a mapping")
         try:
