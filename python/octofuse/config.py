@@ -111,10 +111,12 @@ class MappingConfig:
     every: int = 1
     limit: Optional[int] = None
     threads: int = 0
+    max_frame_steps: int = 500_000_000  # refuse depth frames estimated to take more
     # the dataloader and its options
     dataloader: Optional[str] = None  # None: recognised from each input
     camera: Optional[str] = None  # a camera preset for depth layouts
     intrinsics: Optional[list] = None  # [fx, fy, cx, cy]
+    force_intrinsics: bool = False  # take intrinsics that cannot describe the images
     depth_scale: Optional[float] = None
     laser: Optional[str] = None  # a laser preset for logs (max range, codes, mount)
     laser_pose: Optional[list] = None  # [x, y, z, roll, pitch, yaw] of the laser on the robot
@@ -169,7 +171,8 @@ class MappingConfig:
             setattr(self, key, [float(x) for x in v])
             if key.endswith("_model") and not all(0 < x < 1 for x in getattr(self, key)):
                 raise ValueError(f"{key} must be probabilities in (0, 1), got {v}")
-        for key, lo in (("pixel_stride", 1), ("every", 1), ("threads", 0)):
+        for key, lo in (("pixel_stride", 1), ("every", 1), ("threads", 0),
+                        ("max_frame_steps", 1)):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{key} must be a whole number >= {lo}, got {_brief(v)}")
@@ -187,6 +190,9 @@ class MappingConfig:
                              f"{_brief(self.allow_uninformative_model)}")
         if not isinstance(self.color, bool):
             raise ValueError(f"color must be true or false, got {_brief(self.color)}")
+        if not isinstance(self.force_intrinsics, bool):
+            raise ValueError("force_intrinsics must be true or false, got "
+                             f"{_brief(self.force_intrinsics)}")
         if not isinstance(self.discretize, bool):
             raise ValueError(f"discretize must be true or false, got {_brief(self.discretize)}")
         for key in ("dataloader", "camera", "laser", "depth_topic", "camera_info_topic",
@@ -226,6 +232,7 @@ class MappingConfig:
     def dataloader_options(self) -> dict:
         """Options for :func:`octofuse.datasets.open_input`."""
         return {"camera": self.camera, "intrinsics": self.intrinsics,
+                "force_intrinsics": self.force_intrinsics or None,
                 "depth_scale": self.depth_scale, "scanner": self.laser,
                 "laser_pose": self.laser_pose, "origin": self.origin,
                 "depth_topic": self.depth_topic, "camera_info_topic": self.camera_info_topic,

@@ -13,11 +13,13 @@ capture with the config's models, ranges and options, and report what was done.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
+import numpy as np
 from octofuse.captures import DepthFrame, LaserScan, PointCloud
 from octofuse.config import MappingConfig
 from octofuse.datasets.registry import count, open_input
@@ -69,11 +71,59 @@ def _capped(config: MappingConfig, sensor) -> float:
     return max_range
 
 
+def depth_frame_steps(frame: DepthFrame, resolution: float, max_range: float, stride: int = 1,
+                      range_mode: str = "depth", bound: Optional[float] = None) -> float:
+    """The voxel steps a depth frame's insertion takes, estimated: the summed length of the
+    rays of its pixels with information (every ``stride``-th), each cut at ``max_range``
+    (of the depth or of the ray, by ``range_mode``), over ``resolution``.
+
+    With ``bound``, a cheap upper estimate (every pixel's ray as long as the longest) is
+    returned when it is within the bound, the summed rays only when it is not."""
+    cam = frame.camera
+    height, width = np.shape(frame.depth)
+    pixels = -(-height // stride) * -(-width // stride)
+    # the longest ray per unit of depth: at the image's corner farthest from (cx, cy)
+    du = max(cam.cx + 0.5, width - 0.5 - cam.cx) / cam.fx
+    dv = max(cam.cy + 0.5, height - 0.5 - cam.cy) / cam.fy
+    longest = max_range if range_mode == "ray" else max_range * math.sqrt(1 + du * du + dv * dv)
+    upper = pixels * longest / resolution
+    if bound is not None and upper <= bound:
+        return upper
+    depth = np.asarray(frame.depth)[::stride, ::stride]
+    z = depth / cam.depth_scale if depth.dtype.kind in "iu" else depth.astype(np.float64)
+    u = (np.arange(0, width, stride) - cam.cx) / cam.fx
+    v = (np.arange(0, height, stride) - cam.cy) / cam.fy
+    per_depth = np.sqrt(1 + u[None, :] ** 2 + v[:, None] ** 2)  # ray length per metre of z
+    with np.errstate(invalid="ignore"):
+        if range_mode == "ray":
+            ray = z * per_depth
+            length = np.where(ray >= cam.min_range, np.minimum(ray, max_range), 0.0)
+        else:
+            length = np.where(z >= cam.min_range, np.minimum(z, max_range) * per_depth, 0.0)
+    length = np.where(np.isfinite(length) & (z > 0), length, 0.0)
+    return float(length.sum()) / resolution
+
+
+def _check_frame_work(config: MappingConfig, frame: DepthFrame, max_range: float) -> None:
+    steps = depth_frame_steps(frame, config.resolution, max_range, config.pixel_stride,
+                              config.range_mode, bound=config.max_frame_steps)
+    if steps > config.max_frame_steps:
+        cam = frame.camera
+        raise ValueError(f"~{steps:.2g} voxel steps (rays over resolution {config.resolution:g}), "
+                         f"above max_frame_steps {config.max_frame_steps:.2g}: check the "
+                         f"intrinsics (fx {cam.fx:g}, fy {cam.fy:g}), or take a pixel stride, a "
+                         "shorter max range or a coarser resolution")
+
+
 def insert_capture(m: OccupancyMap, capture, config: MappingConfig) -> InsertResult:
-    """Inserts one capture with the config's models, ranges and options."""
+    """Inserts one capture with the config's models, ranges and options. A depth frame
+    whose insertion would take more than the config's ``max_frame_steps`` voxel steps
+    (:func:`depth_frame_steps`) is refused (ValueError) before any work is done."""
     model = _sensor_model(config, capture)
     if isinstance(capture, DepthFrame):
-        return capture.insert_into(m, max_range=_capped(config, capture.camera),
+        max_range = _capped(config, capture.camera)
+        _check_frame_work(config, capture, max_range)
+        return capture.insert_into(m, max_range=max_range,
                                    stride=config.pixel_stride, discretize=config.discretize,
                                    method=config.depth_method, range_mode=config.range_mode,
                                    **model)

@@ -70,6 +70,9 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
                    help="a stamped map (OcTreeStamped): each frame stamps its voxels with its "
                         "timestamp, and occupied voxels not seen for SECONDS take a miss per "
                         "later frame (what moved away fades)")
+    i.add_argument("--max-frame-steps", type=count_type, metavar="N",
+                   help="refuse a depth frame estimated to take more than N voxel steps "
+                        "(its rays' lengths over the resolution; 5e8)")
     i.add_argument("--every", type=count_type, help="take every Nth frame (1)")
     i.add_argument("--limit", type=count_type, help="stop after N frames in all")
     m = c.add_argument_group("models (probabilities)")
@@ -92,6 +95,10 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
     d.add_argument("--camera", help="a camera preset for depth layouts (e.g. kinect_v1)")
     d.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
                    help="depth images' intrinsics (pixels), over the layout's own")
+    d.add_argument("--force-intrinsics", action="store_true", default=None,
+                   help="take intrinsics that cannot describe the images (a field of view "
+                        "above 160 degrees, a principal point outside the image); refused "
+                        "otherwise")
     d.add_argument("--depth-scale", type=positive, help="depth units per metre (e.g. 1000)")
     d.add_argument("--laser", help="a laser preset for logs: max range, no-return codes, "
                                    "mount (e.g. sick_lms200, urg_04lx)")

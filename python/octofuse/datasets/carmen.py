@@ -48,8 +48,13 @@ class CarmenLog:
     def __init__(self, path: str | os.PathLike, scanner: LaserScanner | str = SICK_LMS200,
                  laser_pose=None) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
+        if not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no such CARMEN log")
+        if self.path.is_dir():
+            raise CaptureError(f"{self.path}: is a folder, not a CARMEN log")
+        if not self.path.is_file():  # a device (/dev/zero), a FIFO: no end to read
+            raise CaptureError(f"{self.path}: exists but is not a regular file (a CARMEN log "
+                               "is one)")
         self.scanner = laser_preset(scanner)
         mount, self.notes = laser_mount(self.scanner, laser_pose)
         # the log's 2D pose already places the laser in the plane: keep z, roll and pitch

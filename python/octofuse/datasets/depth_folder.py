@@ -24,7 +24,13 @@ from octofuse.poses import as_pose, pose_from_quaternion
 from octofuse.sensors import PRESETS, DepthCamera
 
 #: options every depth layout accepts
-DEPTH_OPTIONS = ("camera", "intrinsics", "depth_scale")
+DEPTH_OPTIONS = ("camera", "intrinsics", "depth_scale", "force_intrinsics")
+
+#: the widest field of view (degrees, either axis) of intrinsics taken without
+#: ``force_intrinsics``: no pixel may look more than half of it off the optical axis.
+#: Wide-angle depth cameras reach ~120°; fx = 1 for a 640-pixel image (a 4x4 identity read
+#: as a camera matrix) puts its edge 89.9° off the axis
+MAX_FIELD_OF_VIEW_DEG = 160.0
 
 #: Ranges, noise and model of a structured-light RGB-D camera (Kinect v1, PrimeSense,
 #: Xtion, Structure) for layouts whose files give intrinsics only; the intrinsics are
@@ -287,11 +293,12 @@ def choose_camera(width: int, height: int, name: str, notes: list, *,
                   intrinsics: Optional[Sequence[float]] = None,
                   depth_scale: Optional[float] = None, file_intrinsics: Optional[dict] = None,
                   file_name: str = "", default: Optional[DepthCamera] = None,
-                  base: Optional[DepthCamera] = None) -> DepthCamera:
+                  base: Optional[DepthCamera] = None, force: bool = False) -> DepthCamera:
     """The camera of a depth layout: a given preset (or DepthCamera), else the given
     intrinsics (fx, fy, cx, cy), else the dataset's intrinsics file, else ``default`` (said
     in ``notes``). ``base`` gives ranges, noise and model where a file or the user gives the
-    intrinsics only; ``depth_scale`` overrides every source's."""
+    intrinsics only; ``depth_scale`` overrides every source's. Given or read intrinsics that
+    cannot describe the images (:func:`check_intrinsics`) are refused unless ``force``."""
     if isinstance(camera, str):
         if not isinstance(PRESETS.get(camera), DepthCamera):
             known = sorted(k for k, v in PRESETS.items() if isinstance(v, DepthCamera))
@@ -307,10 +314,15 @@ def choose_camera(width: int, height: int, name: str, notes: list, *,
         cam = camera
     elif intrinsics is not None:
         fx, fy, cx, cy = (float(v) for v in intrinsics)
+        if not force:
+            check_intrinsics(fx, fy, cx, cy, width, height, f"{name}: the given intrinsics")
         cam = base.replace(name=f"{name}_camera", width=width, height=height, fx=fx, fy=fy,
                            cx=cx, cy=cy)
     elif file_intrinsics is not None:
         k = file_intrinsics
+        if not force:
+            check_intrinsics(k["fx"], k["fy"], k["cx"], k["cy"], width, height,
+                             f"{name}/{file_name}" if file_name else f"{name}: intrinsics file")
         for key, size in (("width", width), ("height", height)):
             if key in k and k[key] != size:
                 notes.append(f"{file_name} gives {key} {k[key]}, the images are "
@@ -330,6 +342,32 @@ def choose_camera(width: int, height: int, name: str, notes: list, *,
     if depth_scale is not None:
         cam = cam.replace(depth_scale=float(depth_scale))
     return cam
+
+
+def check_intrinsics(fx: float, fy: float, cx: float, cy: float, width: int, height: int,
+                     source: str) -> None:
+    """CaptureError naming ``source`` and the value when pinhole intrinsics (pixels) cannot
+    describe a ``width`` x ``height`` image: a focal length that is not positive, a
+    principal point outside the image, or a pixel more than MAX_FIELD_OF_VIEW_DEG / 2 off
+    the optical axis (intrinsics in other units, or a matrix that is not the camera's, read
+    as pixels)."""
+    way_out = "--force-intrinsics inserts with them anyway"
+    for axis, f in (("fx", fx), ("fy", fy)):
+        if not (math.isfinite(f) and f > 0):
+            raise CaptureError(f"{source}: {axis} {f:g} is not a focal length in pixels "
+                               "(must be > 0)")
+    for axis, c, size in (("cx", cx, width), ("cy", cy, height)):
+        if not (math.isfinite(c) and 0 <= c <= size):
+            raise CaptureError(f"{source}: {axis} {c:g} lies outside the {width}x{height} "
+                               f"image (0..{size}); {way_out}")
+    for axis, f, c, size in (("fx", fx, cx, width), ("fy", fy, cy, height)):
+        # the pixel farthest from the principal point, off the optical axis
+        off_axis = math.degrees(math.atan(max(c + 0.5, size - 0.5 - c) / f))
+        if off_axis > MAX_FIELD_OF_VIEW_DEG / 2:
+            raise CaptureError(f"{source}: {axis} {f:g} puts the image's edge {off_axis:.1f}° "
+                               f"off the optical axis (a field of view above "
+                               f"{MAX_FIELD_OF_VIEW_DEG:g}°: not the camera's intrinsics in "
+                               f"pixels?); {way_out}")
 
 
 class DepthFolder:

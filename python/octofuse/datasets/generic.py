@@ -97,7 +97,7 @@ class GenericFolder(DepthFolder):
     """Depth images + poses + intrinsics of a folder (see the module docstring)."""
 
     def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
-                 depth_scale=None) -> None:
+                 depth_scale=None, force_intrinsics=False) -> None:
         root = Path(path)
         images = depth_images(root)
         width, height = first_image_size(images, root)
@@ -152,7 +152,8 @@ class GenericFolder(DepthFolder):
                          "--depth-scale or put depth_scale in the intrinsics file")
         cam = choose_camera(width, height, root.name, notes, camera=camera,
                             intrinsics=intrinsics, depth_scale=depth_scale, file_intrinsics=file_k,
-                            file_name=found.name if found else "", base=RGBD_CAMERA)
+                            file_name=found.name if found else "", base=RGBD_CAMERA,
+                            force=force_intrinsics)
         super().__init__(root, frames, cam, None, notes, skipped)
 
 

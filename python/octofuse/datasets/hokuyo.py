@@ -46,8 +46,13 @@ class HokuyoLog:
                  ticks_per_revolution: int = 2000, wheel_radius: float = 0.077,
                  half_axle: float = 0.165) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
+        if not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no such laser log")
+        if self.path.is_dir():
+            raise CaptureError(f"{self.path}: is a folder, not a laser log")
+        if not self.path.is_file():  # a device (/dev/zero), a FIFO: no end to read
+            raise CaptureError(f"{self.path}: exists but is not a regular file (a laser log "
+                               "is one)")
         self.scanner = scanner = laser_preset(scanner)
         self.zero_as_no_return = zero_as_no_return
         mount, self.notes = laser_mount(scanner, laser_pose)

@@ -34,7 +34,7 @@ class Redwood(DepthFolder):
     """Depth frames of a Redwood-layout folder with the poses of its ``.log`` trajectory."""
 
     def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
-                 depth_scale=None) -> None:
+                 depth_scale=None, force_intrinsics=False) -> None:
         root = Path(path)
         log = _trajectory(root)
         if log is None:
@@ -49,7 +49,8 @@ class Redwood(DepthFolder):
         cam = choose_camera(width, height, root.name, notes, camera=camera,
                             intrinsics=intrinsics, depth_scale=depth_scale,
                             file_intrinsics=read_intrinsics(found) if found else None,
-                            file_name=found.name if found else "", default=RGBD_CAMERA)
+                            file_name=found.name if found else "", default=RGBD_CAMERA,
+                            force=force_intrinsics)
         super().__init__(root, frames, cam, None, notes, len(images) - len(frames))
 
 

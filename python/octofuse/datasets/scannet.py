@@ -25,7 +25,7 @@ class ScanNet(DepthFolder):
     """Depth frames of a ScanNet export with their poses."""
 
     def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
-                 depth_scale=None) -> None:
+                 depth_scale=None, force_intrinsics=False) -> None:
         root = Path(path)
         images = sorted_frames((root / "depth").glob("*.png"))
         frames, skipped = [], 0
@@ -43,7 +43,7 @@ class ScanNet(DepthFolder):
         cam = choose_camera(width, height, root.name, notes, camera=camera,
                             intrinsics=intrinsics, depth_scale=depth_scale,
                             file_intrinsics=read_intrinsics(k) if k.is_file() else None,
-                            file_name=str(INTRINSICS), base=RGBD_CAMERA)
+                            file_name=str(INTRINSICS), base=RGBD_CAMERA, force=force_intrinsics)
         super().__init__(root, frames, cam, None, notes, skipped)
 
 

@@ -66,7 +66,7 @@ class SevenScenes(DepthFolder):
     base_camera = SEVEN_SCENES  #: ranges, noise and model where a file gives intrinsics
 
     def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
-                 depth_scale=None) -> None:
+                 depth_scale=None, force_intrinsics=False) -> None:
         root = Path(path)
         frames, skipped = frames_with_poses(root)
         width, height = first_image_size([f[0] for f in frames], root)
@@ -76,7 +76,7 @@ class SevenScenes(DepthFolder):
                             intrinsics=intrinsics, depth_scale=depth_scale,
                             file_intrinsics=read_intrinsics(k) if k else None,
                             file_name=self.intrinsics_file or "", default=self.default_camera,
-                            base=self.base_camera)
+                            base=self.base_camera, force=force_intrinsics)
         super().__init__(root, frames, cam, self.invalid, notes, skipped)
 
 

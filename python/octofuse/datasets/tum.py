@@ -119,7 +119,7 @@ class TumRgbd(DepthFolder):
 
     def __init__(self, folder: str | os.PathLike, camera=None, intrinsics=None,
                  depth_scale: Optional[float] = None, max_difference: float = 0.02,
-                 color: bool = False) -> None:
+                 color: bool = False, force_intrinsics: bool = False) -> None:
         folder = Path(folder)
         if not folder.is_dir():
             raise FileNotFoundError(f"{folder}: no such TUM folder")
@@ -165,7 +165,7 @@ class TumRgbd(DepthFolder):
                             intrinsics=intrinsics, depth_scale=depth_scale,
                             file_intrinsics=read_intrinsics(calibration) if calibration.is_file()
                             else None, file_name=calibration.name, default=default,
-                            base=TUM_FREIBURG1)
+                            base=TUM_FREIBURG1, force=force_intrinsics)
         super().__init__(folder, frames, cam, notes=notes, skipped=int((match < 0).sum()))
 
 
