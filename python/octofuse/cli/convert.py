@@ -6,14 +6,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from octofuse.cli.common import (ALLOW_HELP, COUNTS_NOTE, MODEL_HELP, UsageError,
                                  check_model_options, check_output, count_type, map_summary,
-                                 positive, preset, print_table, probability, sensor_model)
+                                 positive, preset, print_table, probability, sensor_model,
+                                 short_line)
 from octofuse.map import OccupancyMap
 from octofuse.cli.progress import Progress
-from octofuse.config import MappingConfig
+from octofuse.config import MappingConfig, sidecar_mismatch
 from octofuse.map import DEPTH_METHODS, RANGE_MODES
 from octofuse.sensors import camera_preset, laser_preset
 
@@ -78,6 +78,9 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
                    help="a stamped map (OcTreeStamped): each frame stamps its voxels with its "
                         "timestamp, and occupied voxels not seen for SECONDS take a miss per "
                         "later frame (what moved away fades)")
+    i.add_argument("--max-frame-steps", type=count_type, metavar="N",
+                   help="refuse a depth frame estimated to take more than N voxel steps "
+                        "(its rays' lengths over the resolution; 5e8)")
     i.add_argument("--every", type=count_type, help="take every Nth frame (1)")
     i.add_argument("--limit", type=count_type, help="stop after N frames in all")
     m = c.add_argument_group("models (probabilities)")
@@ -101,6 +104,10 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
                    help="a camera preset for depth layouts (e.g. kinect_v1)")
     d.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
                    help="depth images' intrinsics (pixels), over the layout's own")
+    d.add_argument("--force-intrinsics", action="store_true", default=None,
+                   help="take intrinsics that cannot describe the images (a field of view "
+                        "above 160 degrees, a principal point outside the image); refused "
+                        "otherwise")
     d.add_argument("--depth-scale", type=positive, help="depth units per metre (e.g. 1000)")
     d.add_argument("--laser", type=preset(laser_preset),
                    help="a laser preset for logs: max range, no-return codes, mount (e.g. "
@@ -123,6 +130,9 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
 def effective_config(args, leave_out=()) -> MappingConfig:
     """The config file's values, overridden by every flag given (but those left out)."""
     base = MappingConfig.load(args.config).to_dict() if args.config else {}
+    mismatch = sidecar_mismatch(args.config) if args.config else None
+    if mismatch:
+        print(short_line(f"octofuse: warning: {mismatch}"), file=sys.stderr)
     for dest, value in vars(args).items():
         if dest in _NOT_CONFIG or dest in leave_out or value is None:
             continue
@@ -174,15 +184,15 @@ def run(args) -> int:
                             "colours (a ColorOcTree)")
     for note in result.notes:
         print(f"octofuse: note: {note}", file=sys.stderr)
-    result.map.save(out)
-    saved = OccupancyMap.load(out)  # counts of the file, as `octofuse info` prints them
+    data = result.map.to_bytes(out.suffix.lower().lstrip("."))
+    saved = OccupancyMap.from_bytes(data)  # counts of the file, as `octofuse info` prints them
     # the sidecar names the dataloader that read the inputs, when one read them all
     recorded = config if config.dataloader or result.dataloader() is None else \
         config.replace(dataloader=result.dataloader())
-    config_path = recorded.save(Path(f"{out}.yaml"), result.notes)
+    out, config_path = recorded.save_with_map(out, data, result.notes)
     seconds = result.seconds
     summary = {"output": str(out), "config": str(config_path),
-               "file_bytes": out.stat().st_size, **result.totals(),
+               "file_bytes": len(data), **result.totals(),
                "seconds": round(seconds, 3),
                "frames_per_second": round(result.frames / seconds, 2) if seconds > 0 else None,
                **map_summary(saved), "notes": result.notes}

@@ -119,7 +119,7 @@ class GenericFolder(DepthFolder):
                            f"one of {', '.join(TRAJECTORIES)})")
 
     def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
-                 depth_scale=None) -> None:
+                 depth_scale=None, force_intrinsics=False) -> None:
         root = Path(path)
         images = self.depth_images(root)
         width, height = first_image_size(images, root, self.looked_in)
@@ -173,7 +173,8 @@ class GenericFolder(DepthFolder):
                          "--depth-scale or put depth_scale in the intrinsics file")
         cam = choose_camera(width, height, root.name, notes, camera=camera,
                             intrinsics=intrinsics, depth_scale=depth_scale, file_intrinsics=file_k,
-                            file_name=found.name if found else "", base=RGBD_CAMERA)
+                            file_name=found.name if found else "", base=RGBD_CAMERA,
+                            force=force_intrinsics)
         super().__init__(root, frames, cam, None, notes, skipped)
 
 

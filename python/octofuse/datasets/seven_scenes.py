@@ -90,7 +90,7 @@ class SevenScenes(DepthFolder):
         return None
 
     def __init__(self, path: str | os.PathLike, camera=None, intrinsics=None,
-                 depth_scale=None) -> None:
+                 depth_scale=None, force_intrinsics=False) -> None:
         root = Path(path)
         frames, skipped = frames_with_poses(root)
         width, height = first_image_size([f[0] for f in frames], root,
@@ -101,7 +101,7 @@ class SevenScenes(DepthFolder):
                             intrinsics=intrinsics, depth_scale=depth_scale,
                             file_intrinsics=read_intrinsics(k) if k else None,
                             file_name=k.name if k else "", default=self.default_camera,
-                            base=self.base_camera)
+                            base=self.base_camera, force=force_intrinsics)
         super().__init__(root, frames, cam, self.invalid, notes, skipped)
 
 
