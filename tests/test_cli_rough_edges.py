@@ -12,7 +12,7 @@ import pytest
 
 from conftest import ROOT
 from octofuse import OccupancyMap
-from octofuse._extras import MissingExtraError
+from octofuse._support.extras import MissingExtraError
 from octofuse.cli import build_parser, main
 
 EXAMPLES = ROOT / "data" / "examples"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from octofuse._extras import MissingExtraError
+from octofuse._support.extras import MissingExtraError
 from octofuse.cli import main
 
 
@@ -48,7 +48,7 @@ def test_ply_and_plots_and_bags_without_their_extras(without, tmp_path):
 
 def test_rerun_logging_without_its_extra(without, tmp_path):
     from octofuse import OccupancyMap, viewer
-    from octofuse.rerun_log import write_recording
+    from octofuse.viewer.recording import write_recording
     without("rerun")
     m = OccupancyMap(0.1)
     with pytest.raises(MissingExtraError) as e:

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import OCTOMAP_EXAMPLES, room_cloud
 from octofuse import MapFileError, OccupancyMap
-from octofuse.io.files import write_atomic
+from octofuse._support.files import write_atomic
 
 
 @pytest.fixture

@@ -16,7 +16,7 @@ from conftest import ROOT
 from octofuse import OccupancyMap
 from octofuse.captures import CaptureError
 from octofuse.datasets import CarmenLog, HokuyoLog, TumRgbd
-from octofuse.io.files import OutputError, write_atomic
+from octofuse._support.files import OutputError, write_atomic
 from octofuse.io.npz import capture_arrays, load_npz, read_arrays
 from octofuse.io.ply import read_points
 from octofuse.poses import planar_pose
@@ -401,7 +401,7 @@ def cli(capsys, *args):
 
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EROFS])
 def test_cli_disk_full_or_read_only_is_one_line(tmp_path, capsys, monkeypatch, code):
-    import octofuse.io.files as files
+    import octofuse._support.files as files
 
     def no_space(fd):
         raise OSError(code, os_strerror(code))

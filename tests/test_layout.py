@@ -7,12 +7,11 @@ PACKAGE = Path(__file__).resolve().parents[1] / "python" / "octofuse"
 
 # Lowest first; a module may import from its own layer and the ones below it.
 LAYERS = [
-    ("octofuse._core", "octofuse._validate", "octofuse._extras", "octofuse.poses",
-     "octofuse.io.files"),
-    ("octofuse.sensors", "octofuse.map", "octofuse.noise", "octofuse.filters"),
+    ("octofuse._core", "octofuse._support", "octofuse.poses"),
+    ("octofuse.sensors", "octofuse.map"),
     ("octofuse.captures", "octofuse.grid2d", "octofuse.io", "octofuse.config"),
     ("octofuse.datasets", "octofuse.pipeline"),
-    ("octofuse.eval", "octofuse.distributed", "octofuse.viewer", "octofuse.rerun_log"),
+    ("octofuse.eval", "octofuse.distributed", "octofuse.viewer"),
     ("octofuse.cli", "octofuse"),
 ]
 
@@ -60,7 +59,12 @@ def test_no_import_runs_upward():
 
 
 def test_the_map_knows_nothing_of_evaluation_or_files_of_datasets():
-    for module in ("map.py", "sensors.py", "poses.py", "grid2d.py", "captures.py"):
+    for module in ("map.py", "sensors/__init__.py", "poses.py", "grid2d.py", "captures.py"):
         found = list(imports(PACKAGE / module))
         assert not [m for m in found if m.startswith(("octofuse.eval", "octofuse.datasets",
                                                       "octofuse.cli"))], module
+
+
+def test_at_most_ten_top_level_modules():
+    top = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert len(top) <= 10, top

@@ -11,7 +11,7 @@ import pytest
 
 import octofuse as of
 from octofuse import OccupancyMap
-from octofuse.noise import NoiseModel
+from octofuse.sensors.noise import NoiseModel
 
 RES = 0.1
 

@@ -389,7 +389,7 @@ def test_segmented_insert_by_hand():
 
 
 def test_height_band_and_ground_mask():
-    from octofuse import filters
+    from octofuse.sensors import filters
 
     p = np.array([[0, 0, -0.5], [0, 0, 0.0], [0, 0, 2.0], [5, 0, 1.0]])
     assert filters.height_band(p, (-np.inf, -np.inf, 0.0), (4, np.inf, 2.0)).tolist() == \
@@ -505,7 +505,7 @@ def test_unknown_as_occupied_by_hand():
 
 
 def test_box_limited_insertion_applies_to_the_range_dependent_model():
-    from octofuse.noise import NoiseModel
+    from octofuse.sensors.noise import NoiseModel
 
     angles = np.linspace(-1.0, 1.0, 181)
     ranges = np.full(181, 3.0)

@@ -13,7 +13,8 @@ from octofuse.cli import main
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
 
-from octofuse import rerun_log, viewer  # noqa: E402
+from octofuse import viewer  # noqa: E402
+from octofuse.viewer import recording as rerun_log  # noqa: E402
 
 EXAMPLES = ROOT / "data" / "examples"
 

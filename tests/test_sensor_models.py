@@ -14,7 +14,7 @@ from octofuse.eval import sensor_models as sm
 from octofuse.eval.point_grids import fuse_points, posterior_grid
 from octofuse.eval.scenes import GroundTruth
 from octofuse.grid2d import FREE, OCCUPIED, UNKNOWN
-from octofuse.noise import NoiseModel
+from octofuse.sensors.noise import NoiseModel
 from octofuse.sensors import KINECT_V1, URG_04LX
 
 

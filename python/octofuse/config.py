@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
-from octofuse.io.files import write_atomic, write_together
+from octofuse._support.files import write_atomic, write_together
 from octofuse.io.safe_yaml import YamlError, read_yaml
 from octofuse.map import DEPTH_METHODS, OCTOMAP_MODEL, RANGE_MODES
 
@@ -212,7 +212,7 @@ class MappingConfig:
     def noise_model(self, key: str):
         """The NoiseModel of ``camera_model``/``laser_model`` when it names a .json file
         (read once), else None; ValueError naming the key if the file is not one."""
-        from octofuse.noise import NoiseModel
+        from octofuse.sensors.noise import NoiseModel
 
         v = getattr(self, key)
         if not isinstance(v, str):
@@ -278,7 +278,7 @@ class MappingConfig:
                       notes: Optional[list] = None) -> tuple[Path, Path]:
         """Writes a map's file (``data``: its bytes) and this config beside it
         (``MAP.yaml``, recording the map's size and SHA-256), together: an error leaves
-        both as they were (octofuse.io.files.write_together), and a run killed between the
+        both as they were (octofuse._support.files.write_together), and a run killed between the
         two renames leaves a pair that :func:`sidecar_mismatch` tells apart. Returns
         (map path, config path)."""
         map_path = Path(map_path)

@@ -43,7 +43,7 @@ from typing import Callable, Iterator, Optional, Sequence
 
 import numpy as np
 
-from octofuse._extras import require
+from octofuse._support.extras import require
 from octofuse.config import MappingConfig
 from octofuse.datasets.registry import count
 from octofuse.map import OccupancyMap, shard_levels_of

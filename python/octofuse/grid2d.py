@@ -35,7 +35,7 @@ from typing import Optional
 
 import numpy as np
 
-from octofuse.io.files import write_atomic
+from octofuse._support.files import write_atomic
 from octofuse.map import OccupancyMap
 from octofuse.poses import up_rotation
 

@@ -15,10 +15,10 @@ from typing import Optional
 import numpy as np
 
 from octofuse import _core
-from octofuse._validate import (as_points, as_vector3, check_positive, check_probability,
+from octofuse._support.validate import (as_points, as_vector3, check_positive, check_probability,
                                 check_sensor_model)
-from octofuse.io.files import write_bytes_atomic
-from octofuse.noise import NoiseModel, pixel_radius
+from octofuse._support.files import write_bytes_atomic
+from octofuse.sensors.noise import NoiseModel, pixel_radius
 from octofuse.poses import as_pose
 from octofuse.sensors import DepthCamera, LaserScanner
 
@@ -191,7 +191,7 @@ class OccupancyMap:
         clear. Non-finite points and points outside the key range (±2^15·resolution) are
         dropped and counted in ``InsertResult.dropped``, never passed to OctoMap.
 
-        ``model`` (a :class:`~octofuse.noise.NoiseModel` of the range, evaluated at each
+        ``model`` (a :class:`~octofuse.sensors.noise.NoiseModel` of the range, evaluated at each
         point's distance from the origin) switches to the range-dependent inverse sensor
         model, as in :meth:`insert_depth_image`.
 
@@ -243,7 +243,7 @@ class OccupancyMap:
         rays — with it the exact path gives native OctoMap's tree of the back-projected cloud,
         byte for byte. The two differ at the image's edges, where rays are longest.
 
-        ``model`` (a :class:`~octofuse.noise.NoiseModel` of the depth) switches to the
+        ``model`` (a :class:`~octofuse.sensors.noise.NoiseModel` of the depth) switches to the
         range-dependent inverse sensor model: each pixel's σ weights its hit and miss
         log-odds by the chance its return lies in the voxel (docs/sensor_models.md);
         ``prob_hit``/``prob_miss`` are then the weights' full values. Default: the constant
@@ -325,7 +325,7 @@ class OccupancyMap:
         (saturation values) are beams without return, which clear up to ``max_range`` and
         mark nothing.
 
-        ``model`` (a :class:`~octofuse.noise.NoiseModel` of the range) switches to the
+        ``model`` (a :class:`~octofuse.sensors.noise.NoiseModel` of the range) switches to the
         range-dependent inverse sensor model, as in :meth:`insert_depth_image`.
         """
         r = np.asarray(ranges)
@@ -915,7 +915,7 @@ class OccupancyMap:
         (``ground_filter/distance``, ``/angle``, ``/plane_distance``; points in a frame with
         the ground at z = 0), then :meth:`insert_segmented_cloud`. Without ground filtering
         every point is non-ground, as in octomap_server."""
-        from octofuse import filters
+        from octofuse.sensors import filters
 
         pts = as_points(points)
         pts = pts[filters.height_band(pts, band_min, band_max)]
@@ -1055,7 +1055,7 @@ def _sigma(model, **inputs) -> np.ndarray:
 
 def _check_model(model) -> NoiseModel:
     if not isinstance(model, NoiseModel):
-        raise TypeError(f"model must be a NoiseModel (octofuse.noise), got {type(model).__name__}")
+        raise TypeError(f"model must be a NoiseModel (octofuse.sensors.noise), got {type(model).__name__}")
     return model
 
 

@@ -222,7 +222,7 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
 
     ``sources`` (from :func:`open_inputs`) may be given instead, ``on_frame(input name)`` is
     called after each inserted frame, ``on_capture(input, capture, map)`` too, with the
-    capture and the map it was inserted into (e.g. :class:`octofuse.rerun_log.RunLog`).
+    capture and the map it was inserted into (e.g. :class:`octofuse.viewer.recording.RunLog`).
     Bad frames raise InputError naming input and frame.
     """
     if sources is None:

@@ -14,14 +14,14 @@ import sys
 from typing import Optional, Sequence
 
 from octofuse import __version__
-from octofuse._extras import MissingExtraError
+from octofuse._support.extras import MissingExtraError
 from octofuse.captures import CaptureError
 from octofuse.cli import (convert, datasets, demo, evaluate, export, info, project, simulate,
                           sweep, view)
 from octofuse.cli import compare, crop, frontiers, merge  # issue 16
 from octofuse.cli.common import (MAX_LINE, Parser, UsageError, fail, one_line, os_error_words,
                                  short_line)
-from octofuse.io.files import OutputError
+from octofuse._support.files import OutputError
 from octofuse.map import MapFileError
 
 COMMANDS = (convert, datasets, info, export, view, simulate, project, evaluate, demo,

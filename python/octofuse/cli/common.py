@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from octofuse._validate import check_sensor_model
+from octofuse._support.validate import check_sensor_model
 from octofuse.map import OccupancyMap
 from octofuse.sensors import XTION_PAPER_MODEL
 
@@ -191,10 +191,10 @@ MODEL_HELP = ("HIT,MISS probabilities or a preset: "
 
 def sensor_model(text: str):
     """``HIT,MISS`` probabilities, the name of a preset model (``xtion_paper``), or a noise
-    model file (``FILE.json``, octofuse.noise: the range-dependent model), returned as its
+    model file (``FILE.json``, octofuse.sensors.noise: the range-dependent model), returned as its
     path once it has been read."""
     if text.lower().endswith(".json"):
-        from octofuse.noise import NoiseModel
+        from octofuse.sensors.noise import NoiseModel
 
         try:
             NoiseModel.load(text)

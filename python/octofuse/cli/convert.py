@@ -160,7 +160,7 @@ def run(args) -> int:
                          "on the workers)")
     rrd = check_output(args.rerun, (".rrd",), config.inputs) if args.rerun else None
     if rrd is not None:
-        from octofuse._extras import require
+        from octofuse._support.extras import require
 
         require("rerun", "--rerun")
     out = check_output(args.output, (".bt", ".ot"), config.inputs)
@@ -211,7 +211,7 @@ def run(args) -> int:
 def _recorded(config: MappingConfig, sources, progress, rrd: Path, total):
     """build_map with every frame and the growing map logged into the recording ``rrd``."""
     from octofuse.pipeline import build_map
-    from octofuse.rerun_log import RunLog, write_recording
+    from octofuse.viewer.recording import RunLog, write_recording
 
     def run(rec):
         log = RunLog(rec, total)

@@ -64,10 +64,10 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from octofuse._extras import require_all
+    from octofuse._support.extras import require_all
     from octofuse.eval.experiments import run_fusion_experiment, write_plots
     from octofuse.eval.scenes import Scene
-    from octofuse.io.files import write_atomic
+    from octofuse._support.files import write_atomic
 
     start = time.perf_counter()
     check_model_options(camera_model=args.camera_model, laser_model=args.laser_model,
@@ -101,7 +101,7 @@ def run(args) -> int:
     write_atomic(report_path, lambda tmp: tmp.write_text(text))
     figures = [] if args.no_plots else write_plots(exp, out)
     if rrd is not None:
-        from octofuse.rerun_log import experiment_blueprint, log_experiment, write_recording
+        from octofuse.viewer.recording import experiment_blueprint, log_experiment, write_recording
 
         write_recording(rrd, lambda rec: log_experiment(exp, rec),
                         blueprint=experiment_blueprint(exp.maps))
@@ -125,7 +125,7 @@ def run(args) -> int:
 def sensor_models_report(scene, resolution, seed, folder=None):
     """The learned-vs-rigid comparison on a scene (eval.learned_fusion) and, with a folder,
     the files written there: sensor_models.json and the learned models."""
-    from octofuse.io.files import write_atomic
+    from octofuse._support.files import write_atomic
 
     from octofuse.eval.learned_fusion import run_sensor_model_experiment
 

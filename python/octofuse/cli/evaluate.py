@@ -39,7 +39,7 @@ def run(args) -> int:
     from octofuse.eval.metrics import check_bins, compare, grid_of
     from octofuse.eval.scenes import Scene, voxelize
     from octofuse.eval.simulator import rig_by_name
-    from octofuse._extras import require_all
+    from octofuse._support.extras import require_all
     from octofuse.poses import planar_pose
 
     require_all([need for need, wanted in ((("scipy", "--sensor-models"), args.sensor_models),

@@ -34,7 +34,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from octofuse._extras import require_all
+    from octofuse._support.extras import require_all
     from octofuse.eval.scenes import Scene
     from octofuse.eval.simulator import Simulator, rig_by_name
     from octofuse.io.npz import save_npz

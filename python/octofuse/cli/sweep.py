@@ -13,7 +13,7 @@ from pathlib import Path
 from octofuse.cli.common import (UsageError, check_model_options, check_output,
                                  check_output_folder)
 from octofuse.cli.convert import add_mapping_arguments, effective_config
-from octofuse.io.files import write_bytes_atomic
+from octofuse._support.files import write_bytes_atomic
 
 _SWEPT = ("resolution", "camera_model", "laser_model", "scene", "maps")
 _FORMATS = (".csv", ".json")

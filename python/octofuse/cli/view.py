@@ -82,7 +82,7 @@ def run(args) -> int:
     from octofuse import viewer
 
     if args.rerun is not None:
-        from octofuse._extras import require
+        from octofuse._support.extras import require
 
         require("rerun", "--rerun")
     m = OccupancyMap.load(args.map)
@@ -112,7 +112,7 @@ def log_rerun(args, m: OccupancyMap, poses, rrd) -> None:
     """view --rerun: the map, its projection and the poses into FILE.rrd or a viewer. The
     config beside a map (MAP.yaml) says how it was made, not where its sensors were: the
     trajectory comes from --poses only."""
-    from octofuse import rerun_log
+    from octofuse.viewer import recording as rerun_log
 
     sidecar = Path(f"{args.map}.yaml")
     if poses is None:

@@ -26,7 +26,7 @@ import numpy as np
 
 from octofuse.captures import CaptureError, PointCloud
 from octofuse.datasets.registry import Dataloader
-from octofuse.io.files import write_bytes_atomic
+from octofuse._support.files import write_bytes_atomic
 
 F32 = np.float32
 POINT = np.dtype([("tag", "<i4"), ("xyz", "<f8", 3)])  # an OctoMap Vector3 on disk: 28 bytes

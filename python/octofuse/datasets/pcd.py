@@ -28,7 +28,7 @@ from typing import Iterator, Optional
 
 import numpy as np
 
-from octofuse._validate import as_vector3
+from octofuse._support.validate import as_vector3
 from octofuse.captures import CaptureError, PointCloud
 from octofuse.datasets.registry import Dataloader
 from octofuse.io import lzf

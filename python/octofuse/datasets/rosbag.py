@@ -26,7 +26,7 @@ from typing import Iterator, Optional
 import numpy as np
 
 from octofuse.captures import CaptureError, DepthFrame, LaserScan, PointCloud
-from octofuse._extras import require
+from octofuse._support.extras import require
 from octofuse.datasets.registry import Dataloader
 from octofuse.poses import pose_from_quaternion
 from octofuse.sensors import KINECT_V1, DepthCamera, LaserScanner, camera_preset

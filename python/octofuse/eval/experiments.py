@@ -14,7 +14,7 @@ import numpy as np
 
 from octofuse.eval.fusion import fuse
 from octofuse.map import OccupancyMap
-from octofuse.noise import NoiseModel
+from octofuse.sensors.noise import NoiseModel
 from octofuse.eval.metrics import ComparisonReport, Grid, compare, grid_of
 from octofuse.eval.scenes import GroundTruth, Scene, voxelize
 from octofuse.sensors import DepthCamera, Rig

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-from octofuse._extras import require
+from octofuse._support.extras import require
 from octofuse.eval.fusion import fuse
 from octofuse.eval.metrics import occupancy_scores, project_on
 from octofuse.eval.point_grids import fuse_points, points_with_sigma, posterior_grid

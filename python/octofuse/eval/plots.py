@@ -10,8 +10,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from octofuse._extras import require
-from octofuse.io.files import write_atomic
+from octofuse._support.extras import require
+from octofuse._support.files import write_atomic
 from octofuse.eval.metrics import ComparisonReport
 from octofuse.grid2d import OCCUPIED, UNKNOWN, Grid
 from octofuse.eval.scenes import GroundTruth

@@ -21,7 +21,7 @@ from typing import Optional
 
 import numpy as np
 
-from octofuse._extras import require
+from octofuse._support.extras import require
 from octofuse.eval.fusion import gaussian_fusion
 from octofuse.eval.scenes import GroundTruth
 from octofuse.grid2d import FREE, OCCUPIED, UNKNOWN, Grid
@@ -131,7 +131,7 @@ def fuse_points(p1, s1, p2, s2, gate: float = 3.0):
 def camera_points(frame, model=None, stride: int = 4):
     """World points of a depth frame (stride), their origin, the depth σ of each pixel (the
     model's, else the camera's own) and the lateral footprint z/f."""
-    from octofuse.noise import pixel_radius
+    from octofuse.sensors.noise import pixel_radius
 
     cam = frame.camera
     d = np.asarray(frame.depth, float)

@@ -19,8 +19,8 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from octofuse.grid2d import FREE, OCCUPIED, UNKNOWN
-from octofuse._extras import require
-from octofuse.io.files import write_atomic
+from octofuse._support.extras import require
+from octofuse._support.files import write_atomic
 from octofuse.poses import planar_pose
 
 GRID_OFFSET = np.array([0.013, 0.017, 0.011])

@@ -10,7 +10,7 @@ I (depth, range, pixel radius, ...):
   needed. Inputs are normalised (mean, std of the training inputs, kept in the model); the
   likelihood is maximised by L-BFGS (scipy) from several seeded starts, the best kept.
 
-Both return a :class:`~octofuse.noise.NoiseModel`, whose ``info`` holds the fit's figures:
+Both return a :class:`~octofuse.sensors.noise.NoiseModel`, whose ``info`` holds the fit's figures:
 the training and held-out log-likelihoods (a seeded share of the pairs is held out — whole
 frames or scans when the pairs know theirs — so overfitting shows). :func:`likelihood_ratio` compares two models on the same pairs.
 
@@ -37,8 +37,8 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from octofuse._extras import require
-from octofuse.noise import NoiseModel, pixel_radius, softplus
+from octofuse._support.extras import require
+from octofuse.sensors.noise import NoiseModel, pixel_radius, softplus
 
 LOG_2PI = math.log(2 * math.pi)
 

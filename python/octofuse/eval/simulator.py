@@ -18,7 +18,7 @@ import numpy as np
 from octofuse.poses import as_pose
 from octofuse.captures import DepthFrame, LaserScan
 from octofuse.eval.scenes import Scene
-from octofuse._extras import require
+from octofuse._support.extras import require
 from octofuse.sensors import (KINECT_V1, OS1_64, PATROLBOT_LASER, URG_04LX, VLP_16,
                               XTION_PRO_LIVE, DepthCamera, LaserScanner, LidarScanner, Rig,
                               kinect_laser_rig, mount)

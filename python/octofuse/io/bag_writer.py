@@ -9,7 +9,7 @@ from typing import Optional
 
 import numpy as np
 
-from octofuse._extras import require
+from octofuse._support.extras import require
 from octofuse.poses import quaternion_of
 
 SCAN = "sensor_msgs/msg/LaserScan"

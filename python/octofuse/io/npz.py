@@ -36,10 +36,10 @@ from typing import Sequence, Union
 
 import numpy as np
 
-from octofuse._validate import as_points, as_vector3
+from octofuse._support.validate import as_points, as_vector3
 from octofuse.poses import as_pose
 from octofuse.captures import Capture, CaptureError, DepthFrame, LaserScan, PointCloud
-from octofuse.io.files import write_atomic
+from octofuse._support.files import write_atomic
 from octofuse.sensors import PRESETS, DepthCamera, LaserScanner, LidarScanner
 
 FORMAT_VERSION = 1

@@ -12,8 +12,8 @@ from typing import Optional
 
 import numpy as np
 
-from octofuse.io.files import write_atomic
-from octofuse._validate import as_points, as_vector3
+from octofuse._support.files import write_atomic
+from octofuse._support.validate import as_points, as_vector3
 from octofuse.captures import CaptureError, PointCloud
 
 

@@ -25,7 +25,7 @@ from typing import Callable, Optional, TypeVar
 
 import numpy as np
 
-from octofuse._extras import require
+from octofuse._support.extras import require
 from octofuse.map import OccupancyMap
 
 #: At most this many snapshots of the growing map in a run's recording (and the last).
@@ -72,7 +72,7 @@ def write_recording(path: str | os.PathLike, log: Callable[["object"], T],
     """Writes a recording to ``path`` (.rrd) atomically: ``log(recording)`` logs into it,
     and the file appears complete when it returns (nothing is left if it raises). Returns
     what ``log`` returns."""
-    from octofuse.io.files import write_atomic
+    from octofuse._support.files import write_atomic
 
     rr = _rr()
     p = Path(path)

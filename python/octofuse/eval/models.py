@@ -1,4 +1,4 @@
-"""Learned sensor models in one place: :class:`~octofuse.noise.NoiseModel` (what sensors and
+"""Learned sensor models in one place: :class:`~octofuse.sensors.noise.NoiseModel` (what sensors and
 inserts take), the maximum-likelihood fits and training pairs
 (:mod:`octofuse.eval.sensor_models`), the grids from point posteriors and the model-weighted
 fusion (:mod:`octofuse.eval.point_grids`), and the source's experiment
@@ -12,7 +12,7 @@ from octofuse.eval.sensor_models import (Samples, fit_both, fit_learned, fit_rig
                                          laser_line_samples, likelihood_ratio, sigma_recovery,
                                          simulated_camera_samples, simulated_laser_samples,
                                          tum_samples)
-from octofuse.noise import INPUTS, NoiseModel
+from octofuse.sensors.noise import INPUTS, NoiseModel
 
 __all__ = ["NoiseModel", "INPUTS", "Samples", "fit_rigid", "fit_learned", "fit_both",
            "likelihood_ratio", "sigma_recovery", "simulated_camera_samples",

@@ -26,7 +26,7 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
-from octofuse.io.files import write_bytes_atomic
+from octofuse._support.files import write_bytes_atomic
 
 FORMAT = "octofuse_noise_model"
 VERSION = 1

@@ -14,8 +14,8 @@ from typing import Mapping, Optional, Union
 import numpy as np
 
 from octofuse._core import BeamLayout
-from octofuse._validate import check_probability
-from octofuse.noise import NoiseModel
+from octofuse._support.validate import check_probability
+from octofuse.sensors.noise import NoiseModel
 from octofuse.poses import as_pose, euler_pose, planar_pose
 
 
@@ -25,7 +25,7 @@ class DepthCamera:
 
     ``min_range``/``max_range`` bound the measured depth (z), as the sensor reports it.
     Depth noise is ``sigma_z = noise_k * z**2`` (metres), or ``noise(depth, pixel_radius,
-    incidence)`` when a :class:`~octofuse.noise.NoiseModel` is given; ``depth_scale`` is the
+    incidence)`` when a :class:`~octofuse.sensors.noise.NoiseModel` is given; ``depth_scale`` is the
     number of uint16 units per metre in the sensor's images (1000 for most, 5000 for TUM).
     """
 
@@ -87,7 +87,7 @@ class DepthCamera:
                     incidence=None) -> np.ndarray | float:
         """Standard deviation of a depth measurement at ``depth`` metres: ``noise_k·z²``, or
         the noise model's σ (which may also use the pixel's ``pixel_radius`` and the ray's
-        ``incidence``, see :data:`octofuse.noise.INPUTS`)."""
+        ``incidence``, see :data:`octofuse.sensors.noise.INPUTS`)."""
         if self.noise is None:
             return self.noise_k * np.square(depth)
         return self.noise.sigma_of(depth=depth, pixel_radius=pixel_radius, incidence=incidence)
@@ -137,7 +137,7 @@ class LaserScanner(_Scanner):
 
     Beam ``i`` points at ``angle_min + i * angle_increment``, counter-clockwise from +x.
     Range noise: ``sigma = max(noise_floor, noise_fraction * r)``, or ``noise(range, bearing,
-    incidence)`` when a :class:`~octofuse.noise.NoiseModel` is given.
+    incidence)`` when a :class:`~octofuse.sensors.noise.NoiseModel` is given.
     """
 
     name: str

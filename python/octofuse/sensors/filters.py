@@ -11,7 +11,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from octofuse._validate import as_points
+from octofuse._support.validate import as_points
 
 #: octomap_server's defaults: ground_filter/distance, /angle (radians), /plane_distance.
 GROUND_DISTANCE = 0.04

@@ -11,7 +11,7 @@ draws the view off-screen with matplotlib (``[plots]`` extra; Open3D's
 where the bulk of the occupied voxels is (:meth:`View.limits`: a few far hits do not set
 it), equal scales, tick labels that never overlap. :func:`log_map`, :func:`log_grid`,
 :func:`log_poses` log the same things for the Rerun viewer (``[viz]`` extra; they live in
-:mod:`octofuse.rerun_log`).
+:mod:`octofuse.viewer.recording`).
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from octofuse._extras import require
-from octofuse.io.files import write_atomic
+from octofuse._support.extras import require
+from octofuse._support.files import write_atomic
 from octofuse.map import OccupancyMap
 
 # viridis at 0, 1/8, ..., 1 (matplotlib's colour map, sampled): the window and the
@@ -706,5 +706,5 @@ def render_png(view: View, path: str | os.PathLike, title: str = "", size_px=Non
         plt.close(fig)
 
 
-# Rerun: the map, a 2D grid, poses for the Rerun viewer (octofuse.rerun_log; [viz] extra)
-from octofuse.rerun_log import log_grid, log_map, log_poses  # noqa: E402,F401
+# Rerun: the map, a 2D grid, poses for the Rerun viewer (octofuse.viewer.recording; [viz] extra)
+from octofuse.viewer.recording import log_grid, log_map, log_poses  # noqa: E402,F401
