@@ -528,7 +528,8 @@ PYBIND11_MODULE(_core, m) {
       .def(
           "cast_rays",
           [](const OccupancyMap& self, const py::handle& origins, const py::handle& directions,
-             double max_range, bool ignore_unknown) {
+             std::optional<double> max_range_given, bool ignore_unknown) {
+            const double max_range = max_range_given.value_or(-1.0);  // the core: <= 0, none
             auto o = points3(origins, "origins");
             auto d = points3(directions, "directions");
             if (o.shape(0) != d.shape(0))
@@ -843,7 +844,17 @@ PYBIND11_MODULE(_core, m) {
              if (!self.time(s)) return std::nullopt;
              return s;
            })
-      .def_property("auto_decay", &OccupancyMap::autoDecay, &OccupancyMap::setAutoDecay)
+      .def_property(
+          "auto_decay",
+          [](const OccupancyMap& self) -> std::optional<double> {
+            const double v = self.autoDecay();
+            return v < 0 ? std::nullopt : std::optional<double>(v);
+          },
+          [](OccupancyMap& self, std::optional<double> seconds) {
+            if (seconds && !(*seconds >= 0))
+              throw py::value_error("auto_decay must be >= 0 seconds (or None: off)");
+            self.setAutoDecay(seconds.value_or(-1.0));  // the core: < 0, off
+          })
       .def("decay", &OccupancyMap::decay, py::arg("older_than"), py::arg("now"),
            py::call_guard<py::gil_scoped_release>())
       .def(

@@ -449,13 +449,12 @@ class OccupancyMap:
         """Seconds, or None (the default): after every insertion, :meth:`decay` the voxels
         older than this at the insertion's time, so what moved away fades. Stamped maps."""
         self._need("stamped")
-        v = self._map.auto_decay
-        return None if v < 0 else v
+        return self._map.auto_decay
 
     @auto_decay.setter
     def auto_decay(self, seconds: Optional[float]) -> None:
         self._need("stamped")
-        self._map.auto_decay = -1.0 if seconds is None else float(_seconds("auto_decay", seconds))
+        self._map.auto_decay = None if seconds is None else float(_seconds("auto_decay", seconds))
 
     def decay(self, older_than: float, now: Optional[float] = None) -> int:
         """OctoMap's ``degradeOutdatedNodes(older_than)``: every occupied voxel whose stamp is
@@ -558,7 +557,7 @@ class OccupancyMap:
         o = as_points(o, "origins")
         if o.shape != d.shape:
             raise ValueError(f"origins has shape {o.shape}, directions {d.shape}")
-        mr = -1.0 if max_range is None else check_positive("max_range", max_range)
+        mr = None if max_range is None else check_positive("max_range", max_range)
         return self._map.cast_rays(o, d, mr, bool(ignore_unknown))
 
     def leaves(self, which: str = "all", expand: bool = False,
