@@ -140,8 +140,12 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
       return stats;
     }
   }
-  RaySet set = depthRays(space_, depth, height, width, camera, pose, options, extras.sigma);
-  return integrateAndCommit(set, options, extras);
+  // (a projective frame that traces its rays instead does so without discretize, which the
+  // projective method does not take)
+  InsertOptions traced = options;
+  if (options.method == Method::kProjective) traced.discretize = false;
+  RaySet set = depthRays(space_, depth, height, width, camera, pose, traced, extras.sigma);
+  return integrateAndCommit(set, traced, extras);
 }
 
 template <typename T>
