@@ -101,6 +101,23 @@ class _Scanner:
     """What 2D laser scanners and spinning LiDARs share: no-return codes, range noise, the
     mount on a robot."""
 
+    def _check_common(self) -> None:
+        """The checks of the fields every scanner has (noise, mount, ranges, model)."""
+        if self.noise is not None and not isinstance(self.noise, NoiseModel):
+            raise ValueError(f"{self.name}: noise must be a NoiseModel, got {type(self.noise).__name__}")
+        if len(self.mount) != 6 or not all(math.isfinite(float(v)) for v in self.mount):
+            raise ValueError(f"{self.name}: mount must be 6 finite numbers (x y z roll pitch "
+                             f"yaw), got {self.mount}")
+        if not (math.isfinite(self.no_return_tolerance) and self.no_return_tolerance >= 0):
+            raise ValueError(f"{self.name}: no_return_tolerance must be finite and >= 0, got "
+                             f"{self.no_return_tolerance}")
+        if not (0 <= self.min_range < self.max_range and math.isfinite(self.max_range)):
+            raise ValueError(
+                f"{self.name}: need 0 <= min_range < max_range, got {self.min_range}, {self.max_range}"
+            )
+        check_probability("prob_hit", self.prob_hit)
+        check_probability("prob_miss", self.prob_miss)
+
     @property
     def mount_pose(self) -> np.ndarray:
         """The 4x4 robot-from-scanner transform of ``mount``."""
@@ -163,26 +180,13 @@ class LaserScanner(_Scanner):
     noise: Optional[NoiseModel] = None
 
     def __post_init__(self) -> None:
-        if self.noise is not None and not isinstance(self.noise, NoiseModel):
-            raise ValueError(f"{self.name}: noise must be a NoiseModel, got {type(self.noise).__name__}")
-        if len(self.mount) != 6 or not all(math.isfinite(float(v)) for v in self.mount):
-            raise ValueError(f"{self.name}: mount must be 6 finite numbers (x y z roll pitch "
-                             f"yaw), got {self.mount}")
+        self._check_common()
         if self.beams < 1:
             raise ValueError(f"{self.name}: beams must be >= 1")
-        if not (math.isfinite(self.no_return_tolerance) and self.no_return_tolerance >= 0):
-            raise ValueError(f"{self.name}: no_return_tolerance must be finite and >= 0, got "
-                             f"{self.no_return_tolerance}")
         if not (math.isfinite(self.angle_increment) and self.angle_increment > 0):
             raise ValueError(f"{self.name}: angle_increment must be finite and > 0")
         if not math.isfinite(self.angle_min):
             raise ValueError(f"{self.name}: angle_min must be finite, got {self.angle_min}")
-        if not (0 <= self.min_range < self.max_range and math.isfinite(self.max_range)):
-            raise ValueError(
-                f"{self.name}: need 0 <= min_range < max_range, got {self.min_range}, {self.max_range}"
-            )
-        check_probability("prob_hit", self.prob_hit)
-        check_probability("prob_miss", self.prob_miss)
 
     @property
     def angles(self) -> np.ndarray:
@@ -314,8 +318,7 @@ class LidarScanner(_Scanner):
     noise: Optional[NoiseModel] = None
 
     def __post_init__(self) -> None:
-        if self.noise is not None and not isinstance(self.noise, NoiseModel):
-            raise ValueError(f"{self.name}: noise must be a NoiseModel, got {type(self.noise).__name__}")
+        self._check_common()
         e = np.asarray(self.elevations, dtype=float)
         if e.ndim != 1 or len(e) < 1 or not np.all(np.isfinite(e)) or np.any(np.abs(e) > math.pi / 2):
             raise ValueError(f"{self.name}: elevations must be finite angles within ±90° (radians)")
@@ -324,14 +327,6 @@ class LidarScanner(_Scanner):
             raise ValueError(f"{self.name}: columns must be an integer >= 1")
         if not math.isfinite(self.azimuth_start):
             raise ValueError(f"{self.name}: azimuth_start must be finite")
-        if not (0 <= self.min_range < self.max_range and math.isfinite(self.max_range)):
-            raise ValueError(
-                f"{self.name}: need 0 <= min_range < max_range, got {self.min_range}, {self.max_range}")
-        if len(self.mount) != 6 or not all(math.isfinite(float(v)) for v in self.mount):
-            raise ValueError(f"{self.name}: mount must be 6 finite numbers (x y z roll pitch "
-                             f"yaw), got {self.mount}")
-        check_probability("prob_hit", self.prob_hit)
-        check_probability("prob_miss", self.prob_miss)
 
     @property
     def rings(self) -> int:
