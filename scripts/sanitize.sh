@@ -22,7 +22,7 @@ if [ $# -eq 0 ]; then
     tests/test_update_semantics.py tests/test_queries.py tests/test_threads.py \
     tests/test_files.py tests/test_projective.py tests/test_sharded_update.py \
     tests/test_parity.py tests/test_sensor_models.py tests/test_distributed.py \
-    tests/test_color_stamps.py tests/test_color_io.py tests/test_pipeline.py tests/test_lidar.py \
+    tests/test_color_stamps.py tests/test_pipeline.py tests/test_lidar.py \
     tests/test_bounded_ops.py tests/fuzz/test_fuzz_maps.py tests/fuzz/test_fuzz_numbers.py
 fi
 # leaks: Python keeps most of its objects until exit, so leak reports would be noise
