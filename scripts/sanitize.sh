@@ -9,6 +9,10 @@ cd "$(dirname "$0")/.."
 
 venv=build/sanitize-venv
 [ -x "$venv/bin/python" ] || python3 -m venv --system-site-packages "$venv"
+# what the listed tests import besides the core (the simulator's Open3D, TUM's pillow)
+"$venv/bin/python" -c "import numpy, yaml, PIL, scipy, hypothesis, pytest, open3d" 2>/dev/null ||
+  "$venv/bin/pip" install -q --disable-pip-version-check numpy pyyaml pillow scipy hypothesis \
+    pytest open3d-cpu scikit-build-core pybind11
 "$venv/bin/pip" install -q --disable-pip-version-check --no-build-isolation --no-deps \
   -C cmake.define.OCTOFUSE_SANITIZE=ON -C build-dir=build/sanitize .
 
