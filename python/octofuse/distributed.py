@@ -31,6 +31,7 @@ memory holds a group map and two waves' slices, however long the recording.
 
 from __future__ import annotations
 
+import gc
 import itertools
 import json
 import logging
@@ -51,6 +52,22 @@ from octofuse.pipeline import InputError, MappingResult, insert_capture, open_in
 
 #: frames per map task unless told
 DEFAULT_BATCH = 8
+#: how often a task may be on a worker that dies before the run fails (Dask's
+#: ``distributed.scheduler.allowed-failures``, set for local clusters; a remote scheduler's
+#: own config rules there)
+ALLOWED_FAILURES = 3
+#: a run fails when none of its tasks finishes for this long (seconds; a map task is
+#: ``batch`` frames) ...
+STALL_SECONDS = 600.0
+#: ... or when a local cluster has had no worker for this long (seconds; its nannies
+#: restart a killed worker within a few), or at once when its nannies gave up
+NO_WORKER_SECONDS = 15.0
+
+
+class ClusterError(RuntimeError):
+    """The Dask cluster could not finish a run: its workers died more often than a task
+    may be retried (ALLOWED_FAILURES), it has no workers left, or nothing finished for
+    the stall timeout. The message is one line; the run may be started again."""
 _HASH = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing: neighbouring shards spread out
 
 
@@ -66,14 +83,23 @@ def connect(scheduler: str) -> Iterator:
         text = scheduler[len("local:"):]
         if not text.isdigit() or not 1 <= int(text) <= 256:
             raise ValueError(f"scheduler {scheduler!r}: local:N needs N workers, 1 to 256")
-        cluster = LocalCluster(n_workers=int(text), threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=logging.ERROR)
+        import dask
+
+        # the outcome of a worker's death is reported by the run (ClusterError): Dask's own
+        # log lines and tracebacks about it are not printed
+        with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+            try:
+                cluster = LocalCluster(n_workers=int(text), threads_per_worker=1,
+                                       processes=True, dashboard_address=":0",
+                                       silence_logs=logging.CRITICAL)
+            except (RuntimeError, OSError, TimeoutError) as e:
+                raise ClusterError(f"the local Dask cluster's workers did not start "
+                                   f"({type(e).__name__}: {e}); rerun") from None
         client = Client(cluster)
         try:
             yield client
         finally:
-            client.close()
-            cluster.close()
+            _close_quietly(client, cluster)
         return
     try:
         client = Client(scheduler, timeout="20s")
@@ -82,7 +108,135 @@ def connect(scheduler: str) -> Iterator:
     try:
         yield client
     finally:
-        client.close()
+        _close_quietly(client)
+
+
+def _close_quietly(client, cluster=None) -> None:
+    """Closes the client (and a local cluster) within seconds, even when workers died;
+    what asyncio says of the client's waits cut short (never-retrieved AllExit) is not
+    printed."""
+    asyncio_log = logging.getLogger("asyncio")
+    level = asyncio_log.level
+    asyncio_log.setLevel(logging.CRITICAL)
+    try:
+        for closing in (client, cluster):
+            if closing is None:
+                continue
+            try:
+                closing.close(timeout=10)
+            except Exception:  # a cluster that lost its workers may fail to close cleanly
+                pass
+        gc.collect()  # the cut-short waits go now, while asyncio is quiet
+    finally:
+        asyncio_log.setLevel(level)
+
+
+def _cluster_error(e: BaseException) -> Optional[ClusterError]:
+    """The ClusterError a Dask failure means, or None for a task's own error."""
+    from distributed import KilledWorker
+    from distributed.comm import CommClosedError
+
+    if isinstance(e, KilledWorker):
+        task = str(getattr(e, "task", "") or "").split("-")[0] or "a task"
+        return ClusterError(f"the Dask cluster lost workers: {task} was on {ALLOWED_FAILURES + 1}"
+                            " workers that died (the retries allowed are used up); rerun or "
+                            "use more memory")
+    if isinstance(e, CommClosedError):
+        return ClusterError(f"the Dask cluster lost workers: a connection closed ({e}); rerun "
+                            "or use more memory")
+    if type(e).__name__ in ("FutureCancelledError", "CancelledError"):
+        return ClusterError("the Dask cluster lost workers: the run's tasks were cancelled; "
+                            "rerun or use more memory")
+    return None
+
+
+class _Watchdog:
+    """Waits for a run's futures and raises ClusterError when the run stops progressing:
+    no future finished for ``stall_timeout`` seconds, or no worker for NO_WORKER_SECONDS.
+    A task's own error (an InputError) is raised as it is."""
+
+    def __init__(self, client, stall_timeout: float = STALL_SECONDS,
+                 no_worker_timeout: float = NO_WORKER_SECONDS) -> None:
+        self.client = client
+        self.stall_timeout = float(stall_timeout)
+        self.no_worker_timeout = float(no_worker_timeout)
+        self.last_progress = time.monotonic()
+        self.without_workers_since: Optional[float] = None
+
+    def _check_workers(self, now: float) -> None:
+        """A local cluster without workers (a remote one may be scaling: its stall
+        timeout tells)."""
+        nannies = getattr(getattr(self.client, "cluster", None), "workers", None)
+        if not isinstance(nannies, dict):
+            return
+        try:
+            workers = len(self.client.nthreads())
+        except Exception:  # the scheduler itself is unreachable
+            workers = 0
+        if workers:
+            self.without_workers_since = None
+            return
+        gave_up = all(str(getattr(n, "status", "")).split(".")[-1] in ("closed", "failed")
+                      for n in nannies.values())
+        if self.without_workers_since is None:
+            self.without_workers_since = now
+        if gave_up or now - self.without_workers_since > self.no_worker_timeout:
+            raise ClusterError("the Dask cluster lost workers: none left"
+                               + ("" if gave_up else f" for {self.no_worker_timeout:g} s")
+                               + "; rerun or use more memory")
+
+    def wait(self, futures: Sequence) -> None:
+        from distributed import wait
+
+        pending = list(futures)
+        while pending:
+            now = time.monotonic()
+            still = []
+            for f in pending:
+                if not f.done():
+                    still.append(f)
+                elif f.status != "finished":
+                    self._raise(f)
+            if len(still) < len(pending):
+                self.last_progress = now
+            pending = still
+            if not pending:
+                return
+            if now - self.last_progress > self.stall_timeout:
+                raise ClusterError(f"the Dask cluster made no progress: no task finished "
+                                   f"for {self.stall_timeout:g} s; rerun (or allow longer)")
+            self._check_workers(now)
+            try:
+                wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                pass
+            except Exception as e:
+                raise _cluster_error(e) or e
+
+    def results(self, futures: Sequence) -> list:
+        """The futures' results, waited for under the watchdog (a result whose worker
+        died before it arrived is waited for again, as Dask computes it again)."""
+        while True:
+            self.wait(futures)
+            try:
+                return [f.result(timeout=5) for f in futures]
+            except TimeoutError:
+                continue  # lost on the way: its task runs again
+            except Exception as e:
+                error = _cluster_error(e)
+                if error is None:
+                    raise
+                raise error from None
+
+    def _raise(self, future) -> None:
+        try:
+            e = future.exception(timeout=5)
+        except Exception as got:  # a cancelled future raises here
+            e = got
+        error = _cluster_error(e) if e is not None else None
+        if error is not None:
+            raise error from None
+        future.result()
 
 
 def shard_groups(keys: np.ndarray, levels: int, groups: int) -> np.ndarray:
@@ -208,9 +362,13 @@ def _totals(mapped: tuple) -> dict:
 
 def reduce_group(state: Optional[OccupancyMap], config: MappingConfig, *slices) -> OccupancyMap:
     """The reduce step: a group's map after its slices (each a list of per-frame update-set
-    slices), in capture order. Changes and returns ``state`` (a new map when None)."""
-    if state is None:
-        state = _recorder(config)
+    slices), in capture order; a new map (``state`` is not changed).
+
+    ``state`` is not changed because Dask hands a task the very object a worker holds:
+    changed in place, a map that Dask keeps (a future still refers to it) would hold the
+    next map's contents, and recomputing a later map from it after a worker died would
+    apply slices twice."""
+    state = _recorder(config) if state is None else state.copy()
     for frame_slices in slices:
         for keys, log_odds in frame_slices:
             state.apply_update_set(keys, log_odds)
@@ -229,11 +387,17 @@ def _worker_threads(client) -> int:
 
 def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
               batch: int = DEFAULT_BATCH, groups: Optional[int] = None,
-              on_frame: Optional[Callable[[str], None]] = None) -> MappingResult:
+              on_frame: Optional[Callable[[str], None]] = None,
+              stall_timeout: float = STALL_SECONDS) -> MappingResult:
     """:func:`octofuse.pipeline.build_map` on a Dask cluster: the same map, byte for byte
     (module docstring). Inputs must be readable by the workers at the same paths (a shared
     file system). ``batch`` frames per map task; ``groups`` shard groups (default twice
-    the workers' threads). ``on_frame(input name)`` is called per inserted frame."""
+    the workers' threads). ``on_frame(input name)`` is called per inserted frame.
+
+    Tasks whose workers die are run again (at most ALLOWED_FAILURES times on a local
+    cluster), and a run that finishes gives the same bytes. ClusterError (one line) when
+    the retries are used up, the cluster has had no worker for NO_WORKER_SECONDS, or no
+    task finished for ``stall_timeout`` seconds."""
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
     names = [str(n) for n in (config.inputs if inputs is None else inputs)]
@@ -242,10 +406,9 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
     if groups < 1:
         raise ValueError(f"groups must be >= 1, got {groups}")
     levels = shard_levels_of(config.resolution)
-    from distributed import wait
-
     paths = [str(Path(n).resolve()) for n in names]  # the workers' working folders differ
-    survey = client.gather([client.submit(_survey, config, p, pure=False) for p in paths])
+    watchdog = _Watchdog(client, stall_timeout)
+    survey = watchdog.results([client.submit(_survey, config, p, pure=False) for p in paths])
     result = MappingResult(OccupancyMap(config.resolution, **config.map_model()))
     for name, (_, notes) in zip(names, survey):
         result.notes += [f"{name}: {note}" for note in notes]
@@ -257,16 +420,13 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
 
     def finish(wave) -> None:
         totals_futures, reduces, wave_windows = wave
-        for w, totals in zip(wave_windows, client.gather(totals_futures)):
+        for w, totals in zip(wave_windows, watchdog.results(totals_futures)):
             for key, value in totals.items():
                 setattr(result, key, getattr(result, key) + value)
             if on_frame is not None:
                 for _ in range(totals["frames"]):
                     on_frame(Path(w.input).name)
-        wait(reduces)
-        for f in reduces:  # the group maps stay on the workers; only errors come back
-            if f.status == "error":
-                f.result()
+        watchdog.wait(reduces)  # the group maps stay on the workers; only errors come back
 
     for i in range(0, len(windows), threads):
         wave_windows = windows[i:i + threads]
@@ -284,7 +444,7 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
         finish(in_flight.popleft())
     composed = client.submit(compose_groups, levels, *states, pure=False)
     del states
-    result.map = composed.result()
+    [result.map] = watchdog.results([composed])
     result.map.threads = config.threads
     result.seconds = time.perf_counter() - start
     return result
@@ -352,7 +512,14 @@ def sweep(base: MappingConfig, inputs: Sequence[str], client,
     index = {f.key: i for i, f in enumerate(futures)}
     for future in as_completed(futures):
         i = index[future.key]
-        rows[i].update(future.result())
+        try:
+            row = future.result()
+        except Exception as e:
+            error = _cluster_error(e)
+            if error is None:
+                raise
+            raise error from None
+        rows[i].update(row)
         if on_row is not None:
             on_row(rows[i])
     return rows

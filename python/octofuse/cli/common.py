@@ -201,7 +201,7 @@ def check_output(output: str, suffixes: Sequence[str], inputs: Sequence[str] = (
         raise UsageError(f"{out}: unknown output format {out.suffix or '(none)'!r}; "
                          f"use {' or '.join(suffixes)}")
     for name in inputs:
-        if Path(name).exists() and Path(name).resolve() == out.resolve():
+        if Path(name).exists() and os.path.realpath(name) == os.path.realpath(out):
             raise UsageError(f"{out}: refusing to overwrite an input")
     if out.is_dir():
         raise UsageError(f"{out}: output exists and is a folder")

@@ -195,5 +195,5 @@ def _distributed(config: MappingConfig, args):
                                              on_frame=progress.step)
             finally:
                 progress.close()
-    except InputError as e:
+    except (InputError, distributed.ClusterError) as e:
         raise UsageError(str(e)) from None

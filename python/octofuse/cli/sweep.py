@@ -69,7 +69,7 @@ def run(args) -> int:
                 on_row=lambda r: print(f"octofuse: done {Path(r['input']).name} at "
                                        f"{r['resolution']:g} m ({r['camera_model']}, "
                                        f"{r['laser_model']})", file=sys.stderr))
-    except InputError as e:
+    except (InputError, distributed.ClusterError) as e:
         raise UsageError(str(e)) from None
     write_bytes_atomic(out, _table_bytes(rows, out.suffix.lower()))
     print(f"wrote {out}: {len(rows)} maps")

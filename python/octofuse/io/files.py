@@ -242,7 +242,12 @@ def write_together(items: Sequence[tuple]) -> list[Path]:
                     os.link(target, backup)
                 except OSError:  # no hard links here: a failure removes the new file
                     backup = None
-            os.replace(tmp, target)
+            try:
+                os.replace(tmp, target)
+            except BaseException:
+                if backup is not None:
+                    _unlink_quietly(backup)
+                raise
             backups.append((target, backup))
         for target in dict.fromkeys(targets):
             _sync_folder(target.parent if str(target.parent) else Path("."))
