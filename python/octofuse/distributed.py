@@ -93,8 +93,8 @@ def connect(scheduler: str) -> Iterator:
                                        processes=True, dashboard_address=":0",
                                        silence_logs=logging.CRITICAL)
             except (RuntimeError, OSError, TimeoutError) as e:
-                raise ClusterError(f"the local Dask cluster's workers did not start "
-                                   f"({type(e).__name__}: {e}); rerun") from None
+                raise ClusterError(f"the Dask cluster lost workers while it started ({e}); "
+                                   "rerun or use more memory") from None
         client = Client(cluster)
         try:
             yield client

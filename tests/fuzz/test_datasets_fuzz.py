@@ -65,7 +65,7 @@ def dumped(mapping: dict, name: str) -> str:
 
 
 @FUZZ
-@given(text=st.one_of(junk, intrinsics_mapping), name=st.sampled_from(
+@given(text=st.one_of(junk, intrinsics_mapping, st.deferred(lambda: laughs)), name=st.sampled_from(
     ["calibration.txt", "K.txt", "camera_intrinsic.json", "intrinsics.yaml",
      "camera-intrinsics.txt"]))
 def test_intrinsics_files(tmp_path_factory, text, name):
@@ -147,17 +147,50 @@ config_values = st.one_of(st.none(), st.booleans(), numbers, st.text(max_size=10
 config_keys = st.sampled_from([f for f in MappingConfig.__dataclass_fields__] + ["bogus"])
 
 
+def _laughs(levels: int, width: int, key: str, flow: bool) -> str:
+    """Anchors each referring to the one before ``width`` times ("billion laughs"), the
+    last under a config key; 10 levels of 10 expand to 10^10 values."""
+    lines = ["l0: &l0 [lol]"]
+    for i in range(1, levels):
+        refs = [f"*l{i - 1}"] * width
+        lines.append(f"l{i}: &l{i} [{', '.join(refs)}]" if flow else
+                     f"l{i}: &l{i}\n" + "".join(f"  - {r}\n" for r in refs).rstrip())
+    return "\n".join(lines) + f"\n{key}: *l{levels - 1}\n"
+
+
+def _has_anchors(text: str) -> bool:
+    """Whether YAML's own event stream (linear: nothing is expanded) holds an anchor or an
+    alias."""
+    import yaml
+
+    try:
+        return any(isinstance(e, yaml.AliasEvent) or getattr(e, "anchor", None) is not None
+                   for e in yaml.parse(text, Loader=yaml.SafeLoader))
+    except yaml.YAMLError:
+        return False
+
+
+laughs = st.builds(_laughs, st.integers(1, 10), st.integers(1, 10), config_keys, st.booleans())
+alias_junk = st.text(alphabet="&*[]{}:,- \nab01<", max_size=200)
+
+
 @FUZZ
-@given(entries=st.dictionaries(config_keys, config_values, max_size=6), text=junk,
-       use_text=st.booleans())
+@given(entries=st.dictionaries(config_keys, config_values, max_size=6),
+       text=st.one_of(junk, laughs, alias_junk), use_text=st.booleans())
 def test_configs(tmp_path_factory, entries, text, use_text):
     count("datasets")
+    import time
+
     import yaml
 
     tmp = tmp_path_factory.mktemp("c")
     body = text if use_text else yaml.safe_dump(entries)
     path = write(tmp, "run.yaml", body)
+    start = time.perf_counter()
     try:
         MappingConfig.load(path)
+        assert not _has_anchors(body)  # anchors and aliases are never taken
     except ValueError as e:
         assert path.name in str(e)
+        assert len(str(e)) < 1000  # values are cut where errors show them
+    assert time.perf_counter() - start < 1.0  # nothing expands
