@@ -137,7 +137,9 @@ def convert_killing_workers(sequence, out: Path, kills: int, period: float):
     reader.join(10)
     p.stderr.close()
     text = b"".join(said).decode()
-    lines = [line for line in text.split("\n") if line and not line.startswith("\r")]
+    # (the progress report and the inputs' note lines, what read them, left out)
+    lines = [line for line in text.split("\n")
+             if line and not line.startswith(("\r", "octofuse: note:"))]
     return p.returncode, lines, done
 
 

@@ -197,8 +197,9 @@ def test_a_full_disk_while_writing_the_config_leaves_the_old_pair(tmp_path, caps
     monkeypatch.setattr(Path, "write_text", full_disk)
     code, _, err = cli(capsys, "convert", KINECT, "-o", tmp_path / "d.bt")
     assert code == 2
-    assert err.splitlines() == ["octofuse: error: " + str(tmp_path / "d.bt.yaml")
-                                + ": cannot write (No space left on device)"]
+    # (after the input's note line: what read it)
+    assert [line for line in err.splitlines() if not line.startswith("octofuse: note:")] == [
+        "octofuse: error: " + str(tmp_path / "d.bt.yaml") + ": cannot write (No space left on device)"]
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == old
     # without an old pair: nothing is left
     code, _, err = cli(capsys, "convert", KINECT, "-o", tmp_path / "new.bt")
