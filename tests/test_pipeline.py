@@ -284,3 +284,18 @@ def test_no_bound_function_takes_more_than_8_parameters_or_a_sentinel():
     insert = dict(signatures)["_OccupancyMap.insert_depth_image"]
     assert [p.split(":")[0] for p in insert] == ["depth", "camera", "pose", "options", "sigma",
                                                  "rgb"]
+
+
+@pytest.mark.parametrize("log_odds", [-2.0, 2.0])
+def test_a_root_that_is_a_leaf_writes_a_bt_of_the_same_voxels(log_odds):
+    # an .ot may hold a root without children (one leaf over the whole key range); a .bt
+    # cannot: it is written as the root's eight equal children
+    data = (b"# Octomap OcTree file\nid OcTree\nsize 1\nres 0.1\ndata\n"
+            + np.float32(log_odds).tobytes() + b"\x00")
+    m = OccupancyMap.from_bytes(data)
+    far = [(1000.0, -2000.0, 3000.0), (0.05, 0.05, 0.05)]
+    state = 1 if log_odds > 0 else 0
+    assert m.classify(far).tolist() == [state, state]
+    back = OccupancyMap.from_bytes(m.to_bytes("bt"))
+    assert back.classify(far).tolist() == [state, state]
+    assert back.voxel_counts() == m.voxel_counts()

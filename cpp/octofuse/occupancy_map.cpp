@@ -518,6 +518,11 @@ std::string OccupancyMap::binaryBytes() const {
   lock.unlock();
   copy.toMaxLikelihood();
   copy.prune();
+  // A .bt cannot hold a root without children (its bits say "no children": the reader
+  // takes the root as an inner node of nothing); a root that is a leaf (possible from an
+  // .ot) is written as its eight equal children, which read back as the same voxels.
+  if (copy.getRoot() != nullptr && !copy.nodeHasChildren(copy.getRoot()))
+    copy.expandNode(copy.getRoot());
   std::ostringstream out;
   out << "# Octomap OcTree binary file\n"
       << "# (feel free to add / change comments, but leave the first line as it is!)\n#\n"
