@@ -32,7 +32,32 @@ def update_slices(origin) -> list:
     return [(keys, log_odds) for keys, log_odds in sets]
 
 
+def in_a_fresh_process(body: str, timeout: float = 120) -> None:
+    """Runs ``body`` (a function of this module) in a new Python: an in-process cluster of
+    its own, whatever the test process has done before (a long test process has been seen
+    to lose a local cluster's worker before its first task), and a timeout instead of a
+    hang."""
+    import sys
+    here = Path(__file__).resolve().parent
+    code = (f"import sys; sys.path.insert(0, {str(here)!r}); "
+            f"import test_reliability_dask as t; t.{body}()")
+    try:
+        r = subprocess.run([sys.executable, "-c", code], cwd=here, capture_output=True,
+                           text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{body} did not finish within {timeout} s")
+    assert r.returncode == 0, r.stderr[-3000:]
+
+
 def test_a_map_recomputed_after_a_worker_died_is_the_serial_one():
+    in_a_fresh_process("map_recomputed_after_a_worker_died")
+
+
+def test_the_watchdog_gives_up_on_a_stalled_run_and_on_a_cluster_without_workers():
+    in_a_fresh_process("watchdog_gives_up")
+
+
+def map_recomputed_after_a_worker_died():
     """A reduce used to change its input map in place: Dask kept that input (a future held
     it) and, once the worker with the next map died, rebuilt the next map from it, applying
     the same slices twice."""
@@ -41,7 +66,7 @@ def test_a_map_recomputed_after_a_worker_died_is_the_serial_one():
     expected = distributed.reduce_group(None, config, *parts).to_bytes("ot")
     with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0",
                       silence_logs=50) as cluster, Client(cluster) as client:
-        client.wait_for_workers(2)
+        client.wait_for_workers(2, timeout=60)
         a, b = sorted(client.nthreads())
         s0 = client.submit(distributed.reduce_group, None, config, parts[0], workers=[b],
                            pure=False)
@@ -49,19 +74,19 @@ def test_a_map_recomputed_after_a_worker_died_is_the_serial_one():
                            pure=False)
         s2 = client.submit(distributed.reduce_group, s1, config, parts[2], workers=[a],
                            allow_other_workers=True, pure=False)
-        s2.result()
+        s2.result(timeout=60)
         del s1  # released: rebuilt from s0 when needed again
         time.sleep(0.3)
         os.kill(client.run(os.getpid, workers=[a])[a], signal.SIGKILL)
         assert s2.result(timeout=30).to_bytes("ot") == expected
-        assert s0.result().to_bytes("ot") == distributed.reduce_group(
+        assert s0.result(timeout=60).to_bytes("ot") == distributed.reduce_group(
             None, config, parts[0]).to_bytes("ot")
 
 
-def test_the_watchdog_gives_up_on_a_stalled_run_and_on_a_cluster_without_workers():
+def watchdog_gives_up():
     with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=":0",
                       silence_logs=50) as cluster, Client(cluster) as client:
-        client.wait_for_workers(1)
+        client.wait_for_workers(1, timeout=60)
         stuck = client.submit(time.sleep, 30, pure=False)
         start = time.monotonic()
         with pytest.raises(ClusterError, match=r"^the Dask cluster made no progress: no task "
