@@ -16,6 +16,21 @@ class CaptureError(ValueError):
     """A capture file that cannot be read; the message names the file and the problem."""
 
 
+def read_capture_bytes(path, what: str = "point cloud file") -> bytes:
+    """The bytes of a capture file: FileNotFoundError when it is absent, CaptureError when
+    it is not a regular file or cannot be read, each naming it."""
+    from pathlib import Path
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such {what}")
+    if not p.is_file():
+        raise CaptureError(f"{p}: not a regular file")
+    try:
+        return p.read_bytes()
+    except OSError as e:
+        raise CaptureError(f"{p}: cannot read ({e.strerror})") from None
+
+
 @dataclass
 class DepthFrame:
     """One depth image with its camera and world-from-camera pose, and the aligned colour

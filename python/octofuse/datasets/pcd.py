@@ -29,7 +29,7 @@ from typing import Iterator, Optional
 import numpy as np
 
 from octofuse._support.validate import as_vector3
-from octofuse.captures import CaptureError, PointCloud
+from octofuse.captures import CaptureError, PointCloud, read_capture_bytes
 from octofuse.datasets.registry import Dataloader
 from octofuse.io import lzf
 
@@ -316,14 +316,7 @@ def _ascii_color(values: np.ndarray, words: list, f: PcdField, path: Path) -> np
 def read_pcd(path: str | os.PathLike) -> PcdCloud:
     """The points (finite ones) and colours of a ``.pcd`` file, or CaptureError naming it."""
     p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{p}: no such point cloud file")
-    if not p.is_file():
-        raise CaptureError(f"{p}: not a regular file")
-    try:
-        data = p.read_bytes()
-    except OSError as e:
-        raise CaptureError(f"{p}: cannot read ({e.strerror})") from None
+    data = read_capture_bytes(p)
     h = parse_header(data, p)
     names = {f.name for f in h.fields}
     color = next((c for c in COLOR_FIELDS if c in names), None)

@@ -14,7 +14,7 @@ import numpy as np
 
 from octofuse._support.files import write_atomic
 from octofuse._support.validate import as_points, as_vector3
-from octofuse.captures import CaptureError, PointCloud
+from octofuse.captures import CaptureError, PointCloud, read_capture_bytes
 
 
 def sidecar_path(path: Path) -> Path:
@@ -299,14 +299,7 @@ def read_colored_points(path: str | os.PathLike) -> tuple[np.ndarray, Optional[n
     """:func:`read_points` and the vertices' colours, (N, 3) uint8 or None when the file has
     no ``red green blue`` properties."""
     p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{p}: no such point cloud file")
-    if not p.is_file():
-        raise CaptureError(f"{p}: not a regular file")
-    try:
-        data = p.read_bytes()
-    except OSError as e:
-        raise CaptureError(f"{p}: cannot read ({e.strerror})") from None
+    data = read_capture_bytes(p)
     fmt, elements, body_start = _parse_header(data, p)
     vertex, columns = None, {}
     if _FORMATS[fmt] is None:
