@@ -27,6 +27,7 @@ add_library(octofuse_core STATIC
   cpp/octofuse/rays/finish.cpp
   # stage 2: rays -> update set (one integrator per measurement model, and projective)
   cpp/octofuse/integrate/constant.cpp
+  cpp/octofuse/integrate/dense_trace.cpp
   cpp/octofuse/integrate/range_model.cpp
   cpp/octofuse/integrate/projective.cpp
   cpp/octofuse/integrate/server_insert.cpp

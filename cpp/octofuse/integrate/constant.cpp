@@ -1,4 +1,5 @@
 #include "octofuse/util/flat_table.hpp"
+#include "octofuse/integrate/dense_trace.hpp"
 #include "octofuse/integrate/integrate.hpp"
 #include "octofuse/util/parallel.hpp"
 #include "octofuse/util/recent_keys.hpp"
@@ -6,6 +7,8 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cstdint>
+#include <optional>
 
 namespace octofuse {
 
@@ -16,14 +19,90 @@ using octomap::point3d;
 // Rays are handed to threads in blocks: small enough to balance uneven ray lengths, large
 // enough that neighbouring rays (sharing voxels) land in the same key set.
 constexpr std::size_t kRayBlock = 2048;
-}  // namespace
+// The dense key set's limits: at most 2^30 voxels in the box (128 MiB), and a box whose bits
+// cost no more to clear and to read out than the visits they absorb.
+constexpr std::uint64_t kMaxBoxVoxels = std::uint64_t{1} << 30;
+constexpr std::uint64_t kBoxVoxelsPerVisit = 64;
 
-// OctoMap's computeUpdate + update loop, with the key sets built on several threads.
-// The resulting tree does not depend on the order of the per-key updates (each key is
-// updated once, pruning and inner values depend only on the final leaves), so it is
-// byte-identical to OctoMap's single-threaded insertPointCloud.
-std::vector<KeyUpdate> integrateConstant(const KeySpace& space, const RaySet& set,
-                                         LogOddsModel model, int threads, InsertStats& stats) {
+// The constant model through a dense key set: the threads mark the voxels their rays cross as
+// bits of the set's key box (integrate/dense_trace.hpp), the hits' end keys go to hash sets
+// (few distinct), and the bits are read out. Nothing when a ray's traversal left the box.
+std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, const RaySet& set,
+                                                     const KeyBox& box,
+                                                     const OcTreeKey& origin_key,
+                                                     LogOddsModel model, int threads,
+                                                     InsertStats& stats) {
+  const std::vector<Ray>& rays = set.rays;
+  const std::size_t blocks = (rays.size() + kRayBlock - 1) / kRayBlock;
+  const std::size_t n_threads = std::max<std::size_t>(1, std::min<std::size_t>(threads, blocks));
+
+  Stopwatch clock;
+  KeyBitmap free_bits(box);
+  std::vector<FlatKeySet> occupied_sets(n_threads);
+  std::atomic<bool> inside{true};
+  std::atomic<std::size_t> next_block{0};
+  runParallel(n_threads, [&](std::size_t t) {
+    FlatKeySet occupied;
+    RecentKeys recent;
+    for (std::size_t b = next_block++; b < blocks && inside; b = next_block++) {
+      const std::size_t begin = b * kRayBlock, end = std::min(rays.size(), begin + kRayBlock);
+      if (!markRayKeys(space, set, begin, end, origin_key, free_bits)) inside = false;
+      for (std::size_t r = begin; r < end; ++r) {
+        if (!rays[r].hit) continue;
+        OcTreeKey key;
+        space.toKey(rays[r].end.x(), rays[r].end.y(), rays[r].end.z(), key);
+        if (!recent.seen(key)) occupied.insert(key);
+      }
+    }
+    occupied_sets[t] = std::move(occupied);
+  });
+  stats.trace_ms += clock.lap();
+  if (!inside) return std::nullopt;
+
+  FlatKeySet& occupied = occupied_sets[0];
+  for (std::size_t t = 1; t < n_threads; ++t) occupied.merge(occupied_sets[t]);
+  occupied.forEach([&](const OcTreeKey& key) {  // occupied wins
+    std::uint64_t i;
+    if (box.index(key[0], key[1], key[2], i)) free_bits.unmark(i);
+  });
+  // read out in chunks of words, in parallel, in the bits' order
+  constexpr std::size_t kChunkWords = 4096;
+  const std::size_t words = free_bits.words();
+  const std::uint64_t n_bits = free_bits.bits();
+  const std::uint64_t* data = free_bits.data();
+  const std::size_t chunks = (words + kChunkWords - 1) / kChunkWords;
+  std::vector<std::vector<KeyUpdate>> parts(chunks);
+  std::atomic<std::size_t> next_chunk{0};
+  const std::size_t readers =
+      std::max<std::size_t>(1, std::min<std::size_t>(std::max(threads, 1), chunks));
+  runParallel(readers, [&](std::size_t) {
+    for (std::size_t c = next_chunk++; c < chunks; c = next_chunk++) {
+      std::vector<KeyUpdate>& part = parts[c];
+      const std::size_t last = std::min(words, (c + 1) * kChunkWords);
+      for (std::size_t w = c * kChunkWords; w < last; ++w) {
+        for (std::uint64_t f = data[w]; f; f &= f - 1) {
+          const std::uint64_t i = w * 64 + static_cast<unsigned>(__builtin_ctzll(f));
+          if (i < n_bits) part.push_back(KeyUpdate{box.key(i), model.miss});
+        }
+      }
+    }
+  });
+  std::size_t n_free = 0;
+  for (const auto& part : parts) n_free += part.size();
+  std::vector<KeyUpdate> updates;
+  updates.reserve(n_free + occupied.size());
+  for (const auto& part : parts) updates.insert(updates.end(), part.begin(), part.end());
+  occupied.forEach([&](const OcTreeKey& key) { updates.push_back(KeyUpdate{key, model.hit}); });
+  stats.free_voxels = n_free;
+  stats.occupied_voxels = occupied.size();
+  stats.partition_ms += clock.lap();
+  return updates;
+}
+
+// The same through hash sets, for rays too sparse for a box (a few long rays, a scattered
+// cloud), and for a set whose traversal left its box.
+std::vector<KeyUpdate> integrateHashed(const KeySpace& space, const RaySet& set,
+                                       LogOddsModel model, int threads, InsertStats& stats) {
   const octomap::OcTree& tree = space.tree();
   const point3d origin = set.origin;
   const std::vector<Ray>& rays = set.rays;
@@ -68,6 +147,25 @@ std::vector<KeyUpdate> integrateConstant(const KeySpace& space, const RaySet& se
   occupied.forEach([&](const OcTreeKey& key) { updates.push_back(KeyUpdate{key, hit_log}); });
   stats.partition_ms += clock.lap();
   return updates;
+}
+
+}  // namespace
+
+// OctoMap's computeUpdate + update loop, with the key sets built on several threads.
+// The resulting tree does not depend on the order of the per-key updates (each key is
+// updated once, pruning and inner values depend only on the final leaves), so it is
+// byte-identical to OctoMap's single-threaded insertPointCloud.
+std::vector<KeyUpdate> integrateConstant(const KeySpace& space, const RaySet& set,
+                                         LogOddsModel model, int threads, InsertStats& stats) {
+  OcTreeKey origin_key;
+  std::uint64_t visits = 0;
+  const KeyBox box = keyBoxOf(space, set, origin_key, visits);
+  if (box.voxels() <= kMaxBoxVoxels && box.voxels() <= kBoxVoxelsPerVisit * visits + 65536) {
+    if (auto updates = integrateDense(space, set, box, origin_key, model, threads, stats))
+      return std::move(*updates);
+    // a ray's traversal left the box: traced again the other way
+  }
+  return integrateHashed(space, set, model, threads, stats);
 }
 
 }  // namespace octofuse

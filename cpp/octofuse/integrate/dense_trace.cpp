@@ -1,0 +1,249 @@
+#include "octofuse/integrate/dense_trace.hpp"
+#include "octofuse/integrate/ray_trace.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <limits>
+#include <new>
+#include <vector>
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#include <immintrin.h>
+#define OCTOFUSE_AVX2_TRACE 1
+#endif
+
+namespace octofuse {
+
+using octomap::OcTreeKey;
+
+KeyBox keyBoxOf(const KeySpace& space, const RaySet& set, OcTreeKey& origin_key,
+                std::uint64_t& visits) {
+  space.toKey(set.origin.x(), set.origin.y(), set.origin.z(), origin_key);
+  int lo[3], hi[3];
+  for (int d = 0; d < 3; ++d) lo[d] = hi[d] = origin_key[d];
+  visits = 0;
+  for (const Ray& ray : set.rays) {
+    OcTreeKey key;
+    space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), key);
+    for (int d = 0; d < 3; ++d) {
+      lo[d] = std::min<int>(lo[d], key[d]);
+      hi[d] = std::max<int>(hi[d], key[d]);
+      visits += static_cast<std::uint64_t>(std::abs(int{key[d]} - int{origin_key[d]}));
+    }
+  }
+  KeyBox box;
+  for (int d = 0; d < 3; ++d) {
+    box.lo[d] = lo[d] - 1;
+    box.n[d] = static_cast<std::uint32_t>(hi[d] - lo[d] + 3);
+  }
+  return box;
+}
+
+void KeyBitmap::Free::operator()(std::uint64_t* p) const { std::free(p); }
+
+KeyBitmap::KeyBitmap(const KeyBox& box)
+    : box_(box),
+      bits_(box.voxels()),
+      // one word more: the vector trace's sink bit (bits_) for a lane that left the box
+      words_(static_cast<std::size_t>(bits_ / 64 + 1)) {
+  // calloc: a large box's pages are the kernel's zero pages until a ray touches them
+  data_.reset(static_cast<std::uint64_t*>(std::calloc(words_, sizeof(std::uint64_t))));
+  if (!data_) throw std::bad_alloc();
+}
+
+namespace {
+
+// The rays of a block prepared for the vector trace, structure of arrays: computeRayKeys'
+// start (tMax, tDelta, length) and, as bit-index steps, each axis's step and the end key.
+struct PreparedRays {
+  std::vector<double> t0, t1, t2, d0, d1, d2, length;
+  std::vector<std::int64_t> i0, i1, i2, end;
+  std::size_t size = 0;
+  void resize(std::size_t n) {
+    for (auto* v : {&t0, &t1, &t2, &d0, &d1, &d2, &length}) v->resize(n);
+    for (auto* v : {&i0, &i1, &i2, &end}) v->resize(n);
+  }
+};
+
+// The key at which a lane's traversal stopped (the end key, or the one past the ray's length
+// that the length rule refused), recovered from its tMax: each axis took round((tMax - tMax at
+// the start) / tDelta) steps. Inside the box, the whole traversal was (every axis moves one
+// way), and the lane's marks are the keys computeRayKeys gives.
+bool stoppedInBox(const KeyBox& box, const OcTreeKey& origin_key, const double t_now[3],
+                  const double t_start[3], const double t_delta[3], const std::int64_t inc[3]) {
+  for (int d = 0; d < 3; ++d) {
+    if (inc[d] == 0) continue;  // an axis the ray does not move along
+    const double steps = std::nearbyint((t_now[d] - t_start[d]) / t_delta[d]);
+    if (!(steps >= 0 && steps < 1e6)) return false;
+    const int key = int{origin_key[d]} + (inc[d] > 0 ? 1 : -1) * static_cast<int>(steps);
+    if (static_cast<std::uint32_t>(key - box.lo[d]) >= box.n[d]) return false;
+  }
+  return true;
+}
+
+#ifdef OCTOFUSE_AVX2_TRACE
+#pragma GCC push_options
+#pragma GCC target("avx2")
+
+// computeRayKeys' incremental phase on four rays at once. Per lane and step: the axis test
+// t0 < t1 ? (t0 < t2 ? x : z) : (t1 < t2 ? y : z) as masks, tMax += tDelta on that axis (0.0
+// added to the others, which leaves them unchanged), the bit index moved by the axis's step;
+// then the two stopping rules (the end key reached; the smallest tMax past the length); a
+// lane still going marks its key. A lane that stops takes the next ray.
+bool traceLanes(const PreparedRays& rays, std::int64_t origin_index, const OcTreeKey& origin_key,
+                KeyBitmap& bitmap) {
+  const KeyBox& box = bitmap.box();
+  const std::uint64_t sink = bitmap.bits();
+  const __m256i lane_mask[4] = {_mm256_setr_epi64x(-1, 0, 0, 0), _mm256_setr_epi64x(0, -1, 0, 0),
+                                _mm256_setr_epi64x(0, 0, -1, 0), _mm256_setr_epi64x(0, 0, 0, -1)};
+  __m256d t0 = _mm256_setzero_pd(), t1 = t0, t2 = t0, d0 = t0, d1 = t0, d2 = t0, len = t0;
+  __m256i idx = _mm256_set1_epi64x(origin_index), end = _mm256_set1_epi64x(-1);
+  __m256i i0 = _mm256_setzero_si256(), i1 = i0, i2 = i0;
+  std::size_t next = 0, lane_ray[4] = {0, 0, 0, 0};
+  int dead = 0;
+  auto take = [&](int j) {
+    if (next >= rays.size) {
+      dead |= 1 << j;
+      return;
+    }
+    const std::size_t r = lane_ray[j] = next++;
+    const __m256d m = _mm256_castsi256_pd(lane_mask[j]);
+    const __m256i mi = lane_mask[j];
+    t0 = _mm256_blendv_pd(t0, _mm256_set1_pd(rays.t0[r]), m);
+    t1 = _mm256_blendv_pd(t1, _mm256_set1_pd(rays.t1[r]), m);
+    t2 = _mm256_blendv_pd(t2, _mm256_set1_pd(rays.t2[r]), m);
+    d0 = _mm256_blendv_pd(d0, _mm256_set1_pd(rays.d0[r]), m);
+    d1 = _mm256_blendv_pd(d1, _mm256_set1_pd(rays.d1[r]), m);
+    d2 = _mm256_blendv_pd(d2, _mm256_set1_pd(rays.d2[r]), m);
+    len = _mm256_blendv_pd(len, _mm256_set1_pd(rays.length[r]), m);
+    idx = _mm256_blendv_epi8(idx, _mm256_set1_epi64x(origin_index), mi);
+    end = _mm256_blendv_epi8(end, _mm256_set1_epi64x(rays.end[r]), mi);
+    i0 = _mm256_blendv_epi8(i0, _mm256_set1_epi64x(rays.i0[r]), mi);
+    i1 = _mm256_blendv_epi8(i1, _mm256_set1_epi64x(rays.i1[r]), mi);
+    i2 = _mm256_blendv_epi8(i2, _mm256_set1_epi64x(rays.i2[r]), mi);
+  };
+  for (int j = 0; j < 4; ++j) take(j);
+  alignas(32) std::int64_t lanes[4];
+  alignas(32) double tx[4], ty[4], tz[4];
+  auto markLane = [&](int j) {
+    auto i = static_cast<std::uint64_t>(lanes[j]);
+    if (i >= sink) i = sink;  // left the box: caught when the lane stops
+    bitmap.mark(i);
+  };
+  while (dead != 15) {
+    const __m256d lt01 = _mm256_cmp_pd(t0, t1, _CMP_LT_OQ);
+    const __m256d mx = _mm256_and_pd(lt01, _mm256_cmp_pd(t0, t2, _CMP_LT_OQ));
+    const __m256d my = _mm256_andnot_pd(lt01, _mm256_cmp_pd(t1, t2, _CMP_LT_OQ));
+    const __m256d mxy = _mm256_or_pd(mx, my);
+    t0 = _mm256_add_pd(t0, _mm256_and_pd(mx, d0));
+    t1 = _mm256_add_pd(t1, _mm256_and_pd(my, d1));
+    t2 = _mm256_add_pd(t2, _mm256_andnot_pd(mxy, d2));
+    const __m256i inc =
+        _mm256_or_si256(_mm256_or_si256(_mm256_and_si256(_mm256_castpd_si256(mx), i0),
+                                        _mm256_and_si256(_mm256_castpd_si256(my), i1)),
+                        _mm256_andnot_si256(_mm256_castpd_si256(mxy), i2));
+    idx = _mm256_add_epi64(idx, inc);
+    const __m256d t_min = _mm256_min_pd(_mm256_min_pd(t0, t1), t2);
+    const __m256d stop = _mm256_or_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(idx, end)),
+                                      _mm256_cmp_pd(t_min, len, _CMP_GT_OQ));
+    const int stopped = _mm256_movemask_pd(stop) | dead;
+    _mm256_store_si256(reinterpret_cast<__m256i*>(lanes), idx);
+    if (stopped == 0) [[likely]] {
+      for (int j = 0; j < 4; ++j) markLane(j);
+      continue;
+    }
+    for (int j = 0; j < 4; ++j)
+      if (!(stopped >> j & 1)) markLane(j);
+    _mm256_store_pd(tx, t0);
+    _mm256_store_pd(ty, t1);
+    _mm256_store_pd(tz, t2);
+    for (int j = 0; j < 4; ++j) {
+      if (!((stopped & ~dead) >> j & 1)) continue;
+      const std::size_t r = lane_ray[j];
+      const double now[3] = {tx[j], ty[j], tz[j]};
+      const double start[3] = {rays.t0[r], rays.t1[r], rays.t2[r]};
+      const double delta[3] = {rays.d0[r], rays.d1[r], rays.d2[r]};
+      const std::int64_t steps[3] = {rays.i0[r], rays.i1[r], rays.i2[r]};
+      if (!stoppedInBox(box, origin_key, now, start, delta, steps)) return false;
+      take(j);
+    }
+  }
+  return true;
+}
+
+#pragma GCC pop_options
+#endif
+
+// The vector trace runs where the CPU has AVX2, unless OCTOFUSE_SCALAR_TRACE is set (the tests
+// check that both traces give OctoMap's bytes).
+bool vectorTrace() {
+#ifdef OCTOFUSE_AVX2_TRACE
+  static const bool avx2 =
+      __builtin_cpu_supports("avx2") && std::getenv("OCTOFUSE_SCALAR_TRACE") == nullptr;
+  return avx2;
+#else
+  return false;
+#endif
+}
+
+}  // namespace
+
+bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, std::size_t end,
+                 const OcTreeKey& origin_key, KeyBitmap& bitmap) {
+  const octomap::OcTree& tree = space.tree();
+  const KeyBox& box = bitmap.box();
+  std::uint64_t origin_index = 0;
+  box.index(origin_key[0], origin_key[1], origin_key[2], origin_index);
+  if (!vectorTrace()) {
+    bool inside = true;
+    for (std::size_t r = begin; r < end && inside; ++r) {
+      const Ray& ray = set.rays[r];
+      OcTreeKey end_key;
+      space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), end_key);
+      traceRay(tree, set.origin, ray.end, origin_key, end_key, [&](int a, int b, int c) {
+        std::uint64_t i;
+        if (box.index(a, b, c, i)) bitmap.mark(i);
+        else inside = false;
+      });
+    }
+    return inside;
+  }
+#ifdef OCTOFUSE_AVX2_TRACE
+  thread_local PreparedRays rays;
+  rays.resize(end - begin);
+  std::size_t n = 0;
+  const std::int64_t stride[3] = {1, std::int64_t{box.n[0]},
+                                  std::int64_t{box.n[0]} * std::int64_t{box.n[1]}};
+  for (std::size_t r = begin; r < end; ++r) {
+    const Ray& ray = set.rays[r];
+    OcTreeKey end_key;
+    space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), end_key);
+    if (end_key == origin_key) continue;  // computeRayKeys: an empty ray
+    const RayStart s = rayStart(tree, set.origin, ray.end, origin_key);
+    std::uint64_t end_index = 0;
+    box.index(end_key[0], end_key[1], end_key[2], end_index);  // (an end key is inside)
+    rays.t0[n] = s.t_max[0];
+    rays.t1[n] = s.t_max[1];
+    rays.t2[n] = s.t_max[2];
+    rays.d0[n] = s.t_delta[0];
+    rays.d1[n] = s.t_delta[1];
+    rays.d2[n] = s.t_delta[2];
+    rays.length[n] = s.length;
+    rays.i0[n] = s.step[0] * stride[0];
+    rays.i1[n] = s.step[1] * stride[1];
+    rays.i2[n] = s.step[2] * stride[2];
+    rays.end[n] = static_cast<std::int64_t>(end_index);
+    ++n;
+  }
+  rays.size = n;
+  if (n == 0) return true;
+  bitmap.mark(origin_index);  // every ray's first key
+  return traceLanes(rays, static_cast<std::int64_t>(origin_index), origin_key, bitmap);
+#else
+  return true;
+#endif
+}
+
+}  // namespace octofuse
