@@ -173,6 +173,74 @@ bool traceLanes(const PreparedRays& rays, std::int64_t origin_index, const OcTre
   return true;
 }
 
+
+// computeRayKeys' initialisation (rayStart) of four rays at once, operation for operation:
+// float direction, its float squared norm, the double square root cast to float, the float
+// division; per axis the voxel border (the origin's key is every ray's), tMax and tDelta in
+// double. Writes rays [n, n + 4) of `out`; a ray whose end key is the origin's (an empty ray
+// for computeRayKeys) gets a lane that stops at its first step without a mark.
+void startFour(const octomap::OcTree& tree, const octomap::point3d& origin,
+               const OcTreeKey& origin_key, const Ray* rays, const bool trivial[4],
+               const std::int64_t stride[3], const std::int64_t end_index[4],
+               PreparedRays& out, std::size_t n) {
+  const double resolution = tree.getResolution();
+  const __m128 ex = _mm_setr_ps(rays[0].end.x(), rays[1].end.x(), rays[2].end.x(), rays[3].end.x());
+  const __m128 ey = _mm_setr_ps(rays[0].end.y(), rays[1].end.y(), rays[2].end.y(), rays[3].end.y());
+  const __m128 ez = _mm_setr_ps(rays[0].end.z(), rays[1].end.z(), rays[2].end.z(), rays[3].end.z());
+  __m128 dx = _mm_sub_ps(ex, _mm_set1_ps(origin.x()));
+  __m128 dy = _mm_sub_ps(ey, _mm_set1_ps(origin.y()));
+  __m128 dz = _mm_sub_ps(ez, _mm_set1_ps(origin.z()));
+  // Vector3::norm: sqrt(double(x*x + y*y + z*z)), the sum in float, left to right
+  const __m128 norm_sq =
+      _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz));
+  const __m128 length = _mm256_cvtpd_ps(_mm256_sqrt_pd(_mm256_cvtps_pd(norm_sq)));
+  dx = _mm_div_ps(dx, length);
+  dy = _mm_div_ps(dy, length);
+  dz = _mm_div_ps(dz, length);
+  const __m128 dirs[3] = {dx, dy, dz};
+  const __m256d big = _mm256_set1_pd(std::numeric_limits<double>::max());
+  const __m256d res = _mm256_set1_pd(resolution);
+  __m256d t_max[3], t_delta[3];
+  __m256i inc[3];
+  for (int i = 0; i < 3; ++i) {
+    const double centre = tree.keyToCoord(origin_key[i]);
+    double up = centre, down = centre;
+    up += static_cast<float>(1 * resolution * 0.5);
+    down += static_cast<float>(-1 * resolution * 0.5);
+    const __m256d dir = _mm256_cvtps_pd(dirs[i]);
+    const __m256d zero = _mm256_setzero_pd();
+    const __m256d pos = _mm256_cmp_pd(dir, zero, _CMP_GT_OQ);
+    const __m256d neg = _mm256_cmp_pd(dir, zero, _CMP_LT_OQ);
+    const __m256d moves = _mm256_or_pd(pos, neg);
+    const __m256d border = _mm256_blendv_pd(_mm256_set1_pd(down), _mm256_set1_pd(up), pos);
+    const __m256d num = _mm256_sub_pd(border, _mm256_set1_pd(static_cast<double>(origin(i))));
+    const __m256d abs_dir = _mm256_andnot_pd(_mm256_set1_pd(-0.0), dir);
+    t_max[i] = _mm256_blendv_pd(big, _mm256_div_pd(num, dir), moves);
+    t_delta[i] = _mm256_blendv_pd(big, _mm256_div_pd(res, abs_dir), moves);
+    const __m256i s = _mm256_set1_epi64x(stride[i]);
+    inc[i] = _mm256_sub_epi64(_mm256_and_si256(_mm256_castpd_si256(pos), s),
+                              _mm256_and_si256(_mm256_castpd_si256(neg), s));
+  }
+  _mm256_storeu_pd(&out.t0[n], t_max[0]);
+  _mm256_storeu_pd(&out.t1[n], t_max[1]);
+  _mm256_storeu_pd(&out.t2[n], t_max[2]);
+  _mm256_storeu_pd(&out.d0[n], t_delta[0]);
+  _mm256_storeu_pd(&out.d1[n], t_delta[1]);
+  _mm256_storeu_pd(&out.d2[n], t_delta[2]);
+  _mm256_storeu_pd(&out.length[n], _mm256_cvtps_pd(length));
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(&out.i0[n]), inc[0]);
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(&out.i1[n]), inc[1]);
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(&out.i2[n]), inc[2]);
+  for (int j = 0; j < 4; ++j) {
+    out.end[n + j] = end_index[j];
+    if (!trivial[j]) continue;
+    out.t0[n + j] = out.t1[n + j] = out.t2[n + j] = 0.0;
+    out.d0[n + j] = out.d1[n + j] = out.d2[n + j] = 1.0;
+    out.i0[n + j] = out.i1[n + j] = out.i2[n + j] = 0;
+    out.length[n + j] = -std::numeric_limits<double>::infinity();
+  }
+}
+
 #pragma GCC pop_options
 #endif
 
@@ -212,18 +280,37 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
   }
 #ifdef OCTOFUSE_AVX2_TRACE
   thread_local PreparedRays rays;
-  rays.resize(end - begin);
+  rays.resize(end - begin + 4);
   std::size_t n = 0;
+  bool any = false;  // a ray that is not empty
   const std::int64_t stride[3] = {1, std::int64_t{box.n[0]},
                                   std::int64_t{box.n[0]} * std::int64_t{box.n[1]}};
-  for (std::size_t r = begin; r < end; ++r) {
+  std::size_t r = begin;
+  for (; r + 4 <= end; r += 4) {
+    bool trivial[4];
+    std::int64_t end_index[4];
+    for (int j = 0; j < 4; ++j) {
+      const Ray& ray = set.rays[r + j];
+      OcTreeKey end_key;
+      space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), end_key);
+      trivial[j] = end_key == origin_key;
+      any |= !trivial[j];
+      std::uint64_t i = 0;
+      box.index(end_key[0], end_key[1], end_key[2], i);  // (an end key is inside)
+      end_index[j] = static_cast<std::int64_t>(i);
+    }
+    startFour(tree, set.origin, origin_key, &set.rays[r], trivial, stride, end_index, rays, n);
+    n += 4;
+  }
+  for (; r < end; ++r) {
     const Ray& ray = set.rays[r];
     OcTreeKey end_key;
     space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), end_key);
     if (end_key == origin_key) continue;  // computeRayKeys: an empty ray
+    any = true;
     const RayStart s = rayStart(tree, set.origin, ray.end, origin_key);
     std::uint64_t end_index = 0;
-    box.index(end_key[0], end_key[1], end_key[2], end_index);  // (an end key is inside)
+    box.index(end_key[0], end_key[1], end_key[2], end_index);
     rays.t0[n] = s.t_max[0];
     rays.t1[n] = s.t_max[1];
     rays.t2[n] = s.t_max[2];
@@ -238,7 +325,7 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
     ++n;
   }
   rays.size = n;
-  if (n == 0) return true;
+  if (!any) return true;
   bitmap.mark(origin_index);  // every ray's first key
   return traceLanes(rays, static_cast<std::int64_t>(origin_index), origin_key, bitmap);
 #else
