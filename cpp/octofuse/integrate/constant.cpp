@@ -42,19 +42,12 @@ std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, cons
   std::atomic<bool> inside{true};
   std::atomic<std::size_t> next_block{0};
   runParallel(n_threads, [&](std::size_t t) {
-    FlatKeySet occupied;
-    RecentKeys recent;
+    HitKeys hits;
     for (std::size_t b = next_block++; b < blocks && inside; b = next_block++) {
       const std::size_t begin = b * kRayBlock, end = std::min(rays.size(), begin + kRayBlock);
-      if (!markRayKeys(space, set, begin, end, origin_key, free_bits)) inside = false;
-      for (std::size_t r = begin; r < end; ++r) {
-        if (!rays[r].hit) continue;
-        OcTreeKey key;
-        space.toKey(rays[r].end.x(), rays[r].end.y(), rays[r].end.z(), key);
-        if (!recent.seen(key)) occupied.insert(key);
-      }
+      if (!markRayKeys(space, set, begin, end, origin_key, free_bits, hits)) inside = false;
     }
-    occupied_sets[t] = std::move(occupied);
+    occupied_sets[t] = std::move(hits.keys);
   });
   stats.trace_ms += clock.lap();
   if (!inside) return std::nullopt;

@@ -20,23 +20,27 @@ using octomap::OcTreeKey;
 
 KeyBox keyBoxOf(const KeySpace& space, const RaySet& set, OcTreeKey& origin_key,
                 std::uint64_t& visits) {
-  space.toKey(set.origin.x(), set.origin.y(), set.origin.z(), origin_key);
-  int lo[3], hi[3];
-  for (int d = 0; d < 3; ++d) lo[d] = hi[d] = origin_key[d];
-  visits = 0;
+  // a key is monotone in its coordinate: the box's keys are those of the ends' extremes
+  const octomap::point3d& o = set.origin;
+  float lo[3] = {o.x(), o.y(), o.z()}, hi[3] = {o.x(), o.y(), o.z()};
+  double l1 = 0;
   for (const Ray& ray : set.rays) {
-    OcTreeKey key;
-    space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), key);
+    const octomap::point3d& e = ray.end;
     for (int d = 0; d < 3; ++d) {
-      lo[d] = std::min<int>(lo[d], key[d]);
-      hi[d] = std::max<int>(hi[d], key[d]);
-      visits += static_cast<std::uint64_t>(std::abs(int{key[d]} - int{origin_key[d]}));
+      lo[d] = std::min(lo[d], e(d));
+      hi[d] = std::max(hi[d], e(d));
     }
+    l1 += std::abs(e.x() - o.x()) + std::abs(e.y() - o.y()) + std::abs(e.z() - o.z());
   }
+  OcTreeKey key_lo, key_hi;
+  space.toKey(o.x(), o.y(), o.z(), origin_key);
+  space.toKey(lo[0], lo[1], lo[2], key_lo);  // (finishRays checked every end's range)
+  space.toKey(hi[0], hi[1], hi[2], key_hi);
+  visits = static_cast<std::uint64_t>(l1 / space.resolution());
   KeyBox box;
   for (int d = 0; d < 3; ++d) {
-    box.lo[d] = lo[d] - 1;
-    box.n[d] = static_cast<std::uint32_t>(hi[d] - lo[d] + 3);
+    box.lo[d] = int{key_lo[d]} - 1;
+    box.n[d] = static_cast<std::uint32_t>(int{key_hi[d]} - int{key_lo[d]} + 3);
   }
   return box;
 }
@@ -67,18 +71,18 @@ struct PreparedRays {
   }
 };
 
-// The key at which a lane's traversal stopped (the end key, or the one past the ray's length
-// that the length rule refused), recovered from its tMax: each axis took round((tMax - tMax at
-// the start) / tDelta) steps. Inside the box, the whole traversal was (every axis moves one
-// way), and the lane's marks are the keys computeRayKeys gives.
+// Whether a lane's traversal stopped inside the box (at the end key, or at the key past the
+// ray's length that the length rule refused): on each axis the steps taken, (tMax - tMax at the
+// start) / tDelta (a whole number up to the additions' rounding, far below half a step), at
+// most the steps from the origin's key to the box's side. Then the whole traversal was inside
+// (every axis moves one way), and the lane's marks are the keys computeRayKeys gives.
 bool stoppedInBox(const KeyBox& box, const OcTreeKey& origin_key, const double t_now[3],
                   const double t_start[3], const double t_delta[3], const std::int64_t inc[3]) {
   for (int d = 0; d < 3; ++d) {
     if (inc[d] == 0) continue;  // an axis the ray does not move along
-    const double steps = std::nearbyint((t_now[d] - t_start[d]) / t_delta[d]);
-    if (!(steps >= 0 && steps < 1e6)) return false;
-    const int key = int{origin_key[d]} + (inc[d] > 0 ? 1 : -1) * static_cast<int>(steps);
-    if (static_cast<std::uint32_t>(key - box.lo[d]) >= box.n[d]) return false;
+    const int room = inc[d] > 0 ? box.lo[d] + static_cast<int>(box.n[d]) - 1 - origin_key[d]
+                                : origin_key[d] - box.lo[d];
+    if (!(t_now[d] < t_start[d] + (room + 0.5) * t_delta[d])) return false;
   }
   return true;
 }
@@ -259,7 +263,7 @@ bool vectorTrace() {
 }  // namespace
 
 bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, std::size_t end,
-                 const OcTreeKey& origin_key, KeyBitmap& bitmap) {
+                 const OcTreeKey& origin_key, KeyBitmap& bitmap, HitKeys& hits) {
   const octomap::OcTree& tree = space.tree();
   const KeyBox& box = bitmap.box();
   std::uint64_t origin_index = 0;
@@ -270,6 +274,7 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
       const Ray& ray = set.rays[r];
       OcTreeKey end_key;
       space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), end_key);
+      if (ray.hit) hits.add(end_key);
       traceRay(tree, set.origin, ray.end, origin_key, end_key, [&](int a, int b, int c) {
         std::uint64_t i;
         if (box.index(a, b, c, i)) bitmap.mark(i);
@@ -293,6 +298,7 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
       const Ray& ray = set.rays[r + j];
       OcTreeKey end_key;
       space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), end_key);
+      if (ray.hit) hits.add(end_key);
       trivial[j] = end_key == origin_key;
       any |= !trivial[j];
       std::uint64_t i = 0;
@@ -306,6 +312,7 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
     const Ray& ray = set.rays[r];
     OcTreeKey end_key;
     space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), end_key);
+    if (ray.hit) hits.add(end_key);
     if (end_key == origin_key) continue;  // computeRayKeys: an empty ray
     any = true;
     const RayStart s = rayStart(tree, set.origin, ray.end, origin_key);

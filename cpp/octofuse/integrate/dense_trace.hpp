@@ -6,6 +6,8 @@
 #pragma once
 
 #include "octofuse/rays/rays.hpp"
+#include "octofuse/util/flat_table.hpp"
+#include "octofuse/util/recent_keys.hpp"
 
 #include <cstddef>
 #include <cstdint>
@@ -43,8 +45,8 @@ struct KeyBox {
   }
 };
 
-/// The box of `set` (whose rays finishRays checked) and the voxel visits its rays make (the
-/// sum of their keys' L1 distances from the origin's key), with the origin's key.
+/// The box of `set` (whose rays finishRays checked), with the origin's key, and about the
+/// voxel visits its rays make (the ends' L1 distances from the origin, in voxels).
 KeyBox keyBoxOf(const KeySpace& space, const RaySet& set, octomap::OcTreeKey& origin_key,
                 std::uint64_t& visits);
 
@@ -78,11 +80,22 @@ class KeyBitmap {
   std::unique_ptr<std::uint64_t[], Free> data_;
 };
 
+/// One thread's occupied keys: the end keys of the hits it traced (a cache in front of the
+/// set: neighbouring hits share voxels).
+struct HitKeys {
+  FlatKeySet keys;
+  RecentKeys recent;
+  void add(const octomap::OcTreeKey& key) {
+    if (!recent.seen(key)) keys.insert(key);
+  }
+};
+
 /// Marks in `bitmap` the keys computeRayKeys gives for rays [begin, end) of `set` (every key
-/// of every ray, the origin's included; `origin_key` is the origin's). False when a ray's
+/// of every ray, the origin's included; `origin_key` is the origin's), and adds the hits' end
+/// keys to `hits`. False when a ray's
 /// traversal left the box (float error beyond a voxel: never seen, but not excluded): some
 /// marks may then be wrong, and the caller must trace the set another way.
 bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, std::size_t end,
-                 const octomap::OcTreeKey& origin_key, KeyBitmap& bitmap);
+                 const octomap::OcTreeKey& origin_key, KeyBitmap& bitmap, HitKeys& hits);
 
 }  // namespace octofuse
