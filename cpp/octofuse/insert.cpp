@@ -101,7 +101,7 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
   validateOptions(options, false);
   if (extras.rgb && !color_) throw InvalidArgument("colours need a colour map (color=True)");
   std::unique_lock lock(mutex_);
-  RaySet set = cloudRays(space_, xyz, n, origin, options, extras.sigma);
+  RaySet set = cloudRays(space_, xyz, n, origin, options, extras.sigma, threads_);
   return integrateAndCommit(set, options, extras);
 }
 
@@ -123,7 +123,8 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
     if (updates) {
       ColorBatch batch;
       if (extras.rgb) {  // the hits' colours: the exact path's back-projection
-        RaySet set = depthRays(space_, depth, height, width, camera, pose, options, nullptr);
+        RaySet set =
+            depthRays(space_, depth, height, width, camera, pose, options, nullptr, threads_);
         batch.points.reserve(set.rays.size());
         batch.rgb.reserve(3 * set.rays.size());
         for (const Ray& ray : set.rays) {
@@ -144,7 +145,8 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
   // projective method does not take)
   InsertOptions traced = options;
   if (options.method == Method::kProjective) traced.discretize = false;
-  RaySet set = depthRays(space_, depth, height, width, camera, pose, traced, extras.sigma);
+  RaySet set =
+      depthRays(space_, depth, height, width, camera, pose, traced, extras.sigma, threads_);
   return integrateAndCommit(set, traced, extras);
 }
 

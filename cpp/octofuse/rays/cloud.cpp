@@ -26,28 +26,31 @@ octomap::point3d sensorOrigin(const KeySpace& space, double x, double y, double 
 
 template <typename T>
 RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const double origin[3],
-                 const InsertOptions& options, const float* sigma) {
+                 const InsertOptions& options, const float* sigma, int threads) {
   detail::checkCount(n, "points");
   RaySet set;
   set.origin = sensorOrigin(space, origin[0], origin[1], origin[2], "origin is");
   set.cut_range = options.max_range ? *options.max_range : -1.0;
-  set.rays.reserve(n);
-  if (sigma) set.sigma.reserve(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    octomap::point3d end;
-    if (!space.floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], end)) {
-      ++set.stats.dropped;  // non-finite or outside the key range
-      continue;
+  detail::fillInParallel(set, n, threads, 65536, [&](std::size_t begin, std::size_t end,
+                                                       RaySet& part) {
+    part.rays.reserve(end - begin);
+    if (sigma) part.sigma.reserve(end - begin);
+    for (std::size_t i = begin; i < end; ++i) {
+      octomap::point3d p;
+      if (!space.floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p)) {
+        ++part.stats.dropped;  // non-finite or outside the key range
+        continue;
+      }
+      part.rays.push_back(Ray{p, true, static_cast<std::uint32_t>(i)});
+      if (sigma) part.sigma.push_back(detail::measuredSigma(sigma, i));
     }
-    set.rays.push_back(Ray{end, true, static_cast<std::uint32_t>(i)});
-    if (sigma) set.sigma.push_back(detail::measuredSigma(sigma, i));
-  }
+  });
   return set;
 }
 
 template RaySet cloudRays<float>(const KeySpace&, const float*, std::size_t, const double*,
-                                 const InsertOptions&, const float*);
+                                 const InsertOptions&, const float*, int);
 template RaySet cloudRays<double>(const KeySpace&, const double*, std::size_t, const double*,
-                                  const InsertOptions&, const float*);
+                                  const InsertOptions&, const float*, int);
 
 }  // namespace octofuse

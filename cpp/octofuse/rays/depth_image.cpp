@@ -10,7 +10,7 @@ using detail::toWorld;
 template <typename T>
 RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std::size_t width,
                  const PinholeCamera& camera, const Pose& pose, const InsertOptions& options,
-                 const float* sigma) {
+                 const float* sigma, int threads) {
   detail::checkCount(height * width, "depth image pixels");
   const double fx = camera.fx, fy = camera.fy, cx = camera.cx, cy = camera.cy;
   const double min_range = options.min_range, max_range = *options.max_range;
@@ -22,56 +22,60 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
   // OctoMap's convention in ray mode: the ranges are Euclidean, and max_range is applied to
   // the back-projected cloud exactly as insertPointCloud applies its maxrange
   if (ray_range) set.cut_range = max_range;
-  const std::size_t count = ((height + stride - 1) / stride) * ((width + stride - 1) / stride);
-  set.rays.reserve(count);
-  if (sigma) set.sigma.reserve(count);
-  for (std::size_t v = 0; v < height; v += stride) {
-    const T* row = depth + v * width;
-    for (std::size_t u = 0; u < width; u += stride) {
-      const std::size_t pixel = v * width + u;
-      double z = static_cast<double>(row[u]) / camera.depth_scale;
-      if (!(z > 0.0)) {  // 0, NaN, negative: no information
-        ++set.stats.no_information;
-        continue;
-      }
-      bool hit = true;
-      if (ray_range) {
-        const double x = (static_cast<double>(u) - cx) * z / fx;
-        const double y = (static_cast<double>(v) - cy) * z / fy;
-        const double length = std::sqrt(x * x + y * y + z * z);
-        if (length < min_range) {
-          ++set.stats.no_information;
+  const std::size_t rows = (height + stride - 1) / stride;
+  detail::fillInParallel(set, rows, threads, 64, [&](std::size_t first, std::size_t last,
+                                                     RaySet& part) {
+    const std::size_t count = (last - first) * ((width + stride - 1) / stride);
+    part.rays.reserve(count);
+    if (sigma) part.sigma.reserve(count);
+    for (std::size_t v = first * stride; v < last * stride && v < height; v += stride) {
+      const T* row = depth + v * width;
+      for (std::size_t u = 0; u < width; u += stride) {
+        const std::size_t pixel = v * width + u;
+        double z = static_cast<double>(row[u]) / camera.depth_scale;
+        if (!(z > 0.0)) {  // 0, NaN, negative: no information
+          ++part.stats.no_information;
           continue;
         }
-        // σ of the depth z, along the ray: the ray is |(x, y, z)| / z times longer
-        const float along = sigma ? static_cast<float>(detail::measuredSigma(sigma, pixel) *
-                                                       length / z)
-                                  : 0.0f;
-        addRay(space, set, toWorld(pose, x, y, z), true, pixel, sigma, along);
-        continue;
+        bool hit = true;
+        if (ray_range) {
+          const double x = (static_cast<double>(u) - cx) * z / fx;
+          const double y = (static_cast<double>(v) - cy) * z / fy;
+          const double length = std::sqrt(x * x + y * y + z * z);
+          if (length < min_range) {
+            ++part.stats.no_information;
+            continue;
+          }
+          // σ of the depth z, along the ray: the ray is |(x, y, z)| / z times longer
+          const float along = sigma ? static_cast<float>(detail::measuredSigma(sigma, pixel) *
+                                                         length / z)
+                                    : 0.0f;
+          addRay(space, part, toWorld(pose, x, y, z), true, pixel, sigma, along);
+          continue;
+        }
+        if (z < min_range) {  // too close: no information
+          ++part.stats.no_information;
+          continue;
+        }
+        hit = z <= max_range;
+        if (!hit) z = max_range;
+        const double x = (static_cast<double>(u) - cx) * z / fx;
+        const double y = (static_cast<double>(v) - cy) * z / fy;
+        float along = 0.0f;
+        if (sigma && hit)
+          along = static_cast<float>(detail::measuredSigma(sigma, pixel) *
+                                     std::sqrt(x * x + y * y + z * z) / z);
+        addRay(space, part, toWorld(pose, x, y, z), hit, pixel, sigma, along);
       }
-      if (z < min_range) {  // too close: no information
-        ++set.stats.no_information;
-        continue;
-      }
-      hit = z <= max_range;
-      if (!hit) z = max_range;
-      const double x = (static_cast<double>(u) - cx) * z / fx;
-      const double y = (static_cast<double>(v) - cy) * z / fy;
-      float along = 0.0f;
-      if (sigma && hit)
-        along = static_cast<float>(detail::measuredSigma(sigma, pixel) *
-                                   std::sqrt(x * x + y * y + z * z) / z);
-      addRay(space, set, toWorld(pose, x, y, z), hit, pixel, sigma, along);
     }
-  }
+  });
   return set;
 }
 
 #define OCTOFUSE_INSTANTIATE(T)                                                              \
   template RaySet depthRays<T>(const KeySpace&, const T*, std::size_t, std::size_t,          \
                                const PinholeCamera&, const Pose&, const InsertOptions&,      \
-                               const float*);
+                               const float*, int);
 OCTOFUSE_INSTANTIATE(float)
 OCTOFUSE_INSTANTIATE(double)
 OCTOFUSE_INSTANTIATE(std::uint16_t)

@@ -70,27 +70,53 @@ void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int th
   const point3d origin = set.origin;
   const double max_range = set.cut_range;
   const bool weighted = !set.sigma.empty();
-  std::size_t kept = 0;
-  for (std::size_t i = 0; i < set.rays.size(); ++i) {
-    Ray ray = set.rays[i];
-    float sigma = weighted ? set.sigma[i] : 0.0f;
-    // insertPointCloud's maxrange rule: a ray longer than max_range is cut there, only clears
-    if (max_range > 0.0 && (ray.end - origin).norm() > max_range) {
-      ray.end = origin + (ray.end - origin).normalized() * static_cast<float>(max_range);
-      ray.hit = false;
-      sigma = 0.0f;
+  // chunks of the rays, each kept in place at its chunk's start, on several threads; then the
+  // chunks' kept rays are moved together (nothing moves when none was dropped)
+  const std::size_t n = set.rays.size();
+  const std::size_t parts = std::clamp<std::size_t>(n / 65536, 1, std::max(threads, 1));
+  std::vector<std::size_t> kept(parts, 0);
+  std::vector<InsertStats> counts(parts);
+  runParallel(parts, [&](std::size_t p) {
+    const std::size_t begin = n * p / parts, end = n * (p + 1) / parts;
+    std::size_t out = begin;
+    InsertStats& c = counts[p];
+    for (std::size_t i = begin; i < end; ++i) {
+      Ray ray = set.rays[i];
+      float sigma = weighted ? set.sigma[i] : 0.0f;
+      // insertPointCloud's maxrange rule: a ray longer than max_range is cut there, only clears
+      if (max_range > 0.0 && (ray.end - origin).norm() > max_range) {
+        ray.end = origin + (ray.end - origin).normalized() * static_cast<float>(max_range);
+        ray.hit = false;
+        sigma = 0.0f;
+      }
+      if (!space.rayFits(origin, ray.end)) {
+        ++c.dropped;
+        continue;
+      }
+      ++(ray.hit ? c.hits : c.free_rays);
+      set.rays[out] = ray;
+      if (weighted) set.sigma[out] = sigma;
+      ++out;
     }
-    if (!space.rayFits(origin, ray.end)) {
-      ++set.stats.dropped;
-      continue;
+    kept[p] = out - begin;
+  });
+  std::size_t total = 0;
+  for (std::size_t p = 0; p < parts; ++p) {
+    const std::size_t begin = n * p / parts;
+    if (total != begin) {
+      std::move(set.rays.begin() + begin, set.rays.begin() + begin + kept[p],
+                set.rays.begin() + total);
+      if (weighted)
+        std::move(set.sigma.begin() + begin, set.sigma.begin() + begin + kept[p],
+                  set.sigma.begin() + total);
     }
-    ++(ray.hit ? set.stats.hits : set.stats.free_rays);
-    set.rays[kept] = ray;
-    if (weighted) set.sigma[kept] = sigma;
-    ++kept;
+    total += kept[p];
+    set.stats.dropped += counts[p].dropped;
+    set.stats.hits += counts[p].hits;
+    set.stats.free_rays += counts[p].free_rays;
   }
-  set.rays.resize(kept);
-  if (weighted) set.sigma.resize(kept);
+  set.rays.resize(total);
+  if (weighted) set.sigma.resize(total);
 }
 
 }  // namespace octofuse

@@ -44,17 +44,18 @@ octomap::point3d sensorOrigin(const KeySpace& space, double x, double y, double 
                               const char* what);
 
 /// World-frame points (n x 3) seen from `origin`; max_range (Euclidean) is applied by
-/// finishRays. sigma: one per point (of the range) or null.
+/// finishRays. sigma: one per point (of the range) or null. Built on up to `threads` threads
+/// (the same set on any number).
 template <typename T>
 RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const double origin[3],
-                 const InsertOptions& options, const float* sigma);
+                 const InsertOptions& options, const float* sigma, int threads);
 
 /// A depth image (h x w, row-major) back-projected through the camera and the pose: the one
 /// back-projection of every depth-image insert (exact, projective's hits, colour).
 template <typename T>
 RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std::size_t width,
                  const PinholeCamera& camera, const Pose& pose, const InsertOptions& options,
-                 const float* sigma);
+                 const float* sigma, int threads);
 
 /// A scan or range image (rings x columns, ring-major; metres) of a scanner with `layout`.
 /// NaN, 0, negative and below min_range: no information; +inf and >= max_range: no return.

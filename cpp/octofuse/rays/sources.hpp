@@ -2,6 +2,10 @@
 #pragma once
 
 #include "octofuse/rays/rays.hpp"
+#include "octofuse/util/parallel.hpp"
+
+#include <algorithm>
+#include <vector>
 
 #include <cmath>
 #include <sstream>
@@ -41,6 +45,39 @@ inline void addRay(const KeySpace& space, RaySet& set, const WorldPoint& e, bool
   }
   set.rays.push_back(Ray{end, hit, static_cast<std::uint32_t>(index)});
   if (sigma) set.sigma.push_back(along);
+}
+
+/// Runs a ray source over input items [0, n) (points, image rows) in contiguous chunks on up
+/// to `threads` threads, each chunk's rays, σ and counts into a part of its own, then joins the
+/// parts in input order: the RaySet one pass gives. fill(begin, end, part) appends the rays
+/// of items [begin, end) to part.rays (and part.sigma) and counts into part.stats.
+template <class Fill>
+void fillInParallel(RaySet& set, std::size_t n, int threads, std::size_t min_chunk, Fill&& fill) {
+  const std::size_t parts = std::clamp<std::size_t>(n / std::max<std::size_t>(min_chunk, 1), 1,
+                                                    static_cast<std::size_t>(std::max(threads, 1)));
+  if (parts == 1) {
+    fill(std::size_t{0}, n, set);
+    return;
+  }
+  std::vector<RaySet> part(parts);
+  runParallel(parts, [&](std::size_t p) { fill(n * p / parts, n * (p + 1) / parts, part[p]); });
+  std::size_t rays = 0, sigmas = 0;
+  for (const RaySet& r : part) {
+    rays += r.rays.size();
+    sigmas += r.sigma.size();
+  }
+  set.rays = std::move(part[0].rays);
+  set.sigma = std::move(part[0].sigma);
+  set.rays.reserve(rays);
+  set.sigma.reserve(sigmas);
+  for (std::size_t p = 0; p < parts; ++p) {
+    if (p > 0) {
+      set.rays.insert(set.rays.end(), part[p].rays.begin(), part[p].rays.end());
+      set.sigma.insert(set.sigma.end(), part[p].sigma.begin(), part[p].sigma.end());
+    }
+    set.stats.no_information += part[p].stats.no_information;
+    set.stats.dropped += part[p].stats.dropped;
+  }
 }
 
 /// Inputs are indexed by 32 bits.
