@@ -89,7 +89,7 @@ bool stoppedInBox(const KeyBox& box, const OcTreeKey& origin_key, const double t
 
 #ifdef OCTOFUSE_AVX2_TRACE
 #pragma GCC push_options
-#pragma GCC target("avx2")
+#pragma GCC target("avx2,bmi2")
 
 // computeRayKeys' incremental phase on four rays at once. Per lane and step: the axis test
 // t0 < t1 ? (t0 < t2 ? x : z) : (t1 < t2 ? y : z) as masks, tMax += tDelta on that axis (0.0
@@ -131,10 +131,11 @@ bool traceLanes(const PreparedRays& rays, std::int64_t origin_index, const OcTre
   for (int j = 0; j < 4; ++j) take(j);
   alignas(32) std::int64_t lanes[4];
   alignas(32) double tx[4], ty[4], tz[4];
+  std::uint64_t* const words = bitmap.data();
   auto markLane = [&](int j) {
     auto i = static_cast<std::uint64_t>(lanes[j]);
     if (i >= sink) i = sink;  // left the box: caught when the lane stops
-    bitmap.mark(i);
+    KeyBitmap::mark(words, i);
   };
   while (dead != 15) {
     const __m256d lt01 = _mm256_cmp_pd(t0, t1, _CMP_LT_OQ);
@@ -155,7 +156,10 @@ bool traceLanes(const PreparedRays& rays, std::int64_t origin_index, const OcTre
     const int stopped = _mm256_movemask_pd(stop) | dead;
     _mm256_store_si256(reinterpret_cast<__m256i*>(lanes), idx);
     if (stopped == 0) [[likely]] {
-      for (int j = 0; j < 4; ++j) markLane(j);
+      markLane(0);
+      markLane(1);
+      markLane(2);
+      markLane(3);
       continue;
     }
     for (int j = 0; j < 4; ++j)
@@ -248,12 +252,12 @@ void startFour(const octomap::OcTree& tree, const octomap::point3d& origin,
 #pragma GCC pop_options
 #endif
 
-// The vector trace runs where the CPU has AVX2, unless OCTOFUSE_SCALAR_TRACE is set (the tests
+// The vector trace runs where the CPU has AVX2 (and BMI2, as every AVX2 CPU has), unless OCTOFUSE_SCALAR_TRACE is set (the tests
 // check that both traces give OctoMap's bytes).
 bool vectorTrace() {
 #ifdef OCTOFUSE_AVX2_TRACE
   static const bool avx2 =
-      __builtin_cpu_supports("avx2") && std::getenv("OCTOFUSE_SCALAR_TRACE") == nullptr;
+      __builtin_cpu_supports("avx2") && __builtin_cpu_supports("bmi2") && std::getenv("OCTOFUSE_SCALAR_TRACE") == nullptr;
   return avx2;
 #else
   return false;

@@ -61,8 +61,9 @@ class KeyBitmap {
   /// The words; bit i of the set is bit i % 64 of word i / 64 (bits() and above: never keys).
   std::uint64_t* data() { return data_.get(); }
   const std::uint64_t* data() const { return data_.get(); }
-  void mark(std::uint64_t i) {
-    std::uint64_t* word = data_.get() + (i >> 6);
+  void mark(std::uint64_t i) { mark(data_.get(), i); }
+  static void mark(std::uint64_t* words, std::uint64_t i) {
+    std::uint64_t* word = words + (i >> 6);
     const std::uint64_t bit = std::uint64_t{1} << (i & 63);
     if (!(__atomic_load_n(word, __ATOMIC_RELAXED) & bit))
       __atomic_fetch_or(word, bit, __ATOMIC_RELAXED);
