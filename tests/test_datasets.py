@@ -309,7 +309,7 @@ def test_convert_recognises_a_layout_and_writes_its_config(tmp_path, room):
     assert p.returncode == 0, p.stderr
     assert "note:" in p.stderr and "585" in p.stderr
     config = MappingConfig.load(tmp_path / "out" / "map.bt.yaml")
-    assert config.resolution == 0.1 and config.max_range == 3.5
+    assert config.map.resolution == 0.1 and config.sensors.max_range == 3.5
     again = tmp_path / "again.bt"
     p = subprocess.run([*OCTOFUSE, "convert", "--config", str(tmp_path / "out" / "map.bt.yaml"), "-o",
                         str(again)], capture_output=True, text=True)

@@ -415,7 +415,7 @@ def test_convert_says_what_it_read_and_info_shows_it(tmp_path, frames):
                      "chess_camera (160x120, fx 130 fy 130 cx 79.5 cy 59.5, 0.6-4 m, 1000 units "
                      "per metre)"]
     config = MappingConfig.load(f"{out}.yaml")
-    assert config.dataloader == "seven_scenes"
+    assert config.input.dataloader == "seven_scenes"
     text = io.StringIO()
     with contextlib.redirect_stdout(text):
         assert main(["info", str(out)]) == 0
@@ -434,7 +434,7 @@ def test_the_readme_example_map_spans_the_room_and_the_corridor_only(tmp_path):
     lo, hi = OccupancyMap.load(out).bounds
     # the room: x -2..2, y -1.5..1.5; the corridor: y -1..1, closed at x = 4 m
     assert np.allclose(lo, [-2.0, -1.55, -0.05]) and np.allclose(hi, [4.05, 1.55, 1.65])
-    assert MappingConfig.load(f"{out}.yaml").dataloader is None  # npz, ply and carmen
+    assert MappingConfig.load(f"{out}.yaml").input.dataloader is None  # npz, ply and carmen
 
 
 @needs_urg

@@ -105,7 +105,7 @@ def test_error_lines_are_one_line_of_at_most_300_characters_naming_the_file(tmp_
     code, _, err = cli(capsys, "convert", "--config", long_list, "-o", tmp_path / "m.bt")
     [line] = err.splitlines()
     assert code == 2 and len(line) <= 300
-    assert line.startswith(f"octofuse: error: {long_list}: intrinsics must be 4 finite "
+    assert line.startswith(f"octofuse: error: {long_list}: sensors.intrinsics must be 4 finite "
                            "numbers, got [1, 1, 1, 1, 1, 1, 1, 1, ...]")
     # the Python error is short too (values are cut where they are shown)
     with pytest.raises(ValueError) as e:

@@ -168,7 +168,7 @@ def test_convert_killed_at_random_times_leaves_pairs_in_step_or_says_so(tmp_path
         p.kill()
         p.wait()
         config = yaml.safe_load((tmp_path / "conv.bt.yaml").read_text())
-        made_from = Path(config["inputs"][0]).name
+        made_from = Path(config["input"]["inputs"][0]).name
         code, _, err = cli(capsys, "info", out)
         assert code == 0
         if out.read_bytes() == maps[made_from]:
@@ -239,7 +239,7 @@ def test_save_with_map_writes_both_or_neither(tmp_path):
     map_path, config_path = config.save_with_map(tmp_path / "m.bt", data, ["a note"])
     assert map_path.read_bytes() == data and config_path.name == "m.bt.yaml"
     loaded = MappingConfig.load(config_path)
-    assert loaded.resolution == 0.1 and Path(loaded.inputs[0]).resolve() == KINECT
+    assert loaded.map.resolution == 0.1 and Path(loaded.input.inputs[0]).resolve() == KINECT
     assert sidecar_mismatch(config_path) is None
 
 

@@ -1,11 +1,27 @@
-"""How a map is made: one :class:`MappingConfig` (resolution, the map's and the sensors'
-models, ranges, the insertion options, the dataloader and its options, the inputs), read
-from and written to YAML. ``octofuse convert`` writes the effective config beside every
-map (``OUT.bt.yaml``), so a map says how it was made and ``octofuse convert --config
-OUT.bt.yaml -o again.bt`` rebuilds it.
+"""How a map is made: one :class:`MappingConfig`, read from and written to YAML.
+``octofuse convert`` writes the effective config beside every map (``OUT.bt.yaml``), so a
+map says how it was made and ``octofuse convert --config OUT.bt.yaml -o again.bt`` rebuilds
+it.
 
-Every key is also a ``convert`` flag (``max_range`` is ``--max-range``); flags win over the
-file. Unknown keys are errors naming the key.
+The config is in sections, one per concern, each a small options class:
+
+- ``map`` (:class:`MapOptions`): the map's filter and its tree kind;
+- ``sensors`` (:class:`SensorOptions`): the sensors' models and ranges, and what describes
+  the sensors where the inputs do not (presets, intrinsics, the laser's mount);
+- ``insertion`` (:class:`InsertionOptions`): how rays are inserted;
+- ``input`` (:class:`InputOptions`): what is read (inputs, dataloader, frames, ROS topics).
+
+A key's name is unique across the sections and is the name of the same option in the API
+(``stride``, ``method``, ``max_range`` as in :meth:`OccupancyMap.insert_depth_image
+<octofuse.OccupancyMap.insert_depth_image>`) and of its ``convert`` flag (``--max-range``);
+flags win over the file. So ``MappingConfig(resolution=0.1, max_range=3.5)`` and
+``config.replace(stride=2)`` take keys by name, and every key is read in its section
+(``config.map.resolution``).
+
+Files are version 2 (``octofuse_config: 2``, the sections). Version 1 files (flat keys, with
+``pixel_stride`` and ``depth_method`` for ``stride`` and ``method``) are read too; a file
+without ``octofuse_config`` is version 2 when it has sections, else version 1. Unknown
+sections and keys are errors naming them (``section.key``), as are bad values.
 """
 
 from __future__ import annotations
@@ -17,13 +33,15 @@ import os
 import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import ClassVar, Optional
 
 from octofuse._support.files import write_atomic, write_together
 from octofuse.io.safe_yaml import YamlError, read_yaml
 from octofuse.map import DEPTH_METHODS, OCTOMAP_MODEL, RANGE_MODES
 
-CONFIG_VERSION = 1
+CONFIG_VERSION = 2
+#: version 1's names of keys renamed in version 2 (one name per option: the API's)
+RENAMED_IN_2 = {"pixel_stride": "stride", "depth_method": "method"}
 #: the key of a map's config that records the map file it was written with
 MAP_FILE_KEY = "map_file"
 
@@ -85,130 +103,156 @@ def sidecar_mismatch(config_path: str | os.PathLike,
             "writing the two, or one was replaced)")
 
 
-@dataclass
-class MappingConfig:
-    """Everything ``octofuse convert`` needs to build a map (None: the sensor's own value)."""
+# -- checks: each names the key as section.key ----------------------------------------------
 
-    # the map: OctoMap's binary Bayes filter
-    resolution: float = 0.05
-    clamp_min: float = OCTOMAP_MODEL["clamp_min"]
-    clamp_max: float = OCTOMAP_MODEL["clamp_max"]
-    occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"]
-    allow_uninformative_model: bool = False  # accept models that cannot mark anything
-    color: bool = False  # a colour map (ColorOcTree): colours of RGB-D frames and PLY clouds
-    decay: Optional[float] = None  # seconds: a stamped map (OcTreeStamped), auto_decay this
-    # inverse sensor models (probabilities): every sensor, then per kind
-    prob_hit: Optional[float] = None
-    prob_miss: Optional[float] = None
-    camera_model: Optional[list] = None  # [hit, miss] of depth cameras, or a noise-model .json
-    laser_model: Optional[list] = None  # [hit, miss] of laser scanners, or a noise-model .json
-    # ranges and insertion
-    max_range: Optional[float] = None  # caps every sensor's max range, metres
-    range_mode: str = "depth"  # depth cameras' ranges: "depth" (z) or "ray" (Euclidean)
-    depth_method: str = "exact"
-    discretize: bool = False
-    pixel_stride: int = 1
-    every: int = 1
-    limit: Optional[int] = None
-    threads: int = 0
-    max_frame_steps: int = 500_000_000  # refuse depth frames estimated to take more
-    # the dataloader and its options
-    dataloader: Optional[str] = None  # None: recognised from each input
-    camera: Optional[str] = None  # a camera preset for depth layouts
-    intrinsics: Optional[list] = None  # [fx, fy, cx, cy]
-    force_intrinsics: bool = False  # take intrinsics that cannot describe the images
-    depth_scale: Optional[float] = None
-    laser: Optional[str] = None  # a laser preset for logs (max range, codes, mount)
-    laser_pose: Optional[list] = None  # [x, y, z, roll, pitch, yaw] of the laser on the robot
-    origin: Optional[list] = None  # sensor origin of .ply clouds
-    depth_topic: Optional[str] = None
-    camera_info_topic: Optional[str] = None
-    scan_topic: Optional[str] = None
-    cloud_topic: Optional[str] = None
-    pose_topic: Optional[str] = None
-    fixed_frame: Optional[str] = None
-    inputs: list = field(default_factory=list)
+def _number(options, key, lo=None, hi=None, open_lo=True, open_hi=True, optional=False):
+    v = getattr(options, key)
+    if v is None and optional:
+        return
+    name = options.name_of(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {_brief(v)}")
+    if lo is not None and (v <= lo if open_lo else v < lo):
+        raise ValueError(f"{name} must be {'>' if open_lo else '>='} {lo}, got {v}")
+    if hi is not None and (v >= hi if open_hi else v > hi):
+        raise ValueError(f"{name} must be {'<' if open_hi else '<='} {hi}, got {v}")
+
+
+def _whole(options, key, lo, optional=False):
+    v = getattr(options, key)
+    if v is None and optional:
+        return
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        raise ValueError(f"{options.name_of(key)} must be a whole number >= {lo}, got "
+                         f"{_brief(v)}")
+
+
+def _flag(options, key):
+    v = getattr(options, key)
+    if not isinstance(v, bool):
+        raise ValueError(f"{options.name_of(key)} must be true or false, got {_brief(v)}")
+
+
+def _names(options, *keys):
+    for key in keys:
+        v = getattr(options, key)
+        if v is not None and not isinstance(v, str):
+            raise ValueError(f"{options.name_of(key)} must be a name, got {_brief(v)}")
+
+
+def _choice(options, key, choices):
+    v = getattr(options, key)
+    if v not in choices:
+        raise ValueError(f"{options.name_of(key)} must be one of {choices}, got {_brief(v)}")
+
+
+def _numbers(options, key, size):
+    """``size`` finite numbers (or None), kept as floats."""
+    v = getattr(options, key)
+    if v is None:
+        return
+    if not isinstance(v, (list, tuple)) or len(v) != size or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+            for x in v):
+        raise ValueError(f"{options.name_of(key)} must be {size} finite numbers, got "
+                         f"{_brief(v)}")
+    setattr(options, key, [float(x) for x in v])
+
+
+class _Section:
+    """What the sections share: checked when made, errors naming ``section.key``."""
+
+    SECTION: ClassVar[str]
 
     def __post_init__(self) -> None:
         self.validate()
 
     def validate(self) -> None:
         """ValueError naming the first bad key."""
-        def number(key, lo=None, hi=None, open_lo=True, open_hi=True, optional=False):
-            v = getattr(self, key)
-            if v is None and optional:
-                return
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"{key} must be a finite number, got {_brief(v)}")
-            if lo is not None and (v <= lo if open_lo else v < lo):
-                raise ValueError(f"{key} must be {'>' if open_lo else '>='} {lo}, got {v}")
-            if hi is not None and (v >= hi if open_hi else v > hi):
-                raise ValueError(f"{key} must be {'<' if open_hi else '<='} {hi}, got {v}")
 
-        number("resolution", 0)
+    @classmethod
+    def name_of(cls, key: str) -> str:
+        return f"{cls.SECTION}.{key}"
+
+
+@dataclass
+class MapOptions(_Section):
+    """The map: OctoMap's binary Bayes filter, and the kind of tree."""
+
+    SECTION: ClassVar[str] = "map"
+
+    resolution: float = 0.05  # metres
+    clamp_min: float = OCTOMAP_MODEL["clamp_min"]
+    clamp_max: float = OCTOMAP_MODEL["clamp_max"]
+    occupancy_threshold: float = OCTOMAP_MODEL["occupancy_threshold"]
+    color: bool = False  # a colour map (ColorOcTree): colours of RGB-D frames and PLY clouds
+    decay: Optional[float] = None  # seconds: a stamped map (OcTreeStamped), auto_decay this
+
+    def validate(self) -> None:
+        _number(self, "resolution", 0)
         for key in ("clamp_min", "clamp_max", "occupancy_threshold"):
-            number(key, 0, 1)
-        for key in ("prob_hit", "prob_miss"):
-            number(key, 0, 1, optional=True)
-        number("max_range", 0, optional=True)
-        number("depth_scale", 0, optional=True)
-        number("decay", 0, 2.0 ** 32, open_lo=False, optional=True)
+            _number(self, key, 0, 1)
+        _number(self, "decay", 0, 2.0 ** 32, open_lo=False, optional=True)
+        _flag(self, "color")
         if self.color and self.decay is not None:
-            raise ValueError("color and decay exclude each other: OctoMap has no tree type "
-                             "with colours and time stamps")
-        for key, size in (("camera_model", 2), ("laser_model", 2), ("intrinsics", 4),
-                          ("laser_pose", 6), ("origin", 3)):
-            v = getattr(self, key)
-            if v is None:
-                continue
-            if key.endswith("_model") and isinstance(v, str):
+            raise ValueError("map.color and map.decay exclude each other: OctoMap has no tree "
+                             "type with colours and time stamps")
+
+
+@dataclass
+class SensorOptions(_Section):
+    """The sensors (None: each sensor's own value): their inverse sensor models, their
+    ranges, and what describes them where the inputs do not."""
+
+    SECTION: ClassVar[str] = "sensors"
+
+    # inverse sensor models (probabilities): every sensor, then per kind
+    prob_hit: Optional[float] = None
+    prob_miss: Optional[float] = None
+    camera_model: Optional[list] = None  # [hit, miss] of depth cameras, or a noise-model .json
+    laser_model: Optional[list] = None  # [hit, miss] of laser scanners, or a noise-model .json
+    allow_uninformative_model: bool = False  # accept models that cannot mark anything
+    # ranges
+    max_range: Optional[float] = None  # caps every sensor's max range, metres
+    range_mode: str = "depth"  # depth cameras' ranges: "depth" (z) or "ray" (Euclidean)
+    # the sensors, for inputs that do not say
+    camera: Optional[str] = None  # a camera preset for depth layouts
+    intrinsics: Optional[list] = None  # [fx, fy, cx, cy]
+    force_intrinsics: bool = False  # take intrinsics that cannot describe the images
+    depth_scale: Optional[float] = None  # depth units per metre
+    laser: Optional[str] = None  # a laser preset for logs (max range, codes, mount)
+    laser_pose: Optional[list] = None  # [x, y, z, roll, pitch, yaw] of the laser on the robot
+    origin: Optional[list] = None  # sensor origin of .ply clouds
+
+    def validate(self) -> None:
+        for key in ("prob_hit", "prob_miss"):
+            _number(self, key, 0, 1, optional=True)
+        for key in ("camera_model", "laser_model"):
+            if isinstance(getattr(self, key), str):
                 self.noise_model(key)  # a noise-model file (the range-dependent model)
                 continue
-            if not isinstance(v, (list, tuple)) or len(v) != size or not all(
-                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-                    for x in v):
-                raise ValueError(f"{key} must be {size} finite numbers, got {_brief(v)}")
-            setattr(self, key, [float(x) for x in v])
-            if key.endswith("_model") and not all(0 < x < 1 for x in getattr(self, key)):
-                raise ValueError(f"{key} must be probabilities in (0, 1), got {v}")
-        for key, lo in (("pixel_stride", 1), ("every", 1), ("threads", 0),
-                        ("max_frame_steps", 1)):
+            _numbers(self, key, 2)
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"{key} must be a whole number >= {lo}, got {_brief(v)}")
-        if self.limit is not None and (isinstance(self.limit, bool)
-                                       or not isinstance(self.limit, int) or self.limit < 1):
-            raise ValueError(f"limit must be a whole number >= 1, got {_brief(self.limit)}")
-        if self.range_mode not in RANGE_MODES:
-            raise ValueError(f"range_mode must be one of {RANGE_MODES}, got "
-                             f"{_brief(self.range_mode)}")
-        if self.depth_method not in DEPTH_METHODS:
-            raise ValueError(f"depth_method must be one of {DEPTH_METHODS}, got "
-                             f"{_brief(self.depth_method)}")
-        if not isinstance(self.allow_uninformative_model, bool):
-            raise ValueError("allow_uninformative_model must be true or false, got "
-                             f"{_brief(self.allow_uninformative_model)}")
-        if not isinstance(self.color, bool):
-            raise ValueError(f"color must be true or false, got {_brief(self.color)}")
-        if not isinstance(self.force_intrinsics, bool):
-            raise ValueError("force_intrinsics must be true or false, got "
-                             f"{_brief(self.force_intrinsics)}")
-        if not isinstance(self.discretize, bool):
-            raise ValueError(f"discretize must be true or false, got {_brief(self.discretize)}")
-        for key in ("dataloader", "camera", "laser", "depth_topic", "camera_info_topic",
-                    "scan_topic", "cloud_topic", "pose_topic", "fixed_frame"):
-            v = getattr(self, key)
-            if v is not None and not isinstance(v, str):
-                raise ValueError(f"{key} must be a name, got {_brief(v)}")
+            if v is not None and not all(0 < x < 1 for x in v):
+                raise ValueError(f"{self.name_of(key)} must be probabilities in (0, 1), got {v}")
+        _flag(self, "allow_uninformative_model")
+        _number(self, "max_range", 0, optional=True)
+        _choice(self, "range_mode", RANGE_MODES)
+        _names(self, "camera", "laser")
         from octofuse.sensors import camera_preset, laser_preset
 
         for key, lookup in (("camera", camera_preset), ("laser", laser_preset)):
             if getattr(self, key) is not None:
-                lookup(getattr(self, key))  # names the known presets when it is none
-        if not isinstance(self.inputs, list) or not all(isinstance(i, str) for i in self.inputs):
-            raise ValueError(f"inputs must be a list of paths, got {_brief(self.inputs)}")
+                try:
+                    lookup(getattr(self, key))  # names the known presets when it is none
+                except ValueError as e:
+                    raise ValueError(f"{self.name_of(key)}: {e}") from None
+        _numbers(self, "intrinsics", 4)
+        _flag(self, "force_intrinsics")
+        _number(self, "depth_scale", 0, optional=True)
+        _numbers(self, "laser_pose", 6)
+        _numbers(self, "origin", 3)
 
-    # -- the parts -------------------------------------------------------------------------
     def noise_model(self, key: str):
         """The NoiseModel of ``camera_model``/``laser_model`` when it names a .json file
         (read once), else None; ValueError naming the key if the file is not one."""
@@ -220,33 +264,179 @@ class MappingConfig:
         cache = self.__dict__.setdefault("_noise_models", {})
         if v not in cache:
             if not v.lower().endswith(".json"):
-                raise ValueError(f"{key} must be [hit, miss] or a noise-model .json, got "
-                                 f"{_brief(v)}")
+                raise ValueError(f"{self.name_of(key)} must be [hit, miss] or a noise-model "
+                                 f".json, got {_brief(v)}")
             try:
                 cache[v] = NoiseModel.load(v)
             except (OSError, ValueError) as e:
-                raise ValueError(f"{key}: {e}") from None
+                raise ValueError(f"{self.name_of(key)}: {e}") from None
         return cache[v]
 
+
+@dataclass
+class InsertionOptions(_Section):
+    """How rays are inserted (the options of OccupancyMap's insert methods)."""
+
+    SECTION: ClassVar[str] = "insertion"
+
+    method: str = "exact"  # depth images: trace every ray, or the projective path
+    discretize: bool = False  # one ray per end voxel
+    stride: int = 1  # depth images: every Nth pixel
+    threads: int = 0  # ray-tracing threads (0: all cores)
+    max_frame_steps: int = 500_000_000  # refuse depth frames estimated to take more
+
+    def validate(self) -> None:
+        _choice(self, "method", DEPTH_METHODS)
+        _flag(self, "discretize")
+        _whole(self, "stride", 1)
+        _whole(self, "threads", 0)
+        _whole(self, "max_frame_steps", 1)
+
+
+@dataclass
+class InputOptions(_Section):
+    """What is read: the inputs, by which dataloader, which frames, and bags' topics."""
+
+    SECTION: ClassVar[str] = "input"
+
+    inputs: list = field(default_factory=list)
+    dataloader: Optional[str] = None  # None: recognised from each input
+    every: int = 1  # every Nth frame
+    limit: Optional[int] = None  # at most this many frames in all
+    depth_topic: Optional[str] = None
+    camera_info_topic: Optional[str] = None
+    scan_topic: Optional[str] = None
+    cloud_topic: Optional[str] = None
+    pose_topic: Optional[str] = None
+    fixed_frame: Optional[str] = None
+
+    def validate(self) -> None:
+        if not isinstance(self.inputs, list) or not all(isinstance(i, str) for i in self.inputs):
+            raise ValueError(f"input.inputs must be a list of paths, got {_brief(self.inputs)}")
+        _names(self, "dataloader", "depth_topic", "camera_info_topic", "scan_topic",
+               "cloud_topic", "pose_topic", "fixed_frame")
+        _whole(self, "every", 1)
+        _whole(self, "limit", 1, optional=True)
+
+
+#: the sections, in the order files list them
+SECTIONS = {cls.SECTION: cls for cls in (MapOptions, SensorOptions, InsertionOptions,
+                                          InputOptions)}
+#: every key's section (a key's name is unique across the sections)
+SECTION_OF = {f.name: name for name, cls in SECTIONS.items() for f in dataclasses.fields(cls)}
+#: a map's config's keys that record the run (not options): read, and passed over
+_RECORDS = ("octofuse_config", "notes", MAP_FILE_KEY)
+
+
+def _hint(key) -> str:
+    """Where ``key`` lives, when it is a key of some section (or was, in version 1)."""
+    new = RENAMED_IN_2.get(key, key)
+    return f" (it is {SECTION_OF[new]}.{new})" if new in SECTION_OF else ""
+
+
+def _check_layout(d: dict, version: int) -> None:
+    """ValueError naming the first unknown section or key of a config's dict."""
+    if version == 1:
+        seen = {}
+        for key in d:
+            new = RENAMED_IN_2.get(key, key)
+            if new not in SECTION_OF:
+                raise ValueError(f"unknown key {_brief(key)}; known: "
+                                 f"{', '.join(sorted(SECTION_OF))}")
+            if new in seen:
+                raise ValueError(f"{seen[new]} and {key} are one key ({new}): give one")
+            seen[new] = key
+        return
+    for name, keys in d.items():
+        if name not in SECTIONS:
+            raise ValueError(f"unknown section {_brief(name)}{_hint(name)}; known: "
+                             f"{', '.join(SECTIONS)}")
+        if keys is not None and not isinstance(keys, dict):
+            raise ValueError(f"{name} must be a mapping of keys to values, got {_brief(keys)}")
+        for key in keys or {}:
+            if SECTION_OF.get(key) != name:
+                known = ", ".join(f.name for f in dataclasses.fields(SECTIONS[name]))
+                raise ValueError(f"unknown key {_brief(f'{name}.{key}')}{_hint(key)}; known "
+                                 f"in {name}: {known}")
+
+
+def flat_keys(d: dict) -> dict:
+    """A config's dict as keys by name (version 2's sections opened, version 1's old names
+    renamed), unchecked: for readers that take what a map's config says without making one
+    (``octofuse info``), and for :meth:`MappingConfig.from_dict` once checked."""
+    keys = {}
+    for name, value in d.items():
+        if name in _RECORDS:
+            continue
+        if name in SECTIONS:
+            keys.update(value if isinstance(value, dict) else {})
+        else:
+            keys[RENAMED_IN_2.get(name, name)] = value
+    return keys
+
+
+@dataclass(init=False)
+class MappingConfig:
+    """Everything ``octofuse convert`` needs to build a map, in sections (see the module)."""
+
+    map: MapOptions
+    sensors: SensorOptions
+    insertion: InsertionOptions
+    input: InputOptions
+
+    def __init__(self, map: Optional[MapOptions] = None, sensors: Optional[SensorOptions] = None,
+                 insertion: Optional[InsertionOptions] = None,
+                 input: Optional[InputOptions] = None, **keys) -> None:
+        """The sections (None: their defaults), and over them any key by its name
+        (``resolution=0.1`` sets ``map.resolution``); ValueError naming a bad value."""
+        given = {"map": map, "sensors": sensors, "insertion": insertion, "input": input}
+        changes = {name: {} for name in SECTIONS}
+        for key, value in keys.items():
+            if key not in SECTION_OF:
+                raise TypeError(f"MappingConfig got an unknown key {key!r}{_hint(key)}")
+            changes[SECTION_OF[key]][key] = value
+        for name, cls in SECTIONS.items():
+            section = given[name]
+            if section is None:
+                section = cls(**changes[name])
+            elif isinstance(section, cls):
+                section = dataclasses.replace(section, **changes[name])  # a copy, checked
+            else:
+                raise TypeError(f"MappingConfig's {name} must be a {cls.__name__}, got "
+                                f"{type(section).__name__}")
+            object.__setattr__(self, name, section)
+
+    def __setattr__(self, name: str, value) -> None:
+        if name not in SECTIONS:  # a key set here would be passed over: it lives in a section
+            raise AttributeError(f"MappingConfig has no {name!r}{_hint(name)}")
+        object.__setattr__(self, name, value)
+
+    def __getattr__(self, name: str):  # only for names that are not attributes
+        raise AttributeError(f"MappingConfig has no {name!r}{_hint(name)}")
+
+    # -- the parts -------------------------------------------------------------------------
     def map_model(self) -> dict:
         """Keyword arguments of :class:`~octofuse.OccupancyMap` for the map's filter."""
-        return dict(clamp_min=self.clamp_min, clamp_max=self.clamp_max,
-                    occupancy_threshold=self.occupancy_threshold,
-                    allow_uninformative_model=self.allow_uninformative_model)
+        return dict(clamp_min=self.map.clamp_min, clamp_max=self.map.clamp_max,
+                    occupancy_threshold=self.map.occupancy_threshold,
+                    allow_uninformative_model=self.sensors.allow_uninformative_model)
 
     def dataloader_options(self) -> dict:
         """Options for :func:`octofuse.datasets.open_input`."""
-        return {"camera": self.camera, "intrinsics": self.intrinsics,
-                "force_intrinsics": self.force_intrinsics or None,
-                "depth_scale": self.depth_scale, "scanner": self.laser,
-                "laser_pose": self.laser_pose, "origin": self.origin,
-                "depth_topic": self.depth_topic, "camera_info_topic": self.camera_info_topic,
-                "scan_topic": self.scan_topic, "cloud_topic": self.cloud_topic,
-                "pose_topic": self.pose_topic, "fixed_frame": self.fixed_frame,
-                "color": self.color or None}
+        s, i = self.sensors, self.input
+        return {"camera": s.camera, "intrinsics": s.intrinsics,
+                "force_intrinsics": s.force_intrinsics or None,
+                "depth_scale": s.depth_scale, "scanner": s.laser,
+                "laser_pose": s.laser_pose, "origin": s.origin,
+                "depth_topic": i.depth_topic, "camera_info_topic": i.camera_info_topic,
+                "scan_topic": i.scan_topic, "cloud_topic": i.cloud_topic,
+                "pose_topic": i.pose_topic, "fixed_frame": i.fixed_frame,
+                "color": self.map.color or None}
 
     def replace(self, **changes) -> "MappingConfig":
-        return dataclasses.replace(self, **changes)
+        """A copy with ``changes``: sections, or keys by their names (``stride=2``)."""
+        sections = {name: changes.pop(name, getattr(self, name)) for name in SECTIONS}
+        return MappingConfig(**sections, **changes)
 
     # -- files -----------------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -260,12 +450,17 @@ class MappingConfig:
             d["notes"] = list(notes)
         if map_file:
             d[MAP_FILE_KEY] = dict(map_file)
-        return yaml.safe_dump(d, sort_keys=False, default_flow_style=None)
+        class Dumper(yaml.SafeDumper):  # sections as blocks; lists of numbers on one line
+            def represent_dict(self, data):
+                return self.represent_mapping("tag:yaml.org,2002:map", data, flow_style=False)
+
+        Dumper.add_representer(dict, Dumper.represent_dict)
+        return yaml.dump(d, Dumper=Dumper, sort_keys=False, default_flow_style=None)
 
     def _sidecar_text(self, path, notes, map_file=None) -> str:
         # inputs relative to the file's folder, so that the pair can move together
         folder = Path(path).resolve().parent
-        inputs = [os.path.relpath(Path(i).resolve(), folder) for i in self.inputs]
+        inputs = [os.path.relpath(Path(i).resolve(), folder) for i in self.input.inputs]
         return self.replace(inputs=inputs).to_yaml(notes, map_file)
 
     def save(self, path: str | os.PathLike, notes: Optional[list] = None) -> Path:
@@ -292,23 +487,20 @@ class MappingConfig:
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "config") -> "MappingConfig":
+        """A config from its dict (as :meth:`to_dict` gives it, or version 1's flat one);
+        ValueError naming ``source`` and the first unknown section or key, or bad value."""
         if not isinstance(d, dict):
             raise ValueError(f"{source}: a config is a mapping of keys to values")
-        version = d.get("octofuse_config", CONFIG_VERSION)
-        if version != CONFIG_VERSION:
+        version = d.get("octofuse_config", 2 if any(k in SECTIONS for k in d) else 1)
+        if isinstance(version, bool) or version not in (1, 2):
             raise ValueError(f"{source}: config version {_brief(version)} is not supported (this "
-                             f"octofuse reads {CONFIG_VERSION})")
-        known = {f.name for f in dataclasses.fields(cls)}
-        values = {k: v for k, v in d.items() if k not in ("octofuse_config", "notes",
-                                                           MAP_FILE_KEY)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"{source}: unknown key {_brief(unknown[0])}; known: "
-                             f"{', '.join(sorted(known))}")
-        if isinstance(values.get("inputs"), list):
-            values["inputs"] = [str(i) for i in values["inputs"]]
+                             f"octofuse reads 1 and {CONFIG_VERSION})")
         try:
-            return cls(**values)
+            _check_layout({k: v for k, v in d.items() if k not in _RECORDS}, version)
+            keys = flat_keys(d)
+            if isinstance(keys.get("inputs"), list):
+                keys["inputs"] = [str(i) for i in keys["inputs"]]
+            return cls(**keys)
         except ValueError as e:
             raise ValueError(f"{source}: {e}") from None
 
@@ -322,6 +514,6 @@ class MappingConfig:
         d = read_yaml(p)
         config = cls.from_dict({} if d is None else d, str(p))
         # inputs are relative to the config's folder (as save writes them)
-        config.inputs = [i if Path(i).is_absolute() else os.path.relpath(p.parent / i)
-                         for i in config.inputs]
+        config.input.inputs = [i if Path(i).is_absolute() else os.path.relpath(p.parent / i)
+                               for i in config.input.inputs]
         return config

@@ -270,7 +270,7 @@ def _open(config: MappingConfig, name: str):
         changed = Path(name).stat().st_mtime_ns  # a long-lived worker sees new recordings
     except OSError:
         changed = None  # open_input says what is wrong
-    key = (name, changed, config.dataloader,
+    key = (name, changed, config.input.dataloader,
            json.dumps(config.dataloader_options(), sort_keys=True, default=str))
     if key not in _OPENED:
         [(_, _OPENED[key])] = open_inputs(config, [name])
@@ -295,11 +295,12 @@ def plan(config: MappingConfig, counts: Sequence[tuple], batch: int) -> list:
     up to ``batch`` of the frames that ``every`` and ``limit`` select, as build_map takes
     them."""
     windows, taken, first = [], 0, 1
+    every, limit = config.input.every, config.input.limit
     for name, n in counts:
         selected = []
         for local in range(n):
             g = first + local
-            if (g - 1) % config.every == 0 and not (config.limit and taken >= config.limit):
+            if (g - 1) % every == 0 and not (limit and taken >= limit):
                 selected.append(local)
                 taken += 1
         for i in range(0, len(selected), batch):
@@ -319,7 +320,7 @@ def _frames(captures, start: int, stop: int):
 
 
 def _recorder(config: MappingConfig) -> OccupancyMap:
-    return OccupancyMap(config.resolution, threads=1, **config.map_model())
+    return OccupancyMap(config.map.resolution, threads=1, **config.map_model())
 
 
 def map_window(config: MappingConfig, window: Window, levels: int, groups: int) -> tuple:
@@ -402,16 +403,16 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
     task finished for ``stall_timeout`` seconds."""
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
-    names = [str(n) for n in (config.inputs if inputs is None else inputs)]
+    names = [str(n) for n in (config.input.inputs if inputs is None else inputs)]
     threads = _worker_threads(client)
     groups = 2 * threads if groups is None else int(groups)
     if groups < 1:
         raise ValueError(f"groups must be >= 1, got {groups}")
-    levels = shard_levels_of(config.resolution)
+    levels = shard_levels_of(config.map.resolution)
     paths = [str(Path(n).resolve()) for n in names]  # the workers' working folders differ
     watchdog = _Watchdog(client, stall_timeout)
     surveyed = watchdog.results([client.submit(_survey, config, p, pure=False) for p in paths])
-    result = MappingResult(OccupancyMap(config.resolution, **config.map_model()))
+    result = MappingResult(OccupancyMap(config.map.resolution, **config.map_model()))
     result.dataloaders = [said["dataloader"] for _, said in surveyed]
     windows = plan(config, [(p, c) for p, (c, _) in zip(paths, surveyed)], batch)
     inserted = dict.fromkeys(paths, 0)
@@ -448,7 +449,7 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]], client,
     composed = client.submit(compose_groups, levels, *states, pure=False)
     del states
     [result.map] = watchdog.results([composed])
-    result.map.threads = config.threads
+    result.map.threads = config.insertion.threads
     result.seconds = time.perf_counter() - start
     result.notes = [input_line(name, inserted[p], **said)
                     for name, p, (_, said) in zip(names, paths, surveyed)]
@@ -474,7 +475,7 @@ def _one_map(config: MappingConfig, output: Optional[str], scene: Optional[str])
         from octofuse.eval.metrics import grid_of, occupancy_scores
         from octofuse.eval.scenes import Scene, voxelize
 
-        gt = voxelize(Scene.load(scene), config.resolution)
+        gt = voxelize(Scene.load(scene), config.map.resolution)
         scores = occupancy_scores(grid_of(m, gt), gt)
         row.update({k: scores[k] for k in ("precision", "recall", "f1", "free_recall",
                                             "known_fraction", "error_count")})
@@ -498,9 +499,9 @@ def sweep(base: MappingConfig, inputs: Sequence[str], client,
     on the cluster (empty lists: the base config's value), scored against ``scene``'s
     ground truth when given; returns the table's rows in order. A model is (hit, miss) or
     a noise-model .json path. ``maps_dir``: the workers save every map there."""
-    combos = list(itertools.product(inputs, resolutions or [base.resolution],
-                                    camera_models or [base.camera_model],
-                                    laser_models or [base.laser_model]))
+    combos = list(itertools.product(inputs, resolutions or [base.map.resolution],
+                                    camera_models or [base.sensors.camera_model],
+                                    laser_models or [base.sensors.laser_model]))
     futures, rows = [], []
     for n, (name, res, cam, laser) in enumerate(combos):
         config = base.replace(inputs=[str(name)], resolution=float(res), camera_model=cam,

@@ -58,23 +58,23 @@ def _sensor_model(config: MappingConfig, capture) -> dict:
     model = {}
     key = "camera_model" if isinstance(capture, DepthFrame) else \
         "laser_model" if isinstance(capture, LaserScan) else None
-    kind_model = getattr(config, key) if key else None
+    kind_model = getattr(config.sensors, key) if key else None
     if isinstance(kind_model, str):  # a noise-model file: the range-dependent model
-        model = {"model": config.noise_model(key)}
+        model = {"model": config.sensors.noise_model(key)}
     elif kind_model:
         model = {"prob_hit": kind_model[0], "prob_miss": kind_model[1]}
-    if config.prob_hit is not None:
-        model["prob_hit"] = config.prob_hit
-    if config.prob_miss is not None:
-        model["prob_miss"] = config.prob_miss
+    if config.sensors.prob_hit is not None:
+        model["prob_hit"] = config.sensors.prob_hit
+    if config.sensors.prob_miss is not None:
+        model["prob_miss"] = config.sensors.prob_miss
     return model
 
 
 def _capped(config: MappingConfig, sensor) -> float:
-    max_range = sensor.max_range if config.max_range is None else min(sensor.max_range,
-                                                                      config.max_range)
+    cap = config.sensors.max_range
+    max_range = sensor.max_range if cap is None else min(sensor.max_range, cap)
     if max_range <= sensor.min_range:
-        raise ValueError(f"max_range {config.max_range} is not above {sensor.name}'s min range "
+        raise ValueError(f"max_range {cap} is not above {sensor.name}'s min range "
                          f"{sensor.min_range}")
     return max_range
 
@@ -113,12 +113,13 @@ def depth_frame_steps(frame: DepthFrame, resolution: float, max_range: float, st
 
 
 def _check_frame_work(config: MappingConfig, frame: DepthFrame, max_range: float) -> None:
-    steps = depth_frame_steps(frame, config.resolution, max_range, config.pixel_stride,
-                              config.range_mode, bound=config.max_frame_steps)
-    if steps > config.max_frame_steps:
+    resolution, limit = config.map.resolution, config.insertion.max_frame_steps
+    steps = depth_frame_steps(frame, resolution, max_range, config.insertion.stride,
+                              config.sensors.range_mode, bound=limit)
+    if steps > limit:
         cam = frame.camera
-        raise ValueError(f"~{steps:.2g} voxel steps (rays over resolution {config.resolution:g}), "
-                         f"above max_frame_steps {config.max_frame_steps:.2g}: check the "
+        raise ValueError(f"~{steps:.2g} voxel steps (rays over resolution {resolution:g}), "
+                         f"above max_frame_steps {limit:.2g}: check the "
                          f"intrinsics (fx {cam.fx:g}, fy {cam.fy:g}), or take a pixel stride, a "
                          "shorter max range or a coarser resolution")
 
@@ -131,15 +132,16 @@ def insert_capture(m: OccupancyMap, capture, config: MappingConfig) -> InsertRes
     if isinstance(capture, DepthFrame):
         max_range = _capped(config, capture.camera)
         _check_frame_work(config, capture, max_range)
+        insertion = config.insertion
         return capture.insert_into(m, max_range=max_range,
-                                   stride=config.pixel_stride, discretize=config.discretize,
-                                   method=config.depth_method, range_mode=config.range_mode,
+                                   stride=insertion.stride, discretize=insertion.discretize,
+                                   method=insertion.method, range_mode=config.sensors.range_mode,
                                    **model)
     if isinstance(capture, LaserScan):
         return capture.insert_into(m, max_range=_capped(config, capture.scanner), **model)
     if isinstance(capture, PointCloud):
-        return capture.insert_into(m, max_range=config.max_range, discretize=config.discretize,
-                                   **model)
+        return capture.insert_into(m, max_range=config.sensors.max_range,
+                                   discretize=config.insertion.discretize, **model)
     raise TypeError(f"not a capture: {type(capture).__name__}")
 
 
@@ -147,7 +149,7 @@ def open_inputs(config: MappingConfig, inputs: Sequence[str]) -> list:
     """(name, :class:`~octofuse.datasets.registry.Opened`) of every input, opened by its
     dataloader."""
     options = config.dataloader_options()
-    return [(str(name), open_source(name, config.dataloader, **options)) for name in inputs]
+    return [(str(name), open_source(name, config.input.dataloader, **options)) for name in inputs]
 
 
 def describe_sensor(sensor) -> str:
@@ -209,8 +211,9 @@ def frame_total(config: MappingConfig, sources: list) -> Optional[int]:
     counts = [count(s.captures) for _, s in sources]
     if any(c is None for c in counts):
         return None
-    total = -(-sum(counts) // config.every)
-    return min(total, config.limit) if config.limit else total
+    every, limit = config.input.every, config.input.limit
+    total = -(-sum(counts) // every)
+    return min(total, limit) if limit else total
 
 
 def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
@@ -226,12 +229,13 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
     Bad frames raise InputError naming input and frame.
     """
     if sources is None:
-        sources = open_inputs(config, config.inputs if inputs is None else inputs)
-    m = OccupancyMap(config.resolution, threads=config.threads, color=config.color,
-                     stamped=config.decay is not None, **config.map_model())
+        sources = open_inputs(config, config.input.inputs if inputs is None else inputs)
+    m = OccupancyMap(config.map.resolution, threads=config.insertion.threads,
+                     color=config.map.color, stamped=config.map.decay is not None,
+                     **config.map_model())
     result = MappingResult(m)
     if m.stamped:
-        m.auto_decay = config.decay
+        m.auto_decay = config.map.decay
         unstamped = 0
     result.dataloaders = [opened.dataloader for _, opened in sources]
     inserted = [0] * len(sources)
@@ -240,9 +244,9 @@ def build_map(config: MappingConfig, inputs: Optional[Sequence[str]] = None,
     for source, (name, opened) in enumerate(sources):
         for capture in opened.captures:
             frame_index += 1
-            if (frame_index - 1) % config.every:
+            if (frame_index - 1) % config.input.every:
                 continue
-            if config.limit and result.frames >= config.limit:
+            if config.input.limit and result.frames >= config.input.limit:
                 break
             if m.stamped:
                 # the capture's own time (whole seconds, as OcTreeStamped keeps them), else

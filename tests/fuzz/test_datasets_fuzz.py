@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from fuzz_common import count
 from octofuse.captures import CaptureError
-from octofuse.config import MappingConfig
+from octofuse.config import RENAMED_IN_2, SECTION_OF, SECTIONS, MappingConfig
 from octofuse.datasets import open_input
 from octofuse.datasets.depth_folder import (read_intrinsics, read_matrix, read_redwood_log,
                                             read_tum_trajectory)
@@ -142,9 +142,11 @@ def test_dataset_folders_with_bad_metadata(tmp_path_factory, text, layout):
         assert str(tmp.name) in str(e) or "intrinsics" in str(e) or "camera" in str(e), e
 
 
-config_values = st.one_of(st.none(), st.booleans(), numbers, st.text(max_size=10),
-                          st.lists(numbers, max_size=7))
-config_keys = st.sampled_from([f for f in MappingConfig.__dataclass_fields__] + ["bogus"])
+config_keys = st.sampled_from([*SECTION_OF, *SECTIONS, *RENAMED_IN_2, "octofuse_config",
+                               "bogus"])
+scalars = st.one_of(st.none(), st.booleans(), numbers, st.text(max_size=10),
+                    st.lists(numbers, max_size=7))
+config_values = st.one_of(scalars, st.dictionaries(config_keys, scalars, max_size=4))  # sections
 
 
 def _laughs(levels: int, width: int, key: str, flow: bool) -> str:

@@ -67,6 +67,28 @@ class Parser(argparse.ArgumentParser):
         return None
 
 
+class _FormerName(argparse.Action):
+    """An option's former name: sets the option's value, and says in one warning line the
+    name it has now."""
+
+    def __init__(self, option_strings, dest, now: str, **kwargs) -> None:
+        super().__init__(option_strings, dest, **kwargs)
+        self.now = now
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"octofuse: warning: {option_string} is now {self.now}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def add_former_name(parser, former: str, action: argparse.Action) -> None:
+    """``former`` as a former name of ``action``'s option (one taking a value): it still
+    works, hidden from the help, and warns."""
+    parser.add_argument(former, action=_FormerName, now=action.option_strings[-1],
+                        dest=action.dest, type=action.type, choices=action.choices,
+                        nargs=action.nargs, metavar=action.metavar, default=argparse.SUPPRESS,
+                        help=argparse.SUPPRESS)
+
+
 #: options whose values start with a dash (argparse would read "--up -y" as two options)
 DASH_VALUES = {"--up": ("-x", "-y", "-z")}
 

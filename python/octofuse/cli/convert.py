@@ -8,9 +8,9 @@ import json
 import sys
 
 from octofuse.cli.common import (ALLOW_HELP, COUNTS_NOTE, MODEL_HELP, UsageError,
-                                 check_model_options, check_output, count_type, map_summary,
-                                 positive, preset, print_table, probability, sensor_model,
-                                 short_line)
+                                 add_former_name, check_model_options, check_output,
+                                 count_type, map_summary, positive, preset, print_table,
+                                 probability, sensor_model, short_line)
 from octofuse.map import OccupancyMap
 from octofuse.cli.progress import Progress
 from octofuse.config import MappingConfig, sidecar_mismatch
@@ -66,11 +66,16 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
     i.add_argument("--range-mode", choices=RANGE_MODES,
                    help="what depth cameras' ranges measure: depth z (default) or the "
                         "Euclidean ray length (OctoMap's insertPointCloud convention)")
-    i.add_argument("--depth-method", choices=DEPTH_METHODS,
-                   help="depth images: trace every ray (exact, default) or the projective path")
+    method = i.add_argument("--method", choices=DEPTH_METHODS,
+                            help="depth images: trace every ray (exact, default) or the "
+                                 "projective path (formerly --depth-method)")
+    add_former_name(i, "--depth-method", method)
     i.add_argument("--discretize", action=argparse.BooleanOptionalAction, default=None,
                    help="one ray per end voxel (OctoMap's discretize)")
-    i.add_argument("--pixel-stride", type=count_type, help="take every Nth pixel (1)")
+    stride = i.add_argument("--stride", type=count_type, metavar="N",
+                            help="depth images: take every Nth pixel (1; formerly "
+                                 "--pixel-stride)")
+    add_former_name(i, "--pixel-stride", stride)
     i.add_argument("--color", action="store_true", default=None,
                    help="a colour map (OctoMap's ColorOcTree; write .ot to keep the colours): "
                         "RGB-D frames' colour images (TUM) and PLY/PCD clouds' colours")
@@ -128,46 +133,50 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
 
 
 def effective_config(args, leave_out=()) -> MappingConfig:
-    """The config file's values, overridden by every flag given (but those left out)."""
-    base = MappingConfig.load(args.config).to_dict() if args.config else {}
+    """The config file's values, overridden by every flag given (but those left out), each
+    in its key's section."""
+    config = MappingConfig.load(args.config) if args.config else MappingConfig()
     mismatch = sidecar_mismatch(args.config) if args.config else None
     if mismatch:
         print(short_line(f"octofuse: warning: {mismatch}"), file=sys.stderr)
-    for dest, value in vars(args).items():
-        if dest in _NOT_CONFIG or dest in leave_out or value is None:
-            continue
-        base[_RENAMED.get(dest, dest)] = list(value) if isinstance(value, tuple) else value
+    flags = {_RENAMED.get(dest, dest): list(value) if isinstance(value, tuple) else value
+             for dest, value in vars(args).items()
+             if dest not in _NOT_CONFIG and dest not in leave_out and value is not None}
     if args.inputs:
-        base["inputs"] = list(args.inputs)
-    return MappingConfig.from_dict(base, "options")
+        flags["inputs"] = list(args.inputs)
+    try:
+        return config.replace(**flags)
+    except ValueError as e:
+        raise ValueError(f"options: {e}") from None
 
 
 def run(args) -> int:
     from octofuse.pipeline import InputError, build_map, frame_total, open_inputs
 
     config = effective_config(args)
-    if not config.inputs:
+    sensors, inputs = config.sensors, config.input.inputs
+    if not inputs:
         raise UsageError("no inputs: name them, or give a --config that lists them")
-    check_model_options(config.prob_hit, config.prob_miss, config.camera_model,
-                        config.laser_model, config.allow_uninformative_model)
+    check_model_options(sensors.prob_hit, sensors.prob_miss, sensors.camera_model,
+                        sensors.laser_model, sensors.allow_uninformative_model)
     if args.batch is not None and not args.scheduler:
         raise UsageError("--batch needs --scheduler")
-    if args.scheduler and (config.color or config.decay is not None):
+    if args.scheduler and (config.map.color or config.map.decay is not None):
         raise UsageError("--color and --decay are not available with --scheduler (distributed "
                          "runs compose plain trees)")
     if args.rerun and args.scheduler:
         raise UsageError("--rerun is not available with --scheduler (the frames are inserted "
                          "on the workers)")
-    rrd = check_output(args.rerun, (".rrd",), config.inputs) if args.rerun else None
+    rrd = check_output(args.rerun, (".rrd",), inputs) if args.rerun else None
     if rrd is not None:
         from octofuse._support.extras import require
 
         require("rerun", "--rerun")
-    out = check_output(args.output, (".bt", ".ot"), config.inputs)
+    out = check_output(args.output, (".bt", ".ot"), inputs)
     if args.scheduler:
         result = _distributed(config, args)
     else:
-        sources = open_inputs(config, config.inputs)
+        sources = open_inputs(config, inputs)
         total = frame_total(config, sources)
         progress = Progress(total, args.progress or sys.stderr.isatty())
         try:
@@ -179,7 +188,7 @@ def run(args) -> int:
             raise UsageError(str(e)) from None
         finally:
             progress.close()
-    if config.color and out.suffix.lower() == ".bt":
+    if config.map.color and out.suffix.lower() == ".bt":
         result.notes.append(f"{out.name}: a .bt holds occupancy only; write .ot to keep the "
                             "colours (a ColorOcTree)")
     for note in result.notes:
@@ -187,7 +196,7 @@ def run(args) -> int:
     data = result.map.to_bytes(out.suffix.lower().lstrip("."))
     saved = OccupancyMap.from_bytes(data)  # counts of the file, as `octofuse info` prints them
     # the sidecar names the dataloader that read the inputs, when one read them all
-    recorded = config if config.dataloader or result.dataloader() is None else \
+    recorded = config if config.input.dataloader or result.dataloader() is None else \
         config.replace(dataloader=result.dataloader())
     out, config_path = recorded.save_with_map(out, data, result.notes)
     seconds = result.seconds

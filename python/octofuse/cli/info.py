@@ -23,7 +23,7 @@ def made_by(map_path: str) -> dict:
     """What the map's config (``MAP.yaml``, written by convert) says of how it was made: the
     config file, the inputs, the dataloader that read them all (None when they differ) and
     the notes (per input what read it, its sensor, frames and defaults)."""
-    from octofuse.config import sidecar_mismatch
+    from octofuse.config import flat_keys, sidecar_mismatch
     from octofuse.io.safe_yaml import YamlError, read_yaml
 
     config = Path(f"{map_path}.yaml")
@@ -36,8 +36,9 @@ def made_by(map_path: str) -> dict:
     if not isinstance(d, dict):
         return {}
     mismatch = sidecar_mismatch(config, map_path)
-    return {"config": str(config), "inputs": d.get("inputs") or [],
-            "dataloader": d.get("dataloader"), "notes": d.get("notes") or [],
+    keys = flat_keys(d)
+    return {"config": str(config), "inputs": keys.get("inputs") or [],
+            "dataloader": keys.get("dataloader"), "notes": d.get("notes") or [],
             "matches_map": mismatch is None, **({"mismatch": mismatch} if mismatch else {})}
 
 

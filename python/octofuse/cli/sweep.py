@@ -45,18 +45,19 @@ def run(args) -> int:
     from octofuse.pipeline import InputError
 
     base = effective_config(args, leave_out=_SWEPT)
-    if not base.inputs:
+    sensors, inputs = base.sensors, base.input.inputs
+    if not inputs:
         raise UsageError("no inputs: name them, or give a --config that lists them")
     for model in (args.camera_model or [None]):
         for laser in (args.laser_model or [None]):
-            check_model_options(base.prob_hit, base.prob_miss, model, laser,
-                                base.allow_uninformative_model)
+            check_model_options(sensors.prob_hit, sensors.prob_miss, model, laser,
+                                sensors.allow_uninformative_model)
     if args.scene:
         from octofuse.eval.scenes import Scene
 
         Scene.load(args.scene)  # a bad scene is an error now, not in every task
-    out = check_output(args.output, _FORMATS, base.inputs)
-    resolved = [str(Path(p).resolve()) for p in base.inputs]  # the workers' paths
+    out = check_output(args.output, _FORMATS, inputs)
+    resolved = [str(Path(p).resolve()) for p in inputs]  # the workers' paths
     maps_dir = str(check_output_folder(args.maps)) if args.maps else None
     scheduler = args.scheduler or f"local:{os.cpu_count() or 1}"
     try:

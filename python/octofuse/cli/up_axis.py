@@ -96,12 +96,13 @@ def sidecar_poses(map_path: str):
     parts = []
     try:
         config = MappingConfig.load(config_path)
-        for name in config.inputs:
+        dataloader = config.input.dataloader
+        for name in config.input.inputs:
             try:
-                if config.dataloader in (None, "npz") and Path(name).suffix.lower() == ".npz":
+                if dataloader in (None, "npz") and Path(name).suffix.lower() == ".npz":
                     got = npz_poses(Path(name))
                 else:
-                    captures = open_input(name, config.dataloader, **config.dataloader_options())
+                    captures = open_input(name, dataloader, **config.dataloader_options())
                     got = capture_poses(captures, cheap=True)
             except (OSError, ValueError, CaptureError, ImportError, zipfile.BadZipFile,
                     zlib.error):
