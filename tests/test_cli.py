@@ -106,7 +106,7 @@ def test_user_errors_exit_2_with_one_line_and_no_output(tmp_path):
                                             "-o", tmp_path / "o.png")
     assert "-r" in error(tmp_path, "convert", EXAMPLES / "urg_scan.npz", "-o", out, "-r", "-1")
     assert "hit" in error(tmp_path, "convert", EXAMPLES / "urg_scan.npz", "-o", out,
-                          "--hit", "1.5")
+                          "--prob-hit", "1.5")
     (tmp_path / "bad.bt").write_bytes(b"# Octomap OcTree binary file\nres 0.1\nsize 9\ndata\n\x01")
     assert "bad.bt" in error(tmp_path, "info", tmp_path / "bad.bt")
     assert "bad.bt" in error(tmp_path, "export", tmp_path / "bad.bt", "-o", tmp_path / "e.ply")

@@ -41,7 +41,7 @@ def test_argparse_errors_are_one_line_without_usage():
     ([], "required: COMMAND"),
     (["convert", SCAN, "-o", "o.bt", "-r", "abc"], "-r/--resolution: not a number: 'abc'"),
     (["convert", SCAN, "-o", "o.bt", "-r", "-1"], "must be > 0"),
-    (["convert", SCAN, "-o", "o.bt", "--hit", "1.5"], "--hit: must lie in (0, 1)"),
+    (["convert", SCAN, "-o", "o.bt", "--prob-hit", "1.5"], "--prob-hit: must lie in (0, 1)"),
     (["convert", SCAN, "-o", "o.bt", "--camera-model", "fast"], "expected HIT,MISS or one of"),
     (["demo", "--frames-per-pose", "0"], "must be >= 1"),
     (["info"], "required: MAP"),
@@ -98,8 +98,9 @@ def test_missing_map_file(capsys, tmp_path):
 
 
 @pytest.mark.parametrize("option, words", [
-    (["--hit", "0.5"], "--hit: hit 0.5 <= 0.5: hits never raise a voxel's occupancy"),
-    (["--miss", "0.5"], "--miss: miss 0.5 >= 0.5: misses never lower a voxel's occupancy"),
+    (["--prob-hit", "0.5"], "--prob-hit: hit 0.5 <= 0.5: hits never raise a voxel's occupancy"),
+    (["--prob-miss", "0.5"], "--prob-miss: miss 0.5 >= 0.5: misses never lower a voxel's "
+                             "occupancy"),
     (["--laser-model", "0.3,0.4"], "the model is inverted"),
     (["--camera-model", "0.7,0.6"], "--camera-model: miss 0.6 >= 0.5"),
 ])
@@ -110,7 +111,7 @@ def test_models_that_cannot_mark_anything_are_refused(capsys, tmp_path, option, 
 
 
 def test_uninformative_model_on_request(capsys, tmp_path):
-    assert main(["convert", str(SCAN), "-o", str(tmp_path / "m.ot"), "--hit", "0.5",
+    assert main(["convert", str(SCAN), "-o", str(tmp_path / "m.ot"), "--prob-hit", "0.5",
                  "--allow-uninformative-model", "--json"]) == 0
     from octofuse import OccupancyMap
     m = OccupancyMap.load(tmp_path / "m.ot")

@@ -63,7 +63,7 @@ CASES = [
      "--camera: unknown camera preset 'nosuchcam'; known: kinect_v1, tum_freiburg1"),
     (["convert", SCAN, "-o", "{out}/m.bt", "--laser", "nosuchlaser"],
      "--laser: unknown laser preset 'nosuchlaser'; known: patrolbot_laser, sick_lms200"),
-    (["convert", SCAN, "-o", "{out}/m.bt", "--hit", "0.5"], "--hit: hit 0.5 <= 0.5"),
+    (["convert", SCAN, "-o", "{out}/m.bt", "--prob-hit", "0.5"], "--prob-hit: hit 0.5 <= 0.5"),
     (["sweep", SCAN, "-o", "{out}/t.csv", "--maps", "{out}/maps", "--scene", "{tmp}/no.json"],
      "no.json"),
     (["project", "{map}", "-o", "{out}/m.yaml", "--z-min", "1", "--z-max", "0.5"],

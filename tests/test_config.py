@@ -113,7 +113,7 @@ def test_a_version_1_file_loads_into_the_sections_and_rebuilds_its_map(tmp_path,
 
 def test_a_version_2_file_round_trips_and_rebuilds_the_same_bytes(tmp_path, inputs, capsys):
     convert(capsys, "convert", *inputs, "-o", tmp_path / "m.bt", *OPTIONS, "--every", "2",
-            "--miss", "0.45", "--laser", "urg_04lx")
+            "--prob-miss", "0.45", "--laser", "urg_04lx")
     text = (tmp_path / "m.bt.yaml").read_text()
     d = yaml.safe_load(text)
     assert list(d) == ["octofuse_config", "map", "sensors", "insertion", "input", "notes",
@@ -140,7 +140,7 @@ def test_flags_override_the_file_each_in_its_section(tmp_path, inputs):
     old.write_text(V1_SIDECAR)
     args = build_parser().parse_args([
         "convert", "--config", str(old), "-o", "x.bt", "--stride", "3", "-r", "0.2",
-        "--hit", "0.8", "--every", "2", "--threads", "1", "--threshold", "0.6",
+        "--prob-hit", "0.8", "--every", "2", "--threads", "1", "--occupancy-threshold", "0.6",
         "--intrinsics", "1", "2", "3", "4", "--scan-topic", "/scan"])
     config = effective_config(args)
     assert (config.map.resolution, config.map.occupancy_threshold) == (0.2, 0.6)
@@ -158,6 +158,9 @@ def test_flags_override_the_file_each_in_its_section(tmp_path, inputs):
 @pytest.mark.parametrize("former, now, value", [
     ("--pixel-stride", "--stride", "2"),
     ("--depth-method", "--method", "projective"),
+    ("--hit", "--prob-hit", "0.8"),
+    ("--miss", "--prob-miss", "0.3"),
+    ("--threshold", "--occupancy-threshold", "0.6"),
 ])
 def test_former_flag_names_still_work_hidden_with_one_warning(capsys, former, now, value):
     parser = build_parser()

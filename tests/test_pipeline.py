@@ -238,8 +238,9 @@ def test_threshold_outside_the_clamps_is_refused(threshold, tmp_path):
     from conftest import OCTOFUSE
     with pytest.raises(ValueError, match="occupancy_threshold"):
         OccupancyMap(RES, occupancy_threshold=threshold)
-    r = subprocess.run([*OCTOFUSE, "convert", "data/examples/room_cloud.npz", "--threshold",
-                        str(threshold), "-o", str(tmp_path / "x.bt")], capture_output=True,
+    r = subprocess.run([*OCTOFUSE, "convert", "data/examples/room_cloud.npz",
+                        "--occupancy-threshold", str(threshold), "-o", str(tmp_path / "x.bt")],
+                       capture_output=True,
                        text=True, cwd=os.path.dirname(os.path.dirname(__file__)))
     assert r.returncode == 2 and "occupancy_threshold" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.bt").exists()

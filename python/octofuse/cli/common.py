@@ -238,8 +238,8 @@ ALLOW_HELP = ("accept hit/miss models that cannot mark anything (hit <= 0.5, mis
 
 def check_model_options(hit=None, miss=None, camera_model=None, laser_model=None,
                         allow: bool = False, default=(0.7, 0.4)) -> None:
-    """Refuses --hit/--miss/--camera-model/--laser-model combinations that cannot mark
-    anything, naming the options (before any work is done)."""
+    """Refuses --prob-hit/--prob-miss/--camera-model/--laser-model combinations that cannot
+    mark anything, naming the options (before any work is done)."""
     if allow:
         return
     for option, model in (("--camera-model", camera_model), ("--laser-model", laser_model),
@@ -250,8 +250,8 @@ def check_model_options(hit=None, miss=None, camera_model=None, laser_model=None
         m = miss if miss is not None else (model[1] if model else None)
         if h is None and m is None:
             continue
-        names = [n for n, v in ((option, model), ("--hit", hit), ("--miss", miss))
-                 if n and v is not None]
+        names = [n for n, v in ((option, model), ("--prob-hit", hit),
+                                ("--prob-miss", miss)) if n and v is not None]
         try:
             check_sensor_model(default[0] if h is None else h, default[1] if m is None else m)
         except ValueError as e:

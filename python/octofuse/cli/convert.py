@@ -17,8 +17,7 @@ from octofuse.config import MappingConfig, sidecar_mismatch
 from octofuse.map import DEPTH_METHODS, RANGE_MODES
 from octofuse.sensors import camera_preset, laser_preset
 
-# flag destination -> config key, where they differ
-_RENAMED = {"hit": "prob_hit", "miss": "prob_miss", "threshold": "occupancy_threshold"}
+# a flag's destination is its config key (--max-range: max_range), but these
 _NOT_CONFIG = {"inputs", "output", "config", "progress", "json", "run", "command", "scheduler",
                "batch", "rerun"}
 
@@ -89,8 +88,10 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
     i.add_argument("--every", type=count_type, help="take every Nth frame (1)")
     i.add_argument("--limit", type=count_type, help="stop after N frames in all")
     m = c.add_argument_group("models (probabilities)")
-    m.add_argument("--hit", type=probability, help="hit probability for every sensor")
-    m.add_argument("--miss", type=probability, help="miss probability for every sensor")
+    for name in ("hit", "miss"):
+        action = m.add_argument(f"--prob-{name}", type=probability, metavar="P",
+                                help=f"{name} probability for every sensor (formerly --{name})")
+        add_former_name(m, f"--{name}", action)
     m.add_argument("--camera-model", type=sensor_model, metavar="HIT,MISS|FILE.json", **many,
                    help=f"depth cameras' model: {MODEL_HELP}; or a noise-model .json: the "
                         "range-dependent model, docs/sensor_models.md (default: the camera's own)")
@@ -99,7 +100,9 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
                         "(default: the laser's own)")
     m.add_argument("--clamp-min", type=probability, help="lower clamp (0.1192)")
     m.add_argument("--clamp-max", type=probability, help="upper clamp (0.971)")
-    m.add_argument("--threshold", type=probability, help="occupancy threshold (0.5)")
+    threshold = m.add_argument("--occupancy-threshold", type=probability, metavar="P",
+                               help="occupancy threshold (0.5; formerly --threshold)")
+    add_former_name(m, "--threshold", threshold)
     m.add_argument("--allow-uninformative-model", action="store_true", default=None,
                    help=ALLOW_HELP)
     d = c.add_argument_group("dataloaders")
@@ -139,7 +142,7 @@ def effective_config(args, leave_out=()) -> MappingConfig:
     mismatch = sidecar_mismatch(args.config) if args.config else None
     if mismatch:
         print(short_line(f"octofuse: warning: {mismatch}"), file=sys.stderr)
-    flags = {_RENAMED.get(dest, dest): list(value) if isinstance(value, tuple) else value
+    flags = {dest: list(value) if isinstance(value, tuple) else value
              for dest, value in vars(args).items()
              if dest not in _NOT_CONFIG and dest not in leave_out and value is not None}
     if args.inputs:
