@@ -176,6 +176,14 @@ def test_former_flag_names_still_work_hidden_with_one_warning(capsys, former, no
         assert f" {former} " not in shown and f"[{former} " not in shown
 
 
+def test_frontiers_takes_max_range_and_its_former_range(capsys):
+    parser = build_parser()
+    args = parser.parse_args(["frontiers", "m.bt", "-o", "f.ply", "--range", "6"])
+    assert args.max_range == 6.0
+    assert capsys.readouterr().err == "octofuse: warning: --range is now --max-range\n"
+    assert parser.parse_args(["frontiers", "m.bt", "-o", "f.ply"]).max_range == 4.0
+
+
 def test_a_former_flag_with_a_bad_value_is_refused_by_its_name(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["convert", str(EXAMPLES / "urg_scan.npz"), "-o", str(tmp_path / "m.bt"),

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from octofuse.cli.common import UsageError, check_output
+from octofuse.cli.common import UsageError, add_former_name, check_output
 from octofuse.cli.up_axis import add_up_argument, warn_about_up
 from octofuse.map import DEFAULT_MAX_VOXELS, OccupancyMap
 
@@ -23,7 +23,9 @@ def add_parser(sub) -> None:
                    help="also print where a sensor at this position should look next "
                         "(needs --min/--max)")
     p.add_argument("--fov", type=float, default=57.0, help="horizontal field of view, degrees")
-    p.add_argument("--range", type=float, default=4.0, help="sensor range, metres")
+    max_range = p.add_argument("--max-range", type=float, default=4.0,
+                               help="the sensor's max range, metres (formerly --range)")
+    add_former_name(p, "--range", max_range)
     add_up_argument(p, "--from's heading turns about it (the cloud stays in the map's frame)")
     p.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS,
                    help="refuse more frontier voxels than this (counted first)")
@@ -41,8 +43,8 @@ def check_arguments(args) -> None:
             raise UsageError("--from needs --min and --max (the region to explore)")
         if not all(math.isfinite(v) for v in args.position):
             raise UsageError(f"--from must be 3 finite numbers, got {args.position}")
-        if not (0 < args.fov <= 360 and args.range > 0 and math.isfinite(args.range)):
-            raise UsageError("--fov must lie in (0, 360] and --range be a finite number > 0")
+        if not (0 < args.fov <= 360 and args.max_range > 0 and math.isfinite(args.max_range)):
+            raise UsageError("--fov must lie in (0, 360] and --max-range be a finite number > 0")
 
 
 def run(args) -> int:
@@ -62,7 +64,7 @@ def run(args) -> int:
     if args.position is not None:
         from octofuse.eval.exploration import next_view
 
-        view = next_view(m, args.position, box, fov=np.radians(args.fov), max_range=args.range,
+        view = next_view(m, args.position, box, fov=np.radians(args.fov), max_range=args.max_range,
                          up=args.up)
     write_ply(out, centers)
     print(f"wrote {out}: {len(centers)} frontier voxels")

@@ -20,7 +20,7 @@ def add_parser(sub) -> None:
     pr.add_argument("-o", "--output", required=True, help="the .yaml to write")
     pr.add_argument("--z-min", type=float, default=0.05, help="band bottom (m; above the floor)")
     pr.add_argument("--z-max", type=float, default=2.0, help="band top (m)")
-    pr.add_argument("--resolution", type=positive,
+    pr.add_argument("-r", "--resolution", type=positive,
                     help="cell size, a whole multiple of the tree's (default: the tree's)")
     pr.add_argument("--min-free-fraction", type=float, default=0.0,
                     help="share of a column's band voxels that must be free for a free cell "
