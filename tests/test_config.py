@@ -269,3 +269,19 @@ def test_info_reads_inputs_and_dataloader_of_both_versions(tmp_path, inputs, cap
         assert main(["info", str(tmp_path / name)]) == 0
         out = capsys.readouterr().out
         assert f"made by {tmp_path / name}.yaml: 2 input(s), read by npz" in out, out
+
+
+def test_convert_and_sweep_group_their_flags_by_the_config_sections():
+    import argparse
+
+    [sub] = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    for command in ("convert", "sweep"):
+        grouped = {}
+        for group in sub.choices[command]._action_groups:
+            section = group.title.split()[0]
+            if section in SECTIONS:
+                grouped[section] = {a.dest for a in group._group_actions}
+        expected = {section: {k for k, s in SECTION_OF.items() if s == section}
+                    for section in SECTIONS}
+        expected["input"].remove("inputs")  # the positional INPUT...
+        assert grouped == expected

@@ -53,41 +53,28 @@ def add_parser(sub) -> None:
 
 
 def add_mapping_arguments(c, sweep: bool = False) -> None:
-    """The MappingConfig's flags (convert's; sweep's take several resolutions and models)."""
+    """The MappingConfig's flags, grouped by its sections, each named as its key
+    (``--max-range``: ``sensors.max_range``); sweep's take several resolutions and models."""
     c.add_argument("--config", metavar="YAML", help="a MappingConfig (e.g. a map's .bt.yaml)")
     many = dict(nargs="+") if sweep else {}
-    c.add_argument("-r", "--resolution", type=positive, **many,
+    g = c.add_argument_group("map (the config's map section: the filter and the kind of "
+                             "tree)")
+    g.add_argument("-r", "--resolution", type=positive, **many,
                    help="metres (default 0.05)" + ("; several: one map each" if sweep else ""))
-    c.add_argument("--threads", type=int, help="ray-tracing threads (default 0: all cores)")
-    i = c.add_argument_group("insertion")
-    i.add_argument("--max-range", type=positive,
-                   help="cap every sensor's max range (metres); clouds: OctoMap's maxrange")
-    i.add_argument("--range-mode", choices=RANGE_MODES,
-                   help="what depth cameras' ranges measure: depth z (default) or the "
-                        "Euclidean ray length (OctoMap's insertPointCloud convention)")
-    method = i.add_argument("--method", choices=DEPTH_METHODS,
-                            help="depth images: trace every ray (exact, default) or the "
-                                 "projective path (formerly --depth-method)")
-    add_former_name(i, "--depth-method", method)
-    i.add_argument("--discretize", action=argparse.BooleanOptionalAction, default=None,
-                   help="one ray per end voxel (OctoMap's discretize)")
-    stride = i.add_argument("--stride", type=count_type, metavar="N",
-                            help="depth images: take every Nth pixel (1; formerly "
-                                 "--pixel-stride)")
-    add_former_name(i, "--pixel-stride", stride)
-    i.add_argument("--color", action="store_true", default=None,
+    g.add_argument("--clamp-min", type=probability, help="lower clamp (0.1192)")
+    g.add_argument("--clamp-max", type=probability, help="upper clamp (0.971)")
+    threshold = g.add_argument("--occupancy-threshold", type=probability, metavar="P",
+                               help="occupancy threshold (0.5; formerly --threshold)")
+    add_former_name(g, "--threshold", threshold)
+    g.add_argument("--color", action="store_true", default=None,
                    help="a colour map (OctoMap's ColorOcTree; write .ot to keep the colours): "
                         "RGB-D frames' colour images (TUM) and PLY/PCD clouds' colours")
-    i.add_argument("--decay", type=positive, metavar="SECONDS",
+    g.add_argument("--decay", type=positive, metavar="SECONDS",
                    help="a stamped map (OcTreeStamped): each frame stamps its voxels with its "
                         "timestamp, and occupied voxels not seen for SECONDS take a miss per "
                         "later frame (what moved away fades)")
-    i.add_argument("--max-frame-steps", type=count_type, metavar="N",
-                   help="refuse a depth frame estimated to take more than N voxel steps "
-                        "(its rays' lengths over the resolution; 5e8)")
-    i.add_argument("--every", type=count_type, help="take every Nth frame (1)")
-    i.add_argument("--limit", type=count_type, help="stop after N frames in all")
-    m = c.add_argument_group("models (probabilities)")
+    m = c.add_argument_group("sensors (the config's sensors section: models, ranges, and what "
+                             "describes the sensors where the inputs do not)")
     for name in ("hit", "miss"):
         action = m.add_argument(f"--prob-{name}", type=probability, metavar="P",
                                 help=f"{name} probability for every sensor (formerly --{name})")
@@ -98,41 +85,58 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
     m.add_argument("--laser-model", type=sensor_model, metavar="HIT,MISS|FILE.json", **many,
                    help=f"laser scanners' model: {MODEL_HELP}; or a noise-model .json "
                         "(default: the laser's own)")
-    m.add_argument("--clamp-min", type=probability, help="lower clamp (0.1192)")
-    m.add_argument("--clamp-max", type=probability, help="upper clamp (0.971)")
-    threshold = m.add_argument("--occupancy-threshold", type=probability, metavar="P",
-                               help="occupancy threshold (0.5; formerly --threshold)")
-    add_former_name(m, "--threshold", threshold)
     m.add_argument("--allow-uninformative-model", action="store_true", default=None,
                    help=ALLOW_HELP)
-    d = c.add_argument_group("dataloaders")
-    d.add_argument("--dataloader", help="read every input with this dataloader (default: "
-                                        "recognised per input)")
-    d.add_argument("--camera", type=preset(camera_preset),
+    m.add_argument("--max-range", type=positive,
+                   help="cap every sensor's max range (metres); clouds: OctoMap's maxrange")
+    m.add_argument("--range-mode", choices=RANGE_MODES,
+                   help="what depth cameras' ranges measure: depth z (default) or the "
+                        "Euclidean ray length (OctoMap's insertPointCloud convention)")
+    m.add_argument("--camera", type=preset(camera_preset),
                    help="a camera preset for depth layouts (e.g. kinect_v1)")
-    d.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
+    m.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
                    help="depth images' intrinsics (pixels), over the layout's own")
-    d.add_argument("--force-intrinsics", action="store_true", default=None,
+    m.add_argument("--force-intrinsics", action="store_true", default=None,
                    help="take intrinsics that cannot describe the images (a field of view "
                         "above 160 degrees, a principal point outside the image); refused "
                         "otherwise")
-    d.add_argument("--depth-scale", type=positive, help="depth units per metre (e.g. 1000)")
-    d.add_argument("--laser", type=preset(laser_preset),
+    m.add_argument("--depth-scale", type=positive, help="depth units per metre (e.g. 1000)")
+    m.add_argument("--laser", type=preset(laser_preset),
                    help="a laser preset for logs: max range, no-return codes, mount (e.g. "
                         "sick_lms200, urg_04lx)")
-    d.add_argument("--laser-pose", type=float, nargs=6,
+    m.add_argument("--laser-pose", type=float, nargs=6,
                    metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
                    help="the laser on the robot, for logs with 2D poses (m, rad)")
-    d.add_argument("--origin", type=float, nargs=3, metavar=("X", "Y", "Z"),
+    m.add_argument("--origin", type=float, nargs=3, metavar=("X", "Y", "Z"),
                    help="sensor origin of .ply inputs without an .origin.txt sidecar, and "
                         "of .pcd inputs (over their VIEWPOINT)")
-    b = c.add_argument_group("ROS bags (.bag, ROS 2 folders, .mcap, .db3)")
-    b.add_argument("--depth-topic", help="sensor_msgs/Image depth topic ('' to skip)")
-    b.add_argument("--camera-info-topic", help="its sensor_msgs/CameraInfo topic")
-    b.add_argument("--scan-topic", help="sensor_msgs/LaserScan topic ('' to skip)")
-    b.add_argument("--cloud-topic", help="sensor_msgs/PointCloud2 topic ('' to skip)")
-    b.add_argument("--pose-topic", help="nav_msgs/Odometry or geometry_msgs/PoseStamped poses")
-    b.add_argument("--fixed-frame", help="world frame (default map, else odom)")
+    i = c.add_argument_group("insertion (the config's insertion section)")
+    method = i.add_argument("--method", choices=DEPTH_METHODS,
+                            help="depth images: trace every ray (exact, default) or the "
+                                 "projective path (formerly --depth-method)")
+    add_former_name(i, "--depth-method", method)
+    i.add_argument("--discretize", action=argparse.BooleanOptionalAction, default=None,
+                   help="one ray per end voxel (OctoMap's discretize)")
+    stride = i.add_argument("--stride", type=count_type, metavar="N",
+                            help="depth images: take every Nth pixel (1; formerly "
+                                 "--pixel-stride)")
+    add_former_name(i, "--pixel-stride", stride)
+    i.add_argument("--threads", type=int, help="ray-tracing threads (default 0: all cores)")
+    i.add_argument("--max-frame-steps", type=count_type, metavar="N",
+                   help="refuse a depth frame estimated to take more than N voxel steps "
+                        "(its rays' lengths over the resolution; 5e8)")
+    d = c.add_argument_group("input (the config's input section; the inputs are INPUT)")
+    d.add_argument("--dataloader", help="read every input with this dataloader (default: "
+                                        "recognised per input)")
+    d.add_argument("--every", type=count_type, help="take every Nth frame (1)")
+    d.add_argument("--limit", type=count_type, help="stop after N frames in all")
+    d.add_argument("--depth-topic", help="ROS bags (.bag, ROS 2 folders, .mcap, .db3): "
+                                         "sensor_msgs/Image depth topic ('' to skip)")
+    d.add_argument("--camera-info-topic", help="its sensor_msgs/CameraInfo topic")
+    d.add_argument("--scan-topic", help="sensor_msgs/LaserScan topic ('' to skip)")
+    d.add_argument("--cloud-topic", help="sensor_msgs/PointCloud2 topic ('' to skip)")
+    d.add_argument("--pose-topic", help="nav_msgs/Odometry or geometry_msgs/PoseStamped poses")
+    d.add_argument("--fixed-frame", help="world frame (default map, else odom)")
 
 
 def effective_config(args, leave_out=()) -> MappingConfig:
