@@ -64,3 +64,34 @@ def test_make_notebooks_writes_the_stored_bytes_every_run(tmp_path, capsys):
     assert first == second
     stored = {name: (ROOT / "notebooks" / name).read_bytes() for name in first}
     assert stored == first, "notebooks/ differ from scripts/make_notebooks.py's: regenerate"
+
+
+def _options():
+    """Per command, its options as the help shows them, and their former names (hidden)."""
+    import argparse
+
+    from octofuse.cli import build_parser
+
+    [sub] = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    shown, former = {}, {}
+    for command, parser in sub.choices.items():
+        for action in parser._actions:
+            into = former if action.help == argparse.SUPPRESS else shown
+            into.setdefault(command, set()).update(action.option_strings)
+    return shown, former
+
+
+def test_the_readme_cli_summary_shows_each_commands_options_by_their_names():
+    shown, former = _options()
+    block = README.split("## CLI\n\n```sh\n")[1].split("```")[0]
+    commands = re.split(r"^octofuse ", block, flags=re.M)[1:]
+    assert len(commands) >= 10
+    for text in commands:
+        command = text.split()[0]
+        for option in re.findall(r"(?<![\w-])--?[a-z][a-z0-9-]*", text):
+            assert option in shown[command], f"octofuse {command} has no {option}"
+    # and no document shows an option by a former name
+    names = {name for names in former.values() for name in names}
+    for path in [ROOT / "README.md", *DOCS]:
+        used = set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", path.read_text()))
+        assert not used & names, (path.name, used & names)
