@@ -67,6 +67,28 @@ class Parser(argparse.ArgumentParser):
         return None
 
 
+class _FormerName(argparse.Action):
+    """An option's former name: sets the option's value, and says in one warning line the
+    name it has now."""
+
+    def __init__(self, option_strings, dest, now: str, **kwargs) -> None:
+        super().__init__(option_strings, dest, **kwargs)
+        self.now = now
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"octofuse: warning: {option_string} is now {self.now}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def add_former_name(parser, former: str, action: argparse.Action) -> None:
+    """``former`` as a former name of ``action``'s option (one taking a value): it still
+    works, hidden from the help, and warns."""
+    parser.add_argument(former, action=_FormerName, now=action.option_strings[-1],
+                        dest=action.dest, type=action.type, choices=action.choices,
+                        nargs=action.nargs, metavar=action.metavar, default=argparse.SUPPRESS,
+                        help=argparse.SUPPRESS)
+
+
 #: options whose values start with a dash (argparse would read "--up -y" as two options)
 DASH_VALUES = {"--up": ("-x", "-y", "-z")}
 
@@ -216,8 +238,8 @@ ALLOW_HELP = ("accept hit/miss models that cannot mark anything (hit <= 0.5, mis
 
 def check_model_options(hit=None, miss=None, camera_model=None, laser_model=None,
                         allow: bool = False, default=(0.7, 0.4)) -> None:
-    """Refuses --hit/--miss/--camera-model/--laser-model combinations that cannot mark
-    anything, naming the options (before any work is done)."""
+    """Refuses --prob-hit/--prob-miss/--camera-model/--laser-model combinations that cannot
+    mark anything, naming the options (before any work is done)."""
     if allow:
         return
     for option, model in (("--camera-model", camera_model), ("--laser-model", laser_model),
@@ -228,8 +250,8 @@ def check_model_options(hit=None, miss=None, camera_model=None, laser_model=None
         m = miss if miss is not None else (model[1] if model else None)
         if h is None and m is None:
             continue
-        names = [n for n, v in ((option, model), ("--hit", hit), ("--miss", miss))
-                 if n and v is not None]
+        names = [n for n, v in ((option, model), ("--prob-hit", hit),
+                                ("--prob-miss", miss)) if n and v is not None]
         try:
             check_sensor_model(default[0] if h is None else h, default[1] if m is None else m)
         except ValueError as e:
