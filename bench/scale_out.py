@@ -48,8 +48,8 @@ def captures(config: MappingConfig, n: int):
 def stages(config: MappingConfig, frames: list, groups: int) -> dict:
     from octofuse import distributed
 
-    levels = shard_levels_of(config.resolution)
-    record = OccupancyMap(config.resolution, threads=1)
+    levels = shard_levels_of(config.map.resolution)
+    record = OccupancyMap(config.map.resolution, threads=1)
     t_map, sizes, sets = [], [], []
     for capture in frames:
         t = time.perf_counter()
@@ -64,7 +64,7 @@ def stages(config: MappingConfig, frames: list, groups: int) -> dict:
         g = distributed.shard_groups(keys, levels, groups)
         cut.append([(keys[g == i], log_odds[g == i]) for i in range(groups)])
     t_shuffle = time.perf_counter() - t
-    parts = [OccupancyMap(config.resolution, threads=1) for _ in range(groups)]
+    parts = [OccupancyMap(config.map.resolution, threads=1) for _ in range(groups)]
     t_reduce = [0.0] * groups
     for frame in cut:
         for i, (keys, log_odds) in enumerate(frame):
@@ -75,7 +75,7 @@ def stages(config: MappingConfig, frames: list, groups: int) -> dict:
     t = time.perf_counter()
     composed = OccupancyMap.compose(parts)
     t_compose = time.perf_counter() - t
-    serial = OccupancyMap(config.resolution, threads=1)
+    serial = OccupancyMap(config.map.resolution, threads=1)
     t = time.perf_counter()
     for capture in frames:
         insert_capture(serial, capture, config)
