@@ -49,17 +49,20 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
                     }
                 });
   }
-  // ColorOcTree::integrateNodeColor(key, r, g, b), with each voxel's node found once per
-  // run of points (a table of the nodes found): the same arithmetic on the same node
+  // ColorOcTree::integrateNodeColor(key, r, g, b), with each voxel's node (and its occupancy,
+  // which colours do not change) found once per run of points (a table of the nodes found):
+  // the same arithmetic on the same node
   struct NodeRef {
     octomap::ColorOcTreeNode* node;
+    double occupancy;
   };
-  struct Cursor {
-    FlatTable<NodeRef> nodes;
-  };
+  using Cursor = FlatTable<NodeRef>;
   auto integrateAt = [&](Cursor& at, std::size_t i) {
-    auto [ref, inserted] = at.nodes.emplace(packKey(keys[i]));
-    if (inserted) ref->node = color_->search(keys[i]);
+    auto [ref, inserted] = at.emplace(packKey(keys[i]));
+    if (inserted) {
+      ref->node = color_->search(keys[i]);
+      ref->occupancy = ref->node ? ref->node->getOccupancy() : 0.0;
+    }
     octomap::ColorOcTreeNode* n = ref->node;
     if (n == nullptr) return;
     const std::uint8_t r = batch.rgb[3 * i], g = batch.rgb[3 * i + 1], b = batch.rgb[3 * i + 2];
@@ -68,7 +71,7 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
       return;
     }
     const octomap::ColorOcTreeNode::Color prev = n->getColor();
-    const double p = n->getOccupancy();
+    const double p = ref->occupancy;
     n->setColor(static_cast<std::uint8_t>(static_cast<double>(prev.r) * p + static_cast<double>(r) * (0.99 - p)),
                 static_cast<std::uint8_t>(static_cast<double>(prev.g) * p + static_cast<double>(g) * (0.99 - p)),
                 static_cast<std::uint8_t>(static_cast<double>(prev.b) * p + static_cast<double>(b) * (0.99 - p)));
@@ -83,11 +86,15 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
   const unsigned depth_max = color_->getTreeDepth();
   const unsigned levels = shardLevels(color_->getResolution());
   const unsigned shard_depth = depth_max - levels;
+  // each point's shard (a bucket number, in order of first appearance), then the points
+  // sorted by bucket, in input order within one (a counting sort)
   struct Bucket {
     std::size_t id;
   };
   FlatTable<Bucket> index;
-  std::vector<std::vector<std::size_t>> buckets;
+  std::vector<std::uint32_t> bucket_of(n);
+  std::vector<std::size_t> first_point;  // a point of each bucket
+  std::vector<std::size_t> sizes;
   std::uint64_t last_code = ~std::uint64_t{0};  // no shard's: codes use 48 bits
   std::size_t last_bucket = 0;  // neighbouring points (pixels) mostly share a shard
   for (std::size_t i = 0; i < n; ++i) {
@@ -99,18 +106,29 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
     if (code != last_code) {
       auto [bucket, inserted] = index.emplace(code);
       if (inserted) {
-        bucket->id = buckets.size();
-        buckets.emplace_back();
+        bucket->id = sizes.size();
+        sizes.push_back(0);
+        first_point.push_back(i);
       }
       last_code = code;
       last_bucket = bucket->id;
     }
-    buckets[last_bucket].push_back(i);
+    bucket_of[i] = static_cast<std::uint32_t>(last_bucket);
+    ++sizes[last_bucket];
+  }
+  const std::size_t n_buckets = sizes.size();
+  std::vector<std::size_t> start(n_buckets + 1, 0);
+  for (std::size_t b = 0; b < n_buckets; ++b) start[b + 1] = start[b] + sizes[b];
+  std::vector<std::size_t> order(start[n_buckets]);
+  {
+    std::vector<std::size_t> fill(start.begin(), start.end() - 1);
+    for (std::size_t i = 0; i < n; ++i)
+      if (valid[i]) order[fill[bucket_of[i]]++] = i;
   }
   // a shard whose path from the root stops above the shard depth lies in a pruned leaf
-  std::vector<std::uint8_t> shared(buckets.size(), 0);
-  for (std::size_t b = 0; b < buckets.size(); ++b) {
-    const OcTreeKey& key = keys[buckets[b].front()];
+  std::vector<std::uint8_t> shared(n_buckets, 0);
+  for (std::size_t b = 0; b < n_buckets; ++b) {
+    const OcTreeKey& key = keys[first_point[b]];
     const octomap::ColorOcTreeNode* node = color_->getRoot();
     for (unsigned depth = 0; depth < shard_depth && node != nullptr; ++depth) {
       const unsigned pos = octomap::computeChildIdx(key, depth_max - 1 - depth);
@@ -123,17 +141,17 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
     }
   }
   std::atomic<std::size_t> next{0};
-  runParallel(static_cast<std::size_t>(std::min<int>(threads_, static_cast<int>(buckets.size()))),
+  runParallel(static_cast<std::size_t>(std::min<int>(threads_, static_cast<int>(n_buckets))),
               [&](std::size_t) {
-                for (std::size_t b = next++; b < buckets.size(); b = next++) {
+                for (std::size_t b = next++; b < n_buckets; b = next++) {
+                  if (shared[b]) continue;
                   Cursor at;
-                  if (!shared[b])
-                    for (std::size_t i : buckets[b]) integrateAt(at, i);
+                  for (std::size_t j = start[b]; j < start[b + 1]; ++j) integrateAt(at, order[j]);
                 }
               });
   std::vector<std::size_t> rest;
-  for (std::size_t b = 0; b < buckets.size(); ++b)
-    if (shared[b]) rest.insert(rest.end(), buckets[b].begin(), buckets[b].end());
+  for (std::size_t b = 0; b < n_buckets; ++b)
+    if (shared[b]) rest.insert(rest.end(), order.begin() + start[b], order.begin() + start[b + 1]);
   std::sort(rest.begin(), rest.end());
   Cursor at;
   for (std::size_t i : rest) integrateAt(at, i);
