@@ -27,7 +27,8 @@ if [ $# -eq 0 ]; then
     tests/test_files.py tests/test_projective.py tests/test_sharded_update.py \
     tests/test_parity.py tests/test_sensor_models.py tests/test_distributed.py \
     tests/test_color_stamps.py tests/test_pipeline.py tests/test_lidar.py \
-    tests/test_bounded_ops.py tests/fuzz/test_fuzz_maps.py tests/fuzz/test_fuzz_numbers.py
+    tests/test_bounded_ops.py tests/test_dense_trace.py tests/fuzz/test_fuzz_maps.py \
+    tests/fuzz/test_fuzz_numbers.py
 fi
 # leaks: Python keeps most of its objects until exit, so leak reports would be noise
 export ASAN_OPTIONS=detect_leaks=0:abort_on_error=1:strict_string_checks=1:detect_stack_use_after_return=1
