@@ -1,5 +1,6 @@
 #include "octofuse/integrate/dense_trace.hpp"
 #include "octofuse/integrate/ray_trace.hpp"
+#include "octofuse/util/parallel.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -19,24 +20,42 @@ namespace octofuse {
 using octomap::OcTreeKey;
 
 KeyBox keyBoxOf(const KeySpace& space, const RaySet& set, OcTreeKey& origin_key,
-                std::uint64_t& visits) {
-  // a key is monotone in its coordinate: the box's keys are those of the ends' extremes
+                std::uint64_t& visits, int threads) {
+  // a key is monotone in its coordinate: the box's keys are those of the ends' extremes,
+  // found by chunks of the rays on the pool
   const octomap::point3d& o = set.origin;
-  float lo[3] = {o.x(), o.y(), o.z()}, hi[3] = {o.x(), o.y(), o.z()};
-  double l1 = 0;
-  for (const Ray& ray : set.rays) {
-    const octomap::point3d& e = ray.end;
-    for (int d = 0; d < 3; ++d) {
-      lo[d] = std::min(lo[d], e(d));
-      hi[d] = std::max(hi[d], e(d));
+  struct Extent {
+    float lo[3], hi[3];
+    double l1 = 0;
+  };
+  const std::size_t n = set.rays.size();
+  const std::size_t parts = std::clamp<std::size_t>(n / 65536, 1, std::max(threads, 1));
+  std::vector<Extent> extents(parts);
+  runParallel(parts, [&](std::size_t p) {
+    Extent e{{o.x(), o.y(), o.z()}, {o.x(), o.y(), o.z()}, 0.0};
+    for (std::size_t i = n * p / parts; i < n * (p + 1) / parts; ++i) {
+      const octomap::point3d& end = set.rays[i].end;
+      for (int d = 0; d < 3; ++d) {
+        e.lo[d] = std::min(e.lo[d], end(d));
+        e.hi[d] = std::max(e.hi[d], end(d));
+      }
+      e.l1 += std::abs(end.x() - o.x()) + std::abs(end.y() - o.y()) + std::abs(end.z() - o.z());
     }
-    l1 += std::abs(e.x() - o.x()) + std::abs(e.y() - o.y()) + std::abs(e.z() - o.z());
+    extents[p] = e;
+  });
+  Extent all = extents[0];
+  for (std::size_t p = 1; p < parts; ++p) {
+    for (int d = 0; d < 3; ++d) {
+      all.lo[d] = std::min(all.lo[d], extents[p].lo[d]);
+      all.hi[d] = std::max(all.hi[d], extents[p].hi[d]);
+    }
+    all.l1 += extents[p].l1;
   }
   OcTreeKey key_lo, key_hi;
   space.toKey(o.x(), o.y(), o.z(), origin_key);
-  space.toKey(lo[0], lo[1], lo[2], key_lo);  // (finishRays checked every end's range)
-  space.toKey(hi[0], hi[1], hi[2], key_hi);
-  visits = static_cast<std::uint64_t>(l1 / space.resolution());
+  space.toKey(all.lo[0], all.lo[1], all.lo[2], key_lo);  // (finishRays checked every end)
+  space.toKey(all.hi[0], all.hi[1], all.hi[2], key_hi);
+  visits = static_cast<std::uint64_t>(all.l1 / space.resolution());
   KeyBox box;
   for (int d = 0; d < 3; ++d) {
     box.lo[d] = int{key_lo[d]} - 1;
