@@ -4,9 +4,12 @@
 
 (a) one synthetic 640x480 Kinect frame (and one URG-04LX scan) into a fresh tree: the room
     at 0.05/0.1/0.2 m and the long-ray hall (rays 5-8 m) at 0.05 m, with and without
-    discretize; (a2) the exact path's stage times for each row, on 1 and 2 threads;
+    discretize; (a2) the exact path's stage times for each row, on 1 and 2 threads; (a3) each
+    row's peak RSS, native's and octofuse's;
 (b) a 30-frame synthetic mapping run at 0.05 m (steady state: frames 5..29);
-(c) the 37 real TUM fr1/xyz frames in ../shared/data (skipped when absent);
+(c) the 37 real TUM fr1/xyz frames in ../shared/data (skipped when absent); (b) and (c) give
+    each run's peak RSS and the projective path's state agreement with the exact one at 0.05
+    and 0.1 m;
 (d) one frame into a plain, a colour (ColorOcTree, with its RGB image), a stamped
     (OcTreeStamped) map and a plain one with change detection, exact and projective
     (``--kinds`` runs only this part);
@@ -21,23 +24,27 @@ Ratios are times divided by native's (lower is faster); scaling is the 1-thread 
 the 2-thread one. Stage times are InsertResult's: trace (rays' keys into key sets;
 projective: the frustum's voxels), partition (key sets merged into the update set, early
 aborts, shard buckets), update (the shards' tree updates), compose (the nodes above the
-shards), other (the rest: input conversion and checks). Also tree memory, .bt sizes, peak
-RSS, and the projective path's state agreement with the exact one at 0.05 and 0.1 m.
+shards), other (the rest: input conversion and checks). Also tree memory and .bt sizes.
+Peak RSS: native's is its process's own (wait4's ru_maxrss, from a small launcher process:
+"<=" marks a peak within the launcher's floor, ~8 MiB); octofuse's is this process's
+VmHWM, reset before the insert (/proc/self/clear_refs), and what it added over the RSS just
+before ("-" where /proc cannot tell).
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import dataclasses
 import json
 import os
-import resource
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -62,13 +69,92 @@ def build_native(work: Path) -> Path:
     return exe
 
 
-def native_run(exe, work, frames, resolution, discretize):
+# Starts the native program, waits for it with wait4 and prints "rusage <its ru_maxrss>
+# <this launcher's VmHWM>" (KiB) after its output. Waited for by the bench itself, the child's
+# ru_maxrss would be at least the bench's own peak RSS: exec keeps the old address space's
+# high-water mark in the process's maxrss (the kernel's exec_mmap), and subprocess's vfork
+# makes that the bench's address space. A launcher without site (python -S, ~8 MiB) makes
+# the floor its own; a child peak at or below that floor reads as "at most the floor".
+_LAUNCHER = """\
+import os, sys
+pid = os.posix_spawn(sys.argv[1], sys.argv[1:], os.environ)
+_, status, usage = os.wait4(pid, 0)
+try:
+    hwm = next(int(line.split()[1]) for line in open("/proc/self/status")
+               if line.startswith("VmHWM:"))
+except OSError:
+    hwm = 0
+print("rusage", usage.ru_maxrss, hwm, flush=True)
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
+
+
+class NativeRun(NamedTuple):
+    ms: list          # per frame
+    bt_bytes: int     # the .bt file's size
+    peak_mib: float   # the native process's own peak RSS (wait4's ru_maxrss)
+    at_floor: bool    # the peak is the launcher's floor: native's own is at most peak_mib
+
+
+    def peak_text(self):
+        return f"<={self.peak_mib:.1f}" if self.at_floor else fmt(self.peak_mib)
+
+
+def native_run(exe, work, frames, resolution, discretize) -> NativeRun:
     from conftest import write_frames
     f = write_frames(work / "frames.bin", frames)
-    out = subprocess.run([str(exe), str(f), repr(resolution), "-1", str(int(discretize)),
-                          str(work / "n.bt"), str(work / "n.ot")], check=True,
-                         capture_output=True, text=True).stdout
-    return [float(line.split()[2]) for line in out.splitlines()], (work / "n.bt").stat().st_size
+    out = subprocess.run([sys.executable, "-S", "-c", _LAUNCHER, str(exe), str(f),
+                          repr(resolution), "-1", str(int(discretize)), str(work / "n.bt"),
+                          str(work / "n.ot")], check=True, capture_output=True,
+                         text=True).stdout.splitlines()
+    _, maxrss_kib, floor_kib = out[-1].split()
+    return NativeRun([float(line.split()[2]) for line in out[:-1]],
+                     (work / "n.bt").stat().st_size, int(maxrss_kib) / 1024,
+                     int(maxrss_kib) <= int(floor_kib))
+
+
+class Peak(NamedTuple):
+    added_mib: float  # this process's peak RSS during a call minus its RSS just before it
+    peak_mib: float   # the peak itself (VmHWM), everything the bench holds included
+
+
+def _status_kib(field):
+    """A field of /proc/self/status (VmRSS, VmHWM) in KiB; None where there is none."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def with_peak(fn, *args):
+    """(fn(*args), its Peak), the Peak None where /proc cannot reset or report the peak (not
+    Linux, or Linux < 4.0)."""
+    try:
+        # freed heap pages back to the OS first, so that a call reusing them is not hidden
+        # in the RSS before it
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")  # resets VmHWM to the current RSS
+        before = _status_kib("VmRSS")
+    except OSError:
+        before = None
+    result = fn(*args)
+    peak = _status_kib("VmHWM")
+    if before is None or peak is None:
+        return result, None
+    return result, Peak((peak - before) / 1024, peak / 1024)
+
+
+def largest(peaks):
+    """The Peak of the repeats that added most; None when none was measured."""
+    return max((p for p in peaks if p is not None), key=lambda p: p.added_mib, default=None)
 
 
 class Run(list):
@@ -280,15 +366,18 @@ def main() -> None:
                   "hall": (1, hall_cloud, (hall_depth, hall_pose), hall_camera)}
         cases = [("room", res, disc) for res in (0.05, 0.1, 0.2) for disc in (False, True)]
         cases += [("hall", 0.05, disc) for disc in (False, True)]
-        rows, configs, stage_rows = [], [], []
+        rows, configs, stage_rows, rss_rows = [], [], [], []
         for scene, res, disc in cases:
             index, cloud, depth_frame, camera = scenes[scene]
-            nat = statistics.median(native_run(exe, work, [cloud], res, disc)[0][0]
-                                    for _ in range(args.repeat))
+            natives = [native_run(exe, work, [cloud], res, disc) for _ in range(args.repeat)]
+            nat = statistics.median(n.ms[0] for n in natives)
             one = median_run([octofuse_cloud_run([cloud], res, disc, 1)
                               for _ in range(args.repeat)])
-            two = median_run([octofuse_cloud_run([cloud], res, disc, 2)
-                              for _ in range(args.repeat)])
+            measured = [with_peak(octofuse_cloud_run, [cloud], res, disc, 2)
+                        for _ in range(args.repeat)]
+            two = median_run([run for run, _ in measured])
+            peak = largest(p for _, p in measured)
+            native = max(natives, key=lambda n: n.peak_mib)
             proj = None if disc else statistics.median(
                 octofuse_depth_run([depth_frame], res, camera, "projective")[0]
                 for _ in range(args.repeat))
@@ -302,7 +391,9 @@ def main() -> None:
                 st = run.stages[0]
                 stage_rows.append([scene, res, "yes" if disc else "no", threads, fmt(run[0]),
                                    *(fmt(st[k]) for k in (*STAGES, "other_ms"))])
-        native_rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss // 1024
+            rss_rows.append([scene, res, "yes" if disc else "no", native.peak_text(),
+                             fmt(peak and peak.added_mib), fmt(peak and peak.peak_mib),
+                             fmt(peak and peak.added_mib / native.peak_mib, 2)])
         extra = {}
         if args.bindings:
             extra = bindings(work, {0: cloud0, 1: hall_cloud}, configs)
@@ -323,6 +414,12 @@ def main() -> None:
               "= the shards, compose = above the shards, other = input conversion and checks",
               ["scene", "res", "discretize", "threads", "total", "trace", "partition", "update",
                "compose", "other"], stage_rows)
+        table(f"(a3) peak RSS of each row of (a) (MiB, the largest of {args.repeat}): native = "
+              "its process's peak (wait4; <=: at most the launcher's floor); octofuse on 2 "
+              "threads, in this process: added = the peak (VmHWM, reset before the insert) minus "
+              "the RSS just before, peak = VmHWM",
+              ["scene", "res", "discretize", "native", "octofuse added", "octofuse peak",
+               "added / native"], rss_rows)
 
         scan = np.random.default_rng(0).uniform(0.5, 3.9, URG_04LX.beams)
         t = time.perf_counter()
@@ -334,25 +431,35 @@ def main() -> None:
         # (b) and (c) mapping runs
         def mapping(title, clouds, depth_frames, camera, res=0.05):
             steady = slice(5, None)
-            nat, nat_bt = native_run(exe, work, clouds, res, False)
-            natd, _ = native_run(exe, work, clouds, res, True)
-            one = octofuse_cloud_run(clouds, res, False, 1)
-            two = octofuse_cloud_run(clouds, res, False, 2)
-            ex_d = octofuse_depth_run(depth_frames, res, camera, "exact")
-            proj = octofuse_depth_run(depth_frames, res, camera, "projective")
+            nat = native_run(exe, work, clouds, res, False)
+            natd = native_run(exe, work, clouds, res, True)
+            one, one_peak = with_peak(octofuse_cloud_run, clouds, res, False, 1)
+            two, two_peak = with_peak(octofuse_cloud_run, clouds, res, False, 2)
+            ex_d, ex_d_peak = with_peak(octofuse_depth_run, depth_frames, res, camera, "exact")
+            proj, proj_peak = with_peak(octofuse_depth_run, depth_frames, res, camera,
+                                        "projective")
+            nat_ms = statistics.median(nat.ms[steady])
             rows = []
-            for name, times in (("native OctoMap", nat), ("native, discretized", natd),
-                                ("octofuse exact, 1 thread", one),
-                                ("octofuse exact, 2 threads", two),
-                                ("octofuse depth image, exact", ex_d),
-                                ("octofuse depth image, projective", proj)):
-                m = getattr(times, "map", None)
-                ms = statistics.median(times[steady])
-                rows.append([name, fmt(ms), fmt(1000 / ms), fmt(ms / statistics.median(nat[steady]), 2),
-                             "-" if m is None else m.stats.memory_bytes // 1024,
-                             "-" if m is None else len(m.to_bytes("bt")) // 1024])
-            rows[0][5] = nat_bt // 1024
-            table(title, ["run", "ms/frame", "fps", "ratio", "tree KiB", ".bt KiB"], rows)
+            for name, native in (("native OctoMap", nat), ("native, discretized", natd)):
+                ms = statistics.median(native.ms[steady])
+                rows.append([name, fmt(ms), fmt(1000 / ms), fmt(ms / nat_ms, 2), "-", "-",
+                             native.peak_text(), "-"])
+            rows[0][5] = nat.bt_bytes // 1024
+            for name, run, peak in (("octofuse exact, 1 thread", one, one_peak),
+                                    ("octofuse exact, 2 threads", two, two_peak),
+                                    ("octofuse depth image, exact", ex_d, ex_d_peak),
+                                    ("octofuse depth image, projective", proj, proj_peak)):
+                ms = statistics.median(run[steady])
+                rows.append([name, fmt(ms), fmt(1000 / ms), fmt(ms / nat_ms, 2),
+                             run.map.stats.memory_bytes // 1024,
+                             len(run.map.to_bytes("bt")) // 1024,
+                             fmt(peak and peak.peak_mib), fmt(peak and peak.added_mib)])
+            table(title, ["run", "ms/frame", "fps", "ratio", "tree KiB", ".bt KiB", "peak MiB",
+                          "added MiB"], rows)
+            print("peak MiB: native's, its process's peak RSS (wait4; <=: at most the "
+                  "launcher's floor); octofuse's, this process's (VmHWM, reset before the run, "
+                  "with all of the bench's frames in memory); added: that peak minus the RSS "
+                  "just before the run")
             print(f"scaling of the exact path, 1 -> 2 threads: "
                   f"{statistics.median(one[steady]) / statistics.median(two[steady]):.2f}x")
             print("stages (ms/frame, mean over the steady state): trace / partition / update / "
@@ -403,9 +510,6 @@ def main() -> None:
         goal("colour map / plain, worst row", worst["color"], 1.2)
         goal("stamped map / plain, worst row", worst["stamped"], 1.1)
         goal("64-beam sweep, exact / native insertPointCloud", lidar["hdl_64e"], 0.10)
-        print(f"\npeak RSS: native OctoMap inserting one frame {native_rss} MiB; this process "
-              f"(octofuse, with all frames of (a)-(c) in memory) "
-              f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024} MiB")
 
 
 if __name__ == "__main__":
