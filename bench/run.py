@@ -8,8 +8,8 @@
     row's peak RSS, native's and octofuse's;
 (b) a 30-frame synthetic mapping run at 0.05 m (steady state: frames 5..29);
 (c) the 37 real TUM fr1/xyz frames in ../shared/data (skipped when absent); (b) and (c) give
-    each run's peak RSS and the projective path's state agreement with the exact one at 0.05
-    and 0.1 m;
+    each run's peak RSS and the projective and the discretized (native's discretize=True)
+    maps' state agreement with the exact one at 0.05 and 0.1 m;
 (d) one frame into a plain, a colour (ColorOcTree, with its RGB image), a stamped
     (OcTreeStamped) map and a plain one with change detection, exact and projective
     (``--kinds`` runs only this part);
@@ -468,15 +468,22 @@ def main() -> None:
                               ("depth image, projective", proj)):
                 st = run.stage_means(steady)
                 print(f"  {name:>24}: " + " / ".join(fmt(st[k]) for k in (*STAGES, "other_ms")))
-            # the projective path's agreement with the exact one, at this and at 0.1 m
+            # the projective path's and native's discretized agreement with the exact map, at
+            # this and at 0.1 m; octofuse's discretize=True insert makes native's discretized
+            # map byte for byte (tests/test_native_identity.py), so it stands in for native's
             coarse = 0.1 if res != 0.1 else 0.05
             ex_c = octofuse_depth_run(depth_frames, coarse, camera, "exact")
             proj_c = octofuse_depth_run(depth_frames, coarse, camera, "projective")
+            disc = octofuse_cloud_run(clouds, res, True, 2)
+            disc_c = octofuse_cloud_run(clouds, coarse, True, 2)
             print(f"projective vs exact, state agreement over the union of known voxels: "
                   f"{agreement(ex_d.map, proj.map):.4f} at {res} m, "
                   f"{agreement(ex_c.map, proj_c.map):.4f} at {coarse} m (projective "
                   f"{statistics.median(proj_c[steady]):.1f} ms/frame there); exact depth path == "
                   f"cloud path: {ex_d.map.to_bytes('ot') == one.map.to_bytes('ot')}")
+            print(f"native discretized vs exact, the same agreement: "
+                  f"{agreement(ex_d.map, disc.map):.4f} at {res} m, "
+                  f"{agreement(ex_c.map, disc_c.map):.4f} at {coarse} m")
 
         mapping(f"(b) {n_frames}-frame synthetic mapping run at 0.05 m (steady state, frames 5+)",
                 seq_clouds, seq, KINECT_V1)
