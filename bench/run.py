@@ -16,7 +16,8 @@
 (e) one 64-beam LiDAR sweep (HDL-64E and OS1-64 range images of a 100 m x 100 m yard with
     a ground plane, ~130k / 65k points, rays to 50 m) at 0.1 m through the scanner ray source,
     against native insertPointCloud of the same points (``--lidar`` runs only this part).
-The last lines print every speed goal with its status (the ratios measured in this run).
+The last lines print every goal (speed, agreement, memory) with its status, from values
+measured in this run; a goal whose part was skipped prints "not measured (why)".
 Each through native OctoMap C++ (tests/native/octomap_reference.cpp built at -O3 against
 Debian's liboctomap), octofuse exact on 1 and on 2 threads, octofuse's projective depth
 path, and, with --bindings, octomap-python and pyoctomap installed into build/bench-venv.
@@ -234,10 +235,15 @@ def kinds_table(depth, pose, repeat):
     return worst
 
 
-def goal(text, value, bound):
-    """One goal's status line: the measured value against its bound (lower is better)."""
-    status = "met" if value <= bound else "not met"
-    print(f"  goal {text}: {value:.3f} (<= {bound}) {status}")
+def goal(text, value, bound, at_least=False, reason=None, digits=3):
+    """One goal's status line: the measured value against its bound (lower is better, or
+    higher with at_least); a value of None prints "not measured (reason)"."""
+    if value is None:
+        print(f"  goal {text}: not measured ({reason})")
+        return
+    met = value >= bound if at_least else value <= bound
+    print(f"  goal {text}: {value:.{digits}f} ({'>=' if at_least else '<='} {bound}) "
+          f"{'met' if met else 'not met'}")
 
 
 def yard_sweep(scanner, height=1.8):
@@ -367,6 +373,7 @@ def main() -> None:
         cases = [("room", res, disc) for res in (0.05, 0.1, 0.2) for disc in (False, True)]
         cases += [("hall", 0.05, disc) for disc in (False, True)]
         rows, configs, stage_rows, rss_rows = [], [], [], []
+        single = {}  # per config name: what the goals take from (a)
         for scene, res, disc in cases:
             index, cloud, depth_frame, camera = scenes[scene]
             natives = [native_run(exe, work, [cloud], res, disc) for _ in range(args.repeat)]
@@ -384,6 +391,8 @@ def main() -> None:
             name = f"{scene} {res} {'disc' if disc else 'full'}"
             configs.append({"name": name, "resolution": res, "discretize": disc,
                             "frames": [index]})
+            single[name] = {"ratio": two[0] / nat, "best_ms": min(one[0], two[0]),
+                            "native": native, "peak": peak}
             rows.append([scene, res, "yes" if disc else "no", fmt(nat), fmt(one[0]),
                          fmt(one[0] / nat, 2), fmt(two[0]), fmt(two[0] / nat, 2),
                          fmt(one[0] / two[0], 2), fmt(proj), fmt(proj / nat, 2) if proj else "-"])
@@ -404,9 +413,11 @@ def main() -> None:
             for r, c in zip(rows, configs):
                 nat = float(r[3])
                 op, po = extra["octomap"].get(c["name"]), extra["pyoctomap"].get(c["name"])
-                best = min(float(r[4]), float(r[6]))
-                r += [fmt(op), fmt(op / nat, 2), fmt(po), fmt(po / nat, 2),
-                      fmt(best / min(op, po), 2)]
+                ran = [ms for ms in (op, po) if ms is not None]  # None: the binding failed
+                best = single[c["name"]]["best_ms"]
+                single[c["name"]]["binding_ms"] = min(ran, default=None)
+                r += [fmt(op), fmt(op and op / nat, 2), fmt(po), fmt(po and po / nat, 2),
+                      fmt(best / min(ran), 2) if ran else "-"]
         table("(a) one 640x480 Kinect frame into a fresh tree (ms, median of "
               f"{args.repeat}; the hall's rays are 5-8 m long)", header, rows)
         table("(a2) where the exact path's time goes (ms, the median run of (a)): trace = rays' "
@@ -430,6 +441,7 @@ def main() -> None:
 
         # (b) and (c) mapping runs
         def mapping(title, clouds, depth_frames, camera, res=0.05):
+            """Prints the run's table; returns what the goals take from it."""
             steady = slice(5, None)
             nat = native_run(exe, work, clouds, res, False)
             natd = native_run(exe, work, clouds, res, True)
@@ -476,17 +488,22 @@ def main() -> None:
             proj_c = octofuse_depth_run(depth_frames, coarse, camera, "projective")
             disc = octofuse_cloud_run(clouds, res, True, 2)
             disc_c = octofuse_cloud_run(clouds, coarse, True, 2)
+            agree = {res: agreement(ex_d.map, proj.map), coarse: agreement(ex_c.map, proj_c.map)}
             print(f"projective vs exact, state agreement over the union of known voxels: "
-                  f"{agreement(ex_d.map, proj.map):.4f} at {res} m, "
-                  f"{agreement(ex_c.map, proj_c.map):.4f} at {coarse} m (projective "
+                  f"{agree[res]:.4f} at {res} m, {agree[coarse]:.4f} at {coarse} m (projective "
                   f"{statistics.median(proj_c[steady]):.1f} ms/frame there); exact depth path == "
                   f"cloud path: {ex_d.map.to_bytes('ot') == one.map.to_bytes('ot')}")
             print(f"native discretized vs exact, the same agreement: "
                   f"{agreement(ex_d.map, disc.map):.4f} at {res} m, "
                   f"{agreement(ex_c.map, disc_c.map):.4f} at {coarse} m")
+            return {"exact": statistics.median(two[steady]) / nat_ms,
+                    "projective": statistics.median(proj[steady])
+                    / statistics.median(natd.ms[steady]),
+                    "agreement": agree}
 
-        mapping(f"(b) {n_frames}-frame synthetic mapping run at 0.05 m (steady state, frames 5+)",
-                seq_clouds, seq, KINECT_V1)
+        synth = mapping(f"(b) {n_frames}-frame synthetic mapping run at 0.05 m (steady state, "
+                        "frames 5+)", seq_clouds, seq, KINECT_V1)
+        tum = None
         if TUM.is_dir():
             from octofuse.datasets import TumRgbd
             ds = TumRgbd(TUM)
@@ -501,23 +518,45 @@ def main() -> None:
                 clouds.append(((pts @ f.pose[:3, :3].T + f.pose[:3, 3]).astype(np.float32),
                                f.pose[:3, 3]))
                 depths.append((f.depth, f.pose))
-            mapping(f"(c) {len(frames)} real TUM fr1/xyz frames at 0.05 m (steady state)", clouds,
-                    depths, ds.camera)
+            tum = mapping(f"(c) {len(frames)} real TUM fr1/xyz frames at 0.05 m (steady state)",
+                          clouds, depths, ds.camera)
         else:
             print(f"\n(c) skipped: {TUM} not found")
         worst = kinds_table(depth0, pose0, args.repeat)
         lidar = lidar_table(exe, work, args.repeat)
-        print("\ngoals (ratios of this run, 2 threads)")
-        room = next(r for r in rows if r[0] == "room" and r[1] == 0.05 and r[2] == "no")
-        hall = next(r for r in rows if r[0] == "hall" and r[2] == "no")
-        disc = next(r for r in rows if r[0] == "room" and r[1] == 0.05 and r[2] == "yes")
-        goal("exact / native, room 0.05 full frame", float(room[7]), 0.083)
-        goal("exact / native, hall 0.05", float(hall[7]), 0.10)
-        goal("discretized / native discretized, room 0.05", float(disc[7]), 0.10)
-        goal("colour map / plain, worst row", worst["color"], 1.2)
-        goal("stamped map / plain, worst row", worst["stamped"], 1.1)
-        goal("64-beam sweep, exact / native insertPointCloud", lidar["hdl_64e"], 0.10)
 
+    no_tum = f"{TUM} not found"
+    print("\ngoals (this run's measurements; ratios are times over native's, on 2 threads)")
+    goal("exact / native, room 0.05 full frame", single["room 0.05 full"]["ratio"], 0.083)
+    goal(f"exact / native, {n_frames}-frame run (b), steady-state median ms/frame",
+         synth["exact"], 0.083)
+    goal("exact / native, TUM run (c), steady-state median ms/frame", tum and tum["exact"],
+         0.083, reason=no_tum)
+    goal("exact / native, hall 0.05 full frame", single["hall 0.05 full"]["ratio"], 0.10)
+    goal("discretized / native discretized, room 0.05", single["room 0.05 disc"]["ratio"], 0.10)
+    # octofuse's faster of 1 and 2 threads, as (a)'s "octofuse/best binding" column
+    speedups = [r["binding_ms"] / r["best_ms"] for r in single.values() if r.get("binding_ms")]
+    goal("best binding / octofuse, worst row of (a)",
+         min(speedups) if len(speedups) == len(single) else None, 5, at_least=True,
+         reason="run with --bindings" if not args.bindings else "a binding failed in some row")
+    goal(f"projective / native discretized, {n_frames}-frame room run (b), steady state",
+         synth["projective"], 0.5)
+    goal("projective / native discretized, TUM run (c), steady state",
+         tum and tum["projective"], 0.5, reason=no_tum)
+    goal("projective vs exact state agreement, TUM run (c) at 0.05 m",
+         tum and tum["agreement"][0.05], 0.998, at_least=True, reason=no_tum, digits=4)
+    goal("projective vs exact state agreement, TUM run (c) at 0.1 m",
+         tum and tum["agreement"][0.1], 0.995, at_least=True, reason=no_tum, digits=4)
+    goal("colour map / plain, worst row", worst["color"], 1.2)
+    goal("stamped map / plain, worst row", worst["stamped"], 1.1)
+    goal("64-beam sweep, exact / native insertPointCloud", lidar["hdl_64e"], 0.10)
+    room = single["room 0.05 full"]
+    peak, native = room["peak"], room["native"]
+    goal("peak RSS inserting one frame, octofuse added / native's peak (room 0.05 full frame, "
+         f"2 threads: {fmt(peak and peak.added_mib)} / {native.peak_text()} MiB)",
+         None if native.at_floor else peak and peak.added_mib / native.peak_mib, 1.0,
+         reason="native's peak is within the launcher's floor" if native.at_floor else
+         "/proc/self/clear_refs or VmHWM unavailable")
 
 if __name__ == "__main__":
     main()
