@@ -4,16 +4,20 @@
 
 (a) one synthetic 640x480 Kinect frame (and one URG-04LX scan) into a fresh tree: the room
     at 0.05/0.1/0.2 m and the long-ray hall (rays 5-8 m) at 0.05 m, with and without
-    discretize; (a2) the exact path's stage times for each row, on 1 and 2 threads;
+    discretize; (a2) the exact path's stage times for each row, on 1 and 2 threads; (a3) each
+    row's peak RSS, native's and octofuse's;
 (b) a 30-frame synthetic mapping run at 0.05 m (steady state: frames 5..29);
-(c) the 37 real TUM fr1/xyz frames in ../shared/data (skipped when absent);
+(c) the 37 real TUM fr1/xyz frames in ../shared/data (skipped when absent); (b) and (c) give
+    each run's peak RSS and the projective and the discretized (native's discretize=True)
+    maps' state agreement with the exact one at 0.05 and 0.1 m;
 (d) one frame into a plain, a colour (ColorOcTree, with its RGB image), a stamped
     (OcTreeStamped) map and a plain one with change detection, exact and projective
     (``--kinds`` runs only this part);
 (e) one 64-beam LiDAR sweep (HDL-64E and OS1-64 range images of a 100 m x 100 m yard with
     a ground plane, ~130k / 65k points, rays to 50 m) at 0.1 m through the scanner ray source,
     against native insertPointCloud of the same points (``--lidar`` runs only this part).
-The last lines print every speed goal with its status (the ratios measured in this run).
+The last lines print every goal (speed, agreement, memory) with its status, from values
+measured in this run; a goal whose part was skipped prints "not measured (why)".
 Each through native OctoMap C++ (tests/native/octomap_reference.cpp built at -O3 against
 Debian's liboctomap), octofuse exact on 1 and on 2 threads, octofuse's projective depth
 path, and, with --bindings, octomap-python and pyoctomap installed into build/bench-venv.
@@ -21,23 +25,27 @@ Ratios are times divided by native's (lower is faster); scaling is the 1-thread 
 the 2-thread one. Stage times are InsertResult's: trace (rays' keys into key sets;
 projective: the frustum's voxels), partition (key sets merged into the update set, early
 aborts, shard buckets), update (the shards' tree updates), compose (the nodes above the
-shards), other (the rest: input conversion and checks). Also tree memory, .bt sizes, peak
-RSS, and the projective path's state agreement with the exact one at 0.05 and 0.1 m.
+shards), other (the rest: input conversion and checks). Also tree memory and .bt sizes.
+Peak RSS: native's is its process's own (wait4's ru_maxrss, from a small launcher process:
+"<=" marks a peak within the launcher's floor, ~8 MiB); octofuse's is this process's
+VmHWM, reset before the insert (/proc/self/clear_refs), and what it added over the RSS just
+before ("-" where /proc cannot tell).
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import dataclasses
 import json
 import os
-import resource
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -62,13 +70,92 @@ def build_native(work: Path) -> Path:
     return exe
 
 
-def native_run(exe, work, frames, resolution, discretize):
+# Starts the native program, waits for it with wait4 and prints "rusage <its ru_maxrss>
+# <this launcher's VmHWM>" (KiB) after its output. Waited for by the bench itself, the child's
+# ru_maxrss would be at least the bench's own peak RSS: exec keeps the old address space's
+# high-water mark in the process's maxrss (the kernel's exec_mmap), and subprocess's vfork
+# makes that the bench's address space. A launcher without site (python -S, ~8 MiB) makes
+# the floor its own; a child peak at or below that floor reads as "at most the floor".
+_LAUNCHER = """\
+import os, sys
+pid = os.posix_spawn(sys.argv[1], sys.argv[1:], os.environ)
+_, status, usage = os.wait4(pid, 0)
+try:
+    hwm = next(int(line.split()[1]) for line in open("/proc/self/status")
+               if line.startswith("VmHWM:"))
+except OSError:
+    hwm = 0
+print("rusage", usage.ru_maxrss, hwm, flush=True)
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
+
+
+class NativeRun(NamedTuple):
+    ms: list          # per frame
+    bt_bytes: int     # the .bt file's size
+    peak_mib: float   # the native process's own peak RSS (wait4's ru_maxrss)
+    at_floor: bool    # the peak is the launcher's floor: native's own is at most peak_mib
+
+
+    def peak_text(self):
+        return f"<={self.peak_mib:.1f}" if self.at_floor else fmt(self.peak_mib)
+
+
+def native_run(exe, work, frames, resolution, discretize) -> NativeRun:
     from conftest import write_frames
     f = write_frames(work / "frames.bin", frames)
-    out = subprocess.run([str(exe), str(f), repr(resolution), "-1", str(int(discretize)),
-                          str(work / "n.bt"), str(work / "n.ot")], check=True,
-                         capture_output=True, text=True).stdout
-    return [float(line.split()[2]) for line in out.splitlines()], (work / "n.bt").stat().st_size
+    out = subprocess.run([sys.executable, "-S", "-c", _LAUNCHER, str(exe), str(f),
+                          repr(resolution), "-1", str(int(discretize)), str(work / "n.bt"),
+                          str(work / "n.ot")], check=True, capture_output=True,
+                         text=True).stdout.splitlines()
+    _, maxrss_kib, floor_kib = out[-1].split()
+    return NativeRun([float(line.split()[2]) for line in out[:-1]],
+                     (work / "n.bt").stat().st_size, int(maxrss_kib) / 1024,
+                     int(maxrss_kib) <= int(floor_kib))
+
+
+class Peak(NamedTuple):
+    added_mib: float  # this process's peak RSS during a call minus its RSS just before it
+    peak_mib: float   # the peak itself (VmHWM), everything the bench holds included
+
+
+def _status_kib(field):
+    """A field of /proc/self/status (VmRSS, VmHWM) in KiB; None where there is none."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def with_peak(fn, *args):
+    """(fn(*args), its Peak), the Peak None where /proc cannot reset or report the peak (not
+    Linux, or Linux < 4.0)."""
+    try:
+        # freed heap pages back to the OS first, so that a call reusing them is not hidden
+        # in the RSS before it
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")  # resets VmHWM to the current RSS
+        before = _status_kib("VmRSS")
+    except OSError:
+        before = None
+    result = fn(*args)
+    peak = _status_kib("VmHWM")
+    if before is None or peak is None:
+        return result, None
+    return result, Peak((peak - before) / 1024, peak / 1024)
+
+
+def largest(peaks):
+    """The Peak of the repeats that added most; None when none was measured."""
+    return max((p for p in peaks if p is not None), key=lambda p: p.added_mib, default=None)
 
 
 class Run(list):
@@ -148,10 +235,15 @@ def kinds_table(depth, pose, repeat):
     return worst
 
 
-def goal(text, value, bound):
-    """One goal's status line: the measured value against its bound (lower is better)."""
-    status = "met" if value <= bound else "not met"
-    print(f"  goal {text}: {value:.3f} (<= {bound}) {status}")
+def goal(text, value, bound, at_least=False, reason=None, digits=3):
+    """One goal's status line: the measured value against its bound (lower is better, or
+    higher with at_least); a value of None prints "not measured (reason)"."""
+    if value is None:
+        print(f"  goal {text}: not measured ({reason})")
+        return
+    met = value >= bound if at_least else value <= bound
+    print(f"  goal {text}: {value:.{digits}f} ({'>=' if at_least else '<='} {bound}) "
+          f"{'met' if met else 'not met'}")
 
 
 def yard_sweep(scanner, height=1.8):
@@ -280,21 +372,27 @@ def main() -> None:
                   "hall": (1, hall_cloud, (hall_depth, hall_pose), hall_camera)}
         cases = [("room", res, disc) for res in (0.05, 0.1, 0.2) for disc in (False, True)]
         cases += [("hall", 0.05, disc) for disc in (False, True)]
-        rows, configs, stage_rows = [], [], []
+        rows, configs, stage_rows, rss_rows = [], [], [], []
+        single = {}  # per config name: what the goals take from (a)
         for scene, res, disc in cases:
             index, cloud, depth_frame, camera = scenes[scene]
-            nat = statistics.median(native_run(exe, work, [cloud], res, disc)[0][0]
-                                    for _ in range(args.repeat))
+            natives = [native_run(exe, work, [cloud], res, disc) for _ in range(args.repeat)]
+            nat = statistics.median(n.ms[0] for n in natives)
             one = median_run([octofuse_cloud_run([cloud], res, disc, 1)
                               for _ in range(args.repeat)])
-            two = median_run([octofuse_cloud_run([cloud], res, disc, 2)
-                              for _ in range(args.repeat)])
+            measured = [with_peak(octofuse_cloud_run, [cloud], res, disc, 2)
+                        for _ in range(args.repeat)]
+            two = median_run([run for run, _ in measured])
+            peak = largest(p for _, p in measured)
+            native = max(natives, key=lambda n: n.peak_mib)
             proj = None if disc else statistics.median(
                 octofuse_depth_run([depth_frame], res, camera, "projective")[0]
                 for _ in range(args.repeat))
             name = f"{scene} {res} {'disc' if disc else 'full'}"
             configs.append({"name": name, "resolution": res, "discretize": disc,
                             "frames": [index]})
+            single[name] = {"ratio": two[0] / nat, "best_ms": min(one[0], two[0]),
+                            "native": native, "peak": peak}
             rows.append([scene, res, "yes" if disc else "no", fmt(nat), fmt(one[0]),
                          fmt(one[0] / nat, 2), fmt(two[0]), fmt(two[0] / nat, 2),
                          fmt(one[0] / two[0], 2), fmt(proj), fmt(proj / nat, 2) if proj else "-"])
@@ -302,7 +400,9 @@ def main() -> None:
                 st = run.stages[0]
                 stage_rows.append([scene, res, "yes" if disc else "no", threads, fmt(run[0]),
                                    *(fmt(st[k]) for k in (*STAGES, "other_ms"))])
-        native_rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss // 1024
+            rss_rows.append([scene, res, "yes" if disc else "no", native.peak_text(),
+                             fmt(peak and peak.added_mib), fmt(peak and peak.peak_mib),
+                             fmt(peak and peak.added_mib / native.peak_mib, 2)])
         extra = {}
         if args.bindings:
             extra = bindings(work, {0: cloud0, 1: hall_cloud}, configs)
@@ -313,9 +413,11 @@ def main() -> None:
             for r, c in zip(rows, configs):
                 nat = float(r[3])
                 op, po = extra["octomap"].get(c["name"]), extra["pyoctomap"].get(c["name"])
-                best = min(float(r[4]), float(r[6]))
-                r += [fmt(op), fmt(op / nat, 2), fmt(po), fmt(po / nat, 2),
-                      fmt(best / min(op, po), 2)]
+                ran = [ms for ms in (op, po) if ms is not None]  # None: the binding failed
+                best = single[c["name"]]["best_ms"]
+                single[c["name"]]["binding_ms"] = min(ran, default=None)
+                r += [fmt(op), fmt(op and op / nat, 2), fmt(po), fmt(po and po / nat, 2),
+                      fmt(best / min(ran), 2) if ran else "-"]
         table("(a) one 640x480 Kinect frame into a fresh tree (ms, median of "
               f"{args.repeat}; the hall's rays are 5-8 m long)", header, rows)
         table("(a2) where the exact path's time goes (ms, the median run of (a)): trace = rays' "
@@ -323,6 +425,12 @@ def main() -> None:
               "= the shards, compose = above the shards, other = input conversion and checks",
               ["scene", "res", "discretize", "threads", "total", "trace", "partition", "update",
                "compose", "other"], stage_rows)
+        table(f"(a3) peak RSS of each row of (a) (MiB, the largest of {args.repeat}): native = "
+              "its process's peak (wait4; <=: at most the launcher's floor); octofuse on 2 "
+              "threads, in this process: added = the peak (VmHWM, reset before the insert) minus "
+              "the RSS just before, peak = VmHWM",
+              ["scene", "res", "discretize", "native", "octofuse added", "octofuse peak",
+               "added / native"], rss_rows)
 
         scan = np.random.default_rng(0).uniform(0.5, 3.9, URG_04LX.beams)
         t = time.perf_counter()
@@ -333,26 +441,37 @@ def main() -> None:
 
         # (b) and (c) mapping runs
         def mapping(title, clouds, depth_frames, camera, res=0.05):
+            """Prints the run's table; returns what the goals take from it."""
             steady = slice(5, None)
-            nat, nat_bt = native_run(exe, work, clouds, res, False)
-            natd, _ = native_run(exe, work, clouds, res, True)
-            one = octofuse_cloud_run(clouds, res, False, 1)
-            two = octofuse_cloud_run(clouds, res, False, 2)
-            ex_d = octofuse_depth_run(depth_frames, res, camera, "exact")
-            proj = octofuse_depth_run(depth_frames, res, camera, "projective")
+            nat = native_run(exe, work, clouds, res, False)
+            natd = native_run(exe, work, clouds, res, True)
+            one, one_peak = with_peak(octofuse_cloud_run, clouds, res, False, 1)
+            two, two_peak = with_peak(octofuse_cloud_run, clouds, res, False, 2)
+            ex_d, ex_d_peak = with_peak(octofuse_depth_run, depth_frames, res, camera, "exact")
+            proj, proj_peak = with_peak(octofuse_depth_run, depth_frames, res, camera,
+                                        "projective")
+            nat_ms = statistics.median(nat.ms[steady])
             rows = []
-            for name, times in (("native OctoMap", nat), ("native, discretized", natd),
-                                ("octofuse exact, 1 thread", one),
-                                ("octofuse exact, 2 threads", two),
-                                ("octofuse depth image, exact", ex_d),
-                                ("octofuse depth image, projective", proj)):
-                m = getattr(times, "map", None)
-                ms = statistics.median(times[steady])
-                rows.append([name, fmt(ms), fmt(1000 / ms), fmt(ms / statistics.median(nat[steady]), 2),
-                             "-" if m is None else m.stats.memory_bytes // 1024,
-                             "-" if m is None else len(m.to_bytes("bt")) // 1024])
-            rows[0][5] = nat_bt // 1024
-            table(title, ["run", "ms/frame", "fps", "ratio", "tree KiB", ".bt KiB"], rows)
+            for name, native in (("native OctoMap", nat), ("native, discretized", natd)):
+                ms = statistics.median(native.ms[steady])
+                rows.append([name, fmt(ms), fmt(1000 / ms), fmt(ms / nat_ms, 2), "-", "-",
+                             native.peak_text(), "-"])
+            rows[0][5] = nat.bt_bytes // 1024
+            for name, run, peak in (("octofuse exact, 1 thread", one, one_peak),
+                                    ("octofuse exact, 2 threads", two, two_peak),
+                                    ("octofuse depth image, exact", ex_d, ex_d_peak),
+                                    ("octofuse depth image, projective", proj, proj_peak)):
+                ms = statistics.median(run[steady])
+                rows.append([name, fmt(ms), fmt(1000 / ms), fmt(ms / nat_ms, 2),
+                             run.map.stats.memory_bytes // 1024,
+                             len(run.map.to_bytes("bt")) // 1024,
+                             fmt(peak and peak.peak_mib), fmt(peak and peak.added_mib)])
+            table(title, ["run", "ms/frame", "fps", "ratio", "tree KiB", ".bt KiB", "peak MiB",
+                          "added MiB"], rows)
+            print("peak MiB: native's, its process's peak RSS (wait4; <=: at most the "
+                  "launcher's floor); octofuse's, this process's (VmHWM, reset before the run, "
+                  "with all of the bench's frames in memory); added: that peak minus the RSS "
+                  "just before the run")
             print(f"scaling of the exact path, 1 -> 2 threads: "
                   f"{statistics.median(one[steady]) / statistics.median(two[steady]):.2f}x")
             print("stages (ms/frame, mean over the steady state): trace / partition / update / "
@@ -361,18 +480,30 @@ def main() -> None:
                               ("depth image, projective", proj)):
                 st = run.stage_means(steady)
                 print(f"  {name:>24}: " + " / ".join(fmt(st[k]) for k in (*STAGES, "other_ms")))
-            # the projective path's agreement with the exact one, at this and at 0.1 m
+            # the projective path's and native's discretized agreement with the exact map, at
+            # this and at 0.1 m; octofuse's discretize=True insert makes native's discretized
+            # map byte for byte (tests/test_native_identity.py), so it stands in for native's
             coarse = 0.1 if res != 0.1 else 0.05
             ex_c = octofuse_depth_run(depth_frames, coarse, camera, "exact")
             proj_c = octofuse_depth_run(depth_frames, coarse, camera, "projective")
+            disc = octofuse_cloud_run(clouds, res, True, 2)
+            disc_c = octofuse_cloud_run(clouds, coarse, True, 2)
+            agree = {res: agreement(ex_d.map, proj.map), coarse: agreement(ex_c.map, proj_c.map)}
             print(f"projective vs exact, state agreement over the union of known voxels: "
-                  f"{agreement(ex_d.map, proj.map):.4f} at {res} m, "
-                  f"{agreement(ex_c.map, proj_c.map):.4f} at {coarse} m (projective "
+                  f"{agree[res]:.4f} at {res} m, {agree[coarse]:.4f} at {coarse} m (projective "
                   f"{statistics.median(proj_c[steady]):.1f} ms/frame there); exact depth path == "
                   f"cloud path: {ex_d.map.to_bytes('ot') == one.map.to_bytes('ot')}")
+            print(f"native discretized vs exact, the same agreement: "
+                  f"{agreement(ex_d.map, disc.map):.4f} at {res} m, "
+                  f"{agreement(ex_c.map, disc_c.map):.4f} at {coarse} m")
+            return {"exact": statistics.median(two[steady]) / nat_ms,
+                    "projective": statistics.median(proj[steady])
+                    / statistics.median(natd.ms[steady]),
+                    "agreement": agree}
 
-        mapping(f"(b) {n_frames}-frame synthetic mapping run at 0.05 m (steady state, frames 5+)",
-                seq_clouds, seq, KINECT_V1)
+        synth = mapping(f"(b) {n_frames}-frame synthetic mapping run at 0.05 m (steady state, "
+                        "frames 5+)", seq_clouds, seq, KINECT_V1)
+        tum = None
         if TUM.is_dir():
             from octofuse.datasets import TumRgbd
             ds = TumRgbd(TUM)
@@ -387,26 +518,45 @@ def main() -> None:
                 clouds.append(((pts @ f.pose[:3, :3].T + f.pose[:3, 3]).astype(np.float32),
                                f.pose[:3, 3]))
                 depths.append((f.depth, f.pose))
-            mapping(f"(c) {len(frames)} real TUM fr1/xyz frames at 0.05 m (steady state)", clouds,
-                    depths, ds.camera)
+            tum = mapping(f"(c) {len(frames)} real TUM fr1/xyz frames at 0.05 m (steady state)",
+                          clouds, depths, ds.camera)
         else:
             print(f"\n(c) skipped: {TUM} not found")
         worst = kinds_table(depth0, pose0, args.repeat)
         lidar = lidar_table(exe, work, args.repeat)
-        print("\ngoals (ratios of this run, 2 threads)")
-        room = next(r for r in rows if r[0] == "room" and r[1] == 0.05 and r[2] == "no")
-        hall = next(r for r in rows if r[0] == "hall" and r[2] == "no")
-        disc = next(r for r in rows if r[0] == "room" and r[1] == 0.05 and r[2] == "yes")
-        goal("exact / native, room 0.05 full frame", float(room[7]), 0.083)
-        goal("exact / native, hall 0.05", float(hall[7]), 0.10)
-        goal("discretized / native discretized, room 0.05", float(disc[7]), 0.10)
-        goal("colour map / plain, worst row", worst["color"], 1.2)
-        goal("stamped map / plain, worst row", worst["stamped"], 1.1)
-        goal("64-beam sweep, exact / native insertPointCloud", lidar["hdl_64e"], 0.10)
-        print(f"\npeak RSS: native OctoMap inserting one frame {native_rss} MiB; this process "
-              f"(octofuse, with all frames of (a)-(c) in memory) "
-              f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024} MiB")
 
+    no_tum = f"{TUM} not found"
+    print("\ngoals (this run's measurements; ratios are times over native's, on 2 threads)")
+    goal("exact / native, room 0.05 full frame", single["room 0.05 full"]["ratio"], 0.083)
+    goal(f"exact / native, {n_frames}-frame run (b), steady-state median ms/frame",
+         synth["exact"], 0.083)
+    goal("exact / native, TUM run (c), steady-state median ms/frame", tum and tum["exact"],
+         0.083, reason=no_tum)
+    goal("exact / native, hall 0.05 full frame", single["hall 0.05 full"]["ratio"], 0.10)
+    goal("discretized / native discretized, room 0.05", single["room 0.05 disc"]["ratio"], 0.10)
+    # octofuse's faster of 1 and 2 threads, as (a)'s "octofuse/best binding" column
+    speedups = [r["binding_ms"] / r["best_ms"] for r in single.values() if r.get("binding_ms")]
+    goal("best binding / octofuse, worst row of (a)",
+         min(speedups) if len(speedups) == len(single) else None, 5, at_least=True,
+         reason="run with --bindings" if not args.bindings else "a binding failed in some row")
+    goal(f"projective / native discretized, {n_frames}-frame room run (b), steady state",
+         synth["projective"], 0.5)
+    goal("projective / native discretized, TUM run (c), steady state",
+         tum and tum["projective"], 0.5, reason=no_tum)
+    goal("projective vs exact state agreement, TUM run (c) at 0.05 m",
+         tum and tum["agreement"][0.05], 0.998, at_least=True, reason=no_tum, digits=4)
+    goal("projective vs exact state agreement, TUM run (c) at 0.1 m",
+         tum and tum["agreement"][0.1], 0.995, at_least=True, reason=no_tum, digits=4)
+    goal("colour map / plain, worst row", worst["color"], 1.2)
+    goal("stamped map / plain, worst row", worst["stamped"], 1.1)
+    goal("64-beam sweep, exact / native insertPointCloud", lidar["hdl_64e"], 0.10)
+    room = single["room 0.05 full"]
+    peak, native = room["peak"], room["native"]
+    goal("peak RSS inserting one frame, octofuse added / native's peak (room 0.05 full frame, "
+         f"2 threads: {fmt(peak and peak.added_mib)} / {native.peak_text()} MiB)",
+         None if native.at_floor else peak and peak.added_mib / native.peak_mib, 1.0,
+         reason="native's peak is within the launcher's floor" if native.at_floor else
+         "/proc/self/clear_refs or VmHWM unavailable")
 
 if __name__ == "__main__":
     main()
