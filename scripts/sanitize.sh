@@ -14,7 +14,7 @@ venv=build/sanitize-venv
   "$venv/bin/pip" install -q --disable-pip-version-check numpy pyyaml pillow scipy hypothesis \
     pytest open3d-cpu scikit-build-core pybind11
 "$venv/bin/pip" install -q --disable-pip-version-check --no-build-isolation --no-deps \
-  -C cmake.define.OCTOFUSE_SANITIZE=ON -C build-dir=build/sanitize .
+  --config-settings=cmake.define.OCTOFUSE_SANITIZE=ON --config-settings=build-dir=build/sanitize .
 
 asan=$(g++ -print-file-name=libasan.so)
 [ -f "$asan" ] || { echo "sanitize.sh: libasan not found (g++ -print-file-name=libasan.so)"; exit 2; }
