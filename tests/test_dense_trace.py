@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from conftest import room_cloud
 from octofuse import OccupancyMap
@@ -102,3 +104,23 @@ def test_scalar_trace_gives_native_bytes(native_reference):
                             check=True, timeout=120).stdout
     bt, _ = native_reference(_frames(0.1), 0.1)
     assert scalar == bt
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(res=st.sampled_from([0.05, 0.1, 0.25, 1.0 / 3.0]),
+       quantum=st.sampled_from([0.0, 0.25, 0.5, 1.0]),
+       origin=st.tuples(*[st.integers(-40, 40)] * 3),
+       seed=st.integers(0, 2**32 - 1), n=st.integers(1, 3000), threads=st.integers(1, 3))
+def test_random_clouds_match_native_bytes(native_reference, res, quantum, origin, seed, n,
+                                          threads):
+    # ends (and the origin) on a grid of a quarter, half or whole voxel (ties and borders
+    # everywhere) or anywhere; rays from a voxel to several metres
+    rng = np.random.default_rng(seed)
+    o = np.array(origin, dtype=float) * res / 4
+    pts = o + rng.normal(size=(n, 3)) * rng.choice([res, 1.0, 4.0])
+    if quantum:
+        pts = np.round(pts / (res * quantum)) * (res * quantum)
+    bt, _ = native_reference([(pts, o)], res)
+    m = OccupancyMap(res, threads=threads)
+    m.insert_point_cloud(pts, o)
+    assert m.to_bytes("bt") == bt
