@@ -72,10 +72,11 @@ std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, cons
     for (std::size_t c = next_chunk++; c < chunks; c = next_chunk++) {
       std::vector<KeyUpdate>& part = parts[c];
       const std::size_t last = std::min(words, (c + 1) * kChunkWords);
+      KeyBox::Walk walk(box);  // the keys of increasing bit indices, mostly without a division
       for (std::size_t w = c * kChunkWords; w < last; ++w) {
         for (std::uint64_t f = data[w]; f; f &= f - 1) {
           const std::uint64_t i = w * 64 + static_cast<unsigned>(__builtin_ctzll(f));
-          if (i < n_bits) part.push_back(KeyUpdate{box.key(i), model.miss});
+          if (i < n_bits) part.push_back(KeyUpdate{walk.to(i), model.miss});
         }
       }
     }

@@ -34,6 +34,35 @@ struct KeyBox {
   }
   /// The key of a bit index (16-bit keys: the box may reach one past the key range's edge,
   /// where OctoMap's key arithmetic wraps around, and so does this).
+  /// The keys of increasing bit indices: a step within the row (x) is an addition, a longer
+  /// one two divisions.
+  class Walk {
+   public:
+    explicit Walk(const KeyBox& box) : box_(box) {}
+    octomap::OcTreeKey to(std::uint64_t i) {
+      const std::uint64_t step = i - at_;
+      if (started_ && step < box_.n[0] - a_) {
+        a_ += static_cast<std::uint32_t>(step);
+      } else {
+        const std::uint64_t row = i / box_.n[0];
+        a_ = static_cast<std::uint32_t>(i - row * box_.n[0]);
+        b_ = static_cast<std::uint32_t>(row % box_.n[1]);
+        c_ = static_cast<std::uint32_t>(row / box_.n[1]);
+        started_ = true;
+      }
+      at_ = i;
+      return octomap::OcTreeKey(static_cast<octomap::key_type>(box_.lo[0] + static_cast<int>(a_)),
+                                static_cast<octomap::key_type>(box_.lo[1] + static_cast<int>(b_)),
+                                static_cast<octomap::key_type>(box_.lo[2] + static_cast<int>(c_)));
+    }
+
+   private:
+    const KeyBox& box_;
+    std::uint64_t at_ = 0;
+    std::uint32_t a_ = 0, b_ = 0, c_ = 0;
+    bool started_ = false;
+  };
+
   octomap::OcTreeKey key(std::uint64_t i) const {
     const auto a = static_cast<int>(i % n[0]);
     i /= n[0];
