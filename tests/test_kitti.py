@@ -100,11 +100,31 @@ def test_a_single_scan_converts_with_no_option(tmp_path, capsys):
     assert detect(scan).name == "kitti"
     err = convert(capsys, "convert", scan, "-o", tmp_path / "m.bt", "-r", RES)
     assert "one scan in the sensor's frame (the sensor at the origin)" in err
-    assert "Velodyne HDL-64E scans (returns to ~120 m): rays are not capped" in err
+    assert "Velodyne HDL-64E scans: rays capped at the HDL-64E's max range, 120 m" in err
     points = np.frombuffer(scan.read_bytes(), "<f4").reshape(-1, 4)[:, :3]
     m = OccupancyMap(RES)
-    m.insert_point_cloud(points.astype(np.float64), (0, 0, 0))
+    m.insert_point_cloud(points.astype(np.float64), (0, 0, 0), max_range=120.0)
     assert (tmp_path / "m.bt").read_bytes() == m.to_bytes("bt")
+
+
+def test_rays_are_capped_at_the_hdl_64e_max_range(tmp_path, capsys):
+    # returns at 150 m and 60 m along +x and +y: the first ray is cut at the preset's 120 m
+    # (it clears up to there and marks nothing), the second is a hit; --max-range caps both
+    scan = tmp_path / "000000.bin"
+    scan.write_bytes(np.array([[150.0, 0, 0, 0.5], [0, 60.0, 0, 0.5]], "<f4").tobytes())
+    (cloud,) = list(open_input(scan))
+    assert cloud.max_range == 120.0
+    convert(capsys, "convert", scan, "-o", tmp_path / "m.bt", "-r", 1.0)
+    m = OccupancyMap.load(tmp_path / "m.bt")
+    assert m.classify([(118.5, 0, 0), (120.5, 0, 0), (150.5, 0, 0), (0, 60.5, 0)]).tolist() == \
+        [0, -1, -1, 1]
+    api = OccupancyMap(1.0)
+    api.insert_point_cloud([(150.0, 0, 0), (0, 60.0, 0)], (0, 0, 0), max_range=120.0)
+    assert m.to_bytes("bt") == api.to_bytes("bt")
+    convert(capsys, "convert", scan, "-o", tmp_path / "m50.bt", "-r", 1.0, "--max-range", 50)
+    m50 = OccupancyMap.load(tmp_path / "m50.bt")
+    assert m50.classify([(48.5, 0, 0), (50.5, 0, 0), (0, 48.5, 0), (0, 60.5, 0)]).tolist() == \
+        [0, -1, 0, -1]
 
 
 def test_odometry_sequence_equals_the_api_with_the_composed_poses(tmp_path, capsys):

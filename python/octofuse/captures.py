@@ -65,17 +65,21 @@ class LaserScan:
 @dataclass
 class PointCloud:
     """World-frame points seen from ``origin``, with a colour (N, 3) uint8 per point if the
-    source has them."""
+    source has them, and the sensor's ``max_range`` (metres) when the source knows its sensor:
+    longer rays are cut there and only clear (OctoMap's maxrange); None: uncapped."""
 
     points: np.ndarray
     origin: np.ndarray
     timestamp: Optional[float] = None
     colors: Optional[np.ndarray] = None
+    max_range: Optional[float] = None
 
     def insert_into(self, m: OccupancyMap, **options) -> InsertResult:
-        """Inserts the cloud (with its colours, into a colour map)."""
+        """Inserts the cloud (with its colours, into a colour map), its rays cut at the
+        sensor's max range unless ``max_range`` is given."""
         if m.color and self.colors is not None:
             options.setdefault("colors", self.colors)
+        options.setdefault("max_range", self.max_range)
         return m.insert_point_cloud(self.points, self.origin, **options)
 
 

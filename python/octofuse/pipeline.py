@@ -138,8 +138,9 @@ def insert_capture(m: OccupancyMap, capture, config: MappingConfig) -> InsertRes
     if isinstance(capture, LaserScan):
         return capture.insert_into(m, max_range=_capped(config, capture.scanner), **model)
     if isinstance(capture, PointCloud):
-        return capture.insert_into(m, max_range=config.max_range, discretize=config.discretize,
-                                   **model)
+        caps = [r for r in (capture.max_range, config.max_range) if r is not None]
+        return capture.insert_into(m, max_range=min(caps) if caps else None,
+                                   discretize=config.discretize, **model)
     raise TypeError(f"not a capture: {type(capture).__name__}")
 
 

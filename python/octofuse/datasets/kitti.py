@@ -14,8 +14,9 @@ velodyne: the world is the first scan's sensor frame, z up), every matrix under
 note). The dataset root, ``sequences/`` (holding one sequence) and ``XX/velodyne/`` are
 accepted for the sequence.
 
-The scanner is a Velodyne HDL-64E (returns to ~120 m): rays are not capped unless
-``--max-range`` caps them (said in a note).
+The scanner is a Velodyne HDL-64E: every ray is capped at the preset's max range, 120 m
+(:data:`octofuse.sensors.HDL_64E`; a longer one clears up to it and marks nothing), as every
+sensor's preset caps its rays; ``--max-range`` caps them shorter (said in a note).
 """
 
 from __future__ import annotations
@@ -30,10 +31,11 @@ import numpy as np
 from octofuse.captures import CaptureError, PointCloud
 from octofuse.datasets.registry import Dataloader
 from octofuse.poses import as_pose
+from octofuse.sensors import HDL_64E
 
 POINT_BYTES = 16  # float32 x, y, z, reflectance
-RANGE_NOTE = ("Velodyne HDL-64E scans (returns to ~120 m): rays are not capped; --max-range "
-              "caps them")
+RANGE_NOTE = (f"Velodyne HDL-64E scans: rays capped at the HDL-64E's max range, "
+              f"{HDL_64E.max_range:g} m (--max-range caps them shorter)")
 CALIB_KEYS = ("Tr", "Tr_velo_to_cam")  # odometry calib.txt; the object benchmark's name
 
 
@@ -234,7 +236,7 @@ class KittiScans:
             with np.errstate(all="ignore"):  # overflowing points become inf: dropped on insert
                 world = points @ pose[:3, :3].T + pose[:3, 3]
             stamp = None if self.timestamps is None else self.timestamps[i]
-            yield PointCloud(world, pose[:3, 3].copy(), stamp)
+            yield PointCloud(world, pose[:3, 3].copy(), stamp, max_range=HDL_64E.max_range)
 
 
 def _shown_path(path: Path, seq: Path) -> str:
