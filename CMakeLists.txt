@@ -29,6 +29,7 @@ add_library(octofuse_core STATIC
   cpp/octofuse/integrate/constant.cpp
   cpp/octofuse/integrate/range_model.cpp
   cpp/octofuse/integrate/projective.cpp
+  cpp/octofuse/integrate/projective_scan.cpp
   cpp/octofuse/integrate/server_insert.cpp
   # stage 3: update set -> tree (sharded commit), tree kinds and files
   cpp/octofuse/tree/sharded_update.cpp

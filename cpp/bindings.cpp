@@ -249,6 +249,10 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("compose_ms", &InsertStats::compose_ms,
                     "milliseconds: the tree nodes above the shards settled (pruned or set to "
                     "their children's maximum)")
+      .def_readonly("projected", &InsertStats::projected,
+                    "whether the projective method found the free space (False: the rays were "
+                    "traced: method=\"exact\", a noise model, a 2D scan, or tracing was "
+                    "cheaper for this frame); not part of as_dict, == and pickling")
       .def("times", [](const InsertStats& s) {
              py::dict d;
              d["trace_ms"] = s.trace_ms;
@@ -333,7 +337,7 @@ PYBIND11_MODULE(_core, m) {
   // ---- end results ----
 
   // -- what an insert is given (cpp/octofuse/measurement.hpp): typed, no sentinels
-  py::enum_<octofuse::Method>(m, "Method", "How a depth image's free space is found.")
+  py::enum_<octofuse::Method>(m, "Method", "How a depth or range image's free space is found.")
       .value("EXACT", octofuse::Method::kExact)
       .value("PROJECTIVE", octofuse::Method::kProjective);
   py::enum_<octofuse::RangeMode>(m, "RangeMode",

@@ -121,6 +121,7 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
     std::optional<std::vector<KeyUpdate>> updates = integrateProjective(
         space_, depth, height, width, camera, pose, options, logOddsOf(options), threads_, stats);
     if (updates) {
+      stats.projected = true;
       ColorBatch batch;
       if (extras.rgb) {  // the hits' colours: the exact path's back-projection
         RaySet set = depthRays(space_, depth, height, width, camera, pose, options, nullptr);
@@ -165,6 +166,23 @@ InsertStats OccupancyMap::insertScan(const T* ranges, const BeamLayout& layout,
   const Pose pose = rigidPose(pose_in);
   std::unique_lock lock(mutex_);
   RaySet set = scanRays(space_, ranges, layout, pose, options, extras.sigma);
+  if (options.method == Method::kProjective && !extras.sigma) {
+    // (as for depth images, the projective method does not take discretize, and a sweep
+    // that traces its rays instead does so without it)
+    finishRays(space_, set, false, threads_);
+    InsertStats stats;
+    std::optional<std::vector<KeyUpdate>> updates = integrateScanProjective(
+        space_, set, layout, pose, logOddsOf(options), threads_, stats);
+    if (updates) {
+      stats.projected = true;
+    } else {
+      stats = InsertStats();
+      updates = integrateConstant(space_, set, logOddsOf(options), threads_, stats);
+    }
+    addCounts(stats, set.stats);
+    commit(*updates, stats);
+    return stats;
+  }
   return integrateAndCommit(set, options, extras);
 }
 

@@ -38,6 +38,9 @@ struct InsertStats {
   double partition_ms = 0;  ///< key sets merged into the update set, aborts, shard buckets
   double update_ms = 0;     ///< the tree update: paths to the shards and the shards
   double compose_ms = 0;    ///< the nodes above the shards settled
+  /// Whether a projective integrator found the free space (method kProjective, and it did not
+  /// trace the rays instead); like the times, not part of the counts' equality.
+  bool projected = false;
 };
 
 
@@ -65,8 +68,9 @@ struct BeamLayout {
 /// What min_range / max_range of a depth image measure: its pixels' depth z, or the
 /// Euclidean length of their rays (OctoMap's insertPointCloud convention).
 enum class RangeMode { kDepth = 0, kRay = 1 };
-/// How a depth image's free space is found: every pixel's ray traced, or the frustum's voxels
-/// projected into the image (integrate/projective.cpp).
+/// How a depth image's or a LiDAR range image's free space is found: every pixel's or beam's
+/// ray traced, or the voxels in reach projected into the image (integrate/projective.cpp,
+/// integrate/projective_scan.cpp).
 enum class Method { kExact = 0, kProjective = 1 };
 
 /// One insert's options, for every sensor kind (fields a kind does not use are ignored).
@@ -76,7 +80,7 @@ struct InsertOptions {
   double min_range = 0.0;           ///< metres: nearer readings give no information
   std::optional<double> max_range;  ///< metres: farther readings only clear up to it; none: unlimited (clouds)
   bool discretize = false;          ///< OctoMap's discretize: one ray per end voxel
-  Method method = Method::kExact;   ///< depth images
+  Method method = Method::kExact;   ///< depth images and range images (scans of 2+ rings)
   std::size_t stride = 1;           ///< depth images: every stride-th pixel in both directions
   RangeMode range_mode = RangeMode::kDepth;  ///< depth images
 };

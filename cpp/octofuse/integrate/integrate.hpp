@@ -2,8 +2,8 @@
 // change; the free updates first). One integrator per measurement model: OctoMap's constant
 // hit/miss model (integrate/constant.cpp, byte-identical to insertPointCloud), the
 // range-dependent model (integrate/range_model.cpp, docs/sensor_models.md); and for depth
-// images the projective integrator (integrate/projective.cpp), which finds free space from
-// the image instead of the rays.
+// images and LiDAR range images the projective integrators (integrate/projective.cpp,
+// integrate/projective_scan.cpp), which find free space from the image instead of the rays.
 #pragma once
 
 #include "octofuse/measurement.hpp"
@@ -41,6 +41,17 @@ template <typename T>
 std::optional<std::vector<KeyUpdate>> integrateProjective(
     const KeySpace& space, const T* depth, std::size_t height, std::size_t width,
     const PinholeCamera& camera, const Pose& pose, const InsertOptions& options,
+    LogOddsModel model, int threads, InsertStats& stats);
+
+/// The projective integrator of a LiDAR range image: free space by projecting every voxel of
+/// the box the sweep's rays span onto the rings and columns of `layout` (spherical
+/// projection, scanner at `pose`); occupied voxels the hits' end keys. `rays` is the scanner
+/// ray source's set of the image, finished (finishRays without discretize). Returns nothing
+/// when tracing the rays is cheaper (long rays without return, fine resolutions) or the
+/// layout has no range image to project onto (per-beam directions, a single ring): the
+/// caller integrates the exact way. Fills free_voxels, occupied_voxels and the times of stats.
+std::optional<std::vector<KeyUpdate>> integrateScanProjective(
+    const KeySpace& space, const RaySet& rays, const BeamLayout& layout, const Pose& pose,
     LogOddsModel model, int threads, InsertStats& stats);
 
 /// The range model's weights: of a hit, erf(res / (2 sqrt(2) sigma)); of a voxel that a ray
