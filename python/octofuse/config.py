@@ -105,7 +105,7 @@ class MappingConfig:
     # ranges and insertion
     max_range: Optional[float] = None  # caps every sensor's max range, metres
     range_mode: str = "depth"  # depth cameras' ranges: "depth" (z) or "ray" (Euclidean)
-    depth_method: str = "exact"
+    depth_method: str = "exact"  # depth and LiDAR range images: "exact" or "projective"
     discretize: bool = False
     pixel_stride: int = 1
     every: int = 1

@@ -311,7 +311,8 @@ class OccupancyMap:
                     min_range: Optional[float] = None, max_range: Optional[float] = None,
                     prob_hit: Optional[float] = None,
                     prob_miss: Optional[float] = None,
-                    model: Optional[NoiseModel] = None) -> InsertResult:
+                    model: Optional[NoiseModel] = None,
+                    method: str = "exact") -> InsertResult:
         """Inserts one scan (ranges in metres) as one update: a 2D laser's scan (N,) or a
         spinning LiDAR's range image (rings, columns).
 
@@ -325,9 +326,22 @@ class OccupancyMap:
         (saturation values) are beams without return, which clear up to ``max_range`` and
         mark nothing.
 
+        ``method="exact"`` traces every beam (OctoMap's insertPointCloud of the end points).
+        ``method="projective"`` is the fast path for a LiDAR's range image: every voxel in
+        reach of the sweep's rays is projected onto the rings (by its elevation) and columns
+        (by its azimuth) and is free when a beam around it crosses it before the beam's end
+        voxel, as tracing decides; occupied voxels are the same end-point voxels, so a voxel
+        no beam crosses (between far rings, above the top ring) stays unknown, and a beam
+        without return clears up to max range. A sweep whose beams sweep many more voxels
+        than tracing steps through (long rays without return, fine resolutions), a 2D
+        laser's scan (one ring) and a sweep with ``model`` are traced the exact way;
+        ``InsertResult.projected`` says which way a sweep went.
+
         ``model`` (a :class:`~octofuse.sensors.noise.NoiseModel` of the range) switches to the
         range-dependent inverse sensor model, as in :meth:`insert_depth_image`.
         """
+        if method not in DEPTH_METHODS:
+            raise ValueError(f"method must be one of {DEPTH_METHODS}, got {method!r}")
         r = np.asarray(ranges)
         if r.dtype.kind != "f":
             raise ValueError(f"ranges has dtype {r.dtype}, expected float metres "
@@ -363,8 +377,9 @@ class OccupancyMap:
         for name, value in (("min_range", min_range), ("max_range", max_range)):
             if value is None:
                 raise ValueError(f"{name} is required (or pass scanner=)")
-        options = self._options(prob_hit, prob_miss, min_range=float(min_range),
-                                max_range=float(max_range))
+        options = self._options(
+            prob_hit, prob_miss, min_range=float(min_range), max_range=float(max_range),
+            method=_core.Method.PROJECTIVE if method == "projective" else _core.Method.EXACT)
         r = np.ascontiguousarray(r, dtype=np.float32 if r.dtype == np.float32 else np.float64)
         sigma = None
         if model is not None:

@@ -24,7 +24,7 @@ from octofuse.captures import DepthFrame, LaserScan, PointCloud
 from octofuse.config import MappingConfig
 from octofuse.datasets.registry import Opened, count, open_source
 from octofuse.map import InsertResult, OccupancyMap
-from octofuse.sensors import DepthCamera, LaserScanner
+from octofuse.sensors import DepthCamera, LaserScanner, LidarScanner
 
 
 class InputError(ValueError):
@@ -136,7 +136,11 @@ def insert_capture(m: OccupancyMap, capture, config: MappingConfig) -> InsertRes
                                    method=config.depth_method, range_mode=config.range_mode,
                                    **model)
     if isinstance(capture, LaserScan):
-        return capture.insert_into(m, max_range=_capped(config, capture.scanner), **model)
+        # a LiDAR's range image takes the depth method too (a 2D scan is always traced)
+        method = {"method": config.depth_method} if isinstance(capture.scanner,
+                                                                LidarScanner) else {}
+        return capture.insert_into(m, max_range=_capped(config, capture.scanner), **method,
+                                   **model)
     if isinstance(capture, PointCloud):
         caps = [r for r in (capture.max_range, config.max_range) if r is not None]
         return capture.insert_into(m, max_range=min(caps) if caps else None,

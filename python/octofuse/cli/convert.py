@@ -67,7 +67,8 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
                    help="what depth cameras' ranges measure: depth z (default) or the "
                         "Euclidean ray length (OctoMap's insertPointCloud convention)")
     i.add_argument("--depth-method", choices=DEPTH_METHODS,
-                   help="depth images: trace every ray (exact, default) or the projective path")
+                   help="depth images and LiDAR range images: trace every ray (exact, "
+                        "default) or the projective path")
     i.add_argument("--discretize", action=argparse.BooleanOptionalAction, default=None,
                    help="one ray per end voxel (OctoMap's discretize)")
     i.add_argument("--pixel-stride", type=count_type, help="take every Nth pixel (1)")
