@@ -1,7 +1,8 @@
 """The projective path of LiDAR range images (insert_scan(method="projective")) against the
 exact one: the same free space on simulated sweeps of the corridor, the range rules (no
 return clears to max range, holes and the space above the top ring stay unknown), every
-tree kind and model, the same bytes on any thread count, and when it traces instead."""
+tree kind and model, the same bytes on any thread count, the far parts of long rays traced,
+and when it traces instead."""
 
 from __future__ import annotations
 
@@ -150,11 +151,25 @@ def test_every_tree_kind_and_the_sensors_model(kind):
     assert not p.projected and proj.to_bytes("ot") == exact.to_bytes("ot")
 
 
+def test_far_parts_of_long_rays_are_traced():
+    # rays without return to 60 m: far out, the beams are sparser than the voxels, and the
+    # rays' parts beyond a radius (here ~45 m) are traced, near the scanner the voxels
+    # projected; on two threads
+    scanner = of.OS1_64.replace(max_range=60.0)
+    r = np.full((scanner.rings, scanner.columns), np.inf)
+    r[:, : scanner.columns // 2] = 3.0
+    exact, e, proj, p = both(r, scanner, of.poses.euler_pose(0.3, 0.2, 1.0, 0.0, 0.05, 0.4),
+                             res=0.5, threads=2)
+    assert p.projected and p.as_dict() == e.as_dict()
+    assert proj.to_bytes("ot") == exact.to_bytes("ot")
+
+
 def test_traced_when_tracing_is_cheaper():
-    # long rays without return: the beams sweep far more voxels than tracing steps through
-    scanner = of.VLP_16.replace(max_range=60.0)
-    exact, e, proj, p = both(np.full((scanner.rings, scanner.columns), np.inf), scanner,
-                             np.eye(4), res=0.5)
+    # few beams with information: projecting costs more than tracing them
+    scanner = of.OS1_64
+    r = np.full((scanner.rings, scanner.columns), np.nan)
+    r[:, 100] = 3.0
+    exact, e, proj, p = both(r, scanner, np.eye(4))
     assert not p.projected and proj.to_bytes("ot") == exact.to_bytes("ot")
     # a 2D laser's scan (one ring) is traced
     exact, e, proj, p = both(np.full(of.URG_04LX.beams, 2.0), of.URG_04LX, np.eye(4), res=0.05)

@@ -332,9 +332,10 @@ class OccupancyMap:
         (by its azimuth) and is free when a beam around it crosses it before the beam's end
         voxel, as tracing decides; occupied voxels are the same end-point voxels, so a voxel
         no beam crosses (between far rings, above the top ring) stays unknown, and a beam
-        without return clears up to max range. A sweep whose beams sweep many more voxels
-        than tracing steps through (long rays without return, fine resolutions), a 2D
-        laser's scan (one ring) and a sweep with ``model`` are traced the exact way;
+        without return clears up to max range. Far from the scanner, where beams are sparser
+        than voxels, the rays' parts are traced instead (beyond a radius chosen by estimated
+        cost). A sweep that is cheaper to trace throughout (few beams with information), a
+        2D laser's scan (one ring) and a sweep with ``model`` are traced the exact way;
         ``InsertResult.projected`` says which way a sweep went.
 
         ``model`` (a :class:`~octofuse.sensors.noise.NoiseModel` of the range) switches to the

@@ -43,13 +43,14 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
     const PinholeCamera& camera, const Pose& pose, const InsertOptions& options,
     LogOddsModel model, int threads, InsertStats& stats);
 
-/// The projective integrator of a LiDAR range image: free space by projecting every voxel of
-/// the box the sweep's rays span onto the rings and columns of `layout` (spherical
-/// projection, scanner at `pose`); occupied voxels the hits' end keys. `rays` is the scanner
-/// ray source's set of the image, finished (finishRays without discretize). Returns nothing
-/// when tracing the rays is cheaper (long rays without return, fine resolutions) or the
-/// layout has no range image to project onto (per-beam directions, a single ring): the
-/// caller integrates the exact way. Fills free_voxels, occupied_voxels and the times of stats.
+/// The projective integrator of a LiDAR range image: free space by projecting the voxels the
+/// sweep's rays reach onto the rings and columns of `layout` (spherical projection, scanner
+/// at `pose`) within a radius chosen by estimated cost, the rays' parts beyond it traced;
+/// occupied voxels the hits' end keys. `rays` is the scanner ray source's set of the image,
+/// finished (finishRays without discretize). Returns nothing when tracing whole rays is
+/// cheaper (few beams with information) or the layout has no range image to project onto
+/// (per-beam directions, a single ring): the caller integrates the exact way. Fills
+/// free_voxels, occupied_voxels and the times of stats.
 std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     const KeySpace& space, const RaySet& rays, const BeamLayout& layout, const Pose& pose,
     LogOddsModel model, int threads, InsertStats& stats);

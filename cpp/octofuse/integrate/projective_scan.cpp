@@ -3,11 +3,12 @@
 // projection in place of the pinhole.
 //
 // Exact insertion traces every beam, and near the scanner a sweep's beams cross each voxel
-// many times over. Here every voxel of the box the sweep's rays span is visited once
-// instead, in cubes of 32, 16, 8 and 4 voxels (a cube no beam can reach into is skipped at
-// once), and decided from the range image: the voxel's centre, in the scanner frame, has an
-// elevation that picks its rings (a fine table of the rings' sorted elevations: the presets'
-// rings are irregular) and an azimuth that picks its columns, and
+// many times over. Here every voxel near the scanner is visited once instead, in cubes of
+// 32, 16, 8, 4 and 2 voxels (a cube no beam can reach into is skipped at once, one whose
+// every voxel a beam crosses is cleared at once), and decided from the range image: the
+// voxel's centre, in the scanner frame, has an elevation that picks its rings (a fine table
+// of the rings' sorted elevations: the presets' rings are irregular) and an azimuth that
+// picks its columns, and
 //  - it is free at once when one of the four beams around its centre passes within half a
 //    voxel of the centre before the beam's end;
 //  - it is not free when no beam within its silhouette (the cone of its bounding sphere)
@@ -20,9 +21,11 @@
 // range rules and the counts are the exact path's; voxels that no beam crosses (between far
 // rings, above the top ring) stay unknown, as with tracing.
 //
-// When the volume the beams sweep (each beam's cone to its range) holds many more voxels
-// than tracing steps through (long rays without return, fine resolutions), the sweep goes
-// the exact way instead: tracing is then the cheaper way to the same free space.
+// Far from the scanner it is the other way round: beams are sparser than voxels, and
+// testing every voxel of the swept volume costs more than tracing the few that beams cross.
+// So voxels are projected only within a radius (`split`) chosen by estimated cost, and the
+// rays' parts beyond it are traced; when even the best radius costs more than tracing whole
+// rays (short sweeps of few beams), the sweep goes the exact way instead.
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -45,8 +48,21 @@ using octomap::OcTreeKey;
 constexpr float kNoInformation = -1.0f;
 constexpr double kPi = 3.141592653589793;
 constexpr double kTwoPi = 2.0 * kPi;
-// A voxel's tests cost about this many tracing steps (measured: bench/run.py --lidar).
-constexpr double kVoxelCost = 5.0;
+// Costs in tracing steps (~35 ns each), fitted to the projection's times on bench/run.py
+// --lidar's sweeps: of a voxel the beams sweep (~110 ns), of a voxel of the swept region's
+// far surface (~500 ns: the mixed cubes and the slab tests are there), of a beam (~120 ns:
+// its place in the sorted image, its tables; every beam of the image, with a ray or not).
+constexpr double kVoxelCost = 3.3;
+constexpr double kSurfaceCost = 15.0;
+constexpr double kBeamCost = 3.5;
+// A step of a ray's part far from the scanner costs more than the average step of tracing
+// whole rays (~55 ns: neighbouring rays share fewer voxels there, so fewer steps find their
+// key already cached).
+constexpr double kFarStepCost = 1.7;
+// The projection's radius is chosen among kSplitsPerOctave radii per octave of range.
+constexpr int kSplitsPerOctave = 4;
+// Rays are traced (beyond the projection's radius) in blocks of this many.
+constexpr std::size_t kRayBlock = 2048;
 // Cubes of kTopCube voxels are split down to kLeafCube, whose voxels are tested one by one.
 constexpr int kTopCube = 32;
 constexpr int kLeafCube = 2;
@@ -137,11 +153,12 @@ std::uint64_t packedKey(int kx, int ky, int kz) {
          (static_cast<std::uint64_t>(kz) << 32);
 }
 
-// One beam of the sorted image: its cleared range (kNoInformation without a ray), its ray's
-// unit direction (from OctoMap's float points: end - origin) and its end voxel's key.
+// One beam of the sorted image: its ray (end - origin, of OctoMap's float points: the end
+// exactly where tracing ends), its cleared range (kNoInformation without a ray) and its end
+// voxel's key.
 struct Beam {
+  double x, y, z;
   float range;
-  float x, y, z;
   std::uint64_t end_key;
 };
 
@@ -199,10 +216,10 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
                                                       : sorted_azimuth[0] + kTwoPi - sorted_azimuth[c]);
   const SortedValues column_azimuths(sorted_azimuth, 0.0, kTwoPi);
 
-  // The sorted image, its ranges also alone (the row max table's first level). Also the box
-  // the rays span, the steps tracing would take, and the volume the beams sweep.
+  // The sorted image, its ranges also alone (the row tables' first level); the occupied keys;
+  // the box the rays span and the steps tracing them would take.
   const std::size_t n = rows * columns;
-  std::vector<Beam> beams(n, Beam{kNoInformation, 0.0f, 0.0f, 0.0f, 0});
+  std::vector<Beam> beams(n, Beam{0.0, 0.0, 0.0, kNoInformation, 0});
   std::vector<float> range(n, kNoInformation);
   FlatKeySet occupied;
   RecentKeys recent;
@@ -218,8 +235,7 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     if (ray.hit && !recent.seen(key)) occupied.insert(key);
     if (!(length > 0.0)) continue;  // traces nothing
     range[p] = static_cast<float>(length);
-    beams[p] = Beam{range[p], static_cast<float>(d[0] / length), static_cast<float>(d[1] / length),
-                    static_cast<float>(d[2] / length), packKey(key)};
+    beams[p] = Beam{d[0], d[1], d[2], range[p], packKey(key)};
     const double e[3] = {ray.end.x(), ray.end.y(), ray.end.z()};
     for (int i = 0; i < 3; ++i) {
       lo[i] = std::min(lo[i], e[i]);
@@ -229,29 +245,77 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     deepest = std::max(deepest, length);
     steps += (std::abs(d[0]) + std::abs(d[1]) + std::abs(d[2])) / res + 1.0;
   }
+  // Where to stop projecting: voxels centred within `split` of the scanner are projected and
+  // the rays' parts beyond it traced. Near the scanner a voxel is crossed by many beams
+  // (tracing visits it again and again), far away by few or none (projecting tests it
+  // anyway), so each split's cost is estimated and the cheapest taken: kVoxelCost a voxel
+  // the beams sweep within it (each beam's cell of the sphere, half-way to its neighbouring
+  // rings and columns: its solid angle times range^3 / 3), kSurfaceCost a voxel of the swept
+  // region's far side (solid angle times range^2), kFarStepCost a voxel a ray crosses beyond
+  // it (its L1 length over the resolution), kBeamCost a beam. The splits tried are
+  // kSplitsPerOctave a doubling of range from one voxel, and none (every voxel projected).
+  // Whole rays cost a step a voxel (their near parts are cheap steps): when that is the
+  // cheapest, the caller traces them.
+  double split = std::numeric_limits<double>::infinity();
   {
-    // each beam's cell of the sphere: half-way to its neighbouring rings and columns
-    // (solid angle: azimuth width times the width in sine of elevation)
     std::vector<double> width(columns);
     for (std::size_t c = 0; c < columns; ++c) {
       const double prev = c > 0 ? sorted_azimuth[c - 1] : sorted_azimuth[columns - 1] - kTwoPi;
       const double next = c + 1 < columns ? sorted_azimuth[c + 1] : sorted_azimuth[0] + kTwoPi;
       width[c] = columns > 1 ? 0.5 * (next - prev) : kTwoPi;
     }
-    double swept = 0.0;
+    // per range bin (bin j: ranges below res 2^(j / kSplitsPerOctave), at or above bin j-1's)
+    struct Bin {
+      double omega = 0, swept = 0, surface = 0, l1 = 0, steps = 0;
+    };
+    constexpr int kBins = 64 * kSplitsPerOctave;
+    std::vector<Bin> bins(kBins);
     for (std::size_t r = 0; r < rows; ++r) {
       const double below = r > 0 ? sines[r] - sines[r - 1] : sines[1] - sines[0];
       const double above = r + 1 < rows ? sines[r + 1] - sines[r] : sines[r] - sines[r - 1];
       const double band = std::min(1.0, sines[r] + 0.5 * above) -
                           std::max(-1.0, sines[r] - 0.5 * below);
       for (std::size_t c = 0; c < columns; ++c) {
-        const double l = range[r * columns + c];
-        if (l > 0.0) swept += band * width[c] * l * l * l / 3.0;
+        const Beam& beam = beams[r * columns + c];
+        const double l = beam.range;
+        if (!(l > 0.0)) continue;
+        const double j = std::floor(kSplitsPerOctave * std::log2(l / res)) + 1.0;
+        Bin& bin = bins[static_cast<std::size_t>(std::clamp(j, 0.0, kBins - 1.0))];
+        const double omega = band * width[c];
+        const double l1 = (std::abs(beam.x) + std::abs(beam.y) + std::abs(beam.z)) / l;
+        bin.omega += omega;
+        bin.swept += omega * l * l * l / 3.0;
+        bin.surface += omega * l * l;
+        bin.l1 += l1 / res;
+        bin.steps += l1 * l / res + 1.0;
       }
     }
-    double box = 1.0;
-    for (int i = 0; i < 3; ++i) box *= (hi[i] - lo[i]) / res + 3.0;
-    if (std::min(swept / (res * res * res), box) * kVoxelCost > steps + 1e6) return std::nullopt;
+    const double voxel = res * res * res, face = res * res;
+    Bin below;  // the bins up to j
+    for (const Bin& bin : bins) below.swept += bin.swept, below.surface += bin.surface;
+    const double tracing = steps;
+    double best = kVoxelCost * below.swept / voxel + kSurfaceCost * below.surface / face +
+                  kBeamCost * static_cast<double>(n);
+    // with split j: the rays of the bins up to j swept to their ends, the others swept to
+    // split j and traced beyond it
+    Bin above;
+    for (int j = kBins - 1; j >= 0; --j) {
+      const double radius = res * std::exp2(static_cast<double>(j) / kSplitsPerOctave);
+      if (radius < deepest) {
+        const double start = std::max(0.0, radius - 0.5 * std::sqrt(3.0) * res);
+        const double cost =
+            kVoxelCost * (below.swept + radius * radius * radius / 3.0 * above.omega) / voxel +
+            kSurfaceCost * (below.surface + radius * radius * above.omega) / face +
+            kFarStepCost * (above.steps - start * above.l1) + kBeamCost * static_cast<double>(n);
+        if (cost < best) best = cost, split = radius;
+      }
+      below.swept -= bins[j].swept;
+      below.surface -= bins[j].surface;
+      above.omega += bins[j].omega;
+      above.l1 += bins[j].l1;
+      above.steps += bins[j].steps;
+    }
+    if (!(best < tracing)) return std::nullopt;
   }
 
   // The row max and min tables: level k holds the largest (smallest) range of columns
@@ -296,6 +360,7 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
   const double half_diagonal = 0.5 * std::sqrt(3.0) * res + slack;
   const double inside = 0.5 * res - slack;  // a ray this near a centre crosses its voxel
   const double inside2 = inside > 0.0 ? inside * inside : 0.0;
+  const double split2 = split * split;
 
   // The window of beams whose directions lie within the cone around scanner-frame direction
   // (s = sin elevation, ce = cos elevation, azimuth az) of half-angle asin(sa).
@@ -347,15 +412,15 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
   };
 
   // Whether beam p frees the voxel `key` centred at c (relative to the origin): its ray
-  // crosses the voxel (slab test; a ray's parameter is the distance along it) and does not
-  // end in it.
+  // crosses the voxel (slab test; a ray's parameter runs 0..1 from origin to end; a ray that
+  // ends on the voxel's face, within rounding, does not enter it) and does not end in it.
   auto crosses = [&](const Beam& beam, const double c[3], std::uint64_t key) {
     const double dir[3] = {beam.x, beam.y, beam.z};
-    double t_in = 0.0, t_out = beam.range;
+    double t_in = 0.0, t_out = 1.0 - 1e-9;
     for (int i = 0; i < 3; ++i) {
       const double l = c[i] - 0.5 * res, h = c[i] + 0.5 * res;
-      if (dir[i] == 0.0) {
-        if (l > 0.0 || h < 0.0) return false;
+      if (dir[i] == 0.0) {  // along the voxel's faces: inside as OctoMap's floor puts it
+        if (!(l <= 0.0 && 0.0 < h)) return false;
         continue;
       }
       double a = l / dir[i], b = h / dir[i];
@@ -372,9 +437,10 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
                         std::uint64_t key) {
     const Beam& beam = beams[p];
     if (!(beam.range > near)) return false;
-    const double foot = c[0] * beam.x + c[1] * beam.y + c[2] * beam.z;  // along the ray
-    return foot > 0.0 && foot < beam.range && rho2 - foot * foot < inside2 &&
-           beam.end_key != key;
+    // the foot of c on the ray, dot / l2 of the way to its end, at distance^2 rho2 - dot^2 / l2
+    const double dot = c[0] * beam.x + c[1] * beam.y + c[2] * beam.z;
+    const double l2 = beam.x * beam.x + beam.y * beam.y + beam.z * beam.z;
+    return dot > 0.0 && dot < l2 && rho2 * l2 - dot * dot < inside2 * l2 && beam.end_key != key;
   };
   // Whether some beam of the window with a range beyond `near` frees the voxel; long spans
   // in blocks skipped by their max.
@@ -402,7 +468,9 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
   // that can cross it.
   auto isFree = [&](int kx, int ky, int kz, double reach) {
     const double c[3] = {centre(kx, 0), centre(ky, 1), centre(kz, 2)};
-    const double rho2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2], rho = std::sqrt(rho2);
+    const double rho2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2];
+    if (!(rho2 < split2)) return false;  // traced
+    const double rho = std::sqrt(rho2);
     const double near_side = rho - half_diagonal;  // no ray shorter reaches the voxel
     if (near_side >= reach) return false;
     const double near = std::max(near_side, 0.0);
@@ -451,7 +519,7 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     const double radius = std::sqrt(r2) + slack;
     const double rho = std::sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
     const double near = rho - radius, far_side = rho + radius;
-    if (near >= deepest) return Cube::kHidden;
+    if (near >= std::min(deepest, split)) return Cube::kHidden;  // (beyond split: traced)
     if (near <= 1e-9 * res) return Cube::kMixed;
     double s, ce, az;
     direction(c, rho, s, ce, az);
@@ -461,7 +529,8 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     reach = windowMax(w);
     if (!(reach > near)) return Cube::kHidden;
     const double dense = inside - slack;  // (the nominal direction's distance, and float)
-    if (!(far_side * 0.5 * (min_ring_gap + column_gap) <= dense)) return Cube::kMixed;
+    if (!(far_side * 0.5 * (min_ring_gap + column_gap) <= dense) || !(far_side < split))
+      return Cube::kMixed;
     const double elevation = std::asin(s), half_angle = std::asin(sa);
     const double e_lo = elevation - half_angle, e_hi = elevation + half_angle;
     if (!(e_lo >= ring_elevation.front() && e_hi <= ring_elevation.back())) return Cube::kMixed;
@@ -482,10 +551,12 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     return least > far_side + slack ? Cube::kFree : Cube::kMixed;
   };
 
-  // The box the rays span (a voxel wider on every side), in keys.
+  // The box the rays span within split (a voxel wider on every side), in keys.
   const int key_max = 2 * kKeyOffset - 1;
   int k0[3], k1[3];
   for (int i = 0; i < 3; ++i) {
+    lo[i] = std::max(lo[i], o[i] - split);
+    hi[i] = std::min(hi[i], o[i] + split);
     k0[i] = static_cast<int>(std::clamp(std::floor(lo[i] / res) - 1.0 + kKeyOffset, 0.0,
                                         static_cast<double>(key_max)));
     k1[i] = static_cast<int>(std::clamp(std::floor(hi[i] / res) + 1.0 + kKeyOffset, 0.0,
@@ -546,10 +617,46 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
         }
   };
   runParallel(static_cast<std::size_t>(std::max(1, std::min(threads, slabs))), work);
+
+  // The rays' parts beyond split, traced as the exact path traces (computeRayKeys into
+  // per-thread key sets), from where a ray reaches split less a half diagonal (no nearer
+  // point belongs to a voxel centred beyond split); of their keys those centred beyond split.
+  std::vector<FlatKeySet> traced;
+  if (split2 < std::numeric_limits<double>::infinity()) {
+    const octomap::OcTree& tree = space.tree();
+    const double start = std::max(0.0, split - half_diagonal - slack);
+    const std::vector<Ray>& rays = set.rays;
+    const std::size_t blocks = (rays.size() + kRayBlock - 1) / kRayBlock;
+    traced.resize(std::max<std::size_t>(1, std::min<std::size_t>(threads, blocks)));
+    std::atomic<std::size_t> next_block{0};
+    runParallel(traced.size(), [&](std::size_t t) {
+      octomap::KeyRay key_ray;
+      FlatKeySet keys;  // (thread-local, moved out at the end: see constant.cpp)
+      RecentKeys recent;
+      for (std::size_t b = next_block++; b < blocks; b = next_block++)
+        for (std::size_t i = b * kRayBlock; i < std::min(rays.size(), (b + 1) * kRayBlock); ++i) {
+          const Ray& ray = rays[i];
+          const double d[3] = {ray.end.x() - o[0], ray.end.y() - o[1], ray.end.z() - o[2]};
+          const double length = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+          if (!(length > start)) continue;
+          const double f = start / length;
+          const octomap::point3d from(static_cast<float>(o[0] + f * d[0]),
+                                      static_cast<float>(o[1] + f * d[1]),
+                                      static_cast<float>(o[2] + f * d[2]));
+          if (!tree.computeRayKeys(from, ray.end, key_ray)) continue;
+          for (const OcTreeKey& key : key_ray) {
+            if (recent.seen(key)) continue;
+            const double c[3] = {centre(key[0], 0), centre(key[1], 1), centre(key[2], 2)};
+            if (c[0] * c[0] + c[1] * c[1] + c[2] * c[2] >= split2) keys.insert(key);
+          }
+        }
+      traced[t] = std::move(keys);
+    });
+  }
   stats.trace_ms += clock.lap();
 
-  std::vector<KeyUpdate> updates;
-  std::size_t total = occupied.size();
+  std::vector<KeyUpdate> updates = freeUpdates(traced, occupied, miss_log, threads);
+  std::size_t total = updates.size() + occupied.size();
   for (const auto& layer : free_keys) total += layer.size();
   updates.reserve(total);
   for (const auto& layer : free_keys)
