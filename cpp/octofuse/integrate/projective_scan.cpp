@@ -414,13 +414,37 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
   // Whether beam p frees the voxel `key` centred at c (relative to the origin): its ray
   // crosses the voxel (slab test; a ray's parameter runs 0..1 from origin to end; a ray that
   // ends on the voxel's face, within rounding, does not enter it) and does not end in it.
+  // The faces are where OctoMap's computeRayKeys crosses them: from the origin's voxel on,
+  // in the ray's direction, at a voxel's centre plus half a resolution in float. So a ray
+  // within that rounding of a face all along (the yard's rays along the axes) is on the side
+  // tracing keeps it on.
+  const double face_shift = static_cast<double>(static_cast<float>(0.5 * res)) - 0.5 * res;
+  OcTreeKey origin_key;
+  space.toKey(o[0], o[1], o[2], origin_key);
+  // The key along axis i that tracing from the origin has reached at coordinate x, on a ray
+  // whose i-th component is d.
+  auto tracedKey = [&](int i, double d, double x) {
+    const int k0 = origin_key[i];
+    if (d > 0.0) return std::max(k0, static_cast<int>(std::floor((x - face_shift) / res)) + kKeyOffset);
+    if (d < 0.0) return std::min(k0, static_cast<int>(std::floor((x + face_shift) / res)) + kKeyOffset);
+    return k0;
+  };
   auto crosses = [&](const Beam& beam, const double c[3], std::uint64_t key) {
     const double dir[3] = {beam.x, beam.y, beam.z};
     double t_in = 0.0, t_out = 1.0 - 1e-9;
     for (int i = 0; i < 3; ++i) {
-      const double l = c[i] - 0.5 * res, h = c[i] + 0.5 * res;
-      if (dir[i] == 0.0) {  // along the voxel's faces: inside as OctoMap's floor puts it
-        if (!(l <= 0.0 && 0.0 < h)) return false;
+      const int k = static_cast<int>((key >> (16 * i)) & 0xffff), k0 = origin_key[i];
+      double l = c[i] - 0.5 * res, h = c[i] + 0.5 * res;
+      if (dir[i] > 0.0) {
+        if (k < k0) return false;
+        l = k == k0 ? -std::numeric_limits<double>::infinity() : l + face_shift;
+        h += face_shift;
+      } else if (dir[i] < 0.0) {
+        if (k > k0) return false;
+        h = k == k0 ? std::numeric_limits<double>::infinity() : h - face_shift;
+        l -= face_shift;
+      } else {  // along the axis's faces: in the origin's voxel
+        if (k != k0) return false;
         continue;
       }
       double a = l / dir[i], b = h / dir[i];
@@ -640,9 +664,15 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
           const double length = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
           if (!(length > start)) continue;
           const double f = start / length;
-          const octomap::point3d from(static_cast<float>(o[0] + f * d[0]),
-                                      static_cast<float>(o[1] + f * d[1]),
-                                      static_cast<float>(o[2] + f * d[2]));
+          octomap::point3d from(static_cast<float>(o[0] + f * d[0]),
+                                static_cast<float>(o[1] + f * d[1]),
+                                static_cast<float>(o[2] + f * d[2]));
+          // a start in another voxel than tracing from the origin reaches there (within
+          // rounding of a face, or a ray along one): the whole ray
+          OcTreeKey from_key;
+          space.toKey(from.x(), from.y(), from.z(), from_key);
+          for (int i = 0; i < 3; ++i)
+            if (from_key[i] != tracedKey(i, d[i], from(i))) from = set.origin;
           if (!tree.computeRayKeys(from, ray.end, key_ray)) continue;
           for (const OcTreeKey& key : key_ray) {
             if (recent.seen(key)) continue;
