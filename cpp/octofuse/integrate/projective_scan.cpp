@@ -71,8 +71,8 @@ constexpr std::size_t kBlock = 8;
 // The row max and min tables' levels: spans of up to 2^kLevels columns in one lookup, longer
 // ones in several (so the tables stay ~20 floats a beam for any image width).
 constexpr int kLevels = 8;
-// Range images of more beams are traced (the image's tables take ~100 bytes a beam).
-constexpr std::size_t kMaxBeams = std::size_t{1} << 22;
+// Range images of more beams are traced (the image and its tables take ~130 bytes a beam).
+constexpr std::size_t kMaxBeams = std::size_t{1} << 21;
 
 // Sorted values with a fine table of where each bin starts: bounds in a few steps for
 // irregular spacing, without a binary search per query.
@@ -153,14 +153,77 @@ std::uint64_t packedKey(int kx, int ky, int kz) {
          (static_cast<std::uint64_t>(kz) << 32);
 }
 
+// OctoMap's computeRayKeys (OcTreeBaseImpl.hxx: Amanatides and Woo's 3D DDA in its float
+// direction and length and double border times) set up for one ray: the origin's and the
+// end's keys, each axis's step, the time (metres along the ray) of its first border and
+// between borders, and the ray's length.
+struct Dda {
+  OcTreeKey origin, end;
+  int step[3];
+  double t_max[3], t_delta[3];
+  double length;
+};
+
+Dda ddaOf(const KeySpace& space, const octomap::point3d& origin, const octomap::point3d& end) {
+  Dda r;
+  space.toKey(origin.x(), origin.y(), origin.z(), r.origin);
+  space.toKey(end.x(), end.y(), end.z(), r.end);
+  octomap::point3d direction = end - origin;
+  const float length = static_cast<float>(direction.norm());
+  direction /= length;
+  r.length = length;
+  const double res = space.resolution();
+  for (int i = 0; i < 3; ++i) {
+    r.step[i] = direction(i) > 0.0f ? 1 : direction(i) < 0.0f ? -1 : 0;
+    if (r.step[i] == 0) {
+      r.t_max[i] = r.t_delta[i] = std::numeric_limits<double>::max();
+      continue;
+    }
+    double border = (static_cast<double>(static_cast<int>(r.origin[i]) - kKeyOffset) + 0.5) * res;
+    border += static_cast<float>(r.step[i] * res * 0.5);
+    r.t_max[i] = (border - origin(i)) / direction(i);
+    r.t_delta[i] = res / std::fabs(direction(i));
+  }
+  return r;
+}
+
 // One beam of the sorted image: its ray (end - origin, of OctoMap's float points: the end
 // exactly where tracing ends), its cleared range (kNoInformation without a ray) and its end
 // voxel's key.
 struct Beam {
-  double x, y, z;
-  float range;
-  std::uint64_t end_key;
+  double x = 0, y = 0, z = 0;
+  float range = kNoInformation;
+  std::uint64_t end_key = 0;
 };
+
+// computeRayKeys of the DDA r, calling f(key) for the keys it adds from the voxel holding
+// the ray at `start` metres along it on: the DDA's state there is reached by counting each
+// axis's borders before it instead of stepping to it. (The keys of tracing the whole ray,
+// rounding and all, but products for its sums of border times.)
+template <typename F>
+void traceBeyond(const Dda& r, double start, F&& f) {
+  if (r.origin == r.end) return;
+  OcTreeKey key = r.origin;
+  double t_max[3] = {r.t_max[0], r.t_max[1], r.t_max[2]};
+  bool moved = false;
+  for (int i = 0; i < 3; ++i)
+    if (r.step[i] != 0 && t_max[i] < start) {
+      const double n = std::floor((start - t_max[i]) / r.t_delta[i]) + 1.0;
+      key[i] = static_cast<octomap::key_type>(key[i] + r.step[i] * static_cast<int>(n));
+      t_max[i] += n * r.t_delta[i];
+      moved = true;
+    }
+  if (moved && (key == r.end || std::min({t_max[0], t_max[1], t_max[2]}) > r.length)) return;
+  f(key);
+  for (;;) {
+    const int dim = t_max[0] < t_max[1] ? (t_max[0] < t_max[2] ? 0 : 2)
+                                        : (t_max[1] < t_max[2] ? 1 : 2);
+    key[dim] = static_cast<octomap::key_type>(key[dim] + r.step[dim]);
+    t_max[dim] += r.t_delta[dim];
+    if (key == r.end || std::min({t_max[0], t_max[1], t_max[2]}) > r.length) return;
+    f(key);
+  }
+}
 
 // The beams a cone reaches: rows [r0, r1) of the sorted rings and up to two spans of sorted
 // columns (the second when the cone straddles azimuth 0).
@@ -219,7 +282,8 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
   // The sorted image, its ranges also alone (the row tables' first level); the occupied keys;
   // the box the rays span and the steps tracing them would take.
   const std::size_t n = rows * columns;
-  std::vector<Beam> beams(n, Beam{0.0, 0.0, 0.0, kNoInformation, 0});
+  std::vector<Beam> beams(n);
+  std::vector<const Ray*> ray_at(n, nullptr);
   std::vector<float> range(n, kNoInformation);
   FlatKeySet occupied;
   RecentKeys recent;
@@ -236,6 +300,7 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     if (!(length > 0.0)) continue;  // traces nothing
     range[p] = static_cast<float>(length);
     beams[p] = Beam{d[0], d[1], d[2], range[p], packKey(key)};
+    ray_at[p] = &ray;
     const double e[3] = {ray.end.x(), ray.end.y(), ray.end.z()};
     for (int i = 0; i < 3; ++i) {
       lo[i] = std::min(lo[i], e[i]);
@@ -411,40 +476,46 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     if (az < 0.0) az += kTwoPi;
   };
 
-  // Whether beam p frees the voxel `key` centred at c (relative to the origin): its ray
-  // crosses the voxel (slab test; a ray's parameter runs 0..1 from origin to end; a ray that
-  // ends on the voxel's face, within rounding, does not enter it) and does not end in it.
-  // The faces are where OctoMap's computeRayKeys crosses them: from the origin's voxel on,
-  // in the ray's direction, at a voxel's centre plus half a resolution in float. So a ray
-  // within that rounding of a face all along (the yard's rays along the axes) is on the side
-  // tracing keeps it on.
+  // Whether beam p's ray passes within `inside` of c before its end (then it crosses the
+  // voxel), and does not end in the voxel.
+  auto passesNear = [&](std::size_t p, const double c[3], double rho2, double near,
+                        std::uint64_t key) {
+    const Beam& beam = beams[p];
+    if (!(beam.range > near)) return false;
+    // the foot of c on the ray, dot / l2 of the way to its end, at distance^2 rho2 - dot^2 / l2;
+    // the ray goes on for a half diagonal past it, so it leaves the voxel before its end
+    const double dot = c[0] * beam.x + c[1] * beam.y + c[2] * beam.z;
+    const double l2 = beam.x * beam.x + beam.y * beam.y + beam.z * beam.z;
+    return dot > 0.0 && dot + half_diagonal * beam.range < l2 &&
+           rho2 * l2 - dot * dot < inside2 * l2 && beam.end_key != key;
+  };
+  // Whether beam p frees the voxel of keys k (packed: `key`): its ray crosses the voxel (slab
+  // test; a ray's parameter runs 0..1 from origin to end; a ray that ends on the voxel's
+  // face, within rounding, does not enter it) and does not end in it. The faces are where
+  // OctoMap's computeRayKeys crosses them: from the origin's voxel on, in the ray's
+  // direction, at a voxel's centre plus half a resolution in float. So a ray within that
+  // rounding of a face all along (the yard's rays along the axes) is on the side tracing
+  // keeps it on.
   const double face_shift = static_cast<double>(static_cast<float>(0.5 * res)) - 0.5 * res;
   OcTreeKey origin_key;
   space.toKey(o[0], o[1], o[2], origin_key);
-  // The key along axis i that tracing from the origin has reached at coordinate x, on a ray
-  // whose i-th component is d.
-  auto tracedKey = [&](int i, double d, double x) {
-    const int k0 = origin_key[i];
-    if (d > 0.0) return std::max(k0, static_cast<int>(std::floor((x - face_shift) / res)) + kKeyOffset);
-    if (d < 0.0) return std::min(k0, static_cast<int>(std::floor((x + face_shift) / res)) + kKeyOffset);
-    return k0;
-  };
-  auto crosses = [&](const Beam& beam, const double c[3], std::uint64_t key) {
+  auto crosses = [&](const Beam& beam, const int k[3], std::uint64_t key) {
     const double dir[3] = {beam.x, beam.y, beam.z};
     double t_in = 0.0, t_out = 1.0 - 1e-9;
     for (int i = 0; i < 3; ++i) {
-      const int k = static_cast<int>((key >> (16 * i)) & 0xffff), k0 = origin_key[i];
-      double l = c[i] - 0.5 * res, h = c[i] + 0.5 * res;
+      const int k0 = origin_key[i];
+      const double c = (k[i] - kKeyOffset + 0.5) * res - o[i];
+      double l = c - 0.5 * res, h = c + 0.5 * res;
       if (dir[i] > 0.0) {
-        if (k < k0) return false;
-        l = k == k0 ? -std::numeric_limits<double>::infinity() : l + face_shift;
+        if (k[i] < k0) return false;
+        l = k[i] == k0 ? -std::numeric_limits<double>::infinity() : l + face_shift;
         h += face_shift;
       } else if (dir[i] < 0.0) {
-        if (k > k0) return false;
-        h = k == k0 ? std::numeric_limits<double>::infinity() : h - face_shift;
+        if (k[i] > k0) return false;
+        h = k[i] == k0 ? std::numeric_limits<double>::infinity() : h - face_shift;
         l -= face_shift;
       } else {  // along the axis's faces: in the origin's voxel
-        if (k != k0) return false;
+        if (k[i] != k0) return false;
         continue;
       }
       double a = l / dir[i], b = h / dir[i];
@@ -455,20 +526,9 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     }
     return beam.end_key != key;
   };
-  // Whether beam p's ray passes within `inside` of c before its end (then it crosses the
-  // voxel), and does not end in the voxel.
-  auto passesNear = [&](std::size_t p, const double c[3], double rho2, double near,
-                        std::uint64_t key) {
-    const Beam& beam = beams[p];
-    if (!(beam.range > near)) return false;
-    // the foot of c on the ray, dot / l2 of the way to its end, at distance^2 rho2 - dot^2 / l2
-    const double dot = c[0] * beam.x + c[1] * beam.y + c[2] * beam.z;
-    const double l2 = beam.x * beam.x + beam.y * beam.y + beam.z * beam.z;
-    return dot > 0.0 && dot < l2 && rho2 * l2 - dot * dot < inside2 * l2 && beam.end_key != key;
-  };
-  // Whether some beam of the window with a range beyond `near` frees the voxel; long spans
-  // in blocks skipped by their max.
-  auto anyCrosses = [&](const Window& w, const double c[3], double near, std::uint64_t key) {
+  // Whether some beam of the window with a range beyond `near` frees the voxel of keys k;
+  // long spans in blocks skipped by their max.
+  auto anyTraces = [&](const Window& w, const int k[3], double near, std::uint64_t key) {
     for (std::size_t r = w.r0; r < w.r1; ++r)
       for (int s = 0; s < w.spans; ++s) {
         const std::size_t c0 = w.c0[s], c1 = w.c1[s];
@@ -477,11 +537,11 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
             const std::size_t e = std::min(b + kBlock, c1);
             if (!(spanMax(r, b, e) > near)) continue;
             for (std::size_t p = r * columns + b; p < r * columns + e; ++p)
-              if (beams[p].range > near && crosses(beams[p], c, key)) return true;
+              if (beams[p].range > near && crosses(beams[p], k, key)) return true;
           }
         } else {
           for (std::size_t p = r * columns + c0; p < r * columns + c1; ++p)
-            if (beams[p].range > near && crosses(beams[p], c, key)) return true;
+            if (beams[p].range > near && crosses(beams[p], k, key)) return true;
         }
       }
     return false;
@@ -498,11 +558,12 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     const double near_side = rho - half_diagonal;  // no ray shorter reaches the voxel
     if (near_side >= reach) return false;
     const double near = std::max(near_side, 0.0);
+    const int k[3] = {kx, ky, kz};
     const std::uint64_t key = packedKey(kx, ky, kz);
     Window w;
     if (near_side <= 1e-9 * res) {  // at the scanner: every beam may cross it
       w.r0 = 0, w.r1 = rows, w.spans = 1, w.c0[0] = 0, w.c1[0] = columns;
-      return anyCrosses(w, c, near, key);
+      return anyTraces(w, k, near, key);
     }
     double s, ce, az;
     direction(c, rho, s, ce, az);
@@ -521,7 +582,7 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
       if (passesNear(ring[i >> 1] * columns + col[i & 1], c, rho2, near, key)) return true;
     window(s, ce, az, half_diagonal / rho, w);
     if (!(windowMax(w) > near)) return false;
-    return anyCrosses(w, c, near, key);
+    return anyTraces(w, k, near, key);
   };
   // The cube of keys [a, b] decided at once: hidden when none of its beams (those within the
   // cone of its bounding sphere) reaches the sphere; all free when every voxel centre has a
@@ -642,43 +703,26 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
   };
   runParallel(static_cast<std::size_t>(std::max(1, std::min(threads, slabs))), work);
 
-  // The rays' parts beyond split, traced as the exact path traces (computeRayKeys into
-  // per-thread key sets), from where a ray reaches split less a half diagonal (no nearer
-  // point belongs to a voxel centred beyond split); of their keys those centred beyond split.
+  // The rays' parts beyond split, traced as the exact path traces (into per-thread key sets),
+  // from where a ray reaches split less a half diagonal (no nearer point belongs to a voxel
+  // centred beyond split); of their keys those centred beyond split.
   std::vector<FlatKeySet> traced;
   if (split2 < std::numeric_limits<double>::infinity()) {
-    const octomap::OcTree& tree = space.tree();
     const double start = std::max(0.0, split - half_diagonal - slack);
-    const std::vector<Ray>& rays = set.rays;
-    const std::size_t blocks = (rays.size() + kRayBlock - 1) / kRayBlock;
+    const std::size_t blocks = (n + kRayBlock - 1) / kRayBlock;
     traced.resize(std::max<std::size_t>(1, std::min<std::size_t>(threads, blocks)));
     std::atomic<std::size_t> next_block{0};
     runParallel(traced.size(), [&](std::size_t t) {
-      octomap::KeyRay key_ray;
       FlatKeySet keys;  // (thread-local, moved out at the end: see constant.cpp)
       RecentKeys recent;
       for (std::size_t b = next_block++; b < blocks; b = next_block++)
-        for (std::size_t i = b * kRayBlock; i < std::min(rays.size(), (b + 1) * kRayBlock); ++i) {
-          const Ray& ray = rays[i];
-          const double d[3] = {ray.end.x() - o[0], ray.end.y() - o[1], ray.end.z() - o[2]};
-          const double length = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-          if (!(length > start)) continue;
-          const double f = start / length;
-          octomap::point3d from(static_cast<float>(o[0] + f * d[0]),
-                                static_cast<float>(o[1] + f * d[1]),
-                                static_cast<float>(o[2] + f * d[2]));
-          // a start in another voxel than tracing from the origin reaches there (within
-          // rounding of a face, or a ray along one): the whole ray
-          OcTreeKey from_key;
-          space.toKey(from.x(), from.y(), from.z(), from_key);
-          for (int i = 0; i < 3; ++i)
-            if (from_key[i] != tracedKey(i, d[i], from(i))) from = set.origin;
-          if (!tree.computeRayKeys(from, ray.end, key_ray)) continue;
-          for (const OcTreeKey& key : key_ray) {
-            if (recent.seen(key)) continue;
+        for (std::size_t p = b * kRayBlock; p < std::min(n, (b + 1) * kRayBlock); ++p) {
+          if (!(beams[p].range > start)) continue;
+          traceBeyond(ddaOf(space, set.origin, ray_at[p]->end), start, [&](const OcTreeKey& key) {
+            if (recent.seen(key)) return;
             const double c[3] = {centre(key[0], 0), centre(key[1], 1), centre(key[2], 2)};
             if (c[0] * c[0] + c[1] * c[1] + c[2] * c[2] >= split2) keys.insert(key);
-          }
+          });
         }
       traced[t] = std::move(keys);
     });
