@@ -11,8 +11,9 @@
     (OcTreeStamped) map and a plain one with change detection, exact and projective
     (``--kinds`` runs only this part);
 (e) one 64-beam LiDAR sweep (HDL-64E and OS1-64 range images of a 100 m x 100 m yard with
-    a ground plane, ~130k / 65k points, rays to 50 m) at 0.1 m through the scanner ray source,
-    against native insertPointCloud of the same points (``--lidar`` runs only this part).
+    a ground plane, ~130k / 65k points, rays to 50 m) at 0.1 and 0.2 m through the scanner ray
+    source, exact and projective, against native insertPointCloud of the same points, with the
+    projective map's state agreement with the exact one (``--lidar`` runs only this part).
 The last lines print every speed goal with its status (the ratios measured in this run).
 Each through native OctoMap C++ (tests/native/octomap_reference.cpp built at -O3 against
 Debian's liboctomap), octofuse exact on 1 and on 2 threads, octofuse's projective depth
@@ -170,8 +171,10 @@ def yard_sweep(scanner, height=1.8):
 
 
 def lidar_table(exe, work, repeat):
-    """(e): ms per sweep; returns {scanner name: exact 2-thread ratio to native}."""
-    rows, ratios = [], {}
+    """(e): ms per sweep at 0.1 and 0.2 m; returns {scanner name: exact 2-thread ratio to
+    native at 0.1 m} and {(scanner name, res): (projective time / exact time on 2 threads,
+    projective's state agreement with exact)}."""
+    rows, ratios, projective = [], {}, {}
     for scanner in (HDL_64E.replace(max_range=50.0), OS1_64.replace(max_range=50.0)):
         r = yard_sweep(scanner)
         returns = np.where(np.isfinite(r), r, np.nan)  # native gets the returns only
@@ -181,24 +184,40 @@ def lidar_table(exe, work, repeat):
         opts = _core.InsertOptions(min_range=scanner.min_range, max_range=scanner.max_range)
         ends, _ = OccupancyMap(0.1)._map.scan_ends(np.ascontiguousarray(returns), layout, pose,
                                                    opts)
-        nat = statistics.median(native_run(exe, work, [(ends, pose[:3, 3])], 0.1, False)[0][0]
-                                for _ in range(repeat))
-        times = {}
-        for threads in (1, 2):
-            runs = []
-            for _ in range(repeat):
-                m = OccupancyMap(0.1, threads=threads)
-                t = time.perf_counter()
-                m.insert_scan(returns, scanner=scanner, pose=pose)
-                runs.append((time.perf_counter() - t) * 1e3)
-            times[threads] = statistics.median(runs)
-        ratios[scanner.name] = times[2] / nat
-        rows.append([scanner.name, len(ends), fmt(nat), fmt(times[1]), fmt(times[1] / nat, 2),
-                     fmt(times[2]), fmt(times[2] / nat, 2)])
-    table(f"(e) one LiDAR sweep (returns only, rays to 50 m) into a fresh tree at 0.1 m (ms, "
-          f"median of {repeat})", ["scanner", "points", "native ms", "1 thread", "ratio",
-                                   "2 threads", "ratio"], rows)
-    return ratios
+        for res in (0.1, 0.2):
+            nat = statistics.median(native_run(exe, work, [(ends, pose[:3, 3])], res, False)[0][0]
+                                    for _ in range(repeat))
+            times, maps = {}, {}
+            for method, threads in (("exact", 1), ("exact", 2), ("projective", 2)):
+                runs = []
+                for _ in range(repeat):
+                    m = OccupancyMap(res, threads=threads)
+                    t = time.perf_counter()
+                    result = m.insert_scan(returns, scanner=scanner, pose=pose, method=method)
+                    runs.append((time.perf_counter() - t) * 1e3)
+                times[method, threads] = statistics.median(runs)
+                maps[method] = m
+            agree = agreement(maps["exact"], maps["projective"])
+            if res == 0.1:
+                ratios[scanner.name] = times["exact", 2] / nat
+            projective[scanner.name, res] = (times["projective", 2] / times["exact", 2], agree)
+            one, two, proj = times["exact", 1], times["exact", 2], times["projective", 2]
+            rows.append([scanner.name, res, len(ends), fmt(nat), fmt(one), fmt(one / nat, 2),
+                         fmt(two), fmt(two / nat, 2), fmt(proj), fmt(proj / nat, 2),
+                         "yes" if result.projected else "no (traced)", f"{agree:.4f}"])
+    table(f"(e) one LiDAR sweep (returns only, rays to 50 m) into a fresh tree (ms, median of "
+          f"{repeat}; projective on 2 threads; agreement: the projective map's state agreement "
+          f"with the exact one over the union of their known voxels)",
+          ["scanner", "res", "points", "native ms", "1 thread", "ratio", "2 threads", "ratio",
+           "projective", "ratio", "projected", "agreement"], rows)
+    return ratios, projective
+
+
+def lidar_goals(ratios, projective, exact_text):
+    """The LiDAR part's goal lines."""
+    goal(exact_text, ratios["hdl_64e"], 0.10)
+    goal("64-beam sweep at 0.1 m, projective / exact (2 threads)",
+         projective["hdl_64e", 0.1][0], 1.0)
 
 
 def agreement(a, b):
@@ -257,9 +276,10 @@ def main() -> None:
         return
     if args.lidar:
         with tempfile.TemporaryDirectory() as tmp:
-            ratios = lidar_table(build_native(Path(tmp)), Path(tmp), args.repeat)
+            ratios, projective = lidar_table(build_native(Path(tmp)), Path(tmp), args.repeat)
         print("\ngoals (bench/run.py --lidar)")
-        goal("64-beam sweep, exact / native insertPointCloud (2 threads)", ratios["hdl_64e"], 0.10)
+        lidar_goals(ratios, projective,
+                    "64-beam sweep, exact / native insertPointCloud (2 threads)")
         return
     cloud0 = (back_project(depth0, pose0).astype(np.float32), pose0[:3, 3])
     hall_depth, hall_pose = hall_frame(seed=0)
@@ -392,7 +412,7 @@ def main() -> None:
         else:
             print(f"\n(c) skipped: {TUM} not found")
         worst = kinds_table(depth0, pose0, args.repeat)
-        lidar = lidar_table(exe, work, args.repeat)
+        lidar, lidar_projective = lidar_table(exe, work, args.repeat)
         print("\ngoals (ratios of this run, 2 threads)")
         room = next(r for r in rows if r[0] == "room" and r[1] == 0.05 and r[2] == "no")
         hall = next(r for r in rows if r[0] == "hall" and r[2] == "no")
@@ -402,7 +422,7 @@ def main() -> None:
         goal("discretized / native discretized, room 0.05", float(disc[7]), 0.10)
         goal("colour map / plain, worst row", worst["color"], 1.2)
         goal("stamped map / plain, worst row", worst["stamped"], 1.1)
-        goal("64-beam sweep, exact / native insertPointCloud", lidar["hdl_64e"], 0.10)
+        lidar_goals(lidar, lidar_projective, "64-beam sweep, exact / native insertPointCloud")
         print(f"\npeak RSS: native OctoMap inserting one frame {native_rss} MiB; this process "
               f"(octofuse, with all frames of (a)-(c) in memory) "
               f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024} MiB")
