@@ -279,7 +279,7 @@ class InsertionOptions(_Section):
 
     SECTION: ClassVar[str] = "insertion"
 
-    method: str = "exact"  # depth images: trace every ray, or the projective path
+    method: str = "exact"  # depth and LiDAR range images: trace every ray, or projective
     discretize: bool = False  # one ray per end voxel
     stride: int = 1  # depth images: every Nth pixel
     threads: int = 0  # ray-tracing threads (0: all cores)

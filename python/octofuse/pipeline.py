@@ -24,7 +24,7 @@ from octofuse.captures import DepthFrame, LaserScan, PointCloud
 from octofuse.config import MappingConfig
 from octofuse.datasets.registry import Opened, count, open_source
 from octofuse.map import InsertResult, OccupancyMap
-from octofuse.sensors import DepthCamera, LaserScanner
+from octofuse.sensors import DepthCamera, LaserScanner, LidarScanner
 
 
 class InputError(ValueError):
@@ -138,9 +138,14 @@ def insert_capture(m: OccupancyMap, capture, config: MappingConfig) -> InsertRes
                                    method=insertion.method, range_mode=config.sensors.range_mode,
                                    **model)
     if isinstance(capture, LaserScan):
-        return capture.insert_into(m, max_range=_capped(config, capture.scanner), **model)
+        # a LiDAR's range image takes the insertion method too (a 2D scan is always traced)
+        method = {"method": config.insertion.method} if isinstance(capture.scanner,
+                                                                   LidarScanner) else {}
+        return capture.insert_into(m, max_range=_capped(config, capture.scanner), **method,
+                                   **model)
     if isinstance(capture, PointCloud):
-        return capture.insert_into(m, max_range=config.sensors.max_range,
+        caps = [r for r in (capture.max_range, config.sensors.max_range) if r is not None]
+        return capture.insert_into(m, max_range=min(caps) if caps else None,
                                    discretize=config.insertion.discretize, **model)
     raise TypeError(f"not a capture: {type(capture).__name__}")
 

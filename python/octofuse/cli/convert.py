@@ -112,8 +112,9 @@ def add_mapping_arguments(c, sweep: bool = False) -> None:
                         "of .pcd inputs (over their VIEWPOINT)")
     i = c.add_argument_group("insertion (the config's insertion section)")
     method = i.add_argument("--method", choices=DEPTH_METHODS,
-                            help="depth images: trace every ray (exact, default) or the "
-                                 "projective path (formerly --depth-method)")
+                            help="depth images and LiDAR range images: trace every ray "
+                                 "(exact, default) or the projective path (formerly "
+                                 "--depth-method)")
     add_former_name(i, "--depth-method", method)
     i.add_argument("--discretize", action=argparse.BooleanOptionalAction, default=None,
                    help="one ray per end voxel (OctoMap's discretize)")
