@@ -347,6 +347,32 @@ def fmt(v, digits=1):
     return "-" if v is None else f"{v:.{digits}f}"
 
 
+def cores_free() -> float:
+    """How much of the machine's cores this process gets now: the time of one SHA-256 of 64
+    MiB over the time of as many at once as there are cores, one per thread (hashlib drops
+    the GIL). 1.0: every core ran one at full speed; on a shared host less (other sessions'
+    work on the same cores), and the multi-thread rows are slower then."""
+    import hashlib
+    import threading
+    data = bytes(64 << 20)
+    t = time.perf_counter()
+    hashlib.sha256(data).digest()
+    one = time.perf_counter() - t
+    threads = [threading.Thread(target=lambda: hashlib.sha256(data).digest())
+               for _ in range(CORES)]
+    t = time.perf_counter()
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    return min(1.0, one / (time.perf_counter() - t))
+
+
+def print_cores_free(when: str) -> None:
+    print(f"cores free {when}: {cores_free():.2f} (1.00: all {CORES} cores ran at full speed; "
+          "less: other work shared them, and the 2-thread rows are slower)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--bindings", action="store_true",
@@ -383,6 +409,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         exe = build_native(work)
+        print_cores_free("at the start")
         print(f"octofuse benchmark: {CORES} cores, one synthetic Kinect frame = {len(cloud0[0])} "
               f"points (hall: {len(hall_cloud[0])}); ratio = time / native OctoMap C++ (lower is "
               f"faster)")
@@ -545,6 +572,8 @@ def main() -> None:
         worst = kinds_table(depth0, pose0, args.repeat)
         lidar, lidar_projective = lidar_table(exe, work, args.repeat)
 
+    print()
+    print_cores_free("at the end")
     no_tum = f"{TUM} not found"
     print("\ngoals (this run's measurements; ratios are times over native's, on 2 threads)")
     goal("exact / native, room 0.05 full frame", single["room 0.05 full"]["ratio"], 0.083)

@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cstdint>
+#include <memory>
 #include <optional>
 
 namespace octofuse {
@@ -24,9 +25,10 @@ constexpr std::size_t kRayBlock = 2048;
 constexpr std::uint64_t kMaxBoxVoxels = std::uint64_t{1} << 30;
 constexpr std::uint64_t kBoxVoxelsPerVisit = 64;
 
-// The constant model through a dense key set: the threads mark the voxels their rays cross as
-// bits of the set's key box (integrate/dense_trace.hpp), the hits' end keys go to hash sets
-// (few distinct), and the bits are read out. Nothing when a ray's traversal left the box.
+// The constant model through dense key sets: the threads mark the voxels their rays cross as
+// bits of the set's key box (integrate/dense_trace.hpp), each in its own set, the hits' end
+// keys go to hash sets (few distinct), and the sets are or-ed and read out. Nothing when a
+// ray's traversal left the box.
 std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, const RaySet& set,
                                                      const KeyBox& box,
                                                      const OcTreeKey& origin_key,
@@ -37,20 +39,43 @@ std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, cons
   const std::size_t n_threads = std::max<std::size_t>(1, std::min<std::size_t>(threads, blocks));
 
   Stopwatch clock;
-  KeyBitmap free_bits(box);
+  // one set per thread where they fit (a thread's first visit of a voxel then writes a line
+  // no other thread reads: no cache line moves between cores while tracing), or one shared
+  const bool own_sets = n_threads > 1 && box.voxels() * n_threads <= kMaxBoxVoxels;
+  std::vector<std::unique_ptr<KeyBitmap>> sets;
+  for (std::size_t t = 0; t < (own_sets ? n_threads : 1); ++t)
+    sets.push_back(std::make_unique<KeyBitmap>(box));
   std::vector<FlatKeySet> occupied_sets(n_threads);
   std::atomic<bool> inside{true};
   std::atomic<std::size_t> next_block{0};
   runParallel(n_threads, [&](std::size_t t) {
     HitKeys hits;
+    KeyBitmap& mine = *sets[own_sets ? t : 0];
     for (std::size_t b = next_block++; b < blocks && inside; b = next_block++) {
       const std::size_t begin = b * kRayBlock, end = std::min(rays.size(), begin + kRayBlock);
-      if (!markRayKeys(space, set, begin, end, origin_key, free_bits, hits)) inside = false;
+      if (!markRayKeys(space, set, begin, end, origin_key, mine, hits)) inside = false;
     }
     occupied_sets[t] = std::move(hits.keys);
   });
   stats.trace_ms += clock.lap();
   if (!inside) return std::nullopt;
+  KeyBitmap& free_bits = *sets[0];
+  if (sets.size() > 1) {  // the threads' sets or-ed into the first, by chunks of words
+    constexpr std::size_t kOrWords = 1 << 14;
+    const std::size_t words = free_bits.words();
+    const std::size_t chunks = (words + kOrWords - 1) / kOrWords;
+    std::atomic<std::size_t> next_chunk{0};
+    runParallel(std::min<std::size_t>(n_threads, chunks), [&](std::size_t) {
+      for (std::size_t c = next_chunk++; c < chunks; c = next_chunk++) {
+        std::uint64_t* out = free_bits.data();
+        for (std::size_t s = 1; s < sets.size(); ++s) {
+          const std::uint64_t* in = sets[s]->data();
+          for (std::size_t w = c * kOrWords; w < std::min(words, (c + 1) * kOrWords); ++w)
+            out[w] |= in[w];
+        }
+      }
+    });
+  }
 
   FlatKeySet& occupied = occupied_sets[0];
   for (std::size_t t = 1; t < n_threads; ++t) occupied.merge(occupied_sets[t]);
