@@ -2,7 +2,9 @@
 exact one: the same free space on simulated sweeps of the corridor, the range rules (no
 return clears to max range, holes and the space above the top ring stay unknown), every
 tree kind and model, the same bytes on any thread count, the far parts of long rays traced,
-and when it traces instead."""
+and when it traces instead. The exact path's dense trace is cheaper than projecting on
+most sweeps, so these tests project by OCTOFUSE_ALWAYS_PROJECT, but the one of the cost
+rule."""
 
 from __future__ import annotations
 
@@ -16,6 +18,11 @@ from octofuse import OccupancyMap
 from octofuse.sensors.noise import NoiseModel
 
 RES = 0.1
+
+
+@pytest.fixture(autouse=True)
+def always_project(monkeypatch):
+    monkeypatch.setenv("OCTOFUSE_ALWAYS_PROJECT", "1")
 
 
 def agreement(a, b):
@@ -164,8 +171,15 @@ def test_far_parts_of_long_rays_are_traced():
     assert proj.to_bytes("ot") == exact.to_bytes("ot")
 
 
-def test_traced_when_tracing_is_cheaper():
-    # few beams with information: projecting costs more than tracing them
+def test_traced_when_tracing_is_cheaper(corridor_sweeps, monkeypatch):
+    monkeypatch.delenv("OCTOFUSE_ALWAYS_PROJECT")
+    # the corridor's sweep: a voxel's projection costs more than the dense trace's steps
+    # through it (measured: twice the time)
+    pose, sweeps = corridor_sweeps
+    scanner = of.OS1_64.replace(max_range=8.0)
+    exact, e, proj, p = both(sweeps[scanner.name], scanner, pose)
+    assert not p.projected and proj.to_bytes("ot") == exact.to_bytes("ot")
+    # few beams with information
     scanner = of.OS1_64
     r = np.full((scanner.rings, scanner.columns), np.nan)
     r[:, 100] = 3.0

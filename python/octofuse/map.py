@@ -334,9 +334,11 @@ class OccupancyMap:
         no beam crosses (between far rings, above the top ring) stays unknown, and a beam
         without return clears up to max range. Far from the scanner, where beams are sparser
         than voxels, the rays' parts are traced instead (beyond a radius chosen by estimated
-        cost). A sweep that is cheaper to trace throughout (few beams with information), a
-        2D laser's scan (one ring) and a sweep with ``model`` are traced the exact way;
-        ``InsertResult.projected`` says which way a sweep went.
+        cost). A sweep that is cheaper to trace throughout (most are: the exact path's dense
+        trace costs a few ns a voxel step, a LiDAR's beams are sparse; the environment's
+        ``OCTOFUSE_ALWAYS_PROJECT=1`` projects anyway), a 2D laser's scan (one ring) and a
+        sweep with ``model`` are traced the exact way; ``InsertResult.projected`` says which
+        way a sweep went.
 
         ``model`` (a :class:`~octofuse.sensors.noise.NoiseModel` of the range) switches to the
         range-dependent inverse sensor model, as in :meth:`insert_depth_image`.

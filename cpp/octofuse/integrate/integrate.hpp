@@ -48,9 +48,10 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
 /// at `pose`) within a radius chosen by estimated cost, the rays' parts beyond it traced;
 /// occupied voxels the hits' end keys. `rays` is the scanner ray source's set of the image,
 /// finished (finishRays without discretize). Returns nothing when tracing whole rays is
-/// cheaper (few beams with information) or the layout has no range image to project onto
-/// (per-beam directions, a single ring): the caller integrates the exact way. Fills
-/// free_voxels, occupied_voxels and the times of stats.
+/// estimated cheaper (most sweeps, against the dense trace; OCTOFUSE_ALWAYS_PROJECT set:
+/// never) or the layout has no range image to project onto (per-beam directions, a single
+/// ring): the caller integrates the exact way. Fills free_voxels, occupied_voxels and the
+/// times of stats.
 std::optional<std::vector<KeyUpdate>> integrateScanProjective(
     const KeySpace& space, const RaySet& rays, const BeamLayout& layout, const Pose& pose,
     LogOddsModel model, int threads, InsertStats& stats);

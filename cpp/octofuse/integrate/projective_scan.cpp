@@ -25,16 +25,21 @@
 // testing every voxel of the swept volume costs more than tracing the few that beams cross.
 // So voxels are projected only within a radius (`split`) chosen by estimated cost, and the
 // rays' parts beyond it are traced; when even the best radius costs more than tracing whole
-// rays (short sweeps of few beams), the sweep goes the exact way instead.
+// rays, the sweep goes the exact way instead. Since the exact path traces into a dense key
+// set (integrate/dense_trace.hpp, ~4 ns a step), that is most sweeps: a voxel's projection
+// costs about as much as 30 steps, and a LiDAR's beams are too sparse to cross a voxel that
+// often (bench/run.py --lidar, docs/conventions.md).
 #include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 #include <limits>
 #include <optional>
 #include <vector>
 
 #include "octofuse/integrate/integrate.hpp"
+#include "octofuse/integrate/ray_trace.hpp"
 #include "octofuse/util/flat_table.hpp"
 #include "octofuse/util/parallel.hpp"
 #include "octofuse/util/recent_keys.hpp"
@@ -48,17 +53,16 @@ using octomap::OcTreeKey;
 constexpr float kNoInformation = -1.0f;
 constexpr double kPi = 3.141592653589793;
 constexpr double kTwoPi = 2.0 * kPi;
-// Costs in tracing steps (~35 ns each), fitted to the projection's times on bench/run.py
-// --lidar's sweeps: of a voxel the beams sweep (~110 ns), of a voxel of the swept region's
-// far surface (~500 ns: the mixed cubes and the slab tests are there), of a beam (~120 ns:
-// its place in the sorted image, its tables; every beam of the image, with a ray or not).
-constexpr double kVoxelCost = 3.3;
-constexpr double kSurfaceCost = 15.0;
-constexpr double kBeamCost = 3.5;
-// A step of a ray's part far from the scanner costs more than the average step of tracing
-// whole rays (~55 ns: neighbouring rays share fewer voxels there, so fewer steps find their
-// key already cached).
-constexpr double kFarStepCost = 1.7;
+// Costs in steps of the exact path's dense trace (~4 ns each: integrate/dense_trace.hpp),
+// fitted to the projection's times on bench/run.py --lidar's sweeps: of a voxel the beams
+// sweep (~110 ns), of a voxel of the swept region's far surface (~500 ns: the mixed cubes
+// and the slab tests are there), of a beam (~120 ns: its place in the sorted image, its
+// tables; every beam of the image, with a ray or not).
+constexpr double kVoxelCost = 28.0;
+constexpr double kSurfaceCost = 125.0;
+constexpr double kBeamCost = 30.0;
+// A step of a ray's part beyond the projection's radius, traced into hash sets (~50 ns).
+constexpr double kFarStepCost = 12.0;
 // The projection's radius is chosen among kSplitsPerOctave radii per octave of range.
 constexpr int kSplitsPerOctave = 4;
 // Rays are traced (beyond the projection's radius) in blocks of this many.
@@ -153,40 +157,6 @@ std::uint64_t packedKey(int kx, int ky, int kz) {
          (static_cast<std::uint64_t>(kz) << 32);
 }
 
-// OctoMap's computeRayKeys (OcTreeBaseImpl.hxx: Amanatides and Woo's 3D DDA in its float
-// direction and length and double border times) set up for one ray: the origin's and the
-// end's keys, each axis's step, the time (metres along the ray) of its first border and
-// between borders, and the ray's length.
-struct Dda {
-  OcTreeKey origin, end;
-  int step[3];
-  double t_max[3], t_delta[3];
-  double length;
-};
-
-Dda ddaOf(const KeySpace& space, const octomap::point3d& origin, const octomap::point3d& end) {
-  Dda r;
-  space.toKey(origin.x(), origin.y(), origin.z(), r.origin);
-  space.toKey(end.x(), end.y(), end.z(), r.end);
-  octomap::point3d direction = end - origin;
-  const float length = static_cast<float>(direction.norm());
-  direction /= length;
-  r.length = length;
-  const double res = space.resolution();
-  for (int i = 0; i < 3; ++i) {
-    r.step[i] = direction(i) > 0.0f ? 1 : direction(i) < 0.0f ? -1 : 0;
-    if (r.step[i] == 0) {
-      r.t_max[i] = r.t_delta[i] = std::numeric_limits<double>::max();
-      continue;
-    }
-    double border = (static_cast<double>(static_cast<int>(r.origin[i]) - kKeyOffset) + 0.5) * res;
-    border += static_cast<float>(r.step[i] * res * 0.5);
-    r.t_max[i] = (border - origin(i)) / direction(i);
-    r.t_delta[i] = res / std::fabs(direction(i));
-  }
-  return r;
-}
-
 // One beam of the sorted image: its ray (end - origin, of OctoMap's float points: the end
 // exactly where tracing ends), its cleared range (kNoInformation without a ray) and its end
 // voxel's key.
@@ -196,14 +166,18 @@ struct Beam {
   std::uint64_t end_key = 0;
 };
 
-// computeRayKeys of the DDA r, calling f(key) for the keys it adds from the voxel holding
-// the ray at `start` metres along it on: the DDA's state there is reached by counting each
-// axis's borders before it instead of stepping to it. (The keys of tracing the whole ray,
-// rounding and all, but products for its sums of border times.)
+// computeRayKeys of the ray origin -> end (integrate/ray_trace.hpp's set-up), calling
+// f(key) for the keys it adds from the voxel holding the ray at `start` metres along it on:
+// the traversal's state there is reached by counting each axis's borders before it instead
+// of stepping to it. (The keys of tracing the whole ray, rounding and all, but products for
+// its sums of border times.)
 template <typename F>
-void traceBeyond(const Dda& r, double start, F&& f) {
-  if (r.origin == r.end) return;
-  OcTreeKey key = r.origin;
+void traceBeyond(const octomap::OcTree& tree, const octomap::point3d& origin,
+                 const octomap::point3d& end, const OcTreeKey& key_origin,
+                 const OcTreeKey& key_end, double start, F&& f) {
+  if (key_origin == key_end) return;
+  const RayStart r = rayStart(tree, origin, end, key_origin);
+  OcTreeKey key = key_origin;
   double t_max[3] = {r.t_max[0], r.t_max[1], r.t_max[2]};
   bool moved = false;
   for (int i = 0; i < 3; ++i)
@@ -213,14 +187,14 @@ void traceBeyond(const Dda& r, double start, F&& f) {
       t_max[i] += n * r.t_delta[i];
       moved = true;
     }
-  if (moved && (key == r.end || std::min({t_max[0], t_max[1], t_max[2]}) > r.length)) return;
+  if (moved && (key == key_end || std::min({t_max[0], t_max[1], t_max[2]}) > r.length)) return;
   f(key);
   for (;;) {
     const int dim = t_max[0] < t_max[1] ? (t_max[0] < t_max[2] ? 0 : 2)
                                         : (t_max[1] < t_max[2] ? 1 : 2);
     key[dim] = static_cast<octomap::key_type>(key[dim] + r.step[dim]);
     t_max[dim] += r.t_delta[dim];
-    if (key == r.end || std::min({t_max[0], t_max[1], t_max[2]}) > r.length) return;
+    if (key == key_end || std::min({t_max[0], t_max[1], t_max[2]}) > r.length) return;
     f(key);
   }
 }
@@ -380,7 +354,9 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
       above.l1 += bins[j].l1;
       above.steps += bins[j].steps;
     }
-    if (!(best < tracing)) return std::nullopt;
+    // (OCTOFUSE_ALWAYS_PROJECT set: never, the tests' way to exercise the projection)
+    if (!(best < tracing) && std::getenv("OCTOFUSE_ALWAYS_PROJECT") == nullptr)
+      return std::nullopt;
   }
 
   // The row max and min tables: level k holds the largest (smallest) range of columns
@@ -718,7 +694,8 @@ std::optional<std::vector<KeyUpdate>> integrateScanProjective(
       for (std::size_t b = next_block++; b < blocks; b = next_block++)
         for (std::size_t p = b * kRayBlock; p < std::min(n, (b + 1) * kRayBlock); ++p) {
           if (!(beams[p].range > start)) continue;
-          traceBeyond(ddaOf(space, set.origin, ray_at[p]->end), start, [&](const OcTreeKey& key) {
+          traceBeyond(space.tree(), set.origin, ray_at[p]->end, origin_key,
+                      unpackKey(beams[p].end_key), start, [&](const OcTreeKey& key) {
             if (recent.seen(key)) return;
             const double c[3] = {centre(key[0], 0), centre(key[1], 1), centre(key[2], 2)};
             if (c[0] * c[0] + c[1] * c[1] + c[2] * c[2] >= split2) keys.insert(key);
