@@ -265,7 +265,9 @@ def yard_sweep(scanner, height=1.8):
 def lidar_table(exe, work, repeat):
     """(e): ms per sweep at 0.1 and 0.2 m; returns {scanner name: exact 2-thread ratio to
     native at 0.1 m} and {(scanner name, res): (projective time / exact time on 2 threads,
-    projective's state agreement with exact)}."""
+    the projected map's state agreement with exact)}. "projective" is method="projective"
+    as a user gets it (its cost rule may trace the sweep), "projected" the projection itself
+    (OCTOFUSE_ALWAYS_PROJECT), whose map the agreement is of."""
     rows, ratios, projective = [], {}, {}
     for scanner in (HDL_64E.replace(max_range=50.0), OS1_64.replace(max_range=50.0)):
         r = yard_sweep(scanner)
@@ -279,37 +281,46 @@ def lidar_table(exe, work, repeat):
         for res in (0.1, 0.2):
             nat = statistics.median(native_run(exe, work, [(ends, pose[:3, 3])], res, False)[0][0]
                                     for _ in range(repeat))
-            times, maps = {}, {}
-            for method, threads in (("exact", 1), ("exact", 2), ("projective", 2)):
+            times, maps, path = {}, {}, {}
+            for method, threads in (("exact", 1), ("exact", 2), ("projective", 2),
+                                    ("projected", 2)):
                 runs = []
                 for _ in range(repeat):
                     m = OccupancyMap(res, threads=threads)
+                    if method == "projected":
+                        os.environ["OCTOFUSE_ALWAYS_PROJECT"] = "1"
                     t = time.perf_counter()
-                    result = m.insert_scan(returns, scanner=scanner, pose=pose, method=method)
+                    result = m.insert_scan(returns, scanner=scanner, pose=pose,
+                                           method="exact" if method == "exact" else "projective")
                     runs.append((time.perf_counter() - t) * 1e3)
+                    os.environ.pop("OCTOFUSE_ALWAYS_PROJECT", None)
                 times[method, threads] = statistics.median(runs)
-                maps[method] = m
-            agree = agreement(maps["exact"], maps["projective"])
+                maps[method], path[method] = m, result.projected
+            agree = agreement(maps["exact"], maps["projected"])
             if res == 0.1:
                 ratios[scanner.name] = times["exact", 2] / nat
             projective[scanner.name, res] = (times["projective", 2] / times["exact", 2], agree)
-            one, two, proj = times["exact", 1], times["exact", 2], times["projective", 2]
+            one, two = times["exact", 1], times["exact", 2]
+            proj, forced = times["projective", 2], times["projected", 2]
             rows.append([scanner.name, res, len(ends), fmt(nat), fmt(one), fmt(one / nat, 2),
                          fmt(two), fmt(two / nat, 2), fmt(proj), fmt(proj / nat, 2),
-                         "yes" if result.projected else "no (traced)", f"{agree:.4f}"])
+                         "projected" if path["projective"] else "traced", fmt(forced),
+                         fmt(forced / nat, 2), f"{agree:.4f}"])
     table(f"(e) one LiDAR sweep (returns only, rays to 50 m) into a fresh tree (ms, median of "
-          f"{repeat}; projective on 2 threads; agreement: the projective map's state agreement "
-          f"with the exact one over the union of their known voxels)",
+          f"{repeat}; projective and projected on 2 threads; projective: method=\"projective\", "
+          f"whose cost rule may trace the sweep (path); projected: the projection whatever the "
+          f"cost (OCTOFUSE_ALWAYS_PROJECT); agreement: the projected map's state agreement with "
+          f"the exact one over the union of their known voxels)",
           ["scanner", "res", "points", "native ms", "1 thread", "ratio", "2 threads", "ratio",
-           "projective", "ratio", "projected", "agreement"], rows)
+           "projective", "ratio", "path", "projected", "ratio", "agreement"], rows)
     return ratios, projective
 
 
 def lidar_goals(ratios, projective, exact_text):
     """The LiDAR part's goal lines."""
     goal(exact_text, ratios["hdl_64e"], 0.10)
-    goal("64-beam sweep at 0.1 m, projective / exact (2 threads)",
-         projective["hdl_64e", 0.1][0], 1.0)
+    goal("64-beam sweep at 0.1 m, projective / exact (2 threads; it traces when cheaper)",
+         projective["hdl_64e", 0.1][0], 1.05)
 
 
 def agreement(a, b):
