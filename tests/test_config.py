@@ -56,9 +56,9 @@ cloud_topic: null
 pose_topic: null
 fixed_frame: null
 inputs: [kinect_sequence.npz, urg_sequence.npz]
-notes: ['/work/main/data/examples/kinect_sequence.npz: read by npz: 3 frame(s), camera
+notes: ['data/examples/kinect_sequence.npz: read by npz: 3 frame(s), camera
     kinect_v1_160x120 (160x120, fx 144.92 fy 144.853 cx 79.5 cy 59.5, 0.6-4 m, 1000
-    units per metre)', '/work/main/data/examples/urg_sequence.npz: read by npz: 3
+    units per metre)', 'data/examples/urg_sequence.npz: read by npz: 3
     frame(s), scanner urg_04lx (0.06-4 m)']
 map_file: {bytes: 2767, sha256: 43926d1f06584828f72d458887886afb753f72587b56de912263181a2493b72c}
 """
