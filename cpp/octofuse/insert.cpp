@@ -71,18 +71,7 @@ InsertStats OccupancyMap::integrateAndCommit(RaySet& set, const InsertOptions& o
                                              const InsertExtras& extras) {
   // A colour map's colours, as a ColorOcTree user integrates them after insertPointCloud:
   // every point or pixel that marks a hit (not beyond the Euclidean max range), in order.
-  ColorBatch batch;
-  if (extras.rgb) {
-    batch.points.reserve(set.rays.size());
-    batch.rgb.reserve(3 * set.rays.size());
-    for (const Ray& ray : set.rays) {
-      if (!ray.hit || (set.cut_range > 0.0 && (ray.end - set.origin).norm() > set.cut_range))
-        continue;
-      batch.points.push_back(ray.end);
-      const std::uint8_t* c = extras.rgb + 3 * std::size_t{ray.index};
-      batch.rgb.insert(batch.rgb.end(), c, c + 3);
-    }
-  }
+  const ColorBatch batch = extras.rgb ? colorBatch(set, extras.rgb) : ColorBatch{};
   finishRays(space_, set, options.discretize, threads_);
   InsertStats stats;
   std::vector<KeyUpdate> updates =
@@ -123,20 +112,10 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
     if (updates) {
       stats.projected = true;
       ColorBatch batch;
-      if (extras.rgb) {  // the hits' colours: the exact path's back-projection
-        RaySet set =
-            depthRays(space_, depth, height, width, camera, pose, options, nullptr, threads_);
-        batch.points.reserve(set.rays.size());
-        batch.rgb.reserve(3 * set.rays.size());
-        for (const Ray& ray : set.rays) {
-          if (!ray.hit ||
-              (set.cut_range > 0.0 && (ray.end - set.origin).norm() > set.cut_range))
-            continue;
-          batch.points.push_back(ray.end);
-          const std::uint8_t* c = extras.rgb + 3 * std::size_t{ray.index};
-          batch.rgb.insert(batch.rgb.end(), c, c + 3);
-        }
-      }
+      if (extras.rgb)  // the hits' colours: the exact path's back-projection
+        batch = colorBatch(
+            depthRays(space_, depth, height, width, camera, pose, options, nullptr, threads_),
+            extras.rgb);
       ScopedColors scope(pending_colors_, extras.rgb ? &batch : nullptr);
       commit(*updates, stats);
       return stats;

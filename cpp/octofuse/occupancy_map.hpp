@@ -110,11 +110,15 @@ struct ChangedKey {
   bool created;
 };
 
-/// What a colour insert (color.cpp) hands to commit(), on the inserting thread: the points
-/// whose colours are integrated after the occupancy update, as OctoMap sees them (float).
+/// What a colour insert (color.cpp) hands to commit(), on the inserting thread: one entry per
+/// ray of the insert, in input order; a ray whose point has its colour integrated after the
+/// occupancy update (a hit not beyond max range, with a key) has its point's key, as
+/// integrateNodeColor computes it from the float point, and the index of its colour.
 struct ColorBatch {
-  std::vector<octomap::point3d> points;
-  std::vector<std::uint8_t> rgb;  ///< 3 per point
+  static constexpr std::uint32_t kNone = ~std::uint32_t{0};
+  std::vector<octomap::OcTreeKey> keys;
+  std::vector<std::uint32_t> pixel;  ///< colour at rgb + 3 * pixel; kNone: no colour
+  const std::uint8_t* rgb = nullptr;
 };
 /// ---- end of the operations' types ------------------------------------------------------
 
@@ -349,6 +353,8 @@ class OccupancyMap {
   /// The colours of the colour insert running on this thread, for commit() to integrate
   /// after the occupancy update (the insert methods take the lock themselves).
   static thread_local const ColorBatch* pending_colors_;
+  /// The colour batch of `rays` (before finishRays changes them) and their colours `rgb`.
+  ColorBatch colorBatch(const RaySet& rays, const std::uint8_t* rgb) const;
   void integrateColors(const ColorBatch& batch);
   std::size_t decayLocked(unsigned int older_than, unsigned int now);
   void applyModel();

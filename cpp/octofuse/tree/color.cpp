@@ -27,134 +27,105 @@ const octomap::ColorOcTreeNode::Color kNoColor(255, 255, 255);
 
 thread_local const ColorBatch* OccupancyMap::pending_colors_ = nullptr;
 
-// Called by commit() under the exclusive lock, after the occupancy update. Points are
-// integrated in the input's order wherever two of them can reach the same node: each shard
-// (the subtrees applyUpdates cuts the key space into) runs its points in order, the shards
-// in parallel; points whose shard is covered by a pruned leaf above it (a large uniform
-// region: its node is shared with neighbouring shards) run afterwards, serially, in order.
+ColorBatch OccupancyMap::colorBatch(const RaySet& set, const std::uint8_t* rgb) const {
+  const std::size_t n = set.rays.size();
+  ColorBatch batch;
+  batch.rgb = rgb;
+  batch.keys.resize(n);
+  batch.pixel.resize(n);
+  forBlocks(n, threads_, 16384, [&](std::size_t from, std::size_t to) {
+    for (std::size_t i = from; i < to; ++i) {
+      const Ray& ray = set.rays[i];
+      const point3d& p = ray.end;
+      const bool colored =
+          ray.hit && !(set.cut_range > 0.0 && (p - set.origin).norm() > set.cut_range) &&
+          toKey(p.x(), p.y(), p.z(), batch.keys[i]);
+      batch.pixel[i] = colored ? ray.index : ColorBatch::kNone;
+    }
+  });
+  return batch;
+}
+
+// Called by commit() under the exclusive lock, after the occupancy update: for each point in
+// order, ColorOcTree::integrateNodeColor into the node holding it. Colours change no node's
+// occupancy or the tree's structure, so each point's node is found first (in parallel, once
+// per run of points in one voxel), and the points are then integrated node by node: each
+// thread takes the nodes its hash of the node's address gives it and runs their points in
+// input order, which is each node's order in the serial loop.
 void OccupancyMap::integrateColors(const ColorBatch& batch) {
-  const std::size_t n = batch.points.size();
-  std::vector<OcTreeKey> keys(n);
-  std::vector<std::uint8_t> valid(n);
-  {
-    constexpr std::size_t kBlock = 16384;
-    const std::size_t blocks = (n + kBlock - 1) / kBlock;
-    std::atomic<std::size_t> next{0};
-    runParallel(std::max<std::size_t>(1, std::min<std::size_t>(threads_, blocks)),
-                [&](std::size_t) {
-                  for (std::size_t b = next++; b < blocks; b = next++)
-                    for (std::size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i) {
-                      const point3d& p = batch.points[i];
-                      valid[i] = toKey(p.x(), p.y(), p.z(), keys[i]);
-                    }
-                });
-  }
-  // ColorOcTree::integrateNodeColor(key, r, g, b), with each voxel's node (and its occupancy,
-  // which colours do not change) found once per run of points (a table of the nodes found):
-  // the same arithmetic on the same node
-  struct NodeRef {
-    octomap::ColorOcTreeNode* node;
-    double occupancy;
-  };
-  using Cursor = FlatTable<NodeRef>;
-  auto integrateAt = [&](Cursor& at, std::size_t i) {
-    auto [ref, inserted] = at.emplace(packKey(keys[i]));
-    if (inserted) {
-      ref->node = color_->search(keys[i]);
-      ref->occupancy = ref->node ? ref->node->getOccupancy() : 0.0;
+  const std::size_t n = batch.keys.size();
+  std::vector<octomap::ColorOcTreeNode*> nodes(n);
+  forBlocks(n, threads_, 16384, [&](std::size_t from, std::size_t to) {
+    // the nodes found last, by key (neighbouring pixels mostly share voxels)
+    constexpr unsigned kCacheBits = 11;
+    struct Found {
+      std::uint64_t key = ~std::uint64_t{0};  // no key's: keys use 48 bits
+      octomap::ColorOcTreeNode* node = nullptr;
+    };
+    std::vector<Found> cache(std::size_t{1} << kCacheBits);
+    for (std::size_t i = from; i < to; ++i) {
+      nodes[i] = nullptr;
+      if (batch.pixel[i] == ColorBatch::kNone) continue;
+      const std::uint64_t key = packKey(batch.keys[i]);
+      Found& f = cache[(key * 0x9E3779B97F4A7C15ull) >> (64 - kCacheBits)];
+      if (f.key != key) f = Found{key, color_->search(batch.keys[i])};
+      nodes[i] = f.node;
     }
-    octomap::ColorOcTreeNode* n = ref->node;
-    if (n == nullptr) return;
-    const std::uint8_t r = batch.rgb[3 * i], g = batch.rgb[3 * i + 1], b = batch.rgb[3 * i + 2];
-    if (!n->isColorSet()) {
-      n->setColor(r, g, b);
-      return;
-    }
-    const octomap::ColorOcTreeNode::Color prev = n->getColor();
-    const double p = ref->occupancy;
-    n->setColor(static_cast<std::uint8_t>(static_cast<double>(prev.r) * p + static_cast<double>(r) * (0.99 - p)),
-                static_cast<std::uint8_t>(static_cast<double>(prev.g) * p + static_cast<double>(g) * (0.99 - p)),
-                static_cast<std::uint8_t>(static_cast<double>(prev.b) * p + static_cast<double>(b) * (0.99 - p)));
-  };
+  });
   constexpr std::size_t kMinParallelPoints = 4096;
-  if (n < kMinParallelPoints || threads_ <= 1 || color_->getRoot() == nullptr) {
-    Cursor at;
-    for (std::size_t i = 0; i < n; ++i)
-      if (valid[i]) integrateAt(at, i);
-    return;
-  }
-  const unsigned depth_max = color_->getTreeDepth();
-  const unsigned levels = shardLevels(color_->getResolution());
-  const unsigned shard_depth = depth_max - levels;
-  // each point's shard (a bucket number, in order of first appearance), then the points
-  // sorted by bucket, in input order within one (a counting sort)
-  struct Bucket {
-    std::size_t id;
-  };
-  FlatTable<Bucket> index;
-  std::vector<std::uint32_t> bucket_of(n);
-  std::vector<std::size_t> first_point;  // a point of each bucket
-  std::vector<std::size_t> sizes;
-  std::uint64_t last_code = ~std::uint64_t{0};  // no shard's: codes use 48 bits
-  std::size_t last_bucket = 0;  // neighbouring points (pixels) mostly share a shard
-  for (std::size_t i = 0; i < n; ++i) {
-    if (!valid[i]) continue;
-    const OcTreeKey& k = keys[i];
-    const std::uint64_t code = (std::uint64_t{k[0]} >> levels) |
-                               ((std::uint64_t{k[1]} >> levels) << 16) |
-                               ((std::uint64_t{k[2]} >> levels) << 32);
-    if (code != last_code) {
-      auto [bucket, inserted] = index.emplace(code);
-      if (inserted) {
-        bucket->id = sizes.size();
-        sizes.push_back(0);
-        first_point.push_back(i);
+  const std::size_t workers =
+      n < kMinParallelPoints ? 1 : static_cast<std::size_t>(std::max(1, threads_));
+  runParallel(workers, [&](std::size_t t) {
+    // a run of points in one node is blended in registers, the node written when it ends
+    octomap::ColorOcTreeNode* last = nullptr;
+    double p = 0.0, q = 0.0;  // last's occupancy, and 0.99 minus it
+    unsigned r = 0, g = 0, b = 0;  // last's colour so far
+    struct Occupancy {
+      const octomap::ColorOcTreeNode* node = nullptr;
+      double p = 0.0;
+    };
+    constexpr std::size_t kSlots = 4096;
+    std::vector<Occupancy> occupancy(kSlots);
+    auto flush = [&] {
+      if (last != nullptr)
+        last->setColor(static_cast<std::uint8_t>(r), static_cast<std::uint8_t>(g),
+                       static_cast<std::uint8_t>(b));
+    };
+    for (std::size_t i = 0; i < n; ++i) {
+      octomap::ColorOcTreeNode* node = nodes[i];
+      if (node == nullptr) continue;
+      if (workers > 1) {
+        // nodes sharing a cache line go to one thread
+        const std::uint64_t line = reinterpret_cast<std::uintptr_t>(node) >> 6;
+        if ((line * 0x9E3779B97F4A7C15ull >> 40) % workers != t) continue;
       }
-      last_code = code;
-      last_bucket = bucket->id;
-    }
-    bucket_of[i] = static_cast<std::uint32_t>(last_bucket);
-    ++sizes[last_bucket];
-  }
-  const std::size_t n_buckets = sizes.size();
-  std::vector<std::size_t> start(n_buckets + 1, 0);
-  for (std::size_t b = 0; b < n_buckets; ++b) start[b + 1] = start[b] + sizes[b];
-  std::vector<std::size_t> order(start[n_buckets]);
-  {
-    std::vector<std::size_t> fill(start.begin(), start.end() - 1);
-    for (std::size_t i = 0; i < n; ++i)
-      if (valid[i]) order[fill[bucket_of[i]]++] = i;
-  }
-  // a shard whose path from the root stops above the shard depth lies in a pruned leaf
-  std::vector<std::uint8_t> shared(n_buckets, 0);
-  for (std::size_t b = 0; b < n_buckets; ++b) {
-    const OcTreeKey& key = keys[first_point[b]];
-    const octomap::ColorOcTreeNode* node = color_->getRoot();
-    for (unsigned depth = 0; depth < shard_depth && node != nullptr; ++depth) {
-      const unsigned pos = octomap::computeChildIdx(key, depth_max - 1 - depth);
-      if (!color_->nodeChildExists(node, pos)) {
-        shared[b] = !color_->nodeHasChildren(node);
-        node = nullptr;
-      } else {
-        node = color_->getNodeChild(node, pos);
+      if (node != last) {
+        flush();
+        last = node;
+        // the node's occupancy (an exp), once per node: nodes alternate in runs of a few
+        Occupancy& o = occupancy[(reinterpret_cast<std::uintptr_t>(node) >> 4) & (kSlots - 1)];
+        if (o.node != node) o = Occupancy{node, node->getOccupancy()};
+        p = o.p;
+        q = 0.99 - p;
+        const octomap::ColorOcTreeNode::Color now = node->getColor();
+        r = now.r;
+        g = now.g;
+        b = now.b;
       }
+      const std::uint8_t* c = batch.rgb + 3 * std::size_t{batch.pixel[i]};
+      if (r == 255 && g == 255 && b == 255) {  // !isColorSet(): the point's colour is set
+        r = c[0];
+        g = c[1];
+        b = c[2];
+        continue;
+      }
+      // integrateNodeColor's blend, prev * p + c * (0.99 - p) in double, truncated
+      r = static_cast<std::uint8_t>(static_cast<double>(r) * p + static_cast<double>(c[0]) * q);
+      g = static_cast<std::uint8_t>(static_cast<double>(g) * p + static_cast<double>(c[1]) * q);
+      b = static_cast<std::uint8_t>(static_cast<double>(b) * p + static_cast<double>(c[2]) * q);
     }
-  }
-  std::atomic<std::size_t> next{0};
-  runParallel(static_cast<std::size_t>(std::min<int>(threads_, static_cast<int>(n_buckets))),
-              [&](std::size_t) {
-                for (std::size_t b = next++; b < n_buckets; b = next++) {
-                  if (shared[b]) continue;
-                  Cursor at;
-                  for (std::size_t j = start[b]; j < start[b + 1]; ++j) integrateAt(at, order[j]);
-                }
-              });
-  std::vector<std::size_t> rest;
-  for (std::size_t b = 0; b < n_buckets; ++b)
-    if (shared[b]) rest.insert(rest.end(), order.begin() + start[b], order.begin() + start[b + 1]);
-  std::sort(rest.begin(), rest.end());
-  Cursor at;
-  for (std::size_t i : rest) integrateAt(at, i);
+    flush();
+  });
 }
 
 void OccupancyMap::colors(const double* xyz, std::size_t n, std::uint8_t* out) const {

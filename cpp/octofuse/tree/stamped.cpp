@@ -33,18 +33,6 @@ void recordFlip(ChangeMap& changed, const OcTreeKey& key) {
     changed.erase(it);
 }
 
-template <typename Work>
-void forBlocks(std::size_t n, int threads, Work work) {
-  constexpr std::size_t kBlock = 8192;
-  const std::size_t blocks = (n + kBlock - 1) / kBlock;
-  const std::size_t workers = std::max<std::size_t>(1, std::min<std::size_t>(threads, blocks));
-  std::atomic<std::size_t> next{0};
-  runParallel(workers, [&](std::size_t) {
-    for (std::size_t b = next++; b < blocks; b = next++)
-      for (std::size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i) work(i);
-  });
-}
-
 }  // namespace
 
 void OccupancyMap::commitExtras(std::vector<KeyUpdate>& updates) {
@@ -60,7 +48,9 @@ void OccupancyMap::commitExtras(std::vector<KeyUpdate>& updates) {
   };
   if (track_changes_) {
     before.resize(n);
-    forBlocks(n, threads_, [&](std::size_t i) { before[i] = stateOf(updates[i].key); });
+    forBlocks(n, threads_, 8192, [&](std::size_t from, std::size_t to) {
+      for (std::size_t i = from; i < to; ++i) before[i] = stateOf(updates[i].key);
+    });
   }
   const unsigned int stamp = currentStamp();
   // The colour or stamped tree gets the same sharded update as tree_ (exactly OctoMap's

@@ -3,6 +3,7 @@
 // no thread. Never calls std::terminate.
 #pragma once
 
+#include <algorithm>
 #include <atomic>
 #include <condition_variable>
 #include <cstddef>
@@ -71,6 +72,20 @@ void runParallel(std::size_t n, Work&& work) {
   ThreadPool::instance().run(job, n - 1);
   for (auto& e : job.errors)
     if (e) std::rethrow_exception(e);
+}
+
+/// Calls work(from, to) on the blocks [from, to) of `block` indices that cover [0, n), on up to
+/// `threads` threads (blocks handed out in order to whichever thread asks next).
+template <typename Work>
+void forBlocks(std::size_t n, int threads, std::size_t block, Work&& work) {
+  const std::size_t blocks = (n + block - 1) / block;
+  const std::size_t workers =
+      std::max<std::size_t>(1, std::min<std::size_t>(static_cast<std::size_t>(std::max(threads, 1)), blocks));
+  std::atomic<std::size_t> next{0};
+  runParallel(workers, [&](std::size_t) {
+    for (std::size_t b = next++; b < blocks; b = next++)
+      work(b * block, std::min(n, (b + 1) * block));
+  });
 }
 
 }  // namespace octofuse
