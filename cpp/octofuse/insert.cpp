@@ -63,8 +63,8 @@ void OccupancyMap::validateOptions(const InsertOptions& o, bool needs_max_range)
 }
 
 LogOddsModel OccupancyMap::logOddsOf(const InsertOptions& o) const {
-  return LogOddsModel{o.prob_hit ? logOddsOfProbability(*o.prob_hit) : tree_->getProbHitLog(),
-                      o.prob_miss ? logOddsOfProbability(*o.prob_miss) : tree_->getProbMissLog()};
+  return LogOddsModel{o.prob_hit ? logOddsOfProbability(*o.prob_hit) : occupancyTree().getProbHitLog(),
+                      o.prob_miss ? logOddsOfProbability(*o.prob_miss) : occupancyTree().getProbMissLog()};
 }
 
 InsertStats OccupancyMap::integrateAndCommit(RaySet& set, const InsertOptions& options,

@@ -1,4 +1,5 @@
 #include "octofuse/occupancy_map.hpp"
+#include "octofuse/ops/pruned_ops.hpp"
 #include "octofuse/util/flat_table.hpp"
 #include "octofuse/util/parallel.hpp"
 #include "octofuse/util/recent_keys.hpp"
@@ -177,20 +178,28 @@ OccupancyMap::OccupancyMap(double resolution, const MapModel& model, int threads
     : kind_(kind), model_(model), threads_(resolveThreads(threads)) {
   validateResolution(resolution);
   validateModel(model);
-  tree_ = std::make_unique<octomap::OcTree>(resolution);
-  setKeyLimits();
-  if (kind == TreeKind::kColor) color_ = std::make_unique<octomap::ColorOcTree>(resolution);
-  if (kind == TreeKind::kStamped) stamped_ = std::make_unique<StampedTree>(resolution);
+  if (kind == TreeKind::kColor)
+    color_ = std::make_unique<octomap::ColorOcTree>(resolution);
+  else if (kind == TreeKind::kStamped)
+    stamped_ = std::make_unique<StampedTree>(resolution);
+  else
+    tree_ = std::make_unique<octomap::OcTree>(resolution);
+  setKeyLimits(resolution);
   applyModel();
 }
 
 OccupancyMap::~OccupancyMap() = default;
 
-OccupancyMap::OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
-                           int threads)
-    : tree_(std::move(tree)), model_(model), threads_(resolveThreads(threads)) {
-  validateResolution(tree_->getResolution());
-  setKeyLimits();
+OccupancyMap::OccupancyMap(TreeFile file, const MapModel& model, int threads)
+    : kind_(file.color ? TreeKind::kColor : file.stamped ? TreeKind::kStamped : TreeKind::kPlain),
+      tree_(std::move(file.plain)),
+      color_(std::move(file.color)),
+      stamped_(std::move(file.stamped)),
+      model_(model),
+      threads_(resolveThreads(threads)) {
+  const double resolution = withTree([](const auto& t) { return t.getResolution(); });
+  validateResolution(resolution);
+  setKeyLimits(resolution);
 }
 
 void OccupancyMap::setThreads(int threads) {
@@ -199,7 +208,7 @@ void OccupancyMap::setThreads(int threads) {
 }
 
 void OccupancyMap::applyModel() {
-  forEachTree([&](auto& tree) {
+  withTree([&](auto& tree) {
     tree.setProbHit(model_.prob_hit);
     tree.setProbMiss(model_.prob_miss);
     tree.setClampingThresMin(model_.clamp_min);
@@ -218,7 +227,7 @@ std::size_t OccupancyMap::updateVoxels(const double* xyz, std::size_t n, const f
     OcTreeKey key;
     if (!std::isfinite(log_odds[i]) || !toKey(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key))
       continue;
-    forEachTree([&](auto& tree) {
+    withTree([&](auto& tree) {
       if (set)
         tree.setNodeValue(key, log_odds[i], false);
       else
@@ -235,12 +244,14 @@ std::size_t OccupancyMap::updateVoxels(const double* xyz, std::size_t n, const f
 template <typename Visit>
 void OccupancyMap::forEachNode(const double* xyz, std::size_t n, Visit visit) const {
   std::shared_lock lock(mutex_);
-  for (std::size_t i = 0; i < n; ++i) {
-    OcTreeKey key;
-    const octomap::OcTreeNode* node = nullptr;
-    if (toKey(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key)) node = tree_->search(key);
-    visit(i, node);
-  }
+  withTree([&](const auto& tree) {
+    for (std::size_t i = 0; i < n; ++i) {
+      OcTreeKey key;
+      const octomap::OcTreeNode* node = nullptr;
+      if (toKey(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], key)) node = tree.search(key);
+      visit(i, node);
+    }
+  });
 }
 
 void OccupancyMap::occupancy(const double* xyz, std::size_t n, double* out) const {
@@ -257,7 +268,7 @@ void OccupancyMap::logOdds(const double* xyz, std::size_t n, float* out) const {
 
 void OccupancyMap::classify(const double* xyz, std::size_t n, std::int8_t* out) const {
   forEachNode(xyz, n, [&](std::size_t i, const octomap::OcTreeNode* node) {
-    out[i] = node ? (tree_->isNodeOccupied(node) ? 1 : 0) : -1;
+    out[i] = node ? (occupancyTree().isNodeOccupied(node) ? 1 : 0) : -1;
   });
 }
 
@@ -292,76 +303,80 @@ void OccupancyMap::castRays(const double* origins, const double* directions, std
 // the same steps and arithmetic. The caller has checked the origin and the direction.
 bool OccupancyMap::castRayQuiet(const point3d& origin, const point3d& direction_in,
                                 point3d& end, bool ignore_unknown, double max_range) const {
-  OcTreeKey current_key;
-  if (!tree_->coordToKeyChecked(origin, current_key)) return false;
-  const octomap::OcTreeNode* starting_node = tree_->search(current_key);
-  if (starting_node) {
-    if (tree_->isNodeOccupied(starting_node)) {
-      end = tree_->keyToCoord(current_key);
-      return true;
-    }
-  } else if (!ignore_unknown) {
-    end = tree_->keyToCoord(current_key);
-    return false;
-  }
-  const point3d direction = direction_in.normalized();
-  const bool max_range_set = max_range > 0.0;
-  const double resolution = tree_->getResolution();
-  int step[3];
-  double t_max[3], t_delta[3];
-  for (unsigned i = 0; i < 3; ++i) {
-    step[i] = direction(i) > 0.0 ? 1 : direction(i) < 0.0 ? -1 : 0;
-    if (step[i] != 0) {
-      double voxel_border = tree_->keyToCoord(current_key[i]);
-      voxel_border += double(step[i] * resolution * 0.5);
-      t_max[i] = (voxel_border - origin(i)) / direction(i);
-      t_delta[i] = resolution / std::fabs(direction(i));
-    } else {
-      t_max[i] = std::numeric_limits<double>::max();
-      t_delta[i] = std::numeric_limits<double>::max();
-    }
-  }
-  if (step[0] == 0 && step[1] == 0 && step[2] == 0) return false;
-  const double max_range_sq = max_range * max_range;
-  const unsigned key_max = 2 * kKeyOffset - 1;
-  while (true) {
-    unsigned dim;
-    if (t_max[0] < t_max[1])
-      dim = t_max[0] < t_max[2] ? 0 : 2;
-    else
-      dim = t_max[1] < t_max[2] ? 1 : 2;
-    if ((step[dim] < 0 && current_key[dim] == 0) || (step[dim] > 0 && current_key[dim] == key_max)) {
-      end = tree_->keyToCoord(current_key);  // the key range's border
-      return false;
-    }
-    current_key[dim] += step[dim];
-    t_max[dim] += t_delta[dim];
-    end = tree_->keyToCoord(current_key);
-    if (max_range_set) {
-      double dist_sq = 0.0;
-      for (unsigned j = 0; j < 3; ++j) dist_sq += (end(j) - origin(j)) * (end(j) - origin(j));
-      if (dist_sq > max_range_sq) return false;
-    }
-    const octomap::OcTreeNode* node = tree_->search(current_key);
-    if (node) {
-      if (tree_->isNodeOccupied(node)) return true;
+  return withTree([&](const auto& tree) -> bool {
+    OcTreeKey current_key;
+    if (!tree.coordToKeyChecked(origin, current_key)) return false;
+    const octomap::OcTreeNode* starting_node = tree.search(current_key);
+    if (starting_node) {
+      if (tree.isNodeOccupied(starting_node)) {
+        end = tree.keyToCoord(current_key);
+        return true;
+      }
     } else if (!ignore_unknown) {
+      end = tree.keyToCoord(current_key);
       return false;
     }
-  }
+    const point3d direction = direction_in.normalized();
+    const bool max_range_set = max_range > 0.0;
+    const double resolution = tree.getResolution();
+    int step[3];
+    double t_max[3], t_delta[3];
+    for (unsigned i = 0; i < 3; ++i) {
+      step[i] = direction(i) > 0.0 ? 1 : direction(i) < 0.0 ? -1 : 0;
+      if (step[i] != 0) {
+        double voxel_border = tree.keyToCoord(current_key[i]);
+        voxel_border += double(step[i] * resolution * 0.5);
+        t_max[i] = (voxel_border - origin(i)) / direction(i);
+        t_delta[i] = resolution / std::fabs(direction(i));
+      } else {
+        t_max[i] = std::numeric_limits<double>::max();
+        t_delta[i] = std::numeric_limits<double>::max();
+      }
+    }
+    if (step[0] == 0 && step[1] == 0 && step[2] == 0) return false;
+    const double max_range_sq = max_range * max_range;
+    const unsigned key_max = 2 * kKeyOffset - 1;
+    while (true) {
+      unsigned dim;
+      if (t_max[0] < t_max[1])
+        dim = t_max[0] < t_max[2] ? 0 : 2;
+      else
+        dim = t_max[1] < t_max[2] ? 1 : 2;
+      if ((step[dim] < 0 && current_key[dim] == 0) || (step[dim] > 0 && current_key[dim] == key_max)) {
+        end = tree.keyToCoord(current_key);  // the key range's border
+        return false;
+      }
+      current_key[dim] += step[dim];
+      t_max[dim] += t_delta[dim];
+      end = tree.keyToCoord(current_key);
+      if (max_range_set) {
+        double dist_sq = 0.0;
+        for (unsigned j = 0; j < 3; ++j) dist_sq += (end(j) - origin(j)) * (end(j) - origin(j));
+        if (dist_sq > max_range_sq) return false;
+      }
+      const octomap::OcTreeNode* node = tree.search(current_key);
+      if (node) {
+        if (tree.isNodeOccupied(node)) return true;
+      } else if (!ignore_unknown) {
+        return false;
+      }
+    }
+  });
 }
 
 double OccupancyMap::leafCount(LeafFilter filter, bool expand) const {
   std::shared_lock lock(mutex_);
-  double count = 0.0;
-  const unsigned depth = tree_->getTreeDepth();
-  for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it) {
-    const bool occupied = tree_->isNodeOccupied(*it);
-    if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
-      continue;
-    count += expand ? std::ldexp(1.0, 3 * static_cast<int>(depth - it.getDepth())) : 1.0;
-  }
-  return count;
+  return withTree([&](const auto& tree) -> double {
+    double count = 0.0;
+    const unsigned depth = tree.getTreeDepth();
+    for (auto it = tree.begin_leafs(), end = tree.end_leafs(); it != end; ++it) {
+      const bool occupied = tree.isNodeOccupied(*it);
+      if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
+        continue;
+      count += expand ? std::ldexp(1.0, 3 * static_cast<int>(depth - it.getDepth())) : 1.0;
+    }
+    return count;
+  });
 }
 
 Leaves OccupancyMap::leaves(LeafFilter filter, bool expand, double max_voxels) const {
@@ -377,62 +392,81 @@ Leaves OccupancyMap::leaves(LeafFilter filter, bool expand, double max_voxels) c
     }
   }
   std::shared_lock lock(mutex_);
-  Leaves out;
-  const double res = tree_->getResolution();
-  for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it) {
-    const bool occupied = tree_->isNodeOccupied(*it);
-    if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
-      continue;
-    const point3d c = it.getCoordinate();
-    const double size = it.getSize();
-    const float lo = it->getLogOdds();
-    if (!expand || it.getDepth() == tree_->getTreeDepth()) {
-      out.centers.insert(out.centers.end(), {c.x(), c.y(), c.z()});
-      out.sizes.push_back(size);
-      out.log_odds.push_back(lo);
-      continue;
+  return withTree([&](const auto& tree) -> Leaves {
+    Leaves out;
+    const double res = tree.getResolution();
+    for (auto it = tree.begin_leafs(), end = tree.end_leafs(); it != end; ++it) {
+      const bool occupied = tree.isNodeOccupied(*it);
+      if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
+        continue;
+      const point3d c = it.getCoordinate();
+      const double size = it.getSize();
+      const float lo = it->getLogOdds();
+      if (!expand || it.getDepth() == tree.getTreeDepth()) {
+        out.centers.insert(out.centers.end(), {c.x(), c.y(), c.z()});
+        out.sizes.push_back(size);
+        out.log_odds.push_back(lo);
+        continue;
+      }
+      const int cells = 1 << (tree.getTreeDepth() - it.getDepth());
+      const double lo_corner[3] = {c.x() - size / 2, c.y() - size / 2, c.z() - size / 2};
+      for (int i = 0; i < cells; ++i)
+        for (int j = 0; j < cells; ++j)
+          for (int k = 0; k < cells; ++k) {
+            out.centers.insert(out.centers.end(), {lo_corner[0] + (i + 0.5) * res,
+                                                   lo_corner[1] + (j + 0.5) * res,
+                                                   lo_corner[2] + (k + 0.5) * res});
+            out.sizes.push_back(res);
+            out.log_odds.push_back(lo);
+          }
     }
-    const int cells = 1 << (tree_->getTreeDepth() - it.getDepth());
-    const double lo_corner[3] = {c.x() - size / 2, c.y() - size / 2, c.z() - size / 2};
-    for (int i = 0; i < cells; ++i)
-      for (int j = 0; j < cells; ++j)
-        for (int k = 0; k < cells; ++k) {
-          out.centers.insert(out.centers.end(), {lo_corner[0] + (i + 0.5) * res,
-                                                 lo_corner[1] + (j + 0.5) * res,
-                                                 lo_corner[2] + (k + 0.5) * res});
-          out.sizes.push_back(res);
-          out.log_odds.push_back(lo);
-        }
-  }
-  return out;
+    return out;
+  });
 }
 
 bool OccupancyMap::bounds(double out_min[3], double out_max[3]) const {
   std::shared_lock lock(mutex_);
-  if (tree_->size() == 0) return false;
-  tree_->getMetricMin(out_min[0], out_min[1], out_min[2]);
-  tree_->getMetricMax(out_max[0], out_max[1], out_max[2]);
-  return true;
+  // OctoMap's getMetricMin/Max (calcMinMax's arithmetic: a leaf's max corner is its min corner
+  // plus its size), computed here: calcMinMax caches into the tree, which a reader must not
+  return withTree([&](const auto& tree) -> bool {
+    if (tree.size() == 0) return false;
+    for (int a = 0; a < 3; ++a) {
+      out_min[a] = std::numeric_limits<double>::max();
+      out_max[a] = -std::numeric_limits<double>::max();
+    }
+    for (auto it = tree.begin_leafs(), end = tree.end_leafs(); it != end; ++it) {
+      const double size = it.getSize();
+      const double low[3] = {it.getX() - size / 2.0, it.getY() - size / 2.0,
+                             it.getZ() - size / 2.0};
+      for (int a = 0; a < 3; ++a) {
+        out_min[a] = std::min(out_min[a], low[a]);
+        out_max[a] = std::max(out_max[a], low[a] + size);
+      }
+    }
+    return true;
+  });
 }
 
 TreeStats OccupancyMap::stats() const {
   std::shared_lock lock(mutex_);
-  TreeStats s;
-  s.resolution = tree_->getResolution();
-  s.nodes = tree_->size();
-  s.memory_bytes = tree_->memoryUsage();
-  for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it) {
-    const double size = it.getSize();
-    ++s.leaves;
-    if (tree_->isNodeOccupied(*it)) {
-      ++s.occupied_leaves;
-      s.occupied_volume += size * size * size;
-    } else {
-      ++s.free_leaves;
-      s.free_volume += size * size * size;
+  return withTree([&](const auto& tree) -> TreeStats {
+    TreeStats s;
+    s.resolution = tree.getResolution();
+    s.nodes = tree.size();
+    s.memory_bytes = tree.memoryUsage();
+    for (auto it = tree.begin_leafs(), end = tree.end_leafs(); it != end; ++it) {
+      const double size = it.getSize();
+      ++s.leaves;
+      if (tree.isNodeOccupied(*it)) {
+        ++s.occupied_leaves;
+        s.occupied_volume += size * size * size;
+      } else {
+        ++s.free_leaves;
+        s.free_volume += size * size * size;
+      }
     }
-  }
-  return s;
+    return s;
+  });
 }
 
 void OccupancyMap::commit(std::vector<KeyUpdate>& updates, InsertStats& stats) {
@@ -441,9 +475,8 @@ void OccupancyMap::commit(std::vector<KeyUpdate>& updates, InsertStats& stats) {
     recorded_.push_back(std::move(updates));
     return;
   }
-  if (kind_ != TreeKind::kPlain || track_changes_ || track_updates_) return commitExtras(updates);
   UpdateTimes times;
-  applyUpdates(*tree_, updates, threads_, &times);
+  applyToTree(updates, &times);
   stats.partition_ms += times.partition_ms;
   stats.update_ms += times.update_ms;
   stats.compose_ms += times.compose_ms;
@@ -464,10 +497,7 @@ std::vector<std::vector<KeyUpdate>> OccupancyMap::takeRecorded() {
 
 std::size_t OccupancyMap::applyUpdateSet(std::vector<KeyUpdate>& updates) {
   std::unique_lock lock(mutex_);
-  if (kind_ != TreeKind::kPlain || track_changes_ || track_updates_)
-    commitExtras(updates);
-  else
-    applyUpdates(*tree_, updates, threads_);
+  applyToTree(updates, nullptr);
   return updates.size();
 }
 
@@ -506,7 +536,16 @@ std::unique_ptr<OccupancyMap> OccupancyMap::compose(const std::vector<OccupancyM
 
 void OccupancyMap::clear() {
   std::unique_lock lock(mutex_);
-  forEachTree([](auto& tree) { tree.clear(); });
+  withTree([](auto& tree) { tree.clear(); });
+}
+
+std::unique_ptr<octomap::OcTree> OccupancyMap::valueCopy() const {
+  auto copy = std::make_unique<octomap::OcTree>(resolution());
+  withTree([&](const auto& tree) {
+    detail::copyModel(tree, *copy);
+    detail::copyBox(tree, detail::kAllKeys, false, std::numeric_limits<double>::infinity(), *copy);
+  });
+  return copy;
 }
 
 std::string OccupancyMap::binaryBytes() const {
@@ -514,8 +553,9 @@ std::string OccupancyMap::binaryBytes() const {
   // writeBinary thresholds and prunes the tree it is called on: do that to a copy. The
   // header is written here because the library's writeBinaryConst prints to stderr; the
   // tests compare these bytes with the library's own writeBinary.
-  octomap::OcTree copy(*tree_);
+  const std::unique_ptr<octomap::OcTree> values = valueCopy();
   lock.unlock();
+  octomap::OcTree& copy = *values;
   copy.toMaxLikelihood();
   copy.prune();
   // A .bt cannot hold a root without children (its bits say "no children": the reader
@@ -530,7 +570,8 @@ std::string OccupancyMap::binaryBytes() const {
       << "size " << copy.size() << "\n"
       << "res " << copy.getResolution() << "\n"
       << "data\n";
-  copy.writeBinaryData(out);
+  // called by name: the library's own instance (through the vtable) prints a debug line
+  copy.octomap::OccupancyOcTreeBase<octomap::OcTreeNode>::writeBinaryData(out);
   return out.str();
 }
 
@@ -548,24 +589,14 @@ std::string OccupancyMap::fullBytes() const {
     return out.str();
   }
   std::shared_lock lock(mutex_);
-  if (stamped_) {
-    stamped_->write(out);
-  } else {
-    tree_->write(out);
-  }
+  withTree([&](const auto& tree) { tree.write(out); });
   return out.str();
 }
 
 std::unique_ptr<OccupancyMap> OccupancyMap::fromBytes(const std::string& data,
                                                       const MapModel& model, int threads) {
   validateModel(model);
-  TreeFile file = readTreeFile(data, model);
-  std::unique_ptr<OccupancyMap> map(new OccupancyMap(std::move(file.plain), model, threads));
-  if (file.color) map->kind_ = TreeKind::kColor;
-  if (file.stamped) map->kind_ = TreeKind::kStamped;
-  map->color_ = std::move(file.color);
-  map->stamped_ = std::move(file.stamped);
-  return map;
+  return std::unique_ptr<OccupancyMap>(new OccupancyMap(readTreeFile(data, model), model, threads));
 }
 
 }  // namespace octofuse

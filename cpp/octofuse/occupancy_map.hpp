@@ -120,6 +120,13 @@ struct ColorBatch {
   std::vector<std::uint32_t> pixel;  ///< colour at rgb + 3 * pixel; kNone: no colour
   const std::uint8_t* rgb = nullptr;
 };
+/// A tree file's tree: a plain OcTree, or for an .ot of id ColorOcTree or OcTreeStamped the
+/// tree of that type (OcTreeStamped's .ot holds no stamps: they read as 0). One is set.
+struct TreeFile {
+  std::unique_ptr<octomap::OcTree> plain;
+  std::unique_ptr<octomap::ColorOcTree> color;
+  std::unique_ptr<StampedTree> stamped;
+};
 /// ---- end of the operations' types ------------------------------------------------------
 
 /// One OctoMap OcTree with thread-safe, validated insertion and vectorised queries.
@@ -133,7 +140,7 @@ class OccupancyMap {
 
   TreeKind kind() const { return kind_; }
 
-  double resolution() const { return tree_->getResolution(); }
+  double resolution() const { return space_.resolution(); }
   const MapModel& model() const { return model_; }
   int threads() const { return threads_; }
   void setThreads(int threads);
@@ -324,21 +331,40 @@ class OccupancyMap {
   // ---- end of the tree kinds' members ---------------------------------------------------
 
  private:
-  explicit OccupancyMap(std::unique_ptr<octomap::OcTree> tree, const MapModel& model,
-                        int threads);
-  /// Calls f on the plain tree and on the colour or stamped one (same structure, same
-  /// updates): what every change of the tree outside commit() goes through.
+  /// A map of the tree file's tree (its kind is the tree's).
+  OccupancyMap(TreeFile file, const MapModel& model, int threads);
+  /// Calls f with the map's one tree as its kind's type (OcTree, ColorOcTree or StampedTree):
+  /// what every query and change of the tree goes through.
   template <typename F>
-  void forEachTree(F f) {
-    f(*tree_);
-    if (color_) f(*color_);
-    if (stamped_) f(*stamped_);
+  decltype(auto) withTree(F&& f) const {
+    if (color_) return f(static_cast<const octomap::ColorOcTree&>(*color_));
+    if (stamped_) return f(static_cast<const StampedTree&>(*stamped_));
+    return f(static_cast<const octomap::OcTree&>(*tree_));
   }
-  /// Fills the colour or stamped tree of a map made from `src` by crop (levels 0) or
-  /// coarsen (levels > 0) from its plain tree, with src's colours or stamps (multires.cpp).
-  void copyExtrasFrom(const OccupancyMap& src, unsigned levels);
-  /// commit() for colour and stamped maps and while change detection is on (stamped.cpp).
-  void commitExtras(std::vector<KeyUpdate>& updates);
+  template <typename F>
+  decltype(auto) withTree(F&& f) {
+    if (color_) return f(*color_);
+    if (stamped_) return f(*stamped_);
+    return f(*tree_);
+  }
+  /// The tree's occupancy parameters and node test, whatever its kind.
+  const octomap::AbstractOccupancyOcTree& occupancyTree() const {
+    return withTree([](const auto& t) -> const octomap::AbstractOccupancyOcTree& { return t; });
+  }
+  /// A plain OcTree with the tree's nodes and values (and the map's model): what .bt files,
+  /// merging a map into itself and distance maps take. The caller holds the lock.
+  std::unique_ptr<octomap::OcTree> valueCopy() const;
+  /// OctoMap's key arithmetic at the map's resolution (coordToKey, keyToCoord, getNodeSize).
+  const octomap::OcTree& keyMath() const { return space_.tree(); }
+  /// Gives a colour or stamped map made from `src` by crop (levels 0) or coarsen (levels > 0),
+  /// whose values were built in the plain tree `values`, its tree: `values`' nodes with src's
+  /// colours or stamps (multires.cpp). A plain map takes `values` as its tree.
+  void takeValues(std::unique_ptr<octomap::OcTree> values, const OccupancyMap& src,
+                  unsigned levels);
+  /// An update set applied to the tree (the sharded update), with what the map adds to it:
+  /// change and update records, a stamped map's stamp and auto decay, a colour insert's
+  /// colours (stamped.cpp). Stage times into `times`, if given.
+  void applyToTree(std::vector<KeyUpdate>& updates, UpdateTimes* times);
   /// Around a change made by OctoMap's own calls (updateNode, setNodeValue) on tree_:
   /// begin turns tree_'s change detection on, end moves its records into changed_.
   void beginNativeTracking();
@@ -369,7 +395,7 @@ class OccupancyMap {
   bool rayFits(const octomap::point3d& origin, const octomap::point3d& end) const {
     return space_.rayFits(origin, end);
   }
-  void setKeyLimits() { space_ = KeySpace(*tree_); }
+  void setKeyLimits(double resolution) { space_ = KeySpace(resolution); }
   /// Stages 2 and 3 of an insert of `rays` (stage 1's output, not yet finished): the colour
   /// batch, finishRays, the model's integrator, commit().
   InsertStats integrateAndCommit(RaySet& rays, const InsertOptions& options,
@@ -387,7 +413,8 @@ class OccupancyMap {
 
   void checkBox(const Box& box, octomap::OcTreeKey& lo, octomap::OcTreeKey& hi) const;
   /// merge() from `src` (another map's tree, or a copy of this one's), the locks held.
-  MergeStats mergeLocked(const octomap::OcTree& src, MergeMode mode, double max_voxels);
+  template <typename SourceTree>
+  MergeStats mergeLocked(const SourceTree& src, MergeMode mode, double max_voxels);
   /// The one place an insertion changes the tree: its update set (each key once, free
   /// updates first: stats.free_voxels of them) is limited to the insertion box, then applied
   /// by the sharded update — or, while recording (setRecorder), appended to the recorder.
@@ -401,15 +428,14 @@ class OccupancyMap {
   Box insert_box_{};
   octomap::OcTreeKey insert_lo_, insert_hi_;
 
-  std::unique_ptr<octomap::OcTree> tree_;
-  KeySpace space_;  ///< tree_'s keys and the per-point checks
-  // Colour and stamped maps hold, beside tree_ (which answers every occupancy query), the
-  // OctoMap tree of their type, given every update tree_ gets. ColorOcTree prunes by
-  // occupancy only: it keeps tree_'s structure. OcTreeStamped prunes only children equal in
-  // value and stamp: its tree refines tree_'s, with the same value at every finest voxel.
+  // The map's one tree, of its kind: exactly one of these is set. A colour map's tree is a
+  // ColorOcTree, a stamped map's an OcTreeStamped (which prunes only children equal in value
+  // and stamp), and each answers every query itself.
   TreeKind kind_ = TreeKind::kPlain;
+  std::unique_ptr<octomap::OcTree> tree_;
   std::unique_ptr<octomap::ColorOcTree> color_;
   std::unique_ptr<StampedTree> stamped_;
+  KeySpace space_;  ///< the keys at the map's resolution and the per-point checks
   bool has_time_ = false;
   unsigned int time_ = 0;
   double auto_decay_ = -1.0;
@@ -449,15 +475,6 @@ void validateCamera(double depth_scale, double fx, double fy, double cx, double 
 
 /// Parses and validates .bt or .ot bytes into a tree carrying `model`'s parameters (the
 /// clamping bounds give .bt leaves their values); throws InvalidTreeData on any defect.
-std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const MapModel& model);
-
-/// A tree file's trees: the plain tree and, for an .ot of id ColorOcTree or OcTreeStamped,
-/// the tree of that type (OcTreeStamped's .ot holds no stamps: they read as 0).
-struct TreeFile {
-  std::unique_ptr<octomap::OcTree> plain;
-  std::unique_ptr<octomap::ColorOcTree> color;
-  std::unique_ptr<StampedTree> stamped;
-};
 TreeFile readTreeFile(const std::string& data, const MapModel& model);
 
 }  // namespace octofuse

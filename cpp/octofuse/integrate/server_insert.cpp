@@ -53,7 +53,7 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
       ++stats.dropped;
       continue;
     }
-    if (tree_->computeRayKeys(origin, p, key_ray)) clear(key_ray);
+    if (keyMath().computeRayKeys(origin, p, key_ray)) clear(key_ray);
     ++stats.free_rays;
   }
   for (std::size_t i = 0; i < n_nonground; ++i) {
@@ -70,13 +70,13 @@ InsertStats OccupancyMap::insertSegmentedCloud(const double* ground, std::size_t
       continue;
     }
     if (hit) {
-      if (tree_->computeRayKeys(origin, p, key_ray)) clear(key_ray);
+      if (keyMath().computeRayKeys(origin, p, key_ray)) clear(key_ray);
       OcTreeKey key;
       if (toKey(p.x(), p.y(), p.z(), key)) occupied_cells.insert(key);
       ++stats.hits;
     } else {
       const point3d end = origin + (p - origin).normalized() * static_cast<float>(max_range);
-      if (tree_->computeRayKeys(origin, end, key_ray)) {
+      if (keyMath().computeRayKeys(origin, end, key_ray)) {
         clear(key_ray);
         OcTreeKey key;
         if (toKey(end.x(), end.y(), end.z(), key)) free_cells.insert(key);

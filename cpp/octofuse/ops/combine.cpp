@@ -38,18 +38,19 @@ double kld(double p1, double p2) {
 // here is expanded (OctoMap's expandNode) only down to where the source's detail ends, and
 // only when a voxel below changes; every node on an update's path is settled as OctoMap
 // settles it (pruned if its children are equal leaves, else given their maximum).
-template <class Tree>
+template <class Tree, class Source>
 class PrunedMerge {
  public:
   using Node = typename Tree::NodeType;
+  using SourceNode = typename Source::NodeType;
 
-  PrunedMerge(Tree& dst, const octomap::OcTree& src, MergeMode mode)
+  PrunedMerge(Tree& dst, const Source& src, MergeMode mode)
       : dst_(dst), src_(src), add_(mode == MergeMode::kAdd),
         min_(dst.getClampingThresMinLog()), max_(dst.getClampingThresMaxLog()) {}
 
   /// Merges; returns the finest voxels unknown here before.
   std::uint64_t run() {
-    const octomap::OcTreeNode* s = src_.getRoot();
+    const SourceNode* s = src_.getRoot();
     if (!s) return 0;
     if (Node* root = dst_.getRoot())
       into(root, s, leaf(s), 0);
@@ -59,7 +60,7 @@ class PrunedMerge {
   }
 
  private:
-  bool leaf(const octomap::OcTreeNode* s) const { return !src_.nodeHasChildren(s); }
+  bool leaf(const SourceNode* s) const { return !src_.nodeHasChildren(s); }
 
   // Does a voxel of value u change under a source voxel of value v (updateNode's early
   // abort, or max's comparison)?
@@ -73,7 +74,7 @@ class PrunedMerge {
     else
       node->setLogOdds(std::min(std::max(v, min_), max_));  // setNodeValue's clamp
   }
-  bool anyChanges(const octomap::OcTreeNode* s, float u) const {
+  bool anyChanges(const SourceNode* s, float u) const {
     if (leaf(s)) return changes(u, s->getLogOdds());
     for (unsigned i = 0; i < 8; ++i)
       if (src_.nodeChildExists(s, i) && anyChanges(src_.getNodeChild(s, i), u)) return true;
@@ -81,7 +82,7 @@ class PrunedMerge {
   }
   // The source node s (with s_leaf: the leaf, or the part of it, holding this place) into
   // this tree's node d of depth `depth` at the same place. True if a voxel below changed.
-  bool into(Node* d, const octomap::OcTreeNode* s, bool s_leaf, unsigned depth) {
+  bool into(Node* d, const SourceNode* s, bool s_leaf, unsigned depth) {
     if (!dst_.nodeHasChildren(d)) {
       const float u = d->getLogOdds();
       if (s_leaf) {
@@ -94,7 +95,7 @@ class PrunedMerge {
     }
     bool touched = false;
     for (unsigned i = 0; i < 8; ++i) {
-      const octomap::OcTreeNode* child = s;
+      const SourceNode* child = s;
       bool child_leaf = true;
       if (!s_leaf) {
         if (!src_.nodeChildExists(s, i)) continue;
@@ -112,7 +113,7 @@ class PrunedMerge {
     return touched;
   }
   // The source node s into the new node d of depth `depth` (unknown space here).
-  void fill(Node* d, const octomap::OcTreeNode* s, bool s_leaf, unsigned depth) {
+  void fill(Node* d, const SourceNode* s, bool s_leaf, unsigned depth) {
     if (s_leaf) {
       write(d, s->getLogOdds());
       added_ += detail::voxelsAt(depth);
@@ -120,25 +121,25 @@ class PrunedMerge {
     }
     for (unsigned i = 0; i < 8; ++i)
       if (src_.nodeChildExists(s, i)) {
-        const octomap::OcTreeNode* child = src_.getNodeChild(s, i);
+        const SourceNode* child = src_.getNodeChild(s, i);
         fill(dst_.createNodeChild(d, i), child, leaf(child), depth + 1);
       }
     detail::settle(dst_, d);
   }
 
   Tree& dst_;
-  const octomap::OcTree& src_;
+  const Source& src_;
   bool add_;
   float min_, max_;
   std::uint64_t added_ = 0;
 };
 
 // compare() on pruned leaves: both trees walked together, a pair of leaves (or of parts of
-// leaves) weighted by the finest voxels they share.
+// leaves) weighted by the finest voxels they share. The trees may be of different kinds.
+template <class A, class B>
 class PrunedCompare {
  public:
-  PrunedCompare(const octomap::OcTree& a, const octomap::OcTree& b, CompareStats& s)
-      : a_(a), b_(b), s_(s) {}
+  PrunedCompare(const A& a, const B& b, CompareStats& s) : a_(a), b_(b), s_(s) {}
 
   void run() { visit(side(a_, a_.getRoot()), side(b_, b_.getRoot()), 0); }
 
@@ -147,18 +148,27 @@ class PrunedCompare {
     const octomap::OcTreeNode* node;  ///< nullptr: unknown
     bool leaf;                        ///< node is the leaf holding this place
   };
-  static Side side(const octomap::OcTree& t, const octomap::OcTreeNode* n) {
+  // (a Side's node is of its tree's node type)
+  template <class T>
+  static const typename T::NodeType* of(const octomap::OcTreeNode* n) {
+    return static_cast<const typename T::NodeType*>(n);
+  }
+  template <class T>
+  static Side side(const T& t, const typename T::NodeType* n) {
     return {n, n && !t.nodeHasChildren(n)};
   }
-  static Side child(const octomap::OcTree& t, Side x, unsigned i) {
+  template <class T>
+  static Side child(const T& t, Side x, unsigned i) {
     if (!x.node || x.leaf) return x;
-    return side(t, t.nodeChildExists(x.node, i) ? t.getNodeChild(x.node, i) : nullptr);
+    const auto* n = of<T>(x.node);
+    return side(t, t.nodeChildExists(n, i) ? t.getNodeChild(n, i) : nullptr);
   }
-  static std::uint64_t voxels(const octomap::OcTree& t, Side x, unsigned depth) {
+  template <class T>
+  static std::uint64_t voxels(const T& t, Side x, unsigned depth) {
     if (x.leaf) return detail::voxelsAt(depth);
     std::uint64_t n = 0;
     for (unsigned i = 0; i < 8; ++i)
-      if (t.nodeChildExists(x.node, i)) n += voxels(t, child(t, x, i), depth + 1);
+      if (t.nodeChildExists(of<T>(x.node), i)) n += voxels(t, child(t, x, i), depth + 1);
     return n;
   }
   void visit(Side x, Side y, unsigned depth) {
@@ -187,8 +197,8 @@ class PrunedCompare {
     for (unsigned i = 0; i < 8; ++i) visit(child(a_, x, i), child(b_, y, i), depth + 1);
   }
 
-  const octomap::OcTree& a_;
-  const octomap::OcTree& b_;
+  const A& a_;
+  const B& b_;
   CompareStats& s_;
 };
 
@@ -203,8 +213,8 @@ std::string count(double n) {
 MergeStats OccupancyMap::merge(const OccupancyMap& other, MergeMode mode, double max_voxels) {
   if (&other == this) {  // the source must not change under the walk: merge a copy
     std::unique_lock lock(mutex_);
-    const octomap::OcTree copy(*tree_);
-    return mergeLocked(copy, mode, max_voxels);
+    const std::unique_ptr<octomap::OcTree> copy = valueCopy();
+    return mergeLocked(*copy, mode, max_voxels);
   }
   // both locks at once, in a fixed order: two merges in opposite directions cannot deadlock
   std::unique_lock lock(mutex_, std::defer_lock);
@@ -216,25 +226,22 @@ MergeStats OccupancyMap::merge(const OccupancyMap& other, MergeMode mode, double
     other_lock.lock();
     lock.lock();
   }
-  return mergeLocked(*other.tree_, mode, max_voxels);
+  return other.withTree([&](const auto& src) { return mergeLocked(src, mode, max_voxels); });
 }
 
-MergeStats OccupancyMap::mergeLocked(const octomap::OcTree& src, MergeMode mode,
-                                     double max_voxels) {
-  checkSameResolution(tree_->getResolution(), src.getResolution());
-  const octomap::OcTreeNode* root = src.getRoot();
+template <typename SourceTree>
+MergeStats OccupancyMap::mergeLocked(const SourceTree& src, MergeMode mode, double max_voxels) {
+  checkSameResolution(resolution(), src.getResolution());
+  const auto* root = src.getRoot();
   const double voxels =
       root ? detail::leafVoxels(src, root, detail::rootCube(), detail::kAllKeys) : 0.0;
   MergeStats stats;
   stats.voxels = static_cast<std::size_t>(voxels);
   if (stamped_) stamped_->stamp = currentStamp();
   if (!track_changes_ && !track_updates_) {
-    bool plain = true;
-    forEachTree([&](auto& tree) {
+    withTree([&](auto& tree) {
       using Tree = std::remove_reference_t<decltype(tree)>;
-      const std::uint64_t added = PrunedMerge<Tree>(tree, src, mode).run();
-      if (plain) stats.added = static_cast<std::size_t>(added);
-      plain = false;
+      stats.added = static_cast<std::size_t>(PrunedMerge<Tree, SourceTree>(tree, src, mode).run());
     });
     return stats;
   }
@@ -253,15 +260,17 @@ MergeStats OccupancyMap::mergeLocked(const octomap::OcTree& src, MergeMode mode,
                              [&](const OcTreeKey& k) { found.emplace_back(k, value); });
   }
   beginNativeTracking();
-  for (const auto& [key, value] : found) {
-    const octomap::OcTreeNode* node = tree_->search(key);
-    if (!node) ++stats.added;
-    markUpdated(key);
-    if (mode == MergeMode::kAdd)
-      forEachTree([&](auto& tree) { tree.updateNode(key, value, false); });
-    else if (!node || value > node->getLogOdds())
-      forEachTree([&](auto& tree) { tree.setNodeValue(key, value, false); });
-  }
+  withTree([&](auto& tree) {
+    for (const auto& [key, value] : found) {
+      const octomap::OcTreeNode* node = tree.search(key);
+      if (!node) ++stats.added;
+      markUpdated(key);
+      if (mode == MergeMode::kAdd)
+        tree.updateNode(key, value, false);
+      else if (!node || value > node->getLogOdds())
+        tree.setNodeValue(key, value, false);
+    }
+  });
   endNativeTracking();
   return stats;
 }
@@ -274,9 +283,15 @@ CompareStats OccupancyMap::compare(const OccupancyMap& other) const {
     if (this < &other) { lock.lock(); other_lock.lock(); }
     else { other_lock.lock(); lock.lock(); }
   }
-  checkSameResolution(tree_->getResolution(), other.tree_->getResolution());
+  checkSameResolution(resolution(), other.resolution());
   CompareStats s;
-  PrunedCompare(*tree_, *other.tree_, s).run();
+  withTree([&](const auto& a) {
+    other.withTree([&](const auto& b) {
+      using A = std::remove_cv_t<std::remove_reference_t<decltype(a)>>;
+      using B = std::remove_cv_t<std::remove_reference_t<decltype(b)>>;
+      PrunedCompare<A, B>(a, b, s).run();
+    });
+  });
   return s;
 }
 

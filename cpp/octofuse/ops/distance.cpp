@@ -35,11 +35,11 @@ DistanceField OccupancyMap::distanceField(const Box& box, double max_distance,
   // DynamicEDT3D enables change detection on its tree, and walks every voxel of each
   // occupied leaf overlapping the box: give it a copy of the box alone (leaves cut at its
   // faces, values unchanged), whose leaves hold no voxel outside the box.
-  octomap::OcTree copy(tree_->getResolution());
-  copy.setOccupancyThres(tree_->getOccupancyThres());
-  copy.setClampingThresMin(tree_->getClampingThresMin());
-  copy.setClampingThresMax(tree_->getClampingThresMax());
-  detail::copyBox(*tree_, keys, false, std::numeric_limits<double>::infinity(), copy);
+  octomap::OcTree copy(resolution());
+  withTree([&](const auto& tree) {
+    detail::copyModel(tree, copy);
+    detail::copyBox(tree, keys, false, std::numeric_limits<double>::infinity(), copy);
+  });
   lock.unlock();
   const octomap::point3d bmin = copy.keyToCoord(lo), bmax = copy.keyToCoord(hi);
   DynamicEDTOctomap edt(static_cast<float>(max_distance), &copy, bmin, bmax, unknown_occupied);

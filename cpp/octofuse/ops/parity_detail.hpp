@@ -1,4 +1,4 @@
-// Helpers shared by the issue-16 files (regions, combine, unknown, multires): the finest keys
+// Helpers shared by the operations on trees (regions, combine, unknown, multires): the finest keys
 // under a leaf, a key range test. Internal to the core.
 #pragma once
 
@@ -15,7 +15,8 @@ constexpr unsigned kTreeDepth = 16;
 
 /// Appends the leaf at `it` (any of OctoMap's leaf iterators) to `out` if `filter` keeps it.
 template <typename Iterator>
-void appendLeaf(const octomap::OcTree& tree, const Iterator& it, LeafFilter filter, Leaves& out) {
+void appendLeaf(const octomap::AbstractOccupancyOcTree& tree, const Iterator& it, LeafFilter filter,
+                Leaves& out) {
   const bool occupied = tree.isNodeOccupied(*it);
   if ((filter == LeafFilter::kOccupied && !occupied) || (filter == LeafFilter::kFree && occupied))
     return;

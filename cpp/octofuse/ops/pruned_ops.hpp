@@ -7,6 +7,8 @@
 
 #include <octomap/OcTree.h>
 
+#include "octofuse/tree/tree_kinds.hpp"
+
 #include "octofuse/ops/parity_detail.hpp"
 
 #include <algorithm>
@@ -189,13 +191,27 @@ std::uint64_t setKnown(Tree& tree, const KeyBox& box, float value) {
 /// (setNodeValue's rule): the tree is then the one setNodeValue(key, value, false) on each
 /// voxel gives. Throws InvalidArgument, before anything is built, when cutting leaves would
 /// create more than `max_split_nodes` nodes (defined in regions.cpp).
-void copyBox(const octomap::OcTree& src, const KeyBox& box, bool clamp, double max_split_nodes,
+/// src is a tree of any kind (OcTree, ColorOcTree, StampedTree); dst holds values only.
+template <class Tree>
+void copyBox(const Tree& src, const KeyBox& box, bool clamp, double max_split_nodes,
              octomap::OcTree& dst);
 
 /// The nodes cutting src's leaves at the box's faces creates (8 per leaf split, as
 /// expandNode does; copyBox keeps those the box overlaps), without making them.
-double splitNodes(const octomap::OcTree& src, const KeyBox& box);
+template <class Tree>
+double splitNodes(const Tree& src, const KeyBox& box);
 /// Throws InvalidArgument, with the count, if splitNodes is above the limit (max_nodes).
-void checkSplitNodes(const octomap::OcTree& src, const KeyBox& box, double max_split_nodes);
+template <class Tree>
+void checkSplitNodes(const Tree& src, const KeyBox& box, double max_split_nodes);
+
+/// Gives dst src's sensor model, clamping bounds and occupancy threshold.
+template <class From, class To>
+void copyModel(const From& src, To& dst) {
+  dst.setProbHit(src.getProbHit());
+  dst.setProbMiss(src.getProbMiss());
+  dst.setClampingThresMin(src.getClampingThresMin());
+  dst.setClampingThresMax(src.getClampingThresMax());
+  dst.setOccupancyThres(src.getOccupancyThres());
+}
 
 }  // namespace octofuse::detail

@@ -35,8 +35,9 @@ using detail::KeyBox;
 // children, and so is each child the faces cut, down to the finest voxels. Counted per leaf
 // in closed form: of the cubes of one size within the leaf, those the faces cut are those
 // overlapping the box less those inside it, each a product over the axes.
+template <class Tree>
 struct SplitCount {
-  const octomap::OcTree& src;
+  const Tree& src;
   const KeyBox& box;
   double nodes = 0.0;
 
@@ -63,7 +64,7 @@ struct SplitCount {
   static long long floorDiv(long long a, long long b) {
     return a >= 0 ? a / b : -((-a + b - 1) / b);
   }
-  void visit(const octomap::OcTreeNode* s, const Cube& cube) {
+  void visit(const typename Tree::NodeType* s, const Cube& cube) {
     if (!src.nodeHasChildren(s)) {
       leaf(cube);
       return;
@@ -79,13 +80,15 @@ struct SplitCount {
 // copyBox's walk: the source node s (or, with leaf, the part of a leaf) at cube, which
 // overlaps the box, copied into d (created for it). False if nothing of it lies in the box
 // (then d was given no children).
+template <class Tree>
 struct BoxCopy {
-  const octomap::OcTree& src;
+  using Node = typename Tree::NodeType;
+  const Tree& src;
   const KeyBox& box;
   bool clamp;
   octomap::OcTree& dst;
 
-  bool copy(const octomap::OcTreeNode* s, bool leaf, const Cube& cube, octomap::OcTreeNode* d) {
+  bool copy(const Node* s, bool leaf, const Cube& cube, octomap::OcTreeNode* d) {
     if (leaf && box.contains(cube)) {
       const float value = s->getLogOdds();
       d->setLogOdds(clamp ? detail::clampToTree(value, dst) : value);
@@ -93,7 +96,7 @@ struct BoxCopy {
     }
     bool any = false;
     for (unsigned i = 0; i < 8; ++i) {
-      const octomap::OcTreeNode* child = s;  // a leaf cut by the box: its parts
+      const Node* child = s;  // a leaf cut by the box: its parts
       bool child_leaf = true;
       if (!leaf) {
         if (!src.nodeChildExists(s, i)) continue;
@@ -118,15 +121,17 @@ struct BoxCopy {
 
 namespace detail {
 
-double splitNodes(const octomap::OcTree& src, const KeyBox& box) {
-  const octomap::OcTreeNode* root = src.getRoot();
+template <class Tree>
+double splitNodes(const Tree& src, const KeyBox& box) {
+  const auto* root = src.getRoot();
   if (!root) return 0.0;
-  SplitCount counter{src, box};
+  SplitCount<Tree> counter{src, box};
   counter.visit(root, rootCube());
   return counter.nodes;
 }
 
-void checkSplitNodes(const octomap::OcTree& src, const KeyBox& box, double max_split_nodes) {
+template <class Tree>
+void checkSplitNodes(const Tree& src, const KeyBox& box, double max_split_nodes) {
   const double split = splitNodes(src, box);
   if (!(split <= max_split_nodes))
     throw InvalidArgument("the box's faces cut pruned leaves into " + count(split) +
@@ -135,19 +140,29 @@ void checkSplitNodes(const octomap::OcTree& src, const KeyBox& box, double max_s
                           "leaves (or on their borders), or raise max_nodes");
 }
 
-void copyBox(const octomap::OcTree& src, const KeyBox& box, bool clamp, double max_split_nodes,
+template <class Tree>
+void copyBox(const Tree& src, const KeyBox& box, bool clamp, double max_split_nodes,
              octomap::OcTree& dst) {
   checkSplitNodes(src, box, max_split_nodes);
-  const octomap::OcTreeNode* root = src.getRoot();
+  const auto* root = src.getRoot();
   if (!root || !box.overlaps(rootCube())) return;
   octomap::OcTreeNode* made = TreeAccess<octomap::OcTree>::makeRoot(dst);
-  BoxCopy walk{src, box, clamp, dst};
+  BoxCopy<Tree> walk{src, box, clamp, dst};
   if (!walk.copy(root, !src.nodeHasChildren(root), rootCube(), made)) {
     dst.clear();
     return;
   }
   settleAll(dst, made);
 }
+
+#define OCTOFUSE_INSTANTIATE(Tree)                                                          \
+  template double splitNodes<Tree>(const Tree&, const KeyBox&);                             \
+  template void checkSplitNodes<Tree>(const Tree&, const KeyBox&, double);                  \
+  template void copyBox<Tree>(const Tree&, const KeyBox&, bool, double, octomap::OcTree&);
+OCTOFUSE_INSTANTIATE(octomap::OcTree)
+OCTOFUSE_INSTANTIATE(octomap::ColorOcTree)
+OCTOFUSE_INSTANTIATE(StampedTree)
+#undef OCTOFUSE_INSTANTIATE
 
 }  // namespace detail
 
@@ -160,15 +175,15 @@ void OccupancyMap::checkBox(const Box& box, OcTreeKey& lo, OcTreeKey& hi) const 
       throw InvalidArgument("box min " + vector3(box.min) + " exceeds box max " +
                             vector3(box.max) + " on some axis");
   }
-  const bool min_in = tree_->coordToKeyChecked(box.min[0], box.min[1], box.min[2], lo);
-  const bool max_in = tree_->coordToKeyChecked(box.max[0], box.max[1], box.max[2], hi);
+  const bool min_in = keyMath().coordToKeyChecked(box.min[0], box.min[1], box.min[2], lo);
+  const bool max_in = keyMath().coordToKeyChecked(box.max[0], box.max[1], box.max[2], hi);
   if (!min_in || !max_in) {
-    const double edge = tree_->getResolution() * kKeyOffset;
+    const double edge = resolution() * kKeyOffset;
     std::ostringstream s;
     s << std::setprecision(10) << "box " << (min_in ? "max " + vector3(box.max)
                                                     : "min " + vector3(box.min))
       << " lies outside the map's key range: coordinates must lie in [" << -edge << ", "
-      << edge << ") m at resolution " << tree_->getResolution() << " m";
+      << edge << ") m at resolution " << resolution() << " m";
     throw InvalidArgument(s.str());
   }
 }
@@ -178,48 +193,46 @@ std::size_t OccupancyMap::clearBox(const Box& box, double max_split_nodes, doubl
   OcTreeKey lo, hi;
   checkBox(box, lo, hi);
   const KeyBox keys = detail::keyBox(lo, hi);
-  const float free_log = tree_->getClampingThresMinLog();
+  const float free_log = occupancyTree().getClampingThresMinLog();
   if (stamped_) stamped_->stamp = currentStamp();
-  if (track_changes_ || track_updates_) {
-    // every finest voxel set is recorded: OctoMap's per-voxel calls, counted first
-    const octomap::OcTreeNode* root = tree_->getRoot();
-    const double known = root ? detail::leafVoxels(*tree_, root, detail::rootCube(), keys) : 0;
-    if (!(known <= max_voxels))
-      throw InvalidArgument("the box holds " + count(known) + " known finest voxels, more than "
-                            "the limit of " + count(max_voxels) + " (max_voxels) for a map "
-                            "recording its changes or updates (each voxel is recorded): use a "
-                            "smaller box, turn the recording off, or raise max_voxels");
-    std::vector<OcTreeKey> found;
-    for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it)
-      detail::forEachFinestKey(it.getKey(), it.getDepth(), lo, hi,
-                               [&](const OcTreeKey& k) { found.push_back(k); });
-    beginNativeTracking();
-    for (const OcTreeKey& k : found) {
-      forEachTree([&](auto& tree) { tree.setNodeValue(k, free_log, false); });
-      markUpdated(k);
+  return withTree([&](auto& tree) -> std::size_t {
+    if (track_changes_ || track_updates_) {
+      // every finest voxel set is recorded: OctoMap's per-voxel calls, counted first
+      const auto* root = tree.getRoot();
+      const double known = root ? detail::leafVoxels(tree, root, detail::rootCube(), keys) : 0;
+      if (!(known <= max_voxels))
+        throw InvalidArgument("the box holds " + count(known) + " known finest voxels, more "
+                              "than the limit of " + count(max_voxels) + " (max_voxels) for a "
+                              "map recording its changes or updates (each voxel is recorded): "
+                              "use a smaller box, turn the recording off, or raise max_voxels");
+      std::vector<OcTreeKey> found;
+      for (auto it = tree.begin_leafs_bbx(lo, hi), end = tree.end_leafs_bbx(); it != end; ++it)
+        detail::forEachFinestKey(it.getKey(), it.getDepth(), lo, hi,
+                                 [&](const OcTreeKey& k) { found.push_back(k); });
+      beginNativeTracking();
+      for (const OcTreeKey& k : found) {
+        tree.setNodeValue(k, free_log, false);
+        markUpdated(k);
+      }
+      endNativeTracking();
+      return found.size();
     }
-    endNativeTracking();
-    return found.size();
-  }
-  detail::checkSplitNodes(*tree_, keys, max_split_nodes);
-  std::uint64_t voxels = 0;
-  bool plain = true;
-  forEachTree([&](auto& tree) {
-    const std::uint64_t n = detail::setKnown(tree, keys, free_log);
-    if (plain) voxels = n;
-    plain = false;
+    detail::checkSplitNodes(tree, keys, max_split_nodes);
+    return static_cast<std::size_t>(detail::setKnown(tree, keys, free_log));
   });
-  return static_cast<std::size_t>(voxels);
 }
 
 std::unique_ptr<OccupancyMap> OccupancyMap::crop(const Box& box, double max_split_nodes) const {
   std::shared_lock lock(mutex_);
   OcTreeKey lo, hi;
   checkBox(box, lo, hi);
-  std::unique_ptr<OccupancyMap> out(
-      new OccupancyMap(tree_->getResolution(), model_, threads_, kind_));
-  detail::copyBox(*tree_, detail::keyBox(lo, hi), true, max_split_nodes, *out->tree_);
-  out->copyExtrasFrom(*this, 0);
+  std::unique_ptr<OccupancyMap> out(new OccupancyMap(resolution(), model_, threads_, kind_));
+  auto values = std::make_unique<octomap::OcTree>(resolution());
+  out->withTree([&](const auto& tree) { detail::copyModel(tree, *values); });
+  withTree([&](const auto& tree) {
+    detail::copyBox(tree, detail::keyBox(lo, hi), true, max_split_nodes, *values);
+  });
+  out->takeValues(std::move(values), *this, 0);
   return out;
 }
 
@@ -228,9 +241,10 @@ Leaves OccupancyMap::leavesInBox(const Box& box, LeafFilter filter) const {
   OcTreeKey lo, hi;
   checkBox(box, lo, hi);
   Leaves out;
-  for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it) {
-    detail::appendLeaf(*tree_, it, filter, out);
-  }
+  withTree([&](const auto& tree) {
+    for (auto it = tree.begin_leafs_bbx(lo, hi), end = tree.end_leafs_bbx(); it != end; ++it)
+      detail::appendLeaf(tree, it, filter, out);
+  });
   return out;
 }
 

@@ -34,8 +34,8 @@ std::string count(double n) {
 // Calls unknown(part) for the parts of `query` no node of the tree covers down to `depth`
 // (a missing child on the way; a leaf, or a node at `depth`, is known): disjoint boxes,
 // found on the tree's nodes, never voxel by voxel.
-template <typename Unknown>
-void unknownParts(const octomap::OcTree& tree, const octomap::OcTreeNode* node, const Cube& cube,
+template <typename Tree, typename Unknown>
+void unknownParts(const Tree& tree, const typename Tree::NodeType* node, const Cube& cube,
                   unsigned node_depth, unsigned depth, const KeyBox& query, Unknown unknown) {
   if (node_depth >= depth || !tree.nodeHasChildren(node)) return;
   for (unsigned i = 0; i < 8; ++i) {
@@ -54,10 +54,9 @@ void unknownParts(const octomap::OcTree& tree, const octomap::OcTreeNode* node, 
   }
 }
 
-template <typename Unknown>
-void forUnknownParts(const octomap::OcTree& tree, unsigned depth, const KeyBox& query,
-                     Unknown unknown) {
-  if (const octomap::OcTreeNode* root = tree.getRoot())
+template <typename Tree, typename Unknown>
+void forUnknownParts(const Tree& tree, unsigned depth, const KeyBox& query, Unknown unknown) {
+  if (const auto* root = tree.getRoot())
     unknownParts(tree, root, detail::rootCube(), 0, depth, query, unknown);
   else
     unknown(query);
@@ -80,9 +79,11 @@ std::vector<double> OccupancyMap::unknownCenters(const Box& box, int depth_in,
   }
   std::vector<KeyBox> parts;
   double found = 0.0;
-  forUnknownParts(*tree_, depth, cells, [&](const KeyBox& part) {
-    parts.push_back(part);
-    found += part.voxels() / (static_cast<double>(step) * step * step);
+  withTree([&](const auto& tree) {
+    forUnknownParts(tree, depth, cells, [&](const KeyBox& part) {
+      parts.push_back(part);
+      found += part.voxels() / (static_cast<double>(step) * step * step);
+    });
   });
   if (!(found <= max_voxels))
     throw InvalidArgument("the box holds " + count(found) + " unknown cells at depth " +
@@ -100,7 +101,7 @@ std::vector<double> OccupancyMap::unknownCenters(const Box& box, int depth_in,
           k[0] = static_cast<octomap::key_type>(x + half);
           k[1] = static_cast<octomap::key_type>(y + half);
           k[2] = static_cast<octomap::key_type>(z + half);
-          const octomap::point3d c = tree_->keyToCoord(k, depth);
+          const octomap::point3d c = keyMath().keyToCoord(k, depth);
           out.insert(out.end(), {c.x(), c.y(), c.z()});
         }
   return out;
@@ -120,108 +121,111 @@ struct FaceRun {
 
 std::vector<double> OccupancyMap::frontiers(const Box* box, double max_voxels) const {
   std::shared_lock lock(mutex_);
-  OcTreeKey lo = detail::kAllLo, hi = detail::kAllHi;
-  if (box) checkBox(*box, lo, hi);
-  const KeyBox keys = detail::keyBox(lo, hi);
-  auto unknownAt = [&](const OcTreeKey& k, int axis, int dir) {
-    const int v = static_cast<int>(k[axis]) + dir;
-    if (v < 0 || v > 65535) return false;  // beyond the key range: nothing to explore
-    OcTreeKey n = k;
-    n[axis] = static_cast<octomap::key_type>(v);
-    return tree_->search(n) == nullptr;
-  };
-  // Finest leaves: their six neighbours looked up. Larger leaves: only their faces can have
-  // unknown neighbours, found per face on the tree's nodes (a face of a leaf near the root
-  // holds 2^30 voxels).
-  std::vector<OcTreeKey> single;
-  std::vector<FaceRun> runs;
-  double found = 0.0;
-  auto visitLeaf = [&](const OcTreeKey& key, unsigned depth) {
-    if (depth == detail::kTreeDepth) {
-      for (int face = 0; face < 6; ++face)
-        if (unknownAt(key, face / 2, face % 2 ? 1 : -1)) {
-          single.push_back(key);
-          found += 1;
-          return;
-        }
-      return;
-    }
-    const Cube leaf = detail::cubeOf(key, depth);
-    KeyBox inside;  // the leaf's voxels in the box
-    for (int a = 0; a < 3; ++a) {
-      inside.lo[a] = std::max(leaf.first[a], keys.lo[a]);
-      inside.hi[a] = std::min(leaf.last(a), keys.hi[a]);
-    }
-    for (int face = 0; face < 6; ++face) {
-      const int axis = face / 2, dir = face % 2 ? 1 : -1;
-      const unsigned plane = dir < 0 ? leaf.first[axis] : leaf.last(axis);
-      const int beyond = static_cast<int>(plane) + dir;
-      if (plane < inside.lo[axis] || plane > inside.hi[axis] || beyond < 0 || beyond > 65535)
-        continue;
-      KeyBox across = inside;
-      across.lo[axis] = across.hi[axis] = static_cast<unsigned>(beyond);
-      forUnknownParts(*tree_, detail::kTreeDepth, across, [&](KeyBox part) {
-        part.lo[axis] = part.hi[axis] = plane;
-        runs.push_back({part, leaf, face});
-        found += part.voxels();
-      });
-    }
-  };
-  if (box) {
-    for (auto it = tree_->begin_leafs_bbx(lo, hi), end = tree_->end_leafs_bbx(); it != end; ++it)
-      if (!tree_->isNodeOccupied(*it)) visitLeaf(it.getKey(), it.getDepth());
-  } else {
-    for (auto it = tree_->begin_leafs(), end = tree_->end_leafs(); it != end; ++it)
-      if (!tree_->isNodeOccupied(*it)) visitLeaf(it.getKey(), it.getDepth());
-  }
-  // A voxel on an edge or corner of a leaf lies on several faces: it is the frontier voxel
-  // of the first of them with an unknown neighbour.
-  auto firstFace = [&](const OcTreeKey& k, const FaceRun& run) {
-    for (int face = 0; face < run.face; ++face) {
-      const int axis = face / 2, dir = face % 2 ? 1 : -1;
-      const unsigned plane = dir < 0 ? run.leaf.first[axis] : run.leaf.last(axis);
-      if (k[axis] == plane && unknownAt(k, axis, dir)) return false;
-    }
-    return true;
-  };
-  // Visits the frontier voxels of the runs; stops (false) once `limit` are passed.
-  auto forEachRunVoxel = [&](double limit, auto visit) {
-    double n = static_cast<double>(single.size());
-    if (n > limit) return false;
-    OcTreeKey k;
-    for (const FaceRun& run : runs)
-      for (unsigned x = run.voxels.lo[0]; x <= run.voxels.hi[0]; ++x)
-        for (unsigned y = run.voxels.lo[1]; y <= run.voxels.hi[1]; ++y)
-          for (unsigned z = run.voxels.lo[2]; z <= run.voxels.hi[2]; ++z) {
-            k[0] = static_cast<octomap::key_type>(x);
-            k[1] = static_cast<octomap::key_type>(y);
-            k[2] = static_cast<octomap::key_type>(z);
-            if (!firstFace(k, run)) continue;
-            if (++n > limit) return false;
-            visit(k);
+  return withTree([&](const auto& tree) -> std::vector<double> {
+    OcTreeKey lo = detail::kAllLo, hi = detail::kAllHi;
+    if (box) checkBox(*box, lo, hi);
+    const KeyBox keys = detail::keyBox(lo, hi);
+    auto unknownAt = [&](const OcTreeKey& k, int axis, int dir) {
+      const int v = static_cast<int>(k[axis]) + dir;
+      if (v < 0 || v > 65535) return false;  // beyond the key range: nothing to explore
+      OcTreeKey n = k;
+      n[axis] = static_cast<octomap::key_type>(v);
+      return tree.search(n) == nullptr;
+    };
+    // Finest leaves: their six neighbours looked up. Larger leaves: only their faces can have
+    // unknown neighbours, found per face on the tree's nodes (a face of a leaf near the root
+    // holds 2^30 voxels).
+    std::vector<OcTreeKey> single;
+    std::vector<FaceRun> runs;
+    double found = 0.0;
+    auto visitLeaf = [&](const OcTreeKey& key, unsigned depth) {
+      if (depth == detail::kTreeDepth) {
+        for (int face = 0; face < 6; ++face)
+          if (unknownAt(key, face / 2, face % 2 ? 1 : -1)) {
+            single.push_back(key);
+            found += 1;
+            return;
           }
-    return true;
-  };
-  // `found` counts edge voxels once per face: when it is above the limit, count exactly
-  if (!(found <= max_voxels) && !forEachRunVoxel(max_voxels, [](const OcTreeKey&) {}))
-    throw InvalidArgument("the map has about " + count(found) + " frontier voxels" +
-                          (box ? " in the box" : "") + ", more than the limit of " +
-                          count(max_voxels) + " (max_voxels): query a box, or raise max_voxels");
-  std::vector<double> out;
-  out.reserve(static_cast<std::size_t>(3 * std::min(found, max_voxels)));
-  auto add = [&](const OcTreeKey& k) {
-    const octomap::point3d c = tree_->keyToCoord(k);
-    out.insert(out.end(), {c.x(), c.y(), c.z()});
-  };
-  for (const OcTreeKey& k : single) add(k);
-  forEachRunVoxel(std::numeric_limits<double>::infinity(), add);
-  return out;
+        return;
+      }
+      const Cube leaf = detail::cubeOf(key, depth);
+      KeyBox inside;  // the leaf's voxels in the box
+      for (int a = 0; a < 3; ++a) {
+        inside.lo[a] = std::max(leaf.first[a], keys.lo[a]);
+        inside.hi[a] = std::min(leaf.last(a), keys.hi[a]);
+      }
+      for (int face = 0; face < 6; ++face) {
+        const int axis = face / 2, dir = face % 2 ? 1 : -1;
+        const unsigned plane = dir < 0 ? leaf.first[axis] : leaf.last(axis);
+        const int beyond = static_cast<int>(plane) + dir;
+        if (plane < inside.lo[axis] || plane > inside.hi[axis] || beyond < 0 || beyond > 65535)
+          continue;
+        KeyBox across = inside;
+        across.lo[axis] = across.hi[axis] = static_cast<unsigned>(beyond);
+        forUnknownParts(tree, detail::kTreeDepth, across, [&](KeyBox part) {
+          part.lo[axis] = part.hi[axis] = plane;
+          runs.push_back({part, leaf, face});
+          found += part.voxels();
+        });
+      }
+    };
+    if (box) {
+      for (auto it = tree.begin_leafs_bbx(lo, hi), end = tree.end_leafs_bbx(); it != end; ++it)
+        if (!tree.isNodeOccupied(*it)) visitLeaf(it.getKey(), it.getDepth());
+    } else {
+      for (auto it = tree.begin_leafs(), end = tree.end_leafs(); it != end; ++it)
+        if (!tree.isNodeOccupied(*it)) visitLeaf(it.getKey(), it.getDepth());
+    }
+    // A voxel on an edge or corner of a leaf lies on several faces: it is the frontier voxel
+    // of the first of them with an unknown neighbour.
+    auto firstFace = [&](const OcTreeKey& k, const FaceRun& run) {
+      for (int face = 0; face < run.face; ++face) {
+        const int axis = face / 2, dir = face % 2 ? 1 : -1;
+        const unsigned plane = dir < 0 ? run.leaf.first[axis] : run.leaf.last(axis);
+        if (k[axis] == plane && unknownAt(k, axis, dir)) return false;
+      }
+      return true;
+    };
+    // Visits the frontier voxels of the runs; stops (false) once `limit` are passed.
+    auto forEachRunVoxel = [&](double limit, auto visit) {
+      double n = static_cast<double>(single.size());
+      if (n > limit) return false;
+      OcTreeKey k;
+      for (const FaceRun& run : runs)
+        for (unsigned x = run.voxels.lo[0]; x <= run.voxels.hi[0]; ++x)
+          for (unsigned y = run.voxels.lo[1]; y <= run.voxels.hi[1]; ++y)
+            for (unsigned z = run.voxels.lo[2]; z <= run.voxels.hi[2]; ++z) {
+              k[0] = static_cast<octomap::key_type>(x);
+              k[1] = static_cast<octomap::key_type>(y);
+              k[2] = static_cast<octomap::key_type>(z);
+              if (!firstFace(k, run)) continue;
+              if (++n > limit) return false;
+              visit(k);
+            }
+      return true;
+    };
+    // `found` counts edge voxels once per face: when it is above the limit, count exactly
+    if (!(found <= max_voxels) && !forEachRunVoxel(max_voxels, [](const OcTreeKey&) {}))
+      throw InvalidArgument("the map has about " + count(found) + " frontier voxels" +
+                            (box ? " in the box" : "") + ", more than the limit of " +
+                            count(max_voxels) + " (max_voxels): query a box, or raise max_voxels");
+    std::vector<double> out;
+    out.reserve(static_cast<std::size_t>(3 * std::min(found, max_voxels)));
+    auto add = [&](const OcTreeKey& k) {
+      const octomap::point3d c = tree.keyToCoord(k);
+      out.insert(out.end(), {c.x(), c.y(), c.z()});
+    };
+    for (const OcTreeKey& k : single) add(k);
+    forEachRunVoxel(std::numeric_limits<double>::infinity(), add);
+    return out;
+  });
 }
 
 namespace {
 
 // The occupied finest voxels with no occupied voxel among their 26 neighbours.
-std::vector<OcTreeKey> speckleKeys(const octomap::OcTree& tree) {
+template <typename Tree>
+std::vector<OcTreeKey> speckleKeys(const Tree& tree) {
   std::vector<OcTreeKey> found;
   for (auto it = tree.begin_leafs(), end = tree.end_leafs(); it != end; ++it) {
     if (it.getDepth() != detail::kTreeDepth || !tree.isNodeOccupied(*it)) continue;
@@ -286,8 +290,10 @@ void deleteFinestLeaf(Tree& tree, const OcTreeKey& key) {
 std::vector<double> OccupancyMap::speckles() const {
   std::shared_lock lock(mutex_);
   std::vector<double> out;
-  for (const OcTreeKey& k : speckleKeys(*tree_)) {
-    const octomap::point3d c = tree_->keyToCoord(k);
+  const std::vector<OcTreeKey> found =
+      withTree([](const auto& tree) { return speckleKeys(tree); });
+  for (const OcTreeKey& k : found) {
+    const octomap::point3d c = keyMath().keyToCoord(k);
     out.insert(out.end(), {c.x(), c.y(), c.z()});
   }
   return out;
@@ -295,13 +301,15 @@ std::vector<double> OccupancyMap::speckles() const {
 
 std::size_t OccupancyMap::deleteSpeckles() {
   std::unique_lock lock(mutex_);
-  const std::vector<OcTreeKey> keys = speckleKeys(*tree_);
-  for (const OcTreeKey& k : keys) {
-    forEachTree([&](auto& tree) { deleteFinestLeaf(tree, k); });
-    markChanged(k);
-    markUpdated(k);
-  }
-  return keys.size();
+  return withTree([&](auto& tree) {
+    const std::vector<OcTreeKey> found = speckleKeys(tree);
+    for (const OcTreeKey& k : found) {
+      deleteFinestLeaf(tree, k);
+      markChanged(k);
+      markUpdated(k);
+    }
+    return found.size();
+  });
 }
 
 }  // namespace octofuse

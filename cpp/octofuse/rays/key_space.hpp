@@ -7,21 +7,27 @@
 #include "octofuse/util/constants.hpp"
 
 #include <cmath>
+#include <memory>
 
 namespace octofuse {
 
 class KeySpace {
  public:
-  KeySpace() = default;  ///< no tree yet: assign before use
-  explicit KeySpace(const octomap::OcTree& tree)
-      : tree_(&tree),
-        key_factor_(1.0 / tree.getResolution()),
+  KeySpace() = default;  ///< no resolution yet: assign before use
+  /// The key space at `resolution` (its own empty OcTree does OctoMap's key arithmetic, the
+  /// same for every tree kind at that resolution).
+  explicit KeySpace(double resolution) : KeySpace(std::make_shared<octomap::OcTree>(resolution)) {}
+  explicit KeySpace(std::shared_ptr<const octomap::OcTree> keys)
+      : tree_(std::move(keys)),
+        key_factor_(1.0 / tree_->getResolution()),
         // A coordinate c with |c| < (2^15 - 1) res has floor(c / res) in [-2^15 + 1, 2^15 - 2],
         // and so has its float (which moves it by at most 2^-24 |c|, far below a voxel): its
         // key and its float's key lie inside the key range, and OctoMap's int conversion is
         // defined.
-        key_safe_((kKeyOffset - 1) * tree.getResolution()) {}
+        key_safe_((kKeyOffset - 1) * tree_->getResolution()) {}
 
+  /// An empty tree at the resolution, for OctoMap's key arithmetic (coordToKey, keyToCoord,
+  /// computeRayKeys); it holds no map.
   const octomap::OcTree& tree() const { return *tree_; }
   double resolution() const { return tree_->getResolution(); }
 
@@ -69,7 +75,7 @@ class KeySpace {
   bool toKeySlow(double x, double y, double z, octomap::OcTreeKey& key) const;
   bool floatPointSlow(double x, double y, double z, octomap::point3d& out) const;
 
-  const octomap::OcTree* tree_ = nullptr;
+  std::shared_ptr<const octomap::OcTree> tree_;
   double key_factor_ = 0;  ///< OctoMap's resolution_factor, 1 / resolution
   double key_safe_ = 0;    ///< (2^15 - 1) resolutions: the fast checks' bound
 };

@@ -35,7 +35,7 @@ void recordFlip(ChangeMap& changed, const OcTreeKey& key) {
 
 }  // namespace
 
-void OccupancyMap::commitExtras(std::vector<KeyUpdate>& updates) {
+void OccupancyMap::applyToTree(std::vector<KeyUpdate>& updates, UpdateTimes* times) {
   const std::size_t n = updates.size();
   // Change detection, as OctoMap's updateNodeRecurs does it per key: a key unknown before
   // gets a node created for it (recorded as created); a known one is recorded when its state
@@ -43,8 +43,10 @@ void OccupancyMap::commitExtras(std::vector<KeyUpdate>& updates) {
   // its state before and after its own update.
   std::vector<std::int8_t> before;
   auto stateOf = [&](const OcTreeKey& key) -> std::int8_t {
-    const octomap::OcTreeNode* node = tree_->search(key);
-    return node ? (tree_->isNodeOccupied(node) ? 1 : 0) : kUnknown;
+    const octomap::OcTreeNode* node = withTree([&](const auto& t) -> const octomap::OcTreeNode* {
+      return t.search(key);
+    });
+    return node ? (occupancyTree().isNodeOccupied(node) ? 1 : 0) : kUnknown;
   };
   if (track_changes_) {
     before.resize(n);
@@ -53,14 +55,10 @@ void OccupancyMap::commitExtras(std::vector<KeyUpdate>& updates) {
     });
   }
   const unsigned int stamp = currentStamp();
-  // The colour or stamped tree gets the same sharded update as tree_ (exactly OctoMap's
-  // serial updateNode calls on that tree type).
-  if (color_) applyUpdates(*color_, updates, threads_);
-  if (stamped_) {
-    stamped_->stamp = stamp;
-    applyUpdates(*stamped_, updates, threads_);
-  }
-  applyUpdates(*tree_, updates, threads_);
+  // the sharded update of the map's tree (exactly OctoMap's serial updateNode calls on that
+  // tree type; a stamped tree stamps each updated leaf with `stamp`)
+  if (stamped_) stamped_->stamp = stamp;
+  withTree([&](auto& tree) { applyUpdates(tree, updates, threads_, times); });
   if (track_updates_)
     for (const KeyUpdate& u : updates) updated_.insert(u.key);
   if (track_changes_) {
@@ -107,38 +105,23 @@ std::size_t OccupancyMap::decay(unsigned int older_than, unsigned int now) {
 
 // OcTreeStamped::degradeOutdatedNodes with `now` for time(NULL): one miss without a new
 // stamp (integrateMissNoTime) for each occupied leaf older than older_than, leaves only (the
-// inner nodes keep their values, as in OctoMap). The plain tree, pruned where the stamped one
-// is not (OcTreeStamped prunes only children equal in value and stamp), gets the new value at
-// every finest voxel of those leaves.
+// inner nodes keep their values, as in OctoMap). While recording, every finest voxel of those
+// leaves is recorded.
 std::size_t OccupancyMap::decayLocked(unsigned int older_than, unsigned int now) {
-  struct Decayed {
-    OcTreeKey key;
-    unsigned depth;
-    float log_odds;
-  };
-  std::vector<Decayed> decayed;
+  std::size_t decayed = 0;
   for (auto it = stamped_->begin_leafs(), end = stamped_->end_leafs(); it != end; ++it) {
     if (!stamped_->isNodeOccupied(*it) || !((now - it->getTimestamp()) > older_than)) continue;
     stamped_->integrateMissNoTime(&*it);
-    decayed.push_back(Decayed{it.getKey(), it.getDepth(), it->getLogOdds()});
-  }
-  for (const Decayed& d : decayed) {
-    if (!track_changes_ && !track_updates_) {  // on pruned leaves: a leaf near the root holds
-      const detail::Cube c = detail::cubeOf(d.key, d.depth);  // 2^45 voxels
-      detail::setKnown(*tree_, detail::KeyBox{{c.first[0], c.first[1], c.first[2]},
-                                              {c.last(0), c.last(1), c.last(2)}},
-                       d.log_odds);
-      continue;
-    }
-    const bool flipped = d.log_odds < stamped_->getOccupancyThresLog();
-    detail::forEachFinestKey(d.key, d.depth, detail::kAllLo, detail::kAllHi,
+    ++decayed;
+    if (!track_changes_ && !track_updates_) continue;
+    const bool flipped = !stamped_->isNodeOccupied(*it);
+    detail::forEachFinestKey(it.getKey(), it.getDepth(), detail::kAllLo, detail::kAllHi,
                              [&](const OcTreeKey& k) {
-                               tree_->setNodeValue(k, d.log_odds, false);
                                if (track_changes_ && flipped) recordFlip(changed_, k);
                                markUpdated(k);
                              });
   }
-  return decayed.size();
+  return decayed;
 }
 
 void OccupancyMap::stamps(const double* xyz, std::size_t n, std::int64_t* out) const {
@@ -195,22 +178,26 @@ std::vector<OcTreeKey> OccupancyMap::updatedKeys(bool reset) {
 
 void OccupancyMap::beginNativeTracking() {
   if (!track_changes_) return;
-  tree_->resetChangeDetection();
-  tree_->enableChangeDetection(true);
+  withTree([](auto& tree) {
+    tree.resetChangeDetection();
+    tree.enableChangeDetection(true);
+  });
 }
 
-// The records OctoMap made on tree_ during one operation, added to changed_ by the same rule
+// The records OctoMap made on the tree during one operation, added to changed_ by the same rule
 // (a created key is added unless recorded; a flip is recorded or drops a recorded flip).
 void OccupancyMap::endNativeTracking() {
   if (!track_changes_) return;
-  for (auto it = tree_->changedKeysBegin(); it != tree_->changedKeysEnd(); ++it) {
-    if (it->second)
-      changed_.emplace(it->first, true);
-    else
-      recordFlip(changed_, it->first);
-  }
-  tree_->resetChangeDetection();
-  tree_->enableChangeDetection(false);
+  withTree([&](auto& tree) {
+    for (auto it = tree.changedKeysBegin(); it != tree.changedKeysEnd(); ++it) {
+      if (it->second)
+        changed_.emplace(it->first, true);
+      else
+        recordFlip(changed_, it->first);
+    }
+    tree.resetChangeDetection();
+    tree.enableChangeDetection(false);
+  });
 }
 
 void OccupancyMap::markChanged(const OcTreeKey& key) {

@@ -120,11 +120,9 @@ Header parseHeader(const std::string& data) {
 // Walks the node stream without building anything; counts nodes and checks bounds.
 class Walker {
  public:
-  /// `extra` bytes follow each .ot node's log-odds (ColorOcTree: 3, its colour); with
-  /// `plain`, the stream without them is copied there (an OcTree's .ot data).
-  Walker(const std::string& data, std::size_t offset, std::size_t extra = 0,
-         std::string* plain = nullptr)
-      : data_(data), pos_(offset), extra_(extra), plain_(plain) {}
+  /// `extra` bytes follow each .ot node's log-odds (ColorOcTree: 3, its colour).
+  Walker(const std::string& data, std::size_t offset, std::size_t extra = 0)
+      : data_(data), pos_(offset), extra_(extra) {}
 
   std::size_t walkBinary() {
     std::size_t nodes = 1;
@@ -175,10 +173,6 @@ class Walker {
                             std::to_string(pos_ - sizeof(float)));
     take(extra_);
     const unsigned char children = *take(1);
-    if (plain_) {
-      plain_->append(reinterpret_cast<const char*>(value_bytes), sizeof(float));
-      plain_->push_back(static_cast<char>(children));
-    }
     ++nodes;
     if (children != 0 && depth >= kTreeDepth)
       throw InvalidTreeData("corrupt tree data: a leaf at depth " + std::to_string(depth) +
@@ -190,7 +184,6 @@ class Walker {
   const std::string& data_;
   std::size_t pos_;
   std::size_t extra_;
-  std::string* plain_;
 };
 
 template <typename Tree>
@@ -223,18 +216,13 @@ std::unique_ptr<Tree> readChecked(const std::string& data, std::size_t offset, c
 
 }  // namespace
 
-std::unique_ptr<octomap::OcTree> readTree(const std::string& data, const MapModel& model) {
-  return std::move(readTreeFile(data, model).plain);
-}
-
 TreeFile readTreeFile(const std::string& data, const MapModel& model) {
   const Header h = parseHeader(data);
   const bool color = !h.binary && h.id == "ColorOcTree";
-  std::string plain;  // a colour tree's data without the colours
   std::size_t nodes = 0;
   std::size_t end = h.data_offset;
   if (h.size > 0) {
-    Walker walker(data, h.data_offset, color ? 3 : 0, color ? &plain : nullptr);
+    Walker walker(data, h.data_offset, color ? 3 : 0);
     nodes = h.binary ? walker.walkBinary() : walker.walkFull();
     end = walker.position();
   }
@@ -249,14 +237,12 @@ TreeFile readTreeFile(const std::string& data, const MapModel& model) {
   // clamps far from it, so the reader walks exactly the stream checked above.
   validateModel(model);
   TreeFile file;
-  if (color) {
-    file.plain = readChecked<octomap::OcTree>(plain, 0, h, false, model);
+  if (color)
     file.color = readChecked<octomap::ColorOcTree>(data, h.data_offset, h, false, model);
-  } else {
+  else if (!h.binary && h.id == "OcTreeStamped")
+    file.stamped = readChecked<StampedTree>(data, h.data_offset, h, false, model);
+  else
     file.plain = readChecked<octomap::OcTree>(data, h.data_offset, h, h.binary, model);
-    if (!h.binary && h.id == "OcTreeStamped")
-      file.stamped = readChecked<StampedTree>(data, h.data_offset, h, false, model);
-  }
   return file;
 }
 
