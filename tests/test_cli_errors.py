@@ -151,3 +151,14 @@ def test_no_traceback_from_the_process(tmp_path):
     p = subprocess.run([sys.executable, "-m", "octofuse.cli", "demo", "--scene", "atlantis",
                         "-o", str(tmp_path / "d")], capture_output=True, text=True)
     assert p.returncode == 2 and "Traceback" not in p.stderr and len(p.stderr.splitlines()) == 1
+
+
+@pytest.mark.parametrize("command, output", [("convert", "m.bt"), ("sweep", "t.csv")])
+def test_options_are_taken_by_their_whole_names_only(capsys, tmp_path, command, output):
+    # argparse's abbreviations read --range as --range-mode (and refused 3 as its choice) and
+    # --res as --resolution; convert never had a --range (frontiers' former --max-range)
+    for option, value in (("--range", "3"), ("--res", "0.1"), ("--max", "3")):
+        line = error_line(capsys, command, SCAN, "-o", tmp_path / output, option, value)
+        assert line == (f"octofuse: error: {command}: unrecognized arguments: {option} {value} "
+                        f"(see 'octofuse {command} --help')")
+    assert list(tmp_path.iterdir()) == []

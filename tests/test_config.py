@@ -164,10 +164,11 @@ def test_flags_override_the_file_each_in_its_section(tmp_path, inputs):
 ])
 def test_former_flag_names_still_work_hidden_with_one_warning(capsys, former, now, value):
     parser = build_parser()
-    args = parser.parse_args(["convert", "x.npz", "-o", "x.bt", former, value])
-    assert capsys.readouterr().err == f"octofuse: warning: {former} is now {now}\n"
-    assert effective_config(args) == effective_config(
-        parser.parse_args(["convert", "x.npz", "-o", "x.bt", now, value]))
+    for command in ("convert", "sweep"):
+        args = parser.parse_args([command, "x.npz", "-o", "x.bt", former, value])
+        assert capsys.readouterr().err == f"octofuse: warning: {former} is now {now}\n"
+        assert effective_config(args) == effective_config(
+            parser.parse_args([command, "x.npz", "-o", "x.bt", now, value]))
     for command in ("convert", "sweep"):
         with pytest.raises(SystemExit):
             parser.parse_args([command, "--help"])

@@ -39,10 +39,12 @@ class HelpFormatter(argparse.HelpFormatter):
 
 class Parser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are one line ``octofuse: error: COMMAND: ...``, exit
-    code 2, without the usage block (``--help`` prints that)."""
+    code 2, without the usage block (``--help`` prints that). Options are taken by their whole
+    names only: an abbreviation can mean another option (``--range`` was ``--range-mode``)."""
 
     def __init__(self, *args, **kwargs) -> None:
         kwargs.setdefault("formatter_class", HelpFormatter)
+        kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
 
     def error(self, message: str):
