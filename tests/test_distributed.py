@@ -166,7 +166,7 @@ def test_local_cluster_on_a_real_tum_sequence(client):
 def test_a_bad_frame_names_its_input_and_frame(client, tmp_path):
     config = MappingConfig(resolution=0.05, inputs=[str(EXAMPLES / "kinect_sequence.npz")],
                            max_range=0.3)  # below the Kinect's min range
-    with pytest.raises(InputError, match=r"kinect_sequence.npz: frame 1: max_range 0.3"):
+    with pytest.raises(InputError, match=r"kinect_sequence.npz: frame 1: sensors.max_range 0.3 "):
         distributed.build_map(config, None, client)
 
 

@@ -156,8 +156,8 @@ def test_a_4x4_identity_read_as_a_camera_matrix_is_refused_naming_the_file(tmp_p
     assert code == 2
     assert err.splitlines()[-1] == (
         f"octofuse: error: {rec}: frame 1: ~5.3e+09 voxel steps (rays over resolution 0.05), "
-        "above max_frame_steps 5e+08: check the intrinsics (fx 1, fy 1), or take a pixel "
-        "stride, a shorter max range or a coarser resolution")
+        "above insertion.max_frame_steps 5e+08: check the intrinsics (fx 1, fy 1), or take a "
+        "pixel stride, a shorter max range or a coarser resolution")
     assert not (tmp_path / "m.bt").exists()
 
 
@@ -223,11 +223,28 @@ def test_a_frame_above_max_frame_steps_is_refused_before_insertion():
                                  max_frame_steps=math.ceil(steps)))
     assert ok.frames == 1 and ok.hits > 0
     with pytest.raises(InputError, match=r"kinect_frame.npz: frame 1: ~.* voxel steps \(rays "
-                                         r"over resolution 0.05\), above max_frame_steps"):
+                                         r"over resolution 0.05\), above "
+                                         r"insertion.max_frame_steps 9.7e\+05: "):
         build_map(MappingConfig(resolution=0.05, inputs=[str(npz)],
                                 max_frame_steps=math.floor(steps) - 1))
     with pytest.raises(ValueError, match="max_frame_steps must be a whole number >= 1"):
         MappingConfig(max_frame_steps=0)
+
+
+@pytest.mark.parametrize("example, max_range, sensor", [
+    ("kinect_frame.npz", "0.3", "kinect_v1_160x120's min range 0.6"),
+    ("urg_scan.npz", "0.03", "urg_04lx's min range 0.06"),
+])
+def test_a_max_range_below_the_sensors_min_range_is_named_by_its_section(
+        capsys, tmp_path, example, max_range, sensor):
+    npz = EXAMPLES / example
+    words = f"{npz}: frame 1: sensors.max_range {max_range} is not above {sensor}"
+    with pytest.raises(InputError) as e:
+        build_map(MappingConfig(inputs=[str(npz)], max_range=float(max_range)))
+    assert str(e.value) == words
+    code, _, err = cli(capsys, "convert", npz, "-o", tmp_path / "m.bt", "--max-range", max_range)
+    assert code == 2 and err.splitlines() == [f"octofuse: error: {words}"]
+    assert list(tmp_path.iterdir()) == []
 
 
 # -- laser logs ----------------------------------------------------------------------------

@@ -74,7 +74,7 @@ def _capped(config: MappingConfig, sensor) -> float:
     cap = config.sensors.max_range
     max_range = sensor.max_range if cap is None else min(sensor.max_range, cap)
     if max_range <= sensor.min_range:
-        raise ValueError(f"max_range {cap} is not above {sensor.name}'s min range "
+        raise ValueError(f"sensors.max_range {cap} is not above {sensor.name}'s min range "
                          f"{sensor.min_range}")
     return max_range
 
@@ -119,14 +119,14 @@ def _check_frame_work(config: MappingConfig, frame: DepthFrame, max_range: float
     if steps > limit:
         cam = frame.camera
         raise ValueError(f"~{steps:.2g} voxel steps (rays over resolution {resolution:g}), "
-                         f"above max_frame_steps {limit:.2g}: check the "
-                         f"intrinsics (fx {cam.fx:g}, fy {cam.fy:g}), or take a pixel stride, a "
-                         "shorter max range or a coarser resolution")
+                         f"above insertion.max_frame_steps {limit:.2g}: check the intrinsics "
+                         f"(fx {cam.fx:g}, fy {cam.fy:g}), or take a pixel stride, a shorter "
+                         "max range or a coarser resolution")
 
 
 def insert_capture(m: OccupancyMap, capture, config: MappingConfig) -> InsertResult:
     """Inserts one capture with the config's models, ranges and options. A depth frame
-    whose insertion would take more than the config's ``max_frame_steps`` voxel steps
+    whose insertion would take more than the config's ``insertion.max_frame_steps`` voxel steps
     (:func:`depth_frame_steps`) is refused (ValueError) before any work is done."""
     model = _sensor_model(config, capture)
     if isinstance(capture, DepthFrame):
