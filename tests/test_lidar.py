@@ -173,3 +173,25 @@ def test_simulate_and_convert_a_lidar_rig(tmp_path):
     # the corridor's walls (y = 0 and y = 2) are seen by the sweep, 1 m up
     assert m.classify([(3.0, 2.05, 1.0), (3.0, -0.05, 1.0)]).tolist() == [1, 1]
     assert m.classify([(4.5, 1.0, 1.2)]).tolist() == [0]  # in the fan, 7.6° up
+
+
+def test_a_lidar_is_described_by_its_rings_columns_elevations_and_ranges(tmp_path):
+    from octofuse.captures import LaserScan
+    from octofuse.config import MappingConfig
+    from octofuse.io.npz import save_npz
+    from octofuse.pipeline import build_map, describe_sensor
+    assert describe_sensor(of.HDL_64E) == ("LiDAR hdl_64e (64 rings x 2083 columns, elevations "
+                                           "2° to -24.33°, 0.9-120 m)")
+    assert describe_sensor(of.OS1_64) == ("LiDAR os1_64 (64 rings x 1024 columns, elevations "
+                                          "22.5° to -22.5°, column 0 at azimuth 180°, "
+                                          "0.3-120 m)")
+    assert describe_sensor(of.VLP_16.replace(no_return_codes=(130.0,))) == (
+        "LiDAR vlp_16 (16 rings x 1875 columns, elevations 15° to -15°, 0.5-100 m, no return "
+        "at 130 m and 0.1 m below)")
+    # an input's line in convert's notes (and its .bt.yaml)
+    scanner = of.VLP_16.replace(columns=32)
+    save_npz(tmp_path / "sweeps.npz", [LaserScan(np.full((16, 32), 5.0), scanner, np.eye(4), t)
+                                       for t in (0.0, 0.1)])
+    result = build_map(MappingConfig(resolution=0.2, inputs=[str(tmp_path / "sweeps.npz")]))
+    assert result.notes == [f"{tmp_path / 'sweeps.npz'}: read by npz: 2 frame(s), LiDAR vlp_16 "
+                            "(16 rings x 32 columns, elevations 15° to -15°, 0.5-100 m)"]

@@ -158,18 +158,30 @@ def open_inputs(config: MappingConfig, inputs: Sequence[str]) -> list:
 
 
 def describe_sensor(sensor) -> str:
-    """A camera's or scanner's name and the figures that shape its map."""
+    """A camera's, laser scanner's or LiDAR's name and the figures that shape its map."""
     if isinstance(sensor, DepthCamera):
         return (f"camera {sensor.name} ({sensor.width}x{sensor.height}, fx {sensor.fx:g} "
                 f"fy {sensor.fy:g} cx {sensor.cx:g} cy {sensor.cy:g}, "
                 f"{sensor.min_range:g}-{sensor.max_range:g} m, {sensor.depth_scale:g} "
                 "units per metre)")
     if isinstance(sensor, LaserScanner):
-        codes = "/".join(f"{c:g}" for c in sensor.no_return_codes)
         return (f"scanner {sensor.name} ({sensor.min_range:g}-{sensor.max_range:g} m"
-                + (f", no return at {codes} m and {sensor.no_return_tolerance:g} m below"
-                   if codes else "") + ")")
+                f"{_no_return(sensor)})")
+    if isinstance(sensor, LidarScanner):
+        top, bottom = (math.degrees(e) for e in (sensor.elevations[0], sensor.elevations[-1]))
+        start = math.degrees(sensor.azimuth_start)
+        return (f"LiDAR {sensor.name} ({sensor.rings} rings x {sensor.columns} columns, "
+                f"elevations {top:.4g}° to {bottom:.4g}°, "
+                + (f"column 0 at azimuth {start:.4g}°, " if start else "")
+                + f"{sensor.min_range:g}-{sensor.max_range:g} m{_no_return(sensor)})")
     return str(sensor)
+
+
+def _no_return(scanner) -> str:
+    """A scanner's no-return codes as describe_sensor says them ("" without codes)."""
+    codes = "/".join(f"{c:g}" for c in scanner.no_return_codes)
+    return (f", no return at {codes} m and {scanner.no_return_tolerance:g} m below"
+            if codes else "")
 
 
 def describe_captures(captures) -> str:
@@ -178,7 +190,7 @@ def describe_captures(captures) -> str:
     else its kind."""
     for attr in ("camera", "scanner"):
         sensor = getattr(captures, attr, None)
-        if isinstance(sensor, (DepthCamera, LaserScanner)):
+        if isinstance(sensor, (DepthCamera, LaserScanner, LidarScanner)):
             return describe_sensor(sensor)
     if isinstance(captures, (list, tuple)):
         seen: dict = {}
