@@ -45,6 +45,24 @@ def test_npz_round_trip_keeps_every_field(tmp_path):
     assert s.scanner == scan.scanner and s.timestamp is None
 
 
+def test_npz_scanners_take_what_the_file_does_not_hold_from_their_preset(tmp_path):
+    from octofuse.sensors import OS1_64, SICK_LMS200
+
+    lidar = OS1_64.replace(columns=8, no_return_codes=(150.0,), mount=(0, 0, 1.8, 0, 0, 0))
+    for scanner, ranges, same in [
+            (SICK_LMS200, np.ones(181), SICK_LMS200),
+            (lidar, np.ones((64, 8)), lidar.replace(no_return_codes=(), mount=OS1_64.mount)),
+            # a name of no preset (or of one of the other kind): the fields' defaults
+            (SICK_LMS200.replace(name="mine", noise_floor=0.5), np.ones(181),
+             SICK_LMS200.replace(name="mine", noise_floor=0.0, no_return_codes=(),
+                                 mount=(0,) * 6)),
+            (OS1_64.replace(name="sick_lms200", columns=8), np.ones((64, 8)),
+             OS1_64.replace(name="sick_lms200", columns=8, noise_floor=0.0))]:
+        save_npz(tmp_path / "scan.npz", LaserScan(ranges, scanner, np.eye(4)))
+        (back,) = load_npz(tmp_path / "scan.npz")
+        assert back.scanner == same, scanner.name
+
+
 def test_point_cloud_with_sensor_frame_pose(tmp_path):
     pose = np.eye(4)
     pose[:3, 3] = [1, 2, 3]

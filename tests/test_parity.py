@@ -410,6 +410,36 @@ def test_height_band_and_ground_mask():
     np.testing.assert_array_equal(filters.ground_mask(cloud), mask)  # seeded
 
 
+def test_the_ground_filter_and_the_sensor_model_fit_draw_planes_alike():
+    # both RANSAC fits draw by filters.plane_draws; these are their results of before it
+    from octofuse.eval import sensor_models
+    from octofuse.sensors import filters
+
+    rng = np.random.default_rng(4)
+    floor = np.c_[rng.uniform(-2, 2, (300, 2)), rng.normal(0, 0.01, 300)]
+    table = np.c_[rng.uniform(0, 1, (50, 2)), rng.normal(0.75, 0.005, 50)]
+    wall = np.c_[np.full(200, 2.0), rng.uniform(-2, 2, 200), rng.uniform(0.1, 2.5, 200)]
+    cloud = np.vstack([np.repeat(table, 4, axis=0), wall, floor])  # repeats: degenerate draws
+    draws = list(filters.plane_draws(cloud, np.random.default_rng(7), 300))
+    assert len(draws) == 299 and all(np.linalg.norm(n) == pytest.approx(1) for _, n in draws)
+    draw = np.random.default_rng(7)
+    normal, d, inliers = filters._fit_plane(cloud, filters.GROUND_ANGLE,
+                                            filters.GROUND_DISTANCE, 200, draw)
+    assert normal.tolist() == pytest.approx([0.0005308426335993878, 0.00025400204516652815,
+                                             0.9999998268445147], abs=1e-12)
+    assert d == pytest.approx(0.00026837931954089517, abs=1e-12)
+    assert inliers[-300:].all() and not inliers[:-300].any()
+    assert draw.integers(1 << 30) == 1067665073  # 200 draws taken, as before
+    assert filters.ground_mask(cloud, seed=3).tolist() == [False] * 400 + [True] * 300
+    draw = np.random.default_rng(7)
+    normal, d, inliers = sensor_models._ransac_plane(cloud, draw, 300, 0.02)
+    assert normal.tolist() == pytest.approx([0.0006588121108976814, 8.610835718015145e-05,
+                                             0.9999997792759524], abs=1e-12)
+    assert d == pytest.approx(7.532884260765858e-05, abs=1e-12)
+    assert inliers.sum() == inliers[-300:].sum() == 284
+    assert draw.integers(1 << 30) == 517922679
+
+
 def test_filtered_insert_keeps_the_floor_out_of_the_obstacles():
     origin = (0.0, 0.0, 1.0)
     pts = room_cloud(6000, 11, origin=origin)

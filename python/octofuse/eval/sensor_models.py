@@ -38,6 +38,7 @@ from typing import Mapping, Optional, Sequence
 import numpy as np
 
 from octofuse._support.extras import require
+from octofuse.sensors.filters import plane_draws
 from octofuse.sensors.noise import NoiseModel, pixel_radius, softplus
 
 LOG_2PI = math.log(2 * math.pi)
@@ -427,14 +428,7 @@ def simulated_laser_samples(scene="kinect_laser_room", scanner=None, trajectory=
 # -- training data: real captures ------------------------------------------------------------
 def _ransac_plane(points, rng, iterations, tolerance):
     best, best_n = None, 0
-    n = len(points)
-    for _ in range(iterations):
-        a, b, c = points[rng.choice(n, 3, replace=False)]
-        normal = np.cross(b - a, c - a)
-        norm = np.linalg.norm(normal)
-        if norm < 1e-9:
-            continue
-        normal /= norm
+    for a, normal in plane_draws(points, rng, iterations, min_cross=1e-9):
         count = int(np.sum(np.abs((points - a) @ normal) < tolerance))
         if count > best_n:
             best, best_n = (normal, float(normal @ a)), count

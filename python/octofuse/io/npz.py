@@ -191,13 +191,20 @@ def _camera(z, depth_shape) -> DepthCamera:
                        depth_scale=_number(z, "depth_scale"), **extra, **_sensor_model(name, z))
 
 
+def _preset_scanner_fields(name: str, kind: type) -> dict:
+    """What a file does not hold of a scanner: the noise, no-return codes and mount of the
+    preset ``name`` when it is a ``kind`` (LaserScanner, LidarScanner), else none."""
+    base = PRESETS.get(name)
+    if not isinstance(base, kind):
+        return {}
+    return {key: getattr(base, key) for key in ("noise_fraction", "noise_floor",
+                                                "no_return_codes", "no_return_tolerance",
+                                                "mount")}
+
+
 def _scanner(z, beams: int) -> LaserScanner:
     name = _text(z, "sensor")
-    base = PRESETS.get(name)
-    extra = ({"noise_fraction": base.noise_fraction, "noise_floor": base.noise_floor,
-              "no_return_codes": base.no_return_codes,
-              "no_return_tolerance": base.no_return_tolerance, "mount": base.mount}
-             if isinstance(base, LaserScanner) else {})
+    extra = _preset_scanner_fields(name, LaserScanner)
     return LaserScanner(name, beams, _number(z, "angle_min"), _number(z, "angle_increment"),
                         min_range=_number(z, "min_range"), max_range=_number(z, "max_range"),
                         **extra, **_sensor_model(name, z))
@@ -205,11 +212,7 @@ def _scanner(z, beams: int) -> LaserScanner:
 
 def _lidar(z, shape) -> LidarScanner:
     name = _text(z, "sensor")
-    base = PRESETS.get(name)
-    extra = ({"noise_fraction": base.noise_fraction, "noise_floor": base.noise_floor,
-              "no_return_codes": base.no_return_codes,
-              "no_return_tolerance": base.no_return_tolerance, "mount": base.mount}
-             if isinstance(base, LidarScanner) else {})
+    extra = _preset_scanner_fields(name, LidarScanner)
     elevations = _array(z, "elevations").astype(float).reshape(-1)
     if len(elevations) != shape[-2]:
         raise ValueError(f"'elevations' has {len(elevations)} values, but the range image "

@@ -36,20 +36,30 @@ def height_band(points, min: Optional[Sequence[float]] = None,
     return np.all((p >= lo) & (p <= hi), axis=1)
 
 
+def plane_draws(points: np.ndarray, rng: np.random.Generator, iterations: int,
+                min_cross: float = 1e-12):
+    """RANSAC's draws: for each of ``iterations`` draws of three distinct points of
+    ``points`` (N, 3), (the first point, the unit normal of the plane through the three).
+    Draws whose cross product is shorter than ``min_cross`` (repeated or collinear points)
+    are left out, and still count as draws."""
+    n = len(points)
+    for _ in range(iterations):
+        a, b, c = points[rng.choice(n, 3, replace=False)]
+        normal = np.cross(b - a, c - a)
+        norm = np.linalg.norm(normal)
+        if norm < min_cross:
+            continue
+        normal /= norm
+        yield a, normal
+
+
 def _fit_plane(p: np.ndarray, angle: float, distance: float, iterations: int,
                rng: np.random.Generator):
     """RANSAC for a plane whose normal is within ``angle`` of z (PCL's
     SACMODEL_PERPENDICULAR_PLANE): (normal, d, inlier mask) of the most inliers, or None."""
     best = None
-    n = len(p)
     cos_eps = np.cos(angle)
-    for _ in range(iterations):
-        a, b, c = p[rng.choice(n, 3, replace=False)]
-        normal = np.cross(b - a, c - a)
-        norm = np.linalg.norm(normal)
-        if norm < 1e-12:
-            continue
-        normal /= norm
+    for a, normal in plane_draws(p, rng, iterations):
         if abs(normal[2]) < cos_eps:
             continue
         d = -normal @ a
