@@ -111,6 +111,33 @@ def test_color_depth_image_ray_mode_is_native_cloud(native_ops, tmp_path):
     np.testing.assert_array_equal(ca[order_a], cb[order_b])
 
 
+@pytest.mark.parametrize("range_mode", ["ray", "depth"])
+@pytest.mark.parametrize("stride", [1, 2])
+def test_projective_colors_are_the_exact_paths(range_mode, stride):
+    # a frame the projective path integrates itself (result.projected), pixels beyond max
+    # range among them: its colours are the exact path's, voxel for voxel
+    h, w, f = 120, 160, 120.0
+    v, u = np.mgrid[0:h, 0:w]
+    depth = (1.2 + 0.5 * np.sin(u / 7.0) + 0.4 * (v / h)).astype(np.float32)
+    depth[::9, ::5] = 0
+    rgb = np.stack([(u * 3) % 256, (v * 7) % 256, (u * v) % 256], -1).astype(np.uint8)
+    pose = np.eye(4)
+    pose[:3, 3] = (0.3, -0.2, 1.1)
+    maps = {}
+    for method in ("exact", "projective"):
+        m = OccupancyMap(RES, color=True, threads=2)
+        r = m.insert_depth_image(depth, f, f, w / 2, h / 2, pose=pose, min_range=0.1,
+                                 max_range=1.9, range_mode=range_mode, stride=stride, rgb=rgb,
+                                 method=method)
+        assert r.projected == (method == "projective")
+        maps[method] = m.colored_voxels("occupied", expand=True)
+    (a, _, ca), (b, _, cb) = maps["exact"], maps["projective"]
+    order_a, order_b = np.lexsort(a.T), np.lexsort(b.T)
+    np.testing.assert_array_equal(a[order_a], b[order_b])
+    np.testing.assert_array_equal(ca[order_a], cb[order_b])
+    assert len(a) > 300 and len(np.unique(ca, axis=0)) > 100
+
+
 def test_color_ot_round_trip_and_octomap_tools(tmp_path):
     import shutil
     import subprocess

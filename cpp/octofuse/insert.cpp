@@ -107,15 +107,13 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
   if (options.method == Method::kProjective && !extras.sigma) {
     Stopwatch clock;
     InsertStats stats;
-    std::optional<std::vector<KeyUpdate>> updates = integrateProjective(
-        space_, depth, height, width, camera, pose, options, logOddsOf(options), threads_, stats);
+    ColorBatch batch;  // the hits' colours, as the exact path's rays give them
+    batch.rgb = extras.rgb;
+    std::optional<std::vector<KeyUpdate>> updates =
+        integrateProjective(space_, depth, height, width, camera, pose, options,
+                            logOddsOf(options), threads_, stats, extras.rgb ? &batch : nullptr);
     if (updates) {
       stats.projected = true;
-      ColorBatch batch;
-      if (extras.rgb)  // the hits' colours: the exact path's back-projection
-        batch = colorBatch(
-            depthRays(space_, depth, height, width, camera, pose, options, nullptr, threads_),
-            extras.rgb);
       ScopedColors scope(pending_colors_, extras.rgb ? &batch : nullptr);
       commit(*updates, stats);
       return stats;

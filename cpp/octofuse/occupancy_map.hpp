@@ -110,16 +110,6 @@ struct ChangedKey {
   bool created;
 };
 
-/// What a colour insert (color.cpp) hands to commit(), on the inserting thread: one entry per
-/// ray of the insert, in input order; a ray whose point has its colour integrated after the
-/// occupancy update (a hit not beyond max range, with a key) has its point's key, as
-/// integrateNodeColor computes it from the float point, and the index of its colour.
-struct ColorBatch {
-  static constexpr std::uint32_t kNone = ~std::uint32_t{0};
-  std::vector<octomap::OcTreeKey> keys;
-  std::vector<std::uint32_t> pixel;  ///< colour at rgb + 3 * pixel; kNone: no colour
-  const std::uint8_t* rgb = nullptr;
-};
 /// A tree file's tree: a plain OcTree, or for an .ot of id ColorOcTree or OcTreeStamped the
 /// tree of that type (OcTreeStamped's .ot holds no stamps: they read as 0). One is set.
 struct TreeFile {

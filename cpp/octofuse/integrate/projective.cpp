@@ -80,7 +80,7 @@ template <typename T>
 std::optional<std::vector<KeyUpdate>> integrateProjective(
     const KeySpace& space, const T* depth, std::size_t height, std::size_t width,
     const PinholeCamera& camera, const Pose& pose, const InsertOptions& options,
-    LogOddsModel model, int threads, InsertStats& stats) {
+    LogOddsModel model, int threads, InsertStats& stats, ColorBatch* colors) {
   const double depth_scale = camera.depth_scale, fx = camera.fx, fy = camera.fy,
                cx = camera.cx, cy = camera.cy;
   const double min_range = options.min_range, max_range = *options.max_range;
@@ -90,7 +90,7 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
   const double* t = pose.translation;
   const double res = space.resolution();
   Stopwatch clock;
-  sensorOrigin(space, t[0], t[1], t[2], "pose puts the camera");
+  const point3d origin = sensorOrigin(space, t[0], t[1], t[2], "pose puts the camera");
   const float hit_log = model.hit, miss_log = model.miss;
 
   // The strided image, in metres: measured depth, max_range where beyond it, or -1; the
@@ -123,6 +123,10 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
   const std::size_t n_bands =
       std::max<std::size_t>(1, std::min<std::size_t>(threads, h * w / 16384));
   std::vector<Band> bands(n_bands);
+  if (colors) {
+    colors->keys.resize(h * w);
+    colors->pixel.assign(h * w, ColorBatch::kNone);
+  }
   runParallel(n_bands, [&](std::size_t b) {
     Band& band = bands[b];
     InsertStats st;
@@ -167,6 +171,12 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
         }
         image[v * w + u] = static_cast<float>(depth_used);
         deepest_here = std::max(deepest_here, depth_used);
+        // the exact path's colour rule: a hit, and with ray ranges not beyond max_range as
+        // finishRays measures it (in float, from the sensor's float origin)
+        if (colors && (ray_range ? !((end - origin).norm() > max_range) : hit)) {
+          colors->keys[v * w + u] = key;
+          colors->pixel[v * w + u] = static_cast<std::uint32_t>(v * stride * width + u * stride);
+        }
         if (!hit) {
           ++st.free_rays;
           continue;
@@ -576,7 +586,7 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
 #define OCTOFUSE_INSTANTIATE_PROJECTIVE(T)                                                     \
   template std::optional<std::vector<KeyUpdate>> integrateProjective<T>(                       \
       const KeySpace&, const T*, std::size_t, std::size_t, const PinholeCamera&, const Pose&,  \
-      const InsertOptions&, LogOddsModel, int, InsertStats&);
+      const InsertOptions&, LogOddsModel, int, InsertStats&, ColorBatch*);
 OCTOFUSE_INSTANTIATE_PROJECTIVE(float)
 OCTOFUSE_INSTANTIATE_PROJECTIVE(double)
 OCTOFUSE_INSTANTIATE_PROJECTIVE(std::uint16_t)

@@ -27,6 +27,67 @@ const octomap::ColorOcTreeNode::Color kNoColor(255, 255, 255);
 
 thread_local const ColorBatch* OccupancyMap::pending_colors_ = nullptr;
 
+namespace {
+
+// A point of the colour pass: its node and its colour's index.
+struct ColorPoint {
+  octomap::ColorOcTreeNode* node;
+  std::uint32_t pixel;
+};
+
+// The colour pass's scratch a thread keeps between inserts: 16 bytes a point, ~5 MB for a
+// Kinect frame.
+constexpr std::size_t kKeptColorPoints = std::size_t{1} << 19;
+
+// OctoMap's search(key) on a tree that does not change, for keys in a row that mostly share
+// their path from the root: each starts from the deepest node its path shares with the
+// previous key's, and a key whose path agrees with the previous one down to where that one
+// stopped has its answer.
+class PathSearch {
+ public:
+  using Node = octomap::ColorOcTreeNode;
+  explicit PathSearch(const octomap::ColorOcTree& tree) : tree_(tree) {}
+
+  Node* find(const OcTreeKey& key) {
+    unsigned depth = 0;
+    if (used_ > 0) {
+      const unsigned diff = (key[0] ^ last_[0]) | (key[1] ^ last_[1]) | (key[2] ^ last_[2]);
+      const unsigned common = diff == 0 ? 16u : static_cast<unsigned>(__builtin_clz(diff)) - 16u;
+      if (common >= used_) return found_;
+      depth = common;
+    } else {
+      path_[0] = const_cast<Node*>(tree_.getRoot());
+      if (path_[0] == nullptr) return nullptr;
+    }
+    last_ = key;
+    Node* node = path_[depth];
+    for (; depth < 16; ++depth) {
+      const unsigned pos = octomap::computeChildIdx(key, 15 - static_cast<int>(depth));
+      if (!tree_.nodeChildExists(node, pos)) {  // a pruned leaf holds the key, or nothing
+        used_ = depth + 1;
+        return found_ = tree_.nodeHasChildren(node) ? nullptr : node;
+      }
+      node = path_[depth + 1] = tree_.getNodeChild(node, pos);
+    }
+    used_ = 16;
+    return found_ = node;
+  }
+
+ private:
+  const octomap::ColorOcTree& tree_;
+  Node* path_[17];
+  OcTreeKey last_;
+  unsigned used_ = 0;  ///< the key bits (from the root) the last answer depends on; 0: none yet
+  Node* found_ = nullptr;
+};
+
+std::vector<std::vector<ColorPoint>>& colorScratch() {
+  static thread_local std::vector<std::vector<ColorPoint>> lists;
+  return lists;
+}
+
+}  // namespace
+
 ColorBatch OccupancyMap::colorBatch(const RaySet& set, const std::uint8_t* rgb) const {
   const std::size_t n = set.rays.size();
   ColorBatch batch;
@@ -48,33 +109,58 @@ ColorBatch OccupancyMap::colorBatch(const RaySet& set, const std::uint8_t* rgb) 
 
 // Called by commit() under the exclusive lock, after the occupancy update: for each point in
 // order, ColorOcTree::integrateNodeColor into the node holding it. Colours change no node's
-// occupancy or the tree's structure, so each point's node is found first (in parallel, once
-// per run of points in one voxel), and the points are then integrated node by node: each
-// thread takes the nodes its hash of the node's address gives it and runs their points in
-// input order, which is each node's order in the serial loop.
+// occupancy or the tree's structure, so each point's node is found first, in parallel blocks
+// (once per voxel a block sees), and handed to the worker its node's address picks; each
+// worker then integrates its points block after block, in input order: each node's points in
+// the serial loop's order.
 void OccupancyMap::integrateColors(const ColorBatch& batch) {
   const std::size_t n = batch.keys.size();
-  std::vector<octomap::ColorOcTreeNode*> nodes(n);
-  forBlocks(n, threads_, 16384, [&](std::size_t from, std::size_t to) {
-    // the nodes found last, by key (neighbouring pixels mostly share voxels)
-    constexpr unsigned kCacheBits = 11;
+  constexpr std::size_t kBlock = 16384, kMinParallelPoints = 4096;
+  const std::size_t workers =
+      n < kMinParallelPoints ? 1 : static_cast<std::size_t>(std::max(1, threads_));
+  const std::size_t blocks = (n + kBlock - 1) / kBlock;
+  // each block's points of each worker, block-major: kept by the inserting thread between
+  // calls (fresh allocations of this size are page faults), up to a Kinect frame's
+  // (a reference: the workers must see this thread's lists, not their own thread_local's)
+  std::vector<std::vector<ColorPoint>>& lists = colorScratch();
+  struct Release {
+    std::vector<std::vector<ColorPoint>>& lists;
+    ~Release() {
+      std::size_t kept = 0;
+      for (const auto& list : lists) kept += list.capacity();
+      if (kept > kKeptColorPoints) std::vector<std::vector<ColorPoint>>().swap(lists);
+    }
+  } release{lists};
+  if (lists.size() < blocks * workers) lists.resize(blocks * workers);
+  for (auto& list : lists) list.clear();
+  forBlocks(n, threads_, kBlock, [&](std::size_t from, std::size_t to) {
+    // the nodes found last, by key (neighbouring pixels mostly share voxels, or alternate
+    // between a few), each with its worker; keys not held there searched from the path they
+    // share with the last key searched
+    constexpr unsigned kCacheBits = 10;
     struct Found {
       std::uint64_t key = ~std::uint64_t{0};  // no key's: keys use 48 bits
       octomap::ColorOcTreeNode* node = nullptr;
+      std::size_t worker = 0;
     };
     std::vector<Found> cache(std::size_t{1} << kCacheBits);
+    PathSearch search(*color_);
+    std::vector<ColorPoint>* mine = &lists[from / kBlock * workers];
+    for (std::size_t w = 0; w < workers; ++w) mine[w].reserve((to - from) / workers + 64);
     for (std::size_t i = from; i < to; ++i) {
-      nodes[i] = nullptr;
       if (batch.pixel[i] == ColorBatch::kNone) continue;
       const std::uint64_t key = packKey(batch.keys[i]);
       Found& f = cache[(key * 0x9E3779B97F4A7C15ull) >> (64 - kCacheBits)];
-      if (f.key != key) f = Found{key, color_->search(batch.keys[i])};
-      nodes[i] = f.node;
+      if (f.key != key) {
+        octomap::ColorOcTreeNode* node = search.find(batch.keys[i]);
+        // nodes sharing a cache line go to one worker (a multiply and a shift)
+        const std::uint64_t line = reinterpret_cast<std::uintptr_t>(node) >> 6;
+        f = Found{key, node,
+                  static_cast<std::size_t>((((line * 0x9E3779B97F4A7C15ull) >> 32) * workers) >> 32)};
+      }
+      if (f.node != nullptr) mine[f.worker].push_back(ColorPoint{f.node, batch.pixel[i]});
     }
   });
-  constexpr std::size_t kMinParallelPoints = 4096;
-  const std::size_t workers =
-      n < kMinParallelPoints ? 1 : static_cast<std::size_t>(std::max(1, threads_));
   runParallel(workers, [&](std::size_t t) {
     // a run of points in one node is blended in registers, the node written when it ends
     octomap::ColorOcTreeNode* last = nullptr;
@@ -91,39 +177,34 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
         last->setColor(static_cast<std::uint8_t>(r), static_cast<std::uint8_t>(g),
                        static_cast<std::uint8_t>(b));
     };
-    for (std::size_t i = 0; i < n; ++i) {
-      octomap::ColorOcTreeNode* node = nodes[i];
-      if (node == nullptr) continue;
-      if (workers > 1) {
-        // nodes sharing a cache line go to one thread
-        const std::uint64_t line = reinterpret_cast<std::uintptr_t>(node) >> 6;
-        if ((line * 0x9E3779B97F4A7C15ull >> 40) % workers != t) continue;
+    for (std::size_t block = 0; block < blocks; ++block)
+      for (const ColorPoint& point : lists[block * workers + t]) {
+        octomap::ColorOcTreeNode* node = point.node;
+        if (node != last) {
+          flush();
+          last = node;
+          // the node's occupancy (an exp), once per node: nodes alternate in runs of a few
+          Occupancy& o = occupancy[(reinterpret_cast<std::uintptr_t>(node) >> 4) & (kSlots - 1)];
+          if (o.node != node) o = Occupancy{node, node->getOccupancy()};
+          p = o.p;
+          q = 0.99 - p;
+          const octomap::ColorOcTreeNode::Color now = node->getColor();
+          r = now.r;
+          g = now.g;
+          b = now.b;
+        }
+        const std::uint8_t* c = batch.rgb + 3 * std::size_t{point.pixel};
+        if (r == 255 && g == 255 && b == 255) {  // !isColorSet(): the point's colour is set
+          r = c[0];
+          g = c[1];
+          b = c[2];
+          continue;
+        }
+        // integrateNodeColor's blend, prev * p + c * (0.99 - p) in double, truncated
+        r = static_cast<std::uint8_t>(static_cast<double>(r) * p + static_cast<double>(c[0]) * q);
+        g = static_cast<std::uint8_t>(static_cast<double>(g) * p + static_cast<double>(c[1]) * q);
+        b = static_cast<std::uint8_t>(static_cast<double>(b) * p + static_cast<double>(c[2]) * q);
       }
-      if (node != last) {
-        flush();
-        last = node;
-        // the node's occupancy (an exp), once per node: nodes alternate in runs of a few
-        Occupancy& o = occupancy[(reinterpret_cast<std::uintptr_t>(node) >> 4) & (kSlots - 1)];
-        if (o.node != node) o = Occupancy{node, node->getOccupancy()};
-        p = o.p;
-        q = 0.99 - p;
-        const octomap::ColorOcTreeNode::Color now = node->getColor();
-        r = now.r;
-        g = now.g;
-        b = now.b;
-      }
-      const std::uint8_t* c = batch.rgb + 3 * std::size_t{batch.pixel[i]};
-      if (r == 255 && g == 255 && b == 255) {  // !isColorSet(): the point's colour is set
-        r = c[0];
-        g = c[1];
-        b = c[2];
-        continue;
-      }
-      // integrateNodeColor's blend, prev * p + c * (0.99 - p) in double, truncated
-      r = static_cast<std::uint8_t>(static_cast<double>(r) * p + static_cast<double>(c[0]) * q);
-      g = static_cast<std::uint8_t>(static_cast<double>(g) * p + static_cast<double>(c[1]) * q);
-      b = static_cast<std::uint8_t>(static_cast<double>(b) * p + static_cast<double>(c[2]) * q);
-    }
     flush();
   });
 }
