@@ -51,6 +51,19 @@ def test_color_ot_is_native_colorooctree_bytes(native_ops, tmp_path, threads, ma
     assert b"\nid OcTree\n" in m.to_bytes("bt")
 
 
+def test_color_parallel_pass_is_native_colorooctree_bytes(native_ops, tmp_path):
+    # 5,000 points a frame: above the 4,096 from which the colour pass runs on the workers
+    frames = colored_frames(5000, 3)
+    write_frames(tmp_path / "f.bin", frames)
+    native_ops("colorinsert", tmp_path / "f.bin", RES, -1.0, tmp_path / "n.ot")
+    expected = (tmp_path / "n.ot").read_bytes()
+    for threads in (2, 3):
+        m = OccupancyMap(RES, color=True, threads=threads)
+        for pts, origin, rgb in frames:
+            m.insert_point_cloud(pts, origin, colors=rgb)
+        assert m.to_bytes("ot") == expected, threads
+
+
 def test_color_hand_computed_integrate_node_color():
     # one voxel, seen twice by one ray each: first colour set, then ColorOcTree's blend
     # new = prev * p + c * (0.99 - p), p the voxel's occupancy after the second update

@@ -118,8 +118,12 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
   constexpr std::size_t kBlock = 16384, kMinParallelPoints = 4096;
   const std::size_t workers =
       n < kMinParallelPoints ? 1 : static_cast<std::size_t>(std::max(1, threads_));
+  // each worker's nodes in kStreams streams, blended side by side: a node's blends form one
+  // chain of dependent steps, and independent chains overlap in the processor
+  constexpr std::size_t kStreams = 4;
+  const std::size_t owners = workers * kStreams;
   const std::size_t blocks = (n + kBlock - 1) / kBlock;
-  // each block's points of each worker, block-major: kept by the inserting thread between
+  // each block's points of each stream, block-major: kept by the inserting thread between
   // calls (fresh allocations of this size are page faults), up to a Kinect frame's
   // (a reference: the workers must see this thread's lists, not their own thread_local's)
   std::vector<std::vector<ColorPoint>>& lists = colorScratch();
@@ -131,22 +135,22 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
       if (kept > kKeptColorPoints) std::vector<std::vector<ColorPoint>>().swap(lists);
     }
   } release{lists};
-  if (lists.size() < blocks * workers) lists.resize(blocks * workers);
+  if (lists.size() < blocks * owners) lists.resize(blocks * owners);
   for (auto& list : lists) list.clear();
   forBlocks(n, threads_, kBlock, [&](std::size_t from, std::size_t to) {
     // the nodes found last, by key (neighbouring pixels mostly share voxels, or alternate
-    // between a few), each with its worker; keys not held there searched from the path they
+    // between a few), each with its stream; keys not held there searched from the path they
     // share with the last key searched
     constexpr unsigned kCacheBits = 10;
     struct Found {
       std::uint64_t key = ~std::uint64_t{0};  // no key's: keys use 48 bits
       octomap::ColorOcTreeNode* node = nullptr;
-      std::size_t worker = 0;
+      std::size_t owner = 0;
     };
     std::vector<Found> cache(std::size_t{1} << kCacheBits);
     PathSearch search(*color_);
-    std::vector<ColorPoint>* mine = &lists[from / kBlock * workers];
-    for (std::size_t w = 0; w < workers; ++w) mine[w].reserve((to - from) / workers + 64);
+    std::vector<ColorPoint>* mine = &lists[from / kBlock * owners];
+    for (std::size_t o = 0; o < owners; ++o) mine[o].reserve((to - from) / owners + 64);
     for (std::size_t i = from; i < to; ++i) {
       if (batch.pixel[i] == ColorBatch::kNone) continue;
       const std::uint64_t key = packKey(batch.keys[i]);
@@ -156,35 +160,37 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
         // nodes sharing a cache line go to one worker (a multiply and a shift)
         const std::uint64_t line = reinterpret_cast<std::uintptr_t>(node) >> 6;
         f = Found{key, node,
-                  static_cast<std::size_t>((((line * 0x9E3779B97F4A7C15ull) >> 32) * workers) >> 32)};
+                  static_cast<std::size_t>((((line * 0x9E3779B97F4A7C15ull) >> 32) * owners) >> 32)};
       }
-      if (f.node != nullptr) mine[f.worker].push_back(ColorPoint{f.node, batch.pixel[i]});
+      if (f.node != nullptr) mine[f.owner].push_back(ColorPoint{f.node, batch.pixel[i]});
     }
   });
+  // (node addresses in one cache line give one owner, so one worker)
   runParallel(workers, [&](std::size_t t) {
-    // a run of points in one node is blended in registers, the node written when it ends
-    octomap::ColorOcTreeNode* last = nullptr;
-    double p = 0.0, q = 0.0;  // last's occupancy, and 0.99 minus it
-    unsigned r = 0, g = 0, b = 0;  // last's colour so far
     struct Occupancy {
       const octomap::ColorOcTreeNode* node = nullptr;
       double p = 0.0;
     };
     constexpr std::size_t kSlots = 4096;
     std::vector<Occupancy> occupancy(kSlots);
-    auto flush = [&] {
-      if (last != nullptr)
-        last->setColor(static_cast<std::uint8_t>(r), static_cast<std::uint8_t>(g),
-                       static_cast<std::uint8_t>(b));
-    };
-    for (std::size_t block = 0; block < blocks; ++block)
-      for (const ColorPoint& point : lists[block * workers + t]) {
+    // one stream: a run of points in one node is blended in registers, the node written when
+    // the run ends
+    struct Stream {
+      octomap::ColorOcTreeNode* last = nullptr;
+      double p = 0.0, q = 0.0;  // last's occupancy, and 0.99 minus it
+      unsigned r = 0, g = 0, b = 0;  // last's colour so far
+      void flush() const {
+        if (last != nullptr)
+          last->setColor(static_cast<std::uint8_t>(r), static_cast<std::uint8_t>(g),
+                         static_cast<std::uint8_t>(b));
+      }
+      void step(const ColorPoint& point, const std::uint8_t* rgb, std::vector<Occupancy>& occ) {
         octomap::ColorOcTreeNode* node = point.node;
         if (node != last) {
           flush();
           last = node;
           // the node's occupancy (an exp), once per node: nodes alternate in runs of a few
-          Occupancy& o = occupancy[(reinterpret_cast<std::uintptr_t>(node) >> 4) & (kSlots - 1)];
+          Occupancy& o = occ[(reinterpret_cast<std::uintptr_t>(node) >> 4) & (kSlots - 1)];
           if (o.node != node) o = Occupancy{node, node->getOccupancy()};
           p = o.p;
           q = 0.99 - p;
@@ -193,19 +199,31 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
           g = now.g;
           b = now.b;
         }
-        const std::uint8_t* c = batch.rgb + 3 * std::size_t{point.pixel};
+        const std::uint8_t* c = rgb + 3 * std::size_t{point.pixel};
         if (r == 255 && g == 255 && b == 255) {  // !isColorSet(): the point's colour is set
           r = c[0];
           g = c[1];
           b = c[2];
-          continue;
+          return;
         }
         // integrateNodeColor's blend, prev * p + c * (0.99 - p) in double, truncated
         r = static_cast<std::uint8_t>(static_cast<double>(r) * p + static_cast<double>(c[0]) * q);
         g = static_cast<std::uint8_t>(static_cast<double>(g) * p + static_cast<double>(c[1]) * q);
         b = static_cast<std::uint8_t>(static_cast<double>(b) * p + static_cast<double>(c[2]) * q);
       }
-    flush();
+    };
+    Stream streams[kStreams];
+    for (std::size_t block = 0; block < blocks; ++block) {
+      const std::vector<ColorPoint>* list = &lists[block * owners + t * kStreams];
+      std::size_t common = list[0].size();
+      for (std::size_t k = 1; k < kStreams; ++k) common = std::min(common, list[k].size());
+      for (std::size_t i = 0; i < common; ++i)
+        for (std::size_t k = 0; k < kStreams; ++k) streams[k].step(list[k][i], batch.rgb, occupancy);
+      for (std::size_t k = 0; k < kStreams; ++k)
+        for (std::size_t i = common; i < list[k].size(); ++i)
+          streams[k].step(list[k][i], batch.rgb, occupancy);
+    }
+    for (const Stream& stream : streams) stream.flush();
   });
 }
 
