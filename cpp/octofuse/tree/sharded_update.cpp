@@ -21,16 +21,12 @@ using octomap::OcTree;
 using octomap::OcTreeKey;
 using octomap::OcTreeNode;
 
-// OctoMap's update recursion and node counter are protected members. Pointers to them,
+// OctoMap's node counter and root are protected members. Pointers to them,
 // formed in the scope of a derived class, may be applied to any tree of that type (the access
 // check is on the name); nothing of the classes below is ever instantiated.
 template <class Tree>
 struct AccessOf : Tree {
   using Node = typename Tree::NodeType;
-  static Node* recurse(Tree& t, Node* node, bool just_created, const OcTreeKey& key,
-                       unsigned depth, float log_odds) {
-    return (t.*(&AccessOf::updateNodeRecurs))(node, just_created, key, depth, log_odds, false);
-  }
   static std::size_t& size(Tree& t) { return t.*(&AccessOf::tree_size); }
   static bool& sizeChanged(Tree& t) { return t.*(&AccessOf::size_changed); }
   static Node*& rootOf(Tree& t) { return t.*(&AccessOf::root); }
@@ -290,14 +286,48 @@ void applyUpdatesTo(Tree& tree, std::vector<KeyUpdate>& updates, int threads,
     std::atomic<std::size_t> next{0};
     runOnThreads(workers, [&](int t) {
       Tree& own = *scratch[t];
+      // A shard's updates as updateNodeRecurs makes them, with each inner node settled once,
+      // after the last update through it, instead of after every update: the leaves are
+      // updated on their paths (a missing child created, a pruned node expanded, as the
+      // recursion does on its way down), then the inner nodes the paths passed are settled
+      // deepest first (pruned if their children are equal leaves, else given their maximum).
+      // The tree is the same: each node ends as the last update through it leaves it, and an
+      // update's path depends on no earlier settling (a node pruned on the way and expanded
+      // by a later update gets back the children it had).
+      std::vector<std::vector<Node*>> passed(levels);
       for (std::size_t i = next++; i < order.size(); i = next++) {
         const Shard<Node>& s = shards[order[i]];
+        for (auto& level : passed) level.clear();
         bool just_created = s.just_created;
         for (std::size_t u = s.begin; u < s.end; ++u) {
-          TreeAccess::recurse(own, s.root, just_created, bucketed[u].key, shard_depth,
-                          bucketed[u].log_odds);
+          const KeyUpdate& update = bucketed[u];
+          Node* node = s.root;
+          bool created = just_created;
+          for (unsigned level = 0; level < levels; ++level) {
+            std::vector<Node*>& at = passed[level];
+            if (at.empty() || at.back() != node) at.push_back(node);
+            const unsigned pos =
+                octomap::computeChildIdx(update.key, depth_max - 1 - (shard_depth + level));
+            bool created_child = false;
+            if (!own.nodeChildExists(node, pos)) {
+              if (!own.nodeHasChildren(node) && !created) {
+                own.expandNode(node);  // a pruned node
+              } else {
+                own.createNodeChild(node, pos);
+                created_child = true;
+              }
+            }
+            node = own.getNodeChild(node, pos);
+            created = created_child;
+          }
+          own.updateNodeLogOdds(node, update.log_odds);  // (a stamped tree stamps it)
           just_created = false;
         }
+        for (unsigned level = levels; level-- > 0;)
+          for (Node* node : passed[level]) {
+            if (!own.nodeHasChildren(node)) continue;  // pruned already (a second entry)
+            if (!own.pruneNode(node)) node->updateOccupancyChildren();
+          }
       }
     });
   }

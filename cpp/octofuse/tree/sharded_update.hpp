@@ -40,9 +40,10 @@ struct UpdateTimes {
 /// depends only on the updates to keys inside it; above, each node ends as the prune rule
 /// or the max of its children makes it after the last update through it. So the key space
 /// is cut into shards (subtrees at a fixed depth, ~1 m wide), the paths to the shards are
-/// made serially as updateNode makes them, the shards are updated in parallel with
-/// OctoMap's own updateNodeRecurs (each thread on scratch trees that hold its node counts,
-/// so no counter is shared), and the nodes above the shards are then settled bottom-up.
+/// made serially as updateNode makes them, the shards are updated in parallel (each leaf on
+/// its path as updateNodeRecurs goes down, then each inner node passed settled once, deepest
+/// first; each thread on scratch trees that hold its node counts, so no counter is shared),
+/// and the nodes above the shards are then settled bottom-up.
 void applyUpdates(octomap::OcTree& tree, std::vector<KeyUpdate>& updates, int threads,
                   UpdateTimes* times = nullptr);
 /// The same for a colour tree (ColorOcTree's pruning and node type) and a stamped one (each
