@@ -83,35 +83,36 @@ std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, cons
     std::uint64_t i;
     if (box.index(key[0], key[1], key[2], i)) free_bits.unmark(i);
   });
-  // read out in chunks of words, in parallel, in the bits' order
+  // read out in chunks of words, in parallel, in the bits' order: each chunk's bits counted
+  // first, then written at its place in the update set
   constexpr std::size_t kChunkWords = 4096;
   const std::size_t words = free_bits.words();
   const std::uint64_t n_bits = free_bits.bits();
-  const std::uint64_t* data = free_bits.data();
+  std::uint64_t* data = free_bits.data();
+  // (the last word holds the bits from 64 (words - 1) on: those at bits() and above, the
+  // vector trace's sink among them, are no keys)
+  data[words - 1] &= (std::uint64_t{1} << (n_bits % 64)) - 1;
   const std::size_t chunks = (words + kChunkWords - 1) / kChunkWords;
-  std::vector<std::vector<KeyUpdate>> parts(chunks);
-  std::atomic<std::size_t> next_chunk{0};
-  const std::size_t readers =
-      std::max<std::size_t>(1, std::min<std::size_t>(std::max(threads, 1), chunks));
-  runParallel(readers, [&](std::size_t) {
-    for (std::size_t c = next_chunk++; c < chunks; c = next_chunk++) {
-      std::vector<KeyUpdate>& part = parts[c];
-      const std::size_t last = std::min(words, (c + 1) * kChunkWords);
-      KeyBox::Walk walk(box);  // the keys of increasing bit indices, mostly without a division
-      for (std::size_t w = c * kChunkWords; w < last; ++w) {
-        for (std::uint64_t f = data[w]; f; f &= f - 1) {
-          const std::uint64_t i = w * 64 + static_cast<unsigned>(__builtin_ctzll(f));
-          if (i < n_bits) part.push_back(KeyUpdate{walk.to(i), model.miss});
-        }
-      }
-    }
+  std::vector<std::size_t> first(chunks + 1, 0);  // each chunk's first update
+  forBlocks(words, threads, kChunkWords, [&](std::size_t from, std::size_t to) {
+    std::size_t bits = 0;
+    for (std::size_t w = from; w < to; ++w) bits += static_cast<std::size_t>(__builtin_popcountll(data[w]));
+    first[from / kChunkWords + 1] = bits;
   });
-  std::size_t n_free = 0;
-  for (const auto& part : parts) n_free += part.size();
-  std::vector<KeyUpdate> updates;
-  updates.reserve(n_free + occupied.size());
-  for (const auto& part : parts) updates.insert(updates.end(), part.begin(), part.end());
-  occupied.forEach([&](const OcTreeKey& key) { updates.push_back(KeyUpdate{key, model.hit}); });
+  for (std::size_t c = 0; c < chunks; ++c) first[c + 1] += first[c];
+  const std::size_t n_free = first[chunks];
+  std::vector<KeyUpdate> updates(n_free + occupied.size());
+  forBlocks(words, threads, kChunkWords, [&](std::size_t from, std::size_t to) {
+    KeyUpdate* out = updates.data() + first[from / kChunkWords];
+    KeyBox::Walk walk(box);  // the keys of increasing bit indices, mostly without a division
+    for (std::size_t w = from; w < to; ++w)
+      for (std::uint64_t f = data[w]; f; f &= f - 1) {
+        const std::uint64_t i = w * 64 + static_cast<unsigned>(__builtin_ctzll(f));
+        *out++ = KeyUpdate{walk.to(i), model.miss};
+      }
+  });
+  KeyUpdate* hit = updates.data() + n_free;
+  occupied.forEach([&](const OcTreeKey& key) { *hit++ = KeyUpdate{key, model.hit}; });
   stats.free_voxels = n_free;
   stats.occupied_voxels = occupied.size();
   stats.partition_ms += clock.lap();

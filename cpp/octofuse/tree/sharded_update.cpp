@@ -3,6 +3,7 @@
 #include "octofuse/util/stopwatch.hpp"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <cstdint>
@@ -153,46 +154,101 @@ void applyUpdatesTo(Tree& tree, std::vector<KeyUpdate>& updates, int threads,
   const unsigned shard_depth = depth_max - levels;
   const std::size_t n = updates.size();
 
-  // 1. the updates' shards (in parallel), and every update into its shard's bucket
-  std::vector<std::uint64_t> codes(n);
-  {
-    std::atomic<std::size_t> next{0};
-    constexpr std::size_t block = 16384;
-    runOnThreads(threads, [&](int) {
-      for (std::size_t b = next.fetch_add(block); b < n; b = next.fetch_add(block))
-        for (std::size_t i = b; i < std::min(n, b + block); ++i)
-          codes[i] = shardCode(updates[i].key, levels);
-    });
-  }
-  struct ShardId {
-    std::size_t id;
-  };
-  FlatTable<ShardId> index;
+  // 1. every update into its shard's bucket: the shards' codes and their range (in
+  // parallel), then, where the shard cells of that range are few, a counting sort over them
+  // (each block of updates counted, then placed, in parallel), else a table of the codes
   std::vector<Shard<Node>> shards;
-  std::vector<std::size_t> shard_of(n);
-  std::uint64_t last_code = ~std::uint64_t{0};  // no shard's: codes use 48 bits
-  std::size_t last_shard = 0;  // neighbouring updates often share a shard: no lookup
-  for (std::size_t i = 0; i < n; ++i) {
-    if (codes[i] != last_code) {
-      auto [shard, inserted] = index.emplace(codes[i]);
-      if (inserted) {
-        shard->id = shards.size();
-        shards.emplace_back();
+  std::vector<KeyUpdate> bucketed(n);
+  constexpr std::size_t block = 16384;
+  const std::size_t blocks = (n + block - 1) / block;
+  std::vector<std::array<unsigned, 6>> ranges(blocks);  // per block: lo and hi shard cell
+  forBlocks(n, threads, block, [&](std::size_t from, std::size_t to) {
+    std::array<unsigned, 6> r = {~0u, ~0u, ~0u, 0u, 0u, 0u};
+    for (std::size_t i = from; i < to; ++i)
+      for (int a = 0; a < 3; ++a) {
+        const unsigned c = updates[i].key[a] >> levels;
+        r[a] = std::min(r[a], c);
+        r[3 + a] = std::max(r[3 + a], c);
       }
-      last_code = codes[i];
-      last_shard = shard->id;
+    ranges[from / block] = r;
+  });
+  std::array<unsigned, 6> range = ranges[0];
+  for (const auto& r : ranges)
+    for (int a = 0; a < 3; ++a) {
+      range[a] = std::min(range[a], r[a]);
+      range[3 + a] = std::max(range[3 + a], r[3 + a]);
     }
-    shard_of[i] = last_shard;
-    ++shards[last_shard].end;  // a count for now
+  const std::size_t cells_x = range[3] - range[0] + 1, cells_y = range[4] - range[1] + 1,
+                    cells_z = range[5] - range[2] + 1;
+  const double cells = static_cast<double>(cells_x) * cells_y * cells_z;
+  // (at most a cell per 4 updates, and 2^21 counters in all)
+  if (cells <= static_cast<double>(n) / 4 + 1 && cells * blocks <= double(1 << 21)) {
+    const std::size_t n_cells = static_cast<std::size_t>(cells);
+    auto cellOf = [&](const OcTreeKey& key) {
+      return ((static_cast<std::size_t>(key[0] >> levels) - range[0]) * cells_y +
+              (static_cast<std::size_t>(key[1] >> levels) - range[1])) * cells_z +
+             (static_cast<std::size_t>(key[2] >> levels) - range[2]);
+    };
+    std::vector<std::size_t> counts(blocks * n_cells, 0);  // block-major
+    forBlocks(n, threads, block, [&](std::size_t from, std::size_t to) {
+      std::size_t* count = counts.data() + from / block * n_cells;
+      for (std::size_t i = from; i < to; ++i) ++count[cellOf(updates[i].key)];
+    });
+    // each cell's place, and in it each block's: cells in order, blocks in order
+    std::vector<std::size_t> cell_begin(n_cells + 1, 0);
+    std::size_t offset = 0;
+    for (std::size_t c = 0; c < n_cells; ++c) {
+      cell_begin[c] = offset;
+      for (std::size_t b = 0; b < blocks; ++b) {
+        const std::size_t k = counts[b * n_cells + c];
+        counts[b * n_cells + c] = offset;
+        offset += k;
+      }
+    }
+    cell_begin[n_cells] = offset;
+    forBlocks(n, threads, block, [&](std::size_t from, std::size_t to) {
+      std::size_t* place = counts.data() + from / block * n_cells;
+      for (std::size_t i = from; i < to; ++i) bucketed[place[cellOf(updates[i].key)]++] = updates[i];
+    });
+    for (std::size_t c = 0; c < n_cells; ++c)
+      if (cell_begin[c + 1] > cell_begin[c]) {
+        shards.emplace_back();
+        shards.back().begin = cell_begin[c];
+        shards.back().end = cell_begin[c + 1];
+      }
+  } else {
+    std::vector<std::uint64_t> codes(n);
+    forBlocks(n, threads, block, [&](std::size_t from, std::size_t to) {
+      for (std::size_t i = from; i < to; ++i) codes[i] = shardCode(updates[i].key, levels);
+    });
+    struct ShardId {
+      std::size_t id;
+    };
+    FlatTable<ShardId> index;
+    std::vector<std::size_t> shard_of(n);
+    std::uint64_t last_code = ~std::uint64_t{0};  // no shard's: codes use 48 bits
+    std::size_t last_shard = 0;  // neighbouring updates often share a shard: no lookup
+    for (std::size_t i = 0; i < n; ++i) {
+      if (codes[i] != last_code) {
+        auto [shard, inserted] = index.emplace(codes[i]);
+        if (inserted) {
+          shard->id = shards.size();
+          shards.emplace_back();
+        }
+        last_code = codes[i];
+        last_shard = shard->id;
+      }
+      shard_of[i] = last_shard;
+      ++shards[last_shard].end;  // a count for now
+    }
+    std::size_t offset = 0;
+    for (Shard<Node>& s : shards) {
+      s.begin = offset;
+      offset += s.end;
+      s.end = s.begin;
+    }
+    for (std::size_t i = 0; i < n; ++i) bucketed[shards[shard_of[i]].end++] = updates[i];
   }
-  std::size_t offset = 0;
-  for (Shard<Node>& s : shards) {
-    s.begin = offset;
-    offset += s.end;
-    s.end = s.begin;
-  }
-  std::vector<KeyUpdate> bucketed(offset);
-  for (std::size_t i = 0; i < n; ++i) bucketed[shards[shard_of[i]].end++] = updates[i];
 
   // 2. which updates change anything: updateNode's early abort, from the node search()
   // finds for the key, before any update (read-only; shards in parallel, each searched
