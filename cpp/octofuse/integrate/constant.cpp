@@ -27,8 +27,8 @@ constexpr std::uint64_t kBoxVoxelsPerVisit = 64;
 
 // The constant model through dense key sets: the threads mark the voxels their rays cross as
 // bits of the set's key box (integrate/dense_trace.hpp), each in its own set, the hits' end
-// keys go to hash sets (few distinct), and the sets are or-ed and read out. Nothing when a
-// ray's traversal left the box.
+// keys into one more bitmap; the sets are or-ed, the occupied keys taken out, and both read
+// out. Nothing when a ray's traversal left the box.
 std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, const RaySet& set,
                                                      const KeyBox& box,
                                                      const OcTreeKey& origin_key,
@@ -45,76 +45,70 @@ std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, cons
   std::vector<std::unique_ptr<KeyBitmap>> sets;
   for (std::size_t t = 0; t < (own_sets ? n_threads : 1); ++t)
     sets.push_back(std::make_unique<KeyBitmap>(box));
-  std::vector<FlatKeySet> occupied_sets(n_threads);
+  KeyBitmap occupied_bits(box);  // the hits' end keys, marked by every thread
   std::atomic<bool> inside{true};
   std::atomic<std::size_t> next_block{0};
   runParallel(n_threads, [&](std::size_t t) {
-    HitKeys hits;
+    HitKeys hits{occupied_bits};
     KeyBitmap& mine = *sets[own_sets ? t : 0];
     for (std::size_t b = next_block++; b < blocks && inside; b = next_block++) {
       const std::size_t begin = b * kRayBlock, end = std::min(rays.size(), begin + kRayBlock);
       if (!markRayKeys(space, set, begin, end, origin_key, mine, hits)) inside = false;
     }
-    occupied_sets[t] = std::move(hits.keys);
   });
   stats.trace_ms += clock.lap();
   if (!inside) return std::nullopt;
+  // the threads' sets or-ed into the first, the occupied keys taken out (occupied wins), by
+  // chunks of words in parallel
   KeyBitmap& free_bits = *sets[0];
-  if (sets.size() > 1) {  // the threads' sets or-ed into the first, by chunks of words
+  {
     constexpr std::size_t kOrWords = 1 << 14;
-    const std::size_t words = free_bits.words();
-    const std::size_t chunks = (words + kOrWords - 1) / kOrWords;
-    std::atomic<std::size_t> next_chunk{0};
-    runParallel(std::min<std::size_t>(n_threads, chunks), [&](std::size_t) {
-      for (std::size_t c = next_chunk++; c < chunks; c = next_chunk++) {
-        std::uint64_t* out = free_bits.data();
-        for (std::size_t s = 1; s < sets.size(); ++s) {
-          const std::uint64_t* in = sets[s]->data();
-          for (std::size_t w = c * kOrWords; w < std::min(words, (c + 1) * kOrWords); ++w)
-            out[w] |= in[w];
-        }
+    std::uint64_t* out = free_bits.data();
+    const std::uint64_t* hit = occupied_bits.data();
+    forBlocks(free_bits.words(), threads, kOrWords, [&](std::size_t from, std::size_t to) {
+      for (std::size_t s = 1; s < sets.size(); ++s) {
+        const std::uint64_t* in = sets[s]->data();
+        for (std::size_t w = from; w < to; ++w) out[w] |= in[w];
       }
+      for (std::size_t w = from; w < to; ++w) out[w] &= ~hit[w];
     });
   }
-
-  FlatKeySet& occupied = occupied_sets[0];
-  for (std::size_t t = 1; t < n_threads; ++t) occupied.merge(occupied_sets[t]);
-  occupied.forEach([&](const OcTreeKey& key) {  // occupied wins
-    std::uint64_t i;
-    if (box.index(key[0], key[1], key[2], i)) free_bits.unmark(i);
-  });
   // read out in chunks of words, in parallel, in the bits' order: each chunk's bits counted
-  // first, then written at its place in the update set
+  // first, then written at its place in the update set (the free keys, then the occupied)
   constexpr std::size_t kChunkWords = 4096;
   const std::size_t words = free_bits.words();
   const std::uint64_t n_bits = free_bits.bits();
-  std::uint64_t* data = free_bits.data();
+  const std::uint64_t* bitmaps[2] = {free_bits.data(), occupied_bits.data()};
   // (the last word holds the bits from 64 (words - 1) on: those at bits() and above, the
   // vector trace's sink among them, are no keys)
-  data[words - 1] &= (std::uint64_t{1} << (n_bits % 64)) - 1;
+  free_bits.data()[words - 1] &= (std::uint64_t{1} << (n_bits % 64)) - 1;
+  occupied_bits.data()[words - 1] &= (std::uint64_t{1} << (n_bits % 64)) - 1;
   const std::size_t chunks = (words + kChunkWords - 1) / kChunkWords;
-  std::vector<std::size_t> first(chunks + 1, 0);  // each chunk's first update
-  forBlocks(words, threads, kChunkWords, [&](std::size_t from, std::size_t to) {
-    std::size_t bits = 0;
-    for (std::size_t w = from; w < to; ++w) bits += static_cast<std::size_t>(__builtin_popcountll(data[w]));
-    first[from / kChunkWords + 1] = bits;
-  });
-  for (std::size_t c = 0; c < chunks; ++c) first[c + 1] += first[c];
+  std::vector<std::size_t> first(2 * chunks + 1, 0);  // each chunk's first update
+  for (int m = 0; m < 2; ++m)
+    forBlocks(words, threads, kChunkWords, [&](std::size_t from, std::size_t to) {
+      std::size_t bits = 0;
+      for (std::size_t w = from; w < to; ++w)
+        bits += static_cast<std::size_t>(__builtin_popcountll(bitmaps[m][w]));
+      first[m * chunks + from / kChunkWords + 1] = bits;
+    });
+  for (std::size_t c = 0; c < 2 * chunks; ++c) first[c + 1] += first[c];
   const std::size_t n_free = first[chunks];
-  std::vector<KeyUpdate> updates(n_free + occupied.size());
-  forBlocks(words, threads, kChunkWords, [&](std::size_t from, std::size_t to) {
-    KeyUpdate* out = updates.data() + first[from / kChunkWords];
-    KeyBox::Walk walk(box);  // the keys of increasing bit indices, mostly without a division
-    for (std::size_t w = from; w < to; ++w)
-      for (std::uint64_t f = data[w]; f; f &= f - 1) {
-        const std::uint64_t i = w * 64 + static_cast<unsigned>(__builtin_ctzll(f));
-        *out++ = KeyUpdate{walk.to(i), model.miss};
-      }
-  });
-  KeyUpdate* hit = updates.data() + n_free;
-  occupied.forEach([&](const OcTreeKey& key) { *hit++ = KeyUpdate{key, model.hit}; });
+  std::vector<KeyUpdate> updates(first[2 * chunks]);
+  for (int m = 0; m < 2; ++m) {
+    const float log_odds = m == 0 ? model.miss : model.hit;
+    forBlocks(words, threads, kChunkWords, [&](std::size_t from, std::size_t to) {
+      KeyUpdate* out = updates.data() + first[m * chunks + from / kChunkWords];
+      KeyBox::Walk walk(box);  // the keys of increasing bit indices, mostly without a division
+      for (std::size_t w = from; w < to; ++w)
+        for (std::uint64_t f = bitmaps[m][w]; f; f &= f - 1) {
+          const std::uint64_t i = w * 64 + static_cast<unsigned>(__builtin_ctzll(f));
+          *out++ = KeyUpdate{walk.to(i), log_odds};
+        }
+    });
+  }
   stats.free_voxels = n_free;
-  stats.occupied_voxels = occupied.size();
+  stats.occupied_voxels = updates.size() - n_free;
   stats.partition_ms += clock.lap();
   return updates;
 }

@@ -110,13 +110,13 @@ class KeyBitmap {
   std::unique_ptr<std::uint64_t[], Free> data_;
 };
 
-/// One thread's occupied keys: the end keys of the hits it traced (a cache in front of the
-/// set: neighbouring hits share voxels).
+/// The occupied keys: the end keys of the hits traced, as bits of the box (every thread marks
+/// the same bitmap; an end key is always inside the box).
 struct HitKeys {
-  FlatKeySet keys;
-  RecentKeys recent;
+  KeyBitmap& bits;
   void add(const octomap::OcTreeKey& key) {
-    if (!recent.seen(key)) keys.insert(key);
+    std::uint64_t i;
+    if (bits.box().index(key[0], key[1], key[2], i)) bits.mark(i);
   }
 };
 
