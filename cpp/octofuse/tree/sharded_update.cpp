@@ -1,4 +1,5 @@
 #include "octofuse/tree/sharded_update.hpp"
+#include "octofuse/util/large_array.hpp"
 #include "octofuse/util/parallel.hpp"
 #include "octofuse/util/stopwatch.hpp"
 
@@ -158,8 +159,10 @@ void applyUpdatesTo(Tree& tree, std::vector<KeyUpdate>& updates, int threads,
   // parallel), then, where the shard cells of that range are few, a counting sort over them
   // (each block of updates counted, then placed, in parallel), else a table of the codes
   std::vector<Shard<Node>> shards;
-  std::vector<KeyUpdate> bucketed(n);
-  constexpr std::size_t block = 16384;
+  LargeArray<KeyUpdate> bucketed(n);
+  // blocks of at least 16384 updates, and a few per thread (each holds a counter per cell)
+  const std::size_t block =
+      std::max<std::size_t>(16384, (n + 4 * threads - 1) / (4 * std::max(threads, 1)));
   const std::size_t blocks = (n + block - 1) / block;
   std::vector<std::array<unsigned, 6>> ranges(blocks);  // per block: lo and hi shard cell
   forBlocks(n, threads, block, [&](std::size_t from, std::size_t to) {
@@ -181,17 +184,18 @@ void applyUpdatesTo(Tree& tree, std::vector<KeyUpdate>& updates, int threads,
   const std::size_t cells_x = range[3] - range[0] + 1, cells_y = range[4] - range[1] + 1,
                     cells_z = range[5] - range[2] + 1;
   const double cells = static_cast<double>(cells_x) * cells_y * cells_z;
-  // (at most a cell per 4 updates, and 2^21 counters in all)
-  if (cells <= static_cast<double>(n) / 4 + 1 && cells * blocks <= double(1 << 21)) {
+  // (at most a cell per 4 updates, 2^23 counters in all, 32-bit places)
+  if (cells <= static_cast<double>(n) / 4 + 1 && cells * blocks <= double(1 << 23) &&
+      n < (std::size_t{1} << 32)) {
     const std::size_t n_cells = static_cast<std::size_t>(cells);
     auto cellOf = [&](const OcTreeKey& key) {
       return ((static_cast<std::size_t>(key[0] >> levels) - range[0]) * cells_y +
               (static_cast<std::size_t>(key[1] >> levels) - range[1])) * cells_z +
              (static_cast<std::size_t>(key[2] >> levels) - range[2]);
     };
-    std::vector<std::size_t> counts(blocks * n_cells, 0);  // block-major
+    std::vector<std::uint32_t> counts(blocks * n_cells, 0);  // block-major
     forBlocks(n, threads, block, [&](std::size_t from, std::size_t to) {
-      std::size_t* count = counts.data() + from / block * n_cells;
+      std::uint32_t* count = counts.data() + from / block * n_cells;
       for (std::size_t i = from; i < to; ++i) ++count[cellOf(updates[i].key)];
     });
     // each cell's place, and in it each block's: cells in order, blocks in order
@@ -201,13 +205,13 @@ void applyUpdatesTo(Tree& tree, std::vector<KeyUpdate>& updates, int threads,
       cell_begin[c] = offset;
       for (std::size_t b = 0; b < blocks; ++b) {
         const std::size_t k = counts[b * n_cells + c];
-        counts[b * n_cells + c] = offset;
+        counts[b * n_cells + c] = static_cast<std::uint32_t>(offset);
         offset += k;
       }
     }
     cell_begin[n_cells] = offset;
     forBlocks(n, threads, block, [&](std::size_t from, std::size_t to) {
-      std::size_t* place = counts.data() + from / block * n_cells;
+      std::uint32_t* place = counts.data() + from / block * n_cells;
       for (std::size_t i = from; i < to; ++i) bucketed[place[cellOf(updates[i].key)]++] = updates[i];
     });
     for (std::size_t c = 0; c < n_cells; ++c)
