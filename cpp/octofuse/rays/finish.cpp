@@ -65,6 +65,42 @@ void discretize(const KeySpace& space, RaySet& set, int threads) {
 
 }  // namespace
 
+namespace {
+
+// What a thread keeps of its ray vectors: at most 8, holding at most 2^22 rays (80 MB).
+constexpr std::size_t kKeptVectors = 8;
+constexpr std::size_t kKeptRays = std::size_t{1} << 22;
+struct Spare {
+  std::vector<std::vector<Ray>> vectors;
+  std::size_t rays = 0;
+};
+Spare& spare() {
+  static thread_local Spare kept;
+  return kept;
+}
+
+}  // namespace
+
+std::vector<Ray> spareRays() {
+  Spare& s = spare();
+  if (s.vectors.empty()) return {};
+  auto largest = std::max_element(s.vectors.begin(), s.vectors.end(),
+                                  [](const auto& a, const auto& b) { return a.capacity() < b.capacity(); });
+  std::vector<Ray> out = std::move(*largest);
+  s.vectors.erase(largest);
+  s.rays -= out.capacity();
+  out.clear();
+  return out;
+}
+
+void keepRays(std::vector<Ray>&& rays) {
+  if (rays.capacity() == 0) return;
+  Spare& s = spare();
+  if (s.vectors.size() >= kKeptVectors || s.rays + rays.capacity() > kKeptRays) return;
+  s.rays += rays.capacity();
+  s.vectors.push_back(std::move(rays));
+}
+
 void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int threads) {
   if (discretize_rays) discretize(space, set, threads);
   const point3d origin = set.origin;

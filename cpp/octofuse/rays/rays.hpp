@@ -24,8 +24,21 @@ struct Ray {
   std::uint32_t index;
 };
 
+/// A thread's spare ray vectors: a RaySet takes the largest when it is made and gives its own
+/// back when it ends (capacity kept, up to a bound), so a thread's inserts after the first
+/// fill pages they have already touched instead of faulting in fresh ones.
+std::vector<Ray> spareRays();
+void keepRays(std::vector<Ray>&& rays);
+
 /// The rays of one measurement, from one origin (the sensor's position, in OctoMap's float).
 struct RaySet {
+  RaySet() : rays(spareRays()) {}
+  ~RaySet() { keepRays(std::move(rays)); }
+  RaySet(RaySet&&) = default;
+  RaySet& operator=(RaySet&&) = default;
+  RaySet(const RaySet&) = default;
+  RaySet& operator=(const RaySet&) = default;
+
   octomap::point3d origin;
   std::vector<Ray> rays;
   /// With a range model: one σ per ray (metres, along the ray; 0 for rays without return,

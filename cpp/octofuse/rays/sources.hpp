@@ -66,15 +66,19 @@ void fillInParallel(RaySet& set, std::size_t n, int threads, std::size_t min_chu
     rays += r.rays.size();
     sigmas += r.sigma.size();
   }
-  set.rays = std::move(part[0].rays);
+  // the first part's vector becomes the set's if it holds them all; the set's (a spare) goes
+  // back with the parts
+  std::size_t from = 0;
+  if (part[0].rays.capacity() >= rays || set.rays.capacity() < rays) {
+    std::swap(set.rays, part[0].rays);
+    from = 1;
+  }
   set.sigma = std::move(part[0].sigma);
   set.rays.reserve(rays);
   set.sigma.reserve(sigmas);
   for (std::size_t p = 0; p < parts; ++p) {
-    if (p > 0) {
-      set.rays.insert(set.rays.end(), part[p].rays.begin(), part[p].rays.end());
-      set.sigma.insert(set.sigma.end(), part[p].sigma.begin(), part[p].sigma.end());
-    }
+    if (p >= from) set.rays.insert(set.rays.end(), part[p].rays.begin(), part[p].rays.end());
+    if (p > 0) set.sigma.insert(set.sigma.end(), part[p].sigma.begin(), part[p].sigma.end());
     set.stats.no_information += part[p].stats.no_information;
     set.stats.dropped += part[p].stats.dropped;
   }
