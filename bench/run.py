@@ -218,6 +218,9 @@ def kinds_run(depth, pose, resolution, kind, method, repeat):
 
 
 def kinds_table(depth, pose, repeat):
+    # single frames of 8-50 ms move by a fifth between repeats on a shared host: the ratios
+    # take the median of at least 9
+    repeat = max(repeat, 9)
     rows, worst = [], {"color": 0.0, "stamped": 0.0}
     for res in (0.05, 0.1):
         for method in ("exact", "projective"):
