@@ -26,6 +26,7 @@
 #include "octofuse/util/flat_table.hpp"
 #include "octofuse/integrate/integrate.hpp"
 #include "octofuse/rays/sources.hpp"
+#include "octofuse/util/large_array.hpp"
 #include "octofuse/util/parallel.hpp"
 #include "octofuse/util/recent_keys.hpp"
 #include "octofuse/tree/sharded_update.hpp"
@@ -66,14 +67,6 @@ std::vector<std::vector<float>>& scratchTable() {
   return table;
 }
 
-struct ScratchRelease {
-  std::vector<std::vector<float>>& table;
-  ~ScratchRelease() {
-    std::size_t floats = 0;
-    for (const auto& level : table) floats += level.capacity();
-    if (floats > kKeptScratch) std::vector<std::vector<float>>().swap(table);
-  }
-};
 }  // namespace
 
 template <typename T>
@@ -103,7 +96,7 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
   const double ax = std::max(std::abs(-0.5 - cx), std::abs(width - 0.5 - cx)) / fx;
   const double ay = std::max(std::abs(-0.5 - cy), std::abs(height - 0.5 - cy)) / fy;
   std::vector<std::vector<float>>& table = scratchTable();
-  const ScratchRelease release{table};
+  const KeptScratch<float> release{table, kKeptScratch};
   std::size_t levels = 1;
   while ((std::size_t{1} << levels) <= std::min(w, h)) ++levels;
   if (table.size() < levels) table.resize(levels);

@@ -11,6 +11,7 @@
 
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/util/flat_table.hpp"
+#include "octofuse/util/large_array.hpp"
 #include "octofuse/util/parallel.hpp"
 #include "octofuse/tree/sharded_update.hpp"
 
@@ -127,14 +128,7 @@ void OccupancyMap::integrateColors(const ColorBatch& batch) {
   // calls (fresh allocations of this size are page faults), up to a Kinect frame's
   // (a reference: the workers must see this thread's lists, not their own thread_local's)
   std::vector<std::vector<ColorPoint>>& lists = colorScratch();
-  struct Release {
-    std::vector<std::vector<ColorPoint>>& lists;
-    ~Release() {
-      std::size_t kept = 0;
-      for (const auto& list : lists) kept += list.capacity();
-      if (kept > kKeptColorPoints) std::vector<std::vector<ColorPoint>>().swap(lists);
-    }
-  } release{lists};
+  const KeptScratch<ColorPoint> release{lists, kKeptColorPoints};
   if (lists.size() < blocks * owners) lists.resize(blocks * owners);
   for (auto& list : lists) list.clear();
   forBlocks(n, threads_, kBlock, [&](std::size_t from, std::size_t to) {

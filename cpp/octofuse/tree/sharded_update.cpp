@@ -72,6 +72,26 @@ bool aborts(const Tree& tree, const Node* leaf, float log_odds) {
                   (log_odds <= 0 && leaf->getLogOdds() <= tree.getClampingThresMinLog()));
 }
 
+// One step of updateNodeRecurs down a key's path: node's child `pos`, a missing one created,
+// or, when node is a pruned leaf (no children, and not made by this path: `created`), node
+// expanded first. `created` becomes whether the child was made here. The node counts go to
+// `counter` (the tree, or a thread's scratch tree of its type).
+template <class Tree>
+typename Tree::NodeType* stepDown(Tree& counter, typename Tree::NodeType* node, unsigned pos,
+                                  bool& created) {
+  bool made = false;
+  if (!counter.nodeChildExists(node, pos)) {
+    if (!counter.nodeHasChildren(node) && !created) {
+      counter.expandNode(node);  // a pruned node
+    } else {
+      counter.createNodeChild(node, pos);
+      made = true;
+    }
+  }
+  created = made;
+  return counter.getNodeChild(node, pos);
+}
+
 template <class Node>
 struct Shard {
   Node* root = nullptr;
@@ -315,18 +335,7 @@ void applyUpdatesTo(Tree& tree, std::vector<KeyUpdate>& updates, int threads,
     bool created = root_created && s == 0;
     for (unsigned depth = 0; depth < shard_depth; ++depth) {
       above[depth].push_back(node);
-      const unsigned pos = octomap::computeChildIdx(key, depth_max - 1 - depth);
-      bool created_child = false;
-      if (!tree.nodeChildExists(node, pos)) {
-        if (!tree.nodeHasChildren(node) && !created) {
-          tree.expandNode(node);  // a pruned node
-        } else {
-          tree.createNodeChild(node, pos);
-          created_child = true;
-        }
-      }
-      node = tree.getNodeChild(node, pos);
-      created = created_child;
+      node = stepDown(tree, node, octomap::computeChildIdx(key, depth_max - 1 - depth), created);
     }
     shards[s].root = node;
     shards[s].just_created = created;
@@ -366,19 +375,10 @@ void applyUpdatesTo(Tree& tree, std::vector<KeyUpdate>& updates, int threads,
           for (unsigned level = 0; level < levels; ++level) {
             std::vector<Node*>& at = passed[level];
             if (at.empty() || at.back() != node) at.push_back(node);
-            const unsigned pos =
-                octomap::computeChildIdx(update.key, depth_max - 1 - (shard_depth + level));
-            bool created_child = false;
-            if (!own.nodeChildExists(node, pos)) {
-              if (!own.nodeHasChildren(node) && !created) {
-                own.expandNode(node);  // a pruned node
-              } else {
-                own.createNodeChild(node, pos);
-                created_child = true;
-              }
-            }
-            node = own.getNodeChild(node, pos);
-            created = created_child;
+            node = stepDown(
+                own, node,
+                octomap::computeChildIdx(update.key, depth_max - 1 - (shard_depth + level)),
+                created);
           }
           own.updateNodeLogOdds(node, update.log_odds);  // (a stamped tree stamps it)
           just_created = false;

@@ -1,4 +1,4 @@
-// A large scratch array of plain data, default-constructed (not zeroed): its pages are asked for as
+// Scratch memory. LargeArray: a large scratch array of plain data, default-constructed (not zeroed): its pages are asked for as
 // transparent huge pages where the kernel offers them (madvise), so filling tens of MB costs
 // a few page faults instead of thousands. Internal to the core.
 #pragma once
@@ -10,6 +10,7 @@
 #include <memory>
 #include <new>
 #include <type_traits>
+#include <vector>
 
 namespace octofuse {
 
@@ -43,6 +44,19 @@ class LargeArray {
   };
   std::size_t n_;
   std::unique_ptr<T[], Free> data_;
+};
+
+/// Scratch vectors a thread keeps between calls (their pages stay touched), released when a
+/// call leaves them holding more than `max_elements`: the guard of one call.
+template <typename T>
+struct KeptScratch {
+  std::vector<std::vector<T>>& vectors;
+  std::size_t max_elements;
+  ~KeptScratch() {
+    std::size_t kept = 0;
+    for (const auto& v : vectors) kept += v.capacity();
+    if (kept > max_elements) std::vector<std::vector<T>>().swap(vectors);
+  }
 };
 
 }  // namespace octofuse
