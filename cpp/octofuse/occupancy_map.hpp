@@ -355,8 +355,8 @@ class OccupancyMap {
   /// change and update records, a stamped map's stamp and auto decay, a colour insert's
   /// colours (stamped.cpp). Stage times into `times`, if given.
   void applyToTree(std::vector<KeyUpdate>& updates, UpdateTimes* times);
-  /// Around a change made by OctoMap's own calls (updateNode, setNodeValue) on tree_:
-  /// begin turns tree_'s change detection on, end moves its records into changed_.
+  /// Around a change made by OctoMap's own calls (updateNode, setNodeValue) on the tree:
+  /// begin turns its change detection on, end moves its records into changed_.
   void beginNativeTracking();
   void endNativeTracking();
   /// Records a change OctoMap does not record (decay, deletion): the key is added as a
