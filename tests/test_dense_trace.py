@@ -1,7 +1,8 @@
-"""The exact trace (a dense key set, four rays per AVX2 vector) gives native OctoMap's bytes on
-the rays that stress computeRayKeys' arithmetic: axis-parallel rays, rays through voxel corners
-(tMax ties), ends and origins on voxel borders, rays a voxel long, rays near the key range's
-edge, long rays; on 1 to 3 threads, and with the scalar trace (OCTOFUSE_SCALAR_TRACE)."""
+"""The exact trace (a dense key set; eight rays per AVX-512 vector, four per AVX2 one) gives
+native OctoMap's bytes on the rays that stress computeRayKeys' arithmetic: axis-parallel rays,
+rays through voxel corners (tMax ties), ends and origins on voxel borders, rays a voxel long,
+rays near the key range's edge, long rays; on 1 to 3 threads, and with the narrower traces
+(OCTOFUSE_TRACE=avx2, =scalar)."""
 
 import os
 import subprocess
@@ -88,8 +89,10 @@ def test_a_sparse_cloud_and_a_dense_one_agree_with_native(native_reference):
     assert m.to_bytes("bt") == bt
 
 
-def test_scalar_trace_gives_native_bytes(native_reference):
-    # the trace CPUs without AVX2 take, run in a fresh process with the switch set
+@pytest.mark.parametrize("trace", ["scalar", "avx2"])
+def test_narrower_traces_give_native_bytes(native_reference, trace):
+    # the traces of CPUs without AVX-512 (avx2) and without AVX2 (scalar), each run in a
+    # fresh process with the switch set (the default trace is the widest the CPU has)
     script = (
         "import sys\n"
         f"sys.path.insert(0, {str(ROOT / 'tests')!r})\n"
@@ -99,7 +102,7 @@ def test_scalar_trace_gives_native_bytes(native_reference):
         "for points, origin in _frames(0.1):\n"
         "    m.insert_point_cloud(points, origin)\n"
         "sys.stdout.buffer.write(m.to_bytes('bt'))\n")
-    env = dict(os.environ, OCTOFUSE_SCALAR_TRACE="1")
+    env = dict(os.environ, OCTOFUSE_TRACE=trace)
     scalar = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                             check=True, timeout=120).stdout
     bt, _ = native_reference(_frames(0.1), 0.1)

@@ -8,6 +8,7 @@
 #include <cstring>
 #include <limits>
 #include <new>
+#include <string>
 #include <vector>
 
 #if defined(__x86_64__) && defined(__GNUC__)
@@ -83,9 +84,13 @@ namespace {
 struct PreparedRays {
   std::vector<double> t0, t1, t2, d0, d1, d2, length;
   std::vector<std::int64_t> i0, i1, i2, end;
+  // (the 8-lane trace) per axis the tMax at which the ray would leave the box: its start
+  // tMax plus the steps from the origin's key to the box's side, and half a step
+  std::vector<double> limit0, limit1, limit2;
   std::size_t size = 0;
   void resize(std::size_t n) {
-    for (auto* v : {&t0, &t1, &t2, &d0, &d1, &d2, &length}) v->resize(n);
+    for (auto* v : {&t0, &t1, &t2, &d0, &d1, &d2, &length, &limit0, &limit1, &limit2})
+      v->resize(n);
     for (auto* v : {&i0, &i1, &i2, &end}) v->resize(n);
   }
 };
@@ -269,17 +274,143 @@ void startFour(const octomap::OcTree& tree, const octomap::point3d& origin,
 }
 
 #pragma GCC pop_options
+
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512dq,avx2,bmi2,popcnt")
+
+// The box limits of rays [0, n) of `rays` (stoppedInBox's bound, per axis; +inf on an axis the
+// ray does not move along).
+void boxLimits(const KeyBox& box, const OcTreeKey& origin_key, PreparedRays& rays) {
+  const std::vector<double>* t[3] = {&rays.t0, &rays.t1, &rays.t2};
+  const std::vector<double>* d[3] = {&rays.d0, &rays.d1, &rays.d2};
+  const std::vector<std::int64_t>* inc[3] = {&rays.i0, &rays.i1, &rays.i2};
+  std::vector<double>* limit[3] = {&rays.limit0, &rays.limit1, &rays.limit2};
+  for (int a = 0; a < 3; ++a) {
+    const double up = box.lo[a] + static_cast<int>(box.n[a]) - 1 - origin_key[a] + 0.5;
+    const double down = origin_key[a] - box.lo[a] + 0.5;
+    const double* ta = t[a]->data();
+    const double* da = d[a]->data();
+    const std::int64_t* ia = inc[a]->data();
+    double* out = limit[a]->data();
+    for (std::size_t k = 0; k < rays.size; ++k)
+      out[k] = ia[k] == 0 ? std::numeric_limits<double>::infinity()
+                          : ta[k] + (ia[k] > 0 ? up : down) * da[k];
+  }
+}
+
+// traceLanes on eight rays at once (AVX-512): the same steps and stopping rules. Every lane
+// steps, whether it holds a ray or idles (an idle lane's steps change nothing: its marks are
+// masked off), so that the next step waits only on the tMax additions. A lane's bit is tested
+// by a gather of its word; only the lanes whose bit is not set yet mark it. A lane that stops
+// keeps its tMax (for the box check) and idles until kRefill lanes idle; then the stopped
+// lanes are checked (they stopped inside the box: tMax below the box limit on every axis) and
+// the idle lanes take the next rays, loaded side by side (expand loads).
+bool traceLanes8(const PreparedRays& rays, std::int64_t origin_index, KeyBitmap& bitmap) {
+  constexpr int kRefill = 3;
+  const __m512i sink = _mm512_set1_epi64(static_cast<long long>(bitmap.bits()));
+  const __m512i one = _mm512_set1_epi64(1), low6 = _mm512_set1_epi64(63);
+  const __m512i origin = _mm512_set1_epi64(origin_index);
+  const long long* const words = reinterpret_cast<const long long*>(bitmap.data());
+  __m512d t0 = _mm512_setzero_pd(), t1 = t0, t2 = t0, d0 = t0, d1 = t0, d2 = t0, len = t0;
+  __m512d l0 = t0, l1 = t0, l2 = t0, s0 = t0, s1 = t0, s2 = t0;  // limits; tMax at the stop
+  __m512i idx = origin, end = _mm512_set1_epi64(-1), i0 = _mm512_setzero_si512(), i1 = i0, i2 = i0;
+  __mmask8 active = 0, stopped = 0;  // the lanes tracing; the lanes stopped, not yet checked
+  std::size_t next = 0;
+  // whether the stopped lanes stayed in the box
+  auto checked = [&]() {
+    const __mmask8 ok = _kand_mask8(
+        _kand_mask8(_mm512_mask_cmp_pd_mask(stopped, s0, l0, _CMP_LT_OQ),
+                    _mm512_mask_cmp_pd_mask(stopped, s1, l1, _CMP_LT_OQ)),
+        _mm512_mask_cmp_pd_mask(stopped, s2, l2, _CMP_LT_OQ));
+    const bool inside = ok == stopped;
+    stopped = 0;
+    return inside;
+  };
+  auto refill = [&]() {
+    const __mmask8 idle = _knot_mask8(active);
+    const std::size_t room = static_cast<std::size_t>(__builtin_popcount(idle));
+    const std::size_t taken = std::min(room, rays.size - next);
+    const auto fill = static_cast<__mmask8>(_pdep_u32((1u << taken) - 1u, idle));
+    t0 = _mm512_mask_expandloadu_pd(t0, fill, rays.t0.data() + next);
+    t1 = _mm512_mask_expandloadu_pd(t1, fill, rays.t1.data() + next);
+    t2 = _mm512_mask_expandloadu_pd(t2, fill, rays.t2.data() + next);
+    d0 = _mm512_mask_expandloadu_pd(d0, fill, rays.d0.data() + next);
+    d1 = _mm512_mask_expandloadu_pd(d1, fill, rays.d1.data() + next);
+    d2 = _mm512_mask_expandloadu_pd(d2, fill, rays.d2.data() + next);
+    len = _mm512_mask_expandloadu_pd(len, fill, rays.length.data() + next);
+    l0 = _mm512_mask_expandloadu_pd(l0, fill, rays.limit0.data() + next);
+    l1 = _mm512_mask_expandloadu_pd(l1, fill, rays.limit1.data() + next);
+    l2 = _mm512_mask_expandloadu_pd(l2, fill, rays.limit2.data() + next);
+    i0 = _mm512_mask_expandloadu_epi64(i0, fill, rays.i0.data() + next);
+    i1 = _mm512_mask_expandloadu_epi64(i1, fill, rays.i1.data() + next);
+    i2 = _mm512_mask_expandloadu_epi64(i2, fill, rays.i2.data() + next);
+    end = _mm512_mask_expandloadu_epi64(end, fill, rays.end.data() + next);
+    idx = _mm512_mask_mov_epi64(idx, fill, origin);
+    next += taken;
+    active = _kor_mask8(active, fill);
+  };
+  refill();
+  while (active) {
+    const __mmask8 lt01 = _mm512_cmp_pd_mask(t0, t1, _CMP_LT_OQ);
+    const __mmask8 lt02 = _mm512_cmp_pd_mask(t0, t2, _CMP_LT_OQ);
+    const __mmask8 lt12 = _mm512_cmp_pd_mask(t1, t2, _CMP_LT_OQ);
+    const __mmask8 mx = _kand_mask8(lt01, lt02);
+    const __mmask8 my = _kandn_mask8(lt01, lt12);
+    const __mmask8 mz = _knot_mask8(_kor_mask8(mx, my));
+    t0 = _mm512_mask_add_pd(t0, mx, t0, d0);
+    t1 = _mm512_mask_add_pd(t1, my, t1, d1);
+    t2 = _mm512_mask_add_pd(t2, mz, t2, d2);
+    idx = _mm512_add_epi64(idx, _mm512_mask_blend_epi64(mx, _mm512_mask_blend_epi64(my, i2, i1), i0));
+    const __m512d t_min = _mm512_min_pd(_mm512_min_pd(t0, t1), t2);
+    const __mmask8 stop = _kor_mask8(_mm512_mask_cmpeq_epi64_mask(active, idx, end),
+                                     _mm512_mask_cmp_pd_mask(active, t_min, len, _CMP_GT_OQ));
+    s0 = _mm512_mask_mov_pd(s0, stop, t0);
+    s1 = _mm512_mask_mov_pd(s1, stop, t1);
+    s2 = _mm512_mask_mov_pd(s2, stop, t2);
+    active = _kandn_mask8(stop, active);
+    stopped = _kor_mask8(stopped, stop);
+    // the lanes still tracing mark their keys (a lane outside the box: the sink bit)
+    const __m512i bit_index = _mm512_min_epu64(idx, sink);
+    const __m512i word = _mm512_mask_i64gather_epi64(
+        _mm512_setzero_si512(), active, _mm512_srli_epi64(bit_index, 6), words, 8);
+    const __m512i bit = _mm512_sllv_epi64(one, _mm512_and_si512(bit_index, low6));
+    __mmask8 unset = _mm512_mask_testn_epi64_mask(active, word, bit);
+    if (unset) [[unlikely]] {
+      alignas(64) std::uint64_t lanes[8];
+      _mm512_store_si512(lanes, bit_index);
+      for (; unset; unset = static_cast<__mmask8>(unset & (unset - 1)))
+        KeyBitmap::mark(bitmap.data(), lanes[__builtin_ctz(unset)]);
+    }
+    if (__builtin_popcount(_knot_mask8(active)) >= kRefill && next < rays.size) {
+      if (!checked()) return false;
+      refill();
+    }
+  }
+  return checked();
+}
+
+#pragma GCC pop_options
 #endif
 
-// The vector trace runs where the CPU has AVX2 (and BMI2, as every AVX2 CPU has), unless OCTOFUSE_SCALAR_TRACE is set (the tests
-// check that both traces give OctoMap's bytes).
-bool vectorTrace() {
+// The vector traces: eight lanes where the CPU has AVX-512, four where it has AVX2 (and BMI2,
+// as every AVX2 CPU has), none without; OCTOFUSE_TRACE=avx2 or =scalar takes the narrower ones
+// (the tests check that every trace gives OctoMap's bytes).
+enum class Trace { kScalar, kAvx2, kAvx512 };
+Trace vectorTrace() {
 #ifdef OCTOFUSE_AVX2_TRACE
-  static const bool avx2 =
-      __builtin_cpu_supports("avx2") && __builtin_cpu_supports("bmi2") && std::getenv("OCTOFUSE_SCALAR_TRACE") == nullptr;
-  return avx2;
+  static const Trace trace = [] {
+    const char* asked = std::getenv("OCTOFUSE_TRACE");
+    const std::string want = asked ? asked : "";
+    if (want == "scalar" || !__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("bmi2"))
+      return Trace::kScalar;
+    if (want == "avx2" || !__builtin_cpu_supports("avx512f") ||
+        !__builtin_cpu_supports("avx512dq"))
+      return Trace::kAvx2;
+    return Trace::kAvx512;
+  }();
+  return trace;
 #else
-  return false;
+  return Trace::kScalar;
 #endif
 }
 
@@ -291,7 +422,8 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
   const KeyBox& box = bitmap.box();
   std::uint64_t origin_index = 0;
   box.index(origin_key[0], origin_key[1], origin_key[2], origin_index);
-  if (!vectorTrace()) {
+  const Trace trace = vectorTrace();
+  if (trace == Trace::kScalar) {
     bool inside = true;
     for (std::size_t r = begin; r < end && inside; ++r) {
       const Ray& ray = set.rays[r];
@@ -357,6 +489,10 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
   rays.size = n;
   if (!any) return true;
   bitmap.mark(origin_index);  // every ray's first key
+  if (trace == Trace::kAvx512) {
+    boxLimits(box, origin_key, rays);
+    return traceLanes8(rays, static_cast<std::int64_t>(origin_index), bitmap);
+  }
   return traceLanes(rays, static_cast<std::int64_t>(origin_index), origin_key, bitmap);
 #else
   return true;
