@@ -173,7 +173,7 @@ std::vector<KeyUpdate> integrateConstant(const KeySpace& space, const RaySet& se
                                          LogOddsModel model, int threads, InsertStats& stats) {
   OcTreeKey origin_key;
   std::uint64_t visits = 0;
-  const KeyBox box = keyBoxOf(space, set, origin_key, visits, threads);
+  const KeyBox box = keyBoxOf(space, set, origin_key, visits);
   if (box.voxels() <= kMaxBoxVoxels && box.voxels() <= kBoxVoxelsPerVisit * visits + 65536) {
     if (auto updates = integrateDense(space, set, box, origin_key, model, threads, stats))
       return std::move(*updates);

@@ -21,37 +21,11 @@ namespace octofuse {
 using octomap::OcTreeKey;
 
 KeyBox keyBoxOf(const KeySpace& space, const RaySet& set, OcTreeKey& origin_key,
-                std::uint64_t& visits, int threads) {
-  // a key is monotone in its coordinate: the box's keys are those of the ends' extremes,
-  // found by chunks of the rays on the pool
+                std::uint64_t& visits) {
+  // a key is monotone in its coordinate: the box's keys are those of the ends' extremes
+  // (finishRays measured them)
   const octomap::point3d& o = set.origin;
-  struct Extent {
-    float lo[3], hi[3];
-    double l1 = 0;
-  };
-  const std::size_t n = set.rays.size();
-  const std::size_t parts = std::clamp<std::size_t>(n / 65536, 1, std::max(threads, 1));
-  std::vector<Extent> extents(parts);
-  runParallel(parts, [&](std::size_t p) {
-    Extent e{{o.x(), o.y(), o.z()}, {o.x(), o.y(), o.z()}, 0.0};
-    for (std::size_t i = n * p / parts; i < n * (p + 1) / parts; ++i) {
-      const octomap::point3d& end = set.rays[i].end;
-      for (int d = 0; d < 3; ++d) {
-        e.lo[d] = std::min(e.lo[d], end(d));
-        e.hi[d] = std::max(e.hi[d], end(d));
-      }
-      e.l1 += std::abs(end.x() - o.x()) + std::abs(end.y() - o.y()) + std::abs(end.z() - o.z());
-    }
-    extents[p] = e;
-  });
-  Extent all = extents[0];
-  for (std::size_t p = 1; p < parts; ++p) {
-    for (int d = 0; d < 3; ++d) {
-      all.lo[d] = std::min(all.lo[d], extents[p].lo[d]);
-      all.hi[d] = std::max(all.hi[d], extents[p].hi[d]);
-    }
-    all.l1 += extents[p].l1;
-  }
+  const RaySet::Extent& all = set.extent;
   OcTreeKey key_lo, key_hi;
   space.toKey(o.x(), o.y(), o.z(), origin_key);
   space.toKey(all.lo[0], all.lo[1], all.lo[2], key_lo);  // (finishRays checked every end)

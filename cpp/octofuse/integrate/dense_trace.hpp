@@ -77,7 +77,7 @@ struct KeyBox {
 /// The box of `set` (whose rays finishRays checked), with the origin's key, and about the
 /// voxel visits its rays make (the ends' L1 distances from the origin, in voxels).
 KeyBox keyBoxOf(const KeySpace& space, const RaySet& set, octomap::OcTreeKey& origin_key,
-                std::uint64_t& visits, int threads);
+                std::uint64_t& visits);
 
 /// A set of a box's keys as bits, marked by several threads at once (a bit is tested before
 /// it is set with an atomic or, and most visits find their voxel's bit set already).

@@ -31,19 +31,19 @@ RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const doubl
   RaySet set;
   set.origin = sensorOrigin(space, origin[0], origin[1], origin[2], "origin is");
   set.cut_range = options.max_range ? *options.max_range : -1.0;
-  detail::fillInParallel(set, n, threads, 65536, [&](std::size_t begin, std::size_t end,
-                                                       RaySet& part) {
-    part.rays.reserve(end - begin);
-    if (sigma) part.sigma.reserve(end - begin);
+  detail::fillInParallel(set, n, 1, sigma != nullptr, threads, 65536,
+                         [&](std::size_t begin, std::size_t end, detail::RayWriter& chunk) {
+    detail::RayWriter out = chunk;  // (a local: its count stays in a register)
     for (std::size_t i = begin; i < end; ++i) {
       octomap::point3d p;
       if (!space.floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p)) {
-        ++part.stats.dropped;  // non-finite or outside the key range
+        ++out.stats.dropped;  // non-finite or outside the key range
         continue;
       }
-      part.rays.push_back(Ray{p, true, static_cast<std::uint32_t>(i)});
-      if (sigma) part.sigma.push_back(detail::measuredSigma(sigma, i));
+      out.add(Ray{p, true, static_cast<std::uint32_t>(i)},
+              sigma ? detail::measuredSigma(sigma, i) : 0.0f);
     }
+    chunk = out;
   });
   return set;
 }

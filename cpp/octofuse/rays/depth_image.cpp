@@ -23,11 +23,9 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
   // the back-projected cloud exactly as insertPointCloud applies its maxrange
   if (ray_range) set.cut_range = max_range;
   const std::size_t rows = (height + stride - 1) / stride;
-  detail::fillInParallel(set, rows, threads, 64, [&](std::size_t first, std::size_t last,
-                                                     RaySet& part) {
-    const std::size_t count = (last - first) * ((width + stride - 1) / stride);
-    part.rays.reserve(count);
-    if (sigma) part.sigma.reserve(count);
+  const std::size_t columns = (width + stride - 1) / stride;
+  detail::fillInParallel(set, rows, columns, sigma != nullptr, threads, 64,
+                         [&](std::size_t first, std::size_t last, detail::RayWriter& part) {
     for (std::size_t v = first * stride; v < last * stride && v < height; v += stride) {
       const T* row = depth + v * width;
       for (std::size_t u = 0; u < width; u += stride) {
@@ -50,7 +48,7 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
           const float along = sigma ? static_cast<float>(detail::measuredSigma(sigma, pixel) *
                                                          length / z)
                                     : 0.0f;
-          addRay(space, part, toWorld(pose, x, y, z), true, pixel, sigma, along);
+          addRay(space, part, toWorld(pose, x, y, z), true, pixel, along);
           continue;
         }
         if (z < min_range) {  // too close: no information
@@ -65,7 +63,7 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
         if (sigma && hit)
           along = static_cast<float>(detail::measuredSigma(sigma, pixel) *
                                      std::sqrt(x * x + y * y + z * z) / z);
-        addRay(space, part, toWorld(pose, x, y, z), hit, pixel, sigma, along);
+        addRay(space, part, toWorld(pose, x, y, z), hit, pixel, along);
       }
     }
   });

@@ -89,7 +89,6 @@ std::vector<Ray> spareRays() {
   std::vector<Ray> out = std::move(*largest);
   s.vectors.erase(largest);
   s.rays -= out.capacity();
-  out.clear();
   return out;
 }
 
@@ -106,37 +105,61 @@ void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int th
   const point3d origin = set.origin;
   const double max_range = set.cut_range;
   const bool weighted = !set.sigma.empty();
+  // rayFits' bound on a ray's keys, as a bound on its L1 length with a margin of 4 keys more
+  // than rayFits' (its division is taken as a multiplication here): a ray within it, of a
+  // float length far from underflow, ending in the key range, fits; any other is asked exactly
+  const double inverse_resolution = 1.0 / space.resolution();
+  const double max_l1_keys = static_cast<double>(kMaxRayKeys) - 8.0;
   // chunks of the rays, each kept in place at its chunk's start, on several threads; then the
   // chunks' kept rays are moved together (nothing moves when none was dropped)
   const std::size_t n = set.rays.size();
   const std::size_t parts = std::clamp<std::size_t>(n / 65536, 1, std::max(threads, 1));
   std::vector<std::size_t> kept(parts, 0);
   std::vector<InsertStats> counts(parts);
+  std::vector<RaySet::Extent> extents(parts);
   runParallel(parts, [&](std::size_t p) {
     const std::size_t begin = n * p / parts, end = n * (p + 1) / parts;
     std::size_t out = begin;
-    InsertStats& c = counts[p];
+    InsertStats c;
+    RaySet::Extent e{{origin.x(), origin.y(), origin.z()}, {origin.x(), origin.y(), origin.z()}, 0.0};
     for (std::size_t i = begin; i < end; ++i) {
       Ray ray = set.rays[i];
       float sigma = weighted ? set.sigma[i] : 0.0f;
+      point3d d = ray.end - origin;
+      bool cut = false;
       // insertPointCloud's maxrange rule: a ray longer than max_range is cut there, only clears
-      if (max_range > 0.0 && (ray.end - origin).norm() > max_range) {
-        ray.end = origin + (ray.end - origin).normalized() * static_cast<float>(max_range);
+      if (max_range > 0.0 && d.norm() > max_range) {
+        ray.end = origin + d.normalized() * static_cast<float>(max_range);
         ray.hit = false;
         sigma = 0.0f;
+        d = ray.end - origin;
+        cut = true;
       }
-      if (!space.rayFits(origin, ray.end)) {
+      const float l1 = std::abs(d.x()) + std::abs(d.y()) + std::abs(d.z());
+      const float norm_sq = d.x() * d.x() + d.y() * d.y() + d.z() * d.z();  // (Vector3::norm's)
+      const bool fits = (!cut && norm_sq >= 1e-30f && l1 * inverse_resolution < max_l1_keys &&
+                         space.inKeyRange(ray.end)) ||
+                        space.rayFits(origin, ray.end);
+      if (!fits) {
         ++c.dropped;
         continue;
       }
       ++(ray.hit ? c.hits : c.free_rays);
+      for (int a = 0; a < 3; ++a) {
+        e.lo[a] = std::min(e.lo[a], ray.end(a));
+        e.hi[a] = std::max(e.hi[a], ray.end(a));
+      }
+      e.l1 += l1;
       set.rays[out] = ray;
       if (weighted) set.sigma[out] = sigma;
       ++out;
     }
     kept[p] = out - begin;
+    counts[p] = c;
+    extents[p] = e;
   });
   std::size_t total = 0;
+  set.extent = extents[0];
   for (std::size_t p = 0; p < parts; ++p) {
     const std::size_t begin = n * p / parts;
     if (total != begin) {
@@ -150,6 +173,12 @@ void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int th
     set.stats.dropped += counts[p].dropped;
     set.stats.hits += counts[p].hits;
     set.stats.free_rays += counts[p].free_rays;
+    if (p == 0) continue;
+    for (int a = 0; a < 3; ++a) {
+      set.extent.lo[a] = std::min(set.extent.lo[a], extents[p].lo[a]);
+      set.extent.hi[a] = std::max(set.extent.hi[a], extents[p].hi[a]);
+    }
+    set.extent.l1 += extents[p].l1;
   }
   set.rays.resize(total);
   if (weighted) set.sigma.resize(total);

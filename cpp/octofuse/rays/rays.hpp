@@ -26,7 +26,10 @@ struct Ray {
 
 /// A thread's spare ray vectors: a RaySet takes the largest when it is made and gives its own
 /// back when it ends (capacity kept, up to a bound), so a thread's inserts after the first
-/// fill pages they have already touched instead of faulting in fresh ones.
+/// fill pages they have already touched instead of faulting in fresh ones. A spare keeps its
+/// old rays: the ray sources write over them in place (fillInParallel), and only the rays
+/// beyond a spare's size are constructed anew (a Ray's point is zeroed when constructed, one
+/// at a time: as slow as writing the rays).
 std::vector<Ray> spareRays();
 void keepRays(std::vector<Ray>&& rays);
 
@@ -49,6 +52,12 @@ struct RaySet {
   double cut_range = -1.0;
   /// no_information and dropped counted by the source; hits and free_rays by finishRays.
   InsertStats stats;
+  /// Set by finishRays: the box of the origin and the rays' ends (per axis, float), and the
+  /// sum of the rays' L1 lengths (metres).
+  struct Extent {
+    float lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+    double l1 = 0.0;
+  } extent;
 };
 
 /// A sensor position in the key range, as OctoMap's float point; throws InvalidArgument

@@ -16,8 +16,6 @@ RaySet scanRays(const KeySpace& space, const T* ranges, const BeamLayout& layout
   RaySet set;
   set.origin = sensorOrigin(space, pose.translation[0], pose.translation[1],
                             pose.translation[2], "pose puts the scanner");
-  set.rays.reserve(n);
-  if (sigma) set.sigma.reserve(n);
   // each beam's unit direction: cos(e) cos(a), cos(e) sin(a), sin(e) (a 2D laser's e = 0
   // gives exactly cos(a), sin(a), 0)
   const std::size_t columns = layout.directions.empty() ? layout.azimuth.size() : n;
@@ -30,30 +28,33 @@ RaySet scanRays(const KeySpace& space, const T* ranges, const BeamLayout& layout
       sin_a[c] = std::sin(layout.azimuth[c]);
     }
   }
-  for (std::size_t i = 0; i < n; ++i) {
-    double r = static_cast<double>(ranges[i]);
-    if (!(r > 0.0) || r < min_range) {  // NaN, 0, negative (-inf), too close
-      ++set.stats.no_information;
-      continue;
+  detail::fillInParallel(set, n, 1, sigma != nullptr, 1, std::max<std::size_t>(n, 1),
+                         [&](std::size_t begin, std::size_t end, detail::RayWriter& out) {
+    for (std::size_t i = begin; i < end; ++i) {
+      double r = static_cast<double>(ranges[i]);
+      if (!(r > 0.0) || r < min_range) {  // NaN, 0, negative (-inf), too close
+        ++out.stats.no_information;
+        continue;
+      }
+      const bool hit = r < max_range;  // +inf and >= max_range: no return
+      if (!hit) r = max_range;
+      double dx, dy, dz;
+      if (layout.directions.empty()) {
+        const std::size_t ring = i / columns, column = i % columns;
+        const double e = layout.elevation[ring];
+        const double ce = std::cos(e);
+        dx = ce * cos_a[column];
+        dy = ce * sin_a[column];
+        dz = std::sin(e);
+      } else {
+        dx = layout.directions[3 * i];
+        dy = layout.directions[3 * i + 1];
+        dz = layout.directions[3 * i + 2];
+      }
+      const float along = sigma && hit ? detail::measuredSigma(sigma, i) : 0.0f;
+      addRay(space, out, toWorld(pose, r * dx, r * dy, r * dz), hit, i, along);
     }
-    const bool hit = r < max_range;  // +inf and >= max_range: no return
-    if (!hit) r = max_range;
-    double dx, dy, dz;
-    if (layout.directions.empty()) {
-      const std::size_t ring = i / columns, column = i % columns;
-      const double e = layout.elevation[ring];
-      const double ce = std::cos(e);
-      dx = ce * cos_a[column];
-      dy = ce * sin_a[column];
-      dz = std::sin(e);
-    } else {
-      dx = layout.directions[3 * i];
-      dy = layout.directions[3 * i + 1];
-      dz = layout.directions[3 * i + 2];
-    }
-    const float along = sigma && hit ? detail::measuredSigma(sigma, i) : 0.0f;
-    addRay(space, set, toWorld(pose, r * dx, r * dy, r * dz), hit, i, sigma, along);
-  }
+  });
   return set;
 }
 

@@ -35,53 +35,67 @@ inline float measuredSigma(const float* sigma, std::size_t i) {
   return static_cast<float>(s);
 }
 
-/// Appends a ray ending at world point e (dropped, counted, when outside the key range).
-inline void addRay(const KeySpace& space, RaySet& set, const WorldPoint& e, bool hit,
-                   std::size_t index, const float* sigma, float along) {
+/// Where a ray source writes the rays of one chunk of its input: in place, at the chunk's
+/// share of the set's vectors, with the chunk's counts.
+struct RayWriter {
+  Ray* rays = nullptr;
+  float* sigma = nullptr;  ///< (with a range model)
+  std::size_t count = 0;
+  InsertStats stats;
+  void add(const Ray& ray, float along) {
+    rays[count] = ray;
+    if (sigma) sigma[count] = along;
+    ++count;
+  }
+};
+
+/// Adds a ray ending at world point e (dropped, counted, when outside the key range).
+inline void addRay(const KeySpace& space, RayWriter& out, const WorldPoint& e, bool hit,
+                   std::size_t index, float along) {
   octomap::point3d end;
   if (!space.floatPoint(e.x, e.y, e.z, end)) {
-    ++set.stats.dropped;
+    ++out.stats.dropped;
     return;
   }
-  set.rays.push_back(Ray{end, hit, static_cast<std::uint32_t>(index)});
-  if (sigma) set.sigma.push_back(along);
+  out.add(Ray{end, hit, static_cast<std::uint32_t>(index)}, along);
 }
 
-/// Runs a ray source over input items [0, n) (points, image rows) in contiguous chunks on up
-/// to `threads` threads, each chunk's rays, σ and counts into a part of its own, then joins the
-/// parts in input order: the RaySet one pass gives. fill(begin, end, part) appends the rays
-/// of items [begin, end) to part.rays (and part.sigma) and counts into part.stats.
+/// Runs a ray source over input items [0, n) (points, image rows, beams) in contiguous chunks
+/// on up to `threads` threads. Each item gives at most `per_item` rays; a chunk writes its
+/// rays (and σ, when `weighted`) in place, at its items' share of the set's vectors, and
+/// counts into its own stats; then the chunks' rays are moved together, in input order (only
+/// the chunks after one that dropped a ray move). fill(begin, end, writer) adds the rays of
+/// items [begin, end) to the writer.
 template <class Fill>
-void fillInParallel(RaySet& set, std::size_t n, int threads, std::size_t min_chunk, Fill&& fill) {
+void fillInParallel(RaySet& set, std::size_t n, std::size_t per_item, bool weighted,
+                    int threads, std::size_t min_chunk, Fill&& fill) {
   const std::size_t parts = std::clamp<std::size_t>(n / std::max<std::size_t>(min_chunk, 1), 1,
                                                     static_cast<std::size_t>(std::max(threads, 1)));
-  if (parts == 1) {
-    fill(std::size_t{0}, n, set);
-    return;
-  }
-  std::vector<RaySet> part(parts);
-  runParallel(parts, [&](std::size_t p) { fill(n * p / parts, n * (p + 1) / parts, part[p]); });
-  std::size_t rays = 0, sigmas = 0;
-  for (const RaySet& r : part) {
-    rays += r.rays.size();
-    sigmas += r.sigma.size();
-  }
-  // the first part's vector becomes the set's if it holds them all; the set's (a spare) goes
-  // back with the parts
-  std::size_t from = 0;
-  if (part[0].rays.capacity() >= rays || set.rays.capacity() < rays) {
-    std::swap(set.rays, part[0].rays);
-    from = 1;
-  }
-  set.sigma = std::move(part[0].sigma);
-  set.rays.reserve(rays);
-  set.sigma.reserve(sigmas);
+  set.rays.resize(n * per_item);
+  if (weighted) set.sigma.resize(n * per_item);
+  std::vector<RayWriter> part(parts);
+  auto first = [&](std::size_t p) { return n * p / parts; };
   for (std::size_t p = 0; p < parts; ++p) {
-    if (p >= from) set.rays.insert(set.rays.end(), part[p].rays.begin(), part[p].rays.end());
-    if (p > 0) set.sigma.insert(set.sigma.end(), part[p].sigma.begin(), part[p].sigma.end());
+    part[p].rays = set.rays.data() + first(p) * per_item;
+    if (weighted) part[p].sigma = set.sigma.data() + first(p) * per_item;
+  }
+  if (parts == 1) fill(std::size_t{0}, n, part[0]);
+  else runParallel(parts, [&](std::size_t p) { fill(first(p), first(p + 1), part[p]); });
+  std::size_t total = 0;
+  for (std::size_t p = 0; p < parts; ++p) {
+    const std::size_t at = first(p) * per_item, count = part[p].count;
+    if (total != at) {
+      std::move(set.rays.begin() + at, set.rays.begin() + at + count, set.rays.begin() + total);
+      if (weighted)
+        std::move(set.sigma.begin() + at, set.sigma.begin() + at + count,
+                  set.sigma.begin() + total);
+    }
+    total += count;
     set.stats.no_information += part[p].stats.no_information;
     set.stats.dropped += part[p].stats.dropped;
   }
+  set.rays.resize(total);
+  if (weighted) set.sigma.resize(total);
 }
 
 /// Inputs are indexed by 32 bits.
