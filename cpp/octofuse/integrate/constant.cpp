@@ -41,23 +41,32 @@ std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, cons
   Stopwatch clock;
   // one set per thread where they fit (a thread's first visit of a voxel then writes a line
   // no other thread reads: no cache line moves between cores while tracing), or one shared
-  const bool own_sets = n_threads > 1 && box.voxels() * n_threads <= kMaxBoxVoxels;
+  // (or, for a small box on the 8-lane trace, each thread's bytes, folded into one set after)
+  const bool bytes = ByteMarks::fit(box);
+  const bool own_sets = !bytes && n_threads > 1 && box.voxels() * n_threads <= kMaxBoxVoxels;
   std::vector<std::unique_ptr<KeyBitmap>> sets;
   for (std::size_t t = 0; t < (own_sets ? n_threads : 1); ++t)
     sets.push_back(std::make_unique<KeyBitmap>(box));
+  std::vector<std::uint8_t*> marks(bytes ? n_threads : 0);
   KeyBitmap occupied_bits(box);  // the hits' end keys, marked by every thread
   std::atomic<bool> inside{true};
   std::atomic<std::size_t> next_block{0};
   runParallel(n_threads, [&](std::size_t t) {
     HitKeys hits{occupied_bits};
-    KeyBitmap& mine = *sets[own_sets ? t : 0];
+    VisitSink sink{box};
+    if (bytes) sink.bytes = marks[t] = ByteMarks::forThread(box);
+    else sink.bits = sets[own_sets ? t : 0].get();
     for (std::size_t b = next_block++; b < blocks && inside; b = next_block++) {
       const std::size_t begin = b * kRayBlock, end = std::min(rays.size(), begin + kRayBlock);
-      if (!markRayKeys(space, set, begin, end, origin_key, mine, hits)) inside = false;
+      if (!markRayKeys(space, set, begin, end, origin_key, sink, hits)) inside = false;
     }
   });
   stats.trace_ms += clock.lap();
-  if (!inside) return std::nullopt;
+  if (!inside) {
+    ByteMarks::clear(marks, box);
+    return std::nullopt;
+  }
+  if (bytes) ByteMarks::fold(marks, *sets[0], threads);
   // the threads' sets or-ed into the first, the occupied keys taken out (occupied wins), by
   // chunks of words in parallel
   KeyBitmap& free_bits = *sets[0];

@@ -1,5 +1,6 @@
 #include "octofuse/integrate/dense_trace.hpp"
 #include "octofuse/integrate/ray_trace.hpp"
+#include "octofuse/util/large_array.hpp"
 #include "octofuse/util/parallel.hpp"
 
 #include <algorithm>
@@ -58,13 +59,9 @@ namespace {
 struct PreparedRays {
   std::vector<double> t0, t1, t2, d0, d1, d2, length;
   std::vector<std::int64_t> i0, i1, i2, end;
-  // (the 8-lane trace) per axis the tMax at which the ray would leave the box: its start
-  // tMax plus the steps from the origin's key to the box's side, and half a step
-  std::vector<double> limit0, limit1, limit2;
   std::size_t size = 0;
   void resize(std::size_t n) {
-    for (auto* v : {&t0, &t1, &t2, &d0, &d1, &d2, &length, &limit0, &limit1, &limit2})
-      v->resize(n);
+    for (auto* v : {&t0, &t1, &t2, &d0, &d1, &d2, &length}) v->resize(n);
     for (auto* v : {&i0, &i1, &i2, &end}) v->resize(n);
   }
 };
@@ -252,54 +249,103 @@ void startFour(const octomap::OcTree& tree, const octomap::point3d& origin,
 #pragma GCC push_options
 #pragma GCC target("avx512f,avx512dq,avx2,bmi2,popcnt")
 
-// The box limits of rays [0, n) of `rays` (stoppedInBox's bound, per axis; +inf on an axis the
-// ray does not move along).
-void boxLimits(const KeyBox& box, const OcTreeKey& origin_key, PreparedRays& rays) {
+// Whether no ray of `rays` can leave the box, by its length alone: computeRayKeys steps an
+// axis from a tMax that is the smallest, and after its first step only while the smallest is
+// at most the length, so a ray takes at most 1 + (length - tMax at the start) / tDelta steps
+// on an axis. Within the steps from the origin's key to the box's side (at least one: the box
+// holds the origin with a voxel to spare), with half a step to spare for the additions'
+// rounding, its keys stay in the box, however it stops.
+bool boundedByBox(const KeyBox& box, const OcTreeKey& origin_key, const PreparedRays& rays) {
   const std::vector<double>* t[3] = {&rays.t0, &rays.t1, &rays.t2};
   const std::vector<double>* d[3] = {&rays.d0, &rays.d1, &rays.d2};
   const std::vector<std::int64_t>* inc[3] = {&rays.i0, &rays.i1, &rays.i2};
-  std::vector<double>* limit[3] = {&rays.limit0, &rays.limit1, &rays.limit2};
+  const double* length = rays.length.data();
+  bool bounded = true;
   for (int a = 0; a < 3; ++a) {
-    const double up = box.lo[a] + static_cast<int>(box.n[a]) - 1 - origin_key[a] + 0.5;
-    const double down = origin_key[a] - box.lo[a] + 0.5;
+    const double up = box.lo[a] + static_cast<int>(box.n[a]) - 1 - origin_key[a] - 0.5;
+    const double down = origin_key[a] - box.lo[a] - 0.5;
     const double* ta = t[a]->data();
     const double* da = d[a]->data();
     const std::int64_t* ia = inc[a]->data();
-    double* out = limit[a]->data();
     for (std::size_t k = 0; k < rays.size; ++k)
-      out[k] = ia[k] == 0 ? std::numeric_limits<double>::infinity()
-                          : ta[k] + (ia[k] > 0 ? up : down) * da[k];
+      bounded &= ia[k] == 0 || ta[k] + (ia[k] > 0 ? up : down) * da[k] > length[k];
   }
+  return bounded;
 }
 
-// traceLanes on eight rays at once (AVX-512): the same steps and stopping rules. Every lane
-// steps, whether it holds a ray or idles (an idle lane's steps change nothing: its marks are
-// masked off), so that the next step waits only on the tMax additions. A lane's bit is tested
-// by a gather of its word; only the lanes whose bit is not set yet mark it. A lane that stops
-// keeps its tMax (for the box check) and idles until kRefill lanes idle; then the stopped
-// lanes are checked (they stopped inside the box: tMax below the box limit on every axis) and
-// the idle lanes take the next rays, loaded side by side (expand loads).
-bool traceLanes8(const PreparedRays& rays, std::int64_t origin_index, KeyBitmap& bitmap) {
+// The 8-lane trace's marks: a lane's bit tested by a gather of its word, set when not yet set
+struct LaneBits {
+  KeyBitmap& bitmap;
+  void mark(__mmask8 active, __m512i bit_index) const {
+    const __m512i word = _mm512_mask_i64gather_epi64(
+        _mm512_setzero_si512(), active, _mm512_srli_epi64(bit_index, 6),
+        reinterpret_cast<const long long*>(bitmap.data()), 8);
+    const __m512i bit = _mm512_sllv_epi64(_mm512_set1_epi64(1),
+                                          _mm512_and_si512(bit_index, _mm512_set1_epi64(63)));
+    __mmask8 unset = _mm512_mask_testn_epi64_mask(active, word, bit);
+    if (unset) [[unlikely]] {
+      alignas(64) std::uint64_t lanes[8];
+      _mm512_store_si512(lanes, bit_index);
+      for (; unset; unset = static_cast<__mmask8>(unset & (unset - 1)))
+        KeyBitmap::mark(bitmap.data(), lanes[__builtin_ctz(unset)]);
+    }
+  }
+  void flush() const {}
+};
+// or a lane's byte stored, without a test (an idle lane's at the sink). The lanes' indices go
+// through a ring of the last kDelay steps: a step's vector is stored, and read back as eight
+// indices kDelay steps later, when the store has left the core's store buffer (read back at
+// once, the loads would wait for it: a vector store does not forward to scalar loads), so
+// the byte stores of earlier steps run beside the vector work of later ones.
+struct LaneBytes {
+  static constexpr unsigned kDelay = 16;
+  std::uint8_t* bytes;
+  std::uint64_t sink;
+  alignas(64) std::uint64_t ring[kDelay][8];
+  unsigned step = 0;
+  LaneBytes(std::uint8_t* b, std::uint64_t sink_index) : bytes(b), sink(sink_index) {
+    for (auto& lanes : ring)
+      for (std::uint64_t& i : lanes) i = sink_index;
+  }
+  void store(const std::uint64_t* lanes) const {
+    std::uint8_t* const b = bytes;
+    const std::uint64_t l0 = lanes[0], l1 = lanes[1], l2 = lanes[2], l3 = lanes[3];
+    const std::uint64_t l4 = lanes[4], l5 = lanes[5], l6 = lanes[6], l7 = lanes[7];
+    b[l0] = 1;  // (all loads first: a byte store may alias any memory)
+    b[l1] = 1;
+    b[l2] = 1;
+    b[l3] = 1;
+    b[l4] = 1;
+    b[l5] = 1;
+    b[l6] = 1;
+    b[l7] = 1;
+  }
+  void mark(__mmask8 active, __m512i bit_index) {
+    std::uint64_t* slot = ring[step++ % kDelay];
+    store(slot);
+    _mm512_store_si512(slot, _mm512_mask_mov_epi64(_mm512_set1_epi64(static_cast<long long>(sink)),
+                                                   active, bit_index));
+  }
+  void flush() const {
+    for (const auto& lanes : ring) store(lanes);
+  }
+};
+
+// traceLanes on eight rays at once (AVX-512), for rays bounded by the box (boundedByBox): the
+// same steps and stopping rules. Every lane steps, whether it holds a ray or idles (an idle
+// lane's steps change nothing: its marks are masked off), so that the next step waits only on
+// the tMax additions. A lane that stops idles until kRefill lanes idle; then the idle lanes
+// take the next rays, loaded side by side (expand loads).
+template <class Marks>
+void traceLanes8(const PreparedRays& rays, std::int64_t origin_index, std::uint64_t sink_index,
+                 Marks& marks) {
   constexpr int kRefill = 3;
-  const __m512i sink = _mm512_set1_epi64(static_cast<long long>(bitmap.bits()));
-  const __m512i one = _mm512_set1_epi64(1), low6 = _mm512_set1_epi64(63);
+  const __m512i sink = _mm512_set1_epi64(static_cast<long long>(sink_index));
   const __m512i origin = _mm512_set1_epi64(origin_index);
-  const long long* const words = reinterpret_cast<const long long*>(bitmap.data());
   __m512d t0 = _mm512_setzero_pd(), t1 = t0, t2 = t0, d0 = t0, d1 = t0, d2 = t0, len = t0;
-  __m512d l0 = t0, l1 = t0, l2 = t0, s0 = t0, s1 = t0, s2 = t0;  // limits; tMax at the stop
   __m512i idx = origin, end = _mm512_set1_epi64(-1), i0 = _mm512_setzero_si512(), i1 = i0, i2 = i0;
-  __mmask8 active = 0, stopped = 0;  // the lanes tracing; the lanes stopped, not yet checked
+  __mmask8 active = 0;  // the lanes tracing
   std::size_t next = 0;
-  // whether the stopped lanes stayed in the box
-  auto checked = [&]() {
-    const __mmask8 ok = _kand_mask8(
-        _kand_mask8(_mm512_mask_cmp_pd_mask(stopped, s0, l0, _CMP_LT_OQ),
-                    _mm512_mask_cmp_pd_mask(stopped, s1, l1, _CMP_LT_OQ)),
-        _mm512_mask_cmp_pd_mask(stopped, s2, l2, _CMP_LT_OQ));
-    const bool inside = ok == stopped;
-    stopped = 0;
-    return inside;
-  };
   auto refill = [&]() {
     const __mmask8 idle = _knot_mask8(active);
     const std::size_t room = static_cast<std::size_t>(__builtin_popcount(idle));
@@ -312,9 +358,6 @@ bool traceLanes8(const PreparedRays& rays, std::int64_t origin_index, KeyBitmap&
     d1 = _mm512_mask_expandloadu_pd(d1, fill, rays.d1.data() + next);
     d2 = _mm512_mask_expandloadu_pd(d2, fill, rays.d2.data() + next);
     len = _mm512_mask_expandloadu_pd(len, fill, rays.length.data() + next);
-    l0 = _mm512_mask_expandloadu_pd(l0, fill, rays.limit0.data() + next);
-    l1 = _mm512_mask_expandloadu_pd(l1, fill, rays.limit1.data() + next);
-    l2 = _mm512_mask_expandloadu_pd(l2, fill, rays.limit2.data() + next);
     i0 = _mm512_mask_expandloadu_epi64(i0, fill, rays.i0.data() + next);
     i1 = _mm512_mask_expandloadu_epi64(i1, fill, rays.i1.data() + next);
     i2 = _mm512_mask_expandloadu_epi64(i2, fill, rays.i2.data() + next);
@@ -338,29 +381,12 @@ bool traceLanes8(const PreparedRays& rays, std::int64_t origin_index, KeyBitmap&
     const __m512d t_min = _mm512_min_pd(_mm512_min_pd(t0, t1), t2);
     const __mmask8 stop = _kor_mask8(_mm512_mask_cmpeq_epi64_mask(active, idx, end),
                                      _mm512_mask_cmp_pd_mask(active, t_min, len, _CMP_GT_OQ));
-    s0 = _mm512_mask_mov_pd(s0, stop, t0);
-    s1 = _mm512_mask_mov_pd(s1, stop, t1);
-    s2 = _mm512_mask_mov_pd(s2, stop, t2);
     active = _kandn_mask8(stop, active);
-    stopped = _kor_mask8(stopped, stop);
-    // the lanes still tracing mark their keys (a lane outside the box: the sink bit)
-    const __m512i bit_index = _mm512_min_epu64(idx, sink);
-    const __m512i word = _mm512_mask_i64gather_epi64(
-        _mm512_setzero_si512(), active, _mm512_srli_epi64(bit_index, 6), words, 8);
-    const __m512i bit = _mm512_sllv_epi64(one, _mm512_and_si512(bit_index, low6));
-    __mmask8 unset = _mm512_mask_testn_epi64_mask(active, word, bit);
-    if (unset) [[unlikely]] {
-      alignas(64) std::uint64_t lanes[8];
-      _mm512_store_si512(lanes, bit_index);
-      for (; unset; unset = static_cast<__mmask8>(unset & (unset - 1)))
-        KeyBitmap::mark(bitmap.data(), lanes[__builtin_ctz(unset)]);
-    }
-    if (__builtin_popcount(_knot_mask8(active)) >= kRefill && next < rays.size) {
-      if (!checked()) return false;
-      refill();
-    }
+    // the lanes still tracing mark their keys (a lane outside the box: never, but the sink)
+    marks.mark(active, _mm512_min_epu64(idx, sink));
+    if (__builtin_popcount(_knot_mask8(active)) >= kRefill && next < rays.size) refill();
   }
-  return checked();
+  marks.flush();
 }
 
 #pragma GCC pop_options
@@ -391,13 +417,17 @@ Trace vectorTrace() {
 }  // namespace
 
 bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, std::size_t end,
-                 const OcTreeKey& origin_key, KeyBitmap& bitmap, HitKeys& hits) {
+                 const OcTreeKey& origin_key, VisitSink sink, HitKeys& hits) {
   const octomap::OcTree& tree = space.tree();
-  const KeyBox& box = bitmap.box();
+  const KeyBox& box = sink.box;
+  auto mark = [&](std::uint64_t i) {
+    if (sink.bytes) sink.bytes[i] = 1;
+    else sink.bits->mark(i);
+  };
   std::uint64_t origin_index = 0;
   box.index(origin_key[0], origin_key[1], origin_key[2], origin_index);
   const Trace trace = vectorTrace();
-  if (trace == Trace::kScalar) {
+  auto traceScalar = [&]() {
     bool inside = true;
     for (std::size_t r = begin; r < end && inside; ++r) {
       const Ray& ray = set.rays[r];
@@ -406,12 +436,13 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
       if (ray.hit) hits.add(end_key);
       traceRay(tree, set.origin, ray.end, origin_key, end_key, [&](int a, int b, int c) {
         std::uint64_t i;
-        if (box.index(a, b, c, i)) bitmap.mark(i);
+        if (box.index(a, b, c, i)) mark(i);
         else inside = false;
       });
     }
     return inside;
-  }
+  };
+  if (trace == Trace::kScalar) return traceScalar();
 #ifdef OCTOFUSE_AVX2_TRACE
   thread_local PreparedRays rays;
   rays.resize(end - begin + 4);
@@ -462,15 +493,77 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
   }
   rays.size = n;
   if (!any) return true;
-  bitmap.mark(origin_index);  // every ray's first key
+  mark(origin_index);  // every ray's first key
   if (trace == Trace::kAvx512) {
-    boxLimits(box, origin_key, rays);
-    return traceLanes8(rays, static_cast<std::int64_t>(origin_index), bitmap);
+    // (a block with a ray its length does not keep in the box, never seen: traced key by key)
+    if (!boundedByBox(box, origin_key, rays)) return traceScalar();
+    const auto origin = static_cast<std::int64_t>(origin_index);
+    if (sink.bytes) {
+      LaneBytes marks(sink.bytes, box.voxels());
+      traceLanes8(rays, origin, box.voxels(), marks);
+    } else {
+      LaneBits marks{*sink.bits};
+      traceLanes8(rays, origin, sink.bits->bits(), marks);
+    }
+    return true;
   }
-  return traceLanes(rays, static_cast<std::int64_t>(origin_index), origin_key, bitmap);
+  return traceLanes(rays, static_cast<std::int64_t>(origin_index), origin_key, *sink.bits);
 #else
   return true;
 #endif
+}
+
+// ByteMarks: a thread's bytes, kept (zero) between inserts
+namespace {
+constexpr std::uint64_t kMaxByteVoxels = std::uint64_t{1} << 22;
+struct KeptBytes {
+  std::unique_ptr<LargeArray<std::uint8_t>> bytes;
+};
+// bytes for n voxels and the sink, in whole 64-byte chunks
+std::size_t byteCount(const KeyBox& box) { return static_cast<std::size_t>(box.voxels() / 64 + 1) * 64; }
+}  // namespace
+
+bool ByteMarks::fit(const KeyBox& box) {
+  return vectorTrace() == Trace::kAvx512 && box.voxels() <= kMaxByteVoxels;
+}
+
+std::uint8_t* ByteMarks::forThread(const KeyBox& box) {
+  static thread_local KeptBytes kept;
+  const std::size_t n = byteCount(box);
+  if (!kept.bytes || kept.bytes->size() < n) {
+    kept.bytes = std::make_unique<LargeArray<std::uint8_t>>(std::max(n, std::size_t{1} << 20));
+    std::memset(kept.bytes->data(), 0, kept.bytes->size());
+  }
+  return kept.bytes->data();
+}
+
+// A word's 64 bits from its 64 bytes (each 0 or 1), the bytes zeroed: each 8 bytes give 8
+// bits by a bit extract. (Only where the 8-lane trace runs: a CPU with BMI2.)
+__attribute__((target("bmi2"))) void foldWords(const std::vector<std::uint8_t*>& marks,
+                                                std::uint64_t* words, std::size_t from,
+                                                std::size_t to) {
+  constexpr std::uint64_t kLowBits = 0x0101010101010101ull;
+  for (std::size_t w = from; w < to; ++w) {
+    std::uint64_t bits = 0;
+    for (std::uint8_t* m : marks) {
+      std::uint64_t eight[8];
+      std::memcpy(eight, m + 64 * w, 64);
+      std::memset(m + 64 * w, 0, 64);
+      for (int k = 0; k < 8; ++k) bits |= _pext_u64(eight[k], kLowBits) << (8 * k);
+    }
+    words[w] |= bits;
+  }
+}
+
+void ByteMarks::fold(const std::vector<std::uint8_t*>& marks, KeyBitmap& out, int threads) {
+  std::uint64_t* words = out.data();
+  forBlocks(out.words(), threads, 1 << 12, [&](std::size_t from, std::size_t to) {
+    foldWords(marks, words, from, to);
+  });
+}
+
+void ByteMarks::clear(const std::vector<std::uint8_t*>& marks, const KeyBox& box) {
+  for (std::uint8_t* m : marks) std::memset(m, 0, byteCount(box));
 }
 
 }  // namespace octofuse

@@ -12,6 +12,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <memory>
+#include <vector>
 
 namespace octofuse {
 
@@ -120,12 +121,36 @@ struct HitKeys {
   }
 };
 
-/// Marks in `bitmap` the keys computeRayKeys gives for rays [begin, end) of `set` (every key
+/// A thread's marks of the voxels its rays visit, as one byte per voxel of a box: the 8-lane
+/// trace stores a lane's byte without a test, cheaper than testing and setting a bit. Kept by
+/// the thread between inserts, all zero when not in use (fold() zeroes what it reads).
+class ByteMarks {
+ public:
+  /// Whether the trace marks bytes for `box` (the 8-lane trace; a box of at most 2^22 voxels,
+  /// whose bytes stay in a core's cache).
+  static bool fit(const KeyBox& box);
+  /// This thread's marks, zero, for at least `box`'s voxels and the sink byte.
+  static std::uint8_t* forThread(const KeyBox& box);
+  /// Or-s the bytes of the threads' marks `marks` into the bits of `out` (as KeyBitmap::mark
+  /// would have set them) and zeroes the bytes, in parallel by chunks.
+  static void fold(const std::vector<std::uint8_t*>& marks, KeyBitmap& out, int threads);
+  /// Zeroes the marks without reading them (a trace that left its box).
+  static void clear(const std::vector<std::uint8_t*>& marks, const KeyBox& box);
+};
+
+/// Where a thread's trace marks the keys: bits of a bitmap, or bytes (ByteMarks).
+struct VisitSink {
+  const KeyBox& box;
+  KeyBitmap* bits = nullptr;
+  std::uint8_t* bytes = nullptr;
+};
+
+/// Marks in `sink` the keys computeRayKeys gives for rays [begin, end) of `set` (every key
 /// of every ray, the origin's included; `origin_key` is the origin's), and adds the hits' end
 /// keys to `hits`. False when a ray's
 /// traversal left the box (float error beyond a voxel: never seen, but not excluded): some
 /// marks may then be wrong, and the caller must trace the set another way.
 bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, std::size_t end,
-                 const octomap::OcTreeKey& origin_key, KeyBitmap& bitmap, HitKeys& hits);
+                 const octomap::OcTreeKey& origin_key, VisitSink sink, HitKeys& hits);
 
 }  // namespace octofuse
