@@ -19,6 +19,7 @@ add_library(octofuse_core STATIC
   cpp/octofuse/occupancy_map.cpp
   cpp/octofuse/insert.cpp
   cpp/octofuse/util/parallel.cpp
+  cpp/octofuse/util/key_box.cpp
   # stage 1: measurements -> rays (one ray source per sensor kind)
   cpp/octofuse/rays/key_space.cpp
   cpp/octofuse/rays/cloud.cpp

@@ -34,7 +34,7 @@ std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, cons
                                                      const OcTreeKey& origin_key,
                                                      LogOddsModel model, int threads,
                                                      InsertStats& stats) {
-  const std::vector<Ray>& rays = set.rays;
+  const RayVector& rays = set.rays;
   const std::size_t blocks = (rays.size() + kRayBlock - 1) / kRayBlock;
   const std::size_t n_threads = std::max<std::size_t>(1, std::min<std::size_t>(threads, blocks));
 
@@ -128,7 +128,7 @@ std::vector<KeyUpdate> integrateHashed(const KeySpace& space, const RaySet& set,
                                        LogOddsModel model, int threads, InsertStats& stats) {
   const octomap::OcTree& tree = space.tree();
   const point3d origin = set.origin;
-  const std::vector<Ray>& rays = set.rays;
+  const RayVector& rays = set.rays;
   const float hit_log = model.hit, miss_log = model.miss;
   const std::size_t blocks = (rays.size() + kRayBlock - 1) / kRayBlock;
   const std::size_t n_threads = std::max<std::size_t>(1, std::min<std::size_t>(threads, blocks));

@@ -32,24 +32,7 @@ KeyBox keyBoxOf(const KeySpace& space, const RaySet& set, OcTreeKey& origin_key,
   space.toKey(all.lo[0], all.lo[1], all.lo[2], key_lo);  // (finishRays checked every end)
   space.toKey(all.hi[0], all.hi[1], all.hi[2], key_hi);
   visits = static_cast<std::uint64_t>(all.l1 / space.resolution());
-  KeyBox box;
-  for (int d = 0; d < 3; ++d) {
-    box.lo[d] = int{key_lo[d]} - 1;
-    box.n[d] = static_cast<std::uint32_t>(int{key_hi[d]} - int{key_lo[d]} + 3);
-  }
-  return box;
-}
-
-void KeyBitmap::Free::operator()(std::uint64_t* p) const { std::free(p); }
-
-KeyBitmap::KeyBitmap(const KeyBox& box)
-    : box_(box),
-      bits_(box.voxels()),
-      // one word more: the vector trace's sink bit (bits_) for a lane that left the box
-      words_(static_cast<std::size_t>(bits_ / 64 + 1)) {
-  // calloc: a large box's pages are the kernel's zero pages until a ray touches them
-  data_.reset(static_cast<std::uint64_t*>(std::calloc(words_, sizeof(std::uint64_t))));
-  if (!data_) throw std::bad_alloc();
+  return KeyBox::between(key_lo, key_hi, 1);
 }
 
 namespace {

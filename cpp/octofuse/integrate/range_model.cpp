@@ -97,7 +97,7 @@ std::vector<KeyUpdate> integrateRanged(const KeySpace& space, const RaySet& set,
                                        LogOddsModel model, int threads, InsertStats& stats) {
   const octomap::OcTree& tree = space.tree();
   const point3d origin = set.origin;
-  const std::vector<Ray>& rays = set.rays;
+  const RayVector& rays = set.rays;
   const float hit_log = model.hit, miss_log = model.miss;
   const double res = space.resolution();
   const std::size_t blocks = (rays.size() + kRayBlockRanged - 1) / kRayBlockRanged;

@@ -31,7 +31,8 @@ RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const doubl
   RaySet set;
   set.origin = sensorOrigin(space, origin[0], origin[1], origin[2], "origin is");
   set.cut_range = options.max_range ? *options.max_range : -1.0;
-  detail::fillInParallel(set, n, 1, sigma != nullptr, threads, 65536,
+  detail::fillInParallel(set, n, 1, sigma != nullptr, options.discretize ? &space : nullptr,
+                         threads, 65536,
                          [&](std::size_t begin, std::size_t end, detail::RayWriter& chunk) {
     detail::RayWriter out = chunk;  // (a local: its count stays in a register)
     for (std::size_t i = begin; i < end; ++i) {

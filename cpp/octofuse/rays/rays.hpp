@@ -11,27 +11,64 @@
 #include "octofuse/rays/key_space.hpp"
 
 #include <cstdint>
+#include <memory>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 namespace octofuse {
+
+/// A ray's end: OctoMap's float point, held as plain floats so that a ray needs no
+/// construction (a ray vector grows without writing what the ray sources write next).
+struct RayEnd {
+  float xyz[3];
+  RayEnd() = default;
+  RayEnd(const octomap::point3d& p) : xyz{p.x(), p.y(), p.z()} {}  // NOLINT: a point3d
+  operator octomap::point3d() const { return octomap::point3d(xyz[0], xyz[1], xyz[2]); }
+  float x() const { return xyz[0]; }
+  float y() const { return xyz[1]; }
+  float z() const { return xyz[2]; }
+  float operator()(int i) const { return xyz[i]; }
+  octomap::point3d operator-(const octomap::point3d& o) const {
+    return octomap::point3d(*this) - o;
+  }
+};
 
 /// One ray from the set's origin: it clears the voxels it crosses (its end voxel excluded)
 /// and, if `hit`, marks its end voxel occupied. `index` is the input element it came from
 /// (point, pixel or beam), for the colours of a colour map.
 struct Ray {
-  octomap::point3d end;
+  RayEnd end;
   bool hit;
   std::uint32_t index;
 };
 
+/// An allocator that default-initialises (a vector of rays grows without writing them).
+template <class T>
+struct DefaultInitAllocator : std::allocator<T> {
+  template <class U>
+  struct rebind {
+    using other = DefaultInitAllocator<U>;
+  };
+  DefaultInitAllocator() = default;
+  template <class U>
+  DefaultInitAllocator(const DefaultInitAllocator<U>&) noexcept {}  // NOLINT: rebinding
+  template <class U>
+  void construct(U* p) noexcept(std::is_nothrow_default_constructible_v<U>) {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <class U, class... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+};
+using RayVector = std::vector<Ray, DefaultInitAllocator<Ray>>;
+
 /// A thread's spare ray vectors: a RaySet takes the largest when it is made and gives its own
 /// back when it ends (capacity kept, up to a bound), so a thread's inserts after the first
-/// fill pages they have already touched instead of faulting in fresh ones. A spare keeps its
-/// old rays: the ray sources write over them in place (fillInParallel), and only the rays
-/// beyond a spare's size are constructed anew (a Ray's point is zeroed when constructed, one
-/// at a time: as slow as writing the rays).
-std::vector<Ray> spareRays();
-void keepRays(std::vector<Ray>&& rays);
+/// fill pages they have already touched instead of faulting in fresh ones.
+RayVector spareRays();
+void keepRays(RayVector&& rays);
 
 /// The rays of one measurement, from one origin (the sensor's position, in OctoMap's float).
 struct RaySet {
@@ -43,7 +80,7 @@ struct RaySet {
   RaySet& operator=(const RaySet&) = default;
 
   octomap::point3d origin;
-  std::vector<Ray> rays;
+  RayVector rays;
   /// With a range model: one σ per ray (metres, along the ray; 0 for rays without return,
   /// whose evidence is not weighted). Empty with OctoMap's constant model.
   std::vector<float> sigma;

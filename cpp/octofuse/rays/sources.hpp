@@ -42,10 +42,33 @@ struct RayWriter {
   float* sigma = nullptr;  ///< (with a range model)
   std::size_t count = 0;
   InsertStats stats;
+  RaySet::Extent extent{{kHuge, kHuge, kHuge}, {-kHuge, -kHuge, -kHuge}, 0.0};  ///< of the ends
+  /// With discretize (the key space, else null): a ray is not written when a recent ray of
+  /// the chunk ended in its voxel (both hits, or both not): it is not its voxel's first ray,
+  /// the one discretize keeps. Neighbouring pixels share end voxels, so most rays of a
+  /// discretized insert are never written.
+  const KeySpace* discrete = nullptr;
+  std::uint64_t recent[64];
   void add(const Ray& ray, float along) {
+    if (discrete && repeats(ray)) return;
     rays[count] = ray;
     if (sigma) sigma[count] = along;
     ++count;
+    for (int a = 0; a < 3; ++a) {
+      extent.lo[a] = std::min(extent.lo[a], ray.end(a));
+      extent.hi[a] = std::max(extent.hi[a], ray.end(a));
+    }
+  }
+  static constexpr float kHuge = 3.0e38f;
+  bool repeats(const Ray& ray) {
+    octomap::OcTreeKey key;
+    discrete->toKey(ray.end.x(), ray.end.y(), ray.end.z(), key);  // (sources checked the range)
+    const std::uint64_t packed = key[0] | (std::uint64_t{key[1]} << 16) |
+                                 (std::uint64_t{key[2]} << 32) | (std::uint64_t{!ray.hit} << 48);
+    std::uint64_t& slot = recent[(packed * 0x9E3779B97F4A7C15ull) >> 58];
+    if (slot == packed) return true;
+    slot = packed;
+    return false;
   }
 };
 
@@ -64,11 +87,13 @@ inline void addRay(const KeySpace& space, RayWriter& out, const WorldPoint& e, b
 /// on up to `threads` threads. Each item gives at most `per_item` rays; a chunk writes its
 /// rays (and σ, when `weighted`) in place, at its items' share of the set's vectors, and
 /// counts into its own stats; then the chunks' rays are moved together, in input order (only
-/// the chunks after one that dropped a ray move). fill(begin, end, writer) adds the rays of
+/// the chunks after one that dropped a ray move). The set's extent is its origin's and ends'
+/// (the sensor's origin must be set before). `discrete`: the key space, for a discretized
+/// insert (RayWriter::discrete), else null. fill(begin, end, writer) adds the rays of
 /// items [begin, end) to the writer.
 template <class Fill>
 void fillInParallel(RaySet& set, std::size_t n, std::size_t per_item, bool weighted,
-                    int threads, std::size_t min_chunk, Fill&& fill) {
+                    const KeySpace* discrete, int threads, std::size_t min_chunk, Fill&& fill) {
   const std::size_t parts = std::clamp<std::size_t>(n / std::max<std::size_t>(min_chunk, 1), 1,
                                                     static_cast<std::size_t>(std::max(threads, 1)));
   set.rays.resize(n * per_item);
@@ -78,11 +103,19 @@ void fillInParallel(RaySet& set, std::size_t n, std::size_t per_item, bool weigh
   for (std::size_t p = 0; p < parts; ++p) {
     part[p].rays = set.rays.data() + first(p) * per_item;
     if (weighted) part[p].sigma = set.sigma.data() + first(p) * per_item;
+    part[p].discrete = discrete;
+    if (discrete) std::fill(std::begin(part[p].recent), std::end(part[p].recent), ~std::uint64_t{0});
   }
   if (parts == 1) fill(std::size_t{0}, n, part[0]);
   else runParallel(parts, [&](std::size_t p) { fill(first(p), first(p + 1), part[p]); });
   std::size_t total = 0;
+  const octomap::point3d& o = set.origin;
+  set.extent = RaySet::Extent{{o.x(), o.y(), o.z()}, {o.x(), o.y(), o.z()}, 0.0};
   for (std::size_t p = 0; p < parts; ++p) {
+    for (int a = 0; a < 3; ++a) {
+      set.extent.lo[a] = std::min(set.extent.lo[a], part[p].extent.lo[a]);
+      set.extent.hi[a] = std::max(set.extent.hi[a], part[p].extent.hi[a]);
+    }
     const std::size_t at = first(p) * per_item, count = part[p].count;
     if (total != at) {
       std::move(set.rays.begin() + at, set.rays.begin() + at + count, set.rays.begin() + total);
