@@ -230,15 +230,20 @@ void startFour(const octomap::OcTree& tree, const octomap::point3d& origin,
 #pragma GCC pop_options
 
 #pragma GCC push_options
-#pragma GCC target("avx512f,avx512dq,avx2,bmi2,popcnt")
+#pragma GCC target("avx512f,avx512dq,avx512vl,avx2,bmi2,popcnt")
+// (GCC 12's own AVX-512 headers warn of their undefined-vector idiom)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
 
-// Whether no ray of `rays` can leave the box, by its length alone: computeRayKeys steps an
+// Whether no ray [from, to) of `rays` can leave the box, by its length alone: computeRayKeys steps an
 // axis from a tMax that is the smallest, and after its first step only while the smallest is
 // at most the length, so a ray takes at most 1 + (length - tMax at the start) / tDelta steps
 // on an axis. Within the steps from the origin's key to the box's side (at least one: the box
 // holds the origin with a voxel to spare), with half a step to spare for the additions'
 // rounding, its keys stay in the box, however it stops.
-bool boundedByBox(const KeyBox& box, const OcTreeKey& origin_key, const PreparedRays& rays) {
+bool boundedByBox(const KeyBox& box, const OcTreeKey& origin_key, const PreparedRays& rays,
+                  std::size_t from, std::size_t to) {
   const std::vector<double>* t[3] = {&rays.t0, &rays.t1, &rays.t2};
   const std::vector<double>* d[3] = {&rays.d0, &rays.d1, &rays.d2};
   const std::vector<std::int64_t>* inc[3] = {&rays.i0, &rays.i1, &rays.i2};
@@ -250,10 +255,115 @@ bool boundedByBox(const KeyBox& box, const OcTreeKey& origin_key, const Prepared
     const double* ta = t[a]->data();
     const double* da = d[a]->data();
     const std::int64_t* ia = inc[a]->data();
-    for (std::size_t k = 0; k < rays.size; ++k)
+    for (std::size_t k = from; k < to; ++k)
       bounded &= ia[k] == 0 || ta[k] + (ia[k] > 0 ? up : down) * da[k] > length[k];
   }
   return bounded;
+}
+
+// markRayKeys' preparation of eight rays at once (AVX-512), for the 8-lane trace: each end's
+// key (KeySpace::toKey's formula, for ends whose coordinates are all below its bound), its
+// bit index, the hits' end keys marked, and computeRayKeys' initialisation as startFour
+// does it, operation for operation. Writes rays [n, n + 8) of `out`; adds to `bounded`
+// whether the rays' lengths keep them in the box (boundedByBox). False, with nothing done,
+// when an end lies beyond the bound (the caller prepares those rays one by one).
+bool startEight(const KeySpace& space, const octomap::point3d& origin,
+                const OcTreeKey& origin_key, const Ray* rays, const std::int64_t stride[3],
+                const KeyBox& box, HitKeys& hits, PreparedRays& out, std::size_t n,
+                bool& any, bool& bounded) {
+  // the rays' x, y | z, (index, hit) bits, transposed from their 16-byte records
+  const float* base = reinterpret_cast<const float*>(rays);
+  const __m512 lo = _mm512_loadu_ps(base), hi = _mm512_loadu_ps(base + 16);
+  const __m512i pick_xy = _mm512_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28, 1, 5, 9, 13, 17, 21, 25, 29);
+  const __m512i pick_zw = _mm512_setr_epi32(2, 6, 10, 14, 18, 22, 26, 30, 3, 7, 11, 15, 19, 23, 27, 31);
+  const __m512 xy = _mm512_permutex2var_ps(lo, pick_xy, hi);
+  const __m512 zw = _mm512_permutex2var_ps(lo, pick_zw, hi);
+  const __m256 ex = _mm512_castps512_ps256(xy), ey = _mm512_extractf32x8_ps(xy, 1);
+  const __m256 ez = _mm512_castps512_ps256(zw);
+  const __m256i bits = _mm256_castps_si256(_mm512_extractf32x8_ps(zw, 1));
+  const __mmask8 hit = _mm256_cmplt_epi32_mask(bits, _mm256_setzero_si256());  // (bit 31)
+  const __m256 e[3] = {ex, ey, ez};
+  // the end keys (toKey: |c| < key_safe in double, then floor(factor * c) + 2^15 in double)
+  const __m512d safe = _mm512_set1_pd(space.keySafe()), factor = _mm512_set1_pd(space.keyFactor());
+  __m512i key[3];
+  __mmask8 near = 0xff;
+  for (int a = 0; a < 3; ++a) {
+    const __m512d c = _mm512_cvtps_pd(e[a]);
+    near &= _mm512_cmp_pd_mask(_mm512_abs_pd(c), safe, _CMP_LT_OQ);
+    const __m512d s = _mm512_mul_pd(factor, c);
+    __m256i i = _mm512_cvttpd_epi32(s);
+    const __mmask8 below = _mm512_cmp_pd_mask(s, _mm512_cvtepi32_pd(i), _CMP_LT_OQ);
+    i = _mm256_mask_sub_epi32(i, below, i, _mm256_set1_epi32(1));
+    key[a] = _mm512_cvtepi32_epi64(_mm256_add_epi32(i, _mm256_set1_epi32(kKeyOffset)));
+  }
+  if (near != 0xff) return false;
+  // bit indices (an end key is inside the box), the empty rays (end key = origin key)
+  const __m512i index = _mm512_add_epi64(
+      _mm512_sub_epi64(key[0], _mm512_set1_epi64(box.lo[0])),
+      _mm512_mullo_epi64(_mm512_set1_epi64(box.n[0]),
+                         _mm512_add_epi64(_mm512_sub_epi64(key[1], _mm512_set1_epi64(box.lo[1])),
+                                          _mm512_mullo_epi64(_mm512_set1_epi64(box.n[1]),
+                                                             _mm512_sub_epi64(key[2], _mm512_set1_epi64(box.lo[2]))))));
+  const __mmask8 trivial = _mm512_cmpeq_epi64_mask(key[0], _mm512_set1_epi64(origin_key[0])) &
+                           _mm512_cmpeq_epi64_mask(key[1], _mm512_set1_epi64(origin_key[1])) &
+                           _mm512_cmpeq_epi64_mask(key[2], _mm512_set1_epi64(origin_key[2]));
+  any |= trivial != 0xff;
+  alignas(64) std::uint64_t lanes[8];
+  _mm512_store_si512(lanes, index);
+  for (unsigned h = hit; h; h &= h - 1) hits.bits.mark(lanes[__builtin_ctz(h)]);
+  // computeRayKeys' start: the float direction and length, then per axis in double
+  __m256 d[3];
+  for (int a = 0; a < 3; ++a) d[a] = _mm256_sub_ps(e[a], _mm256_set1_ps(origin(a)));
+  const __m256 norm_sq = _mm256_add_ps(
+      _mm256_add_ps(_mm256_mul_ps(d[0], d[0]), _mm256_mul_ps(d[1], d[1])), _mm256_mul_ps(d[2], d[2]));
+  const __m256 length = _mm512_cvtpd_ps(_mm512_sqrt_pd(_mm512_cvtps_pd(norm_sq)));
+  const double resolution = space.resolution();
+  const __m512d big = _mm512_set1_pd(std::numeric_limits<double>::max());
+  const __m512d res = _mm512_set1_pd(resolution), zero = _mm512_setzero_pd();
+  const __m512d len = _mm512_cvtps_pd(length);
+  __m512d t_max[3], t_delta[3];
+  __m512i inc[3];
+  __mmask8 fits = 0xff;
+  for (int a = 0; a < 3; ++a) {
+    const double centre = space.tree().keyToCoord(origin_key[a]);
+    double up = centre, down = centre;
+    up += static_cast<float>(1 * resolution * 0.5);
+    down += static_cast<float>(-1 * resolution * 0.5);
+    const __m512d dir = _mm512_cvtps_pd(_mm256_div_ps(d[a], length));
+    const __mmask8 pos = _mm512_cmp_pd_mask(dir, zero, _CMP_GT_OQ);
+    const __mmask8 neg = _mm512_cmp_pd_mask(dir, zero, _CMP_LT_OQ);
+    const __mmask8 moves = pos | neg;
+    const __m512d border = _mm512_mask_blend_pd(pos, _mm512_set1_pd(down), _mm512_set1_pd(up));
+    const __m512d num = _mm512_sub_pd(border, _mm512_set1_pd(static_cast<double>(origin(a))));
+    t_max[a] = _mm512_mask_blend_pd(moves, big, _mm512_div_pd(num, dir));
+    t_delta[a] = _mm512_mask_blend_pd(moves, big, _mm512_div_pd(res, _mm512_abs_pd(dir)));
+    const __m512i s = _mm512_set1_epi64(stride[a]);
+    inc[a] = _mm512_mask_mov_epi64(_mm512_mask_sub_epi64(_mm512_setzero_si512(), neg,
+                                                         _mm512_setzero_si512(), s),
+                                   pos, s);
+    // boundedByBox: at most the steps to the box's side, half a step to spare
+    const double room_up = box.lo[a] + static_cast<int>(box.n[a]) - 1 - origin_key[a] - 0.5;
+    const double room_down = origin_key[a] - box.lo[a] - 0.5;
+    const __m512d room = _mm512_mask_blend_pd(pos, _mm512_set1_pd(room_down), _mm512_set1_pd(room_up));
+    fits &= ~moves | _mm512_cmp_pd_mask(_mm512_add_pd(t_max[a], _mm512_mul_pd(room, t_delta[a])),
+                                        len, _CMP_GT_OQ);
+  }
+  bounded &= (fits | trivial) == 0xff;
+  // an empty ray: a lane that stops at its first step without a mark
+  const __m512d one = _mm512_set1_pd(1.0);
+  double* t_out[3] = {&out.t0[n], &out.t1[n], &out.t2[n]};
+  double* d_out[3] = {&out.d0[n], &out.d1[n], &out.d2[n]};
+  std::int64_t* i_out[3] = {&out.i0[n], &out.i1[n], &out.i2[n]};
+  for (int a = 0; a < 3; ++a) {
+    _mm512_storeu_pd(t_out[a], _mm512_mask_blend_pd(trivial, t_max[a], zero));
+    _mm512_storeu_pd(d_out[a], _mm512_mask_blend_pd(trivial, t_delta[a], one));
+    _mm512_storeu_si512(i_out[a], _mm512_mask_blend_epi64(trivial, inc[a], _mm512_setzero_si512()));
+  }
+  _mm512_storeu_pd(&out.length[n], _mm512_mask_blend_pd(
+                                       trivial, len,
+                                       _mm512_set1_pd(-std::numeric_limits<double>::infinity())));
+  _mm512_storeu_si512(&out.end[n], index);
+  return true;
 }
 
 // The 8-lane trace's marks: a lane's bit tested by a gather of its word, set when not yet set
@@ -372,6 +482,7 @@ void traceLanes8(const PreparedRays& rays, std::int64_t origin_index, std::uint6
   marks.flush();
 }
 
+#pragma GCC diagnostic pop
 #pragma GCC pop_options
 #endif
 
@@ -387,7 +498,7 @@ Trace vectorTrace() {
     if (want == "scalar" || !__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("bmi2"))
       return Trace::kScalar;
     if (want == "avx2" || !__builtin_cpu_supports("avx512f") ||
-        !__builtin_cpu_supports("avx512dq"))
+        !__builtin_cpu_supports("avx512dq") || !__builtin_cpu_supports("avx512vl"))
       return Trace::kAvx2;
     return Trace::kAvx512;
   }();
@@ -428,35 +539,18 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
   if (trace == Trace::kScalar) return traceScalar();
 #ifdef OCTOFUSE_AVX2_TRACE
   thread_local PreparedRays rays;
-  rays.resize(end - begin + 4);
+  rays.resize(end - begin + 8);
   std::size_t n = 0;
-  bool any = false;  // a ray that is not empty
+  bool any = false;      // a ray that is not empty
+  bool bounded = true;   // (the 8-lane trace) every ray kept in the box by its length
   const std::int64_t stride[3] = {1, std::int64_t{box.n[0]},
                                   std::int64_t{box.n[0]} * std::int64_t{box.n[1]}};
-  std::size_t r = begin;
-  for (; r + 4 <= end; r += 4) {
-    bool trivial[4];
-    std::int64_t end_index[4];
-    for (int j = 0; j < 4; ++j) {
-      const Ray& ray = set.rays[r + j];
-      OcTreeKey end_key;
-      space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), end_key);
-      if (ray.hit) hits.add(end_key);
-      trivial[j] = end_key == origin_key;
-      any |= !trivial[j];
-      std::uint64_t i = 0;
-      box.index(end_key[0], end_key[1], end_key[2], i);  // (an end key is inside)
-      end_index[j] = static_cast<std::int64_t>(i);
-    }
-    startFour(tree, set.origin, origin_key, &set.rays[r], trivial, stride, end_index, rays, n);
-    n += 4;
-  }
-  for (; r < end; ++r) {
-    const Ray& ray = set.rays[r];
+  // one ray prepared alone: an empty one is left out
+  auto prepareOne = [&](const Ray& ray) {
     OcTreeKey end_key;
     space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), end_key);
     if (ray.hit) hits.add(end_key);
-    if (end_key == origin_key) continue;  // computeRayKeys: an empty ray
+    if (end_key == origin_key) return;  // computeRayKeys: an empty ray
     any = true;
     const RayStart s = rayStart(tree, set.origin, ray.end, origin_key);
     std::uint64_t end_index = 0;
@@ -473,13 +567,48 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
     rays.i2[n] = s.step[2] * stride[2];
     rays.end[n] = static_cast<std::int64_t>(end_index);
     ++n;
+  };
+  std::size_t r = begin;
+  if (trace == Trace::kAvx512) {
+    for (; r + 8 <= end; r += 8) {
+      if (startEight(space, set.origin, origin_key, &set.rays[r], stride, box, hits, rays, n,
+                     any, bounded)) {
+        n += 8;
+      } else {
+        const std::size_t from = n;
+        for (std::size_t j = r; j < r + 8; ++j) prepareOne(set.rays[j]);
+        bounded &= boundedByBox(box, origin_key, rays, from, n);
+      }
+    }
+    const std::size_t from = n;
+    for (; r < end; ++r) prepareOne(set.rays[r]);
+    bounded &= boundedByBox(box, origin_key, rays, from, n);
+  } else {
+    for (; r + 4 <= end; r += 4) {
+      bool trivial[4];
+      std::int64_t end_index[4];
+      for (int j = 0; j < 4; ++j) {
+        const Ray& ray = set.rays[r + j];
+        OcTreeKey end_key;
+        space.toKey(ray.end.x(), ray.end.y(), ray.end.z(), end_key);
+        if (ray.hit) hits.add(end_key);
+        trivial[j] = end_key == origin_key;
+        any |= !trivial[j];
+        std::uint64_t i = 0;
+        box.index(end_key[0], end_key[1], end_key[2], i);  // (an end key is inside)
+        end_index[j] = static_cast<std::int64_t>(i);
+      }
+      startFour(tree, set.origin, origin_key, &set.rays[r], trivial, stride, end_index, rays, n);
+      n += 4;
+    }
+    for (; r < end; ++r) prepareOne(set.rays[r]);
   }
   rays.size = n;
   if (!any) return true;
   mark(origin_index);  // every ray's first key
   if (trace == Trace::kAvx512) {
     // (a block with a ray its length does not keep in the box, never seen: traced key by key)
-    if (!boundedByBox(box, origin_key, rays)) return traceScalar();
+    if (!bounded) return traceScalar();
     const auto origin = static_cast<std::int64_t>(origin_index);
     if (sink.bytes) {
       LaneBytes marks(sink.bytes, box.voxels());

@@ -7,9 +7,9 @@
 namespace octofuse {
 
 void detail::checkCount(std::size_t n, const char* what) {
-  if (n > std::numeric_limits<std::uint32_t>::max())
+  if (n > kMaxRayInputs)
     throw InvalidArgument(std::string("too many ") + what + " for one insert (" +
-                          std::to_string(n) + "; at most 2^32 - 1)");
+                          std::to_string(n) + "; at most 2^31 - 1)");
 }
 
 octomap::point3d sensorOrigin(const KeySpace& space, double x, double y, double z,
@@ -31,8 +31,8 @@ RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const doubl
   RaySet set;
   set.origin = sensorOrigin(space, origin[0], origin[1], origin[2], "origin is");
   set.cut_range = options.max_range ? *options.max_range : -1.0;
-  detail::fillInParallel(set, n, 1, sigma != nullptr, options.discretize ? &space : nullptr,
-                         threads, 65536,
+  detail::fillInParallel(space, set, {n, 1, 65536}, sigma != nullptr, options.discretize,
+                         threads,
                          [&](std::size_t begin, std::size_t end, detail::RayWriter& chunk) {
     detail::RayWriter out = chunk;  // (a local: its count stays in a register)
     for (std::size_t i = begin; i < end; ++i) {
@@ -41,7 +41,7 @@ RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const doubl
         ++out.stats.dropped;  // non-finite or outside the key range
         continue;
       }
-      out.add(Ray{p, true, static_cast<std::uint32_t>(i)},
+      out.add(Ray{p, static_cast<std::uint32_t>(i), true},
               sigma ? detail::measuredSigma(sigma, i) : 0.0f);
     }
     chunk = out;

@@ -24,8 +24,8 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
   if (ray_range) set.cut_range = max_range;
   const std::size_t rows = (height + stride - 1) / stride;
   const std::size_t columns = (width + stride - 1) / stride;
-  detail::fillInParallel(set, rows, columns, sigma != nullptr,
-                         options.discretize ? &space : nullptr, threads, 64,
+  detail::fillInParallel(space, set, {rows, columns, 64}, sigma != nullptr, options.discretize,
+                         threads,
                          [&](std::size_t first, std::size_t last, detail::RayWriter& part) {
     for (std::size_t v = first * stride; v < last * stride && v < height; v += stride) {
       const T* row = depth + v * width;

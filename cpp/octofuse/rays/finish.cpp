@@ -3,6 +3,7 @@
 #include "octofuse/util/flat_table.hpp"
 #include "octofuse/util/parallel.hpp"
 #include "octofuse/rays/rays.hpp"
+#include "octofuse/rays/sources.hpp"
 #include "octofuse/util/recent_keys.hpp"
 #include "octofuse/util/key_box.hpp"
 
@@ -88,7 +89,7 @@ void discretize(const KeySpace& space, RaySet& set, int threads) {
         earlier = dense ? (ray.hit ? hit_bits[s] : free_bits[s])->test(indexOf(key))
                         : (ray.hit ? hit_keys[s] : free_keys[s]).contains(key);
       if (earlier) continue;
-      rays.push_back(Ray{space.tree().keyToCoord(key), ray.hit, ray.index});
+      rays.push_back(Ray{space.tree().keyToCoord(key), ray.index, ray.hit});
       if (!set.sigma.empty()) sigma.push_back(set.sigma[i]);
     }
   }
@@ -136,15 +137,11 @@ void keepRays(RayVector&& rays) {
 }
 
 void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int threads) {
+  if (set.finished) return;  // (the source applied the last rule as it wrote the rays)
   if (discretize_rays) discretize(space, set, threads);
   const point3d origin = set.origin;
-  const double max_range = set.cut_range;
   const bool weighted = !set.sigma.empty();
-  // rayFits' bound on a ray's keys, as a bound on its L1 length with a margin of 4 keys more
-  // than rayFits' (its division is taken as a multiplication here): a ray within it, of a
-  // float length far from underflow, ending in the key range, fits; any other is asked exactly
-  const double inverse_resolution = 1.0 / space.resolution();
-  const double max_l1_keys = static_cast<double>(kMaxRayKeys) - 8.0;
+  const detail::RayFinish finish(space, origin, set.cut_range);
   // chunks of the rays, each kept in place at its chunk's start, on several threads; then the
   // chunks' kept rays are moved together (nothing moves when none was dropped)
   const std::size_t n = set.rays.size();
@@ -160,31 +157,7 @@ void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int th
     for (std::size_t i = begin; i < end; ++i) {
       Ray ray = set.rays[i];
       float sigma = weighted ? set.sigma[i] : 0.0f;
-      point3d d = ray.end - origin;
-      bool cut = false;
-      // insertPointCloud's maxrange rule: a ray longer than max_range is cut there, only clears
-      if (max_range > 0.0 && d.norm() > max_range) {
-        ray.end = origin + d.normalized() * static_cast<float>(max_range);
-        ray.hit = false;
-        sigma = 0.0f;
-        d = ray.end - origin;
-        cut = true;
-      }
-      const float l1 = std::abs(d.x()) + std::abs(d.y()) + std::abs(d.z());
-      const float norm_sq = d.x() * d.x() + d.y() * d.y() + d.z() * d.z();  // (Vector3::norm's)
-      const bool fits = (!cut && norm_sq >= 1e-30f && l1 * inverse_resolution < max_l1_keys &&
-                         space.inKeyRange(ray.end)) ||
-                        space.rayFits(origin, ray.end);
-      if (!fits) {
-        ++c.dropped;
-        continue;
-      }
-      ++(ray.hit ? c.hits : c.free_rays);
-      for (int a = 0; a < 3; ++a) {
-        e.lo[a] = std::min(e.lo[a], ray.end(a));
-        e.hi[a] = std::max(e.hi[a], ray.end(a));
-      }
-      e.l1 += l1;
+      if (!finish.apply(ray, sigma, c, e)) continue;
       set.rays[out] = ray;
       if (weighted) set.sigma[out] = sigma;
       ++out;
@@ -217,6 +190,7 @@ void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int th
   }
   set.rays.resize(total);
   if (weighted) set.sigma.resize(total);
+  set.finished = true;
 }
 
 }  // namespace octofuse

@@ -55,6 +55,10 @@ class KeySpace {
   /// Whether OctoMap's computeRayKeys can trace origin -> end: within its KeyRay buffer, end
   /// inside the key range, a float length that neither over- nor underflows.
   bool rayFits(const octomap::point3d& origin, const octomap::point3d& end) const;
+  /// OctoMap's resolution factor (1 / resolution) and the fast checks' bound: |c| below it
+  /// has the key keyOf gives (for vector versions of toKey).
+  double keyFactor() const { return key_factor_; }
+  double keySafe() const { return key_safe_; }
   /// The key range's half width, metres (for messages).
   double extent() const { return kKeyOffset * tree_->getResolution(); }
 

@@ -10,6 +10,7 @@
 #include "octofuse/measurement.hpp"
 #include "octofuse/rays/key_space.hpp"
 
+#include <cstddef>
 #include <cstdint>
 #include <memory>
 #include <type_traits>
@@ -36,12 +37,16 @@ struct RayEnd {
 
 /// One ray from the set's origin: it clears the voxels it crosses (its end voxel excluded)
 /// and, if `hit`, marks its end voxel occupied. `index` is the input element it came from
-/// (point, pixel or beam), for the colours of a colour map.
+/// (point, pixel or beam), for the colours of a colour map. 16 bytes: the stages read and
+/// write every ray, and a frame's rays do not stay in a core's cache.
 struct Ray {
   RayEnd end;
-  bool hit;
-  std::uint32_t index;
+  std::uint32_t index : 31;
+  std::uint32_t hit : 1;
 };
+static_assert(sizeof(Ray) == 16);
+/// Inputs are indexed by 31 bits.
+constexpr std::size_t kMaxRayInputs = (std::size_t{1} << 31) - 1;
 
 /// An allocator that default-initialises (a vector of rays grows without writing them).
 template <class T>
@@ -87,10 +92,12 @@ struct RaySet {
   /// A Euclidean max range finishRays still applies (clouds and depth images in ray mode,
   /// as OctoMap's insertPointCloud cuts rays), or < 0.
   double cut_range = -1.0;
-  /// no_information and dropped counted by the source; hits and free_rays by finishRays.
+  /// no_information, dropped, hits and free_rays, counted as the rays are made and finished.
   InsertStats stats;
-  /// Set by finishRays: the box of the origin and the rays' ends (per axis, float), and the
-  /// sum of the rays' L1 lengths (metres).
+  /// Whether the last rule was applied (as the source wrote the rays, without discretize).
+  bool finished = false;
+  /// The box of the origin and the rays' ends (per axis, float), and (once finished) the sum
+  /// of the rays' L1 lengths (metres).
   struct Extent {
     float lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
     double l1 = 0.0;

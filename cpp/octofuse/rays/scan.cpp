@@ -28,8 +28,8 @@ RaySet scanRays(const KeySpace& space, const T* ranges, const BeamLayout& layout
       sin_a[c] = std::sin(layout.azimuth[c]);
     }
   }
-  detail::fillInParallel(set, n, 1, sigma != nullptr, options.discretize ? &space : nullptr, 1,
-                         std::max<std::size_t>(n, 1),
+  detail::fillInParallel(space, set, {n, 1, std::max<std::size_t>(n, 1)}, sigma != nullptr,
+                         options.discretize, 1,
                          [&](std::size_t begin, std::size_t end, detail::RayWriter& out) {
     for (std::size_t i = begin; i < end; ++i) {
       double r = static_cast<double>(ranges[i]);

@@ -35,32 +35,95 @@ inline float measuredSigma(const float* sigma, std::size_t i) {
   return static_cast<float>(s);
 }
 
+/// The last rule of stage 1 for one ray (rays/rays.hpp): insertPointCloud's Euclidean
+/// max-range cut, then the rays OctoMap cannot trace dropped. The ray sources apply it as they
+/// write each ray; finishRays applies it after discretize.
+class RayFinish {
+ public:
+  RayFinish(const KeySpace& space, const octomap::point3d& origin, double cut_range)
+      : space_(space),
+        origin_(origin),
+        cut_range_(cut_range),
+        inverse_resolution_(1.0 / space.resolution()) {}
+  /// Cuts `ray` (and its σ), counts it into `counts` (a hit, a ray without return, or
+  /// dropped) and its end into `extent`; false when it is dropped.
+  [[gnu::always_inline]] bool apply(Ray& ray, float& sigma, InsertStats& counts,
+                                    RaySet::Extent& extent) const {
+    octomap::point3d d = ray.end - origin_;
+    bool cut = false;
+    // a ray longer than max_range is cut there, and only clears
+    if (cut_range_ > 0.0 && d.norm() > cut_range_) {
+      ray.end = origin_ + d.normalized() * static_cast<float>(cut_range_);
+      ray.hit = false;
+      sigma = 0.0f;
+      d = ray.end - origin_;
+      cut = true;
+    }
+    // rayFits' bound on a ray's keys as a bound on its L1 length, with a margin of 4 keys more
+    // than rayFits' (its division taken as a multiplication here): a ray within it, of a
+    // float length far from underflow, ending in the key range, fits; any other is asked
+    // exactly
+    const float l1 = std::abs(d.x()) + std::abs(d.y()) + std::abs(d.z());
+    const float norm_sq = d.x() * d.x() + d.y() * d.y() + d.z() * d.z();  // (Vector3::norm's)
+    const bool fits = (!cut && norm_sq >= 1e-30f &&
+                       l1 * inverse_resolution_ < static_cast<double>(kMaxRayKeys) - 8.0 &&
+                       space_.inKeyRange(ray.end)) ||
+                      space_.rayFits(origin_, ray.end);
+    if (!fits) {
+      ++counts.dropped;
+      return false;
+    }
+    ++(ray.hit ? counts.hits : counts.free_rays);
+    for (int a = 0; a < 3; ++a) {
+      extent.lo[a] = std::min(extent.lo[a], ray.end(a));
+      extent.hi[a] = std::max(extent.hi[a], ray.end(a));
+    }
+    extent.l1 += l1;
+    return true;
+  }
+
+ private:
+  const KeySpace& space_;
+  octomap::point3d origin_;
+  double cut_range_;
+  double inverse_resolution_;
+};
+
 /// Where a ray source writes the rays of one chunk of its input: in place, at the chunk's
-/// share of the set's vectors, with the chunk's counts.
+/// share of the set's vectors, with the chunk's counts and the extent of its ends.
 struct RayWriter {
   Ray* rays = nullptr;
   float* sigma = nullptr;  ///< (with a range model)
   std::size_t count = 0;
   InsertStats stats;
-  RaySet::Extent extent{{kHuge, kHuge, kHuge}, {-kHuge, -kHuge, -kHuge}, 0.0};  ///< of the ends
+  static constexpr float kHuge = 3.0e38f;
+  RaySet::Extent extent{{kHuge, kHuge, kHuge}, {-kHuge, -kHuge, -kHuge}, 0.0};
+  /// The last rule, applied to each ray before it is written; null with discretize (which
+  /// comes first: finishRays applies the rule after it).
+  const RayFinish* finish = nullptr;
   /// With discretize (the key space, else null): a ray is not written when a recent ray of
   /// the chunk ended in its voxel (both hits, or both not): it is not its voxel's first ray,
   /// the one discretize keeps. Neighbouring pixels share end voxels, so most rays of a
   /// discretized insert are never written.
   const KeySpace* discrete = nullptr;
   std::uint64_t recent[64];
-  void add(const Ray& ray, float along) {
-    if (discrete && repeats(ray)) return;
+
+  // (inlined into each source's loop: the writer's fields then live in registers)
+  [[gnu::always_inline]] void add(Ray ray, float along) {
+    if (finish) {
+      if (!finish->apply(ray, along, stats, extent)) return;
+    } else {
+      if (discrete && repeats(ray)) return;
+      for (int a = 0; a < 3; ++a) {
+        extent.lo[a] = std::min(extent.lo[a], ray.end(a));
+        extent.hi[a] = std::max(extent.hi[a], ray.end(a));
+      }
+    }
     rays[count] = ray;
     if (sigma) sigma[count] = along;
     ++count;
-    for (int a = 0; a < 3; ++a) {
-      extent.lo[a] = std::min(extent.lo[a], ray.end(a));
-      extent.hi[a] = std::max(extent.hi[a], ray.end(a));
-    }
   }
-  static constexpr float kHuge = 3.0e38f;
-  bool repeats(const Ray& ray) {
+  [[gnu::always_inline]] bool repeats(const Ray& ray) {
     octomap::OcTreeKey key;
     discrete->toKey(ray.end.x(), ray.end.y(), ray.end.z(), key);  // (sources checked the range)
     const std::uint64_t packed = key[0] | (std::uint64_t{key[1]} << 16) |
@@ -80,31 +143,45 @@ inline void addRay(const KeySpace& space, RayWriter& out, const WorldPoint& e, b
     ++out.stats.dropped;
     return;
   }
-  out.add(Ray{end, hit, static_cast<std::uint32_t>(index)}, along);
+  out.add(Ray{end, static_cast<std::uint32_t>(index), hit}, along);
 }
 
-/// Runs a ray source over input items [0, n) (points, image rows, beams) in contiguous chunks
-/// on up to `threads` threads. Each item gives at most `per_item` rays; a chunk writes its
-/// rays (and σ, when `weighted`) in place, at its items' share of the set's vectors, and
-/// counts into its own stats; then the chunks' rays are moved together, in input order (only
-/// the chunks after one that dropped a ray move). The set's extent is its origin's and ends'
-/// (the sensor's origin must be set before). `discrete`: the key space, for a discretized
-/// insert (RayWriter::discrete), else null. fill(begin, end, writer) adds the rays of
-/// items [begin, end) to the writer.
+/// How a ray source's input is split: `items` items (points, image rows, beams), each giving
+/// at most `per_item` rays, in chunks of at least `min_chunk` items.
+struct Chunks {
+  std::size_t items;
+  std::size_t per_item;
+  std::size_t min_chunk;
+};
+
+/// Runs a ray source over its input items in contiguous chunks on up to `threads` threads.
+/// A chunk writes its rays (and σ, when `weighted`) in place, at its items' share of the
+/// set's vectors, and counts into its own stats; then the chunks' rays are moved together,
+/// in input order (only the chunks after one that dropped a ray move). The rays are finished
+/// as they are written (RayFinish: the set's origin and cut_range must be set before), except
+/// with `discretize`, where finishRays finishes them; the set's extent is its origin's and
+/// ends'. fill(begin, end, writer) adds the rays of items [begin, end) to the writer.
 template <class Fill>
-void fillInParallel(RaySet& set, std::size_t n, std::size_t per_item, bool weighted,
-                    const KeySpace* discrete, int threads, std::size_t min_chunk, Fill&& fill) {
-  const std::size_t parts = std::clamp<std::size_t>(n / std::max<std::size_t>(min_chunk, 1), 1,
-                                                    static_cast<std::size_t>(std::max(threads, 1)));
+void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weighted,
+                    bool discretize, int threads, Fill&& fill) {
+  const std::size_t n = chunks.items, per_item = chunks.per_item;
+  const std::size_t parts = std::clamp<std::size_t>(
+      n / std::max<std::size_t>(chunks.min_chunk, 1), 1,
+      static_cast<std::size_t>(std::max(threads, 1)));
   set.rays.resize(n * per_item);
   if (weighted) set.sigma.resize(n * per_item);
+  const RayFinish finish(space, set.origin, set.cut_range);
   std::vector<RayWriter> part(parts);
   auto first = [&](std::size_t p) { return n * p / parts; };
   for (std::size_t p = 0; p < parts; ++p) {
     part[p].rays = set.rays.data() + first(p) * per_item;
     if (weighted) part[p].sigma = set.sigma.data() + first(p) * per_item;
-    part[p].discrete = discrete;
-    if (discrete) std::fill(std::begin(part[p].recent), std::end(part[p].recent), ~std::uint64_t{0});
+    if (discretize) {
+      part[p].discrete = &space;
+      std::fill(std::begin(part[p].recent), std::end(part[p].recent), ~std::uint64_t{0});
+    } else {
+      part[p].finish = &finish;
+    }
   }
   if (parts == 1) fill(std::size_t{0}, n, part[0]);
   else runParallel(parts, [&](std::size_t p) { fill(first(p), first(p + 1), part[p]); });
@@ -116,6 +193,7 @@ void fillInParallel(RaySet& set, std::size_t n, std::size_t per_item, bool weigh
       set.extent.lo[a] = std::min(set.extent.lo[a], part[p].extent.lo[a]);
       set.extent.hi[a] = std::max(set.extent.hi[a], part[p].extent.hi[a]);
     }
+    set.extent.l1 += part[p].extent.l1;
     const std::size_t at = first(p) * per_item, count = part[p].count;
     if (total != at) {
       std::move(set.rays.begin() + at, set.rays.begin() + at + count, set.rays.begin() + total);
@@ -126,12 +204,15 @@ void fillInParallel(RaySet& set, std::size_t n, std::size_t per_item, bool weigh
     total += count;
     set.stats.no_information += part[p].stats.no_information;
     set.stats.dropped += part[p].stats.dropped;
+    set.stats.hits += part[p].stats.hits;
+    set.stats.free_rays += part[p].stats.free_rays;
   }
   set.rays.resize(total);
   if (weighted) set.sigma.resize(total);
+  set.finished = !discretize;
 }
 
-/// Inputs are indexed by 32 bits.
+/// Inputs are indexed by 31 bits (kMaxRayInputs).
 void checkCount(std::size_t n, const char* what);
 
 }  // namespace octofuse::detail
