@@ -8,6 +8,7 @@
 #include "octofuse/util/key_box.hpp"
 
 #include <algorithm>
+#include <cstring>
 #include <memory>
 
 namespace octofuse {
@@ -158,7 +159,7 @@ void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int th
       Ray ray = set.rays[i];
       float sigma = weighted ? set.sigma[i] : 0.0f;
       if (!finish.apply(ray, sigma, c, e)) continue;
-      set.rays[out] = ray;
+      std::memcpy(static_cast<void*>(&set.rays[out]), &ray, sizeof(Ray));  // (whole: see RayWriter)
       if (weighted) set.sigma[out] = sigma;
       ++out;
     }

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include <cmath>
+#include <cstring>
 #include <sstream>
 #include <string>
 
@@ -119,7 +120,9 @@ struct RayWriter {
         extent.hi[a] = std::max(extent.hi[a], ray.end(a));
       }
     }
-    rays[count] = ray;
+    // (copied whole: an assignment may write the bit-fields by reading the destination's
+    // word first, a cache miss per ray)
+    std::memcpy(static_cast<void*>(rays + count), &ray, sizeof(Ray));
     if (sigma) sigma[count] = along;
     ++count;
   }
