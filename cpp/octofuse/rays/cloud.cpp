@@ -41,7 +41,7 @@ RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const doubl
         ++out.stats.dropped;  // non-finite or outside the key range
         continue;
       }
-      out.add(Ray{p, static_cast<std::uint32_t>(i), true},
+      out.add(p, static_cast<std::uint32_t>(i), true,
               sigma ? detail::measuredSigma(sigma, i) : 0.0f);
     }
     chunk = out;

@@ -156,10 +156,13 @@ void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int th
     InsertStats c;
     RaySet::Extent e{{origin.x(), origin.y(), origin.z()}, {origin.x(), origin.y(), origin.z()}, 0.0};
     for (std::size_t i = begin; i < end; ++i) {
-      Ray ray = set.rays[i];
+      const Ray& ray = set.rays[i];
+      point3d end = ray.end;
+      bool hit = ray.hit;
+      const std::uint32_t index = ray.index;
       float sigma = weighted ? set.sigma[i] : 0.0f;
-      if (!finish.apply(ray, sigma, c, e)) continue;
-      std::memcpy(static_cast<void*>(&set.rays[out]), &ray, sizeof(Ray));  // (whole: see RayWriter)
+      if (!finish.apply(end, hit, sigma, c, e)) continue;
+      detail::RayWriter::store(&set.rays[out], end, index, hit);
       if (weighted) set.sigma[out] = sigma;
       ++out;
     }

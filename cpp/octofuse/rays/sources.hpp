@@ -9,6 +9,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <xmmintrin.h>
 #include <sstream>
 #include <string>
 
@@ -48,16 +49,16 @@ class RayFinish {
         inverse_resolution_(1.0 / space.resolution()) {}
   /// Cuts `ray` (and its σ), counts it into `counts` (a hit, a ray without return, or
   /// dropped) and its end into `extent`; false when it is dropped.
-  [[gnu::always_inline]] bool apply(Ray& ray, float& sigma, InsertStats& counts,
-                                    RaySet::Extent& extent) const {
-    octomap::point3d d = ray.end - origin_;
+  [[gnu::always_inline]] bool apply(octomap::point3d& end, bool& hit, float& sigma,
+                                    InsertStats& counts, RaySet::Extent& extent) const {
+    octomap::point3d d = end - origin_;
     bool cut = false;
     // a ray longer than max_range is cut there, and only clears
     if (cut_range_ > 0.0 && d.norm() > cut_range_) {
-      ray.end = origin_ + d.normalized() * static_cast<float>(cut_range_);
-      ray.hit = false;
+      end = origin_ + d.normalized() * static_cast<float>(cut_range_);
+      hit = false;
       sigma = 0.0f;
-      d = ray.end - origin_;
+      d = end - origin_;
       cut = true;
     }
     // rayFits' bound on a ray's keys as a bound on its L1 length, with a margin of 4 keys more
@@ -68,16 +69,16 @@ class RayFinish {
     const float norm_sq = d.x() * d.x() + d.y() * d.y() + d.z() * d.z();  // (Vector3::norm's)
     const bool fits = (!cut && norm_sq >= 1e-30f &&
                        l1 * inverse_resolution_ < static_cast<double>(kMaxRayKeys) - 8.0 &&
-                       space_.inKeyRange(ray.end)) ||
-                      space_.rayFits(origin_, ray.end);
+                       space_.inKeyRange(end)) ||
+                      space_.rayFits(origin_, end);
     if (!fits) {
       ++counts.dropped;
       return false;
     }
-    ++(ray.hit ? counts.hits : counts.free_rays);
+    ++(hit ? counts.hits : counts.free_rays);
     for (int a = 0; a < 3; ++a) {
-      extent.lo[a] = std::min(extent.lo[a], ray.end(a));
-      extent.hi[a] = std::max(extent.hi[a], ray.end(a));
+      extent.lo[a] = std::min(extent.lo[a], end(a));
+      extent.hi[a] = std::max(extent.hi[a], end(a));
     }
     extent.l1 += l1;
     return true;
@@ -110,27 +111,35 @@ struct RayWriter {
   std::uint64_t recent[64];
 
   // (inlined into each source's loop: the writer's fields then live in registers)
-  [[gnu::always_inline]] void add(Ray ray, float along) {
+  [[gnu::always_inline]] void add(octomap::point3d end, std::uint32_t index, bool hit,
+                                  float along) {
     if (finish) {
-      if (!finish->apply(ray, along, stats, extent)) return;
+      if (!finish->apply(end, hit, along, stats, extent)) return;
     } else {
-      if (discrete && repeats(ray)) return;
+      if (discrete && repeats(end, hit)) return;
       for (int a = 0; a < 3; ++a) {
-        extent.lo[a] = std::min(extent.lo[a], ray.end(a));
-        extent.hi[a] = std::max(extent.hi[a], ray.end(a));
+        extent.lo[a] = std::min(extent.lo[a], end(a));
+        extent.hi[a] = std::max(extent.hi[a], end(a));
       }
     }
-    // (copied whole: an assignment may write the bit-fields by reading the destination's
-    // word first, a cache miss per ray)
-    std::memcpy(static_cast<void*>(rays + count), &ray, sizeof(Ray));
+    store(rays + count, end, index, hit);
     if (sigma) sigma[count] = along;
     ++count;
   }
-  [[gnu::always_inline]] bool repeats(const Ray& ray) {
+  /// A ray written as one 16-byte store of values in registers (built in memory and copied,
+  /// or assigned field by field, it costs a stall or a read of the destination per ray).
+  [[gnu::always_inline]] static void store(Ray* dst, const octomap::point3d& end,
+                                           std::uint32_t index, bool hit) {
+    const std::uint32_t word = index | (std::uint32_t{hit} << 31);  // (Ray's bit-fields)
+    float w;
+    std::memcpy(&w, &word, sizeof w);
+    _mm_storeu_ps(reinterpret_cast<float*>(dst), _mm_setr_ps(end.x(), end.y(), end.z(), w));
+  }
+  [[gnu::always_inline]] bool repeats(const octomap::point3d& end, bool hit) {
     octomap::OcTreeKey key;
-    discrete->toKey(ray.end.x(), ray.end.y(), ray.end.z(), key);  // (sources checked the range)
+    discrete->toKey(end.x(), end.y(), end.z(), key);  // (sources checked the range)
     const std::uint64_t packed = key[0] | (std::uint64_t{key[1]} << 16) |
-                                 (std::uint64_t{key[2]} << 32) | (std::uint64_t{!ray.hit} << 48);
+                                 (std::uint64_t{key[2]} << 32) | (std::uint64_t{!hit} << 48);
     std::uint64_t& slot = recent[(packed * 0x9E3779B97F4A7C15ull) >> 58];
     if (slot == packed) return true;
     slot = packed;
@@ -146,7 +155,7 @@ inline void addRay(const KeySpace& space, RayWriter& out, const WorldPoint& e, b
     ++out.stats.dropped;
     return;
   }
-  out.add(Ray{end, static_cast<std::uint32_t>(index), hit}, along);
+  out.add(end, static_cast<std::uint32_t>(index), hit, along);
 }
 
 /// How a ray source's input is split: `items` items (points, image rows, beams), each giving
