@@ -148,8 +148,9 @@ struct RayWriter {
 };
 
 /// Adds a ray ending at world point e (dropped, counted, when outside the key range).
-inline void addRay(const KeySpace& space, RayWriter& out, const WorldPoint& e, bool hit,
-                   std::size_t index, float along) {
+[[gnu::always_inline]] inline void addRay(const KeySpace& space, RayWriter& out,
+                                          const WorldPoint& e, bool hit, std::size_t index,
+                                          float along) {
   octomap::point3d end;
   if (!space.floatPoint(e.x, e.y, e.z, end)) {
     ++out.stats.dropped;
