@@ -20,6 +20,25 @@ def test_one_cloud_matches_native_bytes(native_reference, resolution, discretize
     assert m.to_bytes("bt") == bt
 
 
+@pytest.mark.parametrize("far", [False, True])
+@pytest.mark.parametrize("threads", [1, 3])
+def test_discretize_over_chunks_matches_native(native_reference, far, threads):
+    # 140k points: three chunks on three threads, each de-duplicating its own part (a voxel's
+    # first ray kept, the later chunks' dropped); with far points, a box of the ends beyond
+    # 2^26 voxels (hash sets instead of bits); pixels in a row sharing voxels, as the ray
+    # sources' filter expects, and the same voxels again later in the cloud
+    points = room_cloud(70000, seed=3)
+    points = np.concatenate([points[np.argsort(points[:, 0], kind="stable")], points[::-1]])
+    if far:
+        points = np.concatenate([points, [[260.0, -250.0, 1.0], [-255.0, 245.0, 2.0]]])
+    origin = (0.013, -0.021, 1.007)
+    bt, ot = native_reference([(points, origin)], 0.1, discretize=True)
+    m = OccupancyMap(0.1, threads=threads)
+    m.insert_point_cloud(points, origin, discretize=True)
+    assert m.to_bytes("ot") == ot
+    assert m.to_bytes("bt") == bt
+
+
 @pytest.mark.parametrize("threads", [1, 2])
 def test_mapping_run_with_max_range_matches_native(native_reference, threads):
     rng = np.random.default_rng(7)
