@@ -236,12 +236,12 @@ void startFour(const octomap::OcTree& tree, const octomap::point3d& origin,
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #pragma GCC diagnostic ignored "-Wuninitialized"
 
-// Whether no ray [from, to) of `rays` can leave the box, by its length alone: computeRayKeys steps an
-// axis from a tMax that is the smallest, and after its first step only while the smallest is
-// at most the length, so a ray takes at most 1 + (length - tMax at the start) / tDelta steps
-// on an axis. Within the steps from the origin's key to the box's side (at least one: the box
-// holds the origin with a voxel to spare), with half a step to spare for the additions'
-// rounding, its keys stay in the box, however it stops.
+// Whether no ray [from, to) of `rays` can leave the box, by its length alone: computeRayKeys
+// steps an axis from a tMax that is the smallest, and after its first step only while the
+// smallest is at most the length, so a ray takes at most 1 + (length - tMax at the start) /
+// tDelta steps on an axis. Within the steps from the origin's key to the box's side (at least
+// one: the box holds the origin with a voxel to spare), with half a step to spare for the
+// additions' rounding, its keys stay in the box, however it stops.
 bool boundedByBox(const KeyBox& box, const OcTreeKey& origin_key, const PreparedRays& rays,
                   std::size_t from, std::size_t to) {
   const std::vector<double>* t[3] = {&rays.t0, &rays.t1, &rays.t2};
@@ -274,8 +274,10 @@ bool startEight(const KeySpace& space, const octomap::point3d& origin,
   // the rays' x, y | z, (index, hit) bits, transposed from their 16-byte records
   const float* base = reinterpret_cast<const float*>(rays);
   const __m512 lo = _mm512_loadu_ps(base), hi = _mm512_loadu_ps(base + 16);
-  const __m512i pick_xy = _mm512_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28, 1, 5, 9, 13, 17, 21, 25, 29);
-  const __m512i pick_zw = _mm512_setr_epi32(2, 6, 10, 14, 18, 22, 26, 30, 3, 7, 11, 15, 19, 23, 27, 31);
+  const __m512i pick_xy =
+      _mm512_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28, 1, 5, 9, 13, 17, 21, 25, 29);
+  const __m512i pick_zw =
+      _mm512_setr_epi32(2, 6, 10, 14, 18, 22, 26, 30, 3, 7, 11, 15, 19, 23, 27, 31);
   const __m512 xy = _mm512_permutex2var_ps(lo, pick_xy, hi);
   const __m512 zw = _mm512_permutex2var_ps(lo, pick_zw, hi);
   const __m256 ex = _mm512_castps512_ps256(xy), ey = _mm512_extractf32x8_ps(xy, 1);
@@ -298,12 +300,12 @@ bool startEight(const KeySpace& space, const octomap::point3d& origin,
   }
   if (near != 0xff) return false;
   // bit indices (an end key is inside the box), the empty rays (end key = origin key)
+  __m512i rel[3];
+  for (int a = 0; a < 3; ++a) rel[a] = _mm512_sub_epi64(key[a], _mm512_set1_epi64(box.lo[a]));
   const __m512i index = _mm512_add_epi64(
-      _mm512_sub_epi64(key[0], _mm512_set1_epi64(box.lo[0])),
-      _mm512_mullo_epi64(_mm512_set1_epi64(box.n[0]),
-                         _mm512_add_epi64(_mm512_sub_epi64(key[1], _mm512_set1_epi64(box.lo[1])),
-                                          _mm512_mullo_epi64(_mm512_set1_epi64(box.n[1]),
-                                                             _mm512_sub_epi64(key[2], _mm512_set1_epi64(box.lo[2]))))));
+      rel[0], _mm512_mullo_epi64(_mm512_set1_epi64(box.n[0]),
+                                 _mm512_add_epi64(rel[1], _mm512_mullo_epi64(
+                                                              _mm512_set1_epi64(box.n[1]), rel[2]))));
   const __mmask8 trivial = _mm512_cmpeq_epi64_mask(key[0], _mm512_set1_epi64(origin_key[0])) &
                            _mm512_cmpeq_epi64_mask(key[1], _mm512_set1_epi64(origin_key[1])) &
                            _mm512_cmpeq_epi64_mask(key[2], _mm512_set1_epi64(origin_key[2]));
@@ -314,8 +316,9 @@ bool startEight(const KeySpace& space, const octomap::point3d& origin,
   // computeRayKeys' start: the float direction and length, then per axis in double
   __m256 d[3];
   for (int a = 0; a < 3; ++a) d[a] = _mm256_sub_ps(e[a], _mm256_set1_ps(origin(a)));
-  const __m256 norm_sq = _mm256_add_ps(
-      _mm256_add_ps(_mm256_mul_ps(d[0], d[0]), _mm256_mul_ps(d[1], d[1])), _mm256_mul_ps(d[2], d[2]));
+  const __m256 norm_sq =
+      _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(d[0], d[0]), _mm256_mul_ps(d[1], d[1])),
+                    _mm256_mul_ps(d[2], d[2]));
   const __m256 length = _mm512_cvtpd_ps(_mm512_sqrt_pd(_mm512_cvtps_pd(norm_sq)));
   const double resolution = space.resolution();
   const __m512d big = _mm512_set1_pd(std::numeric_limits<double>::max());
@@ -344,7 +347,8 @@ bool startEight(const KeySpace& space, const octomap::point3d& origin,
     // boundedByBox: at most the steps to the box's side, half a step to spare
     const double room_up = box.lo[a] + static_cast<int>(box.n[a]) - 1 - origin_key[a] - 0.5;
     const double room_down = origin_key[a] - box.lo[a] - 0.5;
-    const __m512d room = _mm512_mask_blend_pd(pos, _mm512_set1_pd(room_down), _mm512_set1_pd(room_up));
+    const __m512d room =
+        _mm512_mask_blend_pd(pos, _mm512_set1_pd(room_down), _mm512_set1_pd(room_up));
     fits &= ~moves | _mm512_cmp_pd_mask(_mm512_add_pd(t_max[a], _mm512_mul_pd(room, t_delta[a])),
                                         len, _CMP_GT_OQ);
   }
@@ -470,7 +474,8 @@ void traceLanes8(const PreparedRays& rays, std::int64_t origin_index, std::uint6
     t0 = _mm512_mask_add_pd(t0, mx, t0, d0);
     t1 = _mm512_mask_add_pd(t1, my, t1, d1);
     t2 = _mm512_mask_add_pd(t2, mz, t2, d2);
-    idx = _mm512_add_epi64(idx, _mm512_mask_blend_epi64(mx, _mm512_mask_blend_epi64(my, i2, i1), i0));
+    idx = _mm512_add_epi64(
+        idx, _mm512_mask_blend_epi64(mx, _mm512_mask_blend_epi64(my, i2, i1), i0));
     const __m512d t_min = _mm512_min_pd(_mm512_min_pd(t0, t1), t2);
     const __mmask8 stop = _kor_mask8(_mm512_mask_cmpeq_epi64_mask(active, idx, end),
                                      _mm512_mask_cmp_pd_mask(active, t_min, len, _CMP_GT_OQ));
@@ -632,7 +637,9 @@ struct KeptBytes {
   std::unique_ptr<LargeArray<std::uint8_t>> bytes;
 };
 // bytes for n voxels and the sink, in whole 64-byte chunks
-std::size_t byteCount(const KeyBox& box) { return static_cast<std::size_t>(box.voxels() / 64 + 1) * 64; }
+std::size_t byteCount(const KeyBox& box) {
+  return static_cast<std::size_t>(box.voxels() / 64 + 1) * 64;
+}
 }  // namespace
 
 bool ByteMarks::fit(const KeyBox& box) {

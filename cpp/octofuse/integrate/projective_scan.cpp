@@ -53,7 +53,7 @@ using octomap::OcTreeKey;
 constexpr float kNoInformation = -1.0f;
 constexpr double kPi = 3.141592653589793;
 constexpr double kTwoPi = 2.0 * kPi;
-// Costs in steps of the exact path's dense trace (~4 ns each: integrate/dense_trace.hpp),
+// Costs in steps of the exact path's dense trace (~4 ns a step when fitted; now ~1.5),
 // fitted to the projection's times on bench/run.py --lidar's sweeps: of a voxel the beams
 // sweep (~110 ns), of a voxel of the swept region's far surface (~500 ns: the mixed cubes
 // and the slab tests are there), of a beam (~120 ns: its place in the sorted image, its

@@ -154,7 +154,8 @@ void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int th
     const std::size_t begin = n * p / parts, end = n * (p + 1) / parts;
     std::size_t out = begin;
     InsertStats c;
-    RaySet::Extent e{{origin.x(), origin.y(), origin.z()}, {origin.x(), origin.y(), origin.z()}, 0.0};
+    RaySet::Extent e{
+        {origin.x(), origin.y(), origin.z()}, {origin.x(), origin.y(), origin.z()}, 0.0};
     for (std::size_t i = begin; i < end; ++i) {
       const Ray& ray = set.rays[i];
       point3d end = ray.end;
