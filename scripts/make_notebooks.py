@@ -197,7 +197,10 @@ if HAVE_DATA:
         maps[method] = m
     print(f"{len(frames)} frames ({tum.skipped} without a pose within 20 ms)")
     for k, m in maps.items():
-        print(f"{k:>10}: {speeds[k]:5.1f} frames/s, {m.stats}")"""),
+        print(f"{k:>10}: {speeds[k]:5.1f} frames/s, {m.stats}")
+    same = maps["exact"].compare(maps["projective"])
+    print(f"projective vs exact: {same.agree / same.both:.4f} of the voxels known in both "
+          "agree in state")"""),
     new_code_cell("""\
 if HAVE_DATA:
     from octofuse.eval import plots
@@ -223,7 +226,8 @@ if HAVE_DATA:
 if HAVE_DATA:
     assert len(frames) + tum.skipped == 37
     assert maps["exact"].stats.occupied_leaves > 1000
-    assert speeds["projective"] > speeds["exact"]
+    # (the exact path is now about as fast as the projective one: README "Speed")
+    assert same.agree / same.both > 0.999
     assert (grid.state == 1).sum() > 1000 and len(log) == 641"""),
 ]
 
