@@ -64,3 +64,33 @@ def test_long_inserts_release_the_gil():
         t.join()
     # with the GIL held the other thread would not run at all during the call
     assert during > 10000
+
+
+def test_concurrent_inserts_into_two_maps_equal_sequential_ones():
+    # two maps, each inserted into from its own Python thread, their parallel parts run by the
+    # one process-wide pool: a worker runs parts of both maps' inserts in turn, and neither
+    # map's trace may see marks the other's left in a worker
+    origins = [[(0.15 * (i % 12) - 0.8, 0.3 * k - 0.2, 1.0) for i in range(24)] for k in range(2)]
+    clouds = [[(room_cloud(20000, seed=10 * k + i, origin=o), o) for i, o in enumerate(row)]
+              for k, row in enumerate(origins)]
+    maps = [OccupancyMap(0.1, threads=3) for _ in range(2)]
+    errors = []
+
+    def work(m, items):
+        try:
+            for points, origin in items:
+                m.insert_point_cloud(points, origin)
+        except Exception as e:  # pragma: no cover - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=work, args=(maps[k], clouds[k])) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    for k in range(2):
+        alone = OccupancyMap(0.1, threads=3)
+        for points, origin in clouds[k]:
+            alone.insert_point_cloud(points, origin)
+        assert maps[k].to_bytes("ot") == alone.to_bytes("ot")

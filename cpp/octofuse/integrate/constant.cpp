@@ -47,14 +47,15 @@ std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, cons
   std::vector<std::unique_ptr<KeyBitmap>> sets;
   for (std::size_t t = 0; t < (own_sets ? n_threads : 1); ++t)
     sets.push_back(std::make_unique<KeyBitmap>(box));
-  std::vector<std::uint8_t*> marks(bytes ? n_threads : 0);
+  std::optional<ByteMarks> marks;
+  if (bytes) marks.emplace(box, n_threads);
   KeyBitmap occupied_bits(box);  // the hits' end keys, marked by every thread
   std::atomic<bool> inside{true};
   std::atomic<std::size_t> next_block{0};
   runParallel(n_threads, [&](std::size_t t) {
     HitKeys hits{occupied_bits};
     VisitSink sink{box};
-    if (bytes) sink.bytes = marks[t] = ByteMarks::forThread(box);
+    if (bytes) sink.bytes = marks->part(t);
     else sink.bits = sets[own_sets ? t : 0].get();
     for (std::size_t b = next_block++; b < blocks && inside; b = next_block++) {
       const std::size_t begin = b * kRayBlock, end = std::min(rays.size(), begin + kRayBlock);
@@ -62,11 +63,8 @@ std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, cons
     }
   });
   stats.trace_ms += clock.lap();
-  if (!inside) {
-    ByteMarks::clear(marks, box);
-    return std::nullopt;
-  }
-  if (bytes) ByteMarks::fold(marks, *sets[0], threads);
+  if (!inside) return std::nullopt;  // (the marks are zeroed as they go)
+  if (bytes) marks->fold(*sets[0], threads);
   // the threads' sets or-ed into the first, the occupied keys taken out (occupied wins), by
   // chunks of words in parallel
   KeyBitmap& free_bits = *sets[0];

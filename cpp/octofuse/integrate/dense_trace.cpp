@@ -630,15 +630,12 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
 #endif
 }
 
-// ByteMarks: a thread's bytes, kept (zero) between inserts
+// ByteMarks: the calling thread's bytes, kept (zero) between its calls
 namespace {
 constexpr std::uint64_t kMaxByteVoxels = std::uint64_t{1} << 22;
-struct KeptBytes {
-  std::unique_ptr<LargeArray<std::uint8_t>> bytes;
-};
-// bytes for n voxels and the sink, in whole 64-byte chunks
-std::size_t byteCount(const KeyBox& box) {
-  return static_cast<std::size_t>(box.voxels() / 64 + 1) * 64;
+std::vector<std::unique_ptr<LargeArray<std::uint8_t>>>& keptBytes() {
+  static thread_local std::vector<std::unique_ptr<LargeArray<std::uint8_t>>> kept;
+  return kept;
 }
 }  // namespace
 
@@ -646,14 +643,24 @@ bool ByteMarks::fit(const KeyBox& box) {
   return vectorTrace() == Trace::kAvx512 && box.voxels() <= kMaxByteVoxels;
 }
 
-std::uint8_t* ByteMarks::forThread(const KeyBox& box) {
-  static thread_local KeptBytes kept;
-  const std::size_t n = byteCount(box);
-  if (!kept.bytes || kept.bytes->size() < n) {
-    kept.bytes = std::make_unique<LargeArray<std::uint8_t>>(std::max(n, std::size_t{1} << 20));
-    std::memset(kept.bytes->data(), 0, kept.bytes->size());
+ByteMarks::ByteMarks(const KeyBox& box, std::size_t parts)
+    // the voxels and the sink, in whole 64-byte chunks
+    : bytes_(static_cast<std::size_t>(box.voxels() / 64 + 1) * 64) {
+  auto& kept = keptBytes();
+  if (kept.size() < parts) kept.resize(parts);
+  for (std::size_t p = 0; p < parts; ++p) {
+    auto& bytes = kept[p];
+    if (!bytes || bytes->size() < bytes_) {
+      bytes = std::make_unique<LargeArray<std::uint8_t>>(std::max(bytes_, std::size_t{1} << 20));
+      std::memset(bytes->data(), 0, bytes->size());
+    }
+    marks_.push_back(bytes->data());
   }
-  return kept.bytes->data();
+}
+
+ByteMarks::~ByteMarks() {
+  if (folded_) return;
+  for (std::uint8_t* m : marks_) std::memset(m, 0, bytes_);
 }
 
 // A word's 64 bits from its 64 bytes (each 0 or 1), the bytes zeroed: each 8 bytes give 8
@@ -674,15 +681,12 @@ __attribute__((target("bmi2"))) void foldWords(const std::vector<std::uint8_t*>&
   }
 }
 
-void ByteMarks::fold(const std::vector<std::uint8_t*>& marks, KeyBitmap& out, int threads) {
+void ByteMarks::fold(KeyBitmap& out, int threads) {
   std::uint64_t* words = out.data();
   forBlocks(out.words(), threads, 1 << 12, [&](std::size_t from, std::size_t to) {
-    foldWords(marks, words, from, to);
+    foldWords(marks_, words, from, to);
   });
-}
-
-void ByteMarks::clear(const std::vector<std::uint8_t*>& marks, const KeyBox& box) {
-  for (std::uint8_t* m : marks) std::memset(m, 0, byteCount(box));
+  folded_ = true;
 }
 
 }  // namespace octofuse

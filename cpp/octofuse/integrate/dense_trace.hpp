@@ -32,21 +32,31 @@ struct HitKeys {
   }
 };
 
-/// A thread's marks of the voxels its rays visit, as one byte per voxel of a box: the 8-lane
-/// trace stores a lane's byte without a test, cheaper than testing and setting a bit. Kept by
-/// the thread between inserts, all zero when not in use (fold() zeroes what it reads).
+/// The marks of the voxels a trace's rays visit, as one byte per voxel of a box for each part
+/// of the work (a thread's): the 8-lane trace stores a lane's byte without a test, cheaper
+/// than testing and setting a bit. The bytes belong to the calling thread and are kept by it
+/// between its calls, all zero when not in use: the pool's workers run parts of other
+/// threads' calls too, so none of them may keep marks of its own across a call.
 class ByteMarks {
  public:
   /// Whether the trace marks bytes for `box` (the 8-lane trace; a box of at most 2^22 voxels,
   /// whose bytes stay in a core's cache).
   static bool fit(const KeyBox& box);
-  /// This thread's marks, zero, for at least `box`'s voxels and the sink byte.
-  static std::uint8_t* forThread(const KeyBox& box);
-  /// Or-s the bytes of the threads' marks `marks` into the bits of `out` (as KeyBitmap::mark
-  /// would have set them) and zeroes the bytes, in parallel by chunks.
-  static void fold(const std::vector<std::uint8_t*>& marks, KeyBitmap& out, int threads);
-  /// Zeroes the marks without reading them (a trace that left its box).
-  static void clear(const std::vector<std::uint8_t*>& marks, const KeyBox& box);
+  /// Zero marks of `box`'s voxels and the sink byte for `parts` parts.
+  ByteMarks(const KeyBox& box, std::size_t parts);
+  /// Zeroes the marks not folded (a trace that left its box, or threw).
+  ~ByteMarks();
+  ByteMarks(const ByteMarks&) = delete;
+  ByteMarks& operator=(const ByteMarks&) = delete;
+  std::uint8_t* part(std::size_t p) { return marks_[p]; }
+  /// Or-s the parts' bytes into the bits of `out` (as KeyBitmap::mark would have set them)
+  /// and zeroes them, in parallel by chunks.
+  void fold(KeyBitmap& out, int threads);
+
+ private:
+  std::size_t bytes_;
+  std::vector<std::uint8_t*> marks_;
+  bool folded_ = false;
 };
 
 /// Where a thread's trace marks the keys: bits of a bitmap, or bytes (ByteMarks).
