@@ -42,7 +42,7 @@ std::optional<std::vector<KeyUpdate>> integrateDense(const KeySpace& space, cons
   // one set per thread where they fit (a thread's first visit of a voxel then writes a line
   // no other thread reads: no cache line moves between cores while tracing), or one shared
   // (or, for a small box on the 8-lane trace, each thread's bytes, folded into one set after)
-  const bool bytes = ByteMarks::fit(box);
+  const bool bytes = ByteMarks::fit(box, n_threads);
   const bool own_sets = !bytes && n_threads > 1 && box.voxels() * n_threads <= kMaxBoxVoxels;
   std::vector<std::unique_ptr<KeyBitmap>> sets;
   for (std::size_t t = 0; t < (own_sets ? n_threads : 1); ++t)

@@ -633,25 +633,32 @@ bool markRayKeys(const KeySpace& space, const RaySet& set, std::size_t begin, st
 // ByteMarks: the calling thread's bytes, kept (zero) between its calls
 namespace {
 constexpr std::uint64_t kMaxByteVoxels = std::uint64_t{1} << 22;
+// the parts' bytes of one call, and what a thread keeps between its calls, at most 64 MiB
+constexpr std::size_t kMaxMarkBytes = std::size_t{64} << 20;
 std::vector<std::unique_ptr<LargeArray<std::uint8_t>>>& keptBytes() {
   static thread_local std::vector<std::unique_ptr<LargeArray<std::uint8_t>>> kept;
   return kept;
 }
+// the voxels and the sink, in whole 64-byte chunks
+std::size_t markBytes(const KeyBox& box) {
+  return static_cast<std::size_t>(box.voxels() / 64 + 1) * 64;
+}
 }  // namespace
 
-bool ByteMarks::fit(const KeyBox& box) {
-  return vectorTrace() == Trace::kAvx512 && box.voxels() <= kMaxByteVoxels;
+bool ByteMarks::fit(const KeyBox& box, std::size_t parts) {
+  return vectorTrace() == Trace::kAvx512 && box.voxels() <= kMaxByteVoxels &&
+         parts * markBytes(box) <= kMaxMarkBytes;
 }
 
-ByteMarks::ByteMarks(const KeyBox& box, std::size_t parts)
-    // the voxels and the sink, in whole 64-byte chunks
-    : bytes_(static_cast<std::size_t>(box.voxels() / 64 + 1) * 64) {
+ByteMarks::ByteMarks(const KeyBox& box, std::size_t parts) : bytes_(markBytes(box)) {
   auto& kept = keptBytes();
   if (kept.size() < parts) kept.resize(parts);
   for (std::size_t p = 0; p < parts; ++p) {
     auto& bytes = kept[p];
     if (!bytes || bytes->size() < bytes_) {
-      bytes = std::make_unique<LargeArray<std::uint8_t>>(std::max(bytes_, std::size_t{1} << 20));
+      // (grown by half again: the next frames' boxes are alike)
+      bytes.reset();
+      bytes = std::make_unique<LargeArray<std::uint8_t>>(bytes_ + bytes_ / 2);
       std::memset(bytes->data(), 0, bytes->size());
     }
     marks_.push_back(bytes->data());
@@ -659,8 +666,12 @@ ByteMarks::ByteMarks(const KeyBox& box, std::size_t parts)
 }
 
 ByteMarks::~ByteMarks() {
-  if (folded_) return;
-  for (std::uint8_t* m : marks_) std::memset(m, 0, bytes_);
+  if (!folded_)
+    for (std::uint8_t* m : marks_) std::memset(m, 0, bytes_);
+  auto& kept = keptBytes();
+  std::size_t total = 0;
+  for (const auto& bytes : kept) total += bytes ? bytes->size() : 0;
+  if (total > kMaxMarkBytes) kept.clear();
 }
 
 // A word's 64 bits from its 64 bytes (each 0 or 1), the bytes zeroed: each 8 bytes give 8

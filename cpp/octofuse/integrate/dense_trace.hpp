@@ -39,9 +39,9 @@ struct HitKeys {
 /// threads' calls too, so none of them may keep marks of its own across a call.
 class ByteMarks {
  public:
-  /// Whether the trace marks bytes for `box` (the 8-lane trace; a box of at most 2^22 voxels,
-  /// whose bytes stay in a core's cache).
-  static bool fit(const KeyBox& box);
+  /// Whether the trace marks bytes for `box` in `parts` parts (the 8-lane trace; a box of at
+  /// most 2^22 voxels, whose bytes stay in a core's cache; at most 64 MiB of bytes in all).
+  static bool fit(const KeyBox& box, std::size_t parts);
   /// Zero marks of `box`'s voxels and the sink byte for `parts` parts.
   ByteMarks(const KeyBox& box, std::size_t parts);
   /// Zeroes the marks not folded (a trace that left its box, or threw).
