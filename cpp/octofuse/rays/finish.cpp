@@ -186,12 +186,7 @@ void finishRays(const KeySpace& space, RaySet& set, bool discretize_rays, int th
     set.stats.dropped += counts[p].dropped;
     set.stats.hits += counts[p].hits;
     set.stats.free_rays += counts[p].free_rays;
-    if (p == 0) continue;
-    for (int a = 0; a < 3; ++a) {
-      set.extent.lo[a] = std::min(set.extent.lo[a], extents[p].lo[a]);
-      set.extent.hi[a] = std::max(set.extent.hi[a], extents[p].hi[a]);
-    }
-    set.extent.l1 += extents[p].l1;
+    if (p > 0) set.extent.merge(extents[p]);
   }
   set.rays.resize(total);
   if (weighted) set.sigma.resize(total);

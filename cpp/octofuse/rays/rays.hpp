@@ -10,6 +10,7 @@
 #include "octofuse/measurement.hpp"
 #include "octofuse/rays/key_space.hpp"
 
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -101,6 +102,19 @@ struct RaySet {
   struct Extent {
     float lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
     double l1 = 0.0;
+    void add(const octomap::point3d& p) {
+      for (int a = 0; a < 3; ++a) {
+        lo[a] = std::min(lo[a], p(a));
+        hi[a] = std::max(hi[a], p(a));
+      }
+    }
+    void merge(const Extent& o) {
+      for (int a = 0; a < 3; ++a) {
+        lo[a] = std::min(lo[a], o.lo[a]);
+        hi[a] = std::max(hi[a], o.hi[a]);
+      }
+      l1 += o.l1;
+    }
   } extent;
 };
 

@@ -76,10 +76,7 @@ class RayFinish {
       return false;
     }
     ++(hit ? counts.hits : counts.free_rays);
-    for (int a = 0; a < 3; ++a) {
-      extent.lo[a] = std::min(extent.lo[a], end(a));
-      extent.hi[a] = std::max(extent.hi[a], end(a));
-    }
+    extent.add(end);
     extent.l1 += l1;
     return true;
   }
@@ -117,10 +114,7 @@ struct RayWriter {
       if (!finish->apply(end, hit, along, stats, extent)) return;
     } else {
       if (discrete && repeats(end, hit)) return;
-      for (int a = 0; a < 3; ++a) {
-        extent.lo[a] = std::min(extent.lo[a], end(a));
-        extent.hi[a] = std::max(extent.hi[a], end(a));
-      }
+      extent.add(end);
     }
     store(rays + count, end, index, hit);
     if (sigma) sigma[count] = along;
@@ -202,11 +196,7 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
   const octomap::point3d& o = set.origin;
   set.extent = RaySet::Extent{{o.x(), o.y(), o.z()}, {o.x(), o.y(), o.z()}, 0.0};
   for (std::size_t p = 0; p < parts; ++p) {
-    for (int a = 0; a < 3; ++a) {
-      set.extent.lo[a] = std::min(set.extent.lo[a], part[p].extent.lo[a]);
-      set.extent.hi[a] = std::max(set.extent.hi[a], part[p].extent.hi[a]);
-    }
-    set.extent.l1 += part[p].extent.l1;
+    set.extent.merge(part[p].extent);
     const std::size_t at = first(p) * per_item, count = part[p].count;
     if (total != at) {
       std::move(set.rays.begin() + at, set.rays.begin() + at + count, set.rays.begin() + total);
