@@ -26,6 +26,7 @@ add_library(octofuse_core STATIC
   cpp/octofuse/rays/depth_image.cpp
   cpp/octofuse/rays/scan.cpp
   cpp/octofuse/rays/finish.cpp
+  cpp/octofuse/rays/colors.cpp
   # stage 2: rays -> update set (one integrator per measurement model, and projective)
   cpp/octofuse/integrate/constant.cpp
   cpp/octofuse/integrate/dense_trace.cpp

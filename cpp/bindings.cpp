@@ -249,6 +249,9 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("compose_ms", &InsertStats::compose_ms,
                     "milliseconds: the tree nodes above the shards settled (pruned or set to "
                     "their children's maximum)")
+      .def_readonly("color_ms", &InsertStats::color_ms,
+                    "milliseconds: colour maps' colour pass (each point's colour blended into "
+                    "the node holding it); 0 without colours")
       .def_readonly("projected", &InsertStats::projected,
                     "whether the projective method found the free space (False: the rays were "
                     "traced: method=\"exact\", a noise model, a 2D scan, or tracing was "
@@ -259,8 +262,9 @@ PYBIND11_MODULE(_core, m) {
              d["partition_ms"] = s.partition_ms;
              d["update_ms"] = s.update_ms;
              d["compose_ms"] = s.compose_ms;
+             d["color_ms"] = s.color_ms;
              return d;
-           }, "the four stage times (milliseconds) as a dict; as_dict, == and pickling "
+           }, "the five stage times (milliseconds) as a dict; as_dict, == and pickling "
               "leave them out (they are measurements, not outcomes)")
       .def("as_dict", &insertStatsDict)
       .def("__eq__", [](const InsertStats& a, const InsertStats& b) {

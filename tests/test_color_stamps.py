@@ -64,6 +64,46 @@ def test_color_parallel_pass_is_native_colorooctree_bytes(native_ops, tmp_path):
         assert m.to_bytes("ot") == expected, threads
 
 
+def pruned_block_frames(points_per_voxel=40, seed=3):
+    """Points in the 8 finest voxels of one 2x2x2 block, seen from far along x: every voxel
+    is hit (occupied wins over the rays through it), so the 8 are equal and OctoMap prunes
+    them into their parent; the points visit the 8 voxels in a shuffled order, so the
+    parent's colour depends on the order of points from different voxels."""
+    rng = np.random.default_rng(seed)
+    corner = np.array([1.0, 0.2, 0.4])
+    cells = np.array([(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
+    which = rng.permutation(np.repeat(np.arange(8), points_per_voxel))
+    pts = corner + (cells[which] + rng.uniform(0.1, 0.9, (len(which), 3))) * RES
+    rgb = rng.integers(0, 255, size=(len(which), 3), dtype=np.uint8)
+    return [(pts.astype(np.float32), (-3.0, 0.25, 0.45), rgb)] * 2
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_colors_of_a_pruned_node_blend_in_input_order(native_ops, tmp_path, threads):
+    frames = pruned_block_frames(700)  # 5,600 points: above the parallel pass's 4,096
+    write_frames(tmp_path / "f.bin", frames)
+    native_ops("colorinsert", tmp_path / "f.bin", RES, -1.0, tmp_path / "n.ot")
+    m = OccupancyMap(RES, color=True, threads=threads)
+    for pts, origin, rgb in frames:
+        m.insert_point_cloud(pts, origin, colors=rgb)
+    # (the block is one pruned leaf: its 8 voxels share one colour)
+    assert len(np.unique(m.colors(frames[0][0]), axis=0)) == 1
+    assert m.to_bytes("ot") == (tmp_path / "n.ot").read_bytes()
+
+
+def test_discretize_colors_every_point():
+    # discretize keeps one ray per end voxel; a ColorOcTree user still colours every point
+    pts = np.array([[1.01, 0.01, 0.01], [1.02, 0.02, 0.02]], np.float32)
+    rgb = np.array([[10, 20, 30], [200, 100, 50]], np.uint8)
+    got = []
+    for discretize in (False, True):
+        m = OccupancyMap(RES, color=True)
+        m.insert_point_cloud(pts, (0, 0, 0), colors=rgb, discretize=discretize)
+        got.append(m.colors(pts[:1]).tolist())
+    # the second point blends into the first's colour (occupancy 0.7: 10 * 0.7 + 200 * 0.29)
+    assert got == [[[65, 43, 35]], [[65, 43, 35]]]
+
+
 def test_color_hand_computed_integrate_node_color():
     # one voxel, seen twice by one ray each: first colour set, then ColorOcTree's blend
     # new = prev * p + c * (0.99 - p), p the voxel's occupancy after the second update

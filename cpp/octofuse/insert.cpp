@@ -23,13 +23,13 @@ float logOddsOfProbability(double p) { return static_cast<float>(std::log(p / (1
 // Hands a colour batch to commit() for the duration of one insert call on this thread.
 class ScopedColors {
  public:
-  ScopedColors(const ColorBatch*& slot, const ColorBatch* batch) : slot_(slot) { slot_ = batch; }
+  ScopedColors(ColorBatch*& slot, ColorBatch* batch) : slot_(slot) { slot_ = batch; }
   ~ScopedColors() { slot_ = nullptr; }
   ScopedColors(const ScopedColors&) = delete;
   ScopedColors& operator=(const ScopedColors&) = delete;
 
  private:
-  const ColorBatch*& slot_;
+  ColorBatch*& slot_;
 };
 
 void addCounts(InsertStats& to, const InsertStats& from) {
@@ -67,18 +67,16 @@ LogOddsModel OccupancyMap::logOddsOf(const InsertOptions& o) const {
                       o.prob_miss ? logOddsOfProbability(*o.prob_miss) : occupancyTree().getProbMissLog()};
 }
 
-InsertStats OccupancyMap::integrateAndCommit(RaySet& set, const InsertOptions& options,
-                                             const InsertExtras& extras) {
-  // A colour map's colours, as a ColorOcTree user integrates them after insertPointCloud:
-  // every point or pixel that marks a hit (not beyond the Euclidean max range), in order.
-  const ColorBatch batch = extras.rgb ? colorBatch(set, extras.rgb) : ColorBatch{};
-  finishRays(space_, set, options.discretize, threads_);
+InsertStats OccupancyMap::integrateAndCommit(RaySet& set, const InsertOptions& options) {
+  // (a colour map's colours came with the rays: set.colors, for commit() to integrate as a
+  // ColorOcTree user does after insertPointCloud)
   InsertStats stats;
+  finishRays(space_, set, options.discretize, threads_);
   std::vector<KeyUpdate> updates =
       set.sigma.empty() ? integrateConstant(space_, set, logOddsOf(options), threads_, stats)
                         : integrateRanged(space_, set, logOddsOf(options), threads_, stats);
   addCounts(stats, set.stats);
-  ScopedColors scope(pending_colors_, extras.rgb ? &batch : nullptr);
+  ScopedColors scope(pending_colors_, set.colors.rgb() ? &set.colors : nullptr);
   commit(updates, stats);
   return stats;
 }
@@ -90,8 +88,8 @@ InsertStats OccupancyMap::insertPointCloud(const T* xyz, std::size_t n, const do
   validateOptions(options, false);
   if (extras.rgb && !color_) throw InvalidArgument("colours need a colour map (color=True)");
   std::unique_lock lock(mutex_);
-  RaySet set = cloudRays(space_, xyz, n, origin, options, extras.sigma, threads_);
-  return integrateAndCommit(set, options, extras);
+  RaySet set = cloudRays(space_, xyz, n, origin, options, extras, threads_);
+  return integrateAndCommit(set, options);
 }
 
 template <typename T>
@@ -107,8 +105,7 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
   if (options.method == Method::kProjective && !extras.sigma) {
     Stopwatch clock;
     InsertStats stats;
-    ColorBatch batch;  // the hits' colours, as the exact path's rays give them
-    batch.rgb = extras.rgb;
+    ColorBatch batch(extras.rgb);  // the hits' colours, as the exact path's rays give them
     std::optional<std::vector<KeyUpdate>> updates =
         integrateProjective(space_, depth, height, width, camera, pose, options,
                             logOddsOf(options), threads_, stats, extras.rgb ? &batch : nullptr);
@@ -124,8 +121,8 @@ InsertStats OccupancyMap::insertDepthImage(const T* depth, std::size_t height, s
   InsertOptions traced = options;
   if (options.method == Method::kProjective) traced.discretize = false;
   RaySet set =
-      depthRays(space_, depth, height, width, camera, pose, traced, extras.sigma, threads_);
-  return integrateAndCommit(set, traced, extras);
+      depthRays(space_, depth, height, width, camera, pose, traced, extras, threads_);
+  return integrateAndCommit(set, traced);
 }
 
 template <typename T>
@@ -162,7 +159,7 @@ InsertStats OccupancyMap::insertScan(const T* ranges, const BeamLayout& layout,
     commit(*updates, stats);
     return stats;
   }
-  return integrateAndCommit(set, options, extras);
+  return integrateAndCommit(set, options);
 }
 
 template <typename T>

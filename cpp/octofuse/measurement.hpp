@@ -38,6 +38,7 @@ struct InsertStats {
   double partition_ms = 0;  ///< key sets merged into the update set, aborts, shard buckets
   double update_ms = 0;     ///< the tree update: paths to the shards and the shards
   double compose_ms = 0;    ///< the nodes above the shards settled
+  double color_ms = 0;      ///< colour maps: the points' colours into their nodes
   /// Whether a projective integrator found the free space (method kProjective, and it did not
   /// trace the rays instead); like the times, not part of the counts' equality.
   bool projected = false;

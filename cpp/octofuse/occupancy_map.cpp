@@ -480,6 +480,7 @@ void OccupancyMap::commit(std::vector<KeyUpdate>& updates, InsertStats& stats) {
   stats.partition_ms += times.partition_ms;
   stats.update_ms += times.update_ms;
   stats.compose_ms += times.compose_ms;
+  stats.color_ms += times.color_ms;
 }
 
 void OccupancyMap::startRecording() {

@@ -368,10 +368,9 @@ class OccupancyMap {
   unsigned int currentStamp() const;
   /// The colours of the colour insert running on this thread, for commit() to integrate
   /// after the occupancy update (the insert methods take the lock themselves).
-  static thread_local const ColorBatch* pending_colors_;
-  /// The colour batch of `rays` (before finishRays changes them) and their colours `rgb`.
-  ColorBatch colorBatch(const RaySet& rays, const std::uint8_t* rgb) const;
-  void integrateColors(const ColorBatch& batch);
+  static thread_local ColorBatch* pending_colors_;
+  /// (links the batch's points into chains as it goes)
+  void integrateColors(ColorBatch& batch);
   std::size_t decayLocked(unsigned int older_than, unsigned int now);
   void applyModel();
   // The key checks of KeySpace (rays/key_space.hpp), for this map's tree.
@@ -386,10 +385,9 @@ class OccupancyMap {
     return space_.rayFits(origin, end);
   }
   void setKeyLimits(double resolution) { space_ = KeySpace(resolution); }
-  /// Stages 2 and 3 of an insert of `rays` (stage 1's output, not yet finished): the colour
-  /// batch, finishRays, the model's integrator, commit().
-  InsertStats integrateAndCommit(RaySet& rays, const InsertOptions& options,
-                                 const InsertExtras& extras);
+  /// Stages 2 and 3 of an insert of `rays` (stage 1's output, not yet finished): finishRays,
+  /// the model's integrator, commit() (with the rays' colour points, if any).
+  InsertStats integrateAndCommit(RaySet& rays, const InsertOptions& options);
   /// One insert's hit and miss log-odds: the sensor's, or the map's.
   LogOddsModel logOddsOf(const InsertOptions& options) const;
   /// Checks an insert's options (ranges, stride, model) once, for every sensor kind.

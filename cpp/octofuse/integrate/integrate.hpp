@@ -16,17 +16,6 @@
 
 namespace octofuse {
 
-/// What a colour insert hands to commit() (tree/color.cpp): one entry per ray of the insert,
-/// in input order; a ray whose point has its colour integrated after the occupancy update (a
-/// hit not beyond max range, with a key) has its point's key, as integrateNodeColor computes
-/// it from the float point, and the index of its colour.
-struct ColorBatch {
-  static constexpr std::uint32_t kNone = ~std::uint32_t{0};
-  std::vector<octomap::OcTreeKey> keys;
-  std::vector<std::uint32_t> pixel;  ///< colour at rgb + 3 * pixel; kNone: no colour
-  const std::uint8_t* rgb = nullptr;
-};
-
 /// One insert's log-odds: a hit's and a miss's (the sensor's or the map's).
 struct LogOddsModel {
   float hit;
@@ -48,8 +37,9 @@ std::vector<KeyUpdate> integrateRanged(const KeySpace& space, const RaySet& rays
 /// The projective integrator of a depth image: free space by projecting every voxel of the
 /// camera's frustum into the image; occupied voxels the end points' keys. Returns nothing
 /// when tracing the rays is cheaper (a frame of far, sparse pixels): the caller integrates
-/// the exact way. Fills the counts and times of stats. With `colors`, fills its keys and
-/// pixels as the exact path's rays give them (the same back-projected points, in pixel order).
+/// the exact way. Fills the counts and times of stats. With `colors` (a batch of colours, no
+/// segments yet): one segment per band of rows, the colour points the exact path's rays give
+/// (the same back-projected points, in pixel order).
 template <typename T>
 std::optional<std::vector<KeyUpdate>> integrateProjective(
     const KeySpace& space, const T* depth, std::size_t height, std::size_t width,

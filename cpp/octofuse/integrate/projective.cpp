@@ -116,17 +116,18 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
   const std::size_t n_bands =
       std::max<std::size_t>(1, std::min<std::size_t>(threads, h * w / 16384));
   std::vector<Band> bands(n_bands);
-  if (colors) {
-    colors->keys.resize(h * w);
-    colors->pixel.assign(h * w, ColorBatch::kNone);
-  }
+  if (colors) colors->start(n_bands, h * w);
   runParallel(n_bands, [&](std::size_t b) {
     Band& band = bands[b];
+    const std::size_t first_row = h * b / n_bands, end_row = h * (b + 1) / n_bands;
+    std::optional<ColorWriter> color_points;
+    if (colors)
+      color_points.emplace(space, *colors, b, first_row * w);
     InsertStats st;
     FlatKeySet occupied_here;
     RecentKeys recent;
     double deepest_here = 0.0, reach = 0.0;  // (in registers)
-    for (std::size_t v = h * b / n_bands; v < h * (b + 1) / n_bands; ++v) {
+    for (std::size_t v = first_row; v < end_row; ++v) {
       double depth_sum = 0.0, rays = 0.0;
       for (std::size_t u = 0; u < w; ++u) {
         const double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
@@ -166,10 +167,8 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
         deepest_here = std::max(deepest_here, depth_used);
         // the exact path's colour rule: a hit, and with ray ranges not beyond max_range as
         // finishRays measures it (in float, from the sensor's float origin)
-        if (colors && (ray_range ? !((end - origin).norm() > max_range) : hit)) {
-          colors->keys[v * w + u] = key;
-          colors->pixel[v * w + u] = static_cast<std::uint32_t>(v * stride * width + u * stride);
-        }
+        if (colors && (ray_range ? !((end - origin).norm() > max_range) : hit))
+          color_points->add(key, static_cast<std::uint32_t>(v * stride * width + u * stride));
         if (!hit) {
           ++st.free_rays;
           continue;

@@ -26,13 +26,14 @@ octomap::point3d sensorOrigin(const KeySpace& space, double x, double y, double 
 
 template <typename T>
 RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const double origin[3],
-                 const InsertOptions& options, const float* sigma, int threads) {
+                 const InsertOptions& options, const InsertExtras& extras, int threads) {
   detail::checkCount(n, "points");
+  const float* sigma = extras.sigma;
   RaySet set;
   set.origin = sensorOrigin(space, origin[0], origin[1], origin[2], "origin is");
   set.cut_range = options.max_range ? *options.max_range : -1.0;
   detail::fillInParallel(space, set, {n, 1, 65536}, sigma != nullptr, options.discretize,
-                         threads,
+                         extras.rgb, threads,
                          [&](std::size_t begin, std::size_t end, detail::RayWriter& chunk) {
     detail::RayWriter out = chunk;  // (a local: its count stays in a register)
     for (std::size_t i = begin; i < end; ++i) {
@@ -50,8 +51,8 @@ RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const doubl
 }
 
 template RaySet cloudRays<float>(const KeySpace&, const float*, std::size_t, const double*,
-                                 const InsertOptions&, const float*, int);
+                                 const InsertOptions&, const InsertExtras&, int);
 template RaySet cloudRays<double>(const KeySpace&, const double*, std::size_t, const double*,
-                                  const InsertOptions&, const float*, int);
+                                  const InsertOptions&, const InsertExtras&, int);
 
 }  // namespace octofuse

@@ -10,8 +10,9 @@ using detail::toWorld;
 template <typename T>
 RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std::size_t width,
                  const PinholeCamera& camera, const Pose& pose, const InsertOptions& options,
-                 const float* sigma, int threads) {
+                 const InsertExtras& extras, int threads) {
   detail::checkCount(height * width, "depth image pixels");
+  const float* sigma = extras.sigma;
   const double fx = camera.fx, fy = camera.fy, cx = camera.cx, cy = camera.cy;
   const double min_range = options.min_range, max_range = *options.max_range;
   const bool ray_range = options.range_mode == RangeMode::kRay;
@@ -25,7 +26,7 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
   const std::size_t rows = (height + stride - 1) / stride;
   const std::size_t columns = (width + stride - 1) / stride;
   detail::fillInParallel(space, set, {rows, columns, 64}, sigma != nullptr, options.discretize,
-                         threads,
+                         extras.rgb, threads,
                          [&](std::size_t first, std::size_t last, detail::RayWriter& part) {
     for (std::size_t v = first * stride; v < last * stride && v < height; v += stride) {
       const T* row = depth + v * width;
@@ -74,7 +75,7 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
 #define OCTOFUSE_INSTANTIATE(T)                                                              \
   template RaySet depthRays<T>(const KeySpace&, const T*, std::size_t, std::size_t,          \
                                const PinholeCamera&, const Pose&, const InsertOptions&,      \
-                               const float*, int);
+                               const InsertExtras&, int);
 OCTOFUSE_INSTANTIATE(float)
 OCTOFUSE_INSTANTIATE(double)
 OCTOFUSE_INSTANTIATE(std::uint16_t)

@@ -8,6 +8,7 @@
 #include <octomap/OcTree.h>
 
 #include "octofuse/measurement.hpp"
+#include "octofuse/rays/colors.hpp"
 #include "octofuse/rays/key_space.hpp"
 
 #include <algorithm>
@@ -82,8 +83,6 @@ struct RaySet {
   ~RaySet() { keepRays(std::move(rays)); }
   RaySet(RaySet&&) = default;
   RaySet& operator=(RaySet&&) = default;
-  RaySet(const RaySet&) = default;
-  RaySet& operator=(const RaySet&) = default;
 
   octomap::point3d origin;
   RayVector rays;
@@ -97,6 +96,8 @@ struct RaySet {
   InsertStats stats;
   /// Whether the last rule was applied (as the source wrote the rays, without discretize).
   bool finished = false;
+  /// A colour insert's colour points (cloud and depth-image sources; empty otherwise).
+  ColorBatch colors;
   /// The box of the origin and the rays' ends (per axis, float), and (once finished) the sum
   /// of the rays' L1 lengths (metres).
   struct Extent {
@@ -124,18 +125,20 @@ octomap::point3d sensorOrigin(const KeySpace& space, double x, double y, double 
                               const char* what);
 
 /// World-frame points (n x 3) seen from `origin`; max_range (Euclidean) is applied by
-/// finishRays. sigma: one per point (of the range) or null. Built on up to `threads` threads
+/// finishRays. extras.sigma: one per point (of the range) or null; extras.rgb: the points'
+/// colours (n x 3) for the set's colour points, or null. Built on up to `threads` threads
 /// (the same set on any number).
 template <typename T>
 RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const double origin[3],
-                 const InsertOptions& options, const float* sigma, int threads);
+                 const InsertOptions& options, const InsertExtras& extras, int threads);
 
 /// A depth image (h x w, row-major) back-projected through the camera and the pose: the one
-/// back-projection of every depth-image insert (exact, projective's hits, colour).
+/// back-projection of every depth-image insert (exact, projective's hits, colour);
+/// extras.sigma per pixel, extras.rgb (h x w x 3) the pixels' colours, or null.
 template <typename T>
 RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std::size_t width,
                  const PinholeCamera& camera, const Pose& pose, const InsertOptions& options,
-                 const float* sigma, int threads);
+                 const InsertExtras& extras, int threads);
 
 /// A scan or range image (rings x columns, ring-major; metres) of a scanner with `layout`.
 /// NaN, 0, negative and below min_range: no information; +inf and >= max_range: no return.

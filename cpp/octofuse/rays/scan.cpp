@@ -29,7 +29,7 @@ RaySet scanRays(const KeySpace& space, const T* ranges, const BeamLayout& layout
     }
   }
   detail::fillInParallel(space, set, {n, 1, std::max<std::size_t>(n, 1)}, sigma != nullptr,
-                         options.discretize, 1,
+                         options.discretize, nullptr, 1,
                          [&](std::size_t begin, std::size_t end, detail::RayWriter& out) {
     for (std::size_t i = begin; i < end; ++i) {
       double r = static_cast<double>(ranges[i]);

@@ -1,10 +1,12 @@
 // Helpers the ray sources share (internal to rays/).
 #pragma once
 
+#include "octofuse/rays/colors.hpp"
 #include "octofuse/rays/rays.hpp"
 #include "octofuse/util/parallel.hpp"
 
 #include <algorithm>
+#include <memory>
 #include <vector>
 
 #include <cmath>
@@ -54,7 +56,7 @@ class RayFinish {
     octomap::point3d d = end - origin_;
     bool cut = false;
     // a ray longer than max_range is cut there, and only clears
-    if (cut_range_ > 0.0 && d.norm() > cut_range_) {
+    if (cuts(end)) {
       end = origin_ + d.normalized() * static_cast<float>(cut_range_);
       hit = false;
       sigma = 0.0f;
@@ -79,6 +81,10 @@ class RayFinish {
     extent.add(end);
     extent.l1 += l1;
     return true;
+  }
+  /// Whether a ray ending at `end` is longer than max_range (cut by apply).
+  [[gnu::always_inline]] bool cuts(const octomap::point3d& end) const {
+    return cut_range_ > 0.0 && (end - origin_).norm() > cut_range_;
   }
 
  private:
@@ -106,13 +112,20 @@ struct RayWriter {
   /// discretized insert are never written.
   const KeySpace* discrete = nullptr;
   std::uint64_t recent[64];
+  /// A colour insert's colour points of the chunk (else null): each hit the last rule keeps
+  /// a hit, with discretize each hit not beyond max range (discretize drops rays, not
+  /// colours: a ColorOcTree user colours every point).
+  ColorWriter* colors = nullptr;
+  const RayFinish* rule = nullptr;  ///< (the last rule, for the colours of discretize)
 
   // (inlined into each source's loop: the writer's fields then live in registers)
   [[gnu::always_inline]] void add(octomap::point3d end, std::uint32_t index, bool hit,
                                   float along) {
     if (finish) {
       if (!finish->apply(end, hit, along, stats, extent)) return;
+      if (colors && hit) colors->add(end, index);
     } else {
+      if (colors && hit && !rule->cuts(end)) colors->add(end, index);
       if (discrete && repeats(end, hit)) return;
       extent.add(end);
     }
@@ -170,7 +183,7 @@ struct Chunks {
 /// ends'. fill(begin, end, writer) adds the rays of items [begin, end) to the writer.
 template <class Fill>
 void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weighted,
-                    bool discretize, int threads, Fill&& fill) {
+                    bool discretize, const std::uint8_t* rgb, int threads, Fill&& fill) {
   const std::size_t n = chunks.items, per_item = chunks.per_item;
   const std::size_t parts = std::clamp<std::size_t>(
       n / std::max<std::size_t>(chunks.min_chunk, 1), 1,
@@ -180,7 +193,15 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
   const RayFinish finish(space, set.origin, set.cut_range);
   std::vector<RayWriter> part(parts);
   auto first = [&](std::size_t p) { return n * p / parts; };
+  set.colors = ColorBatch(rgb);
+  if (rgb) set.colors.start(parts, n * per_item);
+  std::vector<std::unique_ptr<ColorWriter>> colors(rgb ? parts : 0);
   for (std::size_t p = 0; p < parts; ++p) {
+    if (rgb) {
+      colors[p] = std::make_unique<ColorWriter>(space, set.colors, p, first(p) * per_item);
+      part[p].colors = colors[p].get();
+      part[p].rule = &finish;
+    }
     part[p].rays = set.rays.data() + first(p) * per_item;
     if (weighted) part[p].sigma = set.sigma.data() + first(p) * per_item;
     if (discretize) {

@@ -6,12 +6,17 @@
 // point in the input's order, into the node holding it; updateInnerOccupancy() (inner nodes'
 // colours: the average of their children's) before the tree is written (fullBytes).
 #include <algorithm>
-#include <atomic>
 #include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/util/flat_table.hpp"
-#include "octofuse/util/large_array.hpp"
 #include "octofuse/util/parallel.hpp"
 #include "octofuse/tree/sharded_update.hpp"
 
@@ -26,19 +31,11 @@ const octomap::ColorOcTreeNode::Color kNoColor(255, 255, 255);
 
 }  // namespace
 
-thread_local const ColorBatch* OccupancyMap::pending_colors_ = nullptr;
+thread_local ColorBatch* OccupancyMap::pending_colors_ = nullptr;
 
 namespace {
 
-// A point of the colour pass: its node and its colour's index.
-struct ColorPoint {
-  octomap::ColorOcTreeNode* node;
-  std::uint32_t pixel;
-};
-
-// The colour pass's scratch a thread keeps between inserts: 16 bytes a point, ~5 MB for a
-// Kinect frame.
-constexpr std::size_t kKeptColorPoints = std::size_t{1} << 19;
+using Node = octomap::ColorOcTreeNode;
 
 // OctoMap's search(key) on a tree that does not change, for keys in a row that mostly share
 // their path from the root: each starts from the deepest node its path shares with the
@@ -46,7 +43,6 @@ constexpr std::size_t kKeptColorPoints = std::size_t{1} << 19;
 // stopped has its answer.
 class PathSearch {
  public:
-  using Node = octomap::ColorOcTreeNode;
   explicit PathSearch(const octomap::ColorOcTree& tree) : tree_(tree) {}
 
   Node* find(const OcTreeKey& key) {
@@ -82,142 +78,301 @@ class PathSearch {
   Node* found_ = nullptr;
 };
 
-std::vector<std::vector<ColorPoint>>& colorScratch() {
-  static thread_local std::vector<std::vector<ColorPoint>> lists;
-  return lists;
+// One node's colour points: a list linked through the batch's points, in input order.
+struct Chain {
+  Node* node;
+  std::uint32_t head, tail, count;
+  std::uint32_t segment;  ///< the last segment that added points
+  std::uint32_t before;   ///< the last point before that segment's (kLast: none)
+};
+
+// A node's occupancy (getOccupancy: an exp of its log-odds), once per distinct log-odds value
+// (a map's nodes share a few: sums of the model's log-odds, and the clamps).
+class OccupancyOf {
+ public:
+  double operator()(const Node* node) {
+    const float value = node->getLogOdds();
+    std::uint32_t bits;
+    std::memcpy(&bits, &value, sizeof bits);
+    Slot& slot = slots_[(bits * 0x9E3779B1u) >> (32 - kBits)];
+    if (slot.bits != bits || !slot.used) slot = Slot{bits, true, node->getOccupancy()};
+    return slot.p;
+  }
+
+ private:
+  struct Slot {
+    std::uint32_t bits = 0;
+    bool used = false;
+    double p = 0.0;
+  };
+  static constexpr unsigned kBits = 8;
+  Slot slots_[std::size_t{1} << kBits];
+};
+
+constexpr std::uint32_t kLast = ColorPoint::kLast;
+
+// ColorOcTree::integrateNodeColor's step for one point of colour c (r | g << 8 | b << 16) on
+// a node of occupancy p (q = 0.99 - p) whose colour is r, g, b: !isColorSet() (white) takes
+// the point's colour; otherwise prev * p + c * (0.99 - p) in double, truncated to 8 bits.
+inline void blendStep(unsigned& r, unsigned& g, unsigned& b, std::uint32_t c, double p, double q) {
+  const unsigned cr = c & 255u, cg = (c >> 8) & 255u, cb = (c >> 16) & 255u;
+  if (r == 255 && g == 255 && b == 255) {
+    r = cr;
+    g = cg;
+    b = cb;
+    return;
+  }
+  r = static_cast<std::uint8_t>(static_cast<double>(r) * p + static_cast<double>(cr) * q);
+  g = static_cast<std::uint8_t>(static_cast<double>(g) * p + static_cast<double>(cg) * q);
+  b = static_cast<std::uint8_t>(static_cast<double>(b) * p + static_cast<double>(cb) * q);
 }
+
+// Chains [from, to), one after the other.
+void blendChains(const Chain* from, const Chain* to, const ColorPoint* points,
+                 OccupancyOf& occupancy) {
+  for (const Chain* c = from; c != to; ++c) {
+    const double p = occupancy(c->node), q = 0.99 - p;
+    const octomap::ColorOcTreeNode::Color now = c->node->getColor();
+    unsigned r = now.r, g = now.g, b = now.b;
+    for (std::uint32_t k = c->head; k != kLast; k = points[k].next)
+      blendStep(r, g, b, points[k].color, p, q);
+    c->node->setColor(static_cast<std::uint8_t>(r), static_cast<std::uint8_t>(g),
+                      static_cast<std::uint8_t>(b));
+  }
+}
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#define OCTOFUSE_AVX512_COLORS 1
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512dq,avx512vl,avx2")
+// (GCC 12 sees the intrinsics' undefined pass-through operands as uninitialised)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+
+// Chains [from, to) eight side by side, one in each AVX-512 lane: a node's steps form one
+// chain of dependent double operations (the same as blendStep's, lane by lane), and eight
+// chains hide each other's latency. A lane whose chain ends writes its node's colour and
+// takes the next chain.
+void blendChains8(const Chain* from, const Chain* to, const ColorPoint* points,
+                  OccupancyOf& occupancy) {
+  alignas(64) double r[8], g[8], b[8], p[8], q[8];
+  alignas(32) std::uint32_t pos[8];
+  Node* node[8];
+  const Chain* next = from;
+  auto take = [&](int k) {  // lane k's next chain, or the lane idles
+    if (next == to) {
+      node[k] = nullptr;
+      pos[k] = kLast;
+      r[k] = g[k] = b[k] = p[k] = q[k] = 0.0;
+      return;
+    }
+    const Chain& c = *next++;
+    node[k] = c.node;
+    p[k] = occupancy(c.node);
+    q[k] = 0.99 - p[k];
+    const octomap::ColorOcTreeNode::Color now = c.node->getColor();
+    r[k] = now.r;
+    g[k] = now.g;
+    b[k] = now.b;
+    pos[k] = c.head;
+  };
+  for (int k = 0; k < 8; ++k) take(k);
+  __m512d R = _mm512_load_pd(r), G = _mm512_load_pd(g), B = _mm512_load_pd(b);
+  __m512d P = _mm512_load_pd(p), Q = _mm512_load_pd(q);
+  __m256i Pos = _mm256_load_si256(reinterpret_cast<const __m256i*>(pos));
+  const __m512d white = _mm512_set1_pd(255.0);
+  const __m256i byte = _mm256_set1_epi32(255), last = _mm256_set1_epi32(-1);
+  const long long* base = reinterpret_cast<const long long*>(points);
+  for (;;) {
+    const __mmask8 active = _mm256_cmpneq_epi32_mask(Pos, last);
+    if (active == 0) break;
+    // each lane's point: its colour (low half) and the next point's place (high half)
+    const __m512i word = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), active, Pos, base, 8);
+    const __m256i w = _mm512_cvtepi64_epi32(word);
+    const __m512d cr = _mm512_cvtepi32_pd(_mm256_and_si256(w, byte));
+    const __m512d cg = _mm512_cvtepi32_pd(_mm256_and_si256(_mm256_srli_epi32(w, 8), byte));
+    const __m512d cb = _mm512_cvtepi32_pd(_mm256_and_si256(_mm256_srli_epi32(w, 16), byte));
+    const __mmask8 unset = _mm512_cmpeq_pd_mask(R, white) & _mm512_cmpeq_pd_mask(G, white) &
+                           _mm512_cmpeq_pd_mask(B, white);
+    constexpr int kTruncate = _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC;
+    const __m512d nr = _mm512_roundscale_pd(
+        _mm512_add_pd(_mm512_mul_pd(R, P), _mm512_mul_pd(cr, Q)), kTruncate);
+    const __m512d ng = _mm512_roundscale_pd(
+        _mm512_add_pd(_mm512_mul_pd(G, P), _mm512_mul_pd(cg, Q)), kTruncate);
+    const __m512d nb = _mm512_roundscale_pd(
+        _mm512_add_pd(_mm512_mul_pd(B, P), _mm512_mul_pd(cb, Q)), kTruncate);
+    R = _mm512_mask_mov_pd(R, active, _mm512_mask_mov_pd(nr, unset, cr));
+    G = _mm512_mask_mov_pd(G, active, _mm512_mask_mov_pd(ng, unset, cg));
+    B = _mm512_mask_mov_pd(B, active, _mm512_mask_mov_pd(nb, unset, cb));
+    Pos = _mm256_mask_mov_epi32(Pos, active, _mm512_cvtepi64_epi32(_mm512_srli_epi64(word, 32)));
+    const __mmask8 done = _mm256_mask_cmpeq_epi32_mask(active, Pos, last);
+    if (done == 0) continue;
+    _mm512_store_pd(r, R);
+    _mm512_store_pd(g, G);
+    _mm512_store_pd(b, B);
+    _mm512_store_pd(p, P);
+    _mm512_store_pd(q, Q);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(pos), Pos);
+    for (unsigned bits = done; bits != 0; bits &= bits - 1) {
+      const int k = __builtin_ctz(bits);
+      node[k]->setColor(static_cast<std::uint8_t>(r[k]), static_cast<std::uint8_t>(g[k]),
+                        static_cast<std::uint8_t>(b[k]));
+      take(k);
+    }
+    R = _mm512_load_pd(r);
+    G = _mm512_load_pd(g);
+    B = _mm512_load_pd(b);
+    P = _mm512_load_pd(p);
+    Q = _mm512_load_pd(q);
+    Pos = _mm256_load_si256(reinterpret_cast<const __m256i*>(pos));
+  }
+}
+
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+#endif
+
+// The eight-lane blend where the CPU has AVX-512 (OCTOFUSE_TRACE=scalar or =avx2, which take
+// the narrower traces, take the one-chain-at-a-time blend too: the tests check both).
+bool eightLaneColors() {
+#ifdef OCTOFUSE_AVX512_COLORS
+  static const bool eight = [] {
+    const char* asked = std::getenv("OCTOFUSE_TRACE");
+    const std::string want = asked ? asked : "";
+    return want != "scalar" && want != "avx2" && __builtin_cpu_supports("avx512f") &&
+           __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl") &&
+           __builtin_cpu_supports("avx2");
+  }();
+  return eight;
+#else
+  return false;
+#endif
+}
+
+// A node's points from one segment that came in several lists (a pruned node holds several
+// voxels): the part of `chain` after `chain.before`, relinked in input order (places grow
+// with input order within a segment).
+void relinkInOrder(Chain& chain, ColorPoint* points, std::vector<std::uint32_t>& places) {
+  places.clear();
+  const std::uint32_t start = chain.before == kLast ? chain.head : points[chain.before].next;
+  for (std::uint32_t k = start; k != kLast; k = points[k].next) places.push_back(k);
+  std::sort(places.begin(), places.end());
+  for (std::size_t i = 0; i + 1 < places.size(); ++i) points[places[i]].next = places[i + 1];
+  points[places.back()].next = kLast;
+  if (chain.before == kLast) chain.head = places.front();
+  else points[chain.before].next = places.front();
+  chain.tail = places.back();
+}
+
+// The colour pass's scratch the inserting thread keeps between inserts.
+struct ColorScratch {
+  std::vector<std::vector<Node*>> nodes;  // each segment's voxels' nodes
+  std::vector<Chain> chains;
+  std::vector<std::uint32_t> mixed, places;
+};
 
 }  // namespace
 
-ColorBatch OccupancyMap::colorBatch(const RaySet& set, const std::uint8_t* rgb) const {
-  const std::size_t n = set.rays.size();
-  ColorBatch batch;
-  batch.rgb = rgb;
-  batch.keys.resize(n);
-  batch.pixel.resize(n);
-  forBlocks(n, threads_, 16384, [&](std::size_t from, std::size_t to) {
-    for (std::size_t i = from; i < to; ++i) {
-      const Ray& ray = set.rays[i];
-      const point3d& p = ray.end;
-      const bool colored =
-          ray.hit && !(set.cut_range > 0.0 && (p - set.origin).norm() > set.cut_range) &&
-          toKey(p.x(), p.y(), p.z(), batch.keys[i]);
-      batch.pixel[i] = colored ? ray.index : ColorBatch::kNone;
+// Called by commit() under the exclusive lock, after the occupancy update: for each colour
+// point in input order, ColorOcTree::integrateNodeColor into the node holding it. Colours
+// change no node's occupancy or the tree's structure, and each node's colour depends only on
+// its own points, in their order. The ray sources gave each point its segment's voxel; here,
+// segment by segment in parallel, each voxel's points are linked in input order and the
+// voxels' nodes found (once per voxel a segment saw); each node's voxels' lists are joined into the node's chain in input order (segments in
+// order; a pruned node's several voxels of one segment relinked by place); then the chains
+// are blended on the workers, split by points, each chain on one lane of one worker.
+void OccupancyMap::integrateColors(ColorBatch& batch) {
+  std::vector<ColorSegment>& segments = batch.segments();
+  const std::size_t n_segments = segments.size();
+  std::size_t voxels = 0;
+  for (const ColorSegment& segment : segments) voxels += segment.voxels.size();
+  if (voxels == 0) return;
+  // (a reference: the workers must see this thread's scratch, not their own thread_local's)
+  static thread_local ColorScratch kept;
+  ColorScratch& scratch = kept;
+  struct Release {
+    ColorScratch& s;
+    ~Release() {
+      if (s.chains.capacity() > (std::size_t{1} << 18)) s = ColorScratch();
     }
-  });
-  return batch;
-}
-
-// Called by commit() under the exclusive lock, after the occupancy update: for each point in
-// order, ColorOcTree::integrateNodeColor into the node holding it. Colours change no node's
-// occupancy or the tree's structure, so each point's node is found first, in parallel blocks
-// (once per voxel a block sees), and handed to the worker its node's address picks; each
-// worker then integrates its points block after block, in input order: each node's points in
-// the serial loop's order.
-void OccupancyMap::integrateColors(const ColorBatch& batch) {
-  const std::size_t n = batch.keys.size();
-  constexpr std::size_t kBlock = 16384, kMinParallelPoints = 4096;
-  const std::size_t workers =
-      n < kMinParallelPoints ? 1 : static_cast<std::size_t>(std::max(1, threads_));
-  // each worker's nodes in kStreams streams, blended side by side: a node's blends form one
-  // chain of dependent steps, and independent chains overlap in the processor
-  constexpr std::size_t kStreams = 4;
-  const std::size_t owners = workers * kStreams;
-  const std::size_t blocks = (n + kBlock - 1) / kBlock;
-  // each block's points of each stream, block-major: kept by the inserting thread between
-  // calls (fresh allocations of this size are page faults), up to a Kinect frame's
-  // (a reference: the workers must see this thread's lists, not their own thread_local's)
-  std::vector<std::vector<ColorPoint>>& lists = colorScratch();
-  const KeptScratch<ColorPoint> release{lists, kKeptColorPoints};
-  if (lists.size() < blocks * owners) lists.resize(blocks * owners);
-  for (auto& list : lists) list.clear();
-  forBlocks(n, threads_, kBlock, [&](std::size_t from, std::size_t to) {
-    // the nodes found last, by key (neighbouring pixels mostly share voxels, or alternate
-    // between a few), each with its stream; keys not held there searched from the path they
-    // share with the last key searched
-    constexpr unsigned kCacheBits = 10;
-    struct Found {
-      std::uint64_t key = ~std::uint64_t{0};  // no key's: keys use 48 bits
-      octomap::ColorOcTreeNode* node = nullptr;
-      std::size_t owner = 0;
-    };
-    std::vector<Found> cache(std::size_t{1} << kCacheBits);
+  } release{scratch};
+  scratch.nodes.resize(n_segments);
+  ColorPoint* points = batch.points();
+  // each segment's voxels' points linked, and their nodes
+  runParallel(n_segments, [&](std::size_t s) {
+    segments[s].link(points);
+    const std::vector<ColorVoxel>& in = segments[s].voxels;
+    std::vector<Node*>& nodes = scratch.nodes[s];
+    nodes.resize(in.size());
     PathSearch search(*color_);
-    std::vector<ColorPoint>* mine = &lists[from / kBlock * owners];
-    for (std::size_t o = 0; o < owners; ++o) mine[o].reserve((to - from) / owners + 64);
-    for (std::size_t i = from; i < to; ++i) {
-      if (batch.pixel[i] == ColorBatch::kNone) continue;
-      const std::uint64_t key = packKey(batch.keys[i]);
-      Found& f = cache[(key * 0x9E3779B97F4A7C15ull) >> (64 - kCacheBits)];
-      if (f.key != key) {
-        octomap::ColorOcTreeNode* node = search.find(batch.keys[i]);
-        // nodes sharing a cache line go to one worker (a multiply and a shift)
-        const std::uint64_t line = reinterpret_cast<std::uintptr_t>(node) >> 6;
-        f = Found{key, node,
-                  static_cast<std::size_t>((((line * 0x9E3779B97F4A7C15ull) >> 32) * owners) >> 32)};
-      }
-      if (f.node != nullptr) mine[f.owner].push_back(ColorPoint{f.node, batch.pixel[i]});
-    }
+    for (std::size_t v = 0; v < in.size(); ++v) nodes[v] = search.find(in[v].key);
   });
-  // (node addresses in one cache line give one owner, so one worker)
-  runParallel(workers, [&](std::size_t t) {
-    struct Occupancy {
-      const octomap::ColorOcTreeNode* node = nullptr;
-      double p = 0.0;
-    };
-    constexpr std::size_t kSlots = 4096;
-    std::vector<Occupancy> occupancy(kSlots);
-    // one stream: a run of points in one node is blended in registers, the node written when
-    // the run ends
-    struct Stream {
-      octomap::ColorOcTreeNode* last = nullptr;
-      double p = 0.0, q = 0.0;  // last's occupancy, and 0.99 minus it
-      unsigned r = 0, g = 0, b = 0;  // last's colour so far
-      void flush() const {
-        if (last != nullptr)
-          last->setColor(static_cast<std::uint8_t>(r), static_cast<std::uint8_t>(g),
-                         static_cast<std::uint8_t>(b));
+  // the nodes' chains, in order of first sight
+  struct Id {
+    std::uint32_t chain;
+  };
+  FlatTable<Id> chain_of(voxels);
+  std::vector<Chain>& chains = scratch.chains;
+  chains.clear();
+  std::uint32_t total = 0;
+  for (std::size_t s = 0; s < n_segments; ++s) {
+    const std::vector<ColorVoxel>& in = segments[s].voxels;
+    const std::vector<Node*>& nodes = scratch.nodes[s];
+    const std::uint32_t segment = static_cast<std::uint32_t>(s);
+    scratch.mixed.clear();
+    for (std::size_t v = 0; v < in.size(); ++v) {
+      Node* node = nodes[v];
+      if (node == nullptr) continue;  // (outside an insert box: the key has no node)
+      const ColorVoxel& voxel = in[v];
+      total += voxel.count;
+      const auto [id, fresh] = chain_of.emplace(reinterpret_cast<std::uintptr_t>(node));
+      if (fresh) {
+        id->chain = static_cast<std::uint32_t>(chains.size());
+        chains.push_back(Chain{node, voxel.head, voxel.tail, voxel.count, segment, kLast});
+        continue;
       }
-      void step(const ColorPoint& point, const std::uint8_t* rgb, std::vector<Occupancy>& occ) {
-        octomap::ColorOcTreeNode* node = point.node;
-        if (node != last) {
-          flush();
-          last = node;
-          // the node's occupancy (an exp), once per node: nodes alternate in runs of a few
-          Occupancy& o = occ[(reinterpret_cast<std::uintptr_t>(node) >> 4) & (kSlots - 1)];
-          if (o.node != node) o = Occupancy{node, node->getOccupancy()};
-          p = o.p;
-          q = 0.99 - p;
-          const octomap::ColorOcTreeNode::Color now = node->getColor();
-          r = now.r;
-          g = now.g;
-          b = now.b;
-        }
-        const std::uint8_t* c = rgb + 3 * std::size_t{point.pixel};
-        if (r == 255 && g == 255 && b == 255) {  // !isColorSet(): the point's colour is set
-          r = c[0];
-          g = c[1];
-          b = c[2];
-          return;
-        }
-        // integrateNodeColor's blend, prev * p + c * (0.99 - p) in double, truncated
-        r = static_cast<std::uint8_t>(static_cast<double>(r) * p + static_cast<double>(c[0]) * q);
-        g = static_cast<std::uint8_t>(static_cast<double>(g) * p + static_cast<double>(c[1]) * q);
-        b = static_cast<std::uint8_t>(static_cast<double>(b) * p + static_cast<double>(c[2]) * q);
+      Chain& chain = chains[id->chain];
+      if (chain.segment != segment) {
+        chain.segment = segment;
+        chain.before = chain.tail;
+      } else if (scratch.mixed.empty() || scratch.mixed.back() != id->chain) {
+        scratch.mixed.push_back(id->chain);  // (a pruned node's second voxel in the segment)
       }
-    };
-    Stream streams[kStreams];
-    for (std::size_t block = 0; block < blocks; ++block) {
-      const std::vector<ColorPoint>* list = &lists[block * owners + t * kStreams];
-      std::size_t common = list[0].size();
-      for (std::size_t k = 1; k < kStreams; ++k) common = std::min(common, list[k].size());
-      for (std::size_t i = 0; i < common; ++i)
-        for (std::size_t k = 0; k < kStreams; ++k) streams[k].step(list[k][i], batch.rgb, occupancy);
-      for (std::size_t k = 0; k < kStreams; ++k)
-        for (std::size_t i = common; i < list[k].size(); ++i)
-          streams[k].step(list[k][i], batch.rgb, occupancy);
+      points[chain.tail].next = voxel.head;
+      chain.tail = voxel.tail;
+      chain.count += voxel.count;
     }
-    for (const Stream& stream : streams) stream.flush();
+    std::sort(scratch.mixed.begin(), scratch.mixed.end());
+    scratch.mixed.erase(std::unique(scratch.mixed.begin(), scratch.mixed.end()),
+                        scratch.mixed.end());
+    for (std::uint32_t c : scratch.mixed) relinkInOrder(chains[c], points, scratch.places);
+  }
+  // the chains on the workers, split by points
+  const std::size_t workers =
+      total < 4096 ? 1 : std::min<std::size_t>(std::max(1, threads_), chains.size());
+  std::vector<std::size_t> cut(workers + 1, chains.size());
+  {
+    std::uint64_t seen = 0;
+    std::size_t w = 1;
+    cut[0] = 0;
+    for (std::size_t c = 0; c < chains.size() && w < workers; ++c) {
+      while (w < workers && seen >= std::uint64_t{total} * w / workers) cut[w++] = c;
+      seen += chains[c].count;
+    }
+  }
+  const bool eight = eightLaneColors();
+  runParallel(workers, [&](std::size_t t) {
+    const Chain* from = chains.data() + cut[t];
+    const Chain* to = chains.data() + cut[t + 1];
+    OccupancyOf occupancy;
+#ifdef OCTOFUSE_AVX512_COLORS
+    if (eight) {
+      blendChains8(from, to, points, occupancy);
+      return;
+    }
+#endif
+    (void)eight;
+    blendChains(from, to, points, occupancy);
   });
 }
 

@@ -28,7 +28,7 @@ std::vector<KeyUpdate> freeUpdates(const std::vector<FlatKeySet>& sets, const Fl
 /// buckets; the paths to the shards and the shard updates (or the serial loop); the nodes
 /// above the shards.
 struct UpdateTimes {
-  double partition_ms = 0, update_ms = 0, compose_ms = 0;
+  double partition_ms = 0, update_ms = 0, compose_ms = 0, color_ms = 0;
 };
 
 /// Applies `updates` (each key at most once) to `tree` as serial

@@ -8,6 +8,7 @@
 
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/util/parallel.hpp"
+#include "octofuse/util/stopwatch.hpp"
 #include "octofuse/ops/parity_detail.hpp"
 #include "octofuse/tree/sharded_update.hpp"
 #include "octofuse/ops/pruned_ops.hpp"
@@ -69,7 +70,11 @@ void OccupancyMap::applyToTree(std::vector<KeyUpdate>& updates, UpdateTimes* tim
         recordFlip(changed_, updates[i].key);
     }
   }
-  if (color_ && pending_colors_) integrateColors(*pending_colors_);
+  if (color_ && pending_colors_) {
+    Stopwatch clock;
+    integrateColors(*pending_colors_);
+    if (times) times->color_ms += clock.lap();
+  }
   if (stamped_ && auto_decay_ >= 0)
     decayLocked(static_cast<unsigned int>(std::min(auto_decay_, 4294967295.0)), stamp);
 }

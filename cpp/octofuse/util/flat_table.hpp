@@ -79,6 +79,12 @@ class FlatTable {
 
   bool insert(std::uint64_t packed) { return emplace(packed).second; }
 
+  /// Empties the table, keeping its slots.
+  void clear() {
+    std::fill(slots_.begin(), slots_.end(), Slot{});
+    size_ = 0;
+  }
+
   const Value* find(std::uint64_t packed) const {
     if (slots_.empty()) return nullptr;
     const std::size_t i = probe(packed);

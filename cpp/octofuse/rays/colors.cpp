@@ -1,0 +1,111 @@
+// The colour points of a colour insert (rays/colors.hpp): the batch's kept memory and the
+// writer's new voxels.
+#include "octofuse/rays/colors.hpp"
+
+#include <utility>
+
+namespace octofuse {
+
+namespace {
+
+// What a thread keeps between colour inserts: places for up to 2^21 points (16 MB; a Kinect
+// frame has 307k) and up to 2^18 voxels (their tables ~16 MB), released after a bigger insert.
+constexpr std::size_t kKeptColorPoints = std::size_t{1} << 21;
+constexpr std::size_t kKeptColorVoxels = std::size_t{1} << 18;
+
+struct Kept {
+  std::vector<ColorSegment> segments;
+  std::vector<ColorPoint> points;
+};
+
+Kept& kept() {
+  static thread_local Kept k;
+  return k;
+}
+
+}  // namespace
+
+void ColorBatch::start(std::size_t segments, std::size_t places) {
+  if (segments_.empty() && points_.empty()) {
+    segments_.swap(kept().segments);
+    points_.swap(kept().points);
+  }
+  segments_.resize(segments);
+  for (ColorSegment& s : segments_) {
+    s.voxels.clear();
+    s.table.clear();
+    s.first = s.points = 0;
+  }
+  // (kept places are written by the writers only: a vector grows, written once, past them)
+  if (points_.size() < places) points_.resize(places);
+}
+
+ColorBatch::~ColorBatch() {
+  if (segments_.empty() && points_.empty()) return;
+  std::size_t voxels = 0;
+  for (const ColorSegment& s : segments_) voxels += s.voxels.capacity();
+  Kept& spare = kept();
+  if (points_.capacity() <= kKeptColorPoints && voxels <= kKeptColorVoxels &&
+      spare.segments.empty() && spare.points.empty()) {
+    spare.segments.swap(segments_);
+    spare.points.swap(points_);
+  }
+}
+
+ColorBatch::ColorBatch(ColorBatch&& other) noexcept
+    : rgb_(other.rgb_),
+      segments_(std::move(other.segments_)),
+      points_(std::move(other.points_)) {
+  other.segments_.clear();
+  other.points_.clear();
+}
+
+ColorBatch& ColorBatch::operator=(ColorBatch&& other) noexcept {
+  if (this != &other) {
+    rgb_ = other.rgb_;
+    segments_.swap(other.segments_);
+    points_.swap(other.points_);
+  }
+  return *this;
+}
+
+std::size_t ColorBatch::count() const {
+  std::size_t n = 0;
+  for (const ColorSegment& s : segments_) n += s.points;
+  return n;
+}
+
+ColorWriter::ColorWriter(const KeySpace& space, ColorBatch& batch, std::size_t segment,
+                         std::size_t first)
+    : space_(space),
+      rgb_(batch.rgb()),
+      segment_(batch.segments()[segment]),
+      points_(batch.points()),
+      next_(first),
+      recent_(std::size_t{1} << kRecentBits) {
+  segment_.first = first;
+  segment_.points = 0;
+}
+
+std::uint32_t ColorWriter::voxelOf(const octomap::OcTreeKey& key, std::uint64_t packed) {
+  const auto [slot, fresh] = segment_.table.emplace(packed);
+  if (fresh) {
+    slot->voxel = static_cast<std::uint32_t>(segment_.voxels.size());
+    segment_.voxels.push_back(ColorVoxel{key, ColorPoint::kLast, ColorPoint::kLast, 0});
+  }
+  return slot->voxel;
+}
+
+void ColorSegment::link(ColorPoint* places) {
+  ColorVoxel* v = voxels.data();
+  const std::uint32_t end = static_cast<std::uint32_t>(first + points);
+  for (std::uint32_t at = static_cast<std::uint32_t>(first); at < end; ++at) {
+    ColorVoxel& voxel = v[places[at].next];
+    places[at].next = ColorPoint::kLast;
+    if (voxel.count++ == 0) voxel.head = at;
+    else places[voxel.tail].next = at;
+    voxel.tail = at;
+  }
+}
+
+}  // namespace octofuse

@@ -1,0 +1,122 @@
+// The colour points of a colour insert (OctoMap's ColorOcTree): the points a ColorOcTree
+// user hands to integrateNodeColor after insertPointCloud (each hit not beyond the Euclidean
+// max range, with a key), with their colours. The ray sources collect them as they write
+// the rays (stage 1), each with the voxel it falls in, for the colour pass that follows the
+// occupancy update (tree/color.cpp).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include <octomap/OcTreeKey.h>
+#include <octomap/octomap_types.h>
+
+#include "octofuse/rays/key_space.hpp"
+#include "octofuse/util/flat_table.hpp"
+
+namespace octofuse {
+
+/// A colour point: its colour (r | g << 8 | b << 16) and, as written, its voxel (an index
+/// into its segment's), then once linked the place of the next point of its voxel (kLast:
+/// none).
+struct ColorPoint {
+  static constexpr std::uint32_t kLast = ~std::uint32_t{0};
+  std::uint32_t color;
+  std::uint32_t next;
+};
+
+/// A voxel of one segment: its key, and once linked its colour points there: the first and
+/// last (places), and how many.
+struct ColorVoxel {
+  octomap::OcTreeKey key;
+  std::uint32_t head, tail, count;
+};
+
+/// One chunk of the input: its voxels, in the order first seen, and its points' places.
+struct ColorSegment {
+  std::vector<ColorVoxel> voxels;
+  std::size_t first = 0, points = 0;  ///< places [first, first + points)
+  /// Links each voxel's points in input order (head, tail, count; each point's next).
+  void link(ColorPoint* places);
+  struct Voxel {
+    std::uint32_t voxel;
+  };
+  FlatTable<Voxel> table;  ///< (the writer's: each key's voxel)
+};
+
+/// A colour insert's points: one segment per chunk of the input (in input order), whose
+/// points have places in `points` in input order (a chunk's from where its input starts),
+/// and the colours they came from (rgb + 3 * index: a cloud's points, a depth image's
+/// pixels). Its memory is kept by the thread that made it for its next batch (fresh
+/// allocations of a frame's size are page faults).
+class ColorBatch {
+ public:
+  ColorBatch() = default;
+  /// A batch for colours `rgb` (null: an insert without colours), without segments.
+  explicit ColorBatch(const std::uint8_t* rgb) : rgb_(rgb) {}
+  ~ColorBatch();
+  ColorBatch(ColorBatch&& other) noexcept;
+  ColorBatch& operator=(ColorBatch&& other) noexcept;
+  ColorBatch(const ColorBatch&) = delete;
+  ColorBatch& operator=(const ColorBatch&) = delete;
+
+  /// Makes `segments` empty segments, with `places` places for their points.
+  void start(std::size_t segments, std::size_t places);
+  const std::uint8_t* rgb() const { return rgb_; }
+  std::vector<ColorSegment>& segments() { return segments_; }
+  const std::vector<ColorSegment>& segments() const { return segments_; }
+  ColorPoint* points() { return points_.data(); }
+  /// The number of points (of all segments' voxels).
+  std::size_t count() const;
+
+ private:
+  const std::uint8_t* rgb_ = nullptr;
+  std::vector<ColorSegment> segments_;
+  std::vector<ColorPoint> points_;
+};
+
+/// Adds one chunk's colour points, in input order, to its (empty) segment of `batch`, at the
+/// places from `first` on (up to where the next chunk's start).
+class ColorWriter {
+ public:
+  ColorWriter(const KeySpace& space, ColorBatch& batch, std::size_t segment, std::size_t first);
+  ~ColorWriter() { segment_.points = next_ - segment_.first; }
+  ColorWriter(const ColorWriter&) = delete;
+  ColorWriter& operator=(const ColorWriter&) = delete;
+
+  /// The point `end` of input element `index`, with its key as integrateNodeColor computes
+  /// it from the float point (a point without one has no colour).
+  [[gnu::always_inline]] void add(const octomap::point3d& end, std::uint32_t index) {
+    octomap::OcTreeKey key;
+    if (space_.toKey(end.x(), end.y(), end.z(), key)) add(key, index);
+  }
+  /// The point of input element `index` in voxel `key`.
+  [[gnu::always_inline]] void add(const octomap::OcTreeKey& key, std::uint32_t index) {
+    const std::uint64_t packed = packKey(key);
+    // neighbouring points share voxels, or alternate between a few, and the next row sees
+    // the same ones: a cache of the recent ones before the segment's table
+    Recent& recent = recent_[(packed * 0x9E3779B97F4A7C15ull) >> (64 - kRecentBits)];
+    if (recent.packed != packed) recent = Recent{packed, voxelOf(key, packed)};
+    const std::uint8_t* c = rgb_ + 3 * std::size_t{index};
+    points_[next_++] =
+        ColorPoint{c[0] | (std::uint32_t{c[1]} << 8) | (std::uint32_t{c[2]} << 16), recent.voxel};
+  }
+
+ private:
+  struct Recent {
+    std::uint64_t packed = ~std::uint64_t{0};  // no key's: keys use 48 bits
+    std::uint32_t voxel = 0;
+  };
+  static constexpr unsigned kRecentBits = 10;
+  /// The segment's voxel of `key` (a new voxel when first seen).
+  [[gnu::noinline]] std::uint32_t voxelOf(const octomap::OcTreeKey& key, std::uint64_t packed);
+  const KeySpace& space_;
+  const std::uint8_t* rgb_;
+  ColorSegment& segment_;
+  ColorPoint* points_;
+  std::size_t next_;
+  std::vector<Recent> recent_;
+};
+
+}  // namespace octofuse
