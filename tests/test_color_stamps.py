@@ -79,8 +79,11 @@ def pruned_block_frames(points_per_voxel=40, seed=3):
 
 
 @pytest.mark.parametrize("threads", [1, 2])
-def test_colors_of_a_pruned_node_blend_in_input_order(native_ops, tmp_path, threads):
-    frames = pruned_block_frames(700)  # 5,600 points: above the parallel pass's 4,096
+# 5,600 points: above the parallel pass's 4,096; 136,000: a cloud of two chunks on two
+# threads, the node's points in both
+@pytest.mark.parametrize("per_voxel", [700, 17000])
+def test_colors_of_a_pruned_node_blend_in_input_order(native_ops, tmp_path, threads, per_voxel):
+    frames = pruned_block_frames(per_voxel)
     write_frames(tmp_path / "f.bin", frames)
     native_ops("colorinsert", tmp_path / "f.bin", RES, -1.0, tmp_path / "n.ot")
     m = OccupancyMap(RES, color=True, threads=threads)
@@ -102,6 +105,17 @@ def test_discretize_colors_every_point():
         got.append(m.colors(pts[:1]).tolist())
     # the second point blends into the first's colour (occupancy 0.7: 10 * 0.7 + 200 * 0.29)
     assert got == [[[65, 43, 35]], [[65, 43, 35]]]
+
+
+def test_colors_outside_the_insert_box_are_not_integrated():
+    # a point whose voxel the insert box keeps out has no node: its colour goes nowhere
+    pts = np.array([[1.01, 0.01, 0.01], [1.02, 0.02, 0.02], [2.05, 0.05, 0.05]], np.float32)
+    rgb = np.array([[10, 20, 30], [200, 100, 50], [1, 2, 3]], np.uint8)
+    m = OccupancyMap(RES, color=True)
+    m.insert_box = ((-1, -1, -1), (1.5, 1, 1))
+    m.insert_point_cloud(pts, (0, 0, 0), colors=rgb)
+    assert m.colors(pts).tolist() == [[65, 43, 35], [65, 43, 35], [255, 255, 255]]
+    assert m.classify(pts[2:]).tolist() == [-1]
 
 
 def test_color_hand_computed_integrate_node_color():

@@ -32,7 +32,7 @@ void ColorBatch::start(std::size_t segments, std::size_t places) {
   }
   segments_.resize(segments);
   for (ColorSegment& s : segments_) {
-    s.voxels.clear();
+    s.keys.clear();
     s.table.clear();
     s.first = s.points = 0;
   }
@@ -43,7 +43,7 @@ void ColorBatch::start(std::size_t segments, std::size_t places) {
 ColorBatch::~ColorBatch() {
   if (segments_.empty() && points_.empty()) return;
   std::size_t voxels = 0;
-  for (const ColorSegment& s : segments_) voxels += s.voxels.capacity();
+  for (const ColorSegment& s : segments_) voxels += s.keys.capacity();
   Kept& spare = kept();
   if (points_.capacity() <= kKeptColorPoints && voxels <= kKeptColorVoxels &&
       spare.segments.empty() && spare.points.empty()) {
@@ -90,21 +90,29 @@ ColorWriter::ColorWriter(const KeySpace& space, ColorBatch& batch, std::size_t s
 std::uint32_t ColorWriter::voxelOf(const octomap::OcTreeKey& key, std::uint64_t packed) {
   const auto [slot, fresh] = segment_.table.emplace(packed);
   if (fresh) {
-    slot->voxel = static_cast<std::uint32_t>(segment_.voxels.size());
-    segment_.voxels.push_back(ColorVoxel{key, ColorPoint::kLast, ColorPoint::kLast, 0});
+    slot->voxel = static_cast<std::uint32_t>(segment_.keys.size());
+    segment_.keys.push_back(key);
   }
   return slot->voxel;
 }
 
 void ColorSegment::link(ColorPoint* places) {
-  ColorVoxel* v = voxels.data();
+  // (three arrays, not one of records: the tails, read and written by every point, stay in
+  // the first-level cache)
+  head.resize(keys.size());
+  tail.assign(keys.size(), ColorPoint::kLast);
+  count.assign(keys.size(), 0);
+  std::uint32_t* tails = tail.data();
+  std::uint32_t* counts = count.data();
   const std::uint32_t end = static_cast<std::uint32_t>(first + points);
   for (std::uint32_t at = static_cast<std::uint32_t>(first); at < end; ++at) {
-    ColorVoxel& voxel = v[places[at].next];
+    const std::uint32_t v = places[at].next;
     places[at].next = ColorPoint::kLast;
-    if (voxel.count++ == 0) voxel.head = at;
-    else places[voxel.tail].next = at;
-    voxel.tail = at;
+    const std::uint32_t last = tails[v];
+    if (last == ColorPoint::kLast) head[v] = at;
+    else places[last].next = at;
+    tails[v] = at;
+    ++counts[v];
   }
 }
 

@@ -26,17 +26,12 @@ struct ColorPoint {
   std::uint32_t next;
 };
 
-/// A voxel of one segment: its key, and once linked its colour points there: the first and
-/// last (places), and how many.
-struct ColorVoxel {
-  octomap::OcTreeKey key;
-  std::uint32_t head, tail, count;
-};
-
-/// One chunk of the input: its voxels, in the order first seen, and its points' places.
+/// One chunk of the input: its voxels' keys, in the order first seen, its points' places,
+/// and once linked each voxel's points there: the first and last (places), and how many.
 struct ColorSegment {
-  std::vector<ColorVoxel> voxels;
+  std::vector<octomap::OcTreeKey> keys;
   std::size_t first = 0, points = 0;  ///< places [first, first + points)
+  std::vector<std::uint32_t> head, tail, count;
   /// Links each voxel's points in input order (head, tail, count; each point's next).
   void link(ColorPoint* places);
   struct Voxel {
@@ -95,7 +90,8 @@ class ColorWriter {
   [[gnu::always_inline]] void add(const octomap::OcTreeKey& key, std::uint32_t index) {
     const std::uint64_t packed = packKey(key);
     // neighbouring points share voxels, or alternate between a few, and the next row sees
-    // the same ones: a cache of the recent ones before the segment's table
+    // the same ones: a cache of the recent ones before the segment's table (one branch,
+    // rarely taken: a test of the last voxel first would be a branch taken at random)
     Recent& recent = recent_[(packed * 0x9E3779B97F4A7C15ull) >> (64 - kRecentBits)];
     if (recent.packed != packed) recent = Recent{packed, voxelOf(key, packed)};
     const std::uint8_t* c = rgb_ + 3 * std::size_t{index};

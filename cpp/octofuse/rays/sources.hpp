@@ -112,9 +112,9 @@ struct RayWriter {
   /// discretized insert are never written.
   const KeySpace* discrete = nullptr;
   std::uint64_t recent[64];
-  /// A colour insert's colour points of the chunk (else null): each hit the last rule keeps
-  /// a hit, with discretize each hit not beyond max range (discretize drops rays, not
-  /// colours: a ColorOcTree user colours every point).
+  /// With discretize, a colour insert's colour points of the chunk (else null): each hit not
+  /// beyond max range, as it comes (discretize drops rays, not colours: a ColorOcTree user
+  /// colours every point). Without, fillInParallel takes them from the chunk's hits.
   ColorWriter* colors = nullptr;
   const RayFinish* rule = nullptr;  ///< (the last rule, for the colours of discretize)
 
@@ -122,8 +122,7 @@ struct RayWriter {
   [[gnu::always_inline]] void add(octomap::point3d end, std::uint32_t index, bool hit,
                                   float along) {
     if (finish) {
-      if (!finish->apply(end, hit, along, stats, extent)) return;
-      if (colors && hit) colors->add(end, index);
+      if (!finish->apply(end, hit, along, stats, extent)) return;  // (colours: after the chunk)
     } else {
       if (colors && hit && !rule->cuts(end)) colors->add(end, index);
       if (discrete && repeats(end, hit)) return;
@@ -199,8 +198,10 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
   for (std::size_t p = 0; p < parts; ++p) {
     if (rgb) {
       colors[p] = std::make_unique<ColorWriter>(space, set.colors, p, first(p) * per_item);
-      part[p].colors = colors[p].get();
-      part[p].rule = &finish;
+      if (discretize) {
+        part[p].colors = colors[p].get();
+        part[p].rule = &finish;
+      }
     }
     part[p].rays = set.rays.data() + first(p) * per_item;
     if (weighted) part[p].sigma = set.sigma.data() + first(p) * per_item;
@@ -211,8 +212,18 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
       part[p].finish = &finish;
     }
   }
-  if (parts == 1) fill(std::size_t{0}, n, part[0]);
-  else runParallel(parts, [&](std::size_t p) { fill(first(p), first(p + 1), part[p]); });
+  // each chunk's rays, then (without discretize) its colour points from its hits, in one
+  // tight loop (inside the source's loop they cost it twice as much)
+  auto chunk = [&](std::size_t p) {
+    fill(first(p), first(p + 1), part[p]);
+    if (!rgb || discretize) return;
+    ColorWriter& out = *colors[p];
+    const Ray* rays = part[p].rays;
+    for (std::size_t i = 0; i < part[p].count; ++i)
+      if (rays[i].hit) out.add(rays[i].end, rays[i].index);
+  };
+  if (parts == 1) chunk(0);
+  else runParallel(parts, chunk);
   std::size_t total = 0;
   const octomap::point3d& o = set.origin;
   set.extent = RaySet::Extent{{o.x(), o.y(), o.z()}, {o.x(), o.y(), o.z()}, 0.0};

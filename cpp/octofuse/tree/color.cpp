@@ -149,82 +149,114 @@ void blendChains(const Chain* from, const Chain* to, const ColorPoint* points,
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 
-// Chains [from, to) eight side by side, one in each AVX-512 lane: a node's steps form one
-// chain of dependent double operations (the same as blendStep's, lane by lane), and eight
-// chains hide each other's latency. A lane whose chain ends writes its node's colour and
-// takes the next chain.
-void blendChains8(const Chain* from, const Chain* to, const ColorPoint* points,
-                  OccupancyOf& occupancy) {
-  alignas(64) double r[8], g[8], b[8], p[8], q[8];
-  alignas(32) std::uint32_t pos[8];
-  Node* node[8];
-  const Chain* next = from;
-  auto take = [&](int k) {  // lane k's next chain, or the lane idles
-    if (next == to) {
-      node[k] = nullptr;
-      pos[k] = kLast;
-      r[k] = g[k] = b[k] = p[k] = q[k] = 0.0;
-      return;
-    }
-    const Chain& c = *next++;
-    node[k] = c.node;
-    p[k] = occupancy(c.node);
-    q[k] = 0.99 - p[k];
-    const octomap::ColorOcTreeNode::Color now = c.node->getColor();
-    r[k] = now.r;
-    g[k] = now.g;
-    b[k] = now.b;
-    pos[k] = c.head;
-  };
-  for (int k = 0; k < 8; ++k) take(k);
-  __m512d R = _mm512_load_pd(r), G = _mm512_load_pd(g), B = _mm512_load_pd(b);
-  __m512d P = _mm512_load_pd(p), Q = _mm512_load_pd(q);
-  __m256i Pos = _mm256_load_si256(reinterpret_cast<const __m256i*>(pos));
-  const __m512d white = _mm512_set1_pd(255.0);
-  const __m256i byte = _mm256_set1_epi32(255), last = _mm256_set1_epi32(-1);
-  const long long* base = reinterpret_cast<const long long*>(points);
-  for (;;) {
-    const __mmask8 active = _mm256_cmpneq_epi32_mask(Pos, last);
-    if (active == 0) break;
+// Eight chains side by side, one in each AVX-512 lane: a node's steps form one chain of
+// dependent double operations (the same as blendStep's, lane by lane), each step waiting on
+// the gather of its point (which gives the next point's place). A lane whose chain ends
+// writes its node's colour and takes the next chain from `next`.
+class EightChains {
+ public:
+  EightChains(const Chain*& next, const Chain* to, const ColorPoint* points,
+              OccupancyOf& occupancy)
+      : next_(next), to_(to), base_(reinterpret_cast<const long long*>(points)),
+        occupancy_(occupancy) {
+    for (int k = 0; k < 8; ++k) take(k);
+    load();
+  }
+  /// One step of every lane; false once every lane idles.
+  [[gnu::always_inline]] bool step() {
+    const __mmask8 active = _mm256_cmpneq_epi32_mask(Pos_, _mm256_set1_epi32(-1));
+    if (active == 0) return false;
     // each lane's point: its colour (low half) and the next point's place (high half)
-    const __m512i word = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), active, Pos, base, 8);
+    const __m512i word =
+        _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), active, Pos_, base_, 8);
     const __m256i w = _mm512_cvtepi64_epi32(word);
+    const __m256i byte = _mm256_set1_epi32(255);
     const __m512d cr = _mm512_cvtepi32_pd(_mm256_and_si256(w, byte));
     const __m512d cg = _mm512_cvtepi32_pd(_mm256_and_si256(_mm256_srli_epi32(w, 8), byte));
     const __m512d cb = _mm512_cvtepi32_pd(_mm256_and_si256(_mm256_srli_epi32(w, 16), byte));
-    const __mmask8 unset = _mm512_cmpeq_pd_mask(R, white) & _mm512_cmpeq_pd_mask(G, white) &
-                           _mm512_cmpeq_pd_mask(B, white);
+    const __m512d white = _mm512_set1_pd(255.0);
+    const __mmask8 unset = _mm512_cmpeq_pd_mask(R_, white) & _mm512_cmpeq_pd_mask(G_, white) &
+                           _mm512_cmpeq_pd_mask(B_, white);
     constexpr int kTruncate = _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC;
     const __m512d nr = _mm512_roundscale_pd(
-        _mm512_add_pd(_mm512_mul_pd(R, P), _mm512_mul_pd(cr, Q)), kTruncate);
+        _mm512_add_pd(_mm512_mul_pd(R_, P_), _mm512_mul_pd(cr, Q_)), kTruncate);
     const __m512d ng = _mm512_roundscale_pd(
-        _mm512_add_pd(_mm512_mul_pd(G, P), _mm512_mul_pd(cg, Q)), kTruncate);
+        _mm512_add_pd(_mm512_mul_pd(G_, P_), _mm512_mul_pd(cg, Q_)), kTruncate);
     const __m512d nb = _mm512_roundscale_pd(
-        _mm512_add_pd(_mm512_mul_pd(B, P), _mm512_mul_pd(cb, Q)), kTruncate);
-    R = _mm512_mask_mov_pd(R, active, _mm512_mask_mov_pd(nr, unset, cr));
-    G = _mm512_mask_mov_pd(G, active, _mm512_mask_mov_pd(ng, unset, cg));
-    B = _mm512_mask_mov_pd(B, active, _mm512_mask_mov_pd(nb, unset, cb));
-    Pos = _mm256_mask_mov_epi32(Pos, active, _mm512_cvtepi64_epi32(_mm512_srli_epi64(word, 32)));
-    const __mmask8 done = _mm256_mask_cmpeq_epi32_mask(active, Pos, last);
-    if (done == 0) continue;
-    _mm512_store_pd(r, R);
-    _mm512_store_pd(g, G);
-    _mm512_store_pd(b, B);
-    _mm512_store_pd(p, P);
-    _mm512_store_pd(q, Q);
-    _mm256_store_si256(reinterpret_cast<__m256i*>(pos), Pos);
+        _mm512_add_pd(_mm512_mul_pd(B_, P_), _mm512_mul_pd(cb, Q_)), kTruncate);
+    R_ = _mm512_mask_mov_pd(R_, active, _mm512_mask_mov_pd(nr, unset, cr));
+    G_ = _mm512_mask_mov_pd(G_, active, _mm512_mask_mov_pd(ng, unset, cg));
+    B_ = _mm512_mask_mov_pd(B_, active, _mm512_mask_mov_pd(nb, unset, cb));
+    Pos_ = _mm256_mask_mov_epi32(Pos_, active,
+                                 _mm512_cvtepi64_epi32(_mm512_srli_epi64(word, 32)));
+    const __mmask8 done = _mm256_mask_cmpeq_epi32_mask(active, Pos_, _mm256_set1_epi32(-1));
+    if (done != 0) refill(done);
+    return true;
+  }
+
+ private:
+  void take(int k) {  // lane k's next chain, or the lane idles
+    if (next_ == to_) {
+      node_[k] = nullptr;
+      pos_[k] = kLast;
+      r_[k] = g_[k] = b_[k] = p_[k] = q_[k] = 0.0;
+      return;
+    }
+    const Chain& c = *next_++;
+    node_[k] = c.node;
+    p_[k] = occupancy_(c.node);
+    q_[k] = 0.99 - p_[k];
+    const octomap::ColorOcTreeNode::Color now = c.node->getColor();
+    r_[k] = now.r;
+    g_[k] = now.g;
+    b_[k] = now.b;
+    pos_[k] = c.head;
+  }
+  void load() {
+    R_ = _mm512_load_pd(r_);
+    G_ = _mm512_load_pd(g_);
+    B_ = _mm512_load_pd(b_);
+    P_ = _mm512_load_pd(p_);
+    Q_ = _mm512_load_pd(q_);
+    Pos_ = _mm256_load_si256(reinterpret_cast<const __m256i*>(pos_));
+  }
+  [[gnu::noinline]] void refill(__mmask8 done) {
+    _mm512_store_pd(r_, R_);
+    _mm512_store_pd(g_, G_);
+    _mm512_store_pd(b_, B_);
+    _mm512_store_pd(p_, P_);
+    _mm512_store_pd(q_, Q_);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(pos_), Pos_);
     for (unsigned bits = done; bits != 0; bits &= bits - 1) {
       const int k = __builtin_ctz(bits);
-      node[k]->setColor(static_cast<std::uint8_t>(r[k]), static_cast<std::uint8_t>(g[k]),
-                        static_cast<std::uint8_t>(b[k]));
+      node_[k]->setColor(static_cast<std::uint8_t>(r_[k]), static_cast<std::uint8_t>(g_[k]),
+                         static_cast<std::uint8_t>(b_[k]));
       take(k);
     }
-    R = _mm512_load_pd(r);
-    G = _mm512_load_pd(g);
-    B = _mm512_load_pd(b);
-    P = _mm512_load_pd(p);
-    Q = _mm512_load_pd(q);
-    Pos = _mm256_load_si256(reinterpret_cast<const __m256i*>(pos));
+    load();
+  }
+
+  alignas(64) double r_[8], g_[8], b_[8], p_[8], q_[8];
+  alignas(32) std::uint32_t pos_[8];
+  Node* node_[8];
+  __m512d R_, G_, B_, P_, Q_;
+  __m256i Pos_;
+  const Chain*& next_;
+  const Chain* to_;
+  const long long* base_;
+  OccupancyOf& occupancy_;
+};
+
+// Chains [from, to) sixteen side by side: two groups of eight lanes, so that one group's
+// arithmetic runs while the other's gathers wait.
+void blendChains16(const Chain* from, const Chain* to, const ColorPoint* points,
+                   OccupancyOf& occupancy) {
+  const Chain* next = from;
+  EightChains a(next, to, points, occupancy), b(next, to, points, occupancy);
+  for (;;) {
+    const bool more_a = a.step();
+    const bool more_b = b.step();
+    if (!more_a && !more_b) break;
   }
 }
 
@@ -285,7 +317,7 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
   std::vector<ColorSegment>& segments = batch.segments();
   const std::size_t n_segments = segments.size();
   std::size_t voxels = 0;
-  for (const ColorSegment& segment : segments) voxels += segment.voxels.size();
+  for (const ColorSegment& segment : segments) voxels += segment.keys.size();
   if (voxels == 0) return;
   // (a reference: the workers must see this thread's scratch, not their own thread_local's)
   static thread_local ColorScratch kept;
@@ -301,11 +333,11 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
   // each segment's voxels' points linked, and their nodes
   runParallel(n_segments, [&](std::size_t s) {
     segments[s].link(points);
-    const std::vector<ColorVoxel>& in = segments[s].voxels;
+    const std::vector<OcTreeKey>& keys = segments[s].keys;
     std::vector<Node*>& nodes = scratch.nodes[s];
-    nodes.resize(in.size());
+    nodes.resize(keys.size());
     PathSearch search(*color_);
-    for (std::size_t v = 0; v < in.size(); ++v) nodes[v] = search.find(in[v].key);
+    for (std::size_t v = 0; v < keys.size(); ++v) nodes[v] = search.find(keys[v]);
   });
   // the nodes' chains, in order of first sight
   struct Id {
@@ -316,19 +348,19 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
   chains.clear();
   std::uint32_t total = 0;
   for (std::size_t s = 0; s < n_segments; ++s) {
-    const std::vector<ColorVoxel>& in = segments[s].voxels;
+    const ColorSegment& in = segments[s];
     const std::vector<Node*>& nodes = scratch.nodes[s];
     const std::uint32_t segment = static_cast<std::uint32_t>(s);
     scratch.mixed.clear();
-    for (std::size_t v = 0; v < in.size(); ++v) {
+    for (std::size_t v = 0; v < nodes.size(); ++v) {
       Node* node = nodes[v];
       if (node == nullptr) continue;  // (outside an insert box: the key has no node)
-      const ColorVoxel& voxel = in[v];
-      total += voxel.count;
+      const std::uint32_t head = in.head[v], tail = in.tail[v], count = in.count[v];
+      total += count;
       const auto [id, fresh] = chain_of.emplace(reinterpret_cast<std::uintptr_t>(node));
       if (fresh) {
         id->chain = static_cast<std::uint32_t>(chains.size());
-        chains.push_back(Chain{node, voxel.head, voxel.tail, voxel.count, segment, kLast});
+        chains.push_back(Chain{node, head, tail, count, segment, kLast});
         continue;
       }
       Chain& chain = chains[id->chain];
@@ -338,9 +370,9 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
       } else if (scratch.mixed.empty() || scratch.mixed.back() != id->chain) {
         scratch.mixed.push_back(id->chain);  // (a pruned node's second voxel in the segment)
       }
-      points[chain.tail].next = voxel.head;
-      chain.tail = voxel.tail;
-      chain.count += voxel.count;
+      points[chain.tail].next = head;
+      chain.tail = tail;
+      chain.count += count;
     }
     std::sort(scratch.mixed.begin(), scratch.mixed.end());
     scratch.mixed.erase(std::unique(scratch.mixed.begin(), scratch.mixed.end()),
@@ -367,7 +399,7 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
     OccupancyOf occupancy;
 #ifdef OCTOFUSE_AVX512_COLORS
     if (eight) {
-      blendChains8(from, to, points, occupancy);
+      blendChains16(from, to, points, occupancy);
       return;
     }
 #endif
