@@ -201,20 +201,25 @@ def median_run(runs):
     return sorted(runs, key=lambda r: r[0])[len(runs) // 2]
 
 
-def kinds_run(depth, pose, resolution, kind, method, repeat):
-    """Median ms of one Kinect frame into a fresh map of a kind: plain, color, stamped,
-    changes (a plain map with change detection on)."""
+KINDS = ("plain", "color", "stamped", "changes")
+
+
+def kinds_run(depth, pose, resolution, method, repeat):
+    """Median ms of one Kinect frame into a fresh map of each kind: plain, color, stamped,
+    changes (a plain map with change detection on). The kinds take turns, repeat after
+    repeat, so that a shared host's slower spells fall on all of them alike."""
     rgb = np.stack([(depth * 60) % 256, (depth * 90) % 256, np.full_like(depth, 128)],
                    -1).astype(np.uint8)
-    times = []
+    times = {kind: [] for kind in KINDS}
     for _ in range(repeat):
-        m = OccupancyMap(resolution, color=kind == "color", stamped=kind == "stamped")
-        m.change_detection = kind == "changes"
-        extra = {"rgb": rgb} if kind == "color" else {}
-        t = time.perf_counter()
-        m.insert_depth_image(depth, camera=KINECT_V1, pose=pose, method=method, **extra)
-        times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
+        for kind in KINDS:
+            m = OccupancyMap(resolution, color=kind == "color", stamped=kind == "stamped")
+            m.change_detection = kind == "changes"
+            extra = {"rgb": rgb} if kind == "color" else {}
+            t = time.perf_counter()
+            m.insert_depth_image(depth, camera=KINECT_V1, pose=pose, method=method, **extra)
+            times[kind].append((time.perf_counter() - t) * 1e3)
+    return {kind: statistics.median(ts) for kind, ts in times.items()}
 
 
 def kinds_table(depth, pose, repeat):
@@ -224,13 +229,13 @@ def kinds_table(depth, pose, repeat):
     rows, worst = [], {"color": 0.0, "stamped": 0.0}
     for res in (0.05, 0.1):
         for method in ("exact", "projective"):
-            plain = kinds_run(depth, pose, res, "plain", method, repeat)
+            ms = kinds_run(depth, pose, res, method, repeat)
+            plain = ms["plain"]
             row = [res, method, fmt(plain)]
-            for kind in ("color", "stamped", "changes"):
-                ms = kinds_run(depth, pose, res, kind, method, repeat)
-                row += [fmt(ms), fmt(ms / plain, 2)]
+            for kind in KINDS[1:]:
+                row += [fmt(ms[kind]), fmt(ms[kind] / plain, 2)]
                 if kind in worst:
-                    worst[kind] = max(worst[kind], ms / plain)
+                    worst[kind] = max(worst[kind], ms[kind] / plain)
             rows.append(row)
     table(f"(d) one 640x480 Kinect frame into a fresh map of each kind, {CORES} threads (ms, "
           f"median of {repeat}; ratio to the plain map)",

@@ -88,15 +88,24 @@ class ColorWriter {
   }
   /// The point of input element `index` in voxel `key`.
   [[gnu::always_inline]] void add(const octomap::OcTreeKey& key, std::uint32_t index) {
-    const std::uint64_t packed = packKey(key);
-    // neighbouring points share voxels, or alternate between a few, and the next row sees
-    // the same ones: a cache of the recent ones before the segment's table (one branch,
-    // rarely taken: a test of the last voxel first would be a branch taken at random)
-    Recent& recent = recent_[(packed * 0x9E3779B97F4A7C15ull) >> (64 - kRecentBits)];
-    if (recent.packed != packed) recent = Recent{packed, voxelOf(key, packed)};
-    const std::uint8_t* c = rgb_ + 3 * std::size_t{index};
-    points_[next_++] =
-        ColorPoint{c[0] | (std::uint32_t{c[1]} << 8) | (std::uint32_t{c[2]} << 16), recent.voxel};
+    points_[next_] = point(recent_.data(), key, index);
+    ++next_;
+  }
+  /// The points of the hits among `rays` [from, to). (Not inlined: inside a ray source's loop
+  /// it would take registers the source's own work needs.)
+  template <class Ray>
+  [[gnu::noinline]] void addHits(const Ray* rays, std::size_t from, std::size_t to) {
+    // (in locals: the loop keeps them in registers, which the rare call to voxelOf does not
+    // touch; as members they would be stored and loaded again for every point)
+    ColorPoint* out = points_ + next_;
+    Recent* recent = recent_.data();
+    for (std::size_t i = from; i < to; ++i) {
+      if (!rays[i].hit) continue;
+      const octomap::point3d end = rays[i].end;
+      octomap::OcTreeKey key;
+      if (space_.toKey(end.x(), end.y(), end.z(), key)) *out++ = point(recent, key, rays[i].index);
+    }
+    next_ = static_cast<std::size_t>(out - points_);
   }
 
  private:
@@ -105,6 +114,19 @@ class ColorWriter {
     std::uint32_t voxel = 0;
   };
   static constexpr unsigned kRecentBits = 10;
+  /// The point of input element `index` in voxel `key`.
+  [[gnu::always_inline]] ColorPoint point(Recent* recents, const octomap::OcTreeKey& key,
+                                          std::uint32_t index) {
+    const std::uint64_t packed = packKey(key);
+    // neighbouring points share voxels, or alternate between a few, and the next row sees
+    // the same ones: a cache of the recent ones before the segment's table (one branch,
+    // rarely taken: a test of the last voxel first would be a branch taken at random)
+    Recent& recent = recents[(packed * 0x9E3779B97F4A7C15ull) >> (64 - kRecentBits)];
+    if (recent.packed != packed) recent = Recent{packed, voxelOf(key, packed)};
+    const std::uint8_t* c = rgb_ + 3 * std::size_t{index};
+    return ColorPoint{c[0] | (std::uint32_t{c[1]} << 8) | (std::uint32_t{c[2]} << 16),
+                      recent.voxel};
+  }
   /// The segment's voxel of `key` (a new voxel when first seen).
   [[gnu::noinline]] std::uint32_t voxelOf(const octomap::OcTreeKey& key, std::uint64_t packed);
   const KeySpace& space_;

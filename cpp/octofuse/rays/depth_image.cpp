@@ -68,6 +68,7 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
                                      std::sqrt(x * x + y * y + z * z) / z);
         addRay(space, part, toWorld(pose, x, y, z), hit, pixel, along);
       }
+      part.colorWritten();  // (the row's colour points, while its rays are in cache)
     }
     chunk = part;
   });

@@ -114,9 +114,19 @@ struct RayWriter {
   std::uint64_t recent[64];
   /// With discretize, a colour insert's colour points of the chunk (else null): each hit not
   /// beyond max range, as it comes (discretize drops rays, not colours: a ColorOcTree user
-  /// colours every point). Without, fillInParallel takes them from the chunk's hits.
+  /// colours every point).
   ColorWriter* colors = nullptr;
   const RayFinish* rule = nullptr;  ///< (the last rule, for the colours of discretize)
+  /// Without discretize, the colour points of the chunk are its written hits, taken by
+  /// colorWritten() (a source calls it after each row, while the row's rays are in cache)
+  /// from the first `colored` rays on.
+  ColorWriter* hit_colors = nullptr;
+  std::size_t colored = 0;
+  void colorWritten() {
+    if (hit_colors == nullptr) return;
+    hit_colors->addHits(rays, colored, count);
+    colored = count;
+  }
 
   // (inlined into each source's loop: the writer's fields then live in registers)
   [[gnu::always_inline]] void add(octomap::point3d end, std::uint32_t index, bool hit,
@@ -201,6 +211,8 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
       if (discretize) {
         part[p].colors = colors[p].get();
         part[p].rule = &finish;
+      } else {
+        part[p].hit_colors = colors[p].get();
       }
     }
     part[p].rays = set.rays.data() + first(p) * per_item;
@@ -212,15 +224,11 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
       part[p].finish = &finish;
     }
   }
-  // each chunk's rays, then (without discretize) its colour points from its hits, in one
-  // tight loop (inside the source's loop they cost it twice as much)
+  // each chunk's rays (and colour points: inside the source's loop they would cost it
+  // twice as much as in a loop of their own)
   auto chunk = [&](std::size_t p) {
     fill(first(p), first(p + 1), part[p]);
-    if (!rgb || discretize) return;
-    ColorWriter& out = *colors[p];
-    const Ray* rays = part[p].rays;
-    for (std::size_t i = 0; i < part[p].count; ++i)
-      if (rays[i].hit) out.add(rays[i].end, rays[i].index);
+    part[p].colorWritten();
   };
   if (parts == 1) chunk(0);
   else runParallel(parts, chunk);
