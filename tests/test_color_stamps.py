@@ -198,6 +198,12 @@ def test_projective_colors_are_the_exact_paths(range_mode, stride):
                                  method=method)
         assert r.projected == (method == "projective")
         maps[method] = m.colored_voxels("occupied", expand=True)
+        # the colours change no occupancy: the plain map's bytes (and counts)
+        plain = OccupancyMap(RES, threads=2)
+        rp = plain.insert_depth_image(depth, f, f, w / 2, h / 2, pose=pose, min_range=0.1,
+                                      max_range=1.9, range_mode=range_mode, stride=stride,
+                                      method=method)
+        assert m.to_bytes("bt") == plain.to_bytes("bt") and r == rp
     (a, _, ca), (b, _, cb) = maps["exact"], maps["projective"]
     order_a, order_b = np.lexsort(a.T), np.lexsort(b.T)
     np.testing.assert_array_equal(a[order_a], b[order_b])

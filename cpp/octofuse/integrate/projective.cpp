@@ -167,13 +167,18 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
         deepest_here = std::max(deepest_here, depth_used);
         // the exact path's colour rule: a hit, and with ray ranges not beyond max_range as
         // finishRays measures it (in float, from the sensor's float origin)
+        // (with depth ranges the colour points are the hits: a key the colour table knew is
+        // in the band's occupied set already)
+        bool known = false;
         if (colors && (ray_range ? !((end - origin).norm() > max_range) : hit))
-          color_points->add(key, static_cast<std::uint32_t>(v * stride * width + u * stride));
+          known = !color_points->add(key, static_cast<std::uint32_t>(v * stride * width +
+                                                                     u * stride)) &&
+                  !ray_range;
         if (!hit) {
           ++st.free_rays;
           continue;
         }
-        if (!recent.seen(key)) occupied_here.insert(key);
+        if (!known && !recent.seen(key)) occupied_here.insert(key);
         ++st.hits;
       }
       // a ray to depth d takes about d (1 + ax + ay) / res + 1 steps (summed by row, so

@@ -33,6 +33,9 @@ void ColorBatch::start(std::size_t segments, std::size_t places) {
   segments_.resize(segments);
   for (ColorSegment& s : segments_) {
     s.keys.clear();
+    s.head.clear();
+    s.tail.clear();
+    s.count.clear();
     s.table.clear();
     s.first = s.points = 0;
   }
@@ -87,33 +90,36 @@ ColorWriter::ColorWriter(const KeySpace& space, ColorBatch& batch, std::size_t s
   segment_.points = 0;
 }
 
-std::uint32_t ColorWriter::voxelOf(const octomap::OcTreeKey& key, std::uint64_t packed) {
-  const auto [slot, fresh] = segment_.table.emplace(packed);
-  if (fresh) {
-    slot->voxel = static_cast<std::uint32_t>(segment_.keys.size());
-    segment_.keys.push_back(key);
+ColorWriter::~ColorWriter() {
+  segment_.points = next_ - segment_.first;
+  for (const Recent& r : recent_) {
+    if (r.packed == ~std::uint64_t{0}) continue;
+    segment_.tail[r.voxel] = r.tail;
+    segment_.count[r.voxel] = r.count;
   }
-  return slot->voxel;
 }
 
-void ColorSegment::link(ColorPoint* places) {
-  // (three arrays, not one of records: the tails, read and written by every point, stay in
-  // the first-level cache)
-  head.resize(keys.size());
-  tail.assign(keys.size(), ColorPoint::kLast);
-  count.assign(keys.size(), 0);
-  std::uint32_t* tails = tail.data();
-  std::uint32_t* counts = count.data();
-  const std::uint32_t end = static_cast<std::uint32_t>(first + points);
-  for (std::uint32_t at = static_cast<std::uint32_t>(first); at < end; ++at) {
-    const std::uint32_t v = places[at].next;
-    places[at].next = ColorPoint::kLast;
-    const std::uint32_t last = tails[v];
-    if (last == ColorPoint::kLast) head[v] = at;
-    else places[last].next = at;
-    tails[v] = at;
-    ++counts[v];
+bool ColorWriter::replace(Recent& recent, const octomap::OcTreeKey& key, std::uint64_t packed,
+                          std::uint32_t at) {
+  ColorSegment& s = segment_;
+  if (recent.packed != ~std::uint64_t{0}) {
+    s.tail[recent.voxel] = recent.tail;
+    s.count[recent.voxel] = recent.count;
   }
+  const auto [slot, fresh] = s.table.emplace(packed);
+  if (fresh) {
+    slot->voxel = static_cast<std::uint32_t>(s.keys.size());
+    s.keys.push_back(key);
+    s.head.push_back(at);
+    s.tail.push_back(at);
+    s.count.push_back(1);
+    recent = Recent{packed, slot->voxel, at, 1};
+    return true;
+  }
+  const std::uint32_t v = slot->voxel;
+  points_[s.tail[v]].next = at;
+  recent = Recent{packed, v, at, s.count[v] + 1};
+  return false;
 }
 
 }  // namespace octofuse

@@ -1,8 +1,8 @@
 // The colour points of a colour insert (OctoMap's ColorOcTree): the points a ColorOcTree
 // user hands to integrateNodeColor after insertPointCloud (each hit not beyond the Euclidean
 // max range, with a key), with their colours. The ray sources collect them as they write
-// the rays (stage 1), each with the voxel it falls in, for the colour pass that follows the
-// occupancy update (tree/color.cpp).
+// the rays (stage 1), each voxel's points linked in input order, for the colour pass that
+// follows the occupancy update (tree/color.cpp).
 #pragma once
 
 #include <cstddef>
@@ -17,9 +17,8 @@
 
 namespace octofuse {
 
-/// A colour point: its colour (r | g << 8 | b << 16) and, as written, its voxel (an index
-/// into its segment's), then once linked the place of the next point of its voxel (kLast:
-/// none).
+/// A colour point: its colour (r | g << 8 | b << 16) and the place of the next point of its
+/// voxel (kLast: none).
 struct ColorPoint {
   static constexpr std::uint32_t kLast = ~std::uint32_t{0};
   std::uint32_t color;
@@ -27,13 +26,12 @@ struct ColorPoint {
 };
 
 /// One chunk of the input: its voxels' keys, in the order first seen, its points' places,
-/// and once linked each voxel's points there: the first and last (places), and how many.
+/// and each voxel's points there, linked in input order: the first and last (places), and
+/// how many.
 struct ColorSegment {
   std::vector<octomap::OcTreeKey> keys;
   std::size_t first = 0, points = 0;  ///< places [first, first + points)
   std::vector<std::uint32_t> head, tail, count;
-  /// Links each voxel's points in input order (head, tail, count; each point's next).
-  void link(ColorPoint* places);
   struct Voxel {
     std::uint32_t voxel;
   };
@@ -72,11 +70,12 @@ class ColorBatch {
 };
 
 /// Adds one chunk's colour points, in input order, to its (empty) segment of `batch`, at the
-/// places from `first` on (up to where the next chunk's start).
+/// places from `first` on (up to where the next chunk's start), each linked to the previous
+/// point of its voxel as it comes.
 class ColorWriter {
  public:
   ColorWriter(const KeySpace& space, ColorBatch& batch, std::size_t segment, std::size_t first);
-  ~ColorWriter() { segment_.points = next_ - segment_.first; }
+  ~ColorWriter();
   ColorWriter(const ColorWriter&) = delete;
   ColorWriter& operator=(const ColorWriter&) = delete;
 
@@ -86,10 +85,10 @@ class ColorWriter {
     octomap::OcTreeKey key;
     if (space_.toKey(end.x(), end.y(), end.z(), key)) add(key, index);
   }
-  /// The point of input element `index` in voxel `key`.
-  [[gnu::always_inline]] void add(const octomap::OcTreeKey& key, std::uint32_t index) {
-    points_[next_] = point(recent_.data(), key, index);
-    ++next_;
+  /// The point of input element `index` in voxel `key`; true if the segment had no point in
+  /// that voxel before.
+  [[gnu::always_inline]] bool add(const octomap::OcTreeKey& key, std::uint32_t index) {
+    return put(recent_.data(), static_cast<std::uint32_t>(next_++), key, index);
   }
   /// The points of the hits among `rays` [from, to). (Not inlined: inside a ray source's loop
   /// it would take registers the source's own work needs.)
@@ -97,38 +96,47 @@ class ColorWriter {
   [[gnu::noinline]] void addHits(const Ray* rays, std::size_t from, std::size_t to) {
     // (in locals: the loop keeps them in registers, which the rare call to voxelOf does not
     // touch; as members they would be stored and loaded again for every point)
-    ColorPoint* out = points_ + next_;
+    std::uint32_t at = static_cast<std::uint32_t>(next_);
     Recent* recent = recent_.data();
     for (std::size_t i = from; i < to; ++i) {
       if (!rays[i].hit) continue;
       const octomap::point3d end = rays[i].end;
       octomap::OcTreeKey key;
-      if (space_.toKey(end.x(), end.y(), end.z(), key)) *out++ = point(recent, key, rays[i].index);
+      if (space_.toKey(end.x(), end.y(), end.z(), key)) put(recent, at++, key, rays[i].index);
     }
-    next_ = static_cast<std::size_t>(out - points_);
+    next_ = at;
   }
 
  private:
+  /// A recent voxel: its key, its index, and its points so far (the last one's place, and
+  /// how many), kept here while it is recent and in the segment's arrays after.
   struct Recent {
     std::uint64_t packed = ~std::uint64_t{0};  // no key's: keys use 48 bits
-    std::uint32_t voxel = 0;
+    std::uint32_t voxel = 0, tail = 0, count = 0;
   };
   static constexpr unsigned kRecentBits = 10;
-  /// The point of input element `index` in voxel `key`.
-  [[gnu::always_inline]] ColorPoint point(Recent* recents, const octomap::OcTreeKey& key,
-                                          std::uint32_t index) {
+  /// The point of input element `index` in voxel `key`, at place `at`; true if the voxel is
+  /// new to the segment.
+  [[gnu::always_inline]] bool put(Recent* recents, std::uint32_t at,
+                                  const octomap::OcTreeKey& key, std::uint32_t index) {
     const std::uint64_t packed = packKey(key);
+    const std::uint8_t* c = rgb_ + 3 * std::size_t{index};
+    points_[at] = ColorPoint{c[0] | (std::uint32_t{c[1]} << 8) | (std::uint32_t{c[2]} << 16),
+                             ColorPoint::kLast};
     // neighbouring points share voxels, or alternate between a few, and the next row sees
     // the same ones: a cache of the recent ones before the segment's table (one branch,
     // rarely taken: a test of the last voxel first would be a branch taken at random)
     Recent& recent = recents[(packed * 0x9E3779B97F4A7C15ull) >> (64 - kRecentBits)];
-    if (recent.packed != packed) recent = Recent{packed, voxelOf(key, packed)};
-    const std::uint8_t* c = rgb_ + 3 * std::size_t{index};
-    return ColorPoint{c[0] | (std::uint32_t{c[1]} << 8) | (std::uint32_t{c[2]} << 16),
-                      recent.voxel};
+    if (recent.packed != packed) return replace(recent, key, packed, at);
+    points_[recent.tail].next = at;
+    recent.tail = at;
+    ++recent.count;
+    return false;
   }
-  /// The segment's voxel of `key` (a new voxel when first seen).
-  [[gnu::noinline]] std::uint32_t voxelOf(const octomap::OcTreeKey& key, std::uint64_t packed);
+  /// `recent` (written back to the segment's arrays) replaced by voxel `key`, with the point
+  /// at `at` added; true if the voxel is new to the segment.
+  [[gnu::noinline]] bool replace(Recent& recent, const octomap::OcTreeKey& key,
+                                 std::uint64_t packed, std::uint32_t at);
   const KeySpace& space_;
   const std::uint8_t* rgb_;
   ColorSegment& segment_;

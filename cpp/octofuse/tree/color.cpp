@@ -308,9 +308,9 @@ struct ColorScratch {
 // Called by commit() under the exclusive lock, after the occupancy update: for each colour
 // point in input order, ColorOcTree::integrateNodeColor into the node holding it. Colours
 // change no node's occupancy or the tree's structure, and each node's colour depends only on
-// its own points, in their order. The ray sources gave each point its segment's voxel; here,
-// segment by segment in parallel, each voxel's points are linked in input order and the
-// voxels' nodes found (once per voxel a segment saw); each node's voxels' lists are joined into the node's chain in input order (segments in
+// its own points, in their order. The ray sources linked each voxel's points in input order;
+// here each segment's voxels' nodes are found (in parallel, once per voxel a segment saw);
+// each node's voxels' lists are joined into the node's chain in input order (segments in
 // order; a pruned node's several voxels of one segment relinked by place); then the chains
 // are blended on the workers, split by points, each chain on one lane of one worker.
 void OccupancyMap::integrateColors(ColorBatch& batch) {
@@ -330,9 +330,8 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
   } release{scratch};
   scratch.nodes.resize(n_segments);
   ColorPoint* points = batch.points();
-  // each segment's voxels' points linked, and their nodes
+  // the nodes of each segment's voxels
   runParallel(n_segments, [&](std::size_t s) {
-    segments[s].link(points);
     const std::vector<OcTreeKey>& keys = segments[s].keys;
     std::vector<Node*>& nodes = scratch.nodes[s];
     nodes.resize(keys.size());
