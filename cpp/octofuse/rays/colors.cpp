@@ -35,7 +35,6 @@ void ColorBatch::start(std::size_t segments, std::size_t places) {
     s.keys.clear();
     s.head.clear();
     s.tail.clear();
-    s.count.clear();
     s.table.clear();
     s.first = s.points = 0;
   }
@@ -92,33 +91,25 @@ ColorWriter::ColorWriter(const KeySpace& space, ColorBatch& batch, std::size_t s
 
 ColorWriter::~ColorWriter() {
   segment_.points = next_ - segment_.first;
-  for (const Recent& r : recent_) {
-    if (r.packed == ~std::uint64_t{0}) continue;
-    segment_.tail[r.voxel] = r.tail;
-    segment_.count[r.voxel] = r.count;
-  }
+  for (const Recent& r : recent_)
+    if (r.packed != ~std::uint64_t{0}) segment_.tail[r.voxel] = r.tail;
 }
 
-bool ColorWriter::replace(Recent& recent, const octomap::OcTreeKey& key, std::uint64_t packed,
-                          std::uint32_t at) {
+bool ColorWriter::replace(Recent& recent, std::uint64_t packed, std::uint32_t at) {
   ColorSegment& s = segment_;
-  if (recent.packed != ~std::uint64_t{0}) {
-    s.tail[recent.voxel] = recent.tail;
-    s.count[recent.voxel] = recent.count;
-  }
+  if (recent.packed != ~std::uint64_t{0}) s.tail[recent.voxel] = recent.tail;
   const auto [slot, fresh] = s.table.emplace(packed);
   if (fresh) {
     slot->voxel = static_cast<std::uint32_t>(s.keys.size());
-    s.keys.push_back(key);
+    s.keys.push_back(unpackKey(packed));
     s.head.push_back(at);
     s.tail.push_back(at);
-    s.count.push_back(1);
-    recent = Recent{packed, slot->voxel, at, 1};
+    recent = Recent{packed, slot->voxel, at};
     return true;
   }
   const std::uint32_t v = slot->voxel;
   points_[s.tail[v]].next = at;
-  recent = Recent{packed, v, at, s.count[v] + 1};
+  recent = Recent{packed, v, at};
   return false;
 }
 

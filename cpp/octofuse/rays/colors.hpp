@@ -26,12 +26,11 @@ struct ColorPoint {
 };
 
 /// One chunk of the input: its voxels' keys, in the order first seen, its points' places,
-/// and each voxel's points there, linked in input order: the first and last (places), and
-/// how many.
+/// and each voxel's points there, linked in input order: the first and last (places).
 struct ColorSegment {
   std::vector<octomap::OcTreeKey> keys;
   std::size_t first = 0, points = 0;  ///< places [first, first + points)
-  std::vector<std::uint32_t> head, tail, count;
+  std::vector<std::uint32_t> head, tail;
   struct Voxel {
     std::uint32_t voxel;
   };
@@ -60,7 +59,7 @@ class ColorBatch {
   std::vector<ColorSegment>& segments() { return segments_; }
   const std::vector<ColorSegment>& segments() const { return segments_; }
   ColorPoint* points() { return points_.data(); }
-  /// The number of points (of all segments' voxels).
+  /// The number of points (of all segments).
   std::size_t count() const;
 
  private:
@@ -88,7 +87,7 @@ class ColorWriter {
   /// The point of input element `index` in voxel `key`; true if the segment had no point in
   /// that voxel before.
   [[gnu::always_inline]] bool add(const octomap::OcTreeKey& key, std::uint32_t index) {
-    return put(recent_.data(), static_cast<std::uint32_t>(next_++), key, index);
+    return put(recent_.data(), static_cast<std::uint32_t>(next_++), packKey(key), index);
   }
   /// The points of the hits among `rays` [from, to). (Not inlined: inside a ray source's loop
   /// it would take registers the source's own work needs.)
@@ -101,25 +100,25 @@ class ColorWriter {
     for (std::size_t i = from; i < to; ++i) {
       if (!rays[i].hit) continue;
       const octomap::point3d end = rays[i].end;
-      octomap::OcTreeKey key;
-      if (space_.toKey(end.x(), end.y(), end.z(), key)) put(recent, at++, key, rays[i].index);
+      std::uint64_t packed;
+      if (space_.toPackedKey(end.x(), end.y(), end.z(), packed))
+        put(recent, at++, packed, rays[i].index);
     }
     next_ = at;
   }
 
  private:
-  /// A recent voxel: its key, its index, and its points so far (the last one's place, and
-  /// how many), kept here while it is recent and in the segment's arrays after.
+  /// A recent voxel: its key, its index, and the place of its last point so far (kept here
+  /// while it is recent, in the segment's tails after).
   struct Recent {
     std::uint64_t packed = ~std::uint64_t{0};  // no key's: keys use 48 bits
-    std::uint32_t voxel = 0, tail = 0, count = 0;
+    std::uint32_t voxel = 0, tail = 0;
   };
   static constexpr unsigned kRecentBits = 10;
-  /// The point of input element `index` in voxel `key`, at place `at`; true if the voxel is
-  /// new to the segment.
-  [[gnu::always_inline]] bool put(Recent* recents, std::uint32_t at,
-                                  const octomap::OcTreeKey& key, std::uint32_t index) {
-    const std::uint64_t packed = packKey(key);
+  /// The point of input element `index` in voxel `packed` (packKey), at place `at`; true if
+  /// the voxel is new to the segment.
+  [[gnu::always_inline]] bool put(Recent* recents, std::uint32_t at, std::uint64_t packed,
+                                  std::uint32_t index) {
     const std::uint8_t* c = rgb_ + 3 * std::size_t{index};
     points_[at] = ColorPoint{c[0] | (std::uint32_t{c[1]} << 8) | (std::uint32_t{c[2]} << 16),
                              ColorPoint::kLast};
@@ -127,16 +126,14 @@ class ColorWriter {
     // the same ones: a cache of the recent ones before the segment's table (one branch,
     // rarely taken: a test of the last voxel first would be a branch taken at random)
     Recent& recent = recents[(packed * 0x9E3779B97F4A7C15ull) >> (64 - kRecentBits)];
-    if (recent.packed != packed) return replace(recent, key, packed, at);
+    if (recent.packed != packed) return replace(recent, packed, at);
     points_[recent.tail].next = at;
     recent.tail = at;
-    ++recent.count;
     return false;
   }
-  /// `recent` (written back to the segment's arrays) replaced by voxel `key`, with the point
+  /// `recent` (written back to the segment's tails) replaced by voxel `packed`, with the point
   /// at `at` added; true if the voxel is new to the segment.
-  [[gnu::noinline]] bool replace(Recent& recent, const octomap::OcTreeKey& key,
-                                 std::uint64_t packed, std::uint32_t at);
+  [[gnu::noinline]] bool replace(Recent& recent, std::uint64_t packed, std::uint32_t at);
   const KeySpace& space_;
   const std::uint8_t* rgb_;
   ColorSegment& segment_;

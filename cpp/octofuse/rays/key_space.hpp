@@ -44,6 +44,17 @@ class KeySpace {
     key = octomap::OcTreeKey(keyOf(x), keyOf(y), keyOf(z));
     return true;
   }
+  /// toKey's key packed as flat_table.hpp's packKey packs it (in registers: no key in memory).
+  bool toPackedKey(double x, double y, double z, std::uint64_t& packed) const {
+    if (!nearOrigin(x, y, z)) {
+      octomap::OcTreeKey key;
+      if (!toKeySlow(x, y, z, key)) return false;
+      packed = key[0] | (std::uint64_t{key[1]} << 16) | (std::uint64_t{key[2]} << 32);
+      return true;
+    }
+    packed = keyOf(x) | (std::uint64_t{keyOf(y)} << 16) | (std::uint64_t{keyOf(z)} << 32);
+    return true;
+  }
   /// The float point OctoMap sees for a double one; false if outside the key range. A point
   /// inside the key range in double that float rounding moves out of it (-2^15 res exactly,
   /// say) is moved back by one float step towards the origin.

@@ -81,7 +81,7 @@ class PathSearch {
 // One node's colour points: a list linked through the batch's points, in input order.
 struct Chain {
   Node* node;
-  std::uint32_t head, tail, count;
+  std::uint32_t head, tail;
   std::uint32_t segment;  ///< the last segment that added points
   std::uint32_t before;   ///< the last point before that segment's (kLast: none)
 };
@@ -345,7 +345,6 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
   FlatTable<Id> chain_of(voxels);
   std::vector<Chain>& chains = scratch.chains;
   chains.clear();
-  std::uint32_t total = 0;
   for (std::size_t s = 0; s < n_segments; ++s) {
     const ColorSegment& in = segments[s];
     const std::vector<Node*>& nodes = scratch.nodes[s];
@@ -354,12 +353,11 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
     for (std::size_t v = 0; v < nodes.size(); ++v) {
       Node* node = nodes[v];
       if (node == nullptr) continue;  // (outside an insert box: the key has no node)
-      const std::uint32_t head = in.head[v], tail = in.tail[v], count = in.count[v];
-      total += count;
+      const std::uint32_t head = in.head[v], tail = in.tail[v];
       const auto [id, fresh] = chain_of.emplace(reinterpret_cast<std::uintptr_t>(node));
       if (fresh) {
         id->chain = static_cast<std::uint32_t>(chains.size());
-        chains.push_back(Chain{node, head, tail, count, segment, kLast});
+        chains.push_back(Chain{node, head, tail, segment, kLast});
         continue;
       }
       Chain& chain = chains[id->chain];
@@ -371,30 +369,21 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
       }
       points[chain.tail].next = head;
       chain.tail = tail;
-      chain.count += count;
     }
     std::sort(scratch.mixed.begin(), scratch.mixed.end());
     scratch.mixed.erase(std::unique(scratch.mixed.begin(), scratch.mixed.end()),
                         scratch.mixed.end());
     for (std::uint32_t c : scratch.mixed) relinkInOrder(chains[c], points, scratch.places);
   }
-  // the chains on the workers, split by points
-  const std::size_t workers =
-      total < 4096 ? 1 : std::min<std::size_t>(std::max(1, threads_), chains.size());
-  std::vector<std::size_t> cut(workers + 1, chains.size());
-  {
-    std::uint64_t seen = 0;
-    std::size_t w = 1;
-    cut[0] = 0;
-    for (std::size_t c = 0; c < chains.size() && w < workers; ++c) {
-      while (w < workers && seen >= std::uint64_t{total} * w / workers) cut[w++] = c;
-      seen += chains[c].count;
-    }
-  }
+  // the chains on the workers, in blocks handed out to whichever asks next (chains differ
+  // in length by hundreds of times)
+  const int workers = batch.count() < 4096 ? 1 : threads_;
+  const std::size_t block = std::max<std::size_t>(
+      256, chains.size() / (8 * static_cast<std::size_t>(std::max(workers, 1))));
   const bool eight = eightLaneColors();
-  runParallel(workers, [&](std::size_t t) {
-    const Chain* from = chains.data() + cut[t];
-    const Chain* to = chains.data() + cut[t + 1];
+  forBlocks(chains.size(), workers, block, [&](std::size_t first, std::size_t last) {
+    const Chain* from = chains.data() + first;
+    const Chain* to = chains.data() + last;
     OccupancyOf occupancy;
 #ifdef OCTOFUSE_AVX512_COLORS
     if (eight) {
