@@ -247,16 +247,19 @@ class EightChains {
   OccupancyOf& occupancy_;
 };
 
-// Chains [from, to) sixteen side by side: two groups of eight lanes, so that one group's
-// arithmetic runs while the other's gathers wait.
-void blendChains16(const Chain* from, const Chain* to, const ColorPoint* points,
+// Chains [from, to) 24 side by side: three groups of eight lanes, so that one group's
+// arithmetic runs while the others' gathers wait (three groups: 8% faster than two at
+// 0.05 m, the same at 0.1 m).
+void blendChains24(const Chain* from, const Chain* to, const ColorPoint* points,
                    OccupancyOf& occupancy) {
   const Chain* next = from;
-  EightChains a(next, to, points, occupancy), b(next, to, points, occupancy);
+  EightChains a(next, to, points, occupancy), b(next, to, points, occupancy),
+      c(next, to, points, occupancy);
   for (;;) {
     const bool more_a = a.step();
     const bool more_b = b.step();
-    if (!more_a && !more_b) break;
+    const bool more_c = c.step();
+    if (!more_a && !more_b && !more_c) break;
   }
 }
 
@@ -387,7 +390,7 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
     OccupancyOf occupancy;
 #ifdef OCTOFUSE_AVX512_COLORS
     if (eight) {
-      blendChains16(from, to, points, occupancy);
+      blendChains24(from, to, points, occupancy);
       return;
     }
 #endif
