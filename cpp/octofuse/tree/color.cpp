@@ -325,10 +325,12 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
   // (a reference: the workers must see this thread's scratch, not their own thread_local's)
   static thread_local ColorScratch kept;
   ColorScratch& scratch = kept;
-  struct Release {
+  struct Release {  // (kept up to 2^18 voxels' worth, ~10 MB)
     ColorScratch& s;
     ~Release() {
-      if (s.chains.capacity() > (std::size_t{1} << 18)) s = ColorScratch();
+      std::size_t voxels = s.chains.capacity() + s.places.capacity();
+      for (const auto& nodes : s.nodes) voxels += nodes.capacity();
+      if (voxels > (std::size_t{1} << 18)) s = ColorScratch();
     }
   } release{scratch};
   scratch.nodes.resize(n_segments);
