@@ -1,3 +1,4 @@
+#include "octofuse/util/vector_kernels.hpp"
 #include "octofuse/integrate/dense_trace.hpp"
 #include "octofuse/integrate/ray_trace.hpp"
 #include "octofuse/util/large_array.hpp"
@@ -5,11 +6,9 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <new>
-#include <string>
 #include <vector>
 
 #if defined(__x86_64__) && defined(__GNUC__)
@@ -491,27 +490,10 @@ void traceLanes8(const PreparedRays& rays, std::int64_t origin_index, std::uint6
 #pragma GCC pop_options
 #endif
 
-// The vector traces: eight lanes where the CPU has AVX-512, four where it has AVX2 (and BMI2,
-// as every AVX2 CPU has), none without; OCTOFUSE_TRACE=avx2 or =scalar takes the narrower ones
-// (the tests check that every trace gives OctoMap's bytes).
-enum class Trace { kScalar, kAvx2, kAvx512 };
-Trace vectorTrace() {
-#ifdef OCTOFUSE_AVX2_TRACE
-  static const Trace trace = [] {
-    const char* asked = std::getenv("OCTOFUSE_TRACE");
-    const std::string want = asked ? asked : "";
-    if (want == "scalar" || !__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("bmi2"))
-      return Trace::kScalar;
-    if (want == "avx2" || !__builtin_cpu_supports("avx512f") ||
-        !__builtin_cpu_supports("avx512dq") || !__builtin_cpu_supports("avx512vl"))
-      return Trace::kAvx2;
-    return Trace::kAvx512;
-  }();
-  return trace;
-#else
-  return Trace::kScalar;
-#endif
-}
+// The vector traces: eight lanes where the CPU has AVX-512, four where it has AVX2, none
+// without (util/vector_kernels.hpp; OCTOFUSE_TRACE takes the narrower ones).
+using Trace = VectorKernels;
+Trace vectorTrace() { return vectorKernels(); }
 
 }  // namespace
 

@@ -112,19 +112,17 @@ struct RayWriter {
   /// discretized insert are never written.
   const KeySpace* discrete = nullptr;
   std::uint64_t recent[64];
-  /// With discretize, a colour insert's colour points of the chunk (else null): each hit not
-  /// beyond max range, as it comes (discretize drops rays, not colours: a ColorOcTree user
-  /// colours every point).
+  /// A colour insert's colour points of the chunk (else null). Without discretize they are
+  /// the chunk's written hits, taken by colorWritten() from the first `colored` rays on (a
+  /// source calls it after each row, while the row's rays are in cache). With discretize,
+  /// each hit not beyond max range (`rule`'s cut) as it comes: discretize drops rays, not
+  /// colours (a ColorOcTree user colours every point).
   ColorWriter* colors = nullptr;
-  const RayFinish* rule = nullptr;  ///< (the last rule, for the colours of discretize)
-  /// Without discretize, the colour points of the chunk are its written hits, taken by
-  /// colorWritten() (a source calls it after each row, while the row's rays are in cache)
-  /// from the first `colored` rays on.
-  ColorWriter* hit_colors = nullptr;
+  const RayFinish* rule = nullptr;
   std::size_t colored = 0;
   void colorWritten() {
-    if (hit_colors == nullptr) return;
-    hit_colors->addHits(rays, colored, count);
+    if (colors == nullptr || discrete != nullptr) return;
+    colors->addHits(rays, colored, count);
     colored = count;
   }
 
@@ -208,12 +206,8 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
   for (std::size_t p = 0; p < parts; ++p) {
     if (rgb) {
       colors[p] = std::make_unique<ColorWriter>(space, set.colors, p, first(p) * per_item);
-      if (discretize) {
-        part[p].colors = colors[p].get();
-        part[p].rule = &finish;
-      } else {
-        part[p].hit_colors = colors[p].get();
-      }
+      part[p].colors = colors[p].get();
+      part[p].rule = &finish;
     }
     part[p].rays = set.rays.data() + first(p) * per_item;
     if (weighted) part[p].sigma = set.sigma.data() + first(p) * per_item;

@@ -7,9 +7,7 @@
 // colours: the average of their children's) before the tree is written (fullBytes).
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <cstring>
-#include <string>
 
 #if defined(__x86_64__)
 #include <immintrin.h>
@@ -18,6 +16,7 @@
 #include "octofuse/occupancy_map.hpp"
 #include "octofuse/util/flat_table.hpp"
 #include "octofuse/util/parallel.hpp"
+#include "octofuse/util/vector_kernels.hpp"
 #include "octofuse/tree/sharded_update.hpp"
 
 namespace octofuse {
@@ -267,22 +266,9 @@ void blendChains24(const Chain* from, const Chain* to, const ColorPoint* points,
 #pragma GCC pop_options
 #endif
 
-// The eight-lane blend where the CPU has AVX-512 (OCTOFUSE_TRACE=scalar or =avx2, which take
-// the narrower traces, take the one-chain-at-a-time blend too: the tests check both).
-bool eightLaneColors() {
-#ifdef OCTOFUSE_AVX512_COLORS
-  static const bool eight = [] {
-    const char* asked = std::getenv("OCTOFUSE_TRACE");
-    const std::string want = asked ? asked : "";
-    return want != "scalar" && want != "avx2" && __builtin_cpu_supports("avx512f") &&
-           __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl") &&
-           __builtin_cpu_supports("avx2");
-  }();
-  return eight;
-#else
-  return false;
-#endif
-}
+// The eight-lane blend where the CPU runs the AVX-512 kernels (util/vector_kernels.hpp;
+// OCTOFUSE_TRACE=scalar or =avx2 take the one-chain-at-a-time blend: the tests check both).
+bool eightLaneColors() { return vectorKernels() == VectorKernels::kAvx512; }
 
 // A node's points from one segment that came in several lists (a pruned node holds several
 // voxels): the part of `chain` after `chain.before`, relinked in input order (places grow

@@ -1,0 +1,32 @@
+// Which vector kernels this CPU runs: eight lanes where it has AVX-512 (F, DQ, VL; with AVX2
+// and BMI2), four where it has AVX2 and BMI2 (as every AVX2 CPU has), none without.
+// OCTOFUSE_TRACE=avx2 or =scalar takes the narrower ones (the tests check that every kind
+// gives OctoMap's bytes). Read once per process.
+#pragma once
+
+#include <cstdlib>
+#include <string>
+
+namespace octofuse {
+
+enum class VectorKernels { kScalar, kAvx2, kAvx512 };
+
+inline VectorKernels vectorKernels() {
+#if defined(__x86_64__) && defined(__GNUC__)
+  static const VectorKernels kernels = [] {
+    const char* asked = std::getenv("OCTOFUSE_TRACE");
+    const std::string want = asked ? asked : "";
+    if (want == "scalar" || !__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("bmi2"))
+      return VectorKernels::kScalar;
+    if (want == "avx2" || !__builtin_cpu_supports("avx512f") ||
+        !__builtin_cpu_supports("avx512dq") || !__builtin_cpu_supports("avx512vl"))
+      return VectorKernels::kAvx2;
+    return VectorKernels::kAvx512;
+  }();
+  return kernels;
+#else
+  return VectorKernels::kScalar;
+#endif
+}
+
+}  // namespace octofuse
