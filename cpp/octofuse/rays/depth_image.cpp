@@ -27,8 +27,7 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
   const std::size_t columns = (width + stride - 1) / stride;
   detail::fillInParallel(space, set, {rows, columns, 64}, sigma != nullptr, options.discretize,
                          extras.rgb, threads,
-                         [&](std::size_t first, std::size_t last, detail::RayWriter& chunk) {
-    detail::RayWriter part = chunk;  // (a local: its count stays in a register)
+                         [&](std::size_t first, std::size_t last, detail::RayWriter& part) {
     for (std::size_t v = first * stride; v < last * stride && v < height; v += stride) {
       const T* row = depth + v * width;
       for (std::size_t u = 0; u < width; u += stride) {
@@ -70,7 +69,6 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
       }
       part.colorWritten();  // (the row's colour points, while its rays are in cache)
     }
-    chunk = part;
   });
   return set;
 }

@@ -55,8 +55,8 @@ class RayFinish {
                                     InsertStats& counts, RaySet::Extent& extent) const {
     octomap::point3d d = end - origin_;
     bool cut = false;
-    // a ray longer than max_range is cut there, and only clears
-    if (cuts(end)) {
+    // a ray longer than max_range is cut there, and only clears (as cuts() tells)
+    if (cut_range_ > 0.0 && d.norm() > cut_range_) {
       end = origin_ + d.normalized() * static_cast<float>(cut_range_);
       hit = false;
       sigma = 0.0f;
