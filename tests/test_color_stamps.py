@@ -148,6 +148,28 @@ def test_color_points_in_one_voxel_integrate_in_order():
     assert m.colors(pts[:1]).tolist() == [[69, 69, 69]]
 
 
+def test_colors_of_points_near_the_key_range_edge_are_native(native_ops, tmp_path):
+    # at 1 cm the key range ends at 327.68 m; ends beyond 327.67 m take the exact key path
+    # one by one (the colour points' keys are otherwise taken eight at a time); every 7th
+    # point lies there, in blocks of rays that are otherwise near
+    res = 0.01
+    rng = np.random.default_rng(11)
+    n = 160
+    pts = rng.uniform([0.5, -0.5, 0.0], [2.0, 0.5, 0.5], (n, 3))
+    far = np.arange(n) % 7 == 3
+    pts[far, 0] = rng.uniform(327.671, 327.679, far.sum())
+    pts = pts.astype(np.float32)
+    rgb = rng.integers(0, 256, size=(n, 3), dtype=np.uint8)
+    frames = [(pts, (0.0, 0.0, 0.2), rgb)]
+    write_frames(tmp_path / "f.bin", frames)
+    native_ops("colorinsert", tmp_path / "f.bin", res, -1.0, tmp_path / "n.ot")
+    m = OccupancyMap(res, color=True)
+    m.insert_point_cloud(pts, (0.0, 0.0, 0.2), colors=rgb)
+    assert m.to_bytes("ot") == (tmp_path / "n.ot").read_bytes()
+    # the far points have colours (they were integrated)
+    assert (m.colors(pts[far].astype(float)) != 255).any()
+
+
 def test_color_depth_image_ray_mode_is_native_cloud(native_ops, tmp_path):
     h, w, f = 48, 64, 50.0
     v, u = np.mgrid[0:h, 0:w]

@@ -1,5 +1,6 @@
 #include "octofuse/util/vector_kernels.hpp"
 #include "octofuse/integrate/dense_trace.hpp"
+#include "octofuse/rays/eight_ends.hpp"
 #include "octofuse/integrate/ray_trace.hpp"
 #include "octofuse/util/large_array.hpp"
 #include "octofuse/util/parallel.hpp"
@@ -270,33 +271,11 @@ bool startEight(const KeySpace& space, const octomap::point3d& origin,
                 const OcTreeKey& origin_key, const Ray* rays, const std::int64_t stride[3],
                 const KeyBox& box, HitKeys& hits, PreparedRays& out, std::size_t n,
                 bool& any, bool& bounded) {
-  // the rays' x, y | z, (index, hit) bits, transposed from their 16-byte records
-  const float* base = reinterpret_cast<const float*>(rays);
-  const __m512 lo = _mm512_loadu_ps(base), hi = _mm512_loadu_ps(base + 16);
-  const __m512i pick_xy =
-      _mm512_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28, 1, 5, 9, 13, 17, 21, 25, 29);
-  const __m512i pick_zw =
-      _mm512_setr_epi32(2, 6, 10, 14, 18, 22, 26, 30, 3, 7, 11, 15, 19, 23, 27, 31);
-  const __m512 xy = _mm512_permutex2var_ps(lo, pick_xy, hi);
-  const __m512 zw = _mm512_permutex2var_ps(lo, pick_zw, hi);
-  const __m256 ex = _mm512_castps512_ps256(xy), ey = _mm512_extractf32x8_ps(xy, 1);
-  const __m256 ez = _mm512_castps512_ps256(zw);
-  const __m256i bits = _mm256_castps_si256(_mm512_extractf32x8_ps(zw, 1));
-  const __mmask8 hit = _mm256_cmplt_epi32_mask(bits, _mm256_setzero_si256());  // (bit 31)
-  const __m256 e[3] = {ex, ey, ez};
-  // the end keys (toKey: |c| < key_safe in double, then floor(factor * c) + 2^15 in double)
-  const __m512d safe = _mm512_set1_pd(space.keySafe()), factor = _mm512_set1_pd(space.keyFactor());
+  const EightEnds ends = loadEightEnds(rays);
+  const __m256* e = ends.xyz;
+  const __mmask8 hit = ends.hit;
   __m512i key[3];
-  __mmask8 near = 0xff;
-  for (int a = 0; a < 3; ++a) {
-    const __m512d c = _mm512_cvtps_pd(e[a]);
-    near &= _mm512_cmp_pd_mask(_mm512_abs_pd(c), safe, _CMP_LT_OQ);
-    const __m512d s = _mm512_mul_pd(factor, c);
-    __m256i i = _mm512_cvttpd_epi32(s);
-    const __mmask8 below = _mm512_cmp_pd_mask(s, _mm512_cvtepi32_pd(i), _CMP_LT_OQ);
-    i = _mm256_mask_sub_epi32(i, below, i, _mm256_set1_epi32(1));
-    key[a] = _mm512_cvtepi32_epi64(_mm256_add_epi32(i, _mm256_set1_epi32(kKeyOffset)));
-  }
+  const __mmask8 near = eightKeys(space, e, key);
   if (near != 0xff) return false;
   // bit indices (an end key is inside the box), the empty rays (end key = origin key)
   __m512i rel[3];

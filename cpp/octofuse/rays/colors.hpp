@@ -17,6 +17,8 @@
 
 namespace octofuse {
 
+struct Ray;
+
 /// A colour point: its colour (r | g << 8 | b << 16) and the place of the next point of its
 /// voxel (kLast: none).
 struct ColorPoint {
@@ -89,23 +91,11 @@ class ColorWriter {
   [[gnu::always_inline]] bool add(const octomap::OcTreeKey& key, std::uint32_t index) {
     return put(recent_.data(), static_cast<std::uint32_t>(next_++), packKey(key), index);
   }
-  /// The points of the hits among `rays` [from, to). (Not inlined: inside a ray source's loop
-  /// it would take registers the source's own work needs.)
-  template <class Ray>
-  [[gnu::noinline]] void addHits(const Ray* rays, std::size_t from, std::size_t to) {
-    // (in locals: the loop keeps them in registers, which the rare call to voxelOf does not
-    // touch; as members they would be stored and loaded again for every point)
-    std::uint32_t at = static_cast<std::uint32_t>(next_);
-    Recent* recent = recent_.data();
-    for (std::size_t i = from; i < to; ++i) {
-      if (!rays[i].hit) continue;
-      const octomap::point3d end = rays[i].end;
-      std::uint64_t packed;
-      if (space_.toPackedKey(end.x(), end.y(), end.z(), packed))
-        put(recent, at++, packed, rays[i].index);
-    }
-    next_ = at;
-  }
+  /// The points of the hits among `rays` [from, to): eight at a time where the CPU runs the
+  /// AVX-512 kernels (util/vector_kernels.hpp), one at a time otherwise. Unless `all`, it
+  /// may stop before `to` (where a block of 64 rays would not be whole): returns where it
+  /// stopped, for the next call to go on from.
+  std::size_t addHits(const Ray* rays, std::size_t from, std::size_t to, bool all);
 
  private:
   /// A recent voxel: its key, its index, and the place of its last point so far (kept here
@@ -120,8 +110,13 @@ class ColorWriter {
   [[gnu::always_inline]] bool put(Recent* recents, std::uint32_t at, std::uint64_t packed,
                                   std::uint32_t index) {
     const std::uint8_t* c = rgb_ + 3 * std::size_t{index};
-    points_[at] = ColorPoint{c[0] | (std::uint32_t{c[1]} << 8) | (std::uint32_t{c[2]} << 16),
-                             ColorPoint::kLast};
+    return putColor(recents, at, packed,
+                    c[0] | (std::uint32_t{c[1]} << 8) | (std::uint32_t{c[2]} << 16));
+  }
+  /// put's point with its colour (r | g << 8 | b << 16).
+  [[gnu::always_inline]] bool putColor(Recent* recents, std::uint32_t at, std::uint64_t packed,
+                                       std::uint32_t color) {
+    points_[at] = ColorPoint{color, ColorPoint::kLast};
     // neighbouring points share voxels, or alternate between a few, and the next row sees
     // the same ones: a cache of the recent ones before the segment's table (one branch,
     // rarely taken: a test of the last voxel first would be a branch taken at random)
@@ -131,6 +126,9 @@ class ColorWriter {
     recent.tail = at;
     return false;
   }
+  /// addHits one ray at a time (rays [from, to)), and eight at a time.
+  void addHitsOne(const Ray* rays, std::size_t from, std::size_t to);
+  std::size_t addHitsEight(const Ray* rays, std::size_t from, std::size_t to, bool all);
   /// `recent` (written back to the segment's tails) replaced by voxel `packed`, with the point
   /// at `at` added; true if the voxel is new to the segment.
   [[gnu::noinline]] bool replace(Recent& recent, std::uint64_t packed, std::uint32_t at);

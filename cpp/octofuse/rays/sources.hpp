@@ -114,16 +114,16 @@ struct RayWriter {
   std::uint64_t recent[64];
   /// A colour insert's colour points of the chunk (else null). Without discretize they are
   /// the chunk's written hits, taken by colorWritten() from the first `colored` rays on (a
-  /// source calls it after each row, while the row's rays are in cache). With discretize,
+  /// source calls it after each row, while the row's rays are in cache; it may leave the
+  /// last few for the next call, except the chunk's last: `last`). With discretize,
   /// each hit not beyond max range (`rule`'s cut) as it comes: discretize drops rays, not
   /// colours (a ColorOcTree user colours every point).
   ColorWriter* colors = nullptr;
   const RayFinish* rule = nullptr;
   std::size_t colored = 0;
-  void colorWritten() {
+  void colorWritten(bool last = false) {
     if (colors == nullptr || discrete != nullptr) return;
-    colors->addHits(rays, colored, count);
-    colored = count;
+    colored = colors->addHits(rays, colored, count, last);
   }
 
   // (inlined into each source's loop: the writer's fields then live in registers)
@@ -222,7 +222,7 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
   // twice as much as in a loop of their own)
   auto chunk = [&](std::size_t p) {
     fill(first(p), first(p + 1), part[p]);
-    part[p].colorWritten();
+    part[p].colorWritten(true);
   };
   if (parts == 1) chunk(0);
   else runParallel(parts, chunk);
