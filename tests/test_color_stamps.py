@@ -51,14 +51,26 @@ def test_color_ot_is_native_colorooctree_bytes(native_ops, tmp_path, threads, ma
     assert b"\nid OcTree\n" in m.to_bytes("bt")
 
 
-def test_color_parallel_pass_is_native_colorooctree_bytes(native_ops, tmp_path):
-    # 5,000 points a frame: above the 4,096 from which the colour pass runs on the workers
-    frames = colored_frames(5000, 3)
+def voxel_block_frame(side=36, res=0.01, seed=5):
+    """One point in each voxel of a side^3 block, in shuffled order, near the sensor."""
+    rng = np.random.default_rng(seed)
+    cells = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    cells = cells[rng.permutation(len(cells))]
+    pts = np.array([0.5, -0.18, -0.18]) + (cells + rng.uniform(0.1, 0.9, cells.shape)) * res
+    rgb = rng.integers(0, 256, size=(len(cells), 3), dtype=np.uint8)
+    return [(pts.astype(np.float32), (0.0, 0.0, 0.0), rgb)]
+
+
+# 5,000 points a frame: above the 4,096 from which the colour pass blends on the workers;
+# 36^3 = 46,656 voxels: above the 32,768 from which it finds their nodes there too
+@pytest.mark.parametrize("res", [RES, 0.01])
+def test_color_parallel_pass_is_native_colorooctree_bytes(native_ops, tmp_path, res):
+    frames = colored_frames(5000, 3) if res == RES else voxel_block_frame(res=res)
     write_frames(tmp_path / "f.bin", frames)
-    native_ops("colorinsert", tmp_path / "f.bin", RES, -1.0, tmp_path / "n.ot")
+    native_ops("colorinsert", tmp_path / "f.bin", res, -1.0, tmp_path / "n.ot")
     expected = (tmp_path / "n.ot").read_bytes()
     for threads in (2, 3):
-        m = OccupancyMap(RES, color=True, threads=threads)
+        m = OccupancyMap(res, color=True, threads=threads)
         for pts, origin, rgb in frames:
             m.insert_point_cloud(pts, origin, colors=rgb)
         assert m.to_bytes("ot") == expected, threads

@@ -109,6 +109,8 @@ class OccupancyOf {
 };
 
 constexpr std::uint32_t kLast = ColorPoint::kLast;
+// The voxels from which the colour pass finds their nodes on the workers.
+constexpr std::size_t kMinParallelSearch = std::size_t{1} << 15;
 
 // ColorOcTree::integrateNodeColor's step for one point of colour c (r | g << 8 | b << 16) on
 // a node of occupancy p (q = 0.99 - p) whose colour is r, g, b: !isColorSet() (white) takes
@@ -321,14 +323,20 @@ void OccupancyMap::integrateColors(ColorBatch& batch) {
   } release{scratch};
   scratch.nodes.resize(n_segments);
   ColorPoint* points = batch.points();
-  // the nodes of each segment's voxels
-  runParallel(n_segments, [&](std::size_t s) {
+  // the nodes of each segment's voxels (on the workers for many voxels only: a Kinect
+  // frame's ~2k-8k take 0.03-0.2 ms, less than waking a worker can cost)
+  auto search = [&](std::size_t s) {
     const std::vector<OcTreeKey>& keys = segments[s].keys;
     std::vector<Node*>& nodes = scratch.nodes[s];
     nodes.resize(keys.size());
-    PathSearch search(*color_);
-    for (std::size_t v = 0; v < keys.size(); ++v) nodes[v] = search.find(keys[v]);
-  });
+    PathSearch path(*color_);
+    for (std::size_t v = 0; v < keys.size(); ++v) nodes[v] = path.find(keys[v]);
+  };
+  if (voxels < kMinParallelSearch) {
+    for (std::size_t s = 0; s < n_segments; ++s) search(s);
+  } else {
+    runParallel(n_segments, search);
+  }
   // the nodes' chains, in order of first sight
   struct Id {
     std::uint32_t chain;
