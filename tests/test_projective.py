@@ -33,7 +33,9 @@ def test_agrees_with_exact_and_keeps_occupied_recall(room_frames):
         for f in frames:
             f.insert_into(m, method=method)
         maps[method] = m
-    assert agreement(maps["exact"], maps["projective"]) >= 0.98
+    # 0.99996 measured (0.9985 when voxels whose centre projected just outside the image were
+    # freed by the border pixels' rays without a test)
+    assert agreement(maps["exact"], maps["projective"]) >= 0.9999
     gt = scenes.voxelize(room, 0.05)
     recall = {k: occupancy_scores(grid_of(m, gt), gt)["recall"] for k, m in maps.items()}
     assert recall["projective"] >= recall["exact"]
@@ -78,14 +80,17 @@ def test_range_rules_hold():
 
 
 @needs_tum
-def test_real_tum_frames_agree_with_exact():
+@pytest.mark.parametrize("res, measured", [(0.05, 0.9998), (0.1, 0.9985)])
+def test_real_tum_frames_agree_with_exact(res, measured):
+    # 10 frames: 0.99990 at 0.05 m, 0.99909 at 0.1 m (0.9983 and 0.9928 when voxels just
+    # outside the image were freed untested)
     from octofuse.datasets import TumRgbd
     frames = list(TumRgbd(TUM_DIR))[:10]
-    a, b = OccupancyMap(0.05), OccupancyMap(0.05)
+    a, b = OccupancyMap(res), OccupancyMap(res)
     for f in frames:
         f.insert_into(a)
         f.insert_into(b, method="projective")
-    assert agreement(a, b) >= 0.98  # 0.996 on all 37 frames (bench/run.py)
+    assert agreement(a, b) >= measured
 
 
 def test_ray_range_mode_agrees_with_exact(room_frames):
@@ -96,9 +101,8 @@ def test_ray_range_mode_agrees_with_exact(room_frames):
         for f in frames[:3]:
             f.insert_into(m, method=method, range_mode="ray", max_range=2.5)
         maps[method] = m
-    # 0.979 measured: voxels at the max-range cut inside the room are the hard ones, as in
-    # depth mode at the same cut (0.979)
-    assert agreement(maps["exact"], maps["projective"]) >= 0.975
+    # 0.9833 measured: voxels at the max-range cut inside the room are the hard ones
+    assert agreement(maps["exact"], maps["projective"]) >= 0.983
     depth_mode = OccupancyMap(0.05)
     for f in frames[:3]:
         f.insert_into(depth_mode, range_mode="depth", max_range=2.5)
@@ -109,8 +113,9 @@ def test_ray_range_mode_agrees_with_exact(room_frames):
 def test_bricks_skip_no_voxel_that_projects_just_outside_the_image(threads):
     """Voxels ~20 pixels wide whose centres project just left of a 39x23 image: each one's
     window lies around its centre moved onto the image, and a brick of them was skipped by a
-    window clamped on one side only (review of the brick change). 191 free voxels is what
-    the voxel-by-voxel classification gives (measured with the code before bricks)."""
+    window clamped on one side only (review of the brick change). The exact path's 124 free
+    voxels are what the classification gives (191 when a centre up to 0.75 voxel edges
+    outside the image was freed by the border pixels' rays without the slab test)."""
     rotation = np.array([0.61772029033565212, 0.36049200763590061, -0.6989042533410964,
                          0.75005004704078915, -0.0030066199682708683, 0.66137424138718659,
                          0.23631878859233277, -0.93275745650571151, -0.272244297444865])
@@ -122,4 +127,8 @@ def test_bricks_skip_no_voxel_that_projects_just_outside_the_image(threads):
     m = OccupancyMap(0.11852544874937396, threads=threads)
     r = m.insert_depth_image(depth, 2308.31, 2488.48, 4.9733, 37.5497, pose=pose, min_range=0.0,
                              max_range=1e9, depth_scale=1.0, method="projective")
-    assert (r.free_voxels, r.occupied_voxels) == (191, 2)
+    assert (r.free_voxels, r.occupied_voxels) == (124, 2)
+    exact = OccupancyMap(0.11852544874937396)
+    exact.insert_depth_image(depth, 2308.31, 2488.48, 4.9733, 37.5497, pose=pose, min_range=0.0,
+                             max_range=1e9, depth_scale=1.0)
+    assert m.to_bytes("bt") == exact.to_bytes("bt")

@@ -276,8 +276,8 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
     }
     return best;
   };
-  // Voxels whose centre projects just outside the image are still crossed by the border
-  // pixels' rays: a centre within `r_outside` of the image is moved onto it first.
+  // The largest depth within r of (u, v) on the image; a centre within `r_outside` of the
+  // image is moved onto it first (else none).
   auto max_depth = [&](double u, double v, double r, double r_outside) -> float {
     const double uc = std::clamp(u, 0.0, static_cast<double>(w) - 1.0);
     const double vc = std::clamp(v, 0.0, static_cast<double>(h) - 1.0);
@@ -288,8 +288,9 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
                   std::min(hl - 1, roundHalfAway(pixelBound(vc + r, hl))));
   };
   const double focal = std::max(sfx, sfy);
-  const double inner = 0.3 * res * focal;  // rays of pixels this near the centre cross it
-  const double border = 0.75 * res * focal;
+  // rays of pixels this near the centre (per axis) pass within 0.3 sqrt(2) < 0.5 voxel
+  // edges of it at its depth: inside the ball the voxel holds, so they cross it
+  const double inner = 0.3 * res * focal;
   const double half_diagonal = 0.87 * res;
   // how far a voxel's corners reach in camera z from its centre's
   const double z_extent = 0.5 * res * (std::abs(R[2]) + std::abs(R[5]) + std::abs(R[8]));
@@ -367,7 +368,8 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
       return t_in < t_out;
     };
     // large windows (voxels near the camera, coarse resolutions) are sampled on a grid of
-    // about kSamples x kSamples pixels
+    // about kSamples x kSamples pixels (testing every pixel of the windows the samples miss
+    // doubled a TUM frame's time at 0.05 m and quadrupled it at 0.1 m)
     const long step = std::max(1L, std::max(u1 - u0, v1 - v0) / kSamples);
     if (step > 1) {
       for (long pv = v0; pv <= v1; pv += step)
@@ -461,7 +463,8 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
     const double x = R[0] * wx + R[3] * wy + R[6] * wz;
     const double y = R[1] * wx + R[4] * wy + R[7] * wz;
     const double u = sfx * x / z + scx, v = sfy * y / z + scy;
-    const float d_in = max_depth(u, v, inner / z, border / z);
+    // (only for a centre on the image: one outside is farther from the border pixels' rays)
+    const float d_in = max_depth(u, v, inner / z, 0.0);
     if (d_in != kNoInformation && z < d_in) return true;
     // the voxel's silhouette lies within its projected half-diagonal, taken at the voxel's
     // nearest depth (plus a pixel): no ray outside it crosses the voxel
