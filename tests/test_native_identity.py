@@ -124,3 +124,34 @@ def test_points_near_the_key_range_border_match_native(native_reference, resolut
     assert dropped == 0
     assert m.to_bytes("ot") == ot
     assert m.to_bytes("bt") == bt
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_discretized_cloud_near_the_key_range_border_matches_native(native_reference, dtype):
+    # A discretized cloud's points take their keys 64 at a time (AVX-512) where every
+    # coordinate is below the fast bound, one by one otherwise: one cloud whose points sit
+    # on both sides of the bound (and up to the border), among points well inside it, all
+    # within a few voxels of an origin near the border.
+    res = 0.1
+    rng = np.random.default_rng(4)
+    origin = np.array([32758.3, 0.31, 0.52]) * res
+    pts = origin + rng.uniform(-6, 6, (300, 3)) * res
+    offsets = [32766.5, 32766.999, 32767.0 - 1e-6, 32767.0, 32767.0 + 1e-6, 32767.3, 32767.5,
+               32767.99]
+    pts[5::37, 0] = np.array(offsets * 2)[: len(pts[5::37])] * res
+    pts = pts.astype(np.float32).astype(dtype)  # (doubles that are floats: native's input)
+    bt, ot = native_reference([(pts.astype(np.float32), origin.astype(np.float32))], res,
+                              discretize=True)
+    m = OccupancyMap(res, threads=1)
+    r = m.insert_point_cloud(pts, origin, discretize=True)
+    assert r.dropped == 0
+    assert m.to_bytes("ot") == ot and m.to_bytes("bt") == bt
+    # non-finite points among them are dropped, the rest as without them
+    bad = pts.copy()
+    bad[[3, 70, 71, 200]] = [[np.nan, 0, 0], [0, np.inf, 0], [0, 0, -np.inf], [np.nan] * 3]
+    keep = np.ones(len(pts), bool)
+    keep[[3, 70, 71, 200]] = False
+    a, b = OccupancyMap(res, threads=1), OccupancyMap(res, threads=1)
+    assert a.insert_point_cloud(bad, origin, discretize=True).dropped == 4
+    b.insert_point_cloud(pts[keep], origin, discretize=True)
+    assert a.to_bytes("ot") == b.to_bytes("ot")

@@ -4,6 +4,9 @@
 
 #include <limits>
 
+#include "octofuse/rays/eight_ends.hpp"
+#include "octofuse/util/vector_kernels.hpp"
+
 namespace octofuse {
 
 void detail::checkCount(std::size_t n, const char* what) {
@@ -24,6 +27,103 @@ octomap::point3d sensorOrigin(const KeySpace& space, double x, double y, double 
   return origin;
 }
 
+namespace {
+
+// The cloud's points [i, to) one by one.
+template <typename T>
+[[gnu::always_inline]] inline void addPoints(const KeySpace& space, const T* xyz, std::size_t i,
+                                             std::size_t to, const float* sigma,
+                                             detail::RayWriter& out) {
+  for (; i < to; ++i) {
+    octomap::point3d p;
+    if (!space.floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p)) {
+      ++out.stats.dropped;  // non-finite or outside the key range
+      continue;
+    }
+    out.add(p, static_cast<std::uint32_t>(i), true,
+            sigma ? detail::measuredSigma(sigma, i) : 0.0f);
+  }
+}
+
+#ifdef OCTOFUSE_EIGHT_ENDS
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512dq,avx512vl,avx2")
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+
+// Eight points' coordinates (x, y, z apart) from xyz triples, in double.
+inline void loadEight(const float* xyz, __m512d c[3]) {
+  const __m512 a = _mm512_loadu_ps(xyz), b = _mm512_maskz_loadu_ps(0xff, xyz + 16);
+  const __m512i pick[3] = {
+      _mm512_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21, 0, 0, 0, 0, 0, 0, 0, 0),
+      _mm512_setr_epi32(1, 4, 7, 10, 13, 16, 19, 22, 0, 0, 0, 0, 0, 0, 0, 0),
+      _mm512_setr_epi32(2, 5, 8, 11, 14, 17, 20, 23, 0, 0, 0, 0, 0, 0, 0, 0)};
+  for (int k = 0; k < 3; ++k)
+    c[k] = _mm512_cvtps_pd(_mm512_castps512_ps256(_mm512_permutex2var_ps(a, pick[k], b)));
+}
+inline void loadEight(const double* xyz, __m512d c[3]) {
+  const __m512d a = _mm512_loadu_pd(xyz), b = _mm512_loadu_pd(xyz + 8),
+                d = _mm512_loadu_pd(xyz + 16);
+  // lanes 0-7 of a | b (indices 0-15), then d's (8-15 of the second pair)
+  const __m512i lo[3] = {_mm512_setr_epi64(0, 3, 6, 9, 12, 15, 0, 0),
+                         _mm512_setr_epi64(1, 4, 7, 10, 13, 0, 0, 0),
+                         _mm512_setr_epi64(2, 5, 8, 11, 14, 0, 0, 0)};
+  const __m512i hi[3] = {_mm512_setr_epi64(0, 1, 2, 3, 4, 5, 10, 13),
+                         _mm512_setr_epi64(0, 1, 2, 3, 4, 8, 11, 14),
+                         _mm512_setr_epi64(0, 1, 2, 3, 4, 9, 12, 15)};
+  for (int k = 0; k < 3; ++k)
+    c[k] = _mm512_permutex2var_pd(_mm512_permutex2var_pd(a, lo[k], b), hi[k], d);
+}
+
+// A discretized cloud's points (without colours or σ) [from, to), the floatPoint and key of
+// 64 at a time (AVX-512): floatPoint's fast case (|c| below toKey's bound in double, then
+// the float point), and toKey of the float point; points outside the fast case one by one.
+template <typename T>
+void addDiscreteEight(const KeySpace& space, const T* xyz, std::size_t from, std::size_t to,
+                      detail::RayWriter& out) {
+  constexpr std::size_t kBlock = 64;
+  alignas(64) std::uint64_t packed[kBlock];
+  alignas(64) float ends[3][kBlock];
+  const __m512d safe = _mm512_set1_pd(space.keySafe());
+  std::size_t i = from;
+  for (; i + kBlock <= to; i += kBlock) {
+    std::uint64_t fast = 0;
+    for (std::size_t g = 0; g < kBlock / 8; ++g) {
+      __m512d c[3];
+      loadEight(xyz + 3 * (i + 8 * g), c);
+      __mmask8 near = 0xff;
+      __m256 f[3];
+      for (int a = 0; a < 3; ++a) {
+        near &= _mm512_cmp_pd_mask(_mm512_abs_pd(c[a]), safe, _CMP_LT_OQ);
+        f[a] = _mm512_cvtpd_ps(c[a]);
+        _mm256_store_ps(ends[a] + 8 * g, f[a]);
+      }
+      __m512i key[3];
+      near &= eightKeys(space, f, key);
+      fast |= std::uint64_t{near} << (8 * g);
+      _mm512_store_si512(packed + 8 * g,
+                         _mm512_or_si512(_mm512_or_si512(key[0], _mm512_slli_epi64(key[1], 16)),
+                                         _mm512_slli_epi64(key[2], 32)));
+    }
+    for (std::size_t k = 0; k < kBlock; ++k) {
+      if (fast >> k & 1) {
+        out.addDiscreteHit(octomap::point3d(ends[0][k], ends[1][k], ends[2][k]),
+                           static_cast<std::uint32_t>(i + k), packed[k]);
+      } else {
+        addPoints(space, xyz, i + k, i + k + 1, nullptr, out);
+      }
+    }
+  }
+  addPoints(space, xyz, i, to, nullptr, out);
+}
+
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+#endif
+
+}  // namespace
+
 template <typename T>
 RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const double origin[3],
                  const InsertOptions& options, const InsertExtras& extras, int threads) {
@@ -36,15 +136,14 @@ RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const doubl
                          extras.rgb, threads,
                          [&](std::size_t begin, std::size_t end, detail::RayWriter& chunk) {
     detail::RayWriter out = chunk;  // (a local: its count stays in a register)
-    for (std::size_t i = begin; i < end; ++i) {
-      octomap::point3d p;
-      if (!space.floatPoint(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2], p)) {
-        ++out.stats.dropped;  // non-finite or outside the key range
-        continue;
-      }
-      out.add(p, static_cast<std::uint32_t>(i), true,
-              sigma ? detail::measuredSigma(sigma, i) : 0.0f);
+#ifdef OCTOFUSE_EIGHT_ENDS
+    if (out.discrete && !out.colors && !sigma && vectorKernels() == VectorKernels::kAvx512) {
+      addDiscreteEight(space, xyz, begin, end, out);
+      chunk = out;
+      return;
     }
+#endif
+    addPoints(space, xyz, begin, end, sigma, out);
     chunk = out;
   });
   return set;

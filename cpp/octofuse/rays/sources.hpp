@@ -152,12 +152,24 @@ struct RayWriter {
   [[gnu::always_inline]] bool repeats(const octomap::point3d& end, bool hit) {
     octomap::OcTreeKey key;
     discrete->toKey(end.x(), end.y(), end.z(), key);  // (sources checked the range)
-    const std::uint64_t packed = key[0] | (std::uint64_t{key[1]} << 16) |
-                                 (std::uint64_t{key[2]} << 32) | (std::uint64_t{!hit} << 48);
+    return repeatsPacked(key[0] | (std::uint64_t{key[1]} << 16) |
+                         (std::uint64_t{key[2]} << 32) | (std::uint64_t{!hit} << 48));
+  }
+  /// repeats() of a ray whose end key (packKey) and !hit (bit 48) are `packed`.
+  [[gnu::always_inline]] bool repeatsPacked(std::uint64_t packed) {
     std::uint64_t& slot = recent[(packed * 0x9E3779B97F4A7C15ull) >> 58];
     if (slot == packed) return true;
     slot = packed;
     return false;
+  }
+  /// add() of a hit with discretize, without colours or σ, whose end's key (packKey) is
+  /// `packed`.
+  [[gnu::always_inline]] void addDiscreteHit(const octomap::point3d& end, std::uint32_t index,
+                                             std::uint64_t packed) {
+    if (repeatsPacked(packed)) return;
+    extent.add(end);
+    store(rays + count, end, index, true);
+    ++count;
   }
 };
 
