@@ -76,9 +76,12 @@ inline void loadEight(const double* xyz, __m512d c[3]) {
     c[k] = _mm512_permutex2var_pd(_mm512_permutex2var_pd(a, lo[k], b), hi[k], d);
 }
 
-// A discretized cloud's points (without colours or σ) [from, to), the floatPoint and key of
-// 64 at a time (AVX-512): floatPoint's fast case (|c| below toKey's bound in double, then
-// the float point), and toKey of the float point; points outside the fast case one by one.
+// A discretized cloud's points (without colours or σ) [from, to), 64 at a time (AVX-512):
+// floatPoint's fast case (|c| below toKey's bound in double, then the float point) and
+// toKey of the float point eight at a time, and a point whose voxel is the previous or the
+// one before's (neighbouring points share voxels, or alternate between two) skipped there:
+// it is not its voxel's first ray, the one discretize keeps. The others take the recent-
+// voxel test one by one, in input order, and so do the points outside the fast case.
 template <typename T>
 void addDiscreteEight(const KeySpace& space, const T* xyz, std::size_t from, std::size_t to,
                       detail::RayWriter& out) {
@@ -86,9 +89,11 @@ void addDiscreteEight(const KeySpace& space, const T* xyz, std::size_t from, std
   alignas(64) std::uint64_t packed[kBlock];
   alignas(64) float ends[3][kBlock];
   const __m512d safe = _mm512_set1_pd(space.keySafe());
+  __m512i last = _mm512_setzero_si512();  // the previous group's keys
+  unsigned last_near = 0;                 // (none yet)
   std::size_t i = from;
   for (; i + kBlock <= to; i += kBlock) {
-    std::uint64_t fast = 0;
+    std::uint64_t fast = 0, test = 0;
     for (std::size_t g = 0; g < kBlock / 8; ++g) {
       __m512d c[3];
       loadEight(xyz + 3 * (i + 8 * g), c);
@@ -101,15 +106,27 @@ void addDiscreteEight(const KeySpace& space, const T* xyz, std::size_t from, std
       }
       __m512i key[3];
       near &= eightKeys(space, f, key);
+      const __m512i code = _mm512_or_si512(
+          _mm512_or_si512(key[0], _mm512_slli_epi64(key[1], 16)), _mm512_slli_epi64(key[2], 32));
+      _mm512_store_si512(packed + 8 * g, code);
+      // the voxels of the point before and the one before that (across groups)
+      const unsigned both = near | (last_near << 8);
+      const __mmask8 near1 = static_cast<__mmask8>(near & (both >> 7));
+      const __mmask8 near2 = static_cast<__mmask8>(near & (both >> 6));
+      const __mmask8 repeat =
+          _mm512_mask_cmpeq_epi64_mask(near1, code, _mm512_alignr_epi64(code, last, 7)) |
+          _mm512_mask_cmpeq_epi64_mask(near2, code, _mm512_alignr_epi64(code, last, 6));
       fast |= std::uint64_t{near} << (8 * g);
-      _mm512_store_si512(packed + 8 * g,
-                         _mm512_or_si512(_mm512_or_si512(key[0], _mm512_slli_epi64(key[1], 16)),
-                                         _mm512_slli_epi64(key[2], 32)));
+      test |= std::uint64_t{static_cast<__mmask8>(near & ~repeat)} << (8 * g);
+      last = code;
+      last_near = near;
     }
-    for (std::size_t k = 0; k < kBlock; ++k) {
+    for (std::uint64_t todo = test | ~fast; todo; todo &= todo - 1) {
+      const unsigned k = static_cast<unsigned>(__builtin_ctzll(todo));
       if (fast >> k & 1) {
-        out.addDiscreteHit(octomap::point3d(ends[0][k], ends[1][k], ends[2][k]),
-                           static_cast<std::uint32_t>(i + k), packed[k]);
+        if (!out.repeatsPacked(packed[k]))
+          out.addRay(octomap::point3d(ends[0][k], ends[1][k], ends[2][k]),
+                     static_cast<std::uint32_t>(i + k));
       } else {
         addPoints(space, xyz, i + k, i + k + 1, nullptr, out);
       }

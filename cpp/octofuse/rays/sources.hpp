@@ -162,11 +162,9 @@ struct RayWriter {
     slot = packed;
     return false;
   }
-  /// add() of a hit with discretize, without colours or σ, whose end's key (packKey) is
-  /// `packed`.
-  [[gnu::always_inline]] void addDiscreteHit(const octomap::point3d& end, std::uint32_t index,
-                                             std::uint64_t packed) {
-    if (repeatsPacked(packed)) return;
+  /// add() of a hit with discretize, without colours or σ, whose recent-voxel test was
+  /// taken.
+  [[gnu::always_inline]] void addRay(const octomap::point3d& end, std::uint32_t index) {
     extent.add(end);
     store(rays + count, end, index, true);
     ++count;
