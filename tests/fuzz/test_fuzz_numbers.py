@@ -30,7 +30,7 @@ def test_numeric_entry_points(data, capfd):
     resolution = draw(st.one_of(st.sampled_from(INTERESTING + [1e-9, 1e9, 2e-9, 5e8]),
                                 st.floats(1e-9, 1e9)))
     threads = draw(st.sampled_from([0, 1, 2, 3, 1000, 2**31]))
-    call_name = draw(st.sampled_from(["cloud", "scan", "depth", "queries"]))
+    call_name = draw(st.sampled_from(["cloud", "block cloud", "scan", "depth", "queries"]))
     blob = repr((resolution, threads, call_name)).encode()  # the rest: hypothesis's report
 
     def call():
@@ -44,6 +44,22 @@ def test_numeric_entry_points(data, capfd):
             with np.errstate(all="ignore"):  # float32 points: the caller's own rounding
                 pts = pts.astype(draw(st.sampled_from([np.float64, np.float32])))
             m.insert_point_cloud(pts, origin, max_range=max_range, discretize=draw(st.booleans()))
+        elif call_name == "block cloud":
+            # clouds of whole blocks of 64 points (the colour points' and discretize's vector
+            # passes) drawn from a few vectors: NaN, inf, huge and border values among
+            # ordinary ones, neighbours often equal, in colour and plain maps
+            pool = np.array([vec(draw) for _ in range(draw(st.integers(1, 6)))] +
+                            [[2.5 * scale, -1.5 * scale, 0.5 * scale]])
+            rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+            n = draw(st.integers(64, 200))
+            pts = pool[rng.integers(0, len(pool), n)]
+            with np.errstate(all="ignore"):
+                pts = pts.astype(draw(st.sampled_from([np.float64, np.float32])))
+            color = draw(st.booleans())
+            m = OccupancyMap(resolution, threads=threads, color=color)
+            m.insert_point_cloud(pts, (0.0, 0.0, 0.0), discretize=draw(st.booleans()),
+                                 colors=rng.integers(0, 256, (n, 3)).astype(np.uint8)
+                                 if color else None)
         elif call_name == "scan":
             ranges = np.array(vec(draw, draw(st.integers(1, 6))))
             m.insert_scan(ranges, draw(numbers()), draw(numbers()), pose=pose(draw),
