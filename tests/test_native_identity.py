@@ -155,3 +155,28 @@ def test_discretized_cloud_near_the_key_range_border_matches_native(native_refer
     assert a.insert_point_cloud(bad, origin, discretize=True).dropped == 4
     b.insert_point_cloud(pts[keep], origin, discretize=True)
     assert a.to_bytes("ot") == b.to_bytes("ot")
+
+
+@pytest.mark.parametrize("at", [9, 15, 63])
+@pytest.mark.parametrize("gap", [0, 1])
+def test_discretized_point_after_one_beyond_the_key_range_is_kept(native_reference, at, gap):
+    # A point beyond the key range is dropped; its key by the fast formula (no range guard)
+    # can pack to an ordinary point's (k0 = 2^16 + that point's k0, k1 one less). The
+    # vector pass skips a point in the previous (or the one before's) voxel: it must not
+    # take a dropped point's key for one. The pair within a group of eight, across groups,
+    # across blocks of 64, next to each other or one point apart.
+    res = 0.1
+    k = np.array([12, 5, 3])
+    b = (k + 0.5) * res
+    a = np.array([(65536 + 12 + 0.5) * res, b[1] - res, b[2]])
+    filler = np.array([1.05, -0.35, 0.25])
+    pts = np.repeat(filler[None], 140, axis=0)
+    pts[at] = a
+    pts[at + 1 + gap] = b
+    pts = pts.astype(np.float32)
+    m = OccupancyMap(res, threads=1)
+    assert m.insert_point_cloud(pts, (0.0, 0.0, 0.0), discretize=True).dropped == 1
+    kept = np.delete(pts, at, axis=0)
+    bt, ot = native_reference([(kept, np.zeros(3, np.float32))], res, discretize=True)
+    assert m.classify(b[None]).tolist() == [1]
+    assert m.to_bytes("ot") == ot and m.to_bytes("bt") == bt

@@ -109,8 +109,11 @@ void addDiscreteEight(const KeySpace& space, const T* xyz, std::size_t from, std
       const __m512i code = _mm512_or_si512(
           _mm512_or_si512(key[0], _mm512_slli_epi64(key[1], 16)), _mm512_slli_epi64(key[2], 32));
       _mm512_store_si512(packed + 8 * g, code);
-      // the voxels of the point before and the one before that (across groups)
-      const unsigned both = near | (last_near << 8);
+      // the voxels of the point before and the one before that (across groups: the masks
+      // line up as alignr lines up the previous group's keys and this one's); only where
+      // that point is in the fast case (another's key here is no key: a point beyond the
+      // key range packs to anything)
+      const unsigned both = last_near | (static_cast<unsigned>(near) << 8);
       const __mmask8 near1 = static_cast<__mmask8>(near & (both >> 7));
       const __mmask8 near2 = static_cast<__mmask8>(near & (both >> 6));
       const __mmask8 repeat =
