@@ -132,3 +132,36 @@ def test_bricks_skip_no_voxel_that_projects_just_outside_the_image(threads):
     exact.insert_depth_image(depth, 2308.31, 2488.48, 4.9733, 37.5497, pose=pose, min_range=0.0,
                              max_range=1e9, depth_scale=1.0)
     assert m.to_bytes("bt") == exact.to_bytes("bt")
+
+
+def test_the_inner_test_frees_only_voxels_a_ray_crosses():
+    # A voxel is freed at once when a pixel within 0.3 voxel edges of its projected centre,
+    # per axis, saw beyond it. The window was rounded outwards (a pixel up to 0.5 px farther)
+    # and sized by the larger focal length on both axes; both freed voxels that no ray
+    # crosses (found in review).
+    # One measured pixel, voxels ~9 px wide: its ray runs at x = -0.015 z, beside the voxels
+    # centred at x = 0.05, which stay unknown as on the exact path.
+    d = np.zeros((11, 11), np.float32)
+    d[5, 5] = 5.0
+    q = np.array([[0.05, -0.05, z] for z in (3.95, 4.05, 4.45)])
+    for method in ("exact", "projective"):
+        m = OccupancyMap(0.1, threads=1)
+        m.insert_depth_image(d, 20.0, 20.0, 5.3, 5.3, pose=np.eye(4), method=method,
+                             min_range=0.05, max_range=10.0)
+        assert m.classify(q).tolist() == [-1, -1, -1], method
+    # fy twice fx, every 20th column measured: no voxel free that the exact path leaves
+    # unknown (128 were), 922 of the exact path's 924 free (the sampled slab test's misses)
+    h, w = 120, 160
+    d = np.zeros((h, w), np.float32)
+    d[:, ::20] = 3.0
+    axes = [np.arange(lo, hi, 0.1) + 0.05 for lo, hi in ((-3, 3), (-2, 2), (0, 3.1))]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    states = {}
+    for method in ("exact", "projective"):
+        m = OccupancyMap(0.1, threads=1)
+        m.insert_depth_image(d, 300.0, 600.0, w / 2 - 0.5, h / 2 - 0.5, pose=np.eye(4),
+                             method=method, min_range=0.05, max_range=10.0)
+        states[method] = m.classify(grid)
+    exact, projective = states["exact"], states["projective"]
+    assert ((projective == 0) & (exact == -1)).sum() == 0
+    assert ((exact == 0).sum(), (projective == 0).sum()) == (924, 922)

@@ -288,9 +288,20 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
                   std::min(hl - 1, roundHalfAway(pixelBound(vc + r, hl))));
   };
   const double focal = std::max(sfx, sfy);
-  // rays of pixels this near the centre (per axis) pass within 0.3 sqrt(2) < 0.5 voxel
-  // edges of it at its depth: inside the ball the voxel holds, so they cross it
-  const double inner = 0.3 * res * focal;
+  // The largest depth of the pixels within 0.3 voxel edges of a centre on the image, per
+  // axis (in pixels: 0.3 res sfx / z and 0.3 res sfy / z; the window's bounds rounded
+  // inwards): their rays pass within 0.3 sqrt(2) < 0.5 edges of the centre at its depth,
+  // inside the ball the voxel holds, so they cross it. (A centre off the image: none.)
+  auto inner_depth = [&](double u, double v, double z) -> float {
+    if (!(u >= 0.0 && u <= w - 1.0 && v >= 0.0 && v <= h - 1.0)) return kNoInformation;
+    const double ru = 0.3 * res * sfx / z, rv = 0.3 * res * sfy / z;
+    const long u0 = std::max(0L, static_cast<long>(std::ceil(pixelBound(u - ru, wl))));
+    const long u1 = std::min(wl - 1, static_cast<long>(std::floor(pixelBound(u + ru, wl))));
+    const long v0 = std::max(0L, static_cast<long>(std::ceil(pixelBound(v - rv, hl))));
+    const long v1 = std::min(hl - 1, static_cast<long>(std::floor(pixelBound(v + rv, hl))));
+    if (u1 < u0 || v1 < v0) return kNoInformation;
+    return max_in(u0, u1, v0, v1);
+  };
   const double half_diagonal = 0.87 * res;
   // how far a voxel's corners reach in camera z from its centre's
   const double z_extent = 0.5 * res * (std::abs(R[2]) + std::abs(R[5]) + std::abs(R[8]));
@@ -463,8 +474,7 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
     const double x = R[0] * wx + R[3] * wy + R[6] * wz;
     const double y = R[1] * wx + R[4] * wy + R[7] * wz;
     const double u = sfx * x / z + scx, v = sfy * y / z + scy;
-    // (only for a centre on the image: one outside is farther from the border pixels' rays)
-    const float d_in = max_depth(u, v, inner / z, 0.0);
+    const float d_in = inner_depth(u, v, z);
     if (d_in != kNoInformation && z < d_in) return true;
     // the voxel's silhouette lies within its projected half-diagonal, taken at the voxel's
     // nearest depth (plus a pixel): no ray outside it crosses the voxel
