@@ -3,8 +3,9 @@
 // Exact insertion traces every pixel's ray: ~40 voxel steps and a hash-set insert per step
 // for a Kinect pixel at 0.05 m, ~96% of a frame's time. Here every voxel of the camera's
 // frustum is visited once instead and decided from the (strided) depth image:
-//  - free at once when a pixel near its projected centre (0.3 voxel edges, projected)
-//    measured beyond the voxel's centre: that pixel's ray crosses the voxel before its end;
+//  - free at once when a pixel near its projected centre (within 0.3 voxel edges per axis,
+//    projected; the centre on the image) measured beyond the voxel's centre: that pixel's
+//    ray crosses the voxel before its end;
 //  - not free when no pixel within its silhouette's bound measured beyond its near corner;
 //  - otherwise (voxels at depth edges and next to holes, a few per cent) by the slab test of
 //    up to 16 x 16 of those pixels' rays against the voxel, which is what ray tracing does.
