@@ -46,11 +46,7 @@ template <typename T>
 }
 
 #ifdef OCTOFUSE_EIGHT_ENDS
-#pragma GCC push_options
-#pragma GCC target("avx512f,avx512dq,avx512vl,avx2")
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#pragma GCC diagnostic ignored "-Wuninitialized"
+OCTOFUSE_AVX512_BEGIN
 
 // Eight points' coordinates (x, y, z apart) from xyz triples, in double.
 inline void loadEight(const float* xyz, __m512d c[3]) {
@@ -138,8 +134,7 @@ void addDiscreteEight(const KeySpace& space, const T* xyz, std::size_t from, std
   addPoints(space, xyz, i, to, nullptr, out);
 }
 
-#pragma GCC diagnostic pop
-#pragma GCC pop_options
+OCTOFUSE_AVX512_END
 #endif
 
 }  // namespace

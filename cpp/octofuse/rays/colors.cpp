@@ -124,11 +124,7 @@ void ColorWriter::addHitsOne(const Ray* rays, std::size_t from, std::size_t to) 
 }
 
 #ifdef OCTOFUSE_EIGHT_ENDS
-#pragma GCC push_options
-#pragma GCC target("avx512f,avx512dq,avx512vl,avx2")
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#pragma GCC diagnostic ignored "-Wuninitialized"
+OCTOFUSE_AVX512_BEGIN
 
 // The keys of eight rays' ends at once, packed (packKey), and their colours, for a block of
 // 64 rays; then the block's points one by one (the keys' arithmetic was most of a point's
@@ -184,8 +180,7 @@ std::size_t ColorWriter::addHitsEight(const Ray* rays, std::size_t from, std::si
   return to;
 }
 
-#pragma GCC diagnostic pop
-#pragma GCC pop_options
+OCTOFUSE_AVX512_END
 #endif
 
 bool ColorWriter::replace(Recent& recent, std::uint64_t packed, std::uint32_t at) {

@@ -12,13 +12,9 @@
 
 #include "octofuse/rays/key_space.hpp"
 #include "octofuse/rays/rays.hpp"
+#include "octofuse/util/vector_kernels.hpp"
 
-#pragma GCC push_options
-#pragma GCC target("avx512f,avx512dq,avx512vl,avx2")
-// (GCC 12's own AVX-512 headers warn of their undefined-vector idiom)
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#pragma GCC diagnostic ignored "-Wuninitialized"
+OCTOFUSE_AVX512_BEGIN
 
 namespace octofuse {
 
@@ -69,7 +65,6 @@ inline __mmask8 eightKeys(const KeySpace& space, const __m256 xyz[3], __m512i ke
 
 }  // namespace octofuse
 
-#pragma GCC diagnostic pop
-#pragma GCC pop_options
+OCTOFUSE_AVX512_END
 
 #endif

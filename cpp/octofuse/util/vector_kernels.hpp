@@ -11,6 +11,17 @@ namespace octofuse {
 
 enum class VectorKernels { kScalar, kAvx2, kAvx512 };
 
+// The code between these is compiled for the AVX-512 kernels (F, DQ, VL; with AVX2), to run
+// only where vectorKernels() says so. (GCC 12's own AVX-512 headers warn of their
+// undefined-vector idiom: those warnings are off in between.)
+#define OCTOFUSE_AVX512_BEGIN                                         \
+  _Pragma("GCC push_options")                                         \
+  _Pragma("GCC target(\"avx512f,avx512dq,avx512vl,avx2\")")            \
+  _Pragma("GCC diagnostic push")                                      \
+  _Pragma("GCC diagnostic ignored \"-Wmaybe-uninitialized\"")          \
+  _Pragma("GCC diagnostic ignored \"-Wuninitialized\"")
+#define OCTOFUSE_AVX512_END _Pragma("GCC diagnostic pop") _Pragma("GCC pop_options")
+
 inline VectorKernels vectorKernels() {
 #if defined(__x86_64__) && defined(__GNUC__)
   static const VectorKernels kernels = [] {
