@@ -165,3 +165,83 @@ def test_the_inner_test_frees_only_voxels_a_ray_crosses():
     exact, projective = states["exact"], states["projective"]
     assert ((projective == 0) & (exact == -1)).sum() == 0
     assert ((exact == 0).sum(), (projective == 0).sum()) == (924, 922)
+
+
+def _stress_images():
+    """Depth images whose pixels take every branch of the back-projection: NaN, inf, 0,
+    negative, below min range, beyond max range (depth and ray ranges), ends beyond the key
+    range; float, double and uint16 depths; strides 1 to 3 (rows of 8 pixels and their rest)."""
+    from octofuse.sensors import DepthCamera
+    rng = np.random.default_rng(11)
+    for case in range(12):
+        h, w = [(29, 45), (8, 17), (60, 83)][case % 3]
+        d = rng.uniform(0.1, 6.0, (h, w))
+        m = rng.random((h, w))
+        d[m < 0.05] = np.nan
+        d[(m > 0.05) & (m < 0.08)] = 0.0
+        d[(m > 0.08) & (m < 0.1)] = np.inf
+        d[(m > 0.1) & (m < 0.12)] = -1.0
+        dtype = [np.float64, np.float32, np.uint16][case % 3]
+        scale = 1000.0 if dtype == np.uint16 else 1.0
+        img = (np.nan_to_num(d * scale, nan=0, posinf=0, neginf=0).clip(0, 65535).astype(dtype)
+               if dtype == np.uint16 else d.astype(dtype))
+        cam = DepthCamera(name="t", width=w, height=h, fx=float(rng.uniform(20, 300)),
+                          fy=float(rng.uniform(20, 300)), cx=w / 2 - 0.5, cy=h / 2 - 0.5,
+                          depth_scale=scale, min_range=0.3, max_range=4.0)
+        pose = np.eye(4)
+        pose[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0] * [1, 1, 1]
+        if np.linalg.det(pose[:3, :3]) < 0:
+            pose[:3, 0] *= -1
+        res = [0.05, 0.1][case % 2]
+        # every third image: the camera 2.2 m inside the key range's edge, so that measured
+        # ends are beyond it and ends cut at max_range (2 m) are not
+        edge = case % 3 == 2
+        pose[0, 3] = 32768 * res - 2.2 if edge else rng.uniform(-1, 1)
+        if edge:  # (looking along +x)
+            pose[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]
+        yield dict(depth=img, camera=cam, pose=pose, res=res, stride=1 + case % 3,
+                   range_mode="ray" if case % 2 else "depth",
+                   max_range=2.0 if edge else [4.0, 50.0][case % 2],
+                   rgb=rng.integers(0, 256, (h, w, 3), dtype=np.uint8), color=case % 4 == 1)
+    # ends on voxel borders: (u - cx) z / fx is a whole number of voxels, exactly, where the
+    # operations are the scalar ones (in another order, an end a hair below a border)
+    d = 0.75 * rng.integers(1, 6, (16, 40)).astype(float)
+    cam = DepthCamera(name="t", width=40, height=16, fx=3.0, fy=3.0, cx=20.0, cy=8.0,
+                      depth_scale=1.0, min_range=0.3, max_range=50.0)
+    for mode in ("depth", "ray"):
+        yield dict(depth=d, camera=cam, pose=np.eye(4), res=0.25, stride=1, range_mode=mode,
+                   max_range=50.0, rgb=None, color=False)
+
+
+def _stress_maps():
+    out = []
+    for c in _stress_images():
+        m = OccupancyMap(c["res"], color=c["color"], threads=2)
+        r = m.insert_depth_image(c["depth"], camera=c["camera"], pose=c["pose"],
+                                 method="projective", stride=c["stride"],
+                                 range_mode=c["range_mode"], max_range=c["max_range"],
+                                 **({"rgb": c["rgb"]} if c["color"] else {}))
+        out.append((r.hits, r.free_rays, r.no_information, r.dropped,
+                    m.to_bytes("ot" if c["color"] else "bt")))
+    return out
+
+
+def test_eight_pixels_at_once_give_the_scalar_maps():
+    # the back-projection eight pixels per AVX-512 vector (this process, where the CPU has it)
+    # against the one-pixel loop (OCTOFUSE_TRACE=scalar, in a fresh process)
+    import os
+    import pickle
+    import subprocess
+    import sys
+    from pathlib import Path
+    script = ("import pickle, sys\n"
+              f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+              "from test_projective import _stress_maps\n"
+              "sys.stdout.buffer.write(pickle.dumps(_stress_maps()))\n")
+    env = dict(os.environ, OCTOFUSE_TRACE="scalar")
+    scalar = pickle.loads(subprocess.run([sys.executable, "-c", script], env=env,
+                                         capture_output=True, check=True, timeout=120).stdout)
+    here = _stress_maps()
+    assert [s[:4] for s in here] == [s[:4] for s in scalar]
+    assert sum(s[3] for s in here) > 0 and sum(s[2] for s in here) > 0  # (the branches ran)
+    assert all(a[4] == b[4] for a, b in zip(here, scalar))

@@ -26,6 +26,7 @@
 
 #include "octofuse/util/flat_table.hpp"
 #include "octofuse/integrate/integrate.hpp"
+#include "octofuse/rays/eight_pixels.hpp"
 #include "octofuse/rays/sources.hpp"
 #include "octofuse/util/large_array.hpp"
 #include "octofuse/util/parallel.hpp"
@@ -118,6 +119,11 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
       std::max<std::size_t>(1, std::min<std::size_t>(threads, h * w / 16384));
   std::vector<Band> bands(n_bands);
   if (colors) colors->start(n_bands, h * w);
+#ifdef OCTOFUSE_EIGHT_PIXELS
+  const bool eight = vectorKernels() == VectorKernels::kAvx512;
+  const BackProjection projection{depth_scale, fx, fy, cx, cy, min_range, max_range, ray_range,
+                                  R, t, space.keyFactor(), space.keySafe()};
+#endif
   runParallel(n_bands, [&](std::size_t b) {
     Band& band = bands[b];
     const std::size_t first_row = h * b / n_bands, end_row = h * (b + 1) / n_bands;
@@ -130,39 +136,18 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
     double deepest_here = 0.0, reach = 0.0;  // (in registers)
     for (std::size_t v = first_row; v < end_row; ++v) {
       double depth_sum = 0.0, rays = 0.0;
-      for (std::size_t u = 0; u < w; ++u) {
-        const double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
-        const double x = (static_cast<double>(u * stride) - cx) * z / fx;
-        const double y = (static_cast<double>(v * stride) - cy) * z / fy;
-        // the measured range in the chosen convention
-        const double range = ray_range ? std::sqrt(x * x + y * y + z * z) : z;
-        if (!(z > 0.0) || range < min_range) {
-          ++st.no_information;
-          continue;
-        }
-        const bool hit = range <= max_range;
-        // the depth at which the pixel's ray ends: measured, or where it reaches max_range
-        const double depth_used = hit ? z : ray_range ? z * max_range / range : max_range;
+      // a measured pixel (u, v) whose ray ends at depth_used, at `end` (key `key`) unless
+      // that end is outside the key range (!ok)
+      auto apply = [&](std::size_t u, bool hit, double depth_used, bool ok, const point3d& end,
+                       const OcTreeKey& key) {
         if (std::isfinite(depth_used)) {
           reach = std::max(reach, depth_used);
           depth_sum += depth_used;
           rays += 1.0;
         }
-        // as in the exact path, a pixel whose ray ends outside the key range is dropped: the
-        // measured end with ray ranges (cut at max_range afterwards), the end at max_range
-        // with depth ranges
-        double ex = x, ey = y, ez = z;
-        if (!hit && !ray_range) {  // the exact path's end at depth max_range, computed alike
-          ez = max_range;
-          ex = (static_cast<double>(u * stride) - cx) * ez / fx;
-          ey = (static_cast<double>(v * stride) - cy) * ez / fy;
-        }
-        const detail::WorldPoint e = detail::toWorld(pose, ex, ey, ez);
-        point3d end;
-        OcTreeKey key;
-        if (!space.floatPoint(e.x, e.y, e.z, end) || !space.toKey(end.x(), end.y(), end.z(), key)) {
+        if (!ok) {
           ++st.dropped;
-          continue;
+          return;
         }
         image[v * w + u] = static_cast<float>(depth_used);
         deepest_here = std::max(deepest_here, depth_used);
@@ -177,11 +162,69 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
                   !ray_range;
         if (!hit) {
           ++st.free_rays;
-          continue;
+          return;
         }
         if (!known && !recent.seen(key)) occupied_here.insert(key);
         ++st.hits;
+      };
+      auto pixel = [&](std::size_t u) {
+        const double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
+        const double x = (static_cast<double>(u * stride) - cx) * z / fx;
+        const double y = (static_cast<double>(v * stride) - cy) * z / fy;
+        // the measured range in the chosen convention
+        const double range = ray_range ? std::sqrt(x * x + y * y + z * z) : z;
+        if (!(z > 0.0) || range < min_range) {
+          ++st.no_information;
+          return;
+        }
+        const bool hit = range <= max_range;
+        // the depth at which the pixel's ray ends: measured, or where it reaches max_range
+        const double depth_used = hit ? z : ray_range ? z * max_range / range : max_range;
+        // as in the exact path, a pixel whose ray ends outside the key range is dropped: the
+        // measured end with ray ranges (cut at max_range afterwards), the end at max_range
+        // with depth ranges
+        double ex = x, ey = y, ez = z;
+        if (!hit && !ray_range) {  // the exact path's end at depth max_range, computed alike
+          ez = max_range;
+          ex = (static_cast<double>(u * stride) - cx) * ez / fx;
+          ey = (static_cast<double>(v * stride) - cy) * ez / fy;
+        }
+        const detail::WorldPoint e = detail::toWorld(pose, ex, ey, ez);
+        point3d end;
+        OcTreeKey key;
+        const bool ok =
+            space.floatPoint(e.x, e.y, e.z, end) && space.toKey(end.x(), end.y(), end.z(), key);
+        apply(u, hit, depth_used, ok, end, key);
+      };
+      std::size_t u = 0;
+#ifdef OCTOFUSE_EIGHT_PIXELS
+      // eight pixels at once where the CPU runs the AVX-512 kernels: the same values, lane by
+      // lane (the lanes outside the fast bound the scalar way)
+      if (eight) {
+        EightPixels e8;
+        double raw[8];
+        for (; u + 8 <= w; u += 8) {
+          for (int k = 0; k < 8; ++k)
+            raw[k] = static_cast<double>(depth[v * stride * width + (u + k) * stride]);
+          backProjectEight(projection, raw, static_cast<double>(u * stride),
+                           static_cast<double>(stride), static_cast<double>(v * stride), e8);
+          for (int k = 0; k < 8; ++k) {
+            if (!((e8.valid >> k) & 1)) {
+              ++st.no_information;
+            } else if (!((e8.fast >> k) & 1)) {
+              pixel(u + k);
+            } else {
+              const OcTreeKey key(static_cast<octomap::key_type>(e8.key[0][k]),
+                                  static_cast<octomap::key_type>(e8.key[1][k]),
+                                  static_cast<octomap::key_type>(e8.key[2][k]));
+              apply(u + k, (e8.hit >> k) & 1, e8.depth_used[k], true,
+                    point3d(e8.end[0][k], e8.end[1][k], e8.end[2][k]), key);
+            }
+          }
+        }
       }
+#endif
+      for (; u < w; ++u) pixel(u);
       // a ray to depth d takes about d (1 + ax + ay) / res + 1 steps (summed by row, so
       // that the total does not depend on the bands)
       row_steps[v] = depth_sum * (1.0 + ax + ay) / res + rays;
