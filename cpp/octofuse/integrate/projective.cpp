@@ -63,6 +63,11 @@ long roundHalfAway(double x) {
 // Tables above kKeptScratch floats (64 MB; images above ~2 Mpixels) are released after
 // their frame instead.
 constexpr std::size_t kKeptScratch = std::size_t{16} << 20;
+// The sparse table's levels: blocks up to 16 x 16 pixels. Each level is a pass over the
+// image (a frame's levels do not fit in a core's cache); the few windows wider than that
+// (voxels near the camera) take more lookups of the top level instead (TUM frames at
+// 0.05 m: 8.0 -> 7.0 ms a frame with 5 levels instead of 9, 2 threads).
+constexpr std::size_t kTableLevels = 5;
 
 std::vector<std::vector<float>>& scratchTable() {
   static thread_local std::vector<std::vector<float>> table;
@@ -100,7 +105,7 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
   std::vector<std::vector<float>>& table = scratchTable();
   const KeptScratch<float> release{table, kKeptScratch};
   std::size_t levels = 1;
-  while ((std::size_t{1} << levels) <= std::min(w, h)) ++levels;
+  while ((std::size_t{1} << levels) <= std::min(w, h) && levels < kTableLevels) ++levels;
   if (table.size() < levels) table.resize(levels);
   for (std::size_t k = 0; k < levels; ++k)
     if (table[k].size() != w * h) {
