@@ -139,6 +139,10 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
     FlatKeySet occupied_here;
     RecentKeys recent;
     double deepest_here = 0.0, reach = 0.0;  // (in registers)
+#ifdef OCTOFUSE_EIGHT_PIXELS
+    std::vector<double> raw(eight ? w : 0);  // a row's depths, and its pixels eight at a time
+    std::vector<EightPixels> row(eight ? w / 8 : 0);
+#endif
     for (std::size_t v = first_row; v < end_row; ++v) {
       double depth_sum = 0.0, rays = 0.0;
       // a measured pixel (u, v) whose ray ends at depth_used, at `end` (key `key`) unless
@@ -206,13 +210,13 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
       // eight pixels at once where the CPU runs the AVX-512 kernels: the same values, lane by
       // lane (the lanes outside the fast bound the scalar way)
       if (eight) {
-        EightPixels e8;
-        double raw[8];
-        for (; u + 8 <= w; u += 8) {
-          for (int k = 0; k < 8; ++k)
-            raw[k] = static_cast<double>(depth[v * stride * width + (u + k) * stride]);
-          backProjectEight(projection, raw, static_cast<double>(u * stride),
-                           static_cast<double>(stride), static_cast<double>(v * stride), e8);
+        const std::size_t groups = w / 8;
+        const T* in = depth + v * stride * width;
+        for (std::size_t i = 0; i < 8 * groups; ++i) raw[i] = static_cast<double>(in[i * stride]);
+        backProjectRow(projection, raw.data(), groups, 0.0, static_cast<double>(stride),
+                       static_cast<double>(v * stride), row.data());
+        for (; u < 8 * groups; u += 8) {
+          const EightPixels& e8 = row[u / 8];
           for (int k = 0; k < 8; ++k) {
             if (!((e8.valid >> k) & 1)) {
               ++st.no_information;

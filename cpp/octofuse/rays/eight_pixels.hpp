@@ -11,6 +11,7 @@
 
 #include <immintrin.h>
 
+#include <cstddef>
 #include <cstdint>
 
 #include "octofuse/measurement.hpp"
@@ -102,6 +103,14 @@ inline void backProjectEight(const BackProjection& b, const double* raw, double 
   out.valid = valid;
   out.hit = hit;
   out.fast = valid & near;
+}
+
+/// backProjectEight on `groups` groups of eight pixels in a row: columns u + 8 g du on, depths
+/// raw[8 g...] (a row at once: the divisions of one group overlap the next's).
+inline void backProjectRow(const BackProjection& b, const double* raw, std::size_t groups,
+                           double u, double du, double v, EightPixels* out) {
+  for (std::size_t g = 0; g < groups; ++g)
+    backProjectEight(b, raw + 8 * g, u + static_cast<double>(8 * g) * du, du, v, out[g]);
 }
 
 OCTOFUSE_AVX512_END
