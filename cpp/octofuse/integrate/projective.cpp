@@ -138,28 +138,25 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
     InsertStats st;
     FlatKeySet occupied_here;
     RecentKeys recent;
-    double deepest_here = 0.0, reach = 0.0;  // (in registers)
+    PixelTotals totals;  // (the row's sums, the band's reach and deepest depth)
 #ifdef OCTOFUSE_EIGHT_PIXELS
     std::vector<double> raw(eight ? w : 0);  // a row's depths, and its pixels eight at a time
     std::vector<EightPixels> row(eight ? w / 8 : 0);
 #endif
     for (std::size_t v = first_row; v < end_row; ++v) {
-      double depth_sum = 0.0, rays = 0.0;
-      // a measured pixel (u, v) whose ray ends at depth_used, at `end` (key `key`) unless
-      // that end is outside the key range (!ok)
-      auto apply = [&](std::size_t u, bool hit, double depth_used, bool ok, const point3d& end,
-                       const OcTreeKey& key) {
+      std::fill(std::begin(totals.partial), std::end(totals.partial), 0.0);
+      totals.rays = 0;
+      float* image_row = image.data() + v * w;
+      // a measured pixel u's ray ending at depth_used: the row's sums and the reach
+      auto account = [&](std::size_t u, double depth_used) {
         if (std::isfinite(depth_used)) {
-          reach = std::max(reach, depth_used);
-          depth_sum += depth_used;
-          rays += 1.0;
+          totals.reach = std::max(totals.reach, depth_used);
+          totals.partial[u % 8] += depth_used;
+          ++totals.rays;
         }
-        if (!ok) {
-          ++st.dropped;
-          return;
-        }
-        image[v * w + u] = static_cast<float>(depth_used);
-        deepest_here = std::max(deepest_here, depth_used);
+      };
+      // its end `end` (key `key`), in the key range: the colour point and the hit
+      auto mark = [&](std::size_t u, bool hit, const point3d& end, const OcTreeKey& key) {
         // the exact path's colour rule: a hit, and with ray ranges not beyond max_range as
         // finishRays measures it (in float, from the sensor's float origin)
         // (with depth ranges the colour points are the hits: a key the colour table knew is
@@ -176,7 +173,33 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
         if (!known && !recent.seen(key)) occupied_here.insert(key);
         ++st.hits;
       };
-      auto pixel = [&](std::size_t u) {
+      // its end, unless outside the key range (!ok: dropped)
+      auto place = [&](std::size_t u, bool hit, double depth_used, bool ok, const point3d& end,
+                       const OcTreeKey& key) {
+        if (!ok) {
+          ++st.dropped;
+          return;
+        }
+        image_row[u] = static_cast<float>(depth_used);
+        totals.deepest = std::max(totals.deepest, depth_used);
+        mark(u, hit, end, key);
+      };
+      // as in the exact path, a pixel whose ray ends outside the key range is dropped: the
+      // measured end with ray ranges (cut at max_range afterwards), the end at max_range
+      // with depth ranges
+      auto endOf = [&](std::size_t u, double x, double y, double z, bool hit, point3d& end,
+                       OcTreeKey& key) {
+        double ex = x, ey = y, ez = z;
+        if (!hit && !ray_range) {  // the exact path's end at depth max_range, computed alike
+          ez = max_range;
+          ex = (static_cast<double>(u * stride) - cx) * ez / fx;
+          ey = (static_cast<double>(v * stride) - cy) * ez / fy;
+        }
+        const detail::WorldPoint e = detail::toWorld(pose, ex, ey, ez);
+        return space.floatPoint(e.x, e.y, e.z, end) && space.toKey(end.x(), end.y(), end.z(), key);
+      };
+      // pixel u the scalar way: all: false for the end only (the rest done eight at a time)
+      auto pixel = [&](std::size_t u, bool all) {
         const double z = static_cast<double>(depth[v * stride * width + u * stride]) / depth_scale;
         const double x = (static_cast<double>(u * stride) - cx) * z / fx;
         const double y = (static_cast<double>(v * stride) - cy) * z / fy;
@@ -189,59 +212,53 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
         const bool hit = range <= max_range;
         // the depth at which the pixel's ray ends: measured, or where it reaches max_range
         const double depth_used = hit ? z : ray_range ? z * max_range / range : max_range;
-        // as in the exact path, a pixel whose ray ends outside the key range is dropped: the
-        // measured end with ray ranges (cut at max_range afterwards), the end at max_range
-        // with depth ranges
-        double ex = x, ey = y, ez = z;
-        if (!hit && !ray_range) {  // the exact path's end at depth max_range, computed alike
-          ez = max_range;
-          ex = (static_cast<double>(u * stride) - cx) * ez / fx;
-          ey = (static_cast<double>(v * stride) - cy) * ez / fy;
-        }
-        const detail::WorldPoint e = detail::toWorld(pose, ex, ey, ez);
+        if (all) account(u, depth_used);
         point3d end;
         OcTreeKey key;
-        const bool ok =
-            space.floatPoint(e.x, e.y, e.z, end) && space.toKey(end.x(), end.y(), end.z(), key);
-        apply(u, hit, depth_used, ok, end, key);
+        const bool ok = endOf(u, x, y, z, hit, end, key);
+        place(u, hit, depth_used, ok, end, key);
       };
       std::size_t u = 0;
 #ifdef OCTOFUSE_EIGHT_PIXELS
       // eight pixels at once where the CPU runs the AVX-512 kernels: the same values, lane by
-      // lane (the lanes outside the fast bound the scalar way)
+      // lane (the sums, the depths and the counts of no information in vectors; the lanes
+      // outside the fast bound the scalar way), then the colour points and hits one by one
       if (eight) {
         const std::size_t groups = w / 8;
         const T* in = depth + v * stride * width;
         for (std::size_t i = 0; i < 8 * groups; ++i) raw[i] = static_cast<double>(in[i * stride]);
-        backProjectRow(projection, raw.data(), groups, 0.0, static_cast<double>(stride),
-                       static_cast<double>(v * stride), row.data());
-        for (; u < 8 * groups; u += 8) {
-          const EightPixels& e8 = row[u / 8];
-          for (int k = 0; k < 8; ++k) {
-            if (!((e8.valid >> k) & 1)) {
-              ++st.no_information;
-            } else if (!((e8.fast >> k) & 1)) {
-              pixel(u + k);
-            } else {
-              const OcTreeKey key(static_cast<octomap::key_type>(e8.key[0][k]),
-                                  static_cast<octomap::key_type>(e8.key[1][k]),
-                                  static_cast<octomap::key_type>(e8.key[2][k]));
-              apply(u + k, (e8.hit >> k) & 1, e8.depth_used[k], true,
-                    point3d(e8.end[0][k], e8.end[1][k], e8.end[2][k]), key);
+        backProjectRow(projection, raw.data(), groups, static_cast<double>(stride),
+                       static_cast<double>(v * stride), row.data(), image_row, totals);
+        for (std::size_t g = 0; g < groups; ++g, u += 8) {
+          const EightPixels& e8 = row[g];
+          st.no_information += static_cast<std::size_t>(__builtin_popcount(~e8.valid & 0xffu));
+          for (unsigned bits = e8.valid; bits; bits &= bits - 1) {  // (in input order)
+            const int k = __builtin_ctz(bits);
+            if (!((e8.fast >> k) & 1)) {
+              pixel(u + static_cast<std::size_t>(k), false);
+              continue;
             }
+            mark(u + static_cast<std::size_t>(k), (e8.hit >> k) & 1,
+                 point3d(e8.end[0][k], e8.end[1][k], e8.end[2][k]),
+                 OcTreeKey(static_cast<octomap::key_type>(e8.key[0][k]),
+                           static_cast<octomap::key_type>(e8.key[1][k]),
+                           static_cast<octomap::key_type>(e8.key[2][k])));
           }
         }
       }
 #endif
-      for (; u < w; ++u) pixel(u);
+      for (; u < w; ++u) pixel(u, true);
+      const double* p = totals.partial;
+      const double depth_sum = ((p[0] + p[1]) + (p[2] + p[3])) + ((p[4] + p[5]) + (p[6] + p[7]));
+      const double rays = static_cast<double>(totals.rays);
       // a ray to depth d takes about d (1 + ax + ay) / res + 1 steps (summed by row, so
       // that the total does not depend on the bands)
       row_steps[v] = depth_sum * (1.0 + ax + ay) / res + rays;
     }
     band.stats = st;
     band.occupied = std::move(occupied_here);
-    band.deepest = deepest_here;
-    band.reach = reach;
+    band.deepest = totals.deepest;
+    band.reach = totals.reach;
   });
   FlatKeySet occupied = std::move(bands[0].occupied);
   double deepest = 0.0;  // the largest depth in the image: no voxel beyond it is free

@@ -6,13 +6,27 @@
 // (util/vector_kernels.hpp).
 #pragma once
 
+#include <cstddef>
+#include <cstdint>
+
+namespace octofuse {
+
+/// What a row's pixels add up to, and a band's extremes: one sum of the depths used per
+/// column modulo 8 (the order of the additions the same eight at a time and one by one), the
+/// measured pixels with a finite depth, the largest such depth, and the largest depth of an
+/// end in the key range.
+struct PixelTotals {
+  double partial[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+  std::size_t rays = 0;
+  double reach = 0.0, deepest = 0.0;
+};
+
+}  // namespace octofuse
+
 #if defined(__x86_64__) && defined(__GNUC__)
 #define OCTOFUSE_EIGHT_PIXELS 1
 
 #include <immintrin.h>
-
-#include <cstddef>
-#include <cstdint>
 
 #include "octofuse/measurement.hpp"
 #include "octofuse/rays/key_space.hpp"
@@ -105,12 +119,32 @@ inline void backProjectEight(const BackProjection& b, const double* raw, double 
   out.fast = valid & near;
 }
 
-/// backProjectEight on `groups` groups of eight pixels in a row: columns u + 8 g du on, depths
-/// raw[8 g...] (a row at once: the divisions of one group overlap the next's).
+/// backProjectEight on `groups` groups of eight pixels in a row, columns 0, du, 2 du, ... of
+/// row v, depths raw[8 g...] (a row at once: the divisions of one group overlap the next's);
+/// and for each measured pixel what PixelTotals sums up, and its depth used in `image` where
+/// its lane is fast (the end in the key range).
 inline void backProjectRow(const BackProjection& b, const double* raw, std::size_t groups,
-                           double u, double du, double v, EightPixels* out) {
-  for (std::size_t g = 0; g < groups; ++g)
-    backProjectEight(b, raw + 8 * g, u + static_cast<double>(8 * g) * du, du, v, out[g]);
+                           double du, double v, EightPixels* out, float* image,
+                           PixelTotals& totals) {
+  __m512d partial = _mm512_loadu_pd(totals.partial);
+  __m512d reach = _mm512_set1_pd(totals.reach), deepest = _mm512_set1_pd(totals.deepest);
+  std::size_t rays = 0;
+  for (std::size_t g = 0; g < groups; ++g) {
+    EightPixels& e = out[g];
+    backProjectEight(b, raw + 8 * g, static_cast<double>(8 * g) * du, du, v, e);
+    const __m512d used = _mm512_load_pd(e.depth_used);
+    // (finite: not NaN (0x01, 0x80) nor infinite (0x08, 0x10))
+    const __mmask8 finite = e.valid & ~_mm512_fpclass_pd_mask(used, 0x99);
+    partial = _mm512_mask_add_pd(partial, finite, partial, used);
+    reach = _mm512_mask_max_pd(reach, finite, reach, used);
+    rays += static_cast<std::size_t>(__builtin_popcount(finite));
+    deepest = _mm512_mask_max_pd(deepest, e.fast, deepest, used);
+    _mm256_mask_storeu_ps(image + 8 * g, e.fast, _mm512_cvtpd_ps(used));
+  }
+  _mm512_storeu_pd(totals.partial, partial);
+  totals.reach = _mm512_reduce_max_pd(reach);
+  totals.deepest = _mm512_reduce_max_pd(deepest);
+  totals.rays += rays;
 }
 
 OCTOFUSE_AVX512_END
