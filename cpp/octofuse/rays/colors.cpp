@@ -35,11 +35,8 @@ void ColorBatch::start(std::size_t segments, std::size_t places) {
     points_.swap(kept().points);
   }
   segments_.resize(segments);
-  for (ColorSegment& s : segments_) {
+  for (ColorSegment& s : segments_) {  // (empty: the rest is cleared by the segment's writer)
     s.keys.clear();
-    s.head.clear();
-    s.tail.clear();
-    s.table.clear();
     s.first = s.points = 0;
   }
   // (kept places are written by the writers only: a vector grows, written once, past them)
@@ -89,6 +86,12 @@ ColorWriter::ColorWriter(const KeySpace& space, ColorBatch& batch, std::size_t s
       points_(batch.points()),
       next_(first),
       recent_(std::size_t{1} << kRecentBits) {
+  // (here, on the thread that writes the segment: its table's slots are written where they
+  // are used, not on the thread that started the batch)
+  segment_.keys.clear();
+  segment_.head.clear();
+  segment_.tail.clear();
+  segment_.table.clear();
   segment_.first = first;
   segment_.points = 0;
 }

@@ -214,11 +214,7 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
   if (rgb) set.colors.start(parts, n * per_item);
   std::vector<std::unique_ptr<ColorWriter>> colors(rgb ? parts : 0);
   for (std::size_t p = 0; p < parts; ++p) {
-    if (rgb) {
-      colors[p] = std::make_unique<ColorWriter>(space, set.colors, p, first(p) * per_item);
-      part[p].colors = colors[p].get();
-      part[p].rule = &finish;
-    }
+    if (rgb) part[p].rule = &finish;
     part[p].rays = set.rays.data() + first(p) * per_item;
     if (weighted) part[p].sigma = set.sigma.data() + first(p) * per_item;
     if (discretize) {
@@ -231,8 +227,16 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
   // each chunk's rays (and colour points: inside the source's loop they would cost it
   // twice as much as in a loop of their own)
   auto chunk = [&](std::size_t p) {
+    if (rgb) {  // (made and ended on the thread that writes its segment)
+      colors[p] = std::make_unique<ColorWriter>(space, set.colors, p, first(p) * per_item);
+      part[p].colors = colors[p].get();
+    }
     fill(first(p), first(p + 1), part[p]);
     part[p].colorWritten(true);
+    if (rgb) {
+      part[p].colors = nullptr;
+      colors[p].reset();
+    }
   };
   if (parts == 1) chunk(0);
   else runParallel(parts, chunk);
