@@ -155,7 +155,8 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
           ++totals.rays;
         }
       };
-      // its end `end` (key `key`), in the key range: the colour point and the hit
+      // its end `end` (key `key`), in the key range: the colour point and the hit (counted
+      // by the callers)
       auto mark = [&](std::size_t u, bool hit, const point3d& end, const OcTreeKey& key) {
         // the exact path's colour rule: a hit, and with ray ranges not beyond max_range as
         // finishRays measures it (in float, from the sensor's float origin)
@@ -166,12 +167,7 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
           known = !color_points->add(key, static_cast<std::uint32_t>(v * stride * width +
                                                                      u * stride)) &&
                   !ray_range;
-        if (!hit) {
-          ++st.free_rays;
-          return;
-        }
-        if (!known && !recent.seen(key)) occupied_here.insert(key);
-        ++st.hits;
+        if (hit && !known && !recent.seen(key)) occupied_here.insert(key);
       };
       // its end, unless outside the key range (!ok: dropped)
       auto place = [&](std::size_t u, bool hit, double depth_used, bool ok, const point3d& end,
@@ -182,6 +178,7 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
         }
         image_row[u] = static_cast<float>(depth_used);
         totals.deepest = std::max(totals.deepest, depth_used);
+        ++(hit ? st.hits : st.free_rays);
         mark(u, hit, end, key);
       };
       // as in the exact path, a pixel whose ray ends outside the key range is dropped: the
@@ -232,7 +229,11 @@ std::optional<std::vector<KeyUpdate>> integrateProjective(
         for (std::size_t g = 0; g < groups; ++g, u += 8) {
           const EightPixels& e8 = row[g];
           st.no_information += static_cast<std::size_t>(__builtin_popcount(~e8.valid & 0xffu));
-          for (unsigned bits = e8.valid; bits; bits &= bits - 1) {  // (in input order)
+          st.hits += static_cast<std::size_t>(__builtin_popcount(e8.fast & e8.hit));
+          st.free_rays += static_cast<std::size_t>(__builtin_popcount(e8.fast & ~e8.hit & 0xffu));
+          // (in input order; a free ray is a colour point only with ray ranges)
+          const unsigned marked = colors && ray_range ? e8.valid : e8.valid & (e8.hit | ~e8.fast);
+          for (unsigned bits = marked & 0xffu; bits; bits &= bits - 1) {
             const int k = __builtin_ctz(bits);
             if (!((e8.fast >> k) & 1)) {
               pixel(u + static_cast<std::size_t>(k), false);
