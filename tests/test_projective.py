@@ -213,12 +213,12 @@ def _stress_images():
                    max_range=50.0, rgb=None, color=False)
 
 
-def _stress_maps():
+def _stress_maps(method):
     out = []
     for c in _stress_images():
         m = OccupancyMap(c["res"], color=c["color"], threads=2)
         r = m.insert_depth_image(c["depth"], camera=c["camera"], pose=c["pose"],
-                                 method="projective", stride=c["stride"],
+                                 method=method, stride=c["stride"],
                                  range_mode=c["range_mode"], max_range=c["max_range"],
                                  **({"rgb": c["rgb"]} if c["color"] else {}))
         out.append((r.hits, r.free_rays, r.no_information, r.dropped,
@@ -226,9 +226,10 @@ def _stress_maps():
     return out
 
 
-def test_eight_pixels_at_once_give_the_scalar_maps():
+@pytest.mark.parametrize("method", ["projective", "exact"])
+def test_eight_pixels_at_once_give_the_scalar_maps(method):
     # the back-projection eight pixels per AVX-512 vector (this process, where the CPU has it)
-    # against the one-pixel loop (OCTOFUSE_TRACE=scalar, in a fresh process)
+    # against the one-pixel loop (OCTOFUSE_TRACE=scalar, in a fresh process), on both paths
     import os
     import pickle
     import subprocess
@@ -237,11 +238,11 @@ def test_eight_pixels_at_once_give_the_scalar_maps():
     script = ("import pickle, sys\n"
               f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
               "from test_projective import _stress_maps\n"
-              "sys.stdout.buffer.write(pickle.dumps(_stress_maps()))\n")
+              f"sys.stdout.buffer.write(pickle.dumps(_stress_maps({method!r})))\n")
     env = dict(os.environ, OCTOFUSE_TRACE="scalar")
     scalar = pickle.loads(subprocess.run([sys.executable, "-c", script], env=env,
                                          capture_output=True, check=True, timeout=120).stdout)
-    here = _stress_maps()
+    here = _stress_maps(method)
     assert [s[:4] for s in here] == [s[:4] for s in scalar]
     assert sum(s[3] for s in here) > 0 and sum(s[2] for s in here) > 0  # (the branches ran)
     assert all(a[4] == b[4] for a, b in zip(here, scalar))

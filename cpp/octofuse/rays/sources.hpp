@@ -86,6 +86,8 @@ class RayFinish {
   [[gnu::always_inline]] bool cuts(const octomap::point3d& end) const {
     return cut_range_ > 0.0 && (end - origin_).norm() > cut_range_;
   }
+  const octomap::point3d& origin() const { return origin_; }
+  double inverseResolution() const { return inverse_resolution_; }
 
  private:
   const KeySpace& space_;
