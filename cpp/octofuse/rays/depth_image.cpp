@@ -124,7 +124,22 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
                                   false, pose.rotation, pose.translation, space.keyFactor(),
                                   space.keySafe()};
 #endif
-  detail::fillInParallel(space, set, {rows, columns, 64}, sigma != nullptr, options.discretize,
+  // a bound on a band of rows' rays: the pixels measured (z > 0) and, with depth ranges, not
+  // below min_range (in the raw values, with a margin for the division's rounding)
+  const double scale = camera.depth_scale;
+  const double lowest = ray_range ? 0.0 : min_range * scale * (1.0 - 1e-9);
+  auto bound = [&](std::size_t first, std::size_t last) {
+    std::size_t rays = 0;
+    for (std::size_t v = first * stride; v < last * stride && v < height; v += stride) {
+      const T* row = depth + v * width;
+      for (std::size_t u = 0; u < width; u += stride)
+        rays += row[u] > T(0) && static_cast<double>(row[u]) >= lowest;
+    }
+    return rays;
+  };
+  detail::Chunks chunks{rows, columns, 64};
+  if (scale > 0.0 && scale < 1e300) chunks.bound = bound;  // (else a pixel > 0 may give z = 0)
+  detail::fillInParallel(space, set, chunks, sigma != nullptr, options.discretize,
                          extras.rgb, threads,
                          [&](std::size_t first, std::size_t last, detail::RayWriter& part) {
 #ifdef OCTOFUSE_EIGHT_PIXELS

@@ -1,6 +1,8 @@
 // Helpers the ray sources share (internal to rays/).
 #pragma once
 
+#include <functional>
+
 #include "octofuse/rays/colors.hpp"
 #include "octofuse/rays/rays.hpp"
 #include "octofuse/util/parallel.hpp"
@@ -191,6 +193,10 @@ struct Chunks {
   std::size_t items;
   std::size_t per_item;
   std::size_t min_chunk;
+  /// Optional: a bound on the rays of items [begin, end) (at most per_item each), cheaper
+  /// than writing them. Each chunk then writes its rays right after the previous chunk's
+  /// bound, so that where the bounds are exact no chunk's rays move afterwards.
+  std::function<std::size_t(std::size_t, std::size_t)> bound = {};
 };
 
 /// Runs a ray source over its input items in contiguous chunks on up to `threads` threads.
@@ -212,13 +218,24 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
   const RayFinish finish(space, set.origin, set.cut_range);
   std::vector<RayWriter> part(parts);
   auto first = [&](std::size_t p) { return n * p / parts; };
+  // where each chunk writes its rays: at its items' share, or right after the bound of the
+  // chunks before it
+  std::vector<std::size_t> start(parts);
+  for (std::size_t p = 0; p < parts; ++p) start[p] = first(p) * per_item;
+  if (chunks.bound && parts > 1) {
+    std::vector<std::size_t> most(parts);
+    runParallel(parts, [&](std::size_t p) {
+      most[p] = std::min(chunks.bound(first(p), first(p + 1)), (first(p + 1) - first(p)) * per_item);
+    });
+    for (std::size_t p = 1; p < parts; ++p) start[p] = start[p - 1] + most[p - 1];
+  }
   set.colors = ColorBatch(rgb);
   if (rgb) set.colors.start(parts, n * per_item);
   std::vector<std::unique_ptr<ColorWriter>> colors(rgb ? parts : 0);
   for (std::size_t p = 0; p < parts; ++p) {
     if (rgb) part[p].rule = &finish;
-    part[p].rays = set.rays.data() + first(p) * per_item;
-    if (weighted) part[p].sigma = set.sigma.data() + first(p) * per_item;
+    part[p].rays = set.rays.data() + start[p];
+    if (weighted) part[p].sigma = set.sigma.data() + start[p];
     if (discretize) {
       part[p].discrete = &space;
       std::fill(std::begin(part[p].recent), std::end(part[p].recent), ~std::uint64_t{0});
@@ -247,7 +264,7 @@ void fillInParallel(const KeySpace& space, RaySet& set, Chunks chunks, bool weig
   set.extent = RaySet::Extent{{o.x(), o.y(), o.z()}, {o.x(), o.y(), o.z()}, 0.0};
   for (std::size_t p = 0; p < parts; ++p) {
     set.extent.merge(part[p].extent);
-    const std::size_t at = first(p) * per_item, count = part[p].count;
+    const std::size_t at = start[p], count = part[p].count;
     if (total != at) {
       std::move(set.rays.begin() + at, set.rays.begin() + at + count, set.rays.begin() + total);
       if (weighted)
