@@ -180,3 +180,32 @@ def test_discretized_point_after_one_beyond_the_key_range_is_kept(native_referen
     bt, ot = native_reference([(kept, np.zeros(3, np.float32))], res, discretize=True)
     assert m.classify(b[None]).tolist() == [1]
     assert m.to_bytes("ot") == ot and m.to_bytes("bt") == bt
+
+
+@pytest.mark.parametrize("case", ["subnormal min_range", "subnormal float32"])
+def test_depth_image_chunks_on_threads_keep_every_ray(case):
+    # each chunk of rows writes its rays after a bound of the chunks before it: where a
+    # bound undercounted (a subnormal min_range, whose z rounds up to it; also min_range *
+    # scale overflowing, not tested here: its rays are 10^9 m long), two chunks wrote the
+    # same rays, and 2 threads gave another map than 1
+    h, w = 128, 4
+    m, scale, res, max_range = 1000 * 5e-324, 3.0, 0.05, 4.0
+    d = np.full((h, w), 3.0)
+    d[:64] = 2999 * 5e-324  # z = raw / 3 rounds up to min_range: measured
+    if case == "subnormal float32":  # z subnormal: raw / 1e290
+        scale, max_range = 1e290, 2.0
+        d = np.full((h, w), np.inf, dtype=np.float32)
+        raw = np.float32(m * scale * (1 - 1e-9))
+        while float(raw) >= m * scale * (1 - 1e-9):
+            raw = np.nextafter(raw, np.float32(0))
+        assert float(raw) / scale >= m
+        d[:64] = raw
+    maps = []
+    for threads in (1, 2, 2, 2):
+        mp = OccupancyMap(res, threads=threads)
+        r = mp.insert_depth_image(d, fx=1000, fy=1000, cx=w / 2, cy=h / 2, pose=np.eye(4),
+                                  method="exact", depth_scale=scale, min_range=m,
+                                  max_range=max_range)
+        maps.append((r.hits, r.free_rays, mp.to_bytes("bt")))
+    assert maps[0][0] + maps[0][1] == h * w  # (every pixel measured)
+    assert all(m == maps[0] for m in maps[1:])

@@ -1,5 +1,7 @@
 // The depth-image ray source: every stride-th pixel back-projected through the pinhole
 // camera, then into the world by the pose.
+#include <cmath>
+
 #include "octofuse/rays/eight_pixels.hpp"
 #include "octofuse/rays/sources.hpp"
 #include "octofuse/util/vector_kernels.hpp"
@@ -125,9 +127,15 @@ RaySet depthRays(const KeySpace& space, const T* depth, std::size_t height, std:
                                   space.keySafe()};
 #endif
   // a bound on a band of rows' rays: the pixels measured (z > 0) and, with depth ranges, not
-  // below min_range (in the raw values, with a margin for the division's rounding)
+  // below min_range (in the raw values, with a margin for the division's rounding: a relative
+  // 2^-53 while min_range and min_range * scale are normal numbers; otherwise (a subnormal
+  // min_range, whose z rounds by a whole unit; a product that overflows) every raw value
+  // above 0 is counted)
   const double scale = camera.depth_scale;
-  const double lowest = ray_range ? 0.0 : min_range * scale * (1.0 - 1e-9);
+  const double product = min_range * scale;
+  const bool margin = (min_range == 0.0 || std::isnormal(min_range)) &&
+                      (product == 0.0 || std::isnormal(product));
+  const double lowest = ray_range || !margin ? 0.0 : product * (1.0 - 1e-9);
   auto bound = [&](std::size_t first, std::size_t last) {
     std::size_t rays = 0;
     for (std::size_t v = first * stride; v < last * stride && v < height; v += stride) {
