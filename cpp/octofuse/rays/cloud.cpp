@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "octofuse/rays/eight_ends.hpp"
+#include "octofuse/rays/eight_rays.hpp"
 #include "octofuse/util/vector_kernels.hpp"
 
 namespace octofuse {
@@ -134,6 +135,49 @@ void addDiscreteEight(const KeySpace& space, const T* xyz, std::size_t from, std
   addPoints(space, xyz, i, to, nullptr, out);
 }
 
+// A cloud's points [from, to) without σ or a Euclidean cut, eight at a time (AVX-512):
+// floatPoint's fast case (|c| below toKey's bound in double, then the float point, below it
+// too) and RayFinish's first test (EightRays) in vectors; the points that pass are written
+// here, the others by RayWriter::add (RayFinish's exact test) or, outside the fast case,
+// addPoints; all in input order.
+template <typename T>
+void addPointsEight(const KeySpace& space, const T* xyz, std::size_t from, std::size_t to,
+                    detail::RayWriter& out) {
+  const __m512d safe = _mm512_set1_pd(space.keySafe());
+  std::size_t i = from;
+  {
+    EightRays rays(out);
+    alignas(32) float ends[3][8];
+    for (; i + 8 <= to; i += 8) {
+      __m512d c[3];
+      loadEight(xyz + 3 * i, c);
+      __mmask8 fast = 0xff;
+      __m256 f[3];
+      for (int a = 0; a < 3; ++a) {
+        fast &= _mm512_cmp_pd_mask(_mm512_abs_pd(c[a]), safe, _CMP_LT_OQ);
+        f[a] = _mm512_cvtpd_ps(c[a]);
+        fast &= _mm512_cmp_pd_mask(_mm512_abs_pd(_mm512_cvtps_pd(f[a])), safe, _CMP_LT_OQ);
+        _mm256_store_ps(ends[a], f[a]);
+      }
+      const __mmask8 direct = rays.pass(f, fast);
+      for (unsigned k = 0; k < 8; ++k) {
+        const std::uint32_t index = static_cast<std::uint32_t>(i + k);
+        const octomap::point3d p(ends[0][k], ends[1][k], ends[2][k]);
+        if ((direct >> k) & 1) {
+          detail::RayWriter::store(out.rays + out.count, p, index, true);
+          ++out.count;
+          ++out.stats.hits;
+        } else if ((fast >> k) & 1) {
+          out.add(p, index, true, 0.0f);
+        } else {
+          addPoints(space, xyz, i + k, i + k + 1, nullptr, out);
+        }
+      }
+    }
+  }
+  addPoints(space, xyz, i, to, nullptr, out);
+}
+
 OCTOFUSE_AVX512_END
 #endif
 
@@ -154,6 +198,14 @@ RaySet cloudRays(const KeySpace& space, const T* xyz, std::size_t n, const doubl
 #ifdef OCTOFUSE_EIGHT_ENDS
     if (out.discrete && !out.colors && !sigma && vectorKernels() == VectorKernels::kAvx512) {
       addDiscreteEight(space, xyz, begin, end, out);
+      chunk = out;
+      return;
+    }
+#endif
+#ifdef OCTOFUSE_EIGHT_RAYS
+    if (!out.discrete && out.finish && !sigma && !(set.cut_range > 0.0) &&
+        vectorKernels() == VectorKernels::kAvx512) {
+      addPointsEight(space, xyz, begin, end, out);
       chunk = out;
       return;
     }

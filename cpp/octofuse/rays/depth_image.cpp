@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "octofuse/rays/eight_pixels.hpp"
+#include "octofuse/rays/eight_rays.hpp"
 #include "octofuse/rays/sources.hpp"
 #include "octofuse/util/vector_kernels.hpp"
 
@@ -18,52 +19,21 @@ OCTOFUSE_AVX512_BEGIN
 
 // A row's rays with depth ranges, eight pixels at a time: the columns 0, stride, ... of the
 // first 8 `groups` pixels of row v, depths raw[...]. A lane whose end is within the fast
-// bounds (backProjectEight) and whose ray passes RayFinish's first test is written here, in
-// vectors where the order does not matter (the end's extent; the rays' L1 lengths, summed per
-// lane, as an estimate); any other by `part.add` (RayFinish's exact test) or, outside the
-// fast bounds, by `pixel` (the scalar way); all in input order.
+// bounds (backProjectEight) and whose ray passes RayFinish's first test (EightRays) is
+// written here; any other by `part.add` (RayFinish's exact test) or, outside the fast
+// bounds, by `pixel` (the scalar way); all in input order.
 template <class Pixel>
 void rowRaysEight(const BackProjection& b, const double* raw, std::size_t groups,
                   std::size_t stride, std::size_t v, std::size_t width, detail::RayWriter& part,
                   Pixel&& pixel) {
-  const detail::RayFinish& finish = *part.finish;
-  const octomap::point3d& o = finish.origin();
-  const __m256 origin[3] = {_mm256_set1_ps(o.x()), _mm256_set1_ps(o.y()), _mm256_set1_ps(o.z())};
-  const __m512d inverse_resolution = _mm512_set1_pd(finish.inverseResolution());
-  const __m512d max_l1 = _mm512_set1_pd(static_cast<double>(kMaxRayKeys) - 8.0);
-  const __m256 abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
-  __m256 lo[3], hi[3];
-  for (int a = 0; a < 3; ++a) {
-    lo[a] = _mm256_set1_ps(part.extent.lo[a]);
-    hi[a] = _mm256_set1_ps(part.extent.hi[a]);
-  }
-  __m512d l1_sum = _mm512_setzero_pd();
+  EightRays rays(part);
   EightPixels e;
   for (std::size_t g = 0; g < groups; ++g) {
     backProjectEight(b, raw + 8 * g, static_cast<double>(8 * g * stride),
                      static_cast<double>(stride), static_cast<double>(v), e);
-    // RayFinish::apply's first test, in float as it takes it: d = end - origin
-    __m256 end[3], d[3];
-    for (int a = 0; a < 3; ++a) {
-      end[a] = _mm256_load_ps(e.end[a]);
-      d[a] = _mm256_sub_ps(end[a], origin[a]);
-    }
-    const __m256 l1 = _mm256_add_ps(
-        _mm256_add_ps(_mm256_and_ps(d[0], abs_mask), _mm256_and_ps(d[1], abs_mask)),
-        _mm256_and_ps(d[2], abs_mask));
-    const __m256 norm_sq =
-        _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(d[0], d[0]), _mm256_mul_ps(d[1], d[1])),
-                      _mm256_mul_ps(d[2], d[2]));
-    const __m512d l1_d = _mm512_cvtps_pd(l1);
-    // (a fast lane's end is in the key range: its float point passed the fast bound)
-    const __mmask8 direct =
-        e.fast & _mm256_cmp_ps_mask(norm_sq, _mm256_set1_ps(1e-30f), _CMP_GE_OQ) &
-        _mm512_cmp_pd_mask(_mm512_mul_pd(l1_d, inverse_resolution), max_l1, _CMP_LT_OQ);
-    for (int a = 0; a < 3; ++a) {
-      lo[a] = _mm256_mask_min_ps(lo[a], direct, lo[a], end[a]);
-      hi[a] = _mm256_mask_max_ps(hi[a], direct, hi[a], end[a]);
-    }
-    l1_sum = _mm512_mask_add_pd(l1_sum, direct, l1_sum, l1_d);
+    const __m256 end[3] = {_mm256_load_ps(e.end[0]), _mm256_load_ps(e.end[1]),
+                           _mm256_load_ps(e.end[2])};
+    const __mmask8 direct = rays.pass(end, e.fast);
     part.stats.no_information += static_cast<std::size_t>(__builtin_popcount(~e.valid & 0xffu));
     for (unsigned bits = e.valid; bits; bits &= bits - 1) {
       const int k = __builtin_ctz(bits);
@@ -82,16 +52,6 @@ void rowRaysEight(const BackProjection& b, const double* raw, std::size_t groups
       }
     }
   }
-  alignas(32) float l[8], h[8];
-  for (int a = 0; a < 3; ++a) {
-    _mm256_store_ps(l, lo[a]);
-    _mm256_store_ps(h, hi[a]);
-    for (int k = 0; k < 8; ++k) {
-      part.extent.lo[a] = std::min(part.extent.lo[a], l[k]);
-      part.extent.hi[a] = std::max(part.extent.hi[a], h[k]);
-    }
-  }
-  part.extent.l1 += _mm512_reduce_add_pd(l1_sum);
 }
 
 OCTOFUSE_AVX512_END
